@@ -1,0 +1,381 @@
+//! The run configuration.
+//!
+//! Every field has a default; `assets/holospray.toml` lists them all with their meaning and a test
+//! holds that file and [`Config::default`] together. A user file needs only the fields it changes.
+//! Unknown fields are refused (a typo must not silently fall back to a default).
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Everything that determines a run, apart from the seed and the pattern given on the command line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub sim: SimConfig,
+    pub mannequin: MannequinConfig,
+    pub target: TargetConfig,
+    pub nozzle: NozzleConfig,
+    pub spray_model: SprayModelConfig,
+    pub mocap: MocapConfig,
+    pub participant: ParticipantConfig,
+    pub assist: AssistConfig,
+}
+
+/// Clock and run length.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Seed of every random draw of the run.
+    pub seed: u64,
+    /// Fixed simulation rate, steps per second.
+    pub timestep_hz: f64,
+    /// Longest trial, seconds (the participant usually stops earlier).
+    pub max_duration_s: f64,
+}
+
+/// The sprayed object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MannequinConfig {
+    /// `"builtin"` for the generated torso-neck-head bust, or a path to a `.gltf`, `.glb` or
+    /// `.obj` file with UVs (atlas convention: u right, v down, as glTF; OBJ's v is flipped).
+    pub mesh: String,
+    /// Atlas resolution in texels (width = height).
+    pub atlas_size: u32,
+    /// Where the mannequin's origin stands in the world (mocap) frame, metres.
+    pub position: [f32; 3],
+    /// Rotation of the mannequin about the world's up (Y) axis, degrees.
+    pub yaw_deg: f32,
+}
+
+/// The target pattern and dose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TargetConfig {
+    /// `area`, `strips`, `islands` (the seed's fig. 9) or a path to a PNG mask over the atlas
+    /// (a pixel is target when its luminance is at least 50 %).
+    pub pattern: String,
+    /// Target dose T, mL/m² (1 mL/m² is a 1 µm film).
+    pub dose_ml_per_m2: f32,
+}
+
+/// The robot's nozzle and gantry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NozzleConfig {
+    /// Cone half-angle α, degrees; directions are Gaussian about the axis with σ = α/2,
+    /// truncated at α.
+    pub cone_half_angle_deg: f32,
+    /// Flow Q while the valve is open, mL/s.
+    pub flow_rate_ml_per_s: f32,
+    /// Particles emitted per second while the valve is open (each carries Q / rate mL).
+    pub particle_rate_hz: f32,
+    /// Particle speed, m/s (straight flight).
+    pub particle_speed_m_per_s: f32,
+    /// Particle range, metres; a particle that has not hit the mannequin by then is missed volume.
+    pub range_m: f32,
+    /// Gantry travel (full stroke, centred on the mount), metres.
+    pub gantry_travel_m: f32,
+    /// Gantry maximum speed, m/s.
+    pub gantry_max_speed_m_per_s: f32,
+    /// Nozzle position at gantry centre in the robot's body frame, metres.
+    pub mount_offset_m: [f32; 3],
+}
+
+/// The deterministic twin of the spray used for prediction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SprayModelConfig {
+    /// Rings of equal probability in the cone.
+    pub rings: u32,
+    /// Directions per ring.
+    pub per_ring: u32,
+}
+
+/// The simulated motion capture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MocapConfig {
+    /// Sample rate of the mocap system, Hz.
+    pub rate_hz: f64,
+    /// Offset of the mocap clock from simulation time, seconds (its own clock).
+    pub clock_offset_s: f64,
+    /// Delay between a sample's instant and its arrival, seconds.
+    pub latency_s: f64,
+    /// Position noise, standard deviation per axis, metres.
+    pub position_noise_m: f32,
+    /// Rotation noise, standard deviation per axis (small angle), radians.
+    pub rotation_noise_rad: f32,
+    /// Probability that a drop-out starts at a given sample.
+    pub dropout_probability: f64,
+    /// Mean length of a drop-out, seconds.
+    pub dropout_mean_s: f64,
+    /// A body with no sample newer than this is stale (its valve closes), seconds.
+    pub max_gap_s: f64,
+}
+
+/// The simulated participant. Each participant draws its own values from these ranges
+/// (uniform between the two numbers); see `plugins/sim/src/participant.rs` for the sources.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ParticipantConfig {
+    /// Hand speed along a sweep, m/s.
+    pub speed_m_per_s: [f32; 2],
+    /// Distance held between nozzle and surface, metres.
+    pub standoff_m: [f32; 2],
+    /// Spacing between sweep lines, metres.
+    pub pass_spacing_m: [f32; 2],
+    /// Visual reaction time for pressing and releasing the trigger, seconds.
+    pub reaction_time_s: [f32; 2],
+    /// Physiological tremor amplitude (8–12 Hz), metres.
+    pub tremor_amplitude_m: [f32; 2],
+    /// Slow positional wander of the hand (standard deviation), metres.
+    pub wander_m: [f32; 2],
+    /// Fraction of the target dose at which the participant sees a texel as done.
+    pub done_fraction: [f32; 2],
+    /// Seconds before the first movement (orienting to the task).
+    pub start_delay_s: [f32; 2],
+    /// The participant stops when its last this-many sweeps each improved the visible
+    /// completion by less than `min_progress`.
+    pub patience_sweeps: u32,
+    /// Smallest visible completion gain (fraction of target texels) a sweep must make to count
+    /// as progress.
+    pub min_progress: f32,
+    /// Patches still to do smaller than this many texels are ignored (too small to see).
+    pub min_patch_texels: u32,
+}
+
+/// The assistance mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AssistConfig {
+    /// Name of the mode at start (`manual` here; more modes register themselves as plugins).
+    pub mode: String,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            sim: SimConfig::default(),
+            mannequin: MannequinConfig::default(),
+            target: TargetConfig::default(),
+            nozzle: NozzleConfig::default(),
+            spray_model: SprayModelConfig::default(),
+            mocap: MocapConfig::default(),
+            participant: ParticipantConfig::default(),
+            assist: AssistConfig::default(),
+        }
+    }
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self { seed: 1, timestep_hz: 120.0, max_duration_s: 240.0 }
+    }
+}
+
+impl Default for MannequinConfig {
+    fn default() -> Self {
+        Self {
+            mesh: "builtin".into(),
+            atlas_size: 256,
+            position: [0.0, 0.9, 0.0],
+            yaw_deg: 0.0,
+        }
+    }
+}
+
+impl Default for TargetConfig {
+    fn default() -> Self {
+        Self { pattern: "area".into(), dose_ml_per_m2: 20.0 }
+    }
+}
+
+impl Default for NozzleConfig {
+    fn default() -> Self {
+        Self {
+            cone_half_angle_deg: 12.0,
+            flow_rate_ml_per_s: 0.12,
+            particle_rate_hz: 20_000.0,
+            particle_speed_m_per_s: 8.0,
+            range_m: 0.6,
+            gantry_travel_m: 0.06,
+            gantry_max_speed_m_per_s: 0.25,
+            mount_offset_m: [0.0, 0.0, -0.05],
+        }
+    }
+}
+
+impl Default for SprayModelConfig {
+    fn default() -> Self {
+        Self { rings: 6, per_ring: 12 }
+    }
+}
+
+impl Default for MocapConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 240.0,
+            clock_offset_s: 1234.5,
+            latency_s: 0.004,
+            position_noise_m: 0.0003,
+            rotation_noise_rad: 0.001,
+            dropout_probability: 0.002,
+            dropout_mean_s: 0.03,
+            max_gap_s: 0.1,
+        }
+    }
+}
+
+impl Default for ParticipantConfig {
+    fn default() -> Self {
+        Self {
+            speed_m_per_s: [0.10, 0.22],
+            standoff_m: [0.12, 0.18],
+            pass_spacing_m: [0.02, 0.035],
+            reaction_time_s: [0.19, 0.30],
+            tremor_amplitude_m: [0.0001, 0.0005],
+            wander_m: [0.001, 0.004],
+            done_fraction: [0.75, 0.95],
+            start_delay_s: [0.5, 1.5],
+            patience_sweeps: 3,
+            min_progress: 0.01,
+            min_patch_texels: 6,
+        }
+    }
+}
+
+impl Default for AssistConfig {
+    fn default() -> Self {
+        Self { mode: "manual".into() }
+    }
+}
+
+/// What went wrong reading or checking a configuration.
+#[derive(Debug)]
+pub struct ConfigError(pub String);
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl Config {
+    /// Parses a TOML text; missing fields keep their defaults.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: Config =
+            toml::from_str(text).map_err(|e| ConfigError(format!("configuration: {e}")))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and parses a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            ConfigError(format!("cannot read configuration file {}: {e}", path.display()))
+        })?;
+        Self::from_toml_str(&text).map_err(|e| ConfigError(format!("{}: {}", path.display(), e.0)))
+    }
+
+    /// Checks the values that would make a run meaningless, with what to change.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let mut problems = Vec::new();
+        let mut positive = |name: &str, v: f64| {
+            if !(v.is_finite() && v > 0.0) {
+                problems.push(format!("{name} must be a positive number (it is {v})"));
+            }
+        };
+        positive("sim.timestep_hz", self.sim.timestep_hz);
+        positive("sim.max_duration_s", self.sim.max_duration_s);
+        positive("target.dose_ml_per_m2", self.target.dose_ml_per_m2 as f64);
+        positive("nozzle.cone_half_angle_deg", self.nozzle.cone_half_angle_deg as f64);
+        positive("nozzle.flow_rate_ml_per_s", self.nozzle.flow_rate_ml_per_s as f64);
+        positive("nozzle.particle_rate_hz", self.nozzle.particle_rate_hz as f64);
+        positive("nozzle.particle_speed_m_per_s", self.nozzle.particle_speed_m_per_s as f64);
+        positive("nozzle.range_m", self.nozzle.range_m as f64);
+        positive("nozzle.gantry_max_speed_m_per_s", self.nozzle.gantry_max_speed_m_per_s as f64);
+        positive("mocap.rate_hz", self.mocap.rate_hz);
+        positive("mocap.max_gap_s", self.mocap.max_gap_s);
+        if self.nozzle.cone_half_angle_deg >= 80.0 {
+            problems.push("nozzle.cone_half_angle_deg must be below 80".into());
+        }
+        if !(self.nozzle.gantry_travel_m >= 0.0) {
+            problems.push("nozzle.gantry_travel_m must be zero or more".into());
+        }
+        if !(8..=4096).contains(&self.mannequin.atlas_size) {
+            problems.push(format!(
+                "mannequin.atlas_size must be between 8 and 4096 (it is {})",
+                self.mannequin.atlas_size
+            ));
+        }
+        if self.spray_model.rings == 0 || self.spray_model.per_ring == 0 {
+            problems.push("spray_model.rings and spray_model.per_ring must be at least 1".into());
+        }
+        let p = &self.participant;
+        for (name, r) in [
+            ("participant.speed_m_per_s", p.speed_m_per_s),
+            ("participant.standoff_m", p.standoff_m),
+            ("participant.pass_spacing_m", p.pass_spacing_m),
+            ("participant.reaction_time_s", p.reaction_time_s),
+            ("participant.tremor_amplitude_m", p.tremor_amplitude_m),
+            ("participant.wander_m", p.wander_m),
+            ("participant.done_fraction", p.done_fraction),
+            ("participant.start_delay_s", p.start_delay_s),
+        ] {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= 0.0 && r[0] <= r[1]) {
+                problems.push(format!(
+                    "{name} must be two numbers [low, high] with 0 <= low <= high (it is {r:?})"
+                ));
+            }
+        }
+        if p.speed_m_per_s[0] <= 0.0 || p.standoff_m[0] <= 0.0 || p.pass_spacing_m[0] <= 0.0 {
+            problems.push(
+                "participant speed, standoff and pass spacing must be above zero".to_string(),
+            );
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError(format!("invalid configuration: {}", problems.join("; "))))
+        }
+    }
+
+    /// The fixed timestep, seconds.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.sim.timestep_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_file_documents_exactly_the_defaults() {
+        let text = include_str!("../assets/holospray.toml");
+        let parsed = Config::from_toml_str(text).expect("assets/holospray.toml parses");
+        assert_eq!(parsed, Config::default());
+        // Every field of the defaults appears in the file (the file is the documentation).
+        let defaults = toml::to_string(&Config::default()).unwrap();
+        for line in defaults.lines().filter(|l| l.contains(" = ")) {
+            let key = line.split(" = ").next().unwrap().trim();
+            assert!(
+                text.lines().any(|l| l.trim_start().starts_with(&format!("{key} ="))),
+                "assets/holospray.toml does not document `{key}`"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_are_refused_with_the_field_name() {
+        let e = Config::from_toml_str("[nozzle]\nflow_rate = 1.0\n").unwrap_err();
+        assert!(e.0.contains("flow_rate"), "{e}");
+        let e = Config::from_toml_str("[sim]\ntimestep_hz = 0\n").unwrap_err();
+        assert!(e.0.contains("sim.timestep_hz"), "{e}");
+        let e = Config::from_toml_str("[participant]\nspeed_m_per_s = [0.3, 0.1]\n").unwrap_err();
+        assert!(e.0.contains("participant.speed_m_per_s"), "{e}");
+    }
+}

@@ -1,0 +1,152 @@
+//! Trial metrics (seed §V-B, DESIGN §4 "Trials and metrics").
+//!
+//! - score `S = Σ r / N_target` (see [`super::reward`]);
+//! - MSE per texel in the bounding box of the target patch: the atlas-space box around the
+//!   pattern's target texels, surface texels only, `mean(((d − t)/T)²)` with `t = T` on target
+//!   texels and 0 elsewhere;
+//! - time from 10 % to 90 % of the trial's final score;
+//! - coverage: the fraction of target texels within ±50 % of the target dose.
+
+use super::atlas::Atlas;
+use super::reward::{is_covered, reward, squared_error, task_score};
+
+/// Inclusive atlas-space box `[x0, y0, x1, y1]`.
+pub type Bbox = [u32; 4];
+
+/// The box around the target texels that lie on the surface.
+pub fn target_bbox(atlas: &Atlas, is_target: &[bool]) -> Option<Bbox> {
+    let mut b: Option<Bbox> = None;
+    for (t, _) in atlas.texels.iter().zip(is_target).filter(|(_, target)| **target) {
+        b = Some(match b {
+            None => [t.ix, t.iy, t.ix, t.iy],
+            Some([x0, y0, x1, y1]) => [x0.min(t.ix), y0.min(t.iy), x1.max(t.ix), y1.max(t.iy)],
+        });
+    }
+    b
+}
+
+/// Whether atlas cell `(x, y)` lies in `bbox`.
+#[inline]
+pub fn in_bbox(bbox: &Bbox, x: u32, y: u32) -> bool {
+    x >= bbox[0] && x <= bbox[2] && y >= bbox[1] && y <= bbox[3]
+}
+
+/// The dose-map metrics at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DoseSummary {
+    pub score: f64,
+    pub reward_sum: f64,
+    pub n_target: usize,
+    pub mse_bbox: f64,
+    pub n_bbox: usize,
+    pub coverage: f64,
+}
+
+/// Computes every dose-map metric from scratch. `is_target[k]` and `doses[k]` belong to
+/// `atlas.texels[k]`.
+pub fn summarise(
+    atlas: &Atlas,
+    is_target: &[bool],
+    doses: &[f32],
+    t_dose: f32,
+    bbox: Option<Bbox>,
+) -> DoseSummary {
+    let (mut reward_sum, mut n_target, mut covered) = (0.0f64, 0usize, 0usize);
+    let (mut se_sum, mut n_bbox) = (0.0f64, 0usize);
+    for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
+        reward_sum += reward(d, target, t_dose) as f64;
+        n_target += target as usize;
+        covered += is_covered(d, target, t_dose) as usize;
+        if bbox.is_some_and(|b| in_bbox(&b, t.ix, t.iy)) {
+            se_sum += squared_error(d, target, t_dose) as f64;
+            n_bbox += 1;
+        }
+    }
+    DoseSummary {
+        score: task_score(reward_sum, n_target),
+        reward_sum,
+        n_target,
+        mse_bbox: if n_bbox == 0 { 0.0 } else { se_sum / n_bbox as f64 },
+        n_bbox,
+        coverage: if n_target == 0 { 0.0 } else { covered as f64 / n_target as f64 },
+    }
+}
+
+/// Time from the first moment the score reaches 10 % of its final value to the first moment it
+/// reaches 90 % of it, crossings interpolated linearly between samples. `series` is
+/// `(time, score)` in time order; the final score is its last value. `None` when the final score
+/// is not positive (there is no progress to time).
+pub fn time_10_90(series: &[(f64, f64)]) -> Option<f64> {
+    let &(_, last) = series.last()?;
+    if !(last > 0.0) {
+        return None;
+    }
+    let crossing = |level: f64| -> Option<f64> {
+        let (t0, s0) = series[0];
+        if s0 >= level {
+            return Some(t0);
+        }
+        series.windows(2).find_map(|w| {
+            let ((ta, sa), (tb, sb)) = (w[0], w[1]);
+            (sa < level && sb >= level).then(|| ta + (tb - ta) * (level - sa) / (sb - sa))
+        })
+    };
+    Some(crossing(0.9 * last)? - crossing(0.1 * last)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::atlas::build_atlas;
+    use crate::domain::mesh::SurfaceMesh;
+
+    #[test]
+    fn time_10_90_hand_computed() {
+        // 10 % of 1.0 is crossed at 0.5 s (0 → 0.2 over 0–1 s), 90 % at 2.8 s (0.5 → 1.0 over
+        // 2–3 s).
+        let s = [(0.0, 0.0), (1.0, 0.2), (2.0, 0.5), (3.0, 1.0)];
+        assert!((time_10_90(&s).unwrap() - 2.3).abs() < 1e-12);
+        // A dip after reaching 90 % does not move the first crossing; the final value sets the
+        // levels: final 0.5 → 0.05 at 0.25 s, 0.45 at 1.0 + 0.25/0.3 s.
+        let s = [(0.0, 0.0), (1.0, 0.2), (2.0, 0.5), (3.0, 0.5)];
+        assert!((time_10_90(&s).unwrap() - (1.0 + 0.25 / 0.3 - 0.25)).abs() < 1e-12);
+        assert_eq!(time_10_90(&[(0.0, 0.0), (1.0, -0.1)]), None);
+        assert_eq!(time_10_90(&[]), None);
+    }
+
+    #[test]
+    fn mse_in_bbox_hand_computed() {
+        // A 4×4 atlas over a unit square; targets at (1,1) and (2,1): bbox x 1..=2, y 1..=1.
+        let mesh = SurfaceMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+            uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
+            normals: None,
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+        };
+        let atlas = build_atlas(&mesh, 4, 4).unwrap();
+        let t = 20.0;
+        let is_target: Vec<bool> =
+            atlas.texels.iter().map(|x| x.iy == 1 && (x.ix == 1 || x.ix == 2)).collect();
+        let bbox = target_bbox(&atlas, &is_target).unwrap();
+        assert_eq!(bbox, [1, 1, 2, 1]);
+        // Doses: the targets hold T and T/2; a non-target outside the box holds 3T (it counts in
+        // the score, not in the MSE).
+        let doses: Vec<f32> = atlas
+            .texels
+            .iter()
+            .map(|x| match (x.ix, x.iy) {
+                (1, 1) => t,
+                (2, 1) => 0.5 * t,
+                (3, 3) => 3.0 * t,
+                _ => 0.0,
+            })
+            .collect();
+        let s = summarise(&atlas, &is_target, &doses, t, Some(bbox));
+        // MSE = (0² + 0.5²) / 2
+        assert!((s.mse_bbox - 0.125).abs() < 1e-12);
+        assert_eq!(s.n_bbox, 2);
+        // Score = (1 + 0.75 − 9) / 2
+        assert!((s.score - (1.0 + 0.75 - 9.0) / 2.0).abs() < 1e-9);
+        assert_eq!(s.coverage, 1.0);
+    }
+}

@@ -1,0 +1,12 @@
+//! Pure domain maths: no Bevy types, unit-tested on their own.
+
+pub mod atlas;
+pub mod colour;
+pub mod mask;
+pub mod mesh;
+
+pub mod metrics;
+pub mod reward;
+pub mod rng;
+pub mod spray;
+pub mod surface;

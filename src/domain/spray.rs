@@ -1,0 +1,178 @@
+//! The spray cone: random particle directions, and its deterministic twin for prediction
+//! (DESIGN §4 "Spray and deposition").
+//!
+//! Directions are Gaussian about the nozzle axis: the angular offset `(θx, θy)` is a 2D normal
+//! with σ = α/2 per axis, truncated at |θ| ≤ α (α the cone half-angle). The [`SprayModel`] is a
+//! fixed quadrature of the same distribution: `rings` annuli of equal probability, `per_ring`
+//! directions each, equal weights, so its expected deposit is the particle model's mean.
+//!
+//! On a plane at distance `h`, one straight pass at speed `v` with flow `Q` lays along its centre
+//! line about `Q / (v·√(2π)·σ_r)` with `σ_r = h·tan(α/2)` ([`centre_line_dose`]);
+//! [`centre_line_dose_truncated`] corrects for the truncation at α.
+
+use super::surface::Surface;
+use parry3d::math::Vector;
+use rand::Rng as _;
+use rand_distr::StandardNormal;
+use std::f32::consts::TAU;
+
+/// An orthonormal nozzle frame: the spray axis and two directions across it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NozzleFrame {
+    pub origin: Vector,
+    pub axis: Vector,
+    pub across1: Vector,
+    pub across2: Vector,
+}
+
+impl NozzleFrame {
+    /// Unit direction at angle `theta` from the axis and azimuth `psi` about it.
+    #[inline]
+    pub fn direction(&self, theta: f32, psi: f32) -> Vector {
+        let (st, ct) = theta.sin_cos();
+        let (sp, cp) = psi.sin_cos();
+        self.axis * ct + (self.across1 * cp + self.across2 * sp) * st
+    }
+}
+
+/// Draws one particle's `(θ, ψ)`: 2D Gaussian offset, σ = α/2 per axis, truncated at α.
+#[inline]
+pub fn sample_offset(rng: &mut super::rng::Rng, half_angle: f32) -> (f32, f32) {
+    let sigma = 0.5 * half_angle;
+    loop {
+        let x: f32 = rng.sample::<f32, _>(StandardNormal) * sigma;
+        let y: f32 = rng.sample::<f32, _>(StandardNormal) * sigma;
+        let r2 = x * x + y * y;
+        if r2 <= half_angle * half_angle {
+            return (r2.sqrt(), y.atan2(x));
+        }
+    }
+}
+
+/// The deterministic twin of the spray: fixed directions with weights summing to one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SprayModel {
+    /// `(θ, ψ, weight)` per direction.
+    pub directions: Vec<(f32, f32, f32)>,
+}
+
+impl SprayModel {
+    /// `rings × per_ring` directions for a cone of half-angle `half_angle` (radians).
+    ///
+    /// Ring `i` sits at the probability midpoint of the `i`-th of `rings` equal-probability
+    /// annuli of the truncated distribution of θ, whose CDF is
+    /// `F(θ) = (1 − e^{−θ²/2σ²}) / (1 − e^{−α²/2σ²})`; so
+    /// `θ_i = σ·√(−2·ln(1 − p_i·(1 − e^{−α²/2σ²})))`, `p_i = (i + ½)/rings`.
+    /// Alternate rings are turned by half a step in ψ.
+    pub fn new(half_angle: f32, rings: u32, per_ring: u32) -> Self {
+        let sigma = 0.5 * half_angle as f64;
+        let mass = 1.0 - (-(half_angle as f64).powi(2) / (2.0 * sigma * sigma)).exp();
+        let w = 1.0 / (rings * per_ring) as f32;
+        let mut directions = Vec::with_capacity((rings * per_ring) as usize);
+        for i in 0..rings {
+            let p = (i as f64 + 0.5) / rings as f64;
+            let theta = (sigma * (-2.0 * (1.0 - p * mass).ln()).sqrt()) as f32;
+            let turn = if i % 2 == 1 { 0.5 } else { 0.0 };
+            for j in 0..per_ring {
+                let psi = TAU * (j as f32 + turn) / per_ring as f32;
+                directions.push((theta, psi, w));
+            }
+        }
+        Self { directions }
+    }
+
+    /// The expected deposit of `volume` mL sprayed from `frame` onto `surface` (range `range`
+    /// metres): `(texel, dose increase in mL/m²)` per direction that hits, appended to `out`.
+    /// Returns the volume that would land.
+    pub fn predict(
+        &self,
+        surface: &Surface,
+        frame: &NozzleFrame,
+        volume: f32,
+        range: f32,
+        out: &mut Vec<(u32, f32)>,
+    ) -> f32 {
+        let mut landed = 0.0;
+        for &(theta, psi, w) in &self.directions {
+            let dir = frame.direction(theta, psi);
+            if let Some(hit) = surface.cast(frame.origin, dir, range)
+                && let Some(k) = hit.texel
+            {
+                let v = volume * w;
+                out.push((k, v / surface.atlas.texels[k as usize].area));
+                landed += v;
+            }
+        }
+        landed
+    }
+}
+
+/// Centre-line dose of one straight pass over a plane (small-angle, untruncated Gaussian):
+/// `Q / (v·√(2π)·σ_r)`, `σ_r = h·tan(α/2)`. Units: Q mL/s, v m/s, h m → mL/m².
+pub fn centre_line_dose(flow: f64, speed: f64, standoff: f64, half_angle: f64) -> f64 {
+    let sigma_r = standoff * (0.5 * half_angle).tan();
+    flow / (speed * (std::f64::consts::TAU).sqrt() * sigma_r)
+}
+
+/// [`centre_line_dose`] for the distribution truncated at α = 2σ: the line integral through the
+/// centre keeps `erf(√2)` of the untruncated one, and the truncation renormalises by
+/// `1 / (1 − e^{−2})`.
+pub fn centre_line_dose_truncated(flow: f64, speed: f64, standoff: f64, half_angle: f64) -> f64 {
+    // erf(√2), to double precision.
+    const ERF_SQRT2: f64 = 0.954_499_736_103_642;
+    centre_line_dose(flow, speed, standoff, half_angle) * ERF_SQRT2 / (1.0 - (-2.0f64).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::rng::{Stream, stream};
+
+    #[test]
+    fn samples_stay_in_the_cone_with_the_right_spread() {
+        let alpha = 12f32.to_radians();
+        let mut rng = stream(3, Stream::Spray);
+        let n = 200_000;
+        let (mut sx, mut sxx, mut max) = (0.0f64, 0.0f64, 0.0f32);
+        for _ in 0..n {
+            let (t, p) = sample_offset(&mut rng, alpha);
+            let x = (t * p.cos()) as f64;
+            sx += x;
+            sxx += x * x;
+            max = max.max(t);
+        }
+        assert!(max <= alpha);
+        let mean = sx / n as f64;
+        let sd = (sxx / n as f64 - mean * mean).sqrt();
+        // σ of the truncated marginal: below α/2, above 0.8·α/2.
+        let sigma = 0.5 * alpha as f64;
+        assert!(mean.abs() < 0.002, "{mean}");
+        assert!(sd < sigma && sd > 0.8 * sigma, "sd {sd} vs σ {sigma}");
+    }
+
+    #[test]
+    fn model_rings_split_the_probability_evenly() {
+        let alpha = 12f32.to_radians();
+        let m = SprayModel::new(alpha, 6, 12);
+        assert_eq!(m.directions.len(), 72);
+        let wsum: f32 = m.directions.iter().map(|d| d.2).sum();
+        assert!((wsum - 1.0).abs() < 1e-5);
+        // Empirical fraction of samples below each ring's θ ≈ its probability midpoint.
+        let mut rng = stream(4, Stream::Spray);
+        let thetas: Vec<f32> = (0..100_000).map(|_| sample_offset(&mut rng, alpha).0).collect();
+        for (i, d) in m.directions.iter().step_by(12).enumerate() {
+            let below = thetas.iter().filter(|&&t| t < d.0).count() as f64 / thetas.len() as f64;
+            let p = (i as f64 + 0.5) / 6.0;
+            assert!((below - p).abs() < 0.01, "ring {i}: {below} vs {p}");
+        }
+    }
+
+    #[test]
+    fn centre_line_relation_of_the_defaults() {
+        // Q = 0.12 mL/s, v = 0.15 m/s, h = 0.15 m, α = 12° → ≈ 20 mL/m², the default target.
+        let d = centre_line_dose(0.12, 0.15, 0.15, 12f64.to_radians());
+        assert!((d - 20.24).abs() < 0.05, "{d}");
+        let dt = centre_line_dose_truncated(0.12, 0.15, 0.15, 12f64.to_radians());
+        assert!((dt / d - 1.104).abs() < 0.002, "{dt}");
+    }
+}

@@ -1,0 +1,25 @@
+//! holospray core: the ECS data model, the frame schedule, and the pure domain maths.
+//!
+//! Layout (see `../shared/DESIGN.md` §5 and the README's architecture section):
+//!
+//! - [`domain`] — plain Rust, no Bevy types: mesh and UV atlas, target masks, the spray cone and
+//!   its deterministic twin, reward, colour, trial metrics, seeded random streams.
+//! - [`components`] — plain data: components, resources and messages. No logic.
+//! - [`systems`] — the core frame systems every configuration shares, and the schedule
+//!   ([`systems::FrameSystems`]).
+//! - [`config`] — the run configuration (one TOML file documents every default).
+//! - [`convert`] — the one module that converts between Bevy's glam, parry's glam and nalgebra.
+//!
+//! Plugins (deposition, assistance modes, simulated sources, …) live in their own crates under
+//! `plugins/` and depend on this one; nothing here names a plugin.
+
+//pub mod components;
+pub mod config;
+//pub mod convert;
+pub mod domain;
+//pub mod systems;
+
+pub use config::Config;
+
+/// The version written into every output file.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
