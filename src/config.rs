@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// Everything that determines a run, apart from the seed and the pattern given on the command line.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub sim: SimConfig,
@@ -16,6 +16,7 @@ pub struct Config {
     pub target: TargetConfig,
     pub nozzle: NozzleConfig,
     pub spray_model: SprayModelConfig,
+    pub deposition: DepositionConfig,
     pub mocap: MocapConfig,
     pub participant: ParticipantConfig,
     pub assist: AssistConfig,
@@ -92,6 +93,15 @@ pub struct SprayModelConfig {
     pub per_ring: u32,
 }
 
+/// How particle hits follow a moving mannequin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DepositionConfig {
+    /// Particles in flight are cast again when the mannequin has moved more than this at any
+    /// point of its bounding sphere since their cast, metres (the bound on a landing's error).
+    pub recast_tolerance_m: f32,
+}
+
 /// The simulated motion capture.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -127,6 +137,9 @@ pub struct ParticipantConfig {
     pub pass_spacing_m: [f32; 2],
     /// Visual reaction time for pressing and releasing the trigger, seconds.
     pub reaction_time_s: [f32; 2],
+    /// Timing error when anticipating a patch edge the participant sees coming (positive: late),
+    /// seconds.
+    pub anticipation_error_s: [f32; 2],
     /// Physiological tremor amplitude (8–12 Hz), metres.
     pub tremor_amplitude_m: [f32; 2],
     /// Slow positional wander of the hand (standard deviation), metres.
@@ -135,11 +148,9 @@ pub struct ParticipantConfig {
     pub done_fraction: [f32; 2],
     /// Seconds before the first movement (orienting to the task).
     pub start_delay_s: [f32; 2],
-    /// The participant stops when its last this-many sweeps each improved the visible
-    /// completion by less than `min_progress`.
-    pub patience_sweeps: u32,
-    /// Smallest visible completion gain (fraction of target texels) a sweep must make to count
-    /// as progress.
+    /// A sweep over a patch that raises the visible completion (the fraction of target texels
+    /// that look done) by less than this makes the participant give that patch up; it stops when
+    /// no patch it has not given up on still looks unfinished.
     pub min_progress: f32,
     /// Patches still to do smaller than this many texels are ignored (too small to see).
     pub min_patch_texels: u32,
@@ -153,24 +164,13 @@ pub struct AssistConfig {
     pub mode: String,
 }
 
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            sim: SimConfig::default(),
-            mannequin: MannequinConfig::default(),
-            target: TargetConfig::default(),
-            nozzle: NozzleConfig::default(),
-            spray_model: SprayModelConfig::default(),
-            mocap: MocapConfig::default(),
-            participant: ParticipantConfig::default(),
-            assist: AssistConfig::default(),
-        }
-    }
-}
-
 impl Default for SimConfig {
     fn default() -> Self {
-        Self { seed: 1, timestep_hz: 120.0, max_duration_s: 240.0 }
+        Self {
+            seed: 1,
+            timestep_hz: 120.0,
+            max_duration_s: 240.0,
+        }
     }
 }
 
@@ -187,7 +187,10 @@ impl Default for MannequinConfig {
 
 impl Default for TargetConfig {
     fn default() -> Self {
-        Self { pattern: "area".into(), dose_ml_per_m2: 20.0 }
+        Self {
+            pattern: "area".into(),
+            dose_ml_per_m2: 20.0,
+        }
     }
 }
 
@@ -208,7 +211,18 @@ impl Default for NozzleConfig {
 
 impl Default for SprayModelConfig {
     fn default() -> Self {
-        Self { rings: 6, per_ring: 12 }
+        Self {
+            rings: 6,
+            per_ring: 12,
+        }
+    }
+}
+
+impl Default for DepositionConfig {
+    fn default() -> Self {
+        Self {
+            recast_tolerance_m: 0.003,
+        }
     }
 }
 
@@ -234,11 +248,11 @@ impl Default for ParticipantConfig {
             standoff_m: [0.12, 0.18],
             pass_spacing_m: [0.02, 0.035],
             reaction_time_s: [0.19, 0.30],
+            anticipation_error_s: [-0.06, 0.06],
             tremor_amplitude_m: [0.0001, 0.0005],
             wander_m: [0.001, 0.004],
             done_fraction: [0.75, 0.95],
             start_delay_s: [0.5, 1.5],
-            patience_sweeps: 3,
             min_progress: 0.01,
             min_patch_texels: 6,
         }
@@ -247,7 +261,9 @@ impl Default for ParticipantConfig {
 
 impl Default for AssistConfig {
     fn default() -> Self {
-        Self { mode: "manual".into() }
+        Self {
+            mode: "manual".into(),
+        }
     }
 }
 
@@ -275,7 +291,10 @@ impl Config {
     /// Reads and parses a TOML file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| {
-            ConfigError(format!("cannot read configuration file {}: {e}", path.display()))
+            ConfigError(format!(
+                "cannot read configuration file {}: {e}",
+                path.display()
+            ))
         })?;
         Self::from_toml_str(&text).map_err(|e| ConfigError(format!("{}: {}", path.display(), e.0)))
     }
@@ -291,18 +310,37 @@ impl Config {
         positive("sim.timestep_hz", self.sim.timestep_hz);
         positive("sim.max_duration_s", self.sim.max_duration_s);
         positive("target.dose_ml_per_m2", self.target.dose_ml_per_m2 as f64);
-        positive("nozzle.cone_half_angle_deg", self.nozzle.cone_half_angle_deg as f64);
-        positive("nozzle.flow_rate_ml_per_s", self.nozzle.flow_rate_ml_per_s as f64);
-        positive("nozzle.particle_rate_hz", self.nozzle.particle_rate_hz as f64);
-        positive("nozzle.particle_speed_m_per_s", self.nozzle.particle_speed_m_per_s as f64);
+        positive(
+            "nozzle.cone_half_angle_deg",
+            self.nozzle.cone_half_angle_deg as f64,
+        );
+        positive(
+            "nozzle.flow_rate_ml_per_s",
+            self.nozzle.flow_rate_ml_per_s as f64,
+        );
+        positive(
+            "nozzle.particle_rate_hz",
+            self.nozzle.particle_rate_hz as f64,
+        );
+        positive(
+            "nozzle.particle_speed_m_per_s",
+            self.nozzle.particle_speed_m_per_s as f64,
+        );
         positive("nozzle.range_m", self.nozzle.range_m as f64);
-        positive("nozzle.gantry_max_speed_m_per_s", self.nozzle.gantry_max_speed_m_per_s as f64);
+        positive(
+            "nozzle.gantry_max_speed_m_per_s",
+            self.nozzle.gantry_max_speed_m_per_s as f64,
+        );
         positive("mocap.rate_hz", self.mocap.rate_hz);
+        positive(
+            "deposition.recast_tolerance_m",
+            self.deposition.recast_tolerance_m as f64,
+        );
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
         if self.nozzle.cone_half_angle_deg >= 80.0 {
             problems.push("nozzle.cone_half_angle_deg must be below 80".into());
         }
-        if !(self.nozzle.gantry_travel_m >= 0.0) {
+        if self.nozzle.gantry_travel_m.is_nan() || self.nozzle.gantry_travel_m < 0.0 {
             problems.push("nozzle.gantry_travel_m must be zero or more".into());
         }
         if !(8..=4096).contains(&self.mannequin.atlas_size) {
@@ -322,6 +360,10 @@ impl Config {
             ("participant.reaction_time_s", p.reaction_time_s),
             ("participant.tremor_amplitude_m", p.tremor_amplitude_m),
             ("participant.wander_m", p.wander_m),
+            (
+                "participant.anticipation_error_s",
+                [0.0, p.anticipation_error_s[1] - p.anticipation_error_s[0]],
+            ),
             ("participant.done_fraction", p.done_fraction),
             ("participant.start_delay_s", p.start_delay_s),
         ] {
@@ -339,7 +381,10 @@ impl Config {
         if problems.is_empty() {
             Ok(())
         } else {
-            Err(ConfigError(format!("invalid configuration: {}", problems.join("; "))))
+            Err(ConfigError(format!(
+                "invalid configuration: {}",
+                problems.join("; ")
+            )))
         }
     }
 
@@ -363,7 +408,8 @@ mod tests {
         for line in defaults.lines().filter(|l| l.contains(" = ")) {
             let key = line.split(" = ").next().unwrap().trim();
             assert!(
-                text.lines().any(|l| l.trim_start().starts_with(&format!("{key} ="))),
+                text.lines()
+                    .any(|l| l.trim_start().starts_with(&format!("{key} ="))),
                 "assets/holospray.toml does not document `{key}`"
             );
         }

@@ -13,11 +13,13 @@
 //! Plugins (deposition, assistance modes, simulated sources, …) live in their own crates under
 //! `plugins/` and depend on this one; nothing here names a plugin.
 
-//pub mod components;
+#![allow(clippy::type_complexity)] // Bevy queries
+
+pub mod components;
 pub mod config;
-//pub mod convert;
+pub mod convert;
 pub mod domain;
-//pub mod systems;
+pub mod systems;
 
 pub use config::Config;
 

@@ -1,1 +1,171 @@
-//! placeholder
+//! The holospray app: assembles the core and the plugins, and runs trials. The CLI
+//! (`src/main.rs`) and the integration tests both build apps here, so what the tests exercise
+//! is what the user runs.
+
+pub mod output;
+
+use bevy::app::{App, TaskPoolPlugin};
+use bevy::diagnostic::FrameCountPlugin;
+use bevy::prelude::*;
+use bevy::time::{TimePlugin, TimeUpdateStrategy};
+use holospray::components::*;
+use holospray::config::Config;
+use holospray::domain::mask::{MaskError, TargetMask, builtin_png};
+use holospray::domain::mesh::{MeshError, builtin_mannequin};
+use holospray::domain::surface::Surface;
+use holospray::systems::HolosprayCorePlugin;
+use std::path::Path;
+use std::sync::Arc;
+
+/// What stops a run from being set up, with what to do about it.
+#[derive(Debug)]
+pub enum SetupError {
+    Config(String),
+    Mesh { source: String, error: MeshError },
+    Mask { source: String, error: MaskError },
+    Io(String),
+    UnknownMode { mode: String, known: Vec<String> },
+}
+
+impl std::fmt::Display for SetupError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SetupError::Config(e) => f.write_str(e),
+            SetupError::Mesh { source, error } => write!(f, "mesh {source}: {error}"),
+            SetupError::Mask { source, error } => write!(f, "target pattern {source}: {error}"),
+            SetupError::Io(e) => f.write_str(e),
+            SetupError::UnknownMode { mode, known } => write!(
+                f,
+                "unknown assistance mode `{mode}`: this build has {}",
+                known.join(", ")
+            ),
+        }
+    }
+}
+
+impl std::error::Error for SetupError {}
+
+/// The mannequin surface and the target pattern of a run, loaded and checked.
+#[derive(Clone)]
+pub struct Scene {
+    pub surface: Arc<Surface>,
+    pub pattern: TargetPattern,
+}
+
+/// Loads the configured mesh and builds its atlas.
+pub fn load_surface(config: &Config) -> Result<Arc<Surface>, SetupError> {
+    let source = config.mannequin.mesh.clone();
+    let mesh = if source == "builtin" {
+        builtin_mannequin()
+    } else {
+        holospray::domain::mesh_io::load_mesh(Path::new(&source)).map_err(|error| {
+            SetupError::Mesh {
+                source: source.clone(),
+                error,
+            }
+        })?
+    };
+    let surface = Surface::new(mesh, config.mannequin.atlas_size)
+        .map_err(|error| SetupError::Mesh { source, error })?;
+    Ok(Arc::new(surface))
+}
+
+/// Loads the target pattern (`area`, `strips`, `islands` or a PNG path) over `surface`'s atlas.
+pub fn load_pattern(config: &Config, surface: &Surface) -> Result<TargetPattern, SetupError> {
+    let name = config.target.pattern.clone();
+    let err = |error| SetupError::Mask {
+        source: name.clone(),
+        error,
+    };
+    let bytes: Vec<u8> = match builtin_png(&name) {
+        Some(b) => b.to_vec(),
+        None if name.to_ascii_lowercase().ends_with(".png") => std::fs::read(&name)
+            .map_err(|e| SetupError::Io(format!("cannot read target mask {name}: {e}")))?,
+        None => return Err(err(MaskError::UnknownPattern(name.clone()))),
+    };
+    let atlas = &surface.atlas;
+    let mask = TargetMask::from_png(&bytes, atlas.width, atlas.height).map_err(err)?;
+    mask.check_against(atlas).map_err(err)?;
+    Ok(TargetPattern {
+        name: name.clone(),
+        is_target: atlas
+            .texels
+            .iter()
+            .map(|t| mask.is_target(t.ix, t.iy))
+            .collect(),
+        dose: config.target.dose_ml_per_m2,
+        resampled_from: mask.resampled_from,
+    })
+}
+
+/// Loads everything a run needs from the configuration.
+pub fn load_scene(config: &Config) -> Result<Scene, SetupError> {
+    config.validate().map_err(|e| SetupError::Config(e.0))?;
+    let surface = load_surface(config)?;
+    let pattern = load_pattern(config, &surface)?;
+    Ok(Scene { surface, pattern })
+}
+
+/// Options of a headless run beyond the configuration.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Index of the simulated participant (its own random stream and traits).
+    pub participant: u32,
+}
+
+/// A headless app for one simulated trial: core, deposition, assistance modes, simulated mocap
+/// and participant. It steps one fixed timestep per `update()`, as fast as the machine goes.
+pub fn headless_app(
+    config: &Config,
+    scene: &Scene,
+    options: RunOptions,
+) -> Result<App, SetupError> {
+    let mut app = App::new();
+    app.add_plugins((TaskPoolPlugin::default(), FrameCountPlugin, TimePlugin));
+    let dt = std::time::Duration::from_secs_f64(config.dt());
+    app.insert_resource(TimeUpdateStrategy::ManualDuration(dt))
+        .insert_resource(RunConfig(config.clone()))
+        .insert_resource(MannequinSurface(scene.surface.clone()))
+        .insert_resource(scene.pattern.clone())
+        .add_plugins((
+            HolosprayCorePlugin,
+            holospray_deposition::DepositionPlugin,
+            holospray_assist::AssistModesPlugin,
+            holospray_sim::SimMocapPlugin,
+            holospray_sim::SimParticipantPlugin {
+                participant: options.participant,
+            },
+        ));
+    check_mode(&app, &config.assist.mode)?;
+    app.finish();
+    app.cleanup();
+    Ok(app)
+}
+
+/// Refuses a mode name the app has no plugin for.
+pub fn check_mode(app: &App, mode: &str) -> Result<(), SetupError> {
+    let registry = app.world().resource::<AssistRegistry>();
+    if registry.modes.iter().any(|m| m.name == mode) {
+        Ok(())
+    } else {
+        Err(SetupError::UnknownMode {
+            mode: mode.to_string(),
+            known: registry.modes.iter().map(|m| m.name.clone()).collect(),
+        })
+    }
+}
+
+/// Steps `app` until the trial has finished (the participant stopped or the longest trial was
+/// reached, and every particle has landed). Returns the number of steps.
+pub fn run_to_end(app: &mut App) -> u64 {
+    let config = app.world().resource::<RunConfig>().0.clone();
+    // Longest trial plus the flight time of the last particles, with a margin.
+    let flight = (config.nozzle.range_m / config.nozzle.particle_speed_m_per_s) as f64;
+    let limit = ((config.sim.max_duration_s + flight + 1.0) * config.sim.timestep_hz).ceil() as u64;
+    let mut steps = 0;
+    while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < limit {
+        app.update();
+        steps += 1;
+    }
+    steps
+}

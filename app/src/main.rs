@@ -1,1 +1,202 @@
-fn main() {}
+//! `holospray`: the command line.
+
+use clap::{Parser, Subcommand};
+use holospray::config::Config;
+use holospray_app::{RunOptions, headless_app, load_scene, output, run_to_end};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "holospray",
+    version,
+    about = "Shared-control spraying with AR feedback: simulate, score and record spraying trials.",
+    long_about = "holospray simulates the virtual liquid of a handheld spraying robot over a \
+                  mannequin, decides how much the robot helps, scores the result against a target \
+                  pattern, and shows the dose map. Every default is documented in \
+                  assets/holospray.toml."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
+    ///
+    /// A simulated participant sweeps the target pattern with the robot (hand speed, tremor and
+    /// reaction time drawn from the seed) until it sees no more reasonable progress or the
+    /// longest trial is reached. Same seed and inputs, byte-identical outputs.
+    Simulate {
+        /// Target pattern: area, strips, islands (the seed's fig. 9), or a PNG mask over the
+        /// mannequin's atlas (white = target).
+        #[arg(long, default_value = "area")]
+        pattern: String,
+        /// Seed of every random draw (participant, mocap noise, spray).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Longest trial in seconds (the participant usually stops earlier).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Output directory (created if missing).
+        #[arg(long, value_name = "DIR", default_value = "out")]
+        out: PathBuf,
+        /// Assistance mode (default from the configuration: manual).
+        #[arg(long)]
+        mode: Option<String>,
+        /// Index of the simulated participant; each has its own traits.
+        #[arg(long, default_value_t = 0)]
+        participant: u32,
+        /// Configuration file (TOML); missing fields keep the defaults of
+        /// assets/holospray.toml.
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
+    /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
+    MakeTargets {
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "assets/targets")]
+        out: PathBuf,
+        /// Atlas resolution of the masks.
+        #[arg(long, default_value_t = 256)]
+        atlas_size: u32,
+    },
+    /// Write the built-in mannequin mesh (.obj or .glb, with its UV atlas) to paint your own
+    /// target masks over, or to start your own mesh from.
+    ExportMannequin {
+        /// Output file; its extension chooses the format (.obj or .glb).
+        file: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("holospray: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(command: Command) -> Result<(), String> {
+    match command {
+        Command::Simulate {
+            pattern,
+            seed,
+            duration,
+            out,
+            mode,
+            participant,
+            config,
+        } => {
+            let mut cfg = match &config {
+                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
+                None => Config::default(),
+            };
+            cfg.target.pattern = pattern;
+            if let Some(seed) = seed {
+                cfg.sim.seed = seed;
+            }
+            if let Some(d) = duration {
+                cfg.sim.max_duration_s = d;
+            }
+            if let Some(m) = mode {
+                cfg.assist.mode = m;
+            }
+            let started = std::time::Instant::now();
+            let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
+            let mut app = headless_app(&cfg, &scene, RunOptions { participant })
+                .map_err(|e| e.to_string())?;
+            run_to_end(&mut app);
+            let world = app.world();
+            let metrics = output::metrics_file(world, participant);
+            let png = output::dose_png(world);
+            output::write_outputs(&out, &metrics, &png)?;
+            let wall = started.elapsed().as_secs_f64();
+            print_summary(&metrics, &out, wall);
+            Ok(())
+        }
+        Command::MakeTargets { out, atlas_size } => {
+            let atlas = holospray::domain::atlas::build_atlas(
+                &holospray::domain::mesh::builtin_mannequin(),
+                atlas_size,
+                atlas_size,
+            )
+            .map_err(|e| e.to_string())?;
+            std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            for name in holospray::domain::mask::BUILTIN_PATTERNS {
+                let mask = holospray::domain::mask::generate_pattern(name, &atlas)
+                    .map_err(|e| e.to_string())?;
+                let path = out.join(format!("{name}.png"));
+                std::fs::write(&path, mask.to_png())
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                println!(
+                    "{}: {} target texels, boundary/area {:.3}",
+                    path.display(),
+                    mask.target.iter().filter(|&&t| t).count(),
+                    mask.boundary_to_area()
+                );
+            }
+            Ok(())
+        }
+        Command::ExportMannequin { file } => {
+            let mesh = holospray::domain::mesh::builtin_mannequin();
+            let ext = file
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("")
+                .to_ascii_lowercase();
+            let bytes = match ext.as_str() {
+                "obj" => holospray::domain::mesh_io::write_obj(&mesh).into_bytes(),
+                "glb" => holospray::domain::mesh_io::write_glb(&mesh),
+                _ => return Err(format!("{}: use a .obj or .glb file name", file.display())),
+            };
+            std::fs::write(&file, bytes).map_err(|e| format!("{}: {e}", file.display()))?;
+            println!("{}: {} triangles", file.display(), mesh.triangles.len());
+            Ok(())
+        }
+    }
+}
+
+fn print_summary(m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {
+    let x = &m.metrics;
+    let reason = match x.stop_reason {
+        Some(holospray::components::StopReason::ParticipantDone) => {
+            "the participant saw no more progress to make"
+        }
+        Some(holospray::components::StopReason::MaxDuration) => "the longest trial was reached",
+        Some(holospray::components::StopReason::Operator) => "stopped by the operator",
+        None => "not stopped",
+    };
+    println!(
+        "holospray simulate: pattern {}, mode {}, seed {}, participant {}",
+        m.pattern, m.mode, m.seed, m.participant
+    );
+    println!(
+        "  trial: {:.1} s, valve open {:.1} s; ended because {reason}",
+        x.duration_s, x.spray_time_s
+    );
+    let t1090 = x
+        .time_10_90_s
+        .map_or("n/a".to_string(), |t| format!("{t:.1} s"));
+    println!(
+        "  score {:.3}   MSE in target bbox {:.3}   10→90 % time {t1090}   coverage {:.1} %",
+        x.score,
+        x.mse_bbox,
+        100.0 * x.coverage
+    );
+    println!(
+        "  liquid: emitted {:.3} mL = deposited {:.3} + missed {:.3}; {:.3} mL on target",
+        x.volume_emitted_ml, x.volume_deposited_ml, x.volume_missed_ml, x.volume_on_target_ml
+    );
+    println!(
+        "  wrote {} and {} ({:.1} s wall, {:.0}× real time)",
+        out.join("metrics.json").display(),
+        out.join("dose.png").display(),
+        wall_s,
+        x.duration_s / wall_s.max(1e-9)
+    );
+}

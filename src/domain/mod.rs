@@ -2,8 +2,10 @@
 
 pub mod atlas;
 pub mod colour;
+pub mod dose_image;
 pub mod mask;
 pub mod mesh;
+pub mod mesh_io;
 
 pub mod metrics;
 pub mod reward;

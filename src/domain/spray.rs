@@ -159,7 +159,9 @@ mod tests {
         assert!((wsum - 1.0).abs() < 1e-5);
         // Empirical fraction of samples below each ring's θ ≈ its probability midpoint.
         let mut rng = stream(4, Stream::Spray);
-        let thetas: Vec<f32> = (0..100_000).map(|_| sample_offset(&mut rng, alpha).0).collect();
+        let thetas: Vec<f32> = (0..100_000)
+            .map(|_| sample_offset(&mut rng, alpha).0)
+            .collect();
         for (i, d) in m.directions.iter().step_by(12).enumerate() {
             let below = thetas.iter().filter(|&&t| t < d.0).count() as f64 / thetas.len() as f64;
             let p = (i as f64 + 0.5) / 6.0;

@@ -1,1 +1,54 @@
-//! placeholder
+//! Assistance modes (DESIGN §4 "Assistance modes", seed §V).
+//!
+//! A mode is a plugin: it registers its name with
+//! [`AssistAppExt::register_assist_mode`] and adds one system to [`AssistSystems::Mode`] that
+//! runs only while it is the [`ActiveAssist`] mode (`run_if(assist_is(NAME))`). The system writes
+//! the valve ([`Trigger`]) and the gantry set-point ([`GantrySetpoint`]); the core then holds the
+//! gantry within its travel and speed. A new mode needs nothing outside its own file and one
+//! `add_plugins` line.
+
+#![allow(clippy::type_complexity)] // Bevy queries
+
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::systems::{AssistAppExt, AssistSystems, assist_is};
+
+/// **manual**: the person's trigger goes straight to the valve; the nozzle stays at gantry
+/// centre.
+pub struct ManualAssistPlugin;
+
+impl ManualAssistPlugin {
+    pub const NAME: &'static str = "manual";
+}
+
+impl Plugin for ManualAssistPlugin {
+    fn build(&self, app: &mut App) {
+        app.register_assist_mode(
+            Self::NAME,
+            "the person's trigger opens the valve; the nozzle stays at gantry centre",
+        )
+        .add_systems(
+            FixedUpdate,
+            manual_assist
+                .in_set(AssistSystems::Mode)
+                .run_if(assist_is(Self::NAME)),
+        );
+    }
+}
+
+/// Valve = the person's trigger; gantry set-point = centre.
+pub fn manual_assist(mut nozzles: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>) {
+    for (user, mut valve, mut setpoint) in &mut nozzles {
+        valve.0 = user.0;
+        setpoint.0 = 0.0;
+    }
+}
+
+/// Every built-in assistance mode.
+pub struct AssistModesPlugin;
+
+impl Plugin for AssistModesPlugin {
+    fn build(&self, app: &mut App) {
+        app.add_plugins(ManualAssistPlugin);
+    }
+}

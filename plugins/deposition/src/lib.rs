@@ -1,1 +1,338 @@
-//! placeholder
+//! Deposition: spray particles and the dose they leave (DESIGN §4 "Spray and deposition").
+//!
+//! In [`FrameSystems::Spray`]: the nozzle's world pose from the robot's and the gantry's
+//! ([`update_nozzle_pose`]); particles emitted while the valve is open ([`emit_particles`]) —
+//! `rate · dt` a step, each carrying `Q / rate` mL, emitted at evenly spread instants of the step
+//! from the nozzle pose interpolated to that instant, directions Gaussian in the cone; their
+//! straight flight ([`advance_particles`]).
+//!
+//! A particle's hit is found once, when it is emitted: a ray cast (parry3d) against the
+//! mannequin's mesh in the mannequin's own frame gives the texel and the instant it lands. When
+//! the mannequin moves by more than `deposition.recast_tolerance_m` (default 3 mm) at any point of its
+//! bounding sphere, every particle in flight is cast again from where it was at the previous
+//! step, in the new frame ([`recast_on_mannequin_motion`]). So a moving mannequin is followed
+//! with a landing error below that tolerance, and the pose noise of a standing one does not cost
+//! a cast per particle per step.
+//!
+//! In [`FrameSystems::Deposit`]: each particle whose landing instant has come adds `volume /
+//! area` to its texel's [`Dose`] (nearest texel, no bilinear spread: the atlas's texels tile the
+//! surface exactly, so this conserves volume), or counts as missed at the end of its range
+//! ([`land_particles`]). The [`VolumeLedger`] keeps emitted = deposited + missed + airborne.
+
+#![allow(clippy::type_complexity)] // Bevy queries
+
+use bevy::math::Isometry3d;
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::convert::{from_parry, iso, to_parry};
+use holospray::domain::rng::{Rng, Stream, stream};
+use holospray::domain::spray::{NozzleFrame, sample_offset};
+use holospray::systems::FrameSystems;
+
+/// Spray particles and deposition.
+pub struct DepositionPlugin;
+
+impl Plugin for DepositionPlugin {
+    fn build(&self, app: &mut App) {
+        let seed = app.world().resource::<RunConfig>().0.sim.seed;
+        app.insert_resource(SprayRng(stream(seed, Stream::Spray)))
+            .init_resource::<Emission>()
+            .init_resource::<CastFrame>()
+            .add_systems(
+                FixedUpdate,
+                (
+                    (
+                        update_nozzle_pose,
+                        recast_on_mannequin_motion,
+                        emit_particles,
+                        advance_particles,
+                    )
+                        .chain()
+                        .in_set(FrameSystems::Spray),
+                    land_particles.in_set(FrameSystems::Deposit),
+                ),
+            );
+    }
+}
+
+/// The random stream of particle directions.
+#[derive(Resource)]
+pub struct SprayRng(pub Rng);
+
+/// The fraction of a particle carried from one step to the next, so the rate is exact.
+#[derive(Resource, Default)]
+pub struct Emission {
+    pub carry: f64,
+}
+
+/// The mannequin pose the particles in flight were cast against, and its epoch.
+#[derive(Resource, Default)]
+pub struct CastFrame {
+    pub pose: Option<Isometry3d>,
+    pub epoch: u32,
+    /// Radius of the mannequin's bounding sphere about its origin, metres.
+    pub radius: f32,
+}
+
+/// World pose of the nozzle: robot pose · (mount + gantry offset along the robot's +Y).
+pub fn update_nozzle_pose(
+    robots: Query<&Pose, With<Robot>>,
+    mut nozzles: Query<(&ChildOf, &Nozzle, &mut NozzlePose)>,
+) {
+    for (parent, nozzle, mut pose) in &mut nozzles {
+        let Ok(robot) = robots.get(parent.parent()) else {
+            continue;
+        };
+        let local = iso(
+            nozzle.mount + Vec3::Y * nozzle.gantry_offset,
+            Quat::IDENTITY,
+        );
+        pose.previous = pose.current;
+        pose.current = robot.0 * local;
+    }
+}
+
+/// Emits this step's particles from every nozzle whose valve is open.
+#[allow(clippy::too_many_arguments)]
+pub fn emit_particles(
+    mut commands: Commands,
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    surface: Res<MannequinSurface>,
+    index: Res<TexelIndex>,
+    cast: Res<CastFrame>,
+    mut rng: ResMut<SprayRng>,
+    mut emission: ResMut<Emission>,
+    mut ledger: ResMut<VolumeLedger>,
+    mannequin: Query<&Pose, With<Mannequin>>,
+    nozzles: Query<(&Nozzle, &NozzlePose, &Trigger)>,
+) -> Result {
+    let n_cfg = &config.0.nozzle;
+    let (t, dt) = (clock.t(), clock.dt);
+    let world_to_local = mannequin.single()?.0.inverse();
+    for (nozzle, pose, trigger) in &nozzles {
+        if !trigger.0 {
+            continue;
+        }
+        ledger.valve_open_s += dt;
+        let rate = n_cfg.particle_rate_hz as f64;
+        let exact = emission.carry + rate * dt;
+        let n = exact.floor() as u32;
+        emission.carry = exact - n as f64;
+        let volume = nozzle.flow_rate / n_cfg.particle_rate_hz;
+        let (speed, range) = (n_cfg.particle_speed_m_per_s, n_cfg.range_m);
+        let mut batch = Vec::with_capacity(n as usize);
+        for i in 0..n {
+            // Instant of emission within the step, and the nozzle pose then.
+            let frac = (i as f64 + 0.5) / n as f64;
+            let t_emit = t - dt + frac * dt;
+            let p =
+                holospray::systems::interpolate_pose(&pose.previous, &pose.current, frac as f32);
+            let (theta, psi) = sample_offset(&mut rng.0, nozzle.cone_half_angle);
+            let frame = NozzleFrame {
+                origin: to_parry(Vec3::from(p.translation)),
+                axis: to_parry(p.rotation * Vec3::NEG_Z),
+                across1: to_parry(p.rotation * Vec3::X),
+                across2: to_parry(p.rotation * Vec3::Y),
+            };
+            let dir = from_parry(frame.direction(theta, psi));
+            let origin = Vec3::from(p.translation);
+            let landing = cast_landing(
+                &surface,
+                &index,
+                &world_to_local,
+                origin,
+                dir,
+                range,
+                speed,
+                t_emit,
+            );
+            let motion = ParticleMotion {
+                origin,
+                velocity: dir * speed,
+                t_emit,
+            };
+            let position = origin + motion.velocity * (t - t_emit) as f32;
+            let t_end = landing.t();
+            batch.push((
+                SprayParticle {
+                    volume,
+                    landing,
+                    cast_epoch: cast.epoch,
+                },
+                motion,
+                Position(position),
+                Lifetime { t_emit, t_end },
+            ));
+            ledger.emitted += volume as f64;
+            ledger.airborne += volume as f64;
+            ledger.particles_emitted += 1;
+        }
+        commands.spawn_batch(batch);
+    }
+    Ok(())
+}
+
+/// Casts a particle from `origin` (world) along unit `dir` for `range` metres against the
+/// mannequin whose inverse pose is `world_to_local`; `t0` is the instant it is at `origin`.
+#[allow(clippy::too_many_arguments)]
+fn cast_landing(
+    surface: &MannequinSurface,
+    index: &TexelIndex,
+    world_to_local: &Isometry3d,
+    origin: Vec3,
+    dir: Vec3,
+    range: f32,
+    speed: f32,
+    t0: f64,
+) -> Landing {
+    let o = *world_to_local * origin;
+    let d = world_to_local.rotation * dir;
+    match surface.0.cast(to_parry(o), to_parry(d), range) {
+        Some(hit) => match hit.texel {
+            Some(k) => Landing::Texel {
+                texel: index.entities[k as usize],
+                t: t0 + (hit.distance / speed) as f64,
+            },
+            None => Landing::Unmapped {
+                t: t0 + (hit.distance / speed) as f64,
+            },
+        },
+        None => Landing::Miss {
+            t: t0 + (range / speed) as f64,
+        },
+    }
+}
+
+/// When the mannequin has moved more than `deposition.recast_tolerance_m` since the particles in flight
+/// were cast, casts them again from where they are now, for the rest of their range.
+#[allow(clippy::too_many_arguments)]
+pub fn recast_on_mannequin_motion(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    surface: Res<MannequinSurface>,
+    index: Res<TexelIndex>,
+    mut cast: ResMut<CastFrame>,
+    mannequin: Query<&Pose, With<Mannequin>>,
+    mut particles: Query<(&mut SprayParticle, &ParticleMotion, &mut Lifetime)>,
+) -> Result {
+    let current = mannequin.single()?.0;
+    let Some(reference) = cast.pose else {
+        cast.radius = surface
+            .0
+            .mesh
+            .positions
+            .iter()
+            .map(|p| Vec3::from_array(*p).length())
+            .fold(0.0, f32::max);
+        cast.pose = Some(current);
+        return Ok(());
+    };
+    let shift = Vec3::from(current.translation - reference.translation).length()
+        + current.rotation.angle_between(reference.rotation) * cast.radius;
+    if shift <= config.0.deposition.recast_tolerance_m {
+        return Ok(());
+    }
+    cast.pose = Some(current);
+    cast.epoch = cast.epoch.wrapping_add(1);
+    // Particles in flight were emitted in earlier steps; this step moves each from where it
+    // was at the previous step (or its emission) to where it is now, so the cast starts there —
+    // backed off along its path by twice the tolerance (never before its emission), because the
+    // surface may have moved up to the tolerance toward it: a hit in the backed-off part means it
+    // lands now, not that it flies on inside the mannequin.
+    let t_prev = clock.t() - clock.dt;
+    let n = &config.0.nozzle;
+    let speed = n.particle_speed_m_per_s;
+    let back_off = 2.0 * config.0.deposition.recast_tolerance_m;
+    let world_to_local = current.inverse();
+    for (mut particle, motion, mut life) in &mut particles {
+        let t0 = t_prev.max(motion.t_emit);
+        let flown = speed * (t0 - motion.t_emit) as f32;
+        let left = n.range_m - flown;
+        let dir = motion.velocity.normalize_or_zero();
+        let back = back_off.min(flown);
+        let start = motion.origin + dir * (flown - back);
+        particle.landing = if left > 0.0 {
+            match cast_landing(
+                &surface,
+                &index,
+                &world_to_local,
+                start,
+                dir,
+                left + back,
+                speed,
+                t0,
+            ) {
+                Landing::Texel { texel, t } => Landing::Texel {
+                    texel,
+                    t: (t - (back / speed) as f64).max(t0),
+                },
+                Landing::Unmapped { t } => Landing::Unmapped {
+                    t: (t - (back / speed) as f64).max(t0),
+                },
+                Landing::Miss { t } => Landing::Miss {
+                    t: t - (back / speed) as f64,
+                },
+            }
+        } else {
+            Landing::Miss { t: t0 }
+        };
+        particle.cast_epoch = cast.epoch;
+        life.t_end = particle.landing.t();
+    }
+    Ok(())
+}
+
+/// Moves every particle to its position at the step time.
+pub fn advance_particles(
+    clock: Res<TrialClock>,
+    mut particles: Query<(&ParticleMotion, &mut Position)>,
+) {
+    let t = clock.t();
+    for (motion, mut pos) in &mut particles {
+        pos.0 = motion.origin + motion.velocity * (t - motion.t_emit) as f32;
+    }
+}
+
+/// Lands the particles whose flight ends by this step: their volume goes to their texel's dose
+/// (volume / texel area) or to the missed volume.
+pub fn land_particles(
+    mut commands: Commands,
+    clock: Res<TrialClock>,
+    mut ledger: ResMut<VolumeLedger>,
+    particles: Query<(Entity, &SprayParticle)>,
+    mut texels: Query<(&Texel, &mut Dose)>,
+) {
+    let t = clock.t();
+    for (entity, particle) in &particles {
+        if particle.landing.t() > t {
+            continue;
+        }
+        let v = particle.volume as f64;
+        ledger.airborne -= v;
+        match particle.landing {
+            Landing::Texel { texel, .. } => match texels.get_mut(texel) {
+                Ok((tx, mut dose)) => {
+                    dose.0 += particle.volume / tx.area;
+                    ledger.deposited += v;
+                    ledger.particles_landed += 1;
+                }
+                Err(_) => {
+                    ledger.missed += v;
+                    ledger.particles_missed += 1;
+                    ledger.particles_unmapped += 1;
+                }
+            },
+            Landing::Miss { .. } => {
+                ledger.missed += v;
+                ledger.particles_missed += 1;
+            }
+            Landing::Unmapped { .. } => {
+                ledger.missed += v;
+                ledger.particles_missed += 1;
+                ledger.particles_unmapped += 1;
+            }
+        }
+        commands.entity(entity).despawn();
+    }
+}

@@ -1,1 +1,261 @@
-//! placeholder
+//! Simulated sources (DESIGN §4 "Simulated sources"): the whole system runs without hardware.
+//!
+//! - [`SimMocapPlugin`]: a motion-capture system with its own clock and rate, position and
+//!   rotation noise, latency and drop-outs, sampling each tracked body's [`GroundTruth`] into
+//!   its [`PoseSamples`] inbox (in [`IngestSystems::Sources`]).
+//! - [`SimParticipantPlugin`]: the simulated participant ([`participant`]), which moves the
+//!   robot's ground truth and presses the [`UserTrigger`], and asks the trial to stop when it
+//!   sees no more reasonable progress.
+//!
+//! Every draw comes from the run's seed, each consumer on its own stream.
+
+#![allow(clippy::type_complexity)] // Bevy queries
+
+pub mod participant;
+
+use bevy::math::{Isometry3d, Vec3A};
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::convert::{from_parry, iso, to_parry};
+use holospray::domain::rng::{Rng, Stream, stream};
+use holospray::systems::{IngestSystems, interpolate_pose, spawn_scene};
+use participant::{DoseView, Participant};
+use rand::Rng as _;
+use rand_distr::StandardNormal;
+use std::collections::VecDeque;
+
+/// The true pose of a tracked body (what the simulated world does; mocap measures it), with a
+/// short history for sampling between steps: `(simulation time, world_T_body)`, newest last.
+#[derive(Component, Debug, Clone, Default)]
+pub struct GroundTruth {
+    pub history: VecDeque<(f64, Isometry3d)>,
+}
+
+impl GroundTruth {
+    fn push(&mut self, t: f64, pose: Isometry3d) {
+        self.history.push_back((t, pose));
+        while self.history.len() > 64 {
+            self.history.pop_front();
+        }
+    }
+
+    /// The pose at `t`, interpolated between the bracketing entries (held at the ends).
+    pub fn at(&self, t: f64) -> Option<Isometry3d> {
+        let first = self.history.front()?;
+        if t <= first.0 {
+            return Some(first.1);
+        }
+        for w in self.history.iter().zip(self.history.iter().skip(1)) {
+            let ((ta, a), (tb, b)) = (w.0, w.1);
+            if t <= *tb {
+                return Some(interpolate_pose(a, b, ((t - ta) / (tb - ta)) as f32));
+            }
+        }
+        self.history.back().map(|e| e.1)
+    }
+}
+
+/// The simulated mocap's per-body state.
+#[derive(Component)]
+pub struct SimMocapBody {
+    rng: Rng,
+    /// Index of the next sample on the mocap's own sample grid.
+    next_index: i64,
+    /// The body is invisible until this mocap time (a drop-out).
+    dropout_until: f64,
+}
+
+/// Simulated motion capture for every tracked body.
+pub struct SimMocapPlugin;
+
+impl Plugin for SimMocapPlugin {
+    fn build(&self, app: &mut App) {
+        app.add_systems(Startup, attach_sim_mocap.after(spawn_scene))
+            .add_systems(FixedUpdate, sample_mocap.in_set(IngestSystems::Sources));
+    }
+}
+
+/// Gives every tracked body a ground truth (its spawn pose) and a mocap sampler.
+pub fn attach_sim_mocap(
+    mut commands: Commands,
+    config: Res<RunConfig>,
+    mut bodies: Query<(Entity, &TrackedBody, &Pose, &mut PoseSamples)>,
+) {
+    let c = &config.0;
+    for (entity, body, pose, mut inbox) in &mut bodies {
+        inbox.clock_offset = c.mocap.clock_offset_s;
+        let mut truth = GroundTruth::default();
+        truth.push(0.0, pose.0);
+        commands.entity(entity).insert((
+            truth,
+            SimMocapBody {
+                rng: stream(c.sim.seed, Stream::Mocap(body.id)),
+                next_index: (c.mocap.clock_offset_s * c.mocap.rate_hz).ceil() as i64,
+                dropout_until: f64::NEG_INFINITY,
+            },
+        ));
+    }
+}
+
+/// Delivers every mocap sample that has arrived by this step: sample instants on the mocap's
+/// own clock grid, the truth there plus noise, unless the body is in a drop-out.
+pub fn sample_mocap(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    mut bodies: Query<(&GroundTruth, &mut SimMocapBody, &mut PoseSamples)>,
+) {
+    let m = &config.0.mocap;
+    let t = clock.t();
+    for (truth, mut sim, mut inbox) in &mut bodies {
+        loop {
+            let t_source = sim.next_index as f64 / m.rate_hz;
+            let t_sim = t_source - m.clock_offset_s;
+            if t_sim + m.latency_s > t + 1e-12 {
+                break;
+            }
+            sim.next_index += 1;
+            if t_source < sim.dropout_until {
+                continue;
+            }
+            if sim.rng.random_bool(m.dropout_probability.clamp(0.0, 1.0)) {
+                let u: f64 = sim.rng.random_range(1e-9..1.0);
+                sim.dropout_until = t_source - m.dropout_mean_s * u.ln();
+                continue;
+            }
+            let Some(true_pose) = truth.at(t_sim) else {
+                continue;
+            };
+            let mut g = || -> f32 { sim.rng.sample(StandardNormal) };
+            let dp = Vec3::new(g(), g(), g()) * m.position_noise_m;
+            let dr = Vec3::new(g(), g(), g()) * m.rotation_noise_rad;
+            let noisy = Isometry3d {
+                translation: true_pose.translation + Vec3A::from(dp),
+                rotation: (Quat::from_scaled_axis(dr) * true_pose.rotation).normalize(),
+            };
+            inbox.samples.push_back(PoseSample {
+                t_source,
+                pose: noisy,
+            });
+        }
+    }
+}
+
+/// The simulated participant driving the robot.
+#[derive(Default)]
+pub struct SimParticipantPlugin {
+    /// The participant's index in a study (its own random stream).
+    pub participant: u32,
+}
+
+impl Plugin for SimParticipantPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(ParticipantIndex(self.participant))
+            .add_systems(Startup, create_participant.after(attach_sim_mocap))
+            .add_systems(
+                FixedUpdate,
+                drive_participant
+                    .in_set(IngestSystems::Sources)
+                    .before(sample_mocap),
+            );
+    }
+}
+
+/// Which participant this run simulates.
+#[derive(Resource, Debug, Clone, Copy)]
+pub struct ParticipantIndex(pub u32);
+
+/// The participant's state.
+#[derive(Resource)]
+pub struct SimParticipant(pub Participant);
+
+/// Creates the participant with the robot's start pose in the mannequin's frame.
+pub fn create_participant(
+    mut commands: Commands,
+    config: Res<RunConfig>,
+    index: Res<ParticipantIndex>,
+    mannequin: Query<&Pose, With<Mannequin>>,
+    nozzles: Query<&NozzlePose>,
+) -> Result {
+    let c = &config.0;
+    let to_local = mannequin.single()?.0.inverse();
+    let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
+    let p = to_local * Vec3::from(nozzle.current.translation);
+    let n = to_local.rotation * (nozzle.current.rotation * Vec3::Z);
+    let rng = stream(c.sim.seed, Stream::Participant(index.0));
+    commands.insert_resource(SimParticipant(Participant::new(
+        &c.participant,
+        rng,
+        to_parry(p),
+        to_parry(n),
+    )));
+    Ok(())
+}
+
+struct TexelDoses<'a, 'w, 's, 'd> {
+    index: &'a TexelIndex,
+    doses: &'a Query<'w, 's, &'d Dose>,
+}
+
+impl DoseView for TexelDoses<'_, '_, '_, '_> {
+    fn dose(&self, texel: u32) -> f32 {
+        self.doses
+            .get(self.index.entities[texel as usize])
+            .map_or(0.0, |d| d.0)
+    }
+}
+
+/// One participant step: the robot's true pose, the finger on the trigger, the stop request.
+#[allow(clippy::too_many_arguments)]
+pub fn drive_participant(
+    clock: Res<TrialClock>,
+    surface: Res<MannequinSurface>,
+    pattern: Res<TargetPattern>,
+    index: Res<TexelIndex>,
+    active: Res<ActiveAssist>,
+    mut state: ResMut<TrialState>,
+    mut participant: ResMut<SimParticipant>,
+    doses: Query<&Dose>,
+    mannequin: Query<&GroundTruth, With<Mannequin>>,
+    mut robots: Query<(&mut GroundTruth, &Children), (With<Robot>, Without<Mannequin>)>,
+    mut triggers: Query<(&Nozzle, &mut UserTrigger)>,
+) -> Result {
+    let t = clock.t();
+    let Some(mannequin_pose) = mannequin.single()?.at(t) else {
+        return Ok(());
+    };
+    let view = TexelDoses {
+        index: &index,
+        doses: &doses,
+    };
+    let manual = active.0 == "manual";
+    let view = participant::View {
+        atlas: &surface.0.atlas,
+        is_target: &pattern.is_target,
+        t_dose: pattern.dose,
+        doses: &view,
+    };
+    let action = participant.0.step(t, clock.dt, &view, manual);
+    if action.done && state.phase == TrialPhase::Running && state.stop_request.is_none() {
+        state.stop_request = Some(StopReason::ParticipantDone);
+    }
+    let (mut truth, children) = robots.single_mut()?;
+    for child in children.iter() {
+        if let Ok((nozzle, mut user)) = triggers.get_mut(child) {
+            user.set_if_neq(UserTrigger(action.trigger));
+            // Robot pose that puts the nozzle (at gantry centre) where the hand holds it:
+            // the robot's −Z along the spray direction, its +Y (the gantry) as near world up as
+            // the direction allows.
+            let forward = mannequin_pose.rotation * from_parry(action.forward);
+            let nozzle_world = mannequin_pose * from_parry(action.nozzle);
+            let up = if forward.y.abs() > 0.95 {
+                Vec3::Z
+            } else {
+                Vec3::Y
+            };
+            let rotation = Transform::IDENTITY.looking_to(forward, up).rotation;
+            let origin = nozzle_world - rotation * nozzle.mount;
+            truth.push(t, iso(origin, rotation));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! What a trial writes: `metrics.json` and `dose.png`.
+
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::config::Config;
+use holospray::domain::dose_image::render_dose_map;
+use serde::Serialize;
+use std::path::Path;
+
+/// The contents of `metrics.json`: every metric at the top level, then the run's identity and
+/// configuration, then the score over time (10 samples a second).
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricsFile {
+    #[serde(flatten)]
+    pub metrics: TrialMetrics,
+    pub holospray_version: String,
+    pub seed: u64,
+    pub pattern: String,
+    pub mode: String,
+    pub participant: u32,
+    pub participant_traits: Option<holospray_sim::participant::Traits>,
+    /// The target mask's size when it was resampled to the atlas.
+    pub mask_resampled_from: Option<(u32, u32)>,
+    pub series: Series,
+    pub config: Config,
+}
+
+/// Score, coverage and MSE over time.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Series {
+    pub t_s: Vec<f64>,
+    pub score: Vec<f64>,
+    pub coverage: Vec<f64>,
+    pub mse_bbox: Vec<f64>,
+}
+
+/// Collects the metrics file of the trial in `world`.
+pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
+    let config = world.resource::<RunConfig>().0.clone();
+    let pattern = world.resource::<TargetPattern>();
+    let score = world.resource::<TaskScore>();
+    let every = (config.sim.timestep_hz / 10.0).round().max(1.0) as usize;
+    let mut series = Series::default();
+    for s in score.series.iter().skip(every - 1).step_by(every) {
+        series.t_s.push(s.t);
+        series.score.push(s.score);
+        series.coverage.push(s.coverage);
+        series.mse_bbox.push(s.mse_bbox);
+    }
+    MetricsFile {
+        metrics: holospray::systems::trial_metrics(world),
+        holospray_version: holospray::VERSION.to_string(),
+        seed: config.sim.seed,
+        pattern: pattern.name.clone(),
+        mode: world.resource::<ActiveAssist>().0.clone(),
+        participant,
+        participant_traits: world
+            .get_resource::<holospray_sim::SimParticipant>()
+            .map(|p| p.0.traits),
+        mask_resampled_from: pattern.resampled_from,
+        series,
+        config,
+    }
+}
+
+/// The dose map of the trial in `world` as a PNG (3 pixels per texel, with a legend).
+pub fn dose_png(world: &World) -> Vec<u8> {
+    let surface = world.resource::<MannequinSurface>().0.clone();
+    let pattern = world.resource::<TargetPattern>();
+    let index = world.resource::<TexelIndex>();
+    let doses: Vec<f32> = index
+        .entities
+        .iter()
+        .map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0))
+        .collect();
+    let scale = (768 / surface.atlas.width.max(1)).max(1);
+    render_dose_map(
+        &surface.atlas,
+        &pattern.is_target,
+        &doses,
+        pattern.dose,
+        scale,
+    )
+    .to_png()
+}
+
+/// Writes `metrics.json` and `dose.png` into `dir` (created if needed).
+pub fn write_outputs(dir: &Path, metrics: &MetricsFile, png: &[u8]) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let json = serde_json::to_string_pretty(metrics).map_err(|e| e.to_string())? + "\n";
+    let write = |name: &str, bytes: &[u8]| {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    };
+    write("metrics.json", json.as_bytes())?;
+    write("dose.png", png)
+}

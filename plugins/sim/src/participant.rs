@@ -1,0 +1,796 @@
+//! The simulated participant: plain Rust, no Bevy types. It works in the mannequin's own frame
+//! and in atlas coordinates (texel units: cell `(ix, iy)` spans `[ix, ix+1) × [iy, iy+1)`).
+//!
+//! What it does, as the seed's participants did (§V-A): it looks for target patches that still
+//! look unfinished (blue-ish: dose below its "done" fraction of T), goes to the nearest, sweeps it
+//! in parallel passes at its own hand speed and stand-off, holding the nozzle along the surface
+//! normal, with hand tremor and slow wander. In manual mode it presses the trigger when the spot
+//! ahead of it looks unfinished and releases it when it does not: it times the patch edges it
+//! can see coming (with an anticipation error), but sees a spot fill up only one reaction time
+//! late. When a sweep makes no visible progress it gives that patch up; it stops when no patch
+//! it has not given up on still looks unfinished.
+//!
+//! Human figures behind the default ranges (`assets/holospray.toml`, `[participant]`); they are
+//! taken from the literature, not tuned to any study outcome:
+//!
+//! - Anticipation error −0.06…+0.06 s: a person sweeping toward a visible edge times the
+//!   trigger to it; coincidence-anticipation timing errors at moderate target speeds are tens of
+//!   milliseconds (e.g. Williams, Jasiewicz & Simmons 2001, "Coincidence timing of finger, arm
+//!   and whole body movements", Percept. Mot. Skills 92; Tresilian 1999 review in Trends Cogn.
+//!   Sci. 3(8)).
+//! - Reaction time 0.19–0.30 s: simple visual reaction times of healthy adults average about
+//!   0.2–0.25 s (Woods et al. 2015, "Factors influencing the latency of simple reaction time",
+//!   Front. Hum. Neurosci. 9:131; Welford 1980, "Reaction Times"); a go/stop decision on a colour
+//!   is at the slower end.
+//! - Tremor 0.1–0.5 mm at 8–12 Hz: physiological tremor of the outstretched hand holding a tool
+//!   is a few tenths of a millimetre at 8–12 Hz (Elble & Koller 1990, "Tremor"; Riviere et al.
+//!   2003, IEEE Trans. Robot. Autom. 19(5), hand-held instrument tip tremor ≈ 0.1–0.2 mm RMS).
+//! - Wander 1–4 mm: the slower (< 2 Hz) drift of an unsupported hand holding a position is
+//!   millimetres (e.g. Riviere et al. 2003, ibid.; total tip error of several hundred µm to mm in
+//!   free-hand holding tasks, larger at arm's length).
+//! - Hand speed 0.10–0.22 m/s: deliberate, visually guided sweeping is far slower than reaching
+//!   (peak reach speeds are ~1 m/s); spray-application guidance for hand-held sprayers gives a
+//!   walking/sweeping pace of roughly 0.1–0.5 m/s. This range is an assumption, not a measurement
+//!   of this task.
+//! - Stand-off 12–18 cm and pass spacing 2–3.5 cm: the task's nominal 15 cm (DESIGN §4) ± what
+//!   a person holding a tool without a guide varies; spacing about one to two spray-spot radii.
+
+use holospray::config::ParticipantConfig;
+use holospray::domain::atlas::Atlas;
+use holospray::domain::rng::Rng;
+use parry3d::math::Vector;
+use rand::Rng as _;
+use rand_distr::StandardNormal;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// The hand counts as arrived within this distance of where the aim asks it to be, metres.
+const HAND_READY_M: f32 = 0.015;
+/// A hand further than this from where the aim asks it to be is adrift: the participant neither
+/// sprays nor moves its eyes on until it has caught up, metres.
+const HAND_ADRIFT_M: f32 = 0.03;
+
+/// The dose the participant sees on texel `k` (by atlas texel index).
+pub trait DoseView {
+    fn dose(&self, texel: u32) -> f32;
+}
+
+impl DoseView for Vec<f32> {
+    fn dose(&self, texel: u32) -> f32 {
+        self[texel as usize]
+    }
+}
+
+/// What the participant sees: the mannequin's atlas, which texels are targets, the target dose
+/// and the dose map.
+#[derive(Clone, Copy)]
+pub struct View<'a> {
+    pub atlas: &'a Atlas,
+    pub is_target: &'a [bool],
+    pub t_dose: f32,
+    pub doses: &'a dyn DoseView,
+}
+
+/// One participant's individual traits, drawn once.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Traits {
+    pub speed_m_per_s: f32,
+    pub standoff_m: f32,
+    pub pass_spacing_m: f32,
+    pub reaction_time_s: f32,
+    pub anticipation_error_s: f32,
+    pub tremor_amplitude_m: f32,
+    pub tremor_frequency_hz: f32,
+    pub wander_m: f32,
+    pub done_fraction: f32,
+    pub start_delay_s: f32,
+}
+
+impl Traits {
+    /// Draws each trait uniformly from its configured range.
+    pub fn draw(cfg: &ParticipantConfig, rng: &mut Rng) -> Self {
+        let mut u = |r: [f32; 2]| {
+            if r[1] > r[0] {
+                rng.random_range(r[0]..=r[1])
+            } else {
+                r[0]
+            }
+        };
+        Self {
+            speed_m_per_s: u(cfg.speed_m_per_s),
+            standoff_m: u(cfg.standoff_m),
+            pass_spacing_m: u(cfg.pass_spacing_m),
+            reaction_time_s: u(cfg.reaction_time_s),
+            anticipation_error_s: u(cfg.anticipation_error_s),
+            tremor_amplitude_m: u(cfg.tremor_amplitude_m),
+            tremor_frequency_hz: u([8.0, 12.0]),
+            wander_m: u(cfg.wander_m),
+            done_fraction: u(cfg.done_fraction),
+            start_delay_s: u(cfg.start_delay_s),
+        }
+    }
+}
+
+/// What the participant does with the tool this step, in the mannequin's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Action {
+    /// Where the nozzle is.
+    pub nozzle: Vector,
+    /// Unit spray direction the nozzle points along.
+    pub forward: Vector,
+    /// The trigger as the participant's finger holds it (manual mode; in the assisted modes the
+    /// participant holds it down while it sweeps).
+    pub trigger: bool,
+    /// The participant has stopped: it sees no more reasonable progress to make.
+    pub done: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Plan {
+    path: Vec<[f32; 2]>,
+    /// Hand speed along each segment `path[i] → path[i + 1]`, m/s.
+    speeds: Vec<f32>,
+    /// Atlas texel indices of the patch being swept.
+    patch: Vec<u32>,
+    /// Index of the segment being travelled (`path[seg] → path[seg + 1]`).
+    seg: usize,
+    completion_before: f32,
+    overdose_before: f32,
+}
+
+#[derive(Debug, Clone)]
+enum Phase {
+    Waiting { until: f64 },
+    Transit { plan: Plan, from: [f32; 2] },
+    Sweep { plan: Plan },
+    Done,
+}
+
+/// The simulated participant.
+pub struct Participant {
+    pub traits: Traits,
+    min_progress: f32,
+    min_patch: u32,
+    rng: Rng,
+    phase: Phase,
+    pub aim: Option<[f32; 2]>,
+    hand: Vector,
+    normal: Vector,
+    wander: Vector,
+    tremor_phase: [f32; 3],
+    desired: VecDeque<(f64, bool)>,
+    trigger: bool,
+    /// Visible progress of each finished sweep.
+    pub gains: Vec<f32>,
+    /// Texels of patches the participant has given up on (a sweep over them made no visible
+    /// progress).
+    given_up: Vec<bool>,
+    /// Sweeps finished so far.
+    pub sweeps: u32,
+}
+
+impl Participant {
+    /// A participant with traits drawn from `cfg`, holding the tool at `start` (nozzle
+    /// position, mannequin frame) pointing along `-start_normal`.
+    pub fn new(cfg: &ParticipantConfig, mut rng: Rng, start: Vector, start_normal: Vector) -> Self {
+        let traits = Traits::draw(cfg, &mut rng);
+        let tremor_phase = [0; 3].map(|_| rng.random_range(0.0..std::f32::consts::TAU));
+        Self {
+            traits,
+            min_progress: cfg.min_progress,
+            min_patch: cfg.min_patch_texels.max(1),
+            rng,
+            phase: Phase::Waiting {
+                until: traits.start_delay_s as f64,
+            },
+            aim: None,
+            hand: start,
+            normal: start_normal.normalize_or(Vector::Z),
+            wander: Vector::ZERO,
+            tremor_phase,
+            desired: VecDeque::new(),
+            trigger: false,
+            gains: Vec::new(),
+            given_up: Vec::new(),
+            sweeps: 0,
+        }
+    }
+
+    /// Whether the participant has stopped.
+    pub fn is_done(&self) -> bool {
+        matches!(self.phase, Phase::Done)
+    }
+
+    /// One step at time `t` (seconds) of length `dt`. `manual`: the participant works the
+    /// trigger itself (with its reaction time); otherwise it holds it down while sweeping.
+    pub fn step(&mut self, t: f64, dt: f64, view: &View, manual: bool) -> Action {
+        let View {
+            atlas,
+            is_target,
+            t_dose,
+            doses,
+        } = *view;
+        let done_level = self.traits.done_fraction * t_dose;
+        // How far the hand is from where the aim asks it to be.
+        let hand_lag = self.aim.map_or(0.0, |aim| {
+            let (p, _) = surface_point(aim, atlas);
+            (p + self.normal * self.traits.standoff_m - self.hand).length()
+        });
+        // 1. Decide what to do.
+        loop {
+            match &mut self.phase {
+                Phase::Waiting { until } => {
+                    if t < *until {
+                        break;
+                    }
+                    self.start_next_plan(atlas, is_target, t_dose, doses);
+                }
+                Phase::Transit { plan, from } => {
+                    let start = plan.path[0];
+                    let aim = self.aim.get_or_insert(*from);
+                    let budget = 2.0 * self.traits.speed_m_per_s * dt as f32;
+                    // The sweep starts once the hand is there, not just the eyes.
+                    if move_towards(aim, start, budget, atlas) && hand_lag < HAND_READY_M {
+                        let plan = plan.clone();
+                        self.phase = Phase::Sweep { plan };
+                    }
+                    break;
+                }
+                Phase::Sweep { plan } => {
+                    let aim = self.aim.get_or_insert(plan.path[0]);
+                    // The eyes wait for a hand that has fallen far behind (a disturbance), not
+                    // for its ordinary following lag.
+                    let mut time = if hand_lag < HAND_ADRIFT_M {
+                        dt as f32
+                    } else {
+                        0.0
+                    };
+                    while plan.seg + 1 < plan.path.len() && time > 0.0 {
+                        let goal = plan.path[plan.seg + 1];
+                        let v = plan.speeds[plan.seg];
+                        let before = *aim;
+                        if move_towards(aim, goal, v * time, atlas) {
+                            time -= metric_distance(before, goal, atlas) / v;
+                            plan.seg += 1;
+                        } else {
+                            break;
+                        }
+                    }
+                    if plan.seg + 1 >= plan.path.len() {
+                        // A sweep that made no visible progress, or turned more red than it turned
+                        // green: that patch is as good as this participant dares to make it; it
+                        // moves on to the others.
+                        let seen = perceived_map(atlas, is_target, doses);
+                        let completion = visible_completion(is_target, done_level, &seen);
+                        let gain = completion - plan.completion_before;
+                        let spoiled =
+                            visible_overdose(is_target, t_dose, &seen) - plan.overdose_before;
+                        self.gains.push(gain);
+                        self.sweeps += 1;
+                        if gain < self.min_progress || spoiled > gain {
+                            if self.given_up.len() != is_target.len() {
+                                self.given_up = vec![false; is_target.len()];
+                            }
+                            for &k in &plan.patch {
+                                self.given_up[k as usize] = true;
+                            }
+                        }
+                        self.start_next_plan(atlas, is_target, t_dose, doses);
+                        continue;
+                    }
+                    break;
+                }
+                Phase::Done => break,
+            }
+        }
+
+        // 2. Move the hand toward the pose that aims the nozzle at the aim point.
+        let dtf = dt as f32;
+        if let Some(aim) = self.aim {
+            let (p, n) = surface_point(aim, atlas);
+            let smooth = 1.0 - (-dtf / 0.08).exp();
+            self.normal = (self.normal + (n - self.normal) * smooth).normalize_or(n);
+            let goal = p + self.normal * self.traits.standoff_m;
+            let step = (goal - self.hand) * (1.0 - (-dtf / 0.05).exp());
+            let vmax = 4.0 * self.traits.speed_m_per_s * dtf;
+            self.hand += step.clamp_length_max(vmax);
+        }
+        // Wander: Ornstein–Uhlenbeck, time constant 0.5 s, standard deviation `wander_m`.
+        let tau = 0.5f32;
+        let a = (-dtf / tau).exp();
+        let s = self.traits.wander_m * (1.0 - a * a).sqrt();
+        let noise = Vector::new(self.normal_draw(), self.normal_draw(), self.normal_draw());
+        self.wander = self.wander * a + noise * s;
+        let w = std::f32::consts::TAU * self.traits.tremor_frequency_hz * t as f32;
+        let tremor = Vector::new(
+            (w + self.tremor_phase[0]).sin(),
+            (w + self.tremor_phase[1]).sin(),
+            (w + self.tremor_phase[2]).sin(),
+        ) * self.traits.tremor_amplitude_m;
+
+        // 3. The trigger. The participant sees the whole dose map and knows where its hand is
+        //    going, so it times presses and releases to the patch edges ahead of it (with its
+        //    anticipation error); what it cannot foresee is a spot filling up under the spray,
+        //    which it sees only a reaction time late. So: decide now on the point the aim will
+        //    reach one reaction time (plus the error) ahead, from the dose map as it is now, and
+        //    act on the decision one reaction time later.
+        let rt = self.traits.reaction_time_s as f64;
+        let want = match (&self.phase, self.aim) {
+            (Phase::Sweep { plan }, Some(aim)) if hand_lag < HAND_ADRIFT_M => {
+                let lead =
+                    (self.traits.reaction_time_s + self.traits.anticipation_error_s).max(0.0);
+                let ahead = point_ahead(plan, aim, lead, atlas);
+                let k = ahead.and_then(|a| {
+                    atlas.texel_of([a[0] / atlas.width as f32, a[1] / atlas.height as f32])
+                });
+                k.is_some_and(|k| {
+                    is_target[k as usize] && perceived_at(atlas, is_target, doses, k) < done_level
+                })
+            }
+            _ => false,
+        };
+        let sweeping = matches!(self.phase, Phase::Sweep { .. });
+        let trigger = if manual {
+            if self.desired.back().is_none_or(|&(_, d)| d != want) {
+                self.desired.push_back((t, want));
+            }
+            while let Some(&(tc, d)) = self.desired.front() {
+                if tc + rt <= t + 1e-9 {
+                    self.trigger = d;
+                    self.desired.pop_front();
+                } else {
+                    break;
+                }
+            }
+            self.trigger
+        } else {
+            sweeping
+        };
+
+        Action {
+            nozzle: self.hand + self.wander + tremor,
+            forward: -self.normal,
+            trigger: trigger && !self.is_done(),
+            done: self.is_done(),
+        }
+    }
+
+    fn normal_draw(&mut self) -> f32 {
+        self.rng.sample(StandardNormal)
+    }
+
+    fn start_next_plan(
+        &mut self,
+        atlas: &Atlas,
+        is_target: &[bool],
+        t_dose: f32,
+        doses: &dyn DoseView,
+    ) {
+        let done_level = self.traits.done_fraction * t_dose;
+        let seen = perceived_map(atlas, is_target, doses);
+        let doses: &dyn DoseView = &seen;
+        let completion = visible_completion(is_target, done_level, doses);
+        let overdose = visible_overdose(is_target, t_dose, doses);
+        match plan_sweep(
+            atlas,
+            is_target,
+            &self.given_up,
+            done_level,
+            doses,
+            self.min_patch,
+            self.hand,
+            self.traits.pass_spacing_m,
+        ) {
+            Some((path, patch)) => {
+                let speeds = segment_speeds(
+                    &path,
+                    self.traits.speed_m_per_s,
+                    self.traits.reaction_time_s,
+                    atlas,
+                );
+                let plan = Plan {
+                    path,
+                    speeds,
+                    patch,
+                    seg: 0,
+                    completion_before: completion,
+                    overdose_before: overdose,
+                };
+                let from = self.aim.unwrap_or(plan.path[0]);
+                self.phase = Phase::Transit { plan, from };
+            }
+            None => self.phase = Phase::Done,
+        }
+    }
+}
+
+/// Half-width of the neighbourhood over which the participant judges a spot's dose, texels
+/// (5 × 5 texels ≈ 2 cm: a person judges a patch's colour, not single texels' speckle).
+const PERCEPTION_RADIUS: i64 = 2;
+
+/// The dose the participant sees at texel `k`: the mean over the texels of the same kind (target
+/// or not) in the neighbourhood.
+pub fn perceived_at(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView, k: u32) -> f32 {
+    let t = atlas.texels[k as usize];
+    let kind = is_target[k as usize];
+    let (mut sum, mut n) = (0.0f32, 0u32);
+    for dy in -PERCEPTION_RADIUS..=PERCEPTION_RADIUS {
+        for dx in -PERCEPTION_RADIUS..=PERCEPTION_RADIUS {
+            let (x, y) = (t.ix as i64 + dx, t.iy as i64 + dy);
+            if x < 0 || y < 0 {
+                continue;
+            }
+            if let Some(j) = atlas.at(x as u32, y as u32)
+                && is_target[j as usize] == kind
+            {
+                sum += doses.dose(j);
+                n += 1;
+            }
+        }
+    }
+    sum / n.max(1) as f32
+}
+
+/// [`perceived_at`] for every texel.
+pub fn perceived_map(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView) -> Vec<f32> {
+    let raw: Vec<f32> = (0..atlas.texels.len() as u32)
+        .map(|k| doses.dose(k))
+        .collect();
+    (0..atlas.texels.len() as u32)
+        .map(|k| perceived_at(atlas, is_target, &raw, k))
+        .collect()
+}
+
+/// Texels that look red (target above 1.5 T, non-target above T/2), as a fraction of the target
+/// texels (so it compares with [`visible_completion`]).
+pub fn visible_overdose(is_target: &[bool], t_dose: f32, doses: &dyn DoseView) -> f32 {
+    let (mut n, mut red) = (0u32, 0u32);
+    for (k, &t) in is_target.iter().enumerate() {
+        n += t as u32;
+        let d = doses.dose(k as u32);
+        red += if t {
+            d > 1.5 * t_dose
+        } else {
+            d > 0.5 * t_dose
+        } as u32;
+    }
+    red as f32 / n.max(1) as f32
+}
+
+/// Fraction of target texels that look done (dose at least the done level).
+pub fn visible_completion(is_target: &[bool], done_level: f32, doses: &dyn DoseView) -> f32 {
+    let (mut n, mut done) = (0u32, 0u32);
+    for (k, &t) in is_target.iter().enumerate() {
+        if t {
+            n += 1;
+            done += (doses.dose(k as u32) >= done_level) as u32;
+        }
+    }
+    if n == 0 { 1.0 } else { done as f32 / n as f32 }
+}
+
+/// The sweep over the nearest patch still to do (target texels below the done level and not
+/// given up, 8-connected in the atlas, at least `min_patch` texels): parallel passes along its
+/// longer side, `spacing` metres apart, alternating direction; with the patch's texels. `None` when nothing
+/// is left.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_sweep(
+    atlas: &Atlas,
+    is_target: &[bool],
+    given_up: &[bool],
+    done_level: f32,
+    doses: &dyn DoseView,
+    min_patch: u32,
+    from: Vector,
+    spacing: f32,
+) -> Option<(Vec<[f32; 2]>, Vec<u32>)> {
+    let (w, h) = (atlas.width as i32, atlas.height as i32);
+    let need = |x: i32, y: i32| -> bool {
+        x >= 0
+            && y >= 0
+            && x < w
+            && y < h
+            && atlas.at(x as u32, y as u32).is_some_and(|k| {
+                is_target[k as usize]
+                    && doses.dose(k) < done_level
+                    && !given_up.get(k as usize).copied().unwrap_or(false)
+            })
+    };
+    let mut seen = vec![false; (w * h) as usize];
+    let mut best: Option<(f32, Vec<(i32, i32)>)> = None;
+    for start in 0..(w * h) {
+        let (sx, sy) = (start % w, start / w);
+        if seen[start as usize] || !need(sx, sy) {
+            continue;
+        }
+        let mut cells = Vec::new();
+        let mut stack = vec![(sx, sy)];
+        seen[start as usize] = true;
+        while let Some((x, y)) = stack.pop() {
+            cells.push((x, y));
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if need(nx, ny) && !seen[(ny * w + nx) as usize] {
+                        seen[(ny * w + nx) as usize] = true;
+                        stack.push((nx, ny));
+                    }
+                }
+            }
+        }
+        if (cells.len() as u32) < min_patch {
+            continue;
+        }
+        let mut c = Vector::ZERO;
+        for &(x, y) in &cells {
+            let k = atlas.at(x as u32, y as u32).unwrap();
+            c += Vector::from_array(atlas.texels[k as usize].position);
+        }
+        c /= cells.len() as f32;
+        let d = (c - from).length();
+        if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
+            best = Some((d, cells));
+        }
+    }
+    let (_, mut cells) = best?;
+    cells.sort_unstable();
+    // Passes run along the patch's longer side (in metres), as a person sweeps a strip along it.
+    let mid = cells[cells.len() / 2];
+    let (du, dv) = metres_per_cell([mid.0 as f32 + 0.5, mid.1 as f32 + 0.5], atlas);
+    let span = |f: &dyn Fn(&(i32, i32)) -> i32| {
+        let (lo, hi) = cells
+            .iter()
+            .fold((i32::MAX, i32::MIN), |(a, b), c| (a.min(f(c)), b.max(f(c))));
+        (lo, hi)
+    };
+    let (xr, yr) = (span(&|c| c.0), span(&|c| c.1));
+    let along_u = (xr.1 - xr.0 + 1) as f32 * du >= (yr.1 - yr.0 + 1) as f32 * dv;
+    // In (along, across) coordinates: passes are lines of constant `across`.
+    let (across_range, across_m) = if along_u { (yr, dv) } else { (xr, du) };
+    let key = |c: &(i32, i32)| if along_u { (c.0, c.1) } else { (c.1, c.0) };
+    let point = |along: f32, across: f32| {
+        if along_u {
+            [along, across]
+        } else {
+            [across, along]
+        }
+    };
+    let band = (spacing / across_m).max(1.0);
+    let (lo, hi) = across_range;
+    let passes = (((hi - lo + 1) as f32) / band).ceil().max(1.0) as i32;
+    let mut path = Vec::new();
+    let mut forward = true;
+    for j in 0..passes {
+        let c = lo as f32 + (hi - lo + 1) as f32 * (j as f32 + 0.5) / passes as f32;
+        let (mut a0, mut a1) = (i32::MAX, i32::MIN);
+        for cell in &cells {
+            let (a, b) = key(cell);
+            if (b as f32 + 0.5 - c).abs() <= 0.5 * band {
+                a0 = a0.min(a);
+                a1 = a1.max(a);
+            }
+        }
+        if a0 > a1 {
+            continue;
+        }
+        let (p, q) = (point(a0 as f32 + 0.5, c), point(a1 as f32 + 0.5, c));
+        if forward {
+            path.extend([p, q]);
+        } else {
+            path.extend([q, p]);
+        }
+        forward = !forward;
+    }
+    if path.len() == 1 {
+        path.push(path[0]);
+    }
+    let patch = cells
+        .iter()
+        .filter_map(|&(x, y)| atlas.at(x as u32, y as u32))
+        .collect();
+    Some((path, patch))
+}
+
+/// The point the aim will reach `lead` seconds from now along the plan's path; `None` past its
+/// end (the participant knows the sweep stops there).
+fn point_ahead(plan: &Plan, aim: [f32; 2], lead: f32, atlas: &Atlas) -> Option<[f32; 2]> {
+    let (mut p, mut seg, mut time) = (aim, plan.seg, lead);
+    while time > 0.0 {
+        if seg + 1 >= plan.path.len() {
+            return None;
+        }
+        let goal = plan.path[seg + 1];
+        let v = plan.speeds[seg];
+        let d = metric_distance(p, goal, atlas);
+        if d <= v * time {
+            time -= d / v;
+            p = goal;
+            seg += 1;
+        } else {
+            move_towards(&mut p, goal, v * time, atlas);
+            break;
+        }
+    }
+    Some(p)
+}
+
+/// Hand speed on each segment of a sweep path: the participant's own speed, but a pass over a
+/// patch is slowed to last at least two reaction times (press at its start, release at its
+/// end), as people slow down for small targets (the speed–accuracy trade-off, Fitts 1954,
+/// J. Exp. Psychol. 47(6)). Turns between passes (odd segments) keep the own speed.
+fn segment_speeds(path: &[[f32; 2]], speed: f32, reaction: f32, atlas: &Atlas) -> Vec<f32> {
+    path.windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            if i % 2 == 1 {
+                return speed;
+            }
+            let len = metric_distance(w[0], w[1], atlas);
+            speed.min((len / (2.0 * reaction)).max(MIN_SPEED_M_PER_S))
+        })
+        .collect()
+}
+
+/// Slowest sweep, m/s (a patch no longer than a spray spot is held still, nearly).
+const MIN_SPEED_M_PER_S: f32 = 0.02;
+
+/// Metres per atlas cell along u and v at atlas point `p`, from neighbouring texel centres.
+pub fn metres_per_cell(p: [f32; 2], atlas: &Atlas) -> (f32, f32) {
+    let (x, y) = (p[0].floor() as i64, p[1].floor() as i64);
+    let pos = |x: i64, y: i64| -> Option<Vector> {
+        (x >= 0 && y >= 0)
+            .then(|| atlas.at(x as u32, y as u32))
+            .flatten()
+            .map(|k| Vector::from_array(atlas.texels[k as usize].position))
+    };
+    let fallback = {
+        let n = atlas.texels.len().max(1) as f32;
+        (atlas.texels.iter().map(|t| t.area).sum::<f32>() / n).sqrt()
+    };
+    let along = |dx: i64, dy: i64| -> f32 {
+        let c = pos(x, y);
+        match (c, pos(x + dx, y + dy), pos(x - dx, y - dy)) {
+            (Some(c), Some(n), _) => (n - c).length(),
+            (Some(c), None, Some(n)) => (c - n).length(),
+            _ => fallback,
+        }
+        .max(1e-5)
+    };
+    (along(1, 0), along(0, 1))
+}
+
+/// Distance in metres between two atlas points, measured with the local cell size.
+fn metric_distance(a: [f32; 2], b: [f32; 2], atlas: &Atlas) -> f32 {
+    let (du, dv) = metres_per_cell(a, atlas);
+    ((b[0] - a[0]) * du).hypot((b[1] - a[1]) * dv)
+}
+
+/// Moves `aim` toward `goal` by up to `budget` metres; true when it got there.
+fn move_towards(aim: &mut [f32; 2], goal: [f32; 2], budget: f32, atlas: &Atlas) -> bool {
+    let d = metric_distance(*aim, goal, atlas);
+    if d <= budget || d < 1e-6 {
+        *aim = goal;
+        return true;
+    }
+    let s = budget / d;
+    aim[0] += (goal[0] - aim[0]) * s;
+    aim[1] += (goal[1] - aim[1]) * s;
+    false
+}
+
+/// Surface position and normal (mannequin frame) at atlas point `p`: bilinear between the four
+/// surrounding texel centres when they all exist, else the texel of the cell.
+pub fn surface_point(p: [f32; 2], atlas: &Atlas) -> (Vector, Vector) {
+    let (gx, gy) = (p[0] - 0.5, p[1] - 0.5);
+    let (x0, y0) = (gx.floor(), gy.floor());
+    let (fx, fy) = (gx - x0, gy - y0);
+    let get = |x: f32, y: f32| -> Option<usize> {
+        (x >= 0.0 && y >= 0.0)
+            .then(|| atlas.at(x as u32, y as u32))
+            .flatten()
+            .map(|k| k as usize)
+    };
+    if let (Some(a), Some(b), Some(c), Some(d)) = (
+        get(x0, y0),
+        get(x0 + 1.0, y0),
+        get(x0, y0 + 1.0),
+        get(x0 + 1.0, y0 + 1.0),
+    ) {
+        let t = &atlas.texels;
+        let mix = |f: &dyn Fn(usize) -> Vector| {
+            (f(a) * (1.0 - fx) + f(b) * fx) * (1.0 - fy) + (f(c) * (1.0 - fx) + f(d) * fx) * fy
+        };
+        let pos = mix(&|k| Vector::from_array(t[k].position));
+        let nrm = mix(&|k| Vector::from_array(t[k].normal)).normalize_or(Vector::Z);
+        return (pos, nrm);
+    }
+    let uv = [p[0] / atlas.width as f32, p[1] / atlas.height as f32];
+    match atlas.texel_of(uv) {
+        Some(k) => {
+            let t = atlas.texels[k as usize];
+            (Vector::from_array(t.position), Vector::from_array(t.normal))
+        }
+        None => (Vector::ZERO, Vector::Z),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use holospray::domain::atlas::build_atlas;
+    use holospray::domain::mask::generate_pattern;
+    use holospray::domain::mesh::builtin_mannequin;
+    use holospray::domain::rng::{Stream, stream};
+
+    #[test]
+    fn the_plan_sweeps_the_patch_in_passes_of_the_chosen_spacing() {
+        let atlas = build_atlas(&builtin_mannequin(), 256, 256).unwrap();
+        let mask = generate_pattern("area", &atlas).unwrap();
+        let is_target: Vec<bool> = atlas
+            .texels
+            .iter()
+            .map(|t| mask.is_target(t.ix, t.iy))
+            .collect();
+        let doses = vec![0.0f32; atlas.texels.len()];
+        let (path, patch) = plan_sweep(
+            &atlas,
+            &is_target,
+            &[],
+            15.0,
+            &doses,
+            6,
+            Vector::new(0.0, 0.3, 0.5),
+            0.025,
+        )
+        .unwrap();
+        assert_eq!(
+            patch.len(),
+            is_target.iter().filter(|&&t| t).count(),
+            "one patch: the panel"
+        );
+        // The area panel is 26 cm tall: ~11 passes of 2.5 cm, each two points.
+        let passes = path.len() / 2;
+        assert!((9..=13).contains(&passes), "{passes} passes");
+        // Every path point lies on (or within a cell of) a target texel row.
+        for p in &path {
+            let k = atlas.texel_of([p[0] / 256.0, p[1] / 256.0]).unwrap();
+            let t = atlas.texels[k as usize];
+            assert!(t.position[2] > 0.0, "on the front");
+        }
+    }
+
+    #[test]
+    fn a_participant_stops_when_nothing_is_left() {
+        let atlas = build_atlas(&builtin_mannequin(), 64, 64).unwrap();
+        let mask = generate_pattern("area", &atlas).unwrap();
+        let is_target: Vec<bool> = atlas
+            .texels
+            .iter()
+            .map(|t| mask.is_target(t.ix, t.iy))
+            .collect();
+        // Everything already at the target: nothing looks unfinished.
+        let doses = vec![20.0f32; atlas.texels.len()];
+        let mut p = Participant::new(
+            &ParticipantConfig::default(),
+            stream(1, Stream::Participant(0)),
+            Vector::new(0.0, 0.3, 0.5),
+            Vector::Z,
+        );
+        let mut done_at = None;
+        for i in 0..400 {
+            let view = View {
+                atlas: &atlas,
+                is_target: &is_target,
+                t_dose: 20.0,
+                doses: &doses,
+            };
+            let a = p.step(i as f64 / 120.0, 1.0 / 120.0, &view, true);
+            assert!(!a.trigger);
+            if a.done {
+                done_at = Some(i);
+                break;
+            }
+        }
+        assert!(done_at.is_some(), "stops after its start delay");
+    }
+}

@@ -1,0 +1,110 @@
+//! Tracked bodies and the robot's tool.
+
+use bevy::math::Isometry3d;
+use bevy::prelude::*;
+use std::collections::VecDeque;
+
+/// A body the motion capture tracks (mannequin, robot, headset marker).
+#[derive(Component, Debug, Clone)]
+pub struct TrackedBody {
+    /// The source's id of the body (mocap rigid-body id).
+    pub id: u32,
+    /// Its name, as in the mocap configuration and the logs.
+    pub name: String,
+}
+
+/// A body's pose in the world (mocap) frame at the current step: `world_T_body`.
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Pose(pub Isometry3d);
+
+/// The last poses of a body at step times, newest last, for velocity and interpolation.
+#[derive(Component, Debug, Clone, Default)]
+pub struct PoseHistory {
+    /// `(simulation time, pose)`.
+    pub poses: VecDeque<(f64, Isometry3d)>,
+}
+
+impl PoseHistory {
+    /// How many step poses are kept.
+    pub const CAPACITY: usize = 32;
+}
+
+/// One pose sample as a source delivered it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseSample {
+    /// Time of the sample on the source's own clock, seconds.
+    pub t_source: f64,
+    /// `world_T_body`, already converted to the world frame at the source's boundary.
+    pub pose: Isometry3d,
+}
+
+/// The inbox of a tracked body: sources push samples (time-ordered), `Ingest` interpolates them
+/// to the step time and drops the ones it no longer needs.
+#[derive(Component, Debug, Clone, Default)]
+pub struct PoseSamples {
+    pub samples: VecDeque<PoseSample>,
+    /// The source's clock minus simulation time, seconds: `t_sim = t_source − clock_offset`.
+    pub clock_offset: f64,
+}
+
+/// Whether a body's pose is current.
+#[derive(Component, Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tracking {
+    /// Simulation time of the newest sample used, if any.
+    pub last_sample_t: Option<f64>,
+    /// No sample for longer than the configured gap: the pose is held, and the valve of a stale
+    /// robot stays shut.
+    pub stale: bool,
+    /// Samples consumed so far.
+    pub samples_used: u64,
+    /// Times the body went stale.
+    pub dropouts: u32,
+}
+
+/// Marks the mannequin's tracked body (the sprayed surface moves with it).
+#[derive(Component, Debug, Clone, Copy, Default)]
+pub struct Mannequin;
+
+/// Marks the handheld robot's tracked body.
+#[derive(Component, Debug, Clone, Copy, Default)]
+pub struct Robot;
+
+/// The robot's nozzle on its 1-DOF gantry; a child of the robot body.
+///
+/// Robot body frame: −Z is the spray direction, +Y the gantry axis. The nozzle sits at
+/// `mount + gantry_offset · Y` in that frame.
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Nozzle {
+    /// Current gantry position from centre, metres (within ±travel/2).
+    pub gantry_offset: f32,
+    /// Full gantry stroke, metres.
+    pub travel: f32,
+    /// Fastest gantry motion, m/s.
+    pub max_speed: f32,
+    /// Cone half-angle α, radians.
+    pub cone_half_angle: f32,
+    /// Flow Q while the valve is open, mL/s.
+    pub flow_rate: f32,
+    /// Nozzle position at gantry centre in the robot's body frame, metres.
+    pub mount: Vec3,
+}
+
+/// The valve: open while true. Written by the active assistance mode.
+#[derive(Component, Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Trigger(pub bool);
+
+/// The person's trigger button on the robot handle (read in `Ingest`).
+#[derive(Component, Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UserTrigger(pub bool);
+
+/// Where the active assistance mode wants the gantry, metres from centre. The core moves the
+/// nozzle toward it within the gantry's travel and speed.
+#[derive(Component, Debug, Clone, Copy, Default, PartialEq)]
+pub struct GantrySetpoint(pub f32);
+
+/// The nozzle's world pose at this step and the previous one (`world_T_nozzle`, −Z forward).
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct NozzlePose {
+    pub current: Isometry3d,
+    pub previous: Isometry3d,
+}

@@ -1,0 +1,160 @@
+//! The run: configuration, clock, state, volume ledger, score, and shared read-only scene data.
+
+use crate::config::Config;
+use crate::domain::metrics::Bbox;
+use crate::domain::spray;
+use crate::domain::surface::Surface;
+use bevy::prelude::*;
+use serde::Serialize;
+use std::sync::Arc;
+
+/// The configuration of the run.
+#[derive(Resource, Debug, Clone)]
+pub struct RunConfig(pub Config);
+
+/// The simulation clock: the step counter of the fixed timestep.
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct TrialClock {
+    /// Steps completed (the current step's index once `Ingest` has advanced it).
+    pub step: u64,
+    /// Step length, seconds.
+    pub dt: f64,
+}
+
+impl TrialClock {
+    /// Simulation time of the current step, seconds.
+    pub fn t(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+}
+
+/// Why a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The participant saw no more reasonable progress to make.
+    ParticipantDone,
+    /// The configured longest trial was reached.
+    MaxDuration,
+    /// Stopped from outside (the operator, a test).
+    Operator,
+}
+
+/// Where the trial is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialPhase {
+    /// Spraying allowed.
+    Running,
+    /// Stopped: the valve is shut and the particles still in flight land.
+    Draining,
+    /// Nothing left in flight; the metrics are final.
+    Finished,
+}
+
+/// The trial's state. Anyone may set `stop_request`; the core acts on it in `Score`.
+#[derive(Resource, Debug, Clone, Copy, PartialEq)]
+pub struct TrialState {
+    pub phase: TrialPhase,
+    pub stop_request: Option<StopReason>,
+    pub stop_reason: Option<StopReason>,
+    /// Simulation time at which spraying stopped.
+    pub t_stop: Option<f64>,
+}
+
+/// Where the liquid went, mL. Always `emitted = deposited + missed + airborne` (to rounding).
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct VolumeLedger {
+    pub emitted: f64,
+    pub deposited: f64,
+    pub missed: f64,
+    pub airborne: f64,
+    pub particles_emitted: u64,
+    pub particles_landed: u64,
+    pub particles_missed: u64,
+    /// Hits whose UV found no texel (zero on a mesh the atlas accepted); counted in `missed`.
+    pub particles_unmapped: u64,
+    /// Time the valve was open, seconds.
+    pub valve_open_s: f64,
+}
+
+/// The running task metrics, updated by difference as texels change.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct TaskScore {
+    pub reward_sum: f64,
+    pub n_target: usize,
+    pub squared_error_sum: f64,
+    pub n_bbox: usize,
+    pub n_covered: usize,
+    /// Atlas-space box around the target texels.
+    pub bbox: Option<Bbox>,
+    /// One sample per step: `(t, score, coverage, mse_bbox)`.
+    pub series: Vec<ScoreSample>,
+}
+
+/// One point of the score-over-time series.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScoreSample {
+    pub t: f64,
+    pub score: f64,
+    pub coverage: f64,
+    pub mse_bbox: f64,
+}
+
+/// The mannequin's surface (mesh, BVH, atlas), shared read-only by deposition and prediction.
+#[derive(Resource, Clone)]
+pub struct MannequinSurface(pub Arc<Surface>);
+
+/// The target pattern of the trial.
+#[derive(Resource, Debug, Clone)]
+pub struct TargetPattern {
+    /// `area`, `strips`, `islands` or the mask file's path.
+    pub name: String,
+    /// Per atlas texel (same order as the atlas's texels): target or not.
+    pub is_target: Vec<bool>,
+    /// Target dose T, mL/m².
+    pub dose: f32,
+    /// Size of the source image when it was resampled to the atlas.
+    pub resampled_from: Option<(u32, u32)>,
+}
+
+/// Atlas texel index → texel entity.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct TexelIndex {
+    pub entities: Vec<Entity>,
+}
+
+/// The deterministic twin of the spray used for prediction.
+#[derive(Resource, Debug, Clone)]
+pub struct SprayModel(pub spray::SprayModel);
+
+/// The final metrics of a trial (what `metrics.json` holds besides the configuration).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialMetrics {
+    pub score: f64,
+    pub mse_bbox: f64,
+    /// `null` when the final score is not positive.
+    pub time_10_90_s: Option<f64>,
+    pub coverage: f64,
+    pub volume_emitted_ml: f64,
+    pub volume_deposited_ml: f64,
+    pub volume_missed_ml: f64,
+    pub volume_airborne_ml: f64,
+    /// Volume on target texels, mL.
+    pub volume_on_target_ml: f64,
+    pub duration_s: f64,
+    pub spray_time_s: f64,
+    pub stop_reason: Option<StopReason>,
+    pub n_target_texels: usize,
+    pub n_bbox_texels: usize,
+    pub n_texels: usize,
+    /// Non-target texels holding more than half the target dose.
+    pub n_overdosed_nontarget: usize,
+    /// Target texels holding more than 1.5 T.
+    pub n_overdosed_target: usize,
+    pub particles_emitted: u64,
+    pub particles_landed: u64,
+    pub particles_missed: u64,
+    pub particles_unmapped: u64,
+    pub mocap_dropouts: u32,
+}

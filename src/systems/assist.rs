@@ -1,0 +1,57 @@
+//! `Assist`: the registry's run condition, and the limits no mode can exceed.
+
+use crate::components::*;
+use bevy::prelude::*;
+
+/// Run condition: true while `name` is the [`ActiveAssist`] mode.
+pub fn assist_is(name: &'static str) -> impl Fn(Res<ActiveAssist>) -> bool + Clone {
+    move |active: Res<ActiveAssist>| active.0 == name
+}
+
+/// Moves the gantry toward its set-point within the travel and the speed limit, and shuts the
+/// valve while the robot is stale or the trial is not running.
+pub fn apply_limits(
+    clock: Res<TrialClock>,
+    state: Res<TrialState>,
+    robots: Query<&Tracking, With<Robot>>,
+    mut nozzles: Query<(&ChildOf, &mut Nozzle, &GantrySetpoint, &mut Trigger)>,
+) {
+    let dt = clock.dt as f32;
+    for (parent, mut nozzle, setpoint, mut trigger) in &mut nozzles {
+        let half = 0.5 * nozzle.travel;
+        let goal = if setpoint.0.is_finite() {
+            setpoint.0.clamp(-half, half)
+        } else {
+            0.0
+        };
+        let step = nozzle.max_speed * dt;
+        let moved = nozzle.gantry_offset + (goal - nozzle.gantry_offset).clamp(-step, step);
+        nozzle.gantry_offset = moved.clamp(-half, half);
+        let stale = robots.get(parent.parent()).is_ok_and(|t| t.stale);
+        if trigger.0 && (stale || state.phase != TrialPhase::Running) {
+            trigger.0 = false;
+        }
+    }
+}
+
+/// Registering an assistance mode on an [`App`].
+pub trait AssistAppExt {
+    /// Adds `name` to the [`AssistRegistry`] (once). A mode plugin calls this in its `build`
+    /// and adds its system to [`crate::systems::AssistSystems::Mode`] with `run_if(assist_is(name))`.
+    fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self;
+}
+
+impl AssistAppExt for App {
+    fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self {
+        let mut registry = self
+            .world_mut()
+            .get_resource_or_insert_with(AssistRegistry::default);
+        if !registry.modes.iter().any(|m| m.name == name) {
+            registry.modes.push(AssistModeInfo {
+                name: name.into(),
+                description: description.into(),
+            });
+        }
+        self
+    }
+}

@@ -1,0 +1,73 @@
+//! `Ingest`: the clock, and pose samples interpolated to the step time.
+
+use crate::components::*;
+use bevy::math::Isometry3d;
+use bevy::prelude::*;
+
+/// Advances the step counter: everything after this in the frame sees the new step's time.
+pub fn advance_clock(mut clock: ResMut<TrialClock>) {
+    clock.step += 1;
+}
+
+/// Interpolates each tracked body's samples to the step time (lerp / slerp between the two
+/// samples around it); when the newest sample is older than the step (the usual case for a live
+/// source with latency), holds it. A body with no sample for longer than `mocap.max_gap_s` is
+/// stale. Samples older than the one bracketing the step are dropped.
+pub fn apply_pose_samples(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    mut bodies: Query<(&mut PoseSamples, &mut Pose, &mut PoseHistory, &mut Tracking)>,
+) {
+    let t = clock.t();
+    let max_gap = config.0.mocap.max_gap_s;
+    for (mut inbox, mut pose, mut history, mut tracking) in &mut bodies {
+        let offset = inbox.clock_offset;
+        // Keep the newest sample at or before t, and everything after it.
+        while inbox.samples.len() >= 2 && inbox.samples[1].t_source - offset <= t {
+            inbox.samples.pop_front();
+            tracking.samples_used += 1;
+        }
+        if let Some(first) = inbox.samples.front().copied() {
+            let t0 = first.t_source - offset;
+            let new_pose = match inbox.samples.get(1) {
+                Some(next) if t0 <= t => {
+                    let t1 = next.t_source - offset;
+                    interpolate_pose(&first.pose, &next.pose, ((t - t0) / (t1 - t0)) as f32)
+                }
+                _ => first.pose,
+            };
+            let newest = inbox
+                .samples
+                .iter()
+                .map(|s| s.t_source - offset)
+                .filter(|&s| s <= t);
+            let newest = newest.fold(f64::NEG_INFINITY, f64::max);
+            if newest.is_finite() {
+                tracking.last_sample_t = Some(newest);
+            }
+            pose.0 = new_pose;
+        }
+        let stale = tracking.last_sample_t.is_none_or(|s| t - s > max_gap);
+        if stale && !tracking.stale {
+            tracking.dropouts += 1;
+        }
+        tracking.stale = stale;
+        history.poses.push_back((t, pose.0));
+        while history.poses.len() > PoseHistory::CAPACITY {
+            history.poses.pop_front();
+        }
+    }
+}
+
+/// Pose between `a` (at 0) and `b` (at 1): translation lerp, rotation slerp.
+pub fn interpolate_pose(a: &Isometry3d, b: &Isometry3d, s: f32) -> Isometry3d {
+    let s = if s.is_finite() {
+        s.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    Isometry3d {
+        translation: a.translation.lerp(b.translation, s),
+        rotation: a.rotation.slerp(b.rotation, s),
+    }
+}
