@@ -166,31 +166,19 @@ pub struct AssistConfig {
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self {
-            seed: 1,
-            timestep_hz: 120.0,
-            max_duration_s: 240.0,
-        }
+        Self { seed: 1, timestep_hz: 120.0, max_duration_s: 240.0 }
     }
 }
 
 impl Default for MannequinConfig {
     fn default() -> Self {
-        Self {
-            mesh: "builtin".into(),
-            atlas_size: 256,
-            position: [0.0, 0.9, 0.0],
-            yaw_deg: 0.0,
-        }
+        Self { mesh: "builtin".into(), atlas_size: 256, position: [0.0, 0.9, 0.0], yaw_deg: 0.0 }
     }
 }
 
 impl Default for TargetConfig {
     fn default() -> Self {
-        Self {
-            pattern: "area".into(),
-            dose_ml_per_m2: 20.0,
-        }
+        Self { pattern: "area".into(), dose_ml_per_m2: 20.0 }
     }
 }
 
@@ -211,18 +199,13 @@ impl Default for NozzleConfig {
 
 impl Default for SprayModelConfig {
     fn default() -> Self {
-        Self {
-            rings: 6,
-            per_ring: 12,
-        }
+        Self { rings: 6, per_ring: 12 }
     }
 }
 
 impl Default for DepositionConfig {
     fn default() -> Self {
-        Self {
-            recast_tolerance_m: 0.003,
-        }
+        Self { recast_tolerance_m: 0.003 }
     }
 }
 
@@ -261,9 +244,7 @@ impl Default for ParticipantConfig {
 
 impl Default for AssistConfig {
     fn default() -> Self {
-        Self {
-            mode: "manual".into(),
-        }
+        Self { mode: "manual".into() }
     }
 }
 
@@ -291,10 +272,7 @@ impl Config {
     /// Reads and parses a TOML file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| {
-            ConfigError(format!(
-                "cannot read configuration file {}: {e}",
-                path.display()
-            ))
+            ConfigError(format!("cannot read configuration file {}: {e}", path.display()))
         })?;
         Self::from_toml_str(&text).map_err(|e| ConfigError(format!("{}: {}", path.display(), e.0)))
     }
@@ -310,32 +288,14 @@ impl Config {
         positive("sim.timestep_hz", self.sim.timestep_hz);
         positive("sim.max_duration_s", self.sim.max_duration_s);
         positive("target.dose_ml_per_m2", self.target.dose_ml_per_m2 as f64);
-        positive(
-            "nozzle.cone_half_angle_deg",
-            self.nozzle.cone_half_angle_deg as f64,
-        );
-        positive(
-            "nozzle.flow_rate_ml_per_s",
-            self.nozzle.flow_rate_ml_per_s as f64,
-        );
-        positive(
-            "nozzle.particle_rate_hz",
-            self.nozzle.particle_rate_hz as f64,
-        );
-        positive(
-            "nozzle.particle_speed_m_per_s",
-            self.nozzle.particle_speed_m_per_s as f64,
-        );
+        positive("nozzle.cone_half_angle_deg", self.nozzle.cone_half_angle_deg as f64);
+        positive("nozzle.flow_rate_ml_per_s", self.nozzle.flow_rate_ml_per_s as f64);
+        positive("nozzle.particle_rate_hz", self.nozzle.particle_rate_hz as f64);
+        positive("nozzle.particle_speed_m_per_s", self.nozzle.particle_speed_m_per_s as f64);
         positive("nozzle.range_m", self.nozzle.range_m as f64);
-        positive(
-            "nozzle.gantry_max_speed_m_per_s",
-            self.nozzle.gantry_max_speed_m_per_s as f64,
-        );
+        positive("nozzle.gantry_max_speed_m_per_s", self.nozzle.gantry_max_speed_m_per_s as f64);
         positive("mocap.rate_hz", self.mocap.rate_hz);
-        positive(
-            "deposition.recast_tolerance_m",
-            self.deposition.recast_tolerance_m as f64,
-        );
+        positive("deposition.recast_tolerance_m", self.deposition.recast_tolerance_m as f64);
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
         if self.nozzle.cone_half_angle_deg >= 80.0 {
             problems.push("nozzle.cone_half_angle_deg must be below 80".into());
@@ -381,10 +341,7 @@ impl Config {
         if problems.is_empty() {
             Ok(())
         } else {
-            Err(ConfigError(format!(
-                "invalid configuration: {}",
-                problems.join("; ")
-            )))
+            Err(ConfigError(format!("invalid configuration: {}", problems.join("; "))))
         }
     }
 
@@ -408,8 +365,7 @@ mod tests {
         for line in defaults.lines().filter(|l| l.contains(" = ")) {
             let key = line.split(" = ").next().unwrap().trim();
             assert!(
-                text.lines()
-                    .any(|l| l.trim_start().starts_with(&format!("{key} ="))),
+                text.lines().any(|l| l.trim_start().starts_with(&format!("{key} ="))),
                 "assets/holospray.toml does not document `{key}`"
             );
         }

@@ -34,11 +34,9 @@ impl std::fmt::Display for SetupError {
             SetupError::Mesh { source, error } => write!(f, "mesh {source}: {error}"),
             SetupError::Mask { source, error } => write!(f, "target pattern {source}: {error}"),
             SetupError::Io(e) => f.write_str(e),
-            SetupError::UnknownMode { mode, known } => write!(
-                f,
-                "unknown assistance mode `{mode}`: this build has {}",
-                known.join(", ")
-            ),
+            SetupError::UnknownMode { mode, known } => {
+                write!(f, "unknown assistance mode `{mode}`: this build has {}", known.join(", "))
+            }
         }
     }
 }
@@ -58,12 +56,8 @@ pub fn load_surface(config: &Config) -> Result<Arc<Surface>, SetupError> {
     let mesh = if source == "builtin" {
         builtin_mannequin()
     } else {
-        holospray::domain::mesh_io::load_mesh(Path::new(&source)).map_err(|error| {
-            SetupError::Mesh {
-                source: source.clone(),
-                error,
-            }
-        })?
+        holospray::domain::mesh_io::load_mesh(Path::new(&source))
+            .map_err(|error| SetupError::Mesh { source: source.clone(), error })?
     };
     let surface = Surface::new(mesh, config.mannequin.atlas_size)
         .map_err(|error| SetupError::Mesh { source, error })?;
@@ -73,10 +67,7 @@ pub fn load_surface(config: &Config) -> Result<Arc<Surface>, SetupError> {
 /// Loads the target pattern (`area`, `strips`, `islands` or a PNG path) over `surface`'s atlas.
 pub fn load_pattern(config: &Config, surface: &Surface) -> Result<TargetPattern, SetupError> {
     let name = config.target.pattern.clone();
-    let err = |error| SetupError::Mask {
-        source: name.clone(),
-        error,
-    };
+    let err = |error| SetupError::Mask { source: name.clone(), error };
     let bytes: Vec<u8> = match builtin_png(&name) {
         Some(b) => b.to_vec(),
         None if name.to_ascii_lowercase().ends_with(".png") => std::fs::read(&name)
@@ -88,11 +79,7 @@ pub fn load_pattern(config: &Config, surface: &Surface) -> Result<TargetPattern,
     mask.check_against(atlas).map_err(err)?;
     Ok(TargetPattern {
         name: name.clone(),
-        is_target: atlas
-            .texels
-            .iter()
-            .map(|t| mask.is_target(t.ix, t.iy))
-            .collect(),
+        is_target: atlas.texels.iter().map(|t| mask.is_target(t.ix, t.iy)).collect(),
         dose: config.target.dose_ml_per_m2,
         resampled_from: mask.resampled_from,
     })
@@ -120,6 +107,21 @@ pub fn headless_app(
     scene: &Scene,
     options: RunOptions,
 ) -> Result<App, SetupError> {
+    let mut app = core_app(config, scene);
+    app.add_plugins((
+        holospray_sim::SimMocapPlugin,
+        holospray_sim::SimParticipantPlugin { participant: options.participant },
+    ));
+    check_mode(&app, &config.assist.mode)?;
+    app.finish();
+    app.cleanup();
+    Ok(app)
+}
+
+/// The headless app without sources: core, deposition and the assistance modes, stepping one
+/// fixed timestep per `update()`. Sources (simulated, replayed, live) are added on top; call
+/// `finish()` and `cleanup()` before the first `update()`.
+pub fn core_app(config: &Config, scene: &Scene) -> App {
     let mut app = App::new();
     app.add_plugins((TaskPoolPlugin::default(), FrameCountPlugin, TimePlugin));
     let dt = std::time::Duration::from_secs_f64(config.dt());
@@ -131,15 +133,8 @@ pub fn headless_app(
             HolosprayCorePlugin,
             holospray_deposition::DepositionPlugin,
             holospray_assist::AssistModesPlugin,
-            holospray_sim::SimMocapPlugin,
-            holospray_sim::SimParticipantPlugin {
-                participant: options.participant,
-            },
         ));
-    check_mode(&app, &config.assist.mode)?;
-    app.finish();
-    app.cleanup();
-    Ok(app)
+    app
 }
 
 /// Refuses a mode name the app has no plugin for.

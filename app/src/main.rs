@@ -83,15 +83,7 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<(), String> {
     match command {
-        Command::Simulate {
-            pattern,
-            seed,
-            duration,
-            out,
-            mode,
-            participant,
-            config,
-        } => {
+        Command::Simulate { pattern, seed, duration, out, mode, participant, config } => {
             let mut cfg = match &config {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
                 None => Config::default(),
@@ -144,11 +136,7 @@ fn run(command: Command) -> Result<(), String> {
         }
         Command::ExportMannequin { file } => {
             let mesh = holospray::domain::mesh::builtin_mannequin();
-            let ext = file
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("")
-                .to_ascii_lowercase();
+            let ext = file.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
             let bytes = match ext.as_str() {
                 "obj" => holospray::domain::mesh_io::write_obj(&mesh).into_bytes(),
                 "glb" => holospray::domain::mesh_io::write_glb(&mesh),
@@ -179,9 +167,7 @@ fn print_summary(m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {
         "  trial: {:.1} s, valve open {:.1} s; ended because {reason}",
         x.duration_s, x.spray_time_s
     );
-    let t1090 = x
-        .time_10_90_s
-        .map_or("n/a".to_string(), |t| format!("{t:.1} s"));
+    let t1090 = x.time_10_90_s.map_or("n/a".to_string(), |t| format!("{t:.1} s"));
     println!(
         "  score {:.3}   MSE in target bbox {:.3}   10→90 % time {t1090}   coverage {:.1} %",
         x.score,

@@ -68,20 +68,10 @@ pub fn dose_png(world: &World) -> Vec<u8> {
     let surface = world.resource::<MannequinSurface>().0.clone();
     let pattern = world.resource::<TargetPattern>();
     let index = world.resource::<TexelIndex>();
-    let doses: Vec<f32> = index
-        .entities
-        .iter()
-        .map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0))
-        .collect();
+    let doses: Vec<f32> =
+        index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
     let scale = (768 / surface.atlas.width.max(1)).max(1);
-    render_dose_map(
-        &surface.atlas,
-        &pattern.is_target,
-        &doses,
-        pattern.dose,
-        scale,
-    )
-    .to_png()
+    render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale).to_png()
 }
 
 /// Writes `metrics.json` and `dose.png` into `dir` (created if needed).

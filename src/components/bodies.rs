@@ -103,8 +103,13 @@ pub struct UserTrigger(pub bool);
 pub struct GantrySetpoint(pub f32);
 
 /// The nozzle's world pose at this step and the previous one (`world_T_nozzle`, −Z forward).
+/// Particles emitted during a step leave from poses interpolated between the two.
 #[derive(Component, Debug, Clone, Copy, PartialEq)]
 pub struct NozzlePose {
     pub current: Isometry3d,
+    /// Equal to `current` when the robot was not tracked at the previous step (nothing to
+    /// interpolate from).
     pub previous: Isometry3d,
+    /// Whether `current` comes from a tracked (not stale) robot.
+    pub tracked: bool,
 }

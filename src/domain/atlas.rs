@@ -53,12 +53,8 @@ impl Atlas {
     /// The cell containing UV `(u, v)` (clamped into the atlas).
     #[inline]
     pub fn cell_of(&self, uv: [f32; 2]) -> (u32, u32) {
-        let x = (uv[0] * self.width as f32)
-            .floor()
-            .clamp(0.0, (self.width - 1) as f32) as u32;
-        let y = (uv[1] * self.height as f32)
-            .floor()
-            .clamp(0.0, (self.height - 1) as f32) as u32;
+        let x = (uv[0] * self.width as f32).floor().clamp(0.0, (self.width - 1) as f32) as u32;
+        let y = (uv[1] * self.height as f32).floor().clamp(0.0, (self.height - 1) as f32) as u32;
         (x, y)
     }
 
@@ -127,9 +123,7 @@ pub fn build_atlas(mesh: &SurfaceMesh, width: u32, height: u32) -> Result<Atlas,
         let mut n = fnormal.map(|c| c / (2.0 * area3));
         if let Some(normals) = &mesh.normals {
             let vn = mesh.triangles[t].map(|i| normals[i as usize]);
-            let dot: f64 = (0..3)
-                .map(|k| n[k] * (vn[0][k] + vn[1][k] + vn[2][k]) as f64)
-                .sum();
+            let dot: f64 = (0..3).map(|k| n[k] * (vn[0][k] + vn[1][k] + vn[2][k]) as f64).sum();
             if dot < 0.0 {
                 n = n.map(|c| -c);
             }
@@ -153,10 +147,8 @@ pub fn build_atlas(mesh: &SurfaceMesh, width: u32, height: u32) -> Result<Atlas,
         let scale = area3 / uv_area; // m² per texel-unit²
         // Affine map from texel-unit UV to 3D: P = P0 + a·(q − q0).x + b·(q − q0).y
         let (e1, e2) = (sub(p[1], p[0]), sub(p[2], p[0]));
-        let (d1, d2) = (
-            [q[1][0] - q[0][0], q[1][1] - q[0][1]],
-            [q[2][0] - q[0][0], q[2][1] - q[0][1]],
-        );
+        let (d1, d2) =
+            ([q[1][0] - q[0][0], q[1][1] - q[0][1]], [q[2][0] - q[0][0], q[2][1] - q[0][1]]);
         let det = d1[0] * d2[1] - d2[0] * d1[1];
         let map3 = |c: [f64; 2]| -> [f64; 3] {
             let (x, y) = (c[0] - q[0][0], c[1] - q[0][1]);
@@ -164,18 +156,8 @@ pub fn build_atlas(mesh: &SurfaceMesh, width: u32, height: u32) -> Result<Atlas,
             let r = (d1[0] * y - d1[1] * x) / det;
             [0, 1, 2].map(|k| p[0][k] as f64 + s * e1[k] + r * e2[k])
         };
-        let xmin = q
-            .iter()
-            .map(|c| c[0])
-            .fold(f64::MAX, f64::min)
-            .floor()
-            .max(0.0) as usize;
-        let ymin = q
-            .iter()
-            .map(|c| c[1])
-            .fold(f64::MAX, f64::min)
-            .floor()
-            .max(0.0) as usize;
+        let xmin = q.iter().map(|c| c[0]).fold(f64::MAX, f64::min).floor().max(0.0) as usize;
+        let ymin = q.iter().map(|c| c[1]).fold(f64::MAX, f64::min).floor().max(0.0) as usize;
         let xmax = (q.iter().map(|c| c[0]).fold(f64::MIN, f64::max).ceil() as usize).min(w);
         let ymax = (q.iter().map(|c| c[1]).fold(f64::MIN, f64::max).ceil() as usize).min(h);
         for cy in ymin..ymax.max(ymin + 1).min(h) {
@@ -222,12 +204,7 @@ pub fn build_atlas(mesh: &SurfaceMesh, width: u32, height: u32) -> Result<Atlas,
             });
         }
     }
-    Ok(Atlas {
-        width,
-        height,
-        texels,
-        index,
-    })
+    Ok(Atlas { width, height, texels, index })
 }
 
 type Poly = ([[f64; 2]; 12], usize);
@@ -236,12 +213,9 @@ fn clip_to_cell(tri: &[[f64; 2]; 3], x0: f64, y0: f64) -> Poly {
     let mut poly: Poly = ([[0.0; 2]; 12], 3);
     poly.0[..3].copy_from_slice(tri);
     // Four half-planes: x ≥ x0, x ≤ x0+1, y ≥ y0, y ≤ y0+1.
-    for (axis, bound, keep_above) in [
-        (0, x0, true),
-        (0, x0 + 1.0, false),
-        (1, y0, true),
-        (1, y0 + 1.0, false),
-    ] {
+    for (axis, bound, keep_above) in
+        [(0, x0, true), (0, x0 + 1.0, false), (1, y0, true), (1, y0 + 1.0, false)]
+    {
         poly = clip_half_plane(&poly, axis, bound, keep_above);
         if poly.1 == 0 {
             break;
@@ -252,11 +226,7 @@ fn clip_to_cell(tri: &[[f64; 2]; 3], x0: f64, y0: f64) -> Poly {
 
 fn clip_half_plane(poly: &Poly, axis: usize, bound: f64, keep_above: bool) -> Poly {
     let inside = |p: &[f64; 2]| {
-        if keep_above {
-            p[axis] >= bound
-        } else {
-            p[axis] <= bound
-        }
+        if keep_above { p[axis] >= bound } else { p[axis] <= bound }
     };
     let mut out: Poly = ([[0.0; 2]; 12], 0);
     let n = poly.1;
@@ -266,10 +236,7 @@ fn clip_half_plane(poly: &Poly, axis: usize, bound: f64, keep_above: bool) -> Po
         let (ci, pi) = (inside(&cur), inside(&prev));
         if ci != pi {
             let t = (bound - prev[axis]) / (cur[axis] - prev[axis]);
-            let mut x = [
-                prev[0] + t * (cur[0] - prev[0]),
-                prev[1] + t * (cur[1] - prev[1]),
-            ];
+            let mut x = [prev[0] + t * (cur[0] - prev[0]), prev[1] + t * (cur[1] - prev[1])];
             x[axis] = bound;
             out.0[out.1] = x;
             out.1 += 1;
@@ -310,12 +277,7 @@ mod tests {
     /// A unit square in the XY plane (1 m × 1 m), UV spanning the atlas, two triangles.
     pub(crate) fn square() -> SurfaceMesh {
         SurfaceMesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
             normals: None,
             triangles: vec![[0, 1, 2], [0, 2, 3]],
@@ -341,19 +303,11 @@ mod tests {
         let mesh = builtin_mannequin();
         let atlas = build_atlas(&mesh, 256, 256).unwrap();
         let rel = (atlas.area() - mesh.area()).abs() / mesh.area();
-        assert!(
-            rel < 1e-5,
-            "texel areas sum to {} of {} m²",
-            atlas.area(),
-            mesh.area()
-        );
+        assert!(rel < 1e-5, "texel areas sum to {} of {} m²", atlas.area(), mesh.area());
         // All but the crown's row of teeth covers: nearly every texel exists.
         assert!(atlas.texels.len() > 256 * 255, "{}", atlas.texels.len());
         assert!(
-            atlas
-                .texels
-                .iter()
-                .all(|t| t.area > 0.0 && t.normal.iter().all(|c| c.is_finite()))
+            atlas.texels.iter().all(|t| t.area > 0.0 && t.normal.iter().all(|c| c.is_finite()))
         );
     }
 

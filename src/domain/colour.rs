@@ -32,17 +32,9 @@ pub const WHITE: Srgb8 = [255, 255, 255];
 
 /// Colour of a texel holding dose `d` for target dose `t_dose`.
 pub fn dose_colour(d: f32, is_target: bool, t_dose: f32) -> Srgb8 {
-    let x = if d.is_finite() {
-        (d / t_dose).max(0.0)
-    } else {
-        f32::INFINITY
-    };
+    let x = if d.is_finite() { (d / t_dose).max(0.0) } else { f32::INFINITY };
     if is_target {
-        if x <= 1.0 {
-            mix_oklab(BLUE, GREEN, x)
-        } else {
-            mix_oklab(GREEN, RED, (x - 1.0).min(1.0))
-        }
+        if x <= 1.0 { mix_oklab(BLUE, GREEN, x) } else { mix_oklab(GREEN, RED, (x - 1.0).min(1.0)) }
     } else {
         mix_oklab(WHITE, RED, x.min(1.0))
     }
@@ -64,20 +56,12 @@ pub fn mix_oklab(a: Srgb8, b: Srgb8, t: f32) -> Srgb8 {
 
 /// sRGB transfer function, encoded [0, 1] → linear.
 pub fn srgb_to_linear(c: f32) -> f32 {
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
+    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
 }
 
 /// sRGB transfer function, linear → encoded [0, 1].
 pub fn linear_to_srgb(c: f32) -> f32 {
-    if c <= 0.003_130_8 {
-        12.92 * c
-    } else {
-        1.055 * c.powf(1.0 / 2.4) - 0.055
-    }
+    if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 }
 }
 
 /// 8-bit sRGB → Oklab `[L, a, b]`.
@@ -140,15 +124,9 @@ mod tests {
         assert_eq!(dose_colour(3.0 * T, true, T), RED);
         // Midpoints are the Oklab midpoints (within 8-bit quantisation) …
         let half = dose_colour(0.5 * T, true, T);
-        assert!(
-            lab_distance(half, lab_mid(BLUE, GREEN, 0.5)) < 0.006,
-            "{half:?}"
-        );
+        assert!(lab_distance(half, lab_mid(BLUE, GREEN, 0.5)) < 0.006, "{half:?}");
         let one_half = dose_colour(1.5 * T, true, T);
-        assert!(
-            lab_distance(one_half, lab_mid(GREEN, RED, 0.5)) < 0.006,
-            "{one_half:?}"
-        );
+        assert!(lab_distance(one_half, lab_mid(GREEN, RED, 0.5)) < 0.006, "{one_half:?}");
         // … which is not the sRGB average (that one is darker and muddier).
         let srgb_avg: Srgb8 = [0, 1, 2].map(|i| ((GREEN[i] as u16 + RED[i] as u16) / 2) as u8);
         assert_ne!(one_half, srgb_avg);
@@ -163,10 +141,7 @@ mod tests {
         assert_eq!(dose_colour(2.0 * T, false, T), RED);
         assert_eq!(dose_colour(3.0 * T, false, T), RED);
         let half = dose_colour(0.5 * T, false, T);
-        assert!(
-            lab_distance(half, lab_mid(WHITE, RED, 0.5)) < 0.006,
-            "{half:?}"
-        );
+        assert!(lab_distance(half, lab_mid(WHITE, RED, 0.5)) < 0.006, "{half:?}");
         // Pinkish: more red than green or blue, lighter than red.
         assert!(half[0] > half[1] && half[0] > half[2]);
     }
@@ -174,12 +149,8 @@ mod tests {
     #[test]
     fn colour_is_monotone_from_blue_to_red() {
         // The green weight rises to T then falls; the blue weight only falls.
-        let g: Vec<u8> = (0..=40)
-            .map(|i| dose_colour(i as f32, true, T)[1])
-            .collect();
-        let b: Vec<u8> = (0..=40)
-            .map(|i| dose_colour(i as f32, true, T)[2])
-            .collect();
+        let g: Vec<u8> = (0..=40).map(|i| dose_colour(i as f32, true, T)[1]).collect();
+        let b: Vec<u8> = (0..=40).map(|i| dose_colour(i as f32, true, T)[2]).collect();
         assert!(b.windows(2).all(|w| w[1] <= w[0]), "{b:?}");
         assert!(g[..20].windows(2).all(|w| w[1] + 2 >= w[0]));
         assert!(g[20..].windows(2).all(|w| w[1] <= w[0] + 2));

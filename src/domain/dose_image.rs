@@ -19,11 +19,7 @@ impl RgbImage {
         for _ in 0..width * height {
             pixels.extend_from_slice(&fill);
         }
-        Self {
-            width,
-            height,
-            pixels,
-        }
+        Self { width, height, pixels }
     }
 
     fn put(&mut self, x: u32, y: u32, c: Srgb8) {
@@ -46,8 +42,7 @@ impl RgbImage {
         let img = image::RgbImage::from_raw(self.width, self.height, self.pixels.clone())
             .expect("buffer is width × height × 3");
         let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png)
-            .expect("PNG encoding into memory");
+        img.write_to(&mut out, image::ImageFormat::Png).expect("PNG encoding into memory");
         out.into_inner()
     }
 }
@@ -67,13 +62,7 @@ pub fn render_dose_map(
     let mut img = RgbImage::new(w, h + legend_h, [20, 20, 22]);
     img.fill_rect(0, 0, w, h, BACKGROUND);
     for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
-        img.fill_rect(
-            t.ix * scale,
-            t.iy * scale,
-            scale,
-            scale,
-            dose_colour(d, target, t_dose),
-        );
+        img.fill_rect(t.ix * scale, t.iy * scale, scale, scale, dose_colour(d, target, t_dose));
     }
     let mut y = h + LEGEND_GAP;
     for (target, span) in [(true, 3.0f32), (false, 2.0f32)] {
@@ -101,13 +90,7 @@ pub fn render_dose_map(
                 k => format!("{k}T"),
             };
             let lw = label.len() as u32 * (GLYPH_W + 1) * 2;
-            draw_text(
-                &mut img,
-                x.saturating_sub(lw / 2),
-                y + LEGEND_BAR + 6,
-                &label,
-                2,
-            );
+            draw_text(&mut img, x.saturating_sub(lw / 2), y + LEGEND_BAR + 6, &label, 2);
         }
         y += LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4;
     }
@@ -162,12 +145,7 @@ mod tests {
     #[test]
     fn texels_are_painted_in_their_colours() {
         let mesh = SurfaceMesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
             normals: None,
             triangles: vec![[0, 1, 2], [0, 2, 3]],

@@ -88,10 +88,7 @@ impl TargetMask {
         // Aspect ratios must agree to 1 %.
         let ratio = (mw as f64 / mh as f64) / (width as f64 / height as f64);
         if (ratio - 1.0).abs() > 0.01 {
-            return Err(MaskError::AspectMismatch {
-                mask: (mw, mh),
-                atlas: (width, height),
-            });
+            return Err(MaskError::AspectMismatch { mask: (mw, mh), atlas: (width, height) });
         }
         let mut target = vec![false; (width * height) as usize];
         for y in 0..height {
@@ -106,22 +103,13 @@ impl TargetMask {
             return Err(MaskError::Empty);
         }
         let resampled_from = ((mw, mh) != (width, height)).then_some((mw, mh));
-        Ok(Self {
-            width,
-            height,
-            target,
-            resampled_from,
-        })
+        Ok(Self { width, height, target, resampled_from })
     }
 
     /// Checks the mask against an atlas: at least one target pixel on the surface.
     pub fn check_against(&self, atlas: &Atlas) -> Result<(), MaskError> {
         let on_surface = atlas.texels.iter().any(|t| self.is_target(t.ix, t.iy));
-        if on_surface {
-            Ok(())
-        } else {
-            Err(MaskError::NoTargetOnSurface)
-        }
+        if on_surface { Ok(()) } else { Err(MaskError::NoTargetOnSurface) }
     }
 
     #[inline]
@@ -131,16 +119,11 @@ impl TargetMask {
 
     /// Encodes the mask as an 8-bit greyscale PNG (white = target).
     pub fn to_png(&self) -> Vec<u8> {
-        let pixels: Vec<u8> = self
-            .target
-            .iter()
-            .map(|&t| if t { 255 } else { 0 })
-            .collect();
+        let pixels: Vec<u8> = self.target.iter().map(|&t| if t { 255 } else { 0 }).collect();
         let img = image::GrayImage::from_raw(self.width, self.height, pixels)
             .expect("mask buffer has width × height pixels");
         let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png)
-            .expect("PNG encoding into memory");
+        img.write_to(&mut out, image::ImageFormat::Png).expect("PNG encoding into memory");
         out.into_inner()
     }
 
@@ -163,11 +146,7 @@ impl TargetMask {
                 }
             }
         }
-        if area == 0 {
-            0.0
-        } else {
-            boundary as f64 / area as f64
-        }
+        if area == 0 { 0.0 } else { boundary as f64 / area as f64 }
     }
 }
 
@@ -190,9 +169,7 @@ pub fn generate_pattern(name: &str, atlas: &Atlas) -> Result<TargetMask, MaskErr
             let [x, y, _] = t.position;
             let across = front(t)
                 && x.abs() <= 0.12
-                && [0.14f32, 0.24, 0.34]
-                    .iter()
-                    .any(|&c| (y - c).abs() <= 0.015);
+                && [0.14f32, 0.24, 0.34].iter().any(|&c| (y - c).abs() <= 0.015);
             let down = back(t) && x.abs() <= 0.015 && (0.12..=0.38).contains(&y);
             across || down
         }),
@@ -237,12 +214,7 @@ pub fn generate_pattern(name: &str, atlas: &Atlas) -> Result<TargetMask, MaskErr
             target[(t.iy * atlas.width + t.ix) as usize] = true;
         }
     }
-    Ok(TargetMask {
-        width: atlas.width,
-        height: atlas.height,
-        target,
-        resampled_from: None,
-    })
+    Ok(TargetMask { width: atlas.width, height: atlas.height, target, resampled_from: None })
 }
 
 #[cfg(test)]
@@ -279,18 +251,8 @@ mod tests {
         // Every pattern has target texels on the front and on the back, except `area`.
         for name in ["strips", "islands"] {
             let m = generate_pattern(name, &atlas).unwrap();
-            assert!(
-                atlas
-                    .texels
-                    .iter()
-                    .any(|t| m.is_target(t.ix, t.iy) && t.position[2] < 0.0)
-            );
-            assert!(
-                atlas
-                    .texels
-                    .iter()
-                    .any(|t| m.is_target(t.ix, t.iy) && t.position[2] > 0.0)
-            );
+            assert!(atlas.texels.iter().any(|t| m.is_target(t.ix, t.iy) && t.position[2] < 0.0));
+            assert!(atlas.texels.iter().any(|t| m.is_target(t.ix, t.iy) && t.position[2] > 0.0));
         }
     }
 
@@ -314,22 +276,14 @@ mod tests {
         half.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
         let r = TargetMask::from_png(bytes.get_ref(), 256, 256).unwrap();
         assert_eq!(r.resampled_from, Some((128, 128)));
-        let same = r
-            .target
-            .iter()
-            .zip(&m.target)
-            .filter(|(a, b)| a == b)
-            .count();
+        let same = r.target.iter().zip(&m.target).filter(|(a, b)| a == b).count();
         assert!(same as f64 / m.target.len() as f64 > 0.99);
         // Another aspect: refused, with both sizes in the message.
         let wide = image::GrayImage::from_pixel(300, 100, image::Luma([255]));
         let mut bytes = std::io::Cursor::new(Vec::new());
         wide.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
         let e = TargetMask::from_png(bytes.get_ref(), 256, 256).unwrap_err();
-        assert!(
-            e.to_string().contains("300×100") && e.to_string().contains("256×256"),
-            "{e}"
-        );
+        assert!(e.to_string().contains("300×100") && e.to_string().contains("256×256"), "{e}");
     }
 
     #[test]
@@ -337,33 +291,21 @@ mod tests {
         let black = image::GrayImage::from_pixel(256, 256, image::Luma([0]));
         let mut bytes = std::io::Cursor::new(Vec::new());
         black.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
-        assert_eq!(
-            TargetMask::from_png(bytes.get_ref(), 256, 256),
-            Err(MaskError::Empty)
-        );
+        assert_eq!(TargetMask::from_png(bytes.get_ref(), 256, 256), Err(MaskError::Empty));
         assert!(matches!(
             TargetMask::from_png(b"not a png at all", 256, 256),
             Err(MaskError::NotPng(_))
         ));
         // A mesh covering only the left half of the atlas, and a mask on the right half.
         let half_square = crate::domain::mesh::SurfaceMesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             uvs: vec![[0.0, 1.0], [0.5, 1.0], [0.5, 0.0], [0.0, 0.0]],
             normals: None,
             triangles: vec![[0, 1, 2], [0, 2, 3]],
         };
         let atlas = build_atlas(&half_square, 16, 16).unwrap();
-        let mut m = TargetMask {
-            width: 16,
-            height: 16,
-            target: vec![false; 256],
-            resampled_from: None,
-        };
+        let mut m =
+            TargetMask { width: 16, height: 16, target: vec![false; 256], resampled_from: None };
         m.target[16 * 5 + 12] = true;
         assert_eq!(m.check_against(&atlas), Err(MaskError::NoTargetOnSurface));
     }

@@ -22,29 +22,12 @@ pub struct SurfaceMesh {
 pub enum MeshError {
     NoTriangles,
     NoUvs,
-    UvCountMismatch {
-        uvs: usize,
-        vertices: usize,
-    },
-    IndexOutOfRange {
-        triangle: usize,
-        index: u32,
-        vertices: usize,
-    },
-    NonFinite {
-        vertex: usize,
-    },
-    UvOutOfRange {
-        triangle: usize,
-        uv: [f32; 2],
-    },
-    DegenerateUv {
-        triangle: usize,
-    },
-    OverlappingUvs {
-        texel: [u32; 2],
-        coverage: f64,
-    },
+    UvCountMismatch { uvs: usize, vertices: usize },
+    IndexOutOfRange { triangle: usize, index: u32, vertices: usize },
+    NonFinite { vertex: usize },
+    UvOutOfRange { triangle: usize, uv: [f32; 2] },
+    DegenerateUv { triangle: usize },
+    OverlappingUvs { texel: [u32; 2], coverage: f64 },
     Read(String),
 }
 
@@ -52,10 +35,7 @@ impl std::fmt::Display for MeshError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             MeshError::NoTriangles => {
-                write!(
-                    f,
-                    "the mesh has no triangles: give a surface mesh (not points or lines)"
-                )
+                write!(f, "the mesh has no triangles: give a surface mesh (not points or lines)")
             }
             MeshError::NoUvs => write!(
                 f,
@@ -66,11 +46,7 @@ impl std::fmt::Display for MeshError {
                 f,
                 "the mesh has {uvs} UVs for {vertices} vertices: every vertex needs one UV"
             ),
-            MeshError::IndexOutOfRange {
-                triangle,
-                index,
-                vertices,
-            } => write!(
+            MeshError::IndexOutOfRange { triangle, index, vertices } => write!(
                 f,
                 "triangle {triangle} uses vertex {index}, but the mesh has only {vertices} vertices"
             ),
@@ -127,11 +103,7 @@ impl SurfaceMesh {
         for (triangle, tri) in self.triangles.iter().enumerate() {
             for &index in tri {
                 if index as usize >= n {
-                    return Err(MeshError::IndexOutOfRange {
-                        triangle,
-                        index,
-                        vertices: n,
-                    });
+                    return Err(MeshError::IndexOutOfRange { triangle, index, vertices: n });
                 }
                 let uv = self.uvs[index as usize];
                 const EPS: f32 = 1e-6;
@@ -155,18 +127,12 @@ impl SurfaceMesh {
 
     /// Total surface area, m².
     pub fn area(&self) -> f64 {
-        (0..self.triangles.len())
-            .map(|t| triangle_area(self.triangle_positions(t)))
-            .sum()
+        (0..self.triangles.len()).map(|t| triangle_area(self.triangle_positions(t))).sum()
     }
 
     /// The parry3d collision mesh (with its BVH) for ray casts in the mesh's frame.
     pub fn to_trimesh(&self) -> Result<TriMesh, MeshError> {
-        let vertices = self
-            .positions
-            .iter()
-            .map(|p| Vector::new(p[0], p[1], p[2]))
-            .collect();
+        let vertices = self.positions.iter().map(|p| Vector::new(p[0], p[1], p[2])).collect();
         TriMesh::new(vertices, self.triangles.clone())
             .map_err(|e| MeshError::Read(format!("cannot build the collision mesh: {e:?}")))
     }
@@ -180,19 +146,11 @@ pub fn triangle_area(p: [[f32; 3]; 3]) -> f64 {
 }
 
 pub(crate) fn sub(a: [f32; 3], b: [f32; 3]) -> [f64; 3] {
-    [
-        (a[0] - b[0]) as f64,
-        (a[1] - b[1]) as f64,
-        (a[2] - b[2]) as f64,
-    ]
+    [(a[0] - b[0]) as f64, (a[1] - b[1]) as f64, (a[2] - b[2]) as f64]
 }
 
 pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 
 pub(crate) fn norm(a: [f64; 3]) -> f64 {
@@ -273,12 +231,7 @@ pub fn mannequin_with_resolution(nu: usize, nv: usize) -> SurfaceMesh {
         }
     }
     // The crown ring's own grid vertices are unused; keep them (harmless) so indices stay simple.
-    SurfaceMesh {
-        positions,
-        uvs,
-        normals: None,
-        triangles,
-    }
+    SurfaceMesh { positions, uvs, normals: None, triangles }
 }
 
 /// `n + 1` points of the meridian from the crown (index 0) to the waist (index n), spaced evenly
@@ -290,11 +243,7 @@ fn sample_meridian(n: usize) -> Vec<[f64; 3]> {
     let mirror = [pts[1][0], -pts[1][1], -pts[1][2]];
     let last = pts[pts.len() - 1];
     let before = pts[pts.len() - 2];
-    let tail = [
-        2.0 * last[0] - before[0],
-        2.0 * last[1] - before[1],
-        2.0 * last[2] - before[2],
-    ];
+    let tail = [2.0 * last[0] - before[0], 2.0 * last[1] - before[1], 2.0 * last[2] - before[2]];
     pts.insert(0, mirror);
     pts.push(tail);
     let segments = pts.len() - 3;
@@ -305,13 +254,7 @@ fn sample_meridian(n: usize) -> Vec<[f64; 3]> {
         let seg = (s.floor() as usize).min(segments - 1);
         let t = s - seg as f64;
         let p = [0, 1, 2].map(|c| {
-            catmull_rom(
-                pts[seg][c],
-                pts[seg + 1][c],
-                pts[seg + 2][c],
-                pts[seg + 3][c],
-                t,
-            )
+            catmull_rom(pts[seg][c], pts[seg + 1][c], pts[seg + 2][c], pts[seg + 3][c], t)
         });
         curve.push([p[0], p[1].max(0.0), p[2].max(0.0)]);
     }

@@ -16,11 +16,7 @@ pub fn load_mesh(path: &Path) -> Result<SurfaceMesh, MeshError> {
     let read = |p: &Path| {
         std::fs::read(p).map_err(|e| MeshError::Read(format!("cannot read {}: {e}", p.display())))
     };
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     match ext.as_str() {
         "obj" => {
             let bytes = read(path)?;
@@ -42,12 +38,7 @@ pub fn load_mesh(path: &Path) -> Result<SurfaceMesh, MeshError> {
 /// fanned into triangles). Faces without texture coordinates are refused.
 pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
     let (mut v, mut vt, mut vn) = (Vec::new(), Vec::new(), Vec::new());
-    let mut mesh = SurfaceMesh {
-        positions: vec![],
-        uvs: vec![],
-        normals: None,
-        triangles: vec![],
-    };
+    let mut mesh = SurfaceMesh { positions: vec![], uvs: vec![], normals: None, triangles: vec![] };
     let mut normals: Vec<[f32; 3]> = Vec::new();
     let mut all_have_normals = true;
     let mut map: HashMap<(usize, usize, Option<usize>), u32> = HashMap::new();
@@ -62,8 +53,7 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
             let vals: Vec<f32> = it
                 .take(k)
                 .map(|s| {
-                    s.parse::<f32>()
-                        .map_err(|_| bad(line_no, &format!("`{s}` is not a number")))
+                    s.parse::<f32>().map_err(|_| bad(line_no, &format!("`{s}` is not a number")))
                 })
                 .collect::<Result<_, _>>()?;
             if vals.len() < k.min(2) {
@@ -138,8 +128,7 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
                     corners.push(index);
                 }
                 for k in 1..corners.len().saturating_sub(1) {
-                    mesh.triangles
-                        .push([corners[0], corners[k], corners[k + 1]]);
+                    mesh.triangles.push([corners[0], corners[k], corners[k + 1]]);
                 }
             }
             _ => {}
@@ -193,28 +182,15 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
         }
         buffers.push(data);
     }
-    let mut mesh = SurfaceMesh {
-        positions: vec![],
-        uvs: vec![],
-        normals: None,
-        triangles: vec![],
-    };
+    let mut mesh = SurfaceMesh { positions: vec![], uvs: vec![], normals: None, triangles: vec![] };
     let mut normals: Vec<[f32; 3]> = Vec::new();
     let mut all_normals = true;
     let mut any_primitive_without_uv = false;
-    let identity = [
-        [1.0, 0.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0, 0.0],
-        [0.0, 0.0, 1.0, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-    ];
+    let identity =
+        [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
     let mut instances: Vec<(gltf::Mesh, [[f32; 4]; 4])> = Vec::new();
     let scenes: Vec<gltf::Scene> = gltf.default_scene().into_iter().collect();
-    let scenes = if scenes.is_empty() {
-        gltf.scenes().collect()
-    } else {
-        scenes
-    };
+    let scenes = if scenes.is_empty() { gltf.scenes().collect() } else { scenes };
     if scenes.is_empty() {
         instances.extend(gltf.meshes().map(|m| (m, identity)));
     }
@@ -252,15 +228,11 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
             };
             let uv: Vec<[f32; 2]> = uv.into_f32().collect();
             if uv.len() != pos.len() {
-                return Err(MeshError::UvCountMismatch {
-                    uvs: uv.len(),
-                    vertices: pos.len(),
-                });
+                return Err(MeshError::UvCountMismatch { uvs: uv.len(), vertices: pos.len() });
             }
             let nrm: Option<Vec<[f32; 3]>> = reader.read_normals().map(|n| n.collect());
             let base = mesh.positions.len() as u32;
-            mesh.positions
-                .extend(pos.iter().map(|p| transform_point(&m, *p)));
+            mesh.positions.extend(pos.iter().map(|p| transform_point(&m, *p)));
             mesh.uvs.extend(uv);
             match nrm {
                 Some(n) if n.len() == pos.len() => {
@@ -278,9 +250,7 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
             for tri in indices.chunks_exact(3) {
                 let t = [tri[0] + base, tri[1] + base, tri[2] + base];
                 if t.iter().any(|&i| i >= mesh.positions.len() as u32) {
-                    return Err(MeshError::Read(
-                        "glTF index out of range of its vertices".into(),
-                    ));
+                    return Err(MeshError::Read("glTF index out of range of its vertices".into()));
                 }
                 mesh.triangles.push(t);
             }
@@ -436,12 +406,7 @@ mod tests {
         let e = parse_obj(bad).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("zero"), "{e}");
         let out_of_range = "v 0 0 0\nvt 0 0\nf 1/1 2/1 3/1\n";
-        assert!(
-            parse_obj(out_of_range)
-                .unwrap_err()
-                .to_string()
-                .contains("out of range")
-        );
+        assert!(parse_obj(out_of_range).unwrap_err().to_string().contains("out of range"));
         // Quads are fanned, negative indices resolve.
         let quad = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf -4/-4 -3/-3 -2/-2 -1/-1\n";
         let q = parse_obj(quad).unwrap();
@@ -451,12 +416,7 @@ mod tests {
 
     #[test]
     fn gltf_refusals() {
-        assert!(
-            parse_gltf(b"{ not json", None)
-                .unwrap_err()
-                .to_string()
-                .contains("glTF")
-        );
+        assert!(parse_gltf(b"{ not json", None).unwrap_err().to_string().contains("glTF"));
         // A glTF mesh without TEXCOORD_0, its buffer in a data URI.
         let json = serde_json::json!({
             "asset": {"version": "2.0"},

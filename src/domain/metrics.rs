@@ -16,12 +16,7 @@ pub type Bbox = [u32; 4];
 /// The box around the target texels that lie on the surface.
 pub fn target_bbox(atlas: &Atlas, is_target: &[bool]) -> Option<Bbox> {
     let mut b: Option<Bbox> = None;
-    for (t, _) in atlas
-        .texels
-        .iter()
-        .zip(is_target)
-        .filter(|(_, target)| **target)
-    {
+    for (t, _) in atlas.texels.iter().zip(is_target).filter(|(_, target)| **target) {
         b = Some(match b {
             None => [t.ix, t.iy, t.ix, t.iy],
             Some([x0, y0, x1, y1]) => [x0.min(t.ix), y0.min(t.iy), x1.max(t.ix), y1.max(t.iy)],
@@ -71,17 +66,9 @@ pub fn summarise(
         score: task_score(reward_sum, n_target),
         reward_sum,
         n_target,
-        mse_bbox: if n_bbox == 0 {
-            0.0
-        } else {
-            se_sum / n_bbox as f64
-        },
+        mse_bbox: if n_bbox == 0 { 0.0 } else { se_sum / n_bbox as f64 },
         n_bbox,
-        coverage: if n_target == 0 {
-            0.0
-        } else {
-            covered as f64 / n_target as f64
-        },
+        coverage: if n_target == 0 { 0.0 } else { covered as f64 / n_target as f64 },
     }
 }
 
@@ -131,23 +118,15 @@ mod tests {
     fn mse_in_bbox_hand_computed() {
         // A 4×4 atlas over a unit square; targets at (1,1) and (2,1): bbox x 1..=2, y 1..=1.
         let mesh = SurfaceMesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
             normals: None,
             triangles: vec![[0, 1, 2], [0, 2, 3]],
         };
         let atlas = build_atlas(&mesh, 4, 4).unwrap();
         let t = 20.0;
-        let is_target: Vec<bool> = atlas
-            .texels
-            .iter()
-            .map(|x| x.iy == 1 && (x.ix == 1 || x.ix == 2))
-            .collect();
+        let is_target: Vec<bool> =
+            atlas.texels.iter().map(|x| x.iy == 1 && (x.ix == 1 || x.ix == 2)).collect();
         let bbox = target_bbox(&atlas, &is_target).unwrap();
         assert_eq!(bbox, [1, 1, 2, 1]);
         // Doses: the targets hold T and T/2; a non-target outside the box holds 3T (it counts in

@@ -46,11 +46,7 @@ pub fn is_covered(d: f32, is_target: bool, t_dose: f32) -> bool {
 /// Task score from the sum of rewards and the number of target texels.
 #[inline]
 pub fn task_score(reward_sum: f64, n_target: usize) -> f64 {
-    if n_target == 0 {
-        0.0
-    } else {
-        reward_sum / n_target as f64
-    }
+    if n_target == 0 { 0.0 } else { reward_sum / n_target as f64 }
 }
 
 #[cfg(test)]
@@ -62,14 +58,7 @@ mod tests {
     #[test]
     fn target_reward_at_the_checkpoints() {
         // 0, T/2, T, 1.5T, 2T, 3T
-        let expect = [
-            (0.0, 0.0),
-            (0.5, 0.75),
-            (1.0, 1.0),
-            (1.5, 0.75),
-            (2.0, 0.0),
-            (3.0, -3.0),
-        ];
+        let expect = [(0.0, 0.0), (0.5, 0.75), (1.0, 1.0), (1.5, 0.75), (2.0, 0.0), (3.0, -3.0)];
         for (k, r) in expect {
             let got = reward(k * T, true, T);
             assert!((got - r).abs() < 1e-6, "target r({k}T) = {got}, want {r}");
@@ -78,20 +67,11 @@ mod tests {
 
     #[test]
     fn non_target_reward_at_the_checkpoints() {
-        let expect = [
-            (0.0, 0.0),
-            (0.5, -0.25),
-            (1.0, -1.0),
-            (1.5, -2.25),
-            (2.0, -4.0),
-            (3.0, -9.0),
-        ];
+        let expect =
+            [(0.0, 0.0), (0.5, -0.25), (1.0, -1.0), (1.5, -2.25), (2.0, -4.0), (3.0, -9.0)];
         for (k, r) in expect {
             let got = reward(k * T, false, T);
-            assert!(
-                (got - r).abs() < 1e-6,
-                "non-target r({k}T) = {got}, want {r}"
-            );
+            assert!((got - r).abs() < 1e-6, "non-target r({k}T) = {got}, want {r}");
         }
     }
 
@@ -108,11 +88,7 @@ mod tests {
 
     #[test]
     fn perfect_score_is_one() {
-        let rewards = [
-            reward(T, true, T),
-            reward(T, true, T),
-            reward(0.0, false, T),
-        ];
+        let rewards = [reward(T, true, T), reward(T, true, T), reward(0.0, false, T)];
         let s = task_score(rewards.iter().map(|&r| r as f64).sum(), 2);
         assert_eq!(s, 1.0);
     }

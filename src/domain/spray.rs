@@ -49,12 +49,19 @@ pub fn sample_offset(rng: &mut super::rng::Rng, half_angle: f32) -> (f32, f32) {
     }
 }
 
-/// The deterministic twin of the spray: fixed directions with weights summing to one.
+/// The deterministic twin of the spray: fixed directions with weights summing to one, each
+/// spreading its share over the surface as a small Gaussian (so that a few dozen rays give a
+/// smooth deposit, not a few dozen spikes).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SprayModel {
     /// `(θ, ψ, weight)` per direction.
     pub directions: Vec<(f32, f32, f32)>,
+    /// Angular standard deviation of each ray's own spread, radians.
+    pub kernel: f32,
 }
+
+/// Each ray's spread as a fraction of the cone's σ.
+const KERNEL_FRACTION: f64 = 0.35;
 
 impl SprayModel {
     /// `rings × per_ring` directions for a cone of half-angle `half_angle` (radians).
@@ -64,26 +71,40 @@ impl SprayModel {
     /// `F(θ) = (1 − e^{−θ²/2σ²}) / (1 − e^{−α²/2σ²})`; so
     /// `θ_i = σ·√(−2·ln(1 − p_i·(1 − e^{−α²/2σ²})))`, `p_i = (i + ½)/rings`.
     /// Alternate rings are turned by half a step in ψ.
+    ///
+    /// Each ray spreads its share as a Gaussian of angular σ_k = 0.35·σ; to keep the model's
+    /// spread equal to the cone's, the ring angles are scaled by `c = √(1 − σ_k² / m₂)`, where
+    /// `m₂ = mean(θ_i²)/2` is the rings' variance per axis (variances of independent spreads
+    /// add).
     pub fn new(half_angle: f32, rings: u32, per_ring: u32) -> Self {
         let sigma = 0.5 * half_angle as f64;
         let mass = 1.0 - (-(half_angle as f64).powi(2) / (2.0 * sigma * sigma)).exp();
         let w = 1.0 / (rings * per_ring) as f32;
+        let thetas: Vec<f64> = (0..rings)
+            .map(|i| {
+                let p = (i as f64 + 0.5) / rings as f64;
+                sigma * (-2.0 * (1.0 - p * mass).ln()).sqrt()
+            })
+            .collect();
+        let m2 = thetas.iter().map(|t| t * t).sum::<f64>() / (2.0 * rings as f64);
+        let kernel = KERNEL_FRACTION * sigma;
+        let c = (1.0 - kernel * kernel / m2).max(0.0).sqrt();
         let mut directions = Vec::with_capacity((rings * per_ring) as usize);
-        for i in 0..rings {
-            let p = (i as f64 + 0.5) / rings as f64;
-            let theta = (sigma * (-2.0 * (1.0 - p * mass).ln()).sqrt()) as f32;
+        for (i, theta) in thetas.iter().enumerate() {
             let turn = if i % 2 == 1 { 0.5 } else { 0.0 };
             for j in 0..per_ring {
                 let psi = TAU * (j as f32 + turn) / per_ring as f32;
-                directions.push((theta, psi, w));
+                directions.push(((theta * c) as f32, psi, w));
             }
         }
-        Self { directions }
+        Self { directions, kernel: kernel as f32 }
     }
 
     /// The expected deposit of `volume` mL sprayed from `frame` onto `surface` (range `range`
-    /// metres): `(texel, dose increase in mL/m²)` per direction that hits, appended to `out`.
-    /// Returns the volume that would land.
+    /// metres): `(texel, dose increase in mL/m²)` entries appended to `out` (a texel may appear
+    /// more than once). Each ray that hits spreads its share over the texels around the hit
+    /// (atlas neighbourhood) with Gaussian weights of σ = distance · tan(kernel), normalised, so
+    /// the volume is kept exactly. Returns the volume that would land.
     pub fn predict(
         &self,
         surface: &Surface,
@@ -92,15 +113,44 @@ impl SprayModel {
         range: f32,
         out: &mut Vec<(u32, f32)>,
     ) -> f32 {
+        let atlas = &surface.atlas;
         let mut landed = 0.0;
+        let mut near: Vec<(u32, f32)> = Vec::new();
         for &(theta, psi, w) in &self.directions {
             let dir = frame.direction(theta, psi);
-            if let Some(hit) = surface.cast(frame.origin, dir, range)
-                && let Some(k) = hit.texel
-            {
-                let v = volume * w;
-                out.push((k, v / surface.atlas.texels[k as usize].area));
-                landed += v;
+            let Some(hit) = surface.cast(frame.origin, dir, range) else { continue };
+            let Some(k0) = hit.texel else { continue };
+            let v = volume * w;
+            landed += v;
+            let p = frame.origin + dir * hit.distance;
+            let centre = atlas.texels[k0 as usize];
+            let s = (hit.distance * self.kernel.tan()).max(1e-6);
+            let cell = centre.area.sqrt().max(1e-6);
+            let reach = ((3.0 * s / cell).ceil() as i64).clamp(1, 8);
+            near.clear();
+            let mut total = 0.0f32;
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
+                    let (x, y) = (centre.ix as i64 + dx, centre.iy as i64 + dy);
+                    if x < 0 || y < 0 {
+                        continue;
+                    }
+                    let Some(k) = atlas.at(x as u32, y as u32) else { continue };
+                    let t = atlas.texels[k as usize];
+                    let d2 = (Vector::from_array(t.position) - p).length_squared();
+                    let g = (-0.5 * d2 / (s * s)).exp() * t.area;
+                    if g > 0.0 {
+                        near.push((k, g));
+                        total += g;
+                    }
+                }
+            }
+            if total <= 0.0 {
+                out.push((k0, v / centre.area));
+                continue;
+            }
+            for &(k, g) in &near {
+                out.push((k, v * (g / total) / atlas.texels[k as usize].area));
             }
         }
         landed
@@ -157,13 +207,17 @@ mod tests {
         assert_eq!(m.directions.len(), 72);
         let wsum: f32 = m.directions.iter().map(|d| d.2).sum();
         assert!((wsum - 1.0).abs() < 1e-5);
-        // Empirical fraction of samples below each ring's θ ≈ its probability midpoint.
+        // Empirical fraction of samples below each ring's θ (before the kernel's compensation)
+        // ≈ its probability midpoint.
+        let sigma = 0.5 * alpha;
+        let m2 = m.directions.iter().map(|d| d.0 * d.0).sum::<f32>() / (2.0 * 72.0);
+        let c = (1.0 - m.kernel * m.kernel / (m2 + m.kernel * m.kernel)).sqrt();
+        assert!((m.kernel - 0.35 * sigma).abs() < 1e-6);
         let mut rng = stream(4, Stream::Spray);
-        let thetas: Vec<f32> = (0..100_000)
-            .map(|_| sample_offset(&mut rng, alpha).0)
-            .collect();
+        let thetas: Vec<f32> = (0..100_000).map(|_| sample_offset(&mut rng, alpha).0).collect();
         for (i, d) in m.directions.iter().step_by(12).enumerate() {
-            let below = thetas.iter().filter(|&&t| t < d.0).count() as f64 / thetas.len() as f64;
+            let theta = d.0 / c;
+            let below = thetas.iter().filter(|&&t| t < theta).count() as f64 / thetas.len() as f64;
             let p = (i as f64 + 0.5) / 6.0;
             assert!((below - p).abs() < 0.01, "ring {i}: {below} vs {p}");
         }

@@ -35,11 +35,7 @@ impl Surface {
     pub fn new(mesh: SurfaceMesh, size: u32) -> Result<Self, MeshError> {
         let atlas = build_atlas(&mesh, size, size)?;
         let trimesh = mesh.to_trimesh()?;
-        Ok(Self {
-            mesh,
-            trimesh,
-            atlas,
-        })
+        Ok(Self { mesh, trimesh, atlas })
     }
 
     /// First hit of the ray from `origin` along unit `dir` within `max_distance`.
@@ -49,31 +45,20 @@ impl Surface {
         let (triangle, distance) =
             CompositeShapeRef(&self.trimesh).cast_local_ray(&ray, max_distance, false)?;
         let uv = self.uv_at(triangle, origin + dir * distance);
-        Some(SurfaceHit {
-            distance,
-            triangle,
-            uv,
-            texel: self.atlas.texel_of(uv),
-        })
+        Some(SurfaceHit { distance, triangle, uv, texel: self.atlas.texel_of(uv) })
     }
 
     /// UV of point `p` (on triangle `t`) from its barycentric coordinates, nudged a hair toward
     /// the triangle's centroid so that it lies strictly inside the triangle (and so inside a
     /// texel the triangle covers, even on a texel's edge).
     pub fn uv_at(&self, t: u32, p: Vector) -> [f32; 2] {
-        let [a, b, c] = self
-            .mesh
-            .triangle_positions(t as usize)
-            .map(Vector::from_array);
+        let [a, b, c] = self.mesh.triangle_positions(t as usize).map(Vector::from_array);
         let (v0, v1, v2) = (b - a, c - a, p - a);
         let (d00, d01, d11) = (v0.dot(v0), v0.dot(v1), v1.dot(v1));
         let (d20, d21) = (v2.dot(v0), v2.dot(v1));
         let denom = d00 * d11 - d01 * d01;
         let (mut wb, mut wc) = if denom.abs() > 0.0 {
-            (
-                (d11 * d20 - d01 * d21) / denom,
-                (d00 * d21 - d01 * d20) / denom,
-            )
+            ((d11 * d20 - d01 * d21) / denom, (d00 * d21 - d01 * d20) / denom)
         } else {
             (1.0 / 3.0, 1.0 / 3.0)
         };
@@ -101,71 +86,35 @@ mod tests {
         // The unit square at z = 0, UV (0,1)…(1,0), 8×8 texels: texel (ix, iy) holds
         // x ∈ [ix/8, (ix+1)/8), y ∈ (1 − (iy+1)/8, 1 − iy/8].
         let mesh = SurfaceMesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
             uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
             normals: None,
             triangles: vec![[0, 1, 2], [0, 2, 3]],
         };
         let s = Surface::new(mesh, 8).unwrap();
         let hit = s
-            .cast(
-                Vector::new(0.30, 0.80, 0.5),
-                Vector::new(0.0, 0.0, -1.0),
-                1.0,
-            )
+            .cast(Vector::new(0.30, 0.80, 0.5), Vector::new(0.0, 0.0, -1.0), 1.0)
             .expect("hits the square");
         assert!((hit.distance - 0.5).abs() < 1e-6);
         let t = s.atlas.texels[hit.texel.unwrap() as usize];
         assert_eq!((t.ix, t.iy), (2, 1));
-        assert!(
-            s.cast(Vector::new(1.5, 0.5, 0.5), Vector::new(0.0, 0.0, -1.0), 1.0)
-                .is_none()
-        );
-        assert!(
-            s.cast(Vector::new(0.5, 0.5, 0.5), Vector::new(0.0, 0.0, -1.0), 0.4)
-                .is_none()
-        );
+        assert!(s.cast(Vector::new(1.5, 0.5, 0.5), Vector::new(0.0, 0.0, -1.0), 1.0).is_none());
+        assert!(s.cast(Vector::new(0.5, 0.5, 0.5), Vector::new(0.0, 0.0, -1.0), 0.4).is_none());
     }
 
     #[test]
     fn front_and_back_of_the_mannequin_are_where_the_atlas_says() {
         let s = Surface::new(builtin_mannequin(), 256).unwrap();
         // From 1 m in front, at chest height, straight back: the middle of the front.
-        let hit = s
-            .cast(
-                Vector::new(0.0013, 0.30, 1.0),
-                Vector::new(0.0, 0.0, -1.0),
-                2.0,
-            )
-            .unwrap();
+        let hit = s.cast(Vector::new(0.0013, 0.30, 1.0), Vector::new(0.0, 0.0, -1.0), 2.0).unwrap();
         assert!((hit.uv[0] - 0.25).abs() < 0.01, "{:?}", hit.uv);
         let t = s.atlas.texels[hit.texel.unwrap() as usize];
-        assert!(
-            (t.position[1] - 0.30).abs() < 0.01 && t.normal[2] > 0.9,
-            "{t:?}"
-        );
+        assert!((t.position[1] - 0.30).abs() < 0.01 && t.normal[2] > 0.9, "{t:?}");
         // From behind: the middle of the back.
-        let hit = s
-            .cast(
-                Vector::new(0.0013, 0.30, -1.0),
-                Vector::new(0.0, 0.0, 1.0),
-                2.0,
-            )
-            .unwrap();
+        let hit = s.cast(Vector::new(0.0013, 0.30, -1.0), Vector::new(0.0, 0.0, 1.0), 2.0).unwrap();
         assert!((hit.uv[0] - 0.75).abs() < 0.01, "{:?}", hit.uv);
         // From the right side (−X): the seam.
-        let hit = s
-            .cast(
-                Vector::new(-1.0, 0.30, 0.0013),
-                Vector::new(1.0, 0.0, 0.0),
-                2.0,
-            )
-            .unwrap();
+        let hit = s.cast(Vector::new(-1.0, 0.30, 0.0013), Vector::new(1.0, 0.0, 0.0), 2.0).unwrap();
         assert!(hit.uv[0] < 0.01 || hit.uv[0] > 0.99, "{:?}", hit.uv);
     }
 }

@@ -19,11 +19,7 @@ pub fn apply_limits(
     let dt = clock.dt as f32;
     for (parent, mut nozzle, setpoint, mut trigger) in &mut nozzles {
         let half = 0.5 * nozzle.travel;
-        let goal = if setpoint.0.is_finite() {
-            setpoint.0.clamp(-half, half)
-        } else {
-            0.0
-        };
+        let goal = if setpoint.0.is_finite() { setpoint.0.clamp(-half, half) } else { 0.0 };
         let step = nozzle.max_speed * dt;
         let moved = nozzle.gantry_offset + (goal - nozzle.gantry_offset).clamp(-step, step);
         nozzle.gantry_offset = moved.clamp(-half, half);
@@ -43,14 +39,11 @@ pub trait AssistAppExt {
 
 impl AssistAppExt for App {
     fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self {
-        let mut registry = self
-            .world_mut()
-            .get_resource_or_insert_with(AssistRegistry::default);
+        let mut registry = self.world_mut().get_resource_or_insert_with(AssistRegistry::default);
         if !registry.modes.iter().any(|m| m.name == name) {
-            registry.modes.push(AssistModeInfo {
-                name: name.into(),
-                description: description.into(),
-            });
+            registry
+                .modes
+                .push(AssistModeInfo { name: name.into(), description: description.into() });
         }
         self
     }

@@ -36,11 +36,7 @@ pub fn apply_pose_samples(
                 }
                 _ => first.pose,
             };
-            let newest = inbox
-                .samples
-                .iter()
-                .map(|s| s.t_source - offset)
-                .filter(|&s| s <= t);
+            let newest = inbox.samples.iter().map(|s| s.t_source - offset).filter(|&s| s <= t);
             let newest = newest.fold(f64::NEG_INFINITY, f64::max);
             if newest.is_finite() {
                 tracking.last_sample_t = Some(newest);
@@ -61,11 +57,7 @@ pub fn apply_pose_samples(
 
 /// Pose between `a` (at 0) and `b` (at 1): translation lerp, rotation slerp.
 pub fn interpolate_pose(a: &Isometry3d, b: &Isometry3d, s: f32) -> Isometry3d {
-    let s = if s.is_finite() {
-        s.clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
+    let s = if s.is_finite() { s.clamp(0.0, 1.0) } else { 1.0 };
     Isometry3d {
         translation: a.translation.lerp(b.translation, s),
         rotation: a.rotation.slerp(b.rotation, s),

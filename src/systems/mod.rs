@@ -77,67 +77,57 @@ impl Plugin for HolosprayCorePlugin {
             .0
             .clone();
         let dt = config.dt();
-        app.insert_resource(Time::<Fixed>::from_duration(
-            std::time::Duration::from_secs_f64(dt),
-        ))
-        .insert_resource(TrialClock { step: 0, dt })
-        .insert_resource(TrialState {
-            phase: TrialPhase::Running,
-            stop_request: None,
-            stop_reason: None,
-            t_stop: None,
-        })
-        .insert_resource(ActiveAssist(config.assist.mode.clone()))
-        .insert_resource(SprayModel(crate::domain::spray::SprayModel::new(
-            config.nozzle.cone_half_angle_deg.to_radians(),
-            config.spray_model.rings,
-            config.spray_model.per_ring,
-        )))
-        .init_resource::<AssistRegistry>()
-        .init_resource::<VolumeLedger>()
-        .init_resource::<TaskScore>()
-        .init_resource::<TexelIndex>()
-        .configure_sets(
-            FixedUpdate,
-            (
-                FrameSystems::Ingest,
-                FrameSystems::Calibrate,
-                FrameSystems::Assist,
-                FrameSystems::Spray,
-                FrameSystems::Deposit,
-                FrameSystems::Score,
-                FrameSystems::Present,
+        app.insert_resource(Time::<Fixed>::from_duration(std::time::Duration::from_secs_f64(dt)))
+            .insert_resource(TrialClock { step: 0, dt })
+            .insert_resource(TrialState {
+                phase: TrialPhase::Running,
+                stop_request: None,
+                stop_reason: None,
+                t_stop: None,
+            })
+            .insert_resource(ActiveAssist(config.assist.mode.clone()))
+            .insert_resource(SprayModel(crate::domain::spray::SprayModel::new(
+                config.nozzle.cone_half_angle_deg.to_radians(),
+                config.spray_model.rings,
+                config.spray_model.per_ring,
+            )))
+            .init_resource::<AssistRegistry>()
+            .init_resource::<VolumeLedger>()
+            .init_resource::<TaskScore>()
+            .init_resource::<TexelIndex>()
+            .configure_sets(
+                FixedUpdate,
+                (
+                    FrameSystems::Ingest,
+                    FrameSystems::Calibrate,
+                    FrameSystems::Assist,
+                    FrameSystems::Spray,
+                    FrameSystems::Deposit,
+                    FrameSystems::Score,
+                    FrameSystems::Present,
+                )
+                    .chain(),
             )
-                .chain(),
-        )
-        .configure_sets(
-            FixedUpdate,
-            (
-                IngestSystems::Clock,
-                IngestSystems::Sources,
-                IngestSystems::Poses,
-            )
-                .chain()
-                .in_set(FrameSystems::Ingest),
-        )
-        .configure_sets(
-            FixedUpdate,
-            (AssistSystems::Mode, AssistSystems::Limits)
-                .chain()
-                .in_set(FrameSystems::Assist),
-        )
-        .add_systems(Startup, spawn_scene)
-        .add_systems(
-            FixedUpdate,
-            (
-                advance_clock.in_set(IngestSystems::Clock),
-                apply_pose_samples.in_set(IngestSystems::Poses),
-                apply_limits.in_set(AssistSystems::Limits),
-                (update_task_score, update_trial_phase)
+            .configure_sets(
+                FixedUpdate,
+                (IngestSystems::Clock, IngestSystems::Sources, IngestSystems::Poses)
                     .chain()
-                    .in_set(FrameSystems::Score),
-                update_texel_colours.in_set(FrameSystems::Present),
-            ),
-        );
+                    .in_set(FrameSystems::Ingest),
+            )
+            .configure_sets(
+                FixedUpdate,
+                (AssistSystems::Mode, AssistSystems::Limits).chain().in_set(FrameSystems::Assist),
+            )
+            .add_systems(Startup, spawn_scene)
+            .add_systems(
+                FixedUpdate,
+                (
+                    advance_clock.in_set(IngestSystems::Clock),
+                    apply_pose_samples.in_set(IngestSystems::Poses),
+                    apply_limits.in_set(AssistSystems::Limits),
+                    (update_task_score, update_trial_phase).chain().in_set(FrameSystems::Score),
+                    update_texel_colours.in_set(FrameSystems::Present),
+                ),
+            );
     }
 }

@@ -18,15 +18,9 @@ pub fn spawn_scene(world: &mut World) {
     let t_dose = pattern.dose;
 
     let m = &config.mannequin;
-    let mannequin_pose = iso(
-        vec3(m.position),
-        Quat::from_rotation_y(m.yaw_deg.to_radians()),
-    );
+    let mannequin_pose = iso(vec3(m.position), Quat::from_rotation_y(m.yaw_deg.to_radians()));
     world.spawn((
-        TrackedBody {
-            id: MANNEQUIN_ID,
-            name: "mannequin".into(),
-        },
+        TrackedBody { id: MANNEQUIN_ID, name: "mannequin".into() },
         Mannequin,
         Pose(mannequin_pose),
         PoseHistory::default(),
@@ -60,12 +54,7 @@ pub fn spawn_scene(world: &mut World) {
                 },
                 Dose(0.0),
                 TargetDose(if is_target { t_dose } else { 0.0 }),
-                TexelScore {
-                    reward: 0.0,
-                    squared_error: se,
-                    covered: false,
-                    in_bbox: inside,
-                },
+                TexelScore { reward: 0.0, squared_error: se, covered: false, in_bbox: inside },
                 TexelColour(crate::domain::colour::dose_colour(0.0, is_target, t_dose)),
             )
         })
@@ -77,19 +66,12 @@ pub fn spawn_scene(world: &mut World) {
     // The robot rests half a metre in front of the mannequin's chest, pointing at it.
     let chest = mannequin_pose * Vec3::new(0.0, 0.3, 0.0);
     let rest = mannequin_pose * Vec3::new(0.0, 0.3, 0.5);
-    let robot_pose = iso(
-        rest,
-        Transform::from_translation(rest)
-            .looking_at(chest, Vec3::Y)
-            .rotation,
-    );
+    let robot_pose =
+        iso(rest, Transform::from_translation(rest).looking_at(chest, Vec3::Y).rotation);
     let n = &config.nozzle;
     let robot = world
         .spawn((
-            TrackedBody {
-                id: ROBOT_ID,
-                name: "robot".into(),
-            },
+            TrackedBody { id: ROBOT_ID, name: "robot".into() },
             Robot,
             Pose(robot_pose),
             PoseHistory::default(),
@@ -110,10 +92,7 @@ pub fn spawn_scene(world: &mut World) {
         Trigger(false),
         UserTrigger(false),
         GantrySetpoint(0.0),
-        NozzlePose {
-            current: nozzle_pose,
-            previous: nozzle_pose,
-        },
+        NozzlePose { current: nozzle_pose, previous: nozzle_pose, tracked: false },
         ChildOf(robot),
     ));
 }

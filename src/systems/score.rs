@@ -93,28 +93,13 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
     let state = world.resource::<TrialState>();
     let clock = world.resource::<TrialClock>();
     let t_dose = pattern.dose;
-    let doses: Vec<f32> = index
-        .entities
-        .iter()
-        .map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0))
-        .collect();
-    let summary = summarise(
-        &surface.atlas,
-        &pattern.is_target,
-        &doses,
-        t_dose,
-        score.bbox,
-    );
+    let doses: Vec<f32> =
+        index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
+    let summary = summarise(&surface.atlas, &pattern.is_target, &doses, t_dose, score.bbox);
     let series: Vec<(f64, f64)> = score.series.iter().map(|s| (s.t, s.score)).collect();
     let mut on_target = 0.0f64;
     let (mut over_non, mut over_target) = (0usize, 0usize);
-    for ((t, &is_target), &d) in surface
-        .atlas
-        .texels
-        .iter()
-        .zip(&pattern.is_target)
-        .zip(&doses)
-    {
+    for ((t, &is_target), &d) in surface.atlas.texels.iter().zip(&pattern.is_target).zip(&doses) {
         if is_target {
             on_target += d as f64 * t.area as f64;
             over_target += (d > 1.5 * t_dose) as usize;
@@ -123,9 +108,7 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
         }
     }
     let dropouts = {
-        let mut q = world
-            .try_query::<&Tracking>()
-            .expect("Tracking is registered");
+        let mut q = world.try_query::<&Tracking>().expect("Tracking is registered");
         q.iter(world).map(|t| t.dropouts).sum()
     };
     TrialMetrics {

@@ -1,1 +1,7 @@
-fn main() {}
+//! holospray's integration tests: one binary (Bevy is linked once), one module per concern.
+
+mod common;
+mod pipeline;
+mod refusals;
+mod spray_model;
+mod trial;

@@ -29,9 +29,7 @@ impl Plugin for ManualAssistPlugin {
         )
         .add_systems(
             FixedUpdate,
-            manual_assist
-                .in_set(AssistSystems::Mode)
-                .run_if(assist_is(Self::NAME)),
+            manual_assist.in_set(AssistSystems::Mode).run_if(assist_is(Self::NAME)),
         );
     }
 }

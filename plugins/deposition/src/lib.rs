@@ -76,19 +76,18 @@ pub struct CastFrame {
 
 /// World pose of the nozzle: robot pose · (mount + gantry offset along the robot's +Y).
 pub fn update_nozzle_pose(
-    robots: Query<&Pose, With<Robot>>,
+    robots: Query<(&Pose, &Tracking), With<Robot>>,
     mut nozzles: Query<(&ChildOf, &Nozzle, &mut NozzlePose)>,
 ) {
     for (parent, nozzle, mut pose) in &mut nozzles {
-        let Ok(robot) = robots.get(parent.parent()) else {
+        let Ok((robot, tracking)) = robots.get(parent.parent()) else {
             continue;
         };
-        let local = iso(
-            nozzle.mount + Vec3::Y * nozzle.gantry_offset,
-            Quat::IDENTITY,
-        );
-        pose.previous = pose.current;
-        pose.current = robot.0 * local;
+        let local = iso(nozzle.mount + Vec3::Y * nozzle.gantry_offset, Quat::IDENTITY);
+        let current = robot.0 * local;
+        pose.previous = if pose.tracked { pose.current } else { current };
+        pose.current = current;
+        pose.tracked = !tracking.stale;
     }
 }
 
@@ -137,29 +136,13 @@ pub fn emit_particles(
             };
             let dir = from_parry(frame.direction(theta, psi));
             let origin = Vec3::from(p.translation);
-            let landing = cast_landing(
-                &surface,
-                &index,
-                &world_to_local,
-                origin,
-                dir,
-                range,
-                speed,
-                t_emit,
-            );
-            let motion = ParticleMotion {
-                origin,
-                velocity: dir * speed,
-                t_emit,
-            };
+            let landing =
+                cast_landing(&surface, &index, &world_to_local, origin, dir, range, speed, t_emit);
+            let motion = ParticleMotion { origin, velocity: dir * speed, t_emit };
             let position = origin + motion.velocity * (t - t_emit) as f32;
             let t_end = landing.t();
             batch.push((
-                SprayParticle {
-                    volume,
-                    landing,
-                    cast_epoch: cast.epoch,
-                },
+                SprayParticle { volume, landing, cast_epoch: cast.epoch },
                 motion,
                 Position(position),
                 Lifetime { t_emit, t_end },
@@ -194,13 +177,9 @@ fn cast_landing(
                 texel: index.entities[k as usize],
                 t: t0 + (hit.distance / speed) as f64,
             },
-            None => Landing::Unmapped {
-                t: t0 + (hit.distance / speed) as f64,
-            },
+            None => Landing::Unmapped { t: t0 + (hit.distance / speed) as f64 },
         },
-        None => Landing::Miss {
-            t: t0 + (range / speed) as f64,
-        },
+        None => Landing::Miss { t: t0 + (range / speed) as f64 },
     }
 }
 
@@ -263,16 +242,13 @@ pub fn recast_on_mannequin_motion(
                 speed,
                 t0,
             ) {
-                Landing::Texel { texel, t } => Landing::Texel {
-                    texel,
-                    t: (t - (back / speed) as f64).max(t0),
-                },
-                Landing::Unmapped { t } => Landing::Unmapped {
-                    t: (t - (back / speed) as f64).max(t0),
-                },
-                Landing::Miss { t } => Landing::Miss {
-                    t: t - (back / speed) as f64,
-                },
+                Landing::Texel { texel, t } => {
+                    Landing::Texel { texel, t: (t - (back / speed) as f64).max(t0) }
+                }
+                Landing::Unmapped { t } => {
+                    Landing::Unmapped { t: (t - (back / speed) as f64).max(t0) }
+                }
+                Landing::Miss { t } => Landing::Miss { t: t - (back / speed) as f64 },
             }
         } else {
             Landing::Miss { t: t0 }

@@ -132,10 +132,7 @@ pub fn sample_mocap(
                 translation: true_pose.translation + Vec3A::from(dp),
                 rotation: (Quat::from_scaled_axis(dr) * true_pose.rotation).normalize(),
             };
-            inbox.samples.push_back(PoseSample {
-                t_source,
-                pose: noisy,
-            });
+            inbox.samples.push_back(PoseSample { t_source, pose: noisy });
         }
     }
 }
@@ -153,9 +150,7 @@ impl Plugin for SimParticipantPlugin {
             .add_systems(Startup, create_participant.after(attach_sim_mocap))
             .add_systems(
                 FixedUpdate,
-                drive_participant
-                    .in_set(IngestSystems::Sources)
-                    .before(sample_mocap),
+                drive_participant.in_set(IngestSystems::Sources).before(sample_mocap),
             );
     }
 }
@@ -198,9 +193,7 @@ struct TexelDoses<'a, 'w, 's, 'd> {
 
 impl DoseView for TexelDoses<'_, '_, '_, '_> {
     fn dose(&self, texel: u32) -> f32 {
-        self.doses
-            .get(self.index.entities[texel as usize])
-            .map_or(0.0, |d| d.0)
+        self.doses.get(self.index.entities[texel as usize]).map_or(0.0, |d| d.0)
     }
 }
 
@@ -223,10 +216,7 @@ pub fn drive_participant(
     let Some(mannequin_pose) = mannequin.single()?.at(t) else {
         return Ok(());
     };
-    let view = TexelDoses {
-        index: &index,
-        doses: &doses,
-    };
+    let view = TexelDoses { index: &index, doses: &doses };
     let manual = active.0 == "manual";
     let view = participant::View {
         atlas: &surface.0.atlas,
@@ -247,11 +237,7 @@ pub fn drive_participant(
             // the direction allows.
             let forward = mannequin_pose.rotation * from_parry(action.forward);
             let nozzle_world = mannequin_pose * from_parry(action.nozzle);
-            let up = if forward.y.abs() > 0.95 {
-                Vec3::Z
-            } else {
-                Vec3::Y
-            };
+            let up = if forward.y.abs() > 0.95 { Vec3::Z } else { Vec3::Y };
             let rotation = Transform::IDENTITY.looking_to(forward, up).rotation;
             let origin = nozzle_world - rotation * nozzle.mount;
             truth.push(t, iso(origin, rotation));

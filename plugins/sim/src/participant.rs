@@ -90,11 +90,7 @@ impl Traits {
     /// Draws each trait uniformly from its configured range.
     pub fn draw(cfg: &ParticipantConfig, rng: &mut Rng) -> Self {
         let mut u = |r: [f32; 2]| {
-            if r[1] > r[0] {
-                rng.random_range(r[0]..=r[1])
-            } else {
-                r[0]
-            }
+            if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] }
         };
         Self {
             speed_m_per_s: u(cfg.speed_m_per_s),
@@ -180,9 +176,7 @@ impl Participant {
             min_progress: cfg.min_progress,
             min_patch: cfg.min_patch_texels.max(1),
             rng,
-            phase: Phase::Waiting {
-                until: traits.start_delay_s as f64,
-            },
+            phase: Phase::Waiting { until: traits.start_delay_s as f64 },
             aim: None,
             hand: start,
             normal: start_normal.normalize_or(Vector::Z),
@@ -204,12 +198,7 @@ impl Participant {
     /// One step at time `t` (seconds) of length `dt`. `manual`: the participant works the
     /// trigger itself (with its reaction time); otherwise it holds it down while sweeping.
     pub fn step(&mut self, t: f64, dt: f64, view: &View, manual: bool) -> Action {
-        let View {
-            atlas,
-            is_target,
-            t_dose,
-            doses,
-        } = *view;
+        let View { atlas, is_target, t_dose, doses } = *view;
         let done_level = self.traits.done_fraction * t_dose;
         // How far the hand is from where the aim asks it to be.
         let hand_lag = self.aim.map_or(0.0, |aim| {
@@ -240,11 +229,7 @@ impl Participant {
                     let aim = self.aim.get_or_insert(plan.path[0]);
                     // The eyes wait for a hand that has fallen far behind (a disturbance), not
                     // for its ordinary following lag.
-                    let mut time = if hand_lag < HAND_ADRIFT_M {
-                        dt as f32
-                    } else {
-                        0.0
-                    };
+                    let mut time = if hand_lag < HAND_ADRIFT_M { dt as f32 } else { 0.0 };
                     while plan.seg + 1 < plan.path.len() && time > 0.0 {
                         let goal = plan.path[plan.seg + 1];
                         let v = plan.speeds[plan.seg];
@@ -433,12 +418,8 @@ pub fn perceived_at(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView, k: 
 
 /// [`perceived_at`] for every texel.
 pub fn perceived_map(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView) -> Vec<f32> {
-    let raw: Vec<f32> = (0..atlas.texels.len() as u32)
-        .map(|k| doses.dose(k))
-        .collect();
-    (0..atlas.texels.len() as u32)
-        .map(|k| perceived_at(atlas, is_target, &raw, k))
-        .collect()
+    let raw: Vec<f32> = (0..atlas.texels.len() as u32).map(|k| doses.dose(k)).collect();
+    (0..atlas.texels.len() as u32).map(|k| perceived_at(atlas, is_target, &raw, k)).collect()
 }
 
 /// Texels that look red (target above 1.5 T, non-target above T/2), as a fraction of the target
@@ -448,11 +429,7 @@ pub fn visible_overdose(is_target: &[bool], t_dose: f32, doses: &dyn DoseView) -
     for (k, &t) in is_target.iter().enumerate() {
         n += t as u32;
         let d = doses.dose(k as u32);
-        red += if t {
-            d > 1.5 * t_dose
-        } else {
-            d > 0.5 * t_dose
-        } as u32;
+        red += if t { d > 1.5 * t_dose } else { d > 0.5 * t_dose } as u32;
     }
     red as f32 / n.max(1) as f32
 }
@@ -538,9 +515,8 @@ pub fn plan_sweep(
     let mid = cells[cells.len() / 2];
     let (du, dv) = metres_per_cell([mid.0 as f32 + 0.5, mid.1 as f32 + 0.5], atlas);
     let span = |f: &dyn Fn(&(i32, i32)) -> i32| {
-        let (lo, hi) = cells
-            .iter()
-            .fold((i32::MAX, i32::MIN), |(a, b), c| (a.min(f(c)), b.max(f(c))));
+        let (lo, hi) =
+            cells.iter().fold((i32::MAX, i32::MIN), |(a, b), c| (a.min(f(c)), b.max(f(c))));
         (lo, hi)
     };
     let (xr, yr) = (span(&|c| c.0), span(&|c| c.1));
@@ -549,11 +525,7 @@ pub fn plan_sweep(
     let (across_range, across_m) = if along_u { (yr, dv) } else { (xr, du) };
     let key = |c: &(i32, i32)| if along_u { (c.0, c.1) } else { (c.1, c.0) };
     let point = |along: f32, across: f32| {
-        if along_u {
-            [along, across]
-        } else {
-            [across, along]
-        }
+        if along_u { [along, across] } else { [across, along] }
     };
     let band = (spacing / across_m).max(1.0);
     let (lo, hi) = across_range;
@@ -584,10 +556,7 @@ pub fn plan_sweep(
     if path.len() == 1 {
         path.push(path[0]);
     }
-    let patch = cells
-        .iter()
-        .filter_map(|&(x, y)| atlas.at(x as u32, y as u32))
-        .collect();
+    let patch = cells.iter().filter_map(|&(x, y)| atlas.at(x as u32, y as u32)).collect();
     Some((path, patch))
 }
 
@@ -685,17 +654,11 @@ pub fn surface_point(p: [f32; 2], atlas: &Atlas) -> (Vector, Vector) {
     let (x0, y0) = (gx.floor(), gy.floor());
     let (fx, fy) = (gx - x0, gy - y0);
     let get = |x: f32, y: f32| -> Option<usize> {
-        (x >= 0.0 && y >= 0.0)
-            .then(|| atlas.at(x as u32, y as u32))
-            .flatten()
-            .map(|k| k as usize)
+        (x >= 0.0 && y >= 0.0).then(|| atlas.at(x as u32, y as u32)).flatten().map(|k| k as usize)
     };
-    if let (Some(a), Some(b), Some(c), Some(d)) = (
-        get(x0, y0),
-        get(x0 + 1.0, y0),
-        get(x0, y0 + 1.0),
-        get(x0 + 1.0, y0 + 1.0),
-    ) {
+    if let (Some(a), Some(b), Some(c), Some(d)) =
+        (get(x0, y0), get(x0 + 1.0, y0), get(x0, y0 + 1.0), get(x0 + 1.0, y0 + 1.0))
+    {
         let t = &atlas.texels;
         let mix = |f: &dyn Fn(usize) -> Vector| {
             (f(a) * (1.0 - fx) + f(b) * fx) * (1.0 - fy) + (f(c) * (1.0 - fx) + f(d) * fx) * fy
@@ -726,28 +689,13 @@ mod tests {
     fn the_plan_sweeps_the_patch_in_passes_of_the_chosen_spacing() {
         let atlas = build_atlas(&builtin_mannequin(), 256, 256).unwrap();
         let mask = generate_pattern("area", &atlas).unwrap();
-        let is_target: Vec<bool> = atlas
-            .texels
-            .iter()
-            .map(|t| mask.is_target(t.ix, t.iy))
-            .collect();
+        let is_target: Vec<bool> =
+            atlas.texels.iter().map(|t| mask.is_target(t.ix, t.iy)).collect();
         let doses = vec![0.0f32; atlas.texels.len()];
-        let (path, patch) = plan_sweep(
-            &atlas,
-            &is_target,
-            &[],
-            15.0,
-            &doses,
-            6,
-            Vector::new(0.0, 0.3, 0.5),
-            0.025,
-        )
-        .unwrap();
-        assert_eq!(
-            patch.len(),
-            is_target.iter().filter(|&&t| t).count(),
-            "one patch: the panel"
-        );
+        let (path, patch) =
+            plan_sweep(&atlas, &is_target, &[], 15.0, &doses, 6, Vector::new(0.0, 0.3, 0.5), 0.025)
+                .unwrap();
+        assert_eq!(patch.len(), is_target.iter().filter(|&&t| t).count(), "one patch: the panel");
         // The area panel is 26 cm tall: ~11 passes of 2.5 cm, each two points.
         let passes = path.len() / 2;
         assert!((9..=13).contains(&passes), "{passes} passes");
@@ -763,11 +711,8 @@ mod tests {
     fn a_participant_stops_when_nothing_is_left() {
         let atlas = build_atlas(&builtin_mannequin(), 64, 64).unwrap();
         let mask = generate_pattern("area", &atlas).unwrap();
-        let is_target: Vec<bool> = atlas
-            .texels
-            .iter()
-            .map(|t| mask.is_target(t.ix, t.iy))
-            .collect();
+        let is_target: Vec<bool> =
+            atlas.texels.iter().map(|t| mask.is_target(t.ix, t.iy)).collect();
         // Everything already at the target: nothing looks unfinished.
         let doses = vec![20.0f32; atlas.texels.len()];
         let mut p = Participant::new(
@@ -778,12 +723,7 @@ mod tests {
         );
         let mut done_at = None;
         for i in 0..400 {
-            let view = View {
-                atlas: &atlas,
-                is_target: &is_target,
-                t_dose: 20.0,
-                doses: &doses,
-            };
+            let view = View { atlas: &atlas, is_target: &is_target, t_dose: 20.0, doses: &doses };
             let a = p.step(i as f64 / 120.0, 1.0 / 120.0, &view, true);
             assert!(!a.trigger);
             if a.done {
