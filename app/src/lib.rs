@@ -113,14 +113,26 @@ pub fn headless_app(
         holospray_sim::SimParticipantPlugin { participant: options.participant },
     ));
     check_mode(&app, &config.assist.mode)?;
+    finish_headless(&mut app);
+    Ok(app)
+}
+
+/// Finishes a headless app: plugins' `finish` and `cleanup`, and every schedule on the
+/// single-threaded executor. A headless trial is a chain of small systems, where the
+/// multi-threaded executor's hand-offs cost more than they save (211 µs against 125 µs for an
+/// idle frame, measured); parallelism comes from running trials side by side instead.
+pub fn finish_headless(app: &mut App) {
     app.finish();
     app.cleanup();
-    Ok(app)
+    let mut schedules = app.world_mut().resource_mut::<Schedules>();
+    for (_, schedule) in schedules.iter_mut() {
+        schedule.set_executor(bevy::ecs::schedule::SingleThreadedExecutor::new());
+    }
 }
 
 /// The headless app without sources: core, deposition and the assistance modes, stepping one
 /// fixed timestep per `update()`. Sources (simulated, replayed, live) are added on top; call
-/// `finish()` and `cleanup()` before the first `update()`.
+/// [`finish_headless`] before the first `update()`.
 pub fn core_app(config: &Config, scene: &Scene) -> App {
     let mut app = App::new();
     app.add_plugins((TaskPoolPlugin::default(), FrameCountPlugin, TimePlugin));

@@ -39,6 +39,14 @@ pub struct TexelScore {
     pub in_bbox: bool,
 }
 
+/// The texels whose dose changed in this step, each once. Whoever changes a [`Dose`] (the
+/// deposition plugin, a reset) sends it; score, colours, streaming and logging read it rather
+/// than scanning every texel for `Changed<Dose>` (an O(texels) pass per reader per step).
+#[derive(Message, Debug, Clone, Default)]
+pub struct DosesChanged {
+    pub texels: Vec<Entity>,
+}
+
 /// The texel's colour in the dose colour scheme (8-bit sRGB).
 #[derive(Component, Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TexelColour(pub [u8; 3]);

@@ -95,6 +95,7 @@ impl Plugin for HolosprayCorePlugin {
             .init_resource::<VolumeLedger>()
             .init_resource::<TaskScore>()
             .init_resource::<TexelIndex>()
+            .add_message::<DosesChanged>()
             .configure_sets(
                 FixedUpdate,
                 (

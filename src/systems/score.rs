@@ -6,17 +6,20 @@ use crate::domain::metrics::{summarise, time_10_90};
 use crate::domain::reward::{is_covered, reward, squared_error, task_score};
 use bevy::prelude::*;
 
-/// Updates each changed texel's reward, error and coverage, and the sums by the difference;
+/// Updates each changed texel's reward, error and coverage, and the sums by the difference
+/// (a texel reported twice in a step is simply updated twice: the second difference is zero);
 /// appends this step's point to the score series.
 pub fn update_task_score(
     clock: Res<TrialClock>,
     pattern: Res<TargetPattern>,
     mut score: ResMut<TaskScore>,
-    mut texels: Query<(&Dose, &TargetDose, &mut TexelScore), Changed<Dose>>,
+    mut changed: MessageReader<DosesChanged>,
+    mut texels: Query<(&Dose, &TargetDose, &mut TexelScore)>,
 ) {
     let t_dose = pattern.dose;
     let (mut dr, mut dse, mut dcov) = (0.0f64, 0.0f64, 0i64);
-    for (dose, target, mut ts) in &mut texels {
+    for &entity in changed.read().flat_map(|m| &m.texels) {
+        let Ok((dose, target, mut ts)) = texels.get_mut(entity) else { continue };
         let is_target = target.0 > 0.0;
         let r = reward(dose.0, is_target, t_dose);
         let se = squared_error(dose.0, is_target, t_dose);

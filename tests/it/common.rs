@@ -99,8 +99,7 @@ fn feed(
 pub fn scripted_app(config: &Config, scene: &Scene, script: Script) -> App {
     let mut app = holospray_app::core_app(config, scene);
     app.insert_resource(script).add_systems(FixedUpdate, feed.in_set(IngestSystems::Sources));
-    app.finish();
-    app.cleanup();
+    holospray_app::finish_headless(&mut app);
     app
 }
 

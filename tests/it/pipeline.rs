@@ -28,8 +28,7 @@ fn one_fixed_step_per_update_through_the_sets_in_order() {
     ] {
         app.add_systems(FixedUpdate, (move |mut o: ResMut<Order>| o.0.push(name)).in_set(set));
     }
-    app.finish();
-    app.cleanup();
+    holospray_app::finish_headless(&mut app);
     // Bevy's first update starts the clock (no time passes); every update after it is one step.
     app.update();
     let first = app.world().resource::<TrialClock>().step;
@@ -212,8 +211,7 @@ fn no_mode_can_exceed_the_gantry_travel_or_speed() {
     app.add_plugins(GreedyGantry);
     holospray_app::check_mode(&app, "greedy_gantry").unwrap();
     app.insert_resource(ActiveAssist("greedy_gantry".into()));
-    app.finish();
-    app.cleanup();
+    holospray_app::finish_headless(&mut app);
     let (travel, vmax) = (config.nozzle.gantry_travel_m, config.nozzle.gantry_max_speed_m_per_s);
     let dt = 1.0 / 120.0;
     let mut last = 0.0f32;

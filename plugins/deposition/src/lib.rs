@@ -271,15 +271,18 @@ pub fn advance_particles(
 }
 
 /// Lands the particles whose flight ends by this step: their volume goes to their texel's dose
-/// (volume / texel area) or to the missed volume.
+/// (volume / texel area) or to the missed volume. Sends [`DosesChanged`] with the texels hit.
 pub fn land_particles(
     mut commands: Commands,
     clock: Res<TrialClock>,
     mut ledger: ResMut<VolumeLedger>,
+    mut changed: MessageWriter<DosesChanged>,
+    mut touched: Local<Vec<Entity>>,
     particles: Query<(Entity, &SprayParticle)>,
     mut texels: Query<(&Texel, &mut Dose)>,
 ) {
     let t = clock.t();
+    touched.clear();
     for (entity, particle) in &particles {
         if particle.landing.t() > t {
             continue;
@@ -292,6 +295,7 @@ pub fn land_particles(
                     dose.0 += particle.volume / tx.area;
                     ledger.deposited += v;
                     ledger.particles_landed += 1;
+                    touched.push(texel);
                 }
                 Err(_) => {
                     ledger.missed += v;
@@ -310,5 +314,10 @@ pub fn land_particles(
             }
         }
         commands.entity(entity).despawn();
+    }
+    if !touched.is_empty() {
+        touched.sort_unstable();
+        touched.dedup();
+        changed.write(DosesChanged { texels: touched.clone() });
     }
 }
