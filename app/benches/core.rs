@@ -1,10 +1,13 @@
 //! Benchmarks (criterion), each against a baseline measured in the same run:
 //!
 //! - `hits`: spray particles through the whole ECS pipeline (emit → cast → fly → land →
-//!   deposit) against bare parry3d ray casts of the same rays on the same mesh;
-//! - `frame`: one full frame of the headless app at the default 256² atlas while the simulated
-//!   participant sprays, against the same app with the valve shut (the frame's fixed cost);
-//! - `trial`: a 60 s trial of continuous spraying, simulated seconds per wall second.
+//!   deposit → score → colour) against bare parry3d ray casts of the same number of rays from
+//!   the same cone on the same mesh;
+//! - `frame_256`: one full frame of the headless app at the default 256² atlas while the robot
+//!   sweeps the chest with the valve open, against the same frame with the valve shut;
+//! - `trial`: 60 s of continuous spraying through the whole headless app (simulated mocap
+//!   included), and the default simulated participant's trial on each pattern; the figure is
+//!   simulated seconds per wall second.
 //!
 //! Run: `cargo bench -p holospray_app --bench core`.
 
@@ -17,45 +20,64 @@ use holospray::convert::{iso, to_parry};
 use holospray::domain::rng::{Stream, stream};
 use holospray::domain::spray::{NozzleFrame, sample_offset};
 use holospray::systems::IngestSystems;
-use holospray_app::{RunOptions, core_app, headless_app, load_scene, run_to_end};
+use holospray_app::{RunOptions, core_app, finish_headless, headless_app, load_scene, run_to_end};
 use parry3d::query::Ray;
 use parry3d::shape::CompositeShapeRef;
 use std::hint::black_box;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-/// The nozzle 15 cm in front of the chest, pointing at it (mannequin at its default place).
-fn chest_nozzle(config: &Config) -> Isometry3d {
+/// Defaults, with no end to the trial (criterion decides how many steps it runs).
+fn endless() -> Config {
+    let mut c = Config::default();
+    c.sim.max_duration_s = 1e9;
+    c
+}
+
+/// Where the robot is at `t`: its nozzle 15 cm in front of the chest, sweeping ±8 cm across
+/// at 0.15 m/s, pointing at the mannequin (whose frame is the world's, shifted).
+fn sweep(config: &Config, t: f64, moving: bool) -> Isometry3d {
     let m = Vec3::from_array(config.mannequin.position);
-    let nozzle = m + Vec3::new(0.0, 0.30, 0.12 + 0.15);
+    let x = if moving {
+        let phase = (0.15 * t / 0.16).rem_euclid(2.0) as f32;
+        0.16 * (if phase < 1.0 { phase } else { 2.0 - phase }) - 0.08
+    } else {
+        0.0
+    };
+    let nozzle = m + Vec3::new(x, 0.30, 0.27);
     iso(nozzle - Vec3::from_array(config.nozzle.mount_offset_m), Quat::IDENTITY)
 }
 
 #[derive(Resource, Clone, Copy)]
-struct Hold(Isometry3d, Isometry3d, bool);
+struct Drive {
+    moving: bool,
+    valve: bool,
+}
 
-fn hold(
+/// Scripted source: exact samples of the sweeping robot and the standing mannequin.
+fn drive(
     clock: Res<TrialClock>,
-    h: Res<Hold>,
+    config: Res<RunConfig>,
+    d: Res<Drive>,
     mut q: Query<(&mut PoseSamples, Has<Robot>)>,
     mut u: Query<&mut UserTrigger>,
 ) {
+    let t = clock.t();
+    let m = iso(Vec3::from_array(config.0.mannequin.position), Quat::IDENTITY);
     for (mut inbox, robot) in &mut q {
-        inbox
-            .samples
-            .push_back(PoseSample { t_source: clock.t(), pose: if robot { h.0 } else { h.1 } });
+        let pose = if robot { sweep(&config.0, t, d.moving) } else { m };
+        inbox.samples.push_back(PoseSample { t_source: t, pose });
     }
     for mut t in &mut u {
-        t.0 = h.2;
+        t.0 = d.valve;
     }
 }
 
-fn spraying_app(config: &Config, valve: bool) -> App {
+fn scripted(config: &Config, moving: bool, valve: bool) -> App {
     let scene = load_scene(config).unwrap();
     let mut app = core_app(config, &scene);
-    let mannequin = iso(Vec3::from_array(config.mannequin.position), Quat::IDENTITY);
-    app.insert_resource(Hold(chest_nozzle(config), mannequin, valve))
-        .add_systems(FixedUpdate, hold.in_set(IngestSystems::Sources));
-    holospray_app::finish_headless(&mut app);
+    app.insert_resource(Drive { moving, valve })
+        .add_systems(FixedUpdate, drive.in_set(IngestSystems::Sources));
+    finish_headless(&mut app);
     // Fill the pipeline: particles in flight and landing every step.
     for _ in 0..60 {
         app.update();
@@ -64,33 +86,33 @@ fn spraying_app(config: &Config, valve: bool) -> App {
 }
 
 fn hits(c: &mut Criterion) {
-    let config = Config::default();
+    let config = endless();
     let per_step = (config.nozzle.particle_rate_hz as f64 * config.dt()).round() as u64;
     let mut g = c.benchmark_group("hits");
     g.throughput(Throughput::Elements(per_step));
     // Baseline: the same number of rays, drawn from the same cone at the same place, cast with
-    // parry3d directly against the same mesh (in its own frame).
+    // parry3d directly against the same mesh (in its own frame). Every iteration casts the next
+    // `per_step` of 200 000 distinct rays: each particle is a fresh ray, and re-casting the same
+    // few hundred rays would let the branch predictor learn them (0.245 against 0.29–0.32 µs a
+    // ray, measured).
     let scene = load_scene(&config).unwrap();
-    let nozzle_local = Vec3::new(0.0, 0.30, 0.27);
     let frame = NozzleFrame {
-        origin: to_parry(nozzle_local),
+        origin: to_parry(Vec3::new(0.0, 0.30, 0.27)),
         axis: to_parry(Vec3::NEG_Z),
         across1: to_parry(Vec3::X),
         across2: to_parry(Vec3::Y),
     };
     let mut rng = stream(1, Stream::Spray);
     let alpha = config.nozzle.cone_half_angle_deg.to_radians();
-    let rays: Vec<Ray> = (0..per_step)
-        .map(|_| {
-            let (t, p) = sample_offset(&mut rng, alpha);
-            Ray::new(frame.origin, frame.direction(t, p))
-        })
+    let rays: Vec<Ray> = (0..200_000)
+        .map(|_| Ray::new(frame.origin, frame.direction_of_offset(sample_offset(&mut rng, alpha))))
         .collect();
     let trimesh = &scene.surface.trimesh;
+    let mut batches = rays.chunks_exact(per_step as usize).cycle();
     g.bench_function("bare_parry3d_casts", |b| {
         b.iter(|| {
             let mut n = 0u32;
-            for ray in &rays {
+            for ray in batches.next().unwrap() {
                 if CompositeShapeRef(trimesh)
                     .cast_local_ray(ray, config.nozzle.range_m, false)
                     .is_some()
@@ -101,56 +123,95 @@ fn hits(c: &mut Criterion) {
             black_box(n)
         })
     });
-    // Ours: one fixed step of the core app spraying at the chest = `per_step` particles
-    // emitted (sampled, cast, spawned), all those in flight moved, `per_step` landed into their
-    // texels, score and colours updated.
-    let mut app = spraying_app(&config, true);
+    // Ours: one fixed step of the core app with the nozzle held at the chest: `per_step`
+    // particles emitted (sampled, cast, spawned), all in flight moved, `per_step` landed into
+    // their texels, score and colours updated.
+    let mut app = scripted(&config, false, true);
     g.bench_function("ecs_particles_one_step", |b| b.iter(|| app.update()));
+    let l = *app.world().resource::<VolumeLedger>();
+    assert!(l.particles_landed > 100_000, "the benchmark sprayed: {l:?}");
     g.finish();
 }
 
 fn frame(c: &mut Criterion) {
     let mut g = c.benchmark_group("frame_256");
-    g.measurement_time(Duration::from_secs(8));
-    // The simulated participant mid-trial on `area`, 4 s in and sweeping; it never sees the
-    // target as done, so it keeps spraying however many frames criterion asks for.
-    let mut config = Config::default();
-    config.sim.max_duration_s = 1e6;
-    config.participant.done_fraction = [5.0, 5.0];
-    config.participant.min_progress = -1.0;
-    let scene = load_scene(&config).unwrap();
-    let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
-    for _ in 0..(4.0 * config.sim.timestep_hz) as usize {
-        app.update();
-    }
-    g.bench_function("participant_spraying", |b| b.iter(|| app.update()));
-    let mut idle = spraying_app(&Config::default(), false);
-    g.bench_function("valve_shut", |b| b.iter(|| idle.update()));
+    let config = endless();
+    let mut spraying = scripted(&config, true, true);
+    g.bench_function("sweeping_valve_open", |b| b.iter(|| spraying.update()));
+    let l = *spraying.world().resource::<VolumeLedger>();
+    assert!(l.particles_landed > 100_000, "the benchmark sprayed: {l:?}");
+    let mut idle = scripted(&config, true, false);
+    g.bench_function("sweeping_valve_shut", |b| b.iter(|| idle.update()));
     g.finish();
+}
+
+/// Scripted sweep as the robot's ground truth, sampled by the simulated mocap.
+fn drive_truth(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    mut robots: Query<&mut holospray_sim::GroundTruth, With<Robot>>,
+    mut u: Query<&mut UserTrigger>,
+) {
+    let t = clock.t();
+    for mut truth in &mut robots {
+        truth.push(t, sweep(&config.0, t, true));
+    }
+    for mut t in &mut u {
+        t.0 = true;
+    }
 }
 
 fn trial(c: &mut Criterion) {
     let mut g = c.benchmark_group("trial");
-    g.sample_size(10).measurement_time(Duration::from_secs(20));
-    // A participant who never sees the target as done sprays for the whole 60 s.
+    g.sample_size(10).measurement_time(Duration::from_secs(15));
     let mut config = Config::default();
     config.sim.max_duration_s = 60.0;
-    config.participant.done_fraction = [5.0, 5.0];
-    config.participant.min_progress = -1.0;
     let scene = load_scene(&config).unwrap();
+    let build = || {
+        let mut app = core_app(&config, &scene);
+        app.add_plugins(holospray_sim::SimMocapPlugin).add_systems(
+            FixedUpdate,
+            drive_truth.in_set(IngestSystems::Sources).before(holospray_sim::sample_mocap),
+        );
+        finish_headless(&mut app);
+        app
+    };
     g.bench_function("60s_continuous_spraying", |b| {
         b.iter_batched(
-            || headless_app(&config, &scene, RunOptions::default()).unwrap(),
+            build,
             |mut app| {
                 run_to_end(&mut app);
-                let s = app.world().resource::<TrialState>();
-                assert_eq!(s.stop_reason, Some(StopReason::MaxDuration));
                 app
             },
             BatchSize::PerIteration,
         )
     });
     g.finish();
+    // Real-time factor of the same, and of the participant's trials (printed, not criterion:
+    // their lengths differ).
+    let mut app = build();
+    let t0 = Instant::now();
+    run_to_end(&mut app);
+    let wall = t0.elapsed().as_secs_f64();
+    let sim = app.world().resource::<TrialState>().t_stop.unwrap_or(0.0);
+    println!(
+        "trial/60s_continuous_spraying: {sim:.1} s simulated in {wall:.3} s = {:.0}× real time",
+        sim / wall
+    );
+    for pattern in ["area", "strips", "islands"] {
+        let mut config = Config::default();
+        config.target.pattern = pattern.into();
+        let scene = load_scene(&config).unwrap();
+        let t0 = Instant::now();
+        let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
+        run_to_end(&mut app);
+        let wall = t0.elapsed().as_secs_f64();
+        let sim = app.world().resource::<TrialState>().t_stop.unwrap_or(0.0);
+        println!(
+            "trial/participant_{pattern}: {sim:.1} s simulated in {wall:.3} s (setup included) = {:.0}× real time",
+            sim / wall
+        );
+    }
 }
 
 criterion_group!(benches, hits, frame, trial);

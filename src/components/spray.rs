@@ -24,8 +24,14 @@ impl Landing {
 }
 
 /// A particle of liquid in flight.
+///
+/// Particle entities are pooled: one that has landed is parked (`in_flight == false`) and
+/// reused by a later emission, so a step does not spawn and despawn hundreds of entities.
+/// Readers skip parked particles.
 #[derive(Component, Debug, Clone, Copy, PartialEq)]
 pub struct SprayParticle {
+    /// Flying now (false: parked for reuse; its other fields are stale).
+    pub in_flight: bool,
     /// Liquid it carries, mL.
     pub volume: f32,
     /// The end of its flight.

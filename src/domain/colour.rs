@@ -31,8 +31,39 @@ pub const RED: Srgb8 = [210, 40, 40];
 pub const WHITE: Srgb8 = [255, 255, 255];
 
 /// Colour of a texel holding dose `d` for target dose `t_dose`.
+///
+/// Read from a table of the exact blends at 1/1024 of T (a step finer than 8-bit colour can
+/// show; the checkpoints 0, T/2, T, 3T/2, 2T are table entries, so they are exact).
 pub fn dose_colour(d: f32, is_target: bool, t_dose: f32) -> Srgb8 {
     let x = if d.is_finite() { (d / t_dose).max(0.0) } else { f32::INFINITY };
+    let table = tables();
+    if is_target {
+        table.target[((x.min(2.0) * STEPS as f32).round() as usize).min(2 * STEPS)]
+    } else {
+        table.other[((x.min(1.0) * STEPS as f32).round() as usize).min(STEPS)]
+    }
+}
+
+/// Table entries per T.
+const STEPS: usize = 1024;
+
+struct Tables {
+    /// Target texels, dose 0 to 2T.
+    target: Vec<Srgb8>,
+    /// Other texels, dose 0 to T.
+    other: Vec<Srgb8>,
+}
+
+fn tables() -> &'static Tables {
+    static TABLES: std::sync::OnceLock<Tables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| Tables {
+        target: (0..=2 * STEPS).map(|i| dose_colour_exact(i as f32 / STEPS as f32, true)).collect(),
+        other: (0..=STEPS).map(|i| dose_colour_exact(i as f32 / STEPS as f32, false)).collect(),
+    })
+}
+
+/// The blend itself, for a dose `x` in units of T.
+fn dose_colour_exact(x: f32, is_target: bool) -> Srgb8 {
     if is_target {
         if x <= 1.0 { mix_oklab(BLUE, GREEN, x) } else { mix_oklab(GREEN, RED, (x - 1.0).min(1.0)) }
     } else {
@@ -154,6 +185,22 @@ mod tests {
         assert!(b.windows(2).all(|w| w[1] <= w[0]), "{b:?}");
         assert!(g[..20].windows(2).all(|w| w[1] + 2 >= w[0]));
         assert!(g[20..].windows(2).all(|w| w[1] <= w[0] + 2));
+    }
+
+    #[test]
+    fn the_table_is_the_blend() {
+        // Between table entries the colour is within one 8-bit level of the exact blend.
+        for i in 0..=3000 {
+            let x = i as f32 / 1000.0;
+            for target in [true, false] {
+                let a = dose_colour(x * T, target, T);
+                let b = dose_colour_exact(x, target);
+                assert!(
+                    a.iter().zip(&b).all(|(p, q)| p.abs_diff(*q) <= 1),
+                    "{x} {target}: {a:?} {b:?}"
+                );
+            }
+        }
     }
 
     #[test]

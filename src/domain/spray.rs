@@ -33,18 +33,32 @@ impl NozzleFrame {
         let (sp, cp) = psi.sin_cos();
         self.axis * ct + (self.across1 * cp + self.across2 * sp) * st
     }
+
+    /// Unit direction of the angular offset `(θx, θy)` (θ = |offset| from the axis, toward
+    /// `across1·θx + across2·θy`); the same as [`Self::direction`] without the trigonometry of ψ.
+    #[inline]
+    pub fn direction_of_offset(&self, offset: (f32, f32)) -> Vector {
+        let (x, y) = offset;
+        let theta = (x * x + y * y).sqrt();
+        if theta <= 0.0 {
+            return self.axis;
+        }
+        let (st, ct) = theta.sin_cos();
+        let k = st / theta;
+        self.axis * ct + (self.across1 * x + self.across2 * y) * k
+    }
 }
 
-/// Draws one particle's `(θ, ψ)`: 2D Gaussian offset, σ = α/2 per axis, truncated at α.
+/// Draws one particle's angular offset `(θx, θy)`: a 2D Gaussian, σ = α/2 per axis, truncated
+/// at |θ| ≤ α.
 #[inline]
 pub fn sample_offset(rng: &mut super::rng::Rng, half_angle: f32) -> (f32, f32) {
     let sigma = 0.5 * half_angle;
     loop {
         let x: f32 = rng.sample::<f32, _>(StandardNormal) * sigma;
         let y: f32 = rng.sample::<f32, _>(StandardNormal) * sigma;
-        let r2 = x * x + y * y;
-        if r2 <= half_angle * half_angle {
-            return (r2.sqrt(), y.atan2(x));
+        if x * x + y * y <= half_angle * half_angle {
+            return (x, y);
         }
     }
 }
@@ -185,8 +199,9 @@ mod tests {
         let n = 200_000;
         let (mut sx, mut sxx, mut max) = (0.0f64, 0.0f64, 0.0f32);
         for _ in 0..n {
-            let (t, p) = sample_offset(&mut rng, alpha);
-            let x = (t * p.cos()) as f64;
+            let (x, y) = sample_offset(&mut rng, alpha);
+            let t = (x * x + y * y).sqrt();
+            let x = x as f64;
             sx += x;
             sxx += x * x;
             max = max.max(t);
@@ -214,7 +229,12 @@ mod tests {
         let c = (1.0 - m.kernel * m.kernel / (m2 + m.kernel * m.kernel)).sqrt();
         assert!((m.kernel - 0.35 * sigma).abs() < 1e-6);
         let mut rng = stream(4, Stream::Spray);
-        let thetas: Vec<f32> = (0..100_000).map(|_| sample_offset(&mut rng, alpha).0).collect();
+        let thetas: Vec<f32> = (0..100_000)
+            .map(|_| {
+                let (x, y) = sample_offset(&mut rng, alpha);
+                (x * x + y * y).sqrt()
+            })
+            .collect();
         for (i, d) in m.directions.iter().step_by(12).enumerate() {
             let theta = d.0 / c;
             let below = thetas.iter().filter(|&&t| t < theta).count() as f64 / thetas.len() as f64;

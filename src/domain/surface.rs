@@ -15,6 +15,34 @@ pub struct Surface {
     pub mesh: SurfaceMesh,
     pub trimesh: TriMesh,
     pub atlas: Atlas,
+    /// Per triangle, the linear map from a point to its barycentric coordinates and UV.
+    maps: Vec<TriangleMap>,
+}
+
+/// `w_b = g_b · (p − a)`, `w_c = g_c · (p − a)`, `w_a = 1 − w_b − w_c` for a point `p` in the
+/// triangle's plane; `g_b = (d11·e1 − d01·e2) / D`, `g_c = (d00·e2 − d01·e1) / D` with
+/// `e1 = b − a`, `e2 = c − a`, `d_ij = e_i · e_j`, `D = d00·d11 − d01²`.
+#[derive(Debug, Clone, Copy)]
+struct TriangleMap {
+    a: Vector,
+    gb: Vector,
+    gc: Vector,
+    uv: [[f32; 2]; 3],
+}
+
+impl TriangleMap {
+    fn new(p: [[f32; 3]; 3], uv: [[f32; 2]; 3]) -> Self {
+        let [a, b, c] = p.map(Vector::from_array);
+        let (e1, e2) = (b - a, c - a);
+        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let denom = d00 * d11 - d01 * d01;
+        let (gb, gc) = if denom.abs() > 0.0 {
+            ((e1 * d11 - e2 * d01) / denom, (e2 * d00 - e1 * d01) / denom)
+        } else {
+            (Vector::ZERO, Vector::ZERO)
+        };
+        Self { a, gb, gc, uv }
+    }
 }
 
 /// Where a ray meets the surface.
@@ -35,7 +63,10 @@ impl Surface {
     pub fn new(mesh: SurfaceMesh, size: u32) -> Result<Self, MeshError> {
         let atlas = build_atlas(&mesh, size, size)?;
         let trimesh = mesh.to_trimesh()?;
-        Ok(Self { mesh, trimesh, atlas })
+        let maps = (0..mesh.triangles.len())
+            .map(|t| TriangleMap::new(mesh.triangle_positions(t), mesh.triangle_uvs(t)))
+            .collect();
+        Ok(Self { mesh, trimesh, atlas, maps })
     }
 
     /// First hit of the ray from `origin` along unit `dir` within `max_distance`.
@@ -52,23 +83,19 @@ impl Surface {
     /// the triangle's centroid so that it lies strictly inside the triangle (and so inside a
     /// texel the triangle covers, even on a texel's edge).
     pub fn uv_at(&self, t: u32, p: Vector) -> [f32; 2] {
-        let [a, b, c] = self.mesh.triangle_positions(t as usize).map(Vector::from_array);
-        let (v0, v1, v2) = (b - a, c - a, p - a);
-        let (d00, d01, d11) = (v0.dot(v0), v0.dot(v1), v1.dot(v1));
-        let (d20, d21) = (v2.dot(v0), v2.dot(v1));
-        let denom = d00 * d11 - d01 * d01;
-        let (mut wb, mut wc) = if denom.abs() > 0.0 {
-            ((d11 * d20 - d01 * d21) / denom, (d00 * d21 - d01 * d20) / denom)
-        } else {
-            (1.0 / 3.0, 1.0 / 3.0)
-        };
+        let m = &self.maps[t as usize];
+        let q = p - m.a;
+        let (mut wb, mut wc) = (m.gb.dot(q), m.gc.dot(q));
+        if m.gb == Vector::ZERO && m.gc == Vector::ZERO {
+            (wb, wc) = (1.0 / 3.0, 1.0 / 3.0);
+        }
         let mut wa = 1.0 - wb - wc;
         const NUDGE: f32 = 1e-4;
         wa = wa.clamp(0.0, 1.0) * (1.0 - NUDGE) + NUDGE / 3.0;
         wb = wb.clamp(0.0, 1.0) * (1.0 - NUDGE) + NUDGE / 3.0;
         wc = wc.clamp(0.0, 1.0) * (1.0 - NUDGE) + NUDGE / 3.0;
         let s = wa + wb + wc;
-        let uv = self.mesh.triangle_uvs(t as usize);
+        let uv = m.uv;
         [
             (wa * uv[0][0] + wb * uv[1][0] + wc * uv[2][0]) / s,
             (wa * uv[0][1] + wb * uv[1][1] + wc * uv[2][1]) / s,

@@ -113,7 +113,7 @@ pub fn doses(app: &mut App) -> Vec<f32> {
 pub fn airborne(app: &mut App) -> f64 {
     let w = app.world_mut();
     let mut q = w.query::<&SprayParticle>();
-    q.iter(w).map(|p| p.volume as f64).sum()
+    q.iter(w).filter(|p| p.in_flight).map(|p| p.volume as f64).sum()
 }
 
 /// Asserts emitted = deposited + missed + airborne, and that airborne is what is in flight.

@@ -34,8 +34,8 @@ fn pass(surface: &Surface, model: Option<&SprayModel>, seed: u64) -> Vec<f64> {
             None => {
                 let n = 167; // 20 000 particles/s
                 for _ in 0..n {
-                    let (t, p) = sample_offset(&mut rng, alpha);
-                    if let Some(hit) = surface.cast(frame.origin, frame.direction(t, p), range) {
+                    let dir = frame.direction_of_offset(sample_offset(&mut rng, alpha));
+                    if let Some(hit) = surface.cast(frame.origin, dir, range) {
                         let k = hit.texel.unwrap();
                         dose[k as usize] +=
                             (volume / n as f32 / surface.atlas.texels[k as usize].area) as f64;

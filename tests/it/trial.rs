@@ -70,7 +70,7 @@ fn a_whole_trial_conserves_volume_and_its_running_score_matches_a_recount() {
     assert_conserved(&mut app);
     let ledger = *app.world().resource::<VolumeLedger>();
     assert!(ledger.emitted > 0.05, "{ledger:?}");
-    assert_eq!(ledger.airborne.abs() < 1e-12, true, "particles left in flight: {ledger:?}");
+    assert!(ledger.airborne.abs() < 1e-12, "particles left in flight: {ledger:?}");
     assert_eq!(ledger.particles_unmapped, 0);
     assert_eq!(ledger.particles_landed + ledger.particles_missed, ledger.particles_emitted);
     // The score kept by difference each step equals the score recounted from the texels.

@@ -29,6 +29,14 @@ use holospray::domain::rng::{Rng, Stream, stream};
 use holospray::domain::spray::{NozzleFrame, sample_offset};
 use holospray::systems::FrameSystems;
 
+/// The nozzle's own frame: the spray along −Z, X and Y across it.
+const NOZZLE_FRAME: NozzleFrame = NozzleFrame {
+    origin: parry3d::math::Vector::ZERO,
+    axis: parry3d::math::Vector::NEG_Z,
+    across1: parry3d::math::Vector::X,
+    across2: parry3d::math::Vector::Y,
+};
+
 /// Spray particles and deposition.
 pub struct DepositionPlugin;
 
@@ -38,6 +46,7 @@ impl Plugin for DepositionPlugin {
         app.insert_resource(SprayRng(stream(seed, Stream::Spray)))
             .init_resource::<Emission>()
             .init_resource::<CastFrame>()
+            .init_resource::<ParticlePool>()
             .add_systems(
                 FixedUpdate,
                 (
@@ -53,6 +62,12 @@ impl Plugin for DepositionPlugin {
                 ),
             );
     }
+}
+
+/// Landed particles waiting to be reused.
+#[derive(Resource, Default)]
+pub struct ParticlePool {
+    pub parked: Vec<Entity>,
 }
 
 /// The random stream of particle directions.
@@ -91,10 +106,13 @@ pub fn update_nozzle_pose(
     }
 }
 
-/// Emits this step's particles from every nozzle whose valve is open.
+/// Emits this step's particles from every nozzle whose valve is open: parked particles are
+/// reused first, new entities spawned for the rest.
 #[allow(clippy::too_many_arguments)]
 pub fn emit_particles(
     mut commands: Commands,
+    mut pool: ResMut<ParticlePool>,
+    mut parked: Query<(&mut SprayParticle, &mut ParticleMotion, &mut Position, &mut Lifetime)>,
     clock: Res<TrialClock>,
     config: Res<RunConfig>,
     surface: Res<MannequinSurface>,
@@ -122,36 +140,36 @@ pub fn emit_particles(
         let (speed, range) = (n_cfg.particle_speed_m_per_s, n_cfg.range_m);
         let mut batch = Vec::with_capacity(n as usize);
         for i in 0..n {
-            // Instant of emission within the step, and the nozzle pose then.
+            // Instant of emission within the step, and the nozzle pose then (a step turns the
+            // nozzle by a fraction of a degree, where normalised lerp is slerp to 1e-6).
             let frac = (i as f64 + 0.5) / n as f64;
             let t_emit = t - dt + frac * dt;
-            let p =
-                holospray::systems::interpolate_pose(&pose.previous, &pose.current, frac as f32);
-            let (theta, psi) = sample_offset(&mut rng.0, nozzle.cone_half_angle);
-            let frame = NozzleFrame {
-                origin: to_parry(Vec3::from(p.translation)),
-                axis: to_parry(p.rotation * Vec3::NEG_Z),
-                across1: to_parry(p.rotation * Vec3::X),
-                across2: to_parry(p.rotation * Vec3::Y),
-            };
-            let dir = from_parry(frame.direction(theta, psi));
-            let origin = Vec3::from(p.translation);
+            let rotation = pose.previous.rotation.lerp(pose.current.rotation, frac as f32);
+            let origin =
+                Vec3::from(pose.previous.translation.lerp(pose.current.translation, frac as f32));
+            let offset = sample_offset(&mut rng.0, nozzle.cone_half_angle);
+            let dir = rotation * from_parry(NOZZLE_FRAME.direction_of_offset(offset));
             let landing =
                 cast_landing(&surface, &index, &world_to_local, origin, dir, range, speed, t_emit);
             let motion = ParticleMotion { origin, velocity: dir * speed, t_emit };
             let position = origin + motion.velocity * (t - t_emit) as f32;
-            let t_end = landing.t();
-            batch.push((
-                SprayParticle { volume, landing, cast_epoch: cast.epoch },
-                motion,
-                Position(position),
-                Lifetime { t_emit, t_end },
-            ));
+            let particle =
+                SprayParticle { in_flight: true, volume, landing, cast_epoch: cast.epoch };
+            let life = Lifetime { t_emit, t_end: landing.t() };
+            let reused = pool.parked.pop().and_then(|e| parked.get_mut(e).ok());
+            match reused {
+                Some((mut p, mut m, mut pos, mut l)) => {
+                    (*p, *m, *pos, *l) = (particle, motion, Position(position), life);
+                }
+                None => batch.push((particle, motion, Position(position), life)),
+            }
             ledger.emitted += volume as f64;
             ledger.airborne += volume as f64;
             ledger.particles_emitted += 1;
         }
-        commands.spawn_batch(batch);
+        if !batch.is_empty() {
+            commands.spawn_batch(batch);
+        }
     }
     Ok(())
 }
@@ -225,6 +243,9 @@ pub fn recast_on_mannequin_motion(
     let back_off = 2.0 * config.0.deposition.recast_tolerance_m;
     let world_to_local = current.inverse();
     for (mut particle, motion, mut life) in &mut particles {
+        if !particle.in_flight {
+            continue;
+        }
         let t0 = t_prev.max(motion.t_emit);
         let flown = speed * (t0 - motion.t_emit) as f32;
         let left = n.range_m - flown;
@@ -262,10 +283,13 @@ pub fn recast_on_mannequin_motion(
 /// Moves every particle to its position at the step time.
 pub fn advance_particles(
     clock: Res<TrialClock>,
-    mut particles: Query<(&ParticleMotion, &mut Position)>,
+    mut particles: Query<(&SprayParticle, &ParticleMotion, &mut Position)>,
 ) {
     let t = clock.t();
-    for (motion, mut pos) in &mut particles {
+    for (particle, motion, mut pos) in &mut particles {
+        if !particle.in_flight {
+            continue;
+        }
         pos.0 = motion.origin + motion.velocity * (t - motion.t_emit) as f32;
     }
 }
@@ -273,20 +297,22 @@ pub fn advance_particles(
 /// Lands the particles whose flight ends by this step: their volume goes to their texel's dose
 /// (volume / texel area) or to the missed volume. Sends [`DosesChanged`] with the texels hit.
 pub fn land_particles(
-    mut commands: Commands,
     clock: Res<TrialClock>,
     mut ledger: ResMut<VolumeLedger>,
+    mut pool: ResMut<ParticlePool>,
     mut changed: MessageWriter<DosesChanged>,
     mut touched: Local<Vec<Entity>>,
-    particles: Query<(Entity, &SprayParticle)>,
+    mut particles: Query<(Entity, &mut SprayParticle)>,
     mut texels: Query<(&Texel, &mut Dose)>,
 ) {
     let t = clock.t();
     touched.clear();
-    for (entity, particle) in &particles {
-        if particle.landing.t() > t {
+    for (entity, mut particle) in &mut particles {
+        if !particle.in_flight || particle.landing.t() > t {
             continue;
         }
+        particle.in_flight = false;
+        pool.parked.push(entity);
         let v = particle.volume as f64;
         ledger.airborne -= v;
         match particle.landing {
@@ -313,7 +339,6 @@ pub fn land_particles(
                 ledger.particles_unmapped += 1;
             }
         }
-        commands.entity(entity).despawn();
     }
     if !touched.is_empty() {
         touched.sort_unstable();

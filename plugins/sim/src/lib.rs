@@ -32,7 +32,8 @@ pub struct GroundTruth {
 }
 
 impl GroundTruth {
-    fn push(&mut self, t: f64, pose: Isometry3d) {
+    /// Appends the pose at `t` (keeps the last 64).
+    pub fn push(&mut self, t: f64, pose: Isometry3d) {
         self.history.push_back((t, pose));
         while self.history.len() > 64 {
             self.history.pop_front();

@@ -416,10 +416,47 @@ pub fn perceived_at(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView, k: 
     sum / n.max(1) as f32
 }
 
-/// [`perceived_at`] for every texel.
+/// [`perceived_at`] for every texel, by summed-area tables of each kind's doses and counts (four
+/// look-ups a texel instead of a 5 × 5 loop).
 pub fn perceived_map(atlas: &Atlas, is_target: &[bool], doses: &dyn DoseView) -> Vec<f32> {
-    let raw: Vec<f32> = (0..atlas.texels.len() as u32).map(|k| doses.dose(k)).collect();
-    (0..atlas.texels.len() as u32).map(|k| perceived_at(atlas, is_target, &raw, k)).collect()
+    let (w, h) = (atlas.width as usize, atlas.height as usize);
+    // Integral images with a zero row and column in front: sums[kind][(y+1)·(w+1) + x+1].
+    let stride = w + 1;
+    let mut sums = [vec![0.0f64; stride * (h + 1)], vec![0.0f64; stride * (h + 1)]];
+    let mut counts = [vec![0u32; stride * (h + 1)], vec![0u32; stride * (h + 1)]];
+    for (k, t) in atlas.texels.iter().enumerate() {
+        let i = (t.iy as usize + 1) * stride + t.ix as usize + 1;
+        let kind = is_target[k] as usize;
+        sums[kind][i] = doses.dose(k as u32) as f64;
+        counts[kind][i] = 1;
+    }
+    for kind in 0..2 {
+        for y in 1..=h {
+            for x in 1..=w {
+                let i = y * stride + x;
+                sums[kind][i] +=
+                    sums[kind][i - 1] + sums[kind][i - stride] - sums[kind][i - stride - 1];
+                counts[kind][i] +=
+                    counts[kind][i - 1] + counts[kind][i - stride] - counts[kind][i - stride - 1];
+            }
+        }
+    }
+    let r = PERCEPTION_RADIUS as usize;
+    atlas
+        .texels
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            let kind = is_target[k] as usize;
+            let (x0, y0) = ((t.ix as usize).saturating_sub(r), (t.iy as usize).saturating_sub(r));
+            let (x1, y1) = ((t.ix as usize + r + 1).min(w), (t.iy as usize + r + 1).min(h));
+            let (a, b, c, d) =
+                (y0 * stride + x0, y0 * stride + x1, y1 * stride + x0, y1 * stride + x1);
+            let s = sums[kind][d] - sums[kind][b] - sums[kind][c] + sums[kind][a];
+            let n = counts[kind][d] + counts[kind][a] - counts[kind][b] - counts[kind][c];
+            (s / n.max(1) as f64) as f32
+        })
+        .collect()
 }
 
 /// Texels that look red (target above 1.5 T, non-target above T/2), as a fraction of the target
@@ -612,16 +649,19 @@ pub fn metres_per_cell(p: [f32; 2], atlas: &Atlas) -> (f32, f32) {
             .flatten()
             .map(|k| Vector::from_array(atlas.texels[k as usize].position))
     };
-    let fallback = {
-        let n = atlas.texels.len().max(1) as f32;
-        (atlas.texels.iter().map(|t| t.area).sum::<f32>() / n).sqrt()
+    // Where a neighbour is missing (an island's edge), the texel's own size.
+    let own = || {
+        (x >= 0 && y >= 0)
+            .then(|| atlas.at(x as u32, y as u32))
+            .flatten()
+            .map_or(0.004, |k| atlas.texels[k as usize].area.sqrt())
     };
     let along = |dx: i64, dy: i64| -> f32 {
         let c = pos(x, y);
         match (c, pos(x + dx, y + dy), pos(x - dx, y - dy)) {
             (Some(c), Some(n), _) => (n - c).length(),
             (Some(c), None, Some(n)) => (c - n).length(),
-            _ => fallback,
+            _ => own(),
         }
         .max(1e-5)
     };
@@ -704,6 +744,20 @@ mod tests {
             let k = atlas.texel_of([p[0] / 256.0, p[1] / 256.0]).unwrap();
             let t = atlas.texels[k as usize];
             assert!(t.position[2] > 0.0, "on the front");
+        }
+    }
+
+    #[test]
+    fn the_perceived_map_is_the_neighbourhood_mean() {
+        let atlas = build_atlas(&builtin_mannequin(), 64, 64).unwrap();
+        let mask = generate_pattern("islands", &atlas).unwrap();
+        let is_target: Vec<bool> =
+            atlas.texels.iter().map(|t| mask.is_target(t.ix, t.iy)).collect();
+        let doses: Vec<f32> = (0..atlas.texels.len()).map(|k| ((k * 7919) % 41) as f32).collect();
+        let map = perceived_map(&atlas, &is_target, &doses);
+        for k in (0..atlas.texels.len()).step_by(13) {
+            let direct = perceived_at(&atlas, &is_target, &doses, k as u32);
+            assert!((map[k] - direct).abs() < 1e-3, "texel {k}: {} vs {direct}", map[k]);
         }
     }
 
