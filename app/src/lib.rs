@@ -4,8 +4,7 @@
 
 pub mod output;
 
-use bevy::app::{App, TaskPoolPlugin};
-use bevy::diagnostic::FrameCountPlugin;
+use bevy::app::App;
 use bevy::prelude::*;
 use bevy::time::{TimePlugin, TimeUpdateStrategy};
 use holospray::components::*;
@@ -135,7 +134,7 @@ pub fn finish_headless(app: &mut App) {
 /// [`finish_headless`] before the first `update()`.
 pub fn core_app(config: &Config, scene: &Scene) -> App {
     let mut app = App::new();
-    app.add_plugins((TaskPoolPlugin::default(), FrameCountPlugin, TimePlugin));
+    app.add_plugins(TimePlugin);
     let dt = std::time::Duration::from_secs_f64(config.dt());
     app.insert_resource(TimeUpdateStrategy::ManualDuration(dt))
         .insert_resource(RunConfig(config.clone()))

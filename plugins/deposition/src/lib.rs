@@ -28,6 +28,7 @@ use holospray::convert::{from_parry, iso, to_parry};
 use holospray::domain::rng::{Rng, Stream, stream};
 use holospray::domain::spray::{NozzleFrame, sample_offset};
 use holospray::systems::FrameSystems;
+use std::collections::VecDeque;
 
 /// The nozzle's own frame: the spray along −Z, X and Y across it.
 const NOZZLE_FRAME: NozzleFrame = NozzleFrame {
@@ -64,10 +65,27 @@ impl Plugin for DepositionPlugin {
     }
 }
 
-/// Landed particles waiting to be reused.
+/// Landed particles waiting to be reused, and the particles in flight by the step they land
+/// in, so a step visits only what is due.
 #[derive(Resource, Default)]
 pub struct ParticlePool {
     pub parked: Vec<Entity>,
+    /// `landings[i]`: the particles landing at step `first_step + i`.
+    landings: VecDeque<Vec<Entity>>,
+    first_step: u64,
+}
+
+impl ParticlePool {
+    /// Lists `entity` as landing at time `t` (the first step whose time is at least `t`).
+    fn schedule(&mut self, entity: Entity, t: f64, dt: f64) {
+        let step = (t / dt).ceil().max(0.0) as u64;
+        let step = step.max(self.first_step);
+        let i = (step - self.first_step) as usize;
+        if self.landings.len() <= i {
+            self.landings.resize_with(i + 1, Vec::new);
+        }
+        self.landings[i].push(entity);
+    }
 }
 
 /// The random stream of particle directions.
@@ -138,38 +156,52 @@ pub fn emit_particles(
         emission.carry = exact - n as f64;
         let volume = nozzle.flow_rate / n_cfg.particle_rate_hz;
         let (speed, range) = (n_cfg.particle_speed_m_per_s, n_cfg.range_m);
-        let mut batch = Vec::with_capacity(n as usize);
+        // The nozzle's start and end of step in the mannequin's frame too: each particle's ray
+        // is cast there.
+        let (prev_local, cur_local) =
+            (world_to_local * pose.previous, world_to_local * pose.current);
         for i in 0..n {
             // Instant of emission within the step, and the nozzle pose then (a step turns the
             // nozzle by a fraction of a degree, where normalised lerp is slerp to 1e-6).
             let frac = (i as f64 + 0.5) / n as f64;
+            let f = frac as f32;
             let t_emit = t - dt + frac * dt;
-            let rotation = pose.previous.rotation.lerp(pose.current.rotation, frac as f32);
-            let origin =
-                Vec3::from(pose.previous.translation.lerp(pose.current.translation, frac as f32));
-            let offset = sample_offset(&mut rng.0, nozzle.cone_half_angle);
-            let dir = rotation * from_parry(NOZZLE_FRAME.direction_of_offset(offset));
-            let landing =
-                cast_landing(&surface, &index, &world_to_local, origin, dir, range, speed, t_emit);
+            let rotation = pose.previous.rotation.lerp(pose.current.rotation, f);
+            let origin = Vec3::from(pose.previous.translation.lerp(pose.current.translation, f));
+            let local_dir = from_parry(
+                NOZZLE_FRAME.direction_of_offset(sample_offset(&mut rng.0, nozzle.cone_half_angle)),
+            );
+            let dir = rotation * local_dir;
+            let local_rotation = prev_local.rotation.lerp(cur_local.rotation, f);
+            let local_origin = Vec3::from(prev_local.translation.lerp(cur_local.translation, f));
+            let landing = cast_local(
+                &surface,
+                &index,
+                local_origin,
+                local_rotation * local_dir,
+                range,
+                speed,
+                t_emit,
+            );
             let motion = ParticleMotion { origin, velocity: dir * speed, t_emit };
             let position = origin + motion.velocity * (t - t_emit) as f32;
             let particle =
                 SprayParticle { in_flight: true, volume, landing, cast_epoch: cast.epoch };
             let life = Lifetime { t_emit, t_end: landing.t() };
-            let reused = pool.parked.pop().and_then(|e| parked.get_mut(e).ok());
-            match reused {
-                Some((mut p, mut m, mut pos, mut l)) => {
+            let reused = pool.parked.pop().and_then(|e| parked.get_mut(e).ok().map(|q| (e, q)));
+            let entity = match reused {
+                Some((e, (mut p, mut m, mut pos, mut l))) => {
                     (*p, *m, *pos, *l) = (particle, motion, Position(position), life);
+                    e
                 }
-                None => batch.push((particle, motion, Position(position), life)),
-            }
-            ledger.emitted += volume as f64;
-            ledger.airborne += volume as f64;
-            ledger.particles_emitted += 1;
+                None => commands.spawn((particle, motion, Position(position), life)).id(),
+            };
+            pool.schedule(entity, landing.t(), dt);
         }
-        if !batch.is_empty() {
-            commands.spawn_batch(batch);
-        }
+        let v = n as f64 * volume as f64;
+        ledger.emitted += v;
+        ledger.airborne += v;
+        ledger.particles_emitted += n as u64;
     }
     Ok(())
 }
@@ -187,9 +219,29 @@ fn cast_landing(
     speed: f32,
     t0: f64,
 ) -> Landing {
-    let o = *world_to_local * origin;
-    let d = world_to_local.rotation * dir;
-    match surface.0.cast(to_parry(o), to_parry(d), range) {
+    cast_local(
+        surface,
+        index,
+        *world_to_local * origin,
+        world_to_local.rotation * dir,
+        range,
+        speed,
+        t0,
+    )
+}
+
+/// [`cast_landing`] for a ray already in the mannequin's frame.
+#[inline]
+fn cast_local(
+    surface: &MannequinSurface,
+    index: &TexelIndex,
+    origin: Vec3,
+    dir: Vec3,
+    range: f32,
+    speed: f32,
+    t0: f64,
+) -> Landing {
+    match surface.0.cast(to_parry(origin), to_parry(dir), range) {
         Some(hit) => match hit.texel {
             Some(k) => Landing::Texel {
                 texel: index.entities[k as usize],
@@ -210,8 +262,9 @@ pub fn recast_on_mannequin_motion(
     surface: Res<MannequinSurface>,
     index: Res<TexelIndex>,
     mut cast: ResMut<CastFrame>,
+    mut pool: ResMut<ParticlePool>,
     mannequin: Query<&Pose, With<Mannequin>>,
-    mut particles: Query<(&mut SprayParticle, &ParticleMotion, &mut Lifetime)>,
+    mut particles: Query<(Entity, &mut SprayParticle, &ParticleMotion, &mut Lifetime)>,
 ) -> Result {
     let current = mannequin.single()?.0;
     let Some(reference) = cast.pose else {
@@ -242,7 +295,9 @@ pub fn recast_on_mannequin_motion(
     let speed = n.particle_speed_m_per_s;
     let back_off = 2.0 * config.0.deposition.recast_tolerance_m;
     let world_to_local = current.inverse();
-    for (mut particle, motion, mut life) in &mut particles {
+    pool.landings.clear();
+    pool.first_step = clock.step;
+    for (entity, mut particle, motion, mut life) in &mut particles {
         if !particle.in_flight {
             continue;
         }
@@ -276,6 +331,7 @@ pub fn recast_on_mannequin_motion(
         };
         particle.cast_epoch = cast.epoch;
         life.t_end = particle.landing.t();
+        pool.schedule(entity, particle.landing.t(), clock.dt);
     }
     Ok(())
 }
@@ -302,13 +358,30 @@ pub fn land_particles(
     mut pool: ResMut<ParticlePool>,
     mut changed: MessageWriter<DosesChanged>,
     mut touched: Local<Vec<Entity>>,
-    mut particles: Query<(Entity, &mut SprayParticle)>,
+    mut stamps: Local<Vec<u64>>,
+    mut due: Local<Vec<Entity>>,
+    mut particles: Query<&mut SprayParticle>,
     mut texels: Query<(&Texel, &mut Dose)>,
 ) {
     let t = clock.t();
     touched.clear();
-    for (entity, mut particle) in &mut particles {
-        if !particle.in_flight || particle.landing.t() > t {
+    due.clear();
+    while pool.first_step <= clock.step {
+        let Some(bucket) = pool.landings.pop_front() else {
+            pool.first_step = clock.step + 1;
+            break;
+        };
+        pool.first_step += 1;
+        due.extend(bucket);
+    }
+    for &entity in due.iter() {
+        let Ok(mut particle) = particles.get_mut(entity) else { continue };
+        if !particle.in_flight {
+            continue;
+        }
+        if particle.landing.t() > t {
+            // Rounding put it a step early: next step.
+            pool.schedule(entity, particle.landing.t(), clock.dt);
             continue;
         }
         particle.in_flight = false;
@@ -321,7 +394,15 @@ pub fn land_particles(
                     dose.0 += particle.volume / tx.area;
                     ledger.deposited += v;
                     ledger.particles_landed += 1;
-                    touched.push(texel);
+                    // Each texel once per step: stamped with the step that last listed it.
+                    let k = tx.index as usize;
+                    if stamps.len() <= k {
+                        stamps.resize(k + 1, u64::MAX);
+                    }
+                    if stamps[k] != clock.step {
+                        stamps[k] = clock.step;
+                        touched.push(texel);
+                    }
                 }
                 Err(_) => {
                     ledger.missed += v;
@@ -341,8 +422,6 @@ pub fn land_particles(
         }
     }
     if !touched.is_empty() {
-        touched.sort_unstable();
-        touched.dedup();
         changed.write(DosesChanged { texels: touched.clone() });
     }
 }
