@@ -7,7 +7,7 @@
 //! gantry within its travel and speed. A new mode needs nothing outside its own file and one
 //! `add_plugins` line.
 
-#![allow(clippy::type_complexity)] // Bevy queries
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 use bevy::prelude::*;
 use holospray::components::*;

@@ -19,7 +19,7 @@
 //! surface exactly, so this conserves volume), or counts as missed at the end of its range
 //! ([`land_particles`]). The [`VolumeLedger`] keeps emitted = deposited + missed + airborne.
 
-#![allow(clippy::type_complexity)] // Bevy queries
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
@@ -126,7 +126,6 @@ pub fn update_nozzle_pose(
 
 /// Emits this step's particles from every nozzle whose valve is open: parked particles are
 /// reused first, new entities spawned for the rest.
-#[allow(clippy::too_many_arguments)]
 pub fn emit_particles(
     mut commands: Commands,
     mut pool: ResMut<ParticlePool>,
@@ -208,7 +207,6 @@ pub fn emit_particles(
 
 /// Casts a particle from `origin` (world) along unit `dir` for `range` metres against the
 /// mannequin whose inverse pose is `world_to_local`; `t0` is the instant it is at `origin`.
-#[allow(clippy::too_many_arguments)]
 fn cast_landing(
     surface: &MannequinSurface,
     index: &TexelIndex,
@@ -255,7 +253,6 @@ fn cast_local(
 
 /// When the mannequin has moved more than `deposition.recast_tolerance_m` since the particles in flight
 /// were cast, casts them again from where they are now, for the rest of their range.
-#[allow(clippy::too_many_arguments)]
 pub fn recast_on_mannequin_motion(
     clock: Res<TrialClock>,
     config: Res<RunConfig>,

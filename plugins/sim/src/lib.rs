@@ -9,7 +9,7 @@
 //!
 //! Every draw comes from the run's seed, each consumer on its own stream.
 
-#![allow(clippy::type_complexity)] // Bevy queries
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod participant;
 
@@ -199,7 +199,6 @@ impl DoseView for TexelDoses<'_, '_, '_, '_> {
 }
 
 /// One participant step: the robot's true pose, the finger on the trigger, the stop request.
-#[allow(clippy::too_many_arguments)]
 pub fn drive_participant(
     clock: Res<TrialClock>,
     surface: Res<MannequinSurface>,
