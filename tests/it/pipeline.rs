@@ -102,6 +102,11 @@ fn centre_line_dose_of_one_pass_matches_the_relation() {
     let mean = line.iter().map(|&d| d as f64).sum::<f64>() / line.len() as f64;
     let truncated = centre_line_dose_truncated(0.12, 0.15, 0.15, 12f64.to_radians());
     let simple = centre_line_dose(0.12, 0.15, 0.15, 12f64.to_radians());
+    eprintln!(
+        "centre line: {mean:.2} mL/m² measured over {} texels; {truncated:.2} predicted \
+         (truncated cone), {simple:.2} by Q/(v·√(2π)·σ_r)",
+        line.len()
+    );
     assert!(
         (mean / truncated - 1.0).abs() < 0.04,
         "centre line {mean:.2} mL/m², expected {truncated:.2}"
