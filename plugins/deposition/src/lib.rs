@@ -18,6 +18,11 @@
 //! area` to its texel's [`Dose`] (nearest texel, no bilinear spread: the atlas's texels tile the
 //! surface exactly, so this conserves volume), or counts as missed at the end of its range
 //! ([`land_particles`]). The [`VolumeLedger`] keeps emitted = deposited + missed + airborne.
+//!
+//! Particle entities are pooled ([`ParticlePool`]): a landed particle is parked
+//! (`SprayParticle::in_flight == false`) and reused by a later emission, and the particles in
+//! flight are listed by the step they land in; so a step spawns and despawns nothing once the
+//! pool is warm, and visits only the particles that land in it.
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 

@@ -149,6 +149,7 @@ pub struct Participant {
     min_patch: u32,
     rng: Rng,
     phase: Phase,
+    /// Where the participant looks (atlas coordinates, texel units), once it has started.
     pub aim: Option<[f32; 2]>,
     hand: Vector,
     normal: Vector,
