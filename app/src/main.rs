@@ -30,10 +30,11 @@ enum Command {
     /// longest trial is reached. Same seed and inputs, byte-identical outputs.
     Simulate {
         /// Target pattern: area, strips, islands (the seed's fig. 9), or a PNG mask over the
-        /// mannequin's atlas (white = target).
-        #[arg(long, default_value = "area")]
-        pattern: String,
-        /// Seed of every random draw (participant, mocap noise, spray).
+        /// mannequin's atlas (white = target). Default from the configuration: area.
+        #[arg(long)]
+        pattern: Option<String>,
+        /// Seed of every random draw (participant, mocap noise, spray). Default from the
+        /// configuration: 1.
         #[arg(long)]
         seed: Option<u64>,
         /// Longest trial in seconds (the participant usually stops earlier).
@@ -88,7 +89,9 @@ fn run(command: Command) -> Result<(), String> {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
                 None => Config::default(),
             };
-            cfg.target.pattern = pattern;
+            if let Some(p) = pattern {
+                cfg.target.pattern = p;
+            }
             if let Some(seed) = seed {
                 cfg.sim.seed = seed;
             }
