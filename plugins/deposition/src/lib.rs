@@ -256,8 +256,9 @@ fn cast_local(
     }
 }
 
-/// When the mannequin has moved more than `deposition.recast_tolerance_m` since the particles in flight
-/// were cast, casts them again from where they are now, for the rest of their range.
+/// When the mannequin has moved more than `deposition.recast_tolerance_m` since the particles in
+/// flight were cast, casts them again from where they were at the previous step, for the rest
+/// of their range, and lists them again by landing step.
 pub fn recast_on_mannequin_motion(
     clock: Res<TrialClock>,
     config: Res<RunConfig>,
