@@ -1,0 +1,243 @@
+//! Pairing the headset's stream with the motion capture's (DESIGN §4 "Calibration"): each headset
+//! sample is matched to the mocap stream at the same instant by interpolation, after the clocks
+//! are aligned, and kept only once the marker has moved the hold-off since the last kept pair.
+
+use crate::se3::{Pose, interpolate};
+
+/// One pose on its source's own clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamped {
+    /// Seconds on the source's clock.
+    pub t: f64,
+    pub pose: Pose,
+}
+
+/// A matched measurement: `P_h` and `P_r` at the same instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pair {
+    /// Headset clock time of the pair.
+    pub t: f64,
+    /// Optical centre in the headset's world frame.
+    pub p_h: Pose,
+    /// Headset marker in the mocap frame.
+    pub p_r: Pose,
+}
+
+/// The pose of a time-ordered stream at time `t`, interpolated between the two samples around
+/// it; `None` outside the stream or when those two are further apart than `max_gap` seconds.
+pub fn sample_at(stream: &[Stamped], t: f64, max_gap: f64) -> Option<Pose> {
+    let i = stream.partition_point(|s| s.t <= t);
+    if i == 0 {
+        return None;
+    }
+    let a = &stream[i - 1];
+    if a.t == t {
+        return Some(a.pose);
+    }
+    let b = stream.get(i)?;
+    let gap = b.t - a.t;
+    if !(gap > 0.0 && gap <= max_gap) {
+        return None;
+    }
+    Some(interpolate(&a.pose, &b.pose, (t - a.t) / gap))
+}
+
+/// Pairs every headset sample with the mocap stream at `t + clock_offset` (mocap clock minus
+/// headset clock); keeps a pair only when the marker has moved at least `hold_off` metres since
+/// the last kept one.
+pub fn pair_streams(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    clock_offset: f64,
+    hold_off: f64,
+    max_gap: f64,
+) -> Vec<Pair> {
+    let mut pairs: Vec<Pair> = Vec::new();
+    for h in headset {
+        let Some(p_r) = sample_at(mocap, h.t + clock_offset, max_gap) else { continue };
+        if let Some(last) = pairs.last()
+            && (p_r.translation.vector - last.p_r.translation.vector).norm() < hold_off
+        {
+            continue;
+        }
+        pairs.push(Pair { t: h.t, p_h: h.pose, p_r });
+    }
+    pairs
+}
+
+/// The clock offset found between two streams.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockOffset {
+    /// Mocap clock minus headset clock, seconds: the mocap sample of headset time `t` is at
+    /// `t + offset_s`.
+    pub offset_s: f64,
+    /// Normalised correlation of the two angular-speed profiles at that offset (1 is a perfect
+    /// match; below ~0.5 the estimate is not to be trusted).
+    pub correlation: f64,
+}
+
+/// Angular speed of a stream, rad/s, at the midpoints of consecutive samples.
+fn angular_speed(stream: &[Stamped]) -> Vec<(f64, f64)> {
+    stream
+        .windows(2)
+        .filter(|w| w[1].t > w[0].t)
+        .map(|w| {
+            let dt = w[1].t - w[0].t;
+            let angle = w[0].pose.rotation.angle_to(&w[1].pose.rotation);
+            (0.5 * (w[0].t + w[1].t), angle / dt)
+        })
+        .collect()
+}
+
+/// Linear interpolation of a time-ordered `(t, value)` series.
+fn value_at(series: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = series.partition_point(|s| s.0 <= t);
+    if i == 0 || i >= series.len() {
+        return None;
+    }
+    let (a, b) = (series[i - 1], series[i]);
+    Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+}
+
+/// Estimates the clock offset by aligning the angular-speed profiles of the two streams (the
+/// marker and the optical centre are one rigid body, so they turn at the same speed whatever the
+/// frames): the normalised cross-correlation of the two profiles over offsets within
+/// `prior ± max_lag` — first on a 20 ms grid, then on a 1 ms grid around the best, refined by a
+/// parabola through the best offset and its neighbours. `prior` is what is known beforehand
+/// (0 for two clocks that agree roughly; the difference of the streams' median times for clocks
+/// with unrelated epochs). `None` when the streams overlap for less than two seconds or the head
+/// did not turn.
+pub fn estimate_clock_offset(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    prior: f64,
+    max_lag: f64,
+) -> Option<ClockOffset> {
+    let (wh, wm) = (angular_speed(headset), angular_speed(mocap));
+    if wh.len() < 10 || wm.len() < 10 {
+        return None;
+    }
+    let coarse = correlate(&wh, &wm, prior, max_lag, 0.020)?;
+    let fine = correlate(&wh, &wm, coarse.offset_s, 0.040, 0.001)?;
+    Some(fine)
+}
+
+/// The best offset in `centre ± range` on a grid of `step` seconds.
+fn correlate(
+    wh: &[(f64, f64)],
+    wm: &[(f64, f64)],
+    centre: f64,
+    range: f64,
+    step: f64,
+) -> Option<ClockOffset> {
+    // Headset-time grid where the mocap profile exists for every offset tried.
+    let (m0, m1) = (wm[0].0, wm[wm.len() - 1].0);
+    let h0 = wh[0].0.max(m0 - centre + range);
+    let h1 = wh[wh.len() - 1].0.min(m1 - centre - range);
+    let dt = 0.002;
+    let n = ((h1 - h0) / dt).floor();
+    if !(n >= 2.0 / dt) {
+        return None;
+    }
+    let grid: Vec<f64> = (0..n as usize).map(|i| h0 + i as f64 * dt).collect();
+    let hv: Vec<f64> = grid.iter().map(|&t| value_at(wh, t).unwrap_or(0.0)).collect();
+    let hm = hv.iter().sum::<f64>() / hv.len() as f64;
+    let hs: Vec<f64> = hv.iter().map(|v| v - hm).collect();
+    let hn = hs.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if hn <= 1e-9 {
+        return None;
+    }
+    let lags = (range / step).round() as i64;
+    let scores: Vec<f64> = (-lags..=lags)
+        .map(|l| {
+            let offset = centre + l as f64 * step;
+            let mv: Vec<f64> = grid.iter().map(|&t| value_at(wm, t + offset).unwrap_or(0.0)).collect();
+            let mm = mv.iter().sum::<f64>() / mv.len() as f64;
+            let (mut dot, mut mn) = (0.0, 0.0);
+            for (a, b) in hs.iter().zip(&mv) {
+                dot += a * (b - mm);
+                mn += (b - mm) * (b - mm);
+            }
+            if mn > 0.0 { dot / (hn * mn.sqrt()) } else { f64::NEG_INFINITY }
+        })
+        .collect();
+    let (best, &score) = scores.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1))?;
+    if !score.is_finite() {
+        return None;
+    }
+    let mut offset = centre + (best as i64 - lags) as f64 * step;
+    if best > 0 && best + 1 < scores.len() {
+        let (a, b, c) = (scores[best - 1], scores[best], scores[best + 1]);
+        let denom = a - 2.0 * b + c;
+        if a.is_finite() && c.is_finite() && denom < 0.0 {
+            offset += 0.5 * (a - c) / denom * step;
+        }
+    }
+    Some(ClockOffset { offset_s: offset, correlation: score })
+}
+
+/// The difference of the two streams' median times: a first guess of the clock offset when the
+/// two clocks have unrelated epochs and the streams cover the same motion.
+pub fn median_time_difference(headset: &[Stamped], mocap: &[Stamped]) -> Option<f64> {
+    let (h, m) = (headset.get(headset.len() / 2)?, mocap.get(mocap.len() / 2)?);
+    Some(m.t - h.t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn stream(rate: f64, t0: f64, t1: f64, clock: f64) -> Vec<Stamped> {
+        // A head turning with a non-periodic speed profile, at `rate` Hz, stamped on a clock
+        // `clock` seconds ahead of true time.
+        let n = ((t1 - t0) * rate) as usize;
+        (0..n)
+            .map(|i| {
+                let tau = t0 + i as f64 / rate;
+                let yaw = 0.6 * (1.3 * tau).sin() + 0.2 * (3.1 * tau).sin();
+                let pitch = 0.3 * (0.7 * tau + 1.0).sin();
+                Stamped {
+                    t: tau + clock,
+                    pose: Pose::from_parts(
+                        Translation3::new(tau * 0.5, 1.6, 0.0),
+                        UnitQuaternion::from_euler_angles(0.0, pitch, yaw),
+                    ),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn interpolation_and_gaps() {
+        let s = stream(100.0, 0.0, 1.0, 0.0);
+        let p = sample_at(&s, 0.105, 0.02).unwrap();
+        assert!((p.translation.vector.x - 0.0525).abs() < 1e-9);
+        assert!(sample_at(&s, -0.1, 0.02).is_none());
+        assert!(sample_at(&s, 0.105, 0.005).is_none(), "gap of 10 ms over a 5 ms limit");
+    }
+
+    #[test]
+    fn hold_off_spaces_the_pairs() {
+        let h = stream(60.0, 0.0, 4.0, 0.0);
+        let m = stream(240.0, 0.0, 4.0, 0.0);
+        // 0.5 m/s: 8.3 mm a headset sample, so a 5 mm hold-off keeps them all, 20 mm every third.
+        assert_eq!(pair_streams(&h, &m, 0.0, 0.005, 0.02).len(), h.len());
+        let sparse = pair_streams(&h, &m, 0.0, 0.02, 0.02);
+        assert!((sparse.len() as f64 - h.len() as f64 / 3.0).abs() < 2.0, "{}", sparse.len());
+    }
+
+    #[test]
+    fn a_40_ms_offset_is_found() {
+        let h = stream(60.0, 0.0, 8.0, 0.0);
+        let m = stream(240.0, -1.0, 9.0, 0.040);
+        let c = estimate_clock_offset(&h, &m, 0.0, 0.2).unwrap();
+        assert!((c.offset_s - 0.040).abs() < 0.002, "{c:?}");
+        assert!(c.correlation > 0.99);
+        // A clock with another epoch (mocap started its clock 1000 s earlier).
+        let m = stream(240.0, -1.0, 9.0, 1000.040);
+        let prior = median_time_difference(&h, &m).unwrap();
+        let c = estimate_clock_offset(&h, &m, prior, 2.0).unwrap();
+        assert!((c.offset_s - 1000.040).abs() < 0.002, "{c:?}");
+    }
+}

@@ -1,0 +1,435 @@
+//! The batch solve for `T_ho` and `T_ro` (seed §III, DESIGN §4 "Calibration").
+//!
+//! 1. Refuse what cannot determine the answer: too few pairs, non-finite poses, too little
+//!    rotation, rotation about one axis only (the offset along that axis is then unobservable).
+//! 2. Initial guess (Arun/Kabsch): centroids of the two position series and the SVD of their
+//!    cross-covariance give `T_ho` (reflection fixed); `T_ro` is then the mean of
+//!    `P_r⁻¹ · T_ho · P_h` over the pairs.
+//! 3. Levenberg–Marquardt over both transforms (12 parameters, right-multiplied increments) on
+//!    the residuals `E_i = (P_r · T_ro)⁻¹ · T_ho · P_h` (translation in mm, rotation in mrad,
+//!    so a millimetre weighs as much as a milliradian), robust: Huber weights with a scale from
+//!    the median residual, then a last pass without the pairs beyond 3.5 scales (tracking
+//!    glitches).
+//!
+//! The Jacobian is the first-order one at small residuals: for `T_ho ← T_ho·(Exp φ, ρ)`,
+//! `∂t_E/∂ρ = R_hᵀ`, `∂t_E/∂φ = −R_hᵀ[t_h]×`, `∂φ_E/∂φ = R_hᵀ` (with `P_h = (R_h, t_h)`); for
+//! `T_ro ← T_ro·(Exp φ, ρ)`, `∂t_E/∂ρ = −I`, `∂φ_E/∂φ = −I`. Steps are accepted on the exact
+//! cost, and at an exact solution (noise-free data) the residuals vanish, so the solve recovers
+//! both transforms to rounding.
+
+use crate::pairing::Pair;
+use crate::se3::{Pose, is_finite, residual, retract, skew};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+
+/// Thresholds of the solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveOptions {
+    /// Fewest pairs accepted.
+    pub min_pairs: usize,
+    /// Smallest spread (standard deviation) of the head's rotation about its main axis, rad.
+    pub min_rotation_rad: f64,
+    /// Smallest spread about the second axis, rad.
+    pub min_second_axis_rad: f64,
+    /// Robust weighting and outlier removal.
+    pub robust: bool,
+    pub max_iterations: usize,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        Self {
+            min_pairs: 50,
+            min_rotation_rad: 10f64.to_radians(),
+            min_second_axis_rad: 3f64.to_radians(),
+            robust: true,
+            max_iterations: 50,
+        }
+    }
+}
+
+/// The answer and how good it is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    pub t_ho: Pose,
+    pub t_ro: Pose,
+    /// RMS of the translation residuals of the pairs kept, mm.
+    pub residual_mm: f64,
+    /// RMS of the rotation residuals of the pairs kept, mrad.
+    pub residual_mrad: f64,
+    pub pairs: usize,
+    /// Pairs kept after outlier removal.
+    pub inliers: usize,
+    pub iterations: usize,
+    /// Spread of the head's rotation about its three principal axes, largest first, degrees.
+    pub excitation_deg: [f64; 3],
+}
+
+/// Why a batch cannot determine the answer, with the motion that is missing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationError {
+    TooFewPairs { got: usize, need: usize },
+    NonFinite { pair: usize },
+    TooLittleRotation { spread_deg: f64 },
+    OneAxisOnly { turned: &'static str, spread_deg: [f64; 2] },
+    NoConvergence,
+}
+
+impl std::fmt::Display for CalibrationError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CalibrationError::TooFewPairs { got, need } => write!(
+                f,
+                "too few pose pairs: {got} of the {need} needed; keep walking while turning your \
+                 head (a pair is kept each time the headset has moved 5 mm)"
+            ),
+            CalibrationError::NonFinite { pair } => write!(
+                f,
+                "pose pair {pair} has a non-finite value: the headset or the mocap lost tracking; \
+                 collect again"
+            ),
+            CalibrationError::TooLittleRotation { spread_deg } => write!(
+                f,
+                "too little rotation: the head turned only {spread_deg:.1}° (standard deviation); \
+                 turn your head left-right and nod up-down while you walk"
+            ),
+            CalibrationError::OneAxisOnly { turned, spread_deg } => write!(
+                f,
+                "rotation about one axis only ({turned}: {:.1}°, next axis {:.1}°): {}",
+                spread_deg[0],
+                spread_deg[1],
+                match *turned {
+                    "left-right" => "nod your head up-down as well as turning it left-right",
+                    "up-down" => "turn your head left-right as well as nodding it up-down",
+                    _ => "turn your head left-right and nod it up-down, not only tilt it",
+                }
+            ),
+            CalibrationError::NoConvergence => write!(
+                f,
+                "the solve did not converge: the pairs do not fit one pair of transforms (wrong \
+                 rigid body, or a relocalisation during collection?); collect again"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for CalibrationError {}
+
+/// The spread of the headset's orientation about its principal axes (in its own frame, Y up, −Z
+/// forward): standard deviations of the rotation vectors from the mean orientation, largest
+/// first, with their axes.
+pub fn rotation_excitation(pairs: &[Pair]) -> ([f64; 3], [Vector3<f64>; 3]) {
+    let mean = mean_rotation(pairs.iter().map(|p| p.p_h.rotation));
+    let vs: Vec<Vector3<f64>> =
+        pairs.iter().map(|p| (mean.inverse() * p.p_h.rotation).scaled_axis()).collect();
+    let n = vs.len().max(1) as f64;
+    let m = vs.iter().fold(Vector3::zeros(), |a, v| a + v) / n;
+    let mut c = Matrix3::zeros();
+    for v in &vs {
+        let d = v - m;
+        c += d * d.transpose();
+    }
+    c /= n;
+    let eig = SymmetricEigen::new(c);
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let spread = idx.map(|i| eig.eigenvalues[i].max(0.0).sqrt());
+    let axes = idx.map(|i| eig.eigenvectors.column(i).into_owned());
+    (spread, axes)
+}
+
+/// Mean of unit quaternions (sign-aligned sum, normalised).
+fn mean_rotation(rs: impl Iterator<Item = UnitQuaternion<f64>>) -> UnitQuaternion<f64> {
+    let mut sum = nalgebra::Vector4::zeros();
+    let mut first: Option<nalgebra::Vector4<f64>> = None;
+    for r in rs {
+        let v = r.coords;
+        let f = *first.get_or_insert(v);
+        sum += if v.dot(&f) < 0.0 { -v } else { v };
+    }
+    if sum.norm() < 1e-12 {
+        return UnitQuaternion::identity();
+    }
+    UnitQuaternion::new_normalize(nalgebra::Quaternion::from(sum))
+}
+
+/// Solves the batch.
+pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, CalibrationError> {
+    if pairs.len() < opts.min_pairs.max(3) {
+        return Err(CalibrationError::TooFewPairs { got: pairs.len(), need: opts.min_pairs.max(3) });
+    }
+    if let Some(i) = pairs.iter().position(|p| !is_finite(&p.p_h) || !is_finite(&p.p_r)) {
+        return Err(CalibrationError::NonFinite { pair: i });
+    }
+    let (spread, axes) = rotation_excitation(pairs);
+    let excitation_deg = spread.map(f64::to_degrees);
+    if spread[0] < opts.min_rotation_rad {
+        return Err(CalibrationError::TooLittleRotation { spread_deg: excitation_deg[0] });
+    }
+    if spread[1] < opts.min_second_axis_rad {
+        let a = axes[0];
+        let turned = if a.y.abs() >= a.x.abs() && a.y.abs() >= a.z.abs() {
+            "left-right"
+        } else if a.x.abs() >= a.z.abs() {
+            "up-down"
+        } else {
+            "side to side"
+        };
+        return Err(CalibrationError::OneAxisOnly {
+            turned,
+            spread_deg: [excitation_deg[0], excitation_deg[1]],
+        });
+    }
+    let (mut t_ho, mut t_ro) = initial_guess(pairs);
+    let mut weights = vec![1.0f64; pairs.len()];
+    let mut iterations = 0;
+    let rounds = if opts.robust { 4 } else { 1 };
+    for round in 0..rounds {
+        let (x, y, it) = levenberg_marquardt(pairs, &weights, t_ho, t_ro, opts.max_iterations)?;
+        (t_ho, t_ro) = (x, y);
+        iterations += it;
+        if !opts.robust {
+            break;
+        }
+        // Robust scale from the median residual norm (mm/mrad units).
+        let norms: Vec<f64> =
+            pairs.iter().map(|p| scaled(&residual(&t_ho, &t_ro, &p.p_h, &p.p_r)).norm()).collect();
+        let mut sorted = norms.clone();
+        sorted.sort_by(f64::total_cmp);
+        let scale = (sorted[sorted.len() / 2] / 0.6745).max(1e-9);
+        if round + 1 < rounds - 1 {
+            // Huber weights.
+            let k = 2.0 * scale;
+            for (w, r) in weights.iter_mut().zip(&norms) {
+                *w = if *r <= k { 1.0 } else { k / r };
+            }
+        } else {
+            // Last round: least squares on the pairs within 3.5 scales.
+            for (w, r) in weights.iter_mut().zip(&norms) {
+                *w = if *r <= 3.5 * scale { 1.0 } else { 0.0 };
+            }
+        }
+    }
+    let kept: Vec<Vector6<f64>> = pairs
+        .iter()
+        .zip(&weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(p, _)| scaled(&residual(&t_ho, &t_ro, &p.p_h, &p.p_r)))
+        .collect();
+    let n = kept.len().max(1) as f64;
+    let rms = |r: std::ops::Range<usize>| {
+        (kept.iter().map(|v| r.clone().map(|i| v[i] * v[i]).sum::<f64>()).sum::<f64>() / n).sqrt()
+    };
+    Ok(Solution {
+        t_ho,
+        t_ro,
+        residual_mm: rms(0..3),
+        residual_mrad: rms(3..6),
+        pairs: pairs.len(),
+        inliers: kept.len(),
+        iterations,
+        excitation_deg,
+    })
+}
+
+/// Residual in mm (translation) and mrad (rotation).
+fn scaled(r: &Vector6<f64>) -> Vector6<f64> {
+    r * 1000.0
+}
+
+/// Arun/Kabsch on the positions for `T_ho`, then the mean `T_ro`.
+pub fn initial_guess(pairs: &[Pair]) -> (Pose, Pose) {
+    let n = pairs.len() as f64;
+    let ch = pairs.iter().fold(Vector3::zeros(), |a, p| a + p.p_h.translation.vector) / n;
+    let cr = pairs.iter().fold(Vector3::zeros(), |a, p| a + p.p_r.translation.vector) / n;
+    let mut h = Matrix3::zeros();
+    for p in pairs {
+        h += (p.p_h.translation.vector - ch) * (p.p_r.translation.vector - cr).transpose();
+    }
+    // R minimises Σ |R·(h_i − C_h) − (r_i − C_r)|²: with H = U S Vᵀ, R = V·diag(1, 1, d)·Uᵀ,
+    // d = sign(det(V·Uᵀ)) (the reflection fix).
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let v = vt.transpose();
+    let d = (v * u.transpose()).determinant().signum();
+    let r = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
+    let rot = UnitQuaternion::from_matrix(&r);
+    let t = cr - rot * ch;
+    let t_ho = Pose::from_parts(Translation3::from(t), rot);
+    // T_ro = P_r⁻¹ · T_ho · P_h for each pair; average.
+    let ys: Vec<Pose> = pairs.iter().map(|p| p.p_r.inverse() * t_ho * p.p_h).collect();
+    let ty = ys.iter().fold(Vector3::zeros(), |a, y| a + y.translation.vector) / n;
+    let ry = mean_rotation(ys.iter().map(|y| y.rotation));
+    (t_ho, Pose::from_parts(Translation3::from(ty), ry))
+}
+
+type M12 = SMatrix<f64, 12, 12>;
+type V12 = SVector<f64, 12>;
+
+fn cost(pairs: &[Pair], w: &[f64], x: &Pose, y: &Pose) -> f64 {
+    pairs.iter().zip(w).map(|(p, w)| w * scaled(&residual(x, y, &p.p_h, &p.p_r)).norm_squared()).sum()
+}
+
+/// Weighted Levenberg–Marquardt from `(x, y)`; returns the transforms and the iterations used.
+fn levenberg_marquardt(
+    pairs: &[Pair],
+    w: &[f64],
+    mut x: Pose,
+    mut y: Pose,
+    max_iterations: usize,
+) -> Result<(Pose, Pose, usize), CalibrationError> {
+    let mut lambda = 1e-3;
+    let mut current = cost(pairs, w, &x, &y);
+    let mut it = 0;
+    while it < max_iterations {
+        it += 1;
+        // Normal equations from the per-pair Jacobian blocks [J_x | −I] (scaled by 1000).
+        let mut jtj = M12::zeros();
+        let mut jtr = V12::zeros();
+        for (p, &wi) in pairs.iter().zip(w) {
+            if wi == 0.0 {
+                continue;
+            }
+            let r = scaled(&residual(&x, &y, &p.p_h, &p.p_r));
+            let rt = p.p_h.rotation.to_rotation_matrix().matrix().transpose();
+            let tt = skew(&p.p_h.translation.vector);
+            let mut jx = Matrix6::zeros();
+            jx.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+            jx.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * tt));
+            jx.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+            let jx = jx * 1000.0;
+            let jy = Matrix6::<f64>::identity() * -1000.0;
+            let a = jx.transpose() * jx * wi;
+            let b = jx.transpose() * jy * wi;
+            let c = jy.transpose() * jy * wi;
+            let mut add = |r0: usize, c0: usize, m: &Matrix6<f64>| {
+                let mut v = jtj.fixed_view_mut::<6, 6>(r0, c0);
+                v += m;
+            };
+            add(0, 0, &a);
+            add(0, 6, &b);
+            add(6, 0, &b.transpose());
+            add(6, 6, &c);
+            let mut top = jtr.fixed_rows_mut::<6>(0);
+            top += jx.transpose() * r * wi;
+            let mut bottom = jtr.fixed_rows_mut::<6>(6);
+            bottom += jy.transpose() * r * wi;
+        }
+        let mut accepted = false;
+        for _ in 0..12 {
+            let mut a = jtj;
+            for i in 0..12 {
+                a[(i, i)] += lambda * jtj[(i, i)].max(1e-9);
+            }
+            let Some(chol) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let delta = chol.solve(&(-jtr));
+            let nx = retract(&x, &delta.fixed_rows::<6>(0).into_owned());
+            let ny = retract(&y, &delta.fixed_rows::<6>(6).into_owned());
+            let c = cost(pairs, w, &nx, &ny);
+            if c.is_finite() && c <= current {
+                let gain = current - c;
+                (x, y, current) = (nx, ny, c);
+                lambda = (lambda * 0.3).max(1e-12);
+                accepted = true;
+                if delta.norm() < 1e-12 || gain <= 1e-15 * current.max(1e-30) {
+                    return Ok((x, y, it));
+                }
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted {
+            // No step lowers the cost: a minimum (to the Jacobian's accuracy).
+            return Ok((x, y, it));
+        }
+    }
+    if current.is_finite() { Ok((x, y, it)) } else { Err(CalibrationError::NoConvergence) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pairing::Pair;
+    use nalgebra::Translation3;
+
+    fn truth() -> (Pose, Pose) {
+        (
+            Pose::from_parts(
+                Translation3::new(1.2, -0.3, 0.8),
+                UnitQuaternion::from_euler_angles(0.05, 1.1, -0.02),
+            ),
+            Pose::from_parts(
+                Translation3::new(0.01, -0.085, 0.035),
+                UnitQuaternion::from_euler_angles(0.08, -0.05, 0.03),
+            ),
+        )
+    }
+
+    /// Pairs from a walk with head turns about `axes` (yaw, pitch, roll amplitudes, rad).
+    fn walk(n: usize, amp: [f64; 3], walk_turns: bool) -> Vec<Pair> {
+        let (t_ho, t_ro) = truth();
+        (0..n)
+            .map(|i| {
+                let s = i as f64 / 60.0;
+                let heading = if walk_turns { 0.8 * s } else { 0.0 };
+                let yaw = heading + amp[0] * (2.5 * s).sin();
+                let pitch = amp[1] * (3.4 * s + 1.0).sin();
+                let roll = amp[2] * (1.9 * s).sin();
+                let o = Pose::from_parts(
+                    Translation3::new(1.2 * (0.8 * s).cos(), 1.65, 0.8 * (0.8 * s).sin()),
+                    // Head frame: Y up (yaw), X across (pitch, nodding), Z back (roll).
+                    UnitQuaternion::from_euler_angles(pitch, yaw, roll),
+                );
+                // Headset reports the optical centre in its world frame; mocap the marker.
+                let p_h = t_ho.inverse() * o;
+                let p_r = o * t_ro.inverse();
+                Pair { t: s, p_h, p_r }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn noise_free_pairs_are_recovered_to_1e9() {
+        let pairs = walk(500, [0.6, 0.35, 0.08], true);
+        let sol = solve(&pairs, &SolveOptions::default()).unwrap();
+        let (x, y) = truth();
+        let (dxt, dxr) = crate::se3::distance(&sol.t_ho, &x);
+        let (dyt, dyr) = crate::se3::distance(&sol.t_ro, &y);
+        assert!(dxt < 1e-9 && dxr < 1e-9 && dyt < 1e-9 && dyr < 1e-9, "{dxt} {dxr} {dyt} {dyr} {sol:?}");
+        assert!(sol.residual_mm < 1e-6);
+    }
+
+    #[test]
+    fn the_seeds_eq_9_direction_is_wrong_and_eq_1_is_right() {
+        // With the transforms known, the one-sample update from eq. 1, T_ho = P_r·T_ro·P_h⁻¹,
+        // gives T_ho back; the seed's eq. 9, T_ho = P_h⁻¹·P_r·T_ro, does not.
+        let (x, y) = truth();
+        let p = walk(10, [0.6, 0.35, 0.08], true)[7];
+        let right = p.p_r * y * p.p_h.inverse();
+        let wrong = p.p_h.inverse() * p.p_r * y;
+        assert!(crate::se3::distance(&right, &x).0 < 1e-12);
+        assert!(crate::se3::distance(&wrong, &x).0 > 0.1);
+    }
+
+    #[test]
+    fn degenerate_walks_are_refused_with_the_missing_motion() {
+        // Pure translation: no head rotation, no turning.
+        let e = solve(&walk(500, [0.0, 0.0, 0.0], false), &SolveOptions::default()).unwrap_err();
+        assert!(matches!(e, CalibrationError::TooLittleRotation { .. }), "{e}");
+        assert!(e.to_string().contains("turn your head"));
+        // Yaw only (walking round and turning left-right).
+        let e = solve(&walk(500, [0.6, 0.0, 0.0], true), &SolveOptions::default()).unwrap_err();
+        assert!(matches!(e, CalibrationError::OneAxisOnly { turned: "left-right", .. }), "{e}");
+        assert!(e.to_string().contains("nod your head up-down"), "{e}");
+        // Pitch only.
+        let e = solve(&walk(500, [0.0, 0.5, 0.0], false), &SolveOptions::default()).unwrap_err();
+        assert!(matches!(e, CalibrationError::OneAxisOnly { turned: "up-down", .. }), "{e}");
+        let e = solve(&walk(20, [0.6, 0.35, 0.08], true), &SolveOptions::default()).unwrap_err();
+        assert_eq!(e, CalibrationError::TooFewPairs { got: 20, need: 50 });
+        let mut bad = walk(500, [0.6, 0.35, 0.08], true);
+        bad[17].p_r.translation.vector.x = f64::NAN;
+        assert_eq!(solve(&bad, &SolveOptions::default()).unwrap_err(), CalibrationError::NonFinite { pair: 17 });
+    }
+}
