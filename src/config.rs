@@ -18,6 +18,8 @@ pub struct Config {
     pub spray_model: SprayModelConfig,
     pub deposition: DepositionConfig,
     pub mocap: MocapConfig,
+    pub headset: HeadsetConfig,
+    pub calibration: CalibrationConfig,
     pub participant: ParticipantConfig,
     pub assist: AssistConfig,
 }
@@ -124,6 +126,58 @@ pub struct MocapConfig {
     pub max_gap_s: f64,
 }
 
+/// The simulated headset: its own drifting world frame, noise, clock and rate, and the hidden
+/// offset between its optical centre and the marker the mocap tracks on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HeadsetConfig {
+    /// Pose rate of the headset, Hz.
+    pub rate_hz: f64,
+    /// Headset clock minus mocap clock, seconds (what calibration must find; tens of ms is
+    /// normal between two streams stamped on arrival).
+    pub clock_offset_s: f64,
+    /// Pose noise of the headset's own tracking, standard deviation per axis: metres, radians.
+    pub position_noise_m: f64,
+    pub rotation_noise_rad: f64,
+    /// Drift of the headset's world frame: random walk, per √second, per axis: metres, radians.
+    pub drift_position_m: f64,
+    pub drift_rotation_rad: f64,
+    /// Relocalisations: sudden jumps of the world frame, per minute on average, and their size.
+    pub jumps_per_minute: f64,
+    pub jump_m: f64,
+    pub jump_rad: f64,
+    /// The hidden optical-centre-to-marker offset `T_ro` of the simulated wearer: the optical
+    /// centre's position in the marker's frame (metres) and its rotation (degrees about X, Y, Z).
+    pub optical_centre_in_marker_m: [f64; 3],
+    pub optical_centre_in_marker_deg: [f64; 3],
+}
+
+/// Registering the headset to the mocap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// Pairs collected for the batch solve.
+    pub pairs: usize,
+    /// A pair is kept only when the marker has moved this far since the last kept one, metres.
+    pub hold_off_m: f64,
+    /// No pair is interpolated across a gap in the mocap stream larger than this, seconds.
+    pub max_gap_s: f64,
+    /// Clock offsets searched, ± seconds around zero (or around the streams' median time
+    /// difference for recorded files with clocks of unrelated epochs).
+    pub max_clock_offset_s: f64,
+    /// Fewest pairs the solve accepts.
+    pub min_pairs: usize,
+    /// Smallest head rotation (standard deviation about the main axis), degrees.
+    pub min_rotation_deg: f64,
+    /// Smallest head rotation about the second axis, degrees.
+    pub min_second_axis_deg: f64,
+    /// Online drift filter: the coefficient f per sample (the seed's 0.01) …
+    pub filter_f: f64,
+    /// … or, when above zero, a time constant in seconds (f = 1 − e^(−Δt/τ)), independent of the
+    /// headset's rate.
+    pub filter_time_constant_s: f64,
+}
+
 /// The simulated participant. Each participant draws its own values from these ranges
 /// (uniform between the two numbers); see `plugins/sim/src/participant.rs` for the sources.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -215,11 +269,45 @@ impl Default for MocapConfig {
             rate_hz: 240.0,
             clock_offset_s: 1234.5,
             latency_s: 0.004,
-            position_noise_m: 0.0003,
+            position_noise_m: 0.0005,
             rotation_noise_rad: 0.001,
             dropout_probability: 0.002,
             dropout_mean_s: 0.03,
             max_gap_s: 0.1,
+        }
+    }
+}
+
+impl Default for HeadsetConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 60.0,
+            clock_offset_s: -0.040,
+            position_noise_m: 0.002,
+            rotation_noise_rad: 0.003,
+            drift_position_m: 0.0005,
+            drift_rotation_rad: 0.0002,
+            jumps_per_minute: 0.5,
+            jump_m: 0.05,
+            jump_rad: 0.017,
+            optical_centre_in_marker_m: [0.0, -0.085, -0.035],
+            optical_centre_in_marker_deg: [4.0, -2.0, 1.0],
+        }
+    }
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self {
+            pairs: 500,
+            hold_off_m: 0.005,
+            max_gap_s: 0.02,
+            max_clock_offset_s: 0.5,
+            min_pairs: 50,
+            min_rotation_deg: 10.0,
+            min_second_axis_deg: 3.0,
+            filter_f: 0.01,
+            filter_time_constant_s: 0.0,
         }
     }
 }
@@ -296,7 +384,17 @@ impl Config {
         positive("nozzle.gantry_max_speed_m_per_s", self.nozzle.gantry_max_speed_m_per_s as f64);
         positive("mocap.rate_hz", self.mocap.rate_hz);
         positive("deposition.recast_tolerance_m", self.deposition.recast_tolerance_m as f64);
+        positive("headset.rate_hz", self.headset.rate_hz);
+        positive("calibration.max_gap_s", self.calibration.max_gap_s);
+        positive("calibration.max_clock_offset_s", self.calibration.max_clock_offset_s);
+        positive("calibration.filter_f", self.calibration.filter_f);
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
+        if self.calibration.filter_f > 1.0 {
+            problems.push("calibration.filter_f must be at most 1".into());
+        }
+        if self.calibration.pairs < self.calibration.min_pairs {
+            problems.push("calibration.pairs must be at least calibration.min_pairs".into());
+        }
         if self.nozzle.cone_half_angle_deg >= 80.0 {
             problems.push("nozzle.cone_half_angle_deg must be below 80".into());
         }

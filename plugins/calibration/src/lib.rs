@@ -5,6 +5,7 @@
 //! the two streams, clock offset, hold-off), [`solve`] (the batch solve and its refusals),
 //! [`filter`] (the online drift filter).
 
+pub mod calibrate;
 pub mod filter;
 pub mod pairing;
 pub mod se3;

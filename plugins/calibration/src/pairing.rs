@@ -76,17 +76,28 @@ pub struct ClockOffset {
     pub correlation: f64,
 }
 
-/// Angular speed of a stream, rad/s, at the midpoints of consecutive samples.
+/// Angular speed of a stream, rad/s: the rotation between the samples 25 ms before and after
+/// each sample over the time between them (a baseline of 50 ms averages the pose noise down
+/// without blurring head motion, which stays below a few hertz).
 fn angular_speed(stream: &[Stamped]) -> Vec<(f64, f64)> {
-    stream
-        .windows(2)
-        .filter(|w| w[1].t > w[0].t)
-        .map(|w| {
-            let dt = w[1].t - w[0].t;
-            let angle = w[0].pose.rotation.angle_to(&w[1].pose.rotation);
-            (0.5 * (w[0].t + w[1].t), angle / dt)
-        })
-        .collect()
+    const HALF: f64 = 0.025;
+    let mut out = Vec::with_capacity(stream.len());
+    let (mut lo, mut hi) = (0usize, 0usize);
+    for (i, s) in stream.iter().enumerate() {
+        while lo < i && stream[lo].t < s.t - HALF {
+            lo += 1;
+        }
+        hi = hi.max(i);
+        while hi + 1 < stream.len() && stream[hi + 1].t <= s.t + HALF {
+            hi += 1;
+        }
+        let (a, b) = (&stream[lo], &stream[hi]);
+        if b.t - a.t < HALF {
+            continue;
+        }
+        out.push((0.5 * (a.t + b.t), a.pose.rotation.angle_to(&b.pose.rotation) / (b.t - a.t)));
+    }
+    out
 }
 
 /// Linear interpolation of a time-ordered `(t, value)` series.
@@ -151,7 +162,8 @@ fn correlate(
     let scores: Vec<f64> = (-lags..=lags)
         .map(|l| {
             let offset = centre + l as f64 * step;
-            let mv: Vec<f64> = grid.iter().map(|&t| value_at(wm, t + offset).unwrap_or(0.0)).collect();
+            let mv: Vec<f64> =
+                grid.iter().map(|&t| value_at(wm, t + offset).unwrap_or(0.0)).collect();
             let mm = mv.iter().sum::<f64>() / mv.len() as f64;
             let (mut dot, mut mn) = (0.0, 0.0);
             for (a, b) in hs.iter().zip(&mv) {

@@ -19,7 +19,10 @@
 
 use crate::pairing::Pair;
 use crate::se3::{Pose, is_finite, residual, retract, skew};
-use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Translation3, UnitQuaternion, Vector3,
+    Vector6,
+};
 
 /// Thresholds of the solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,7 +158,10 @@ fn mean_rotation(rs: impl Iterator<Item = UnitQuaternion<f64>>) -> UnitQuaternio
 /// Solves the batch.
 pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, CalibrationError> {
     if pairs.len() < opts.min_pairs.max(3) {
-        return Err(CalibrationError::TooFewPairs { got: pairs.len(), need: opts.min_pairs.max(3) });
+        return Err(CalibrationError::TooFewPairs {
+            got: pairs.len(),
+            need: opts.min_pairs.max(3),
+        });
     }
     if let Some(i) = pairs.iter().position(|p| !is_finite(&p.p_h) || !is_finite(&p.p_r)) {
         return Err(CalibrationError::NonFinite { pair: i });
@@ -266,7 +272,11 @@ type M12 = SMatrix<f64, 12, 12>;
 type V12 = SVector<f64, 12>;
 
 fn cost(pairs: &[Pair], w: &[f64], x: &Pose, y: &Pose) -> f64 {
-    pairs.iter().zip(w).map(|(p, w)| w * scaled(&residual(x, y, &p.p_h, &p.p_r)).norm_squared()).sum()
+    pairs
+        .iter()
+        .zip(w)
+        .map(|(p, w)| w * scaled(&residual(x, y, &p.p_h, &p.p_r)).norm_squared())
+        .sum()
 }
 
 /// Weighted Levenberg–Marquardt from `(x, y)`; returns the transforms and the iterations used.
@@ -397,7 +407,10 @@ mod tests {
         let (x, y) = truth();
         let (dxt, dxr) = crate::se3::distance(&sol.t_ho, &x);
         let (dyt, dyr) = crate::se3::distance(&sol.t_ro, &y);
-        assert!(dxt < 1e-9 && dxr < 1e-9 && dyt < 1e-9 && dyr < 1e-9, "{dxt} {dxr} {dyt} {dyr} {sol:?}");
+        assert!(
+            dxt < 1e-9 && dxr < 1e-9 && dyt < 1e-9 && dyr < 1e-9,
+            "{dxt} {dxr} {dyt} {dyr} {sol:?}"
+        );
         assert!(sol.residual_mm < 1e-6);
     }
 
@@ -430,6 +443,9 @@ mod tests {
         assert_eq!(e, CalibrationError::TooFewPairs { got: 20, need: 50 });
         let mut bad = walk(500, [0.6, 0.35, 0.08], true);
         bad[17].p_r.translation.vector.x = f64::NAN;
-        assert_eq!(solve(&bad, &SolveOptions::default()).unwrap_err(), CalibrationError::NonFinite { pair: 17 });
+        assert_eq!(
+            solve(&bad, &SolveOptions::default()).unwrap_err(),
+            CalibrationError::NonFinite { pair: 17 }
+        );
     }
 }

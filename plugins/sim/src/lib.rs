@@ -11,6 +11,7 @@
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
+pub mod headset;
 pub mod participant;
 
 use bevy::math::{Isometry3d, Vec3A};

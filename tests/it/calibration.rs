@@ -1,0 +1,136 @@
+//! Calibration on simulated walks: accuracy under noise, the clock offset, outliers, refusals.
+
+use holospray::config::Config;
+use holospray::domain::rng::{Stream, stream};
+use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate};
+use holospray_calibration::solve::CalibrationError;
+use holospray_sim::headset::{Streams, Walk, hologram_error, simulate};
+
+/// A walk long enough for 500 pairs, without relocalisation jumps.
+fn walk(seed: u64, walk: Walk, tweak: impl Fn(&mut Config)) -> (Config, Streams) {
+    let mut c = Config::default();
+    c.headset.jumps_per_minute = 0.0;
+    tweak(&mut c);
+    let mut rng = stream(seed, Stream::Mocap(3));
+    let s = simulate(&c, &mut rng, walk, 12.0, None);
+    (c, s)
+}
+
+fn errors(s: &Streams, r: &Report) -> (f64, f64) {
+    // Against the true headset frame at the end of the collection.
+    let end = r.pairs.last().unwrap().t - (s.headset[0].t);
+    hologram_error(&r.solution.t_ho, &s.truth.t_ho_at(end))
+}
+
+#[test]
+fn with_mocap_grade_noise_500_pairs_register_the_hologram_to_millimetres() {
+    // Mocap 0.5 mm / 1 mrad on the marker; headset 2 mm / 3 mrad (the defaults).
+    let mut worst = (0.0f64, 0.0f64);
+    for seed in 1..=5 {
+        let (c, s) = walk(seed, Walk::Calibration, |_| {});
+        let r = calibrate(&s.headset, &s.mocap, &CalibrateOptions::from_config(&c.calibration))
+            .unwrap();
+        assert_eq!(r.solution.pairs, 500);
+        let (mm, mrad) = errors(&s, &r);
+        let (tro_mm, tro_mrad) =
+            holospray_calibration::se3::distance(&r.solution.t_ro, &s.truth.t_ro);
+        eprintln!(
+            "seed {seed}: hologram {mm:.2} mm {mrad:.2} mrad; T_ro {:.2} mm {:.2} mrad; residual \
+             {:.2} mm {:.2} mrad; clock {:.4} s (true {:.4}); {:.1} s of walking",
+            tro_mm * 1e3,
+            tro_mrad * 1e3,
+            r.solution.residual_mm,
+            r.solution.residual_mrad,
+            r.clock_offset_s,
+            s.clock_offset_s,
+            r.collection_s
+        );
+        worst = (worst.0.max(mm), worst.1.max(mrad));
+    }
+    assert!(worst.0 < 5.0 && worst.1 < 5.0, "worst hologram error {worst:?}");
+}
+
+#[test]
+fn a_40_ms_clock_offset_is_found_and_pairing_with_it_beats_pairing_without() {
+    let (c, s) = walk(11, Walk::Calibration, |_| {});
+    assert!((s.clock_offset_s - 0.040).abs() < 1e-9);
+    let with =
+        calibrate(&s.headset, &s.mocap, &CalibrateOptions::from_config(&c.calibration)).unwrap();
+    assert!((with.clock_offset_s - 0.040).abs() < 0.003, "found {:.4} s", with.clock_offset_s);
+    let mut o = CalibrateOptions::from_config(&c.calibration);
+    o.estimate_offset = false;
+    let without = calibrate(&s.headset, &s.mocap, &o).unwrap();
+    let (e_with, e_without) = (errors(&s, &with), errors(&s, &without));
+    eprintln!(
+        "clock offset found {:.4} s; with it: {:.2} mm {:.2} mrad, residual {:.2} mm; without: \
+         {:.2} mm {:.2} mrad, residual {:.2} mm",
+        with.clock_offset_s,
+        e_with.0,
+        e_with.1,
+        with.solution.residual_mm,
+        e_without.0,
+        e_without.1,
+        without.solution.residual_mm
+    );
+    assert!(e_with.0 < e_without.0 && with.solution.residual_mm < without.solution.residual_mm);
+}
+
+#[test]
+fn five_per_cent_outliers_move_the_answer_less_than_the_noise_does() {
+    let (c, s) = walk(21, Walk::Calibration, |_| {});
+    let o = CalibrateOptions::from_config(&c.calibration);
+    let clean = calibrate(&s.headset, &s.mocap, &o).unwrap();
+    let noise_error = errors(&s, &clean);
+    // Tracking glitches: every 20th pair's marker pose is off by 3–10 cm and 2–6°.
+    let mut pairs = clean.pairs.clone();
+    let mut rng = stream(5, Stream::Mocap(9));
+    use rand::Rng;
+    for p in pairs.iter_mut().step_by(20) {
+        let d = nalgebra::Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let off = d.normalize() * rng.random_range(0.03..0.10);
+        let rot = nalgebra::UnitQuaternion::from_scaled_axis(
+            d.normalize() * rng.random_range(0.035..0.1),
+        );
+        p.p_r = nalgebra::Isometry3::from_parts(
+            (p.p_r.translation.vector + off).into(),
+            rot * p.p_r.rotation,
+        );
+    }
+    let dirty = holospray_calibration::solve::solve(&pairs, &o.solve).unwrap();
+    let moved = hologram_error(&dirty.t_ho, &clean.solution.t_ho);
+    let mut plain = o.solve;
+    plain.robust = false;
+    let naive = holospray_calibration::solve::solve(&pairs, &plain).unwrap();
+    let naive_moved = hologram_error(&naive.t_ho, &clean.solution.t_ho);
+    eprintln!(
+        "noise alone: {:.2} mm {:.2} mrad; 5 % outliers moved the robust answer {:.2} mm {:.2} \
+         mrad ({} of {} pairs kept), a plain least-squares answer {:.2} mm {:.2} mrad",
+        noise_error.0,
+        noise_error.1,
+        moved.0,
+        moved.1,
+        dirty.inliers,
+        dirty.pairs,
+        naive_moved.0,
+        naive_moved.1
+    );
+    assert!(moved.0 < noise_error.0.max(0.5) && moved.1 < noise_error.1.max(0.5));
+    assert!(naive_moved.0 > moved.0, "robustness buys something");
+    assert!(dirty.inliers <= 500 - 20 && dirty.inliers >= 500 - 30);
+}
+
+#[test]
+fn degenerate_walks_are_refused_with_the_motion_that_is_missing() {
+    let (c, s) = walk(31, Walk::PureTranslation, |_| {});
+    let e = calibrate(&s.headset, &s.mocap, &CalibrateOptions::from_config(&c.calibration))
+        .unwrap_err();
+    assert!(matches!(e, CalibrationError::TooLittleRotation { .. }), "{e}");
+    let (c, s) = walk(32, Walk::YawOnly, |_| {});
+    let e = calibrate(&s.headset, &s.mocap, &CalibrateOptions::from_config(&c.calibration))
+        .unwrap_err();
+    assert!(e.to_string().contains("nod your head up-down as well"), "{e}");
+}
