@@ -16,12 +16,29 @@ pub fn advance_clock(mut clock: ResMut<TrialClock>) {
 pub fn apply_pose_samples(
     clock: Res<TrialClock>,
     config: Res<RunConfig>,
-    mut bodies: Query<(&mut PoseSamples, &mut Pose, &mut PoseHistory, &mut Tracking)>,
+    mut bodies: Query<(
+        &mut PoseSamples,
+        &mut Pose,
+        &mut PoseHistory,
+        &mut Tracking,
+        Option<&mut RecentSamples>,
+    )>,
 ) {
     let t = clock.t();
     let max_gap = config.0.mocap.max_gap_s;
-    for (mut inbox, mut pose, mut history, mut tracking) in &mut bodies {
+    for (mut inbox, mut pose, mut history, mut tracking, mut recent) in &mut bodies {
         let offset = inbox.clock_offset;
+        // Bodies that keep their raw samples get every sample that arrived, once.
+        if let Some(recent) = recent.as_mut() {
+            let newest = recent.samples.back().map_or(f64::NEG_INFINITY, |s| s.t_source);
+            for s in inbox.samples.iter().filter(|s| s.t_source > newest) {
+                recent.samples.push_back(*s);
+            }
+            let horizon = recent.samples.back().map_or(0.0, |s| s.t_source) - RecentSamples::SECONDS;
+            while recent.samples.front().is_some_and(|s| s.t_source < horizon) {
+                recent.samples.pop_front();
+            }
+        }
         // Keep the newest sample at or before t, and everything after it.
         while inbox.samples.len() >= 2 && inbox.samples[1].t_source - offset <= t {
             inbox.samples.pop_front();

@@ -124,74 +124,126 @@ fn noisy(rng: &mut Rng, pose: &Pose, sigma_t: f64, sigma_r: f64) -> Pose {
     )
 }
 
+/// The headset's own tracking, sample by sample: its drifting, jumping world frame and the
+/// noisy reports of its optical centre in it, on its own clock and at its own rate.
+pub struct HeadsetModel {
+    /// The true world frame of the headset in the mocap frame, now.
+    pub t_ho: Pose,
+    /// The hidden optical-centre-to-marker offset.
+    pub t_ro: Pose,
+    rng: Rng,
+    next: u64,
+    dt: f64,
+    /// Headset clock minus simulation time.
+    pub clock: f64,
+    jump_probability: f64,
+    forced_jump: Option<f64>,
+    cfg: holospray::config::HeadsetConfig,
+}
+
+/// One report of the headset.
+#[derive(Debug, Clone, Copy)]
+pub struct HeadsetReport {
+    /// Simulation time of the report.
+    pub tau: f64,
+    /// `P_h` on the headset's clock, with its noise.
+    pub sample: Stamped,
+    /// The true `T_ho` at that moment.
+    pub t_ho: Pose,
+}
+
+impl HeadsetModel {
+    /// A headset as `config` describes it; its world frame starts where `rng` puts it.
+    pub fn new(config: &Config, mut rng: Rng) -> Self {
+        let h = &config.headset;
+        let t_ho = initial_t_ho(&mut rng);
+        Self {
+            t_ho,
+            t_ro: configured_t_ro(config),
+            rng,
+            next: 0,
+            dt: 1.0 / h.rate_hz,
+            clock: config.mocap.clock_offset_s + h.clock_offset_s,
+            jump_probability: (h.jumps_per_minute / 60.0 / h.rate_hz).clamp(0.0, 1.0),
+            forced_jump: None,
+            cfg: h.clone(),
+        }
+    }
+
+    /// Forces one relocalisation at simulation time `tau` (for tests and demonstrations).
+    pub fn force_jump_at(&mut self, tau: f64) {
+        self.forced_jump = Some(tau);
+    }
+
+    /// The reports due up to simulation time `tau`, for a head whose optical centre is at
+    /// `head(t)` in the mocap frame.
+    pub fn advance(&mut self, tau: f64, head: impl Fn(f64) -> Pose) -> Vec<HeadsetReport> {
+        let mut out = Vec::new();
+        loop {
+            let t = self.next as f64 * self.dt;
+            if t > tau + 1e-12 {
+                break;
+            }
+            if self.next > 0 {
+                let s = self.dt.sqrt();
+                let (dp, dr) = (self.cfg.drift_position_m * s, self.cfg.drift_rotation_rad * s);
+                let mut g = || -> f64 { self.rng.sample(StandardNormal) };
+                let step = Pose::from_parts(
+                    Translation3::from(Vector3::new(g(), g(), g()) * dp),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(g(), g(), g()) * dr),
+                );
+                self.t_ho *= step;
+            }
+            let forced = self.forced_jump.is_some_and(|j| t >= j);
+            if forced || self.rng.random_bool(self.jump_probability) {
+                if forced {
+                    self.forced_jump = None;
+                }
+                let dir = random_unit(&mut self.rng);
+                let axis = random_unit(&mut self.rng);
+                self.t_ho *= Pose::from_parts(
+                    Translation3::from(dir * self.cfg.jump_m),
+                    UnitQuaternion::from_scaled_axis(axis * self.cfg.jump_rad),
+                );
+            }
+            let p_h = self.t_ho.inverse() * head(t);
+            let (sp, sr) = (self.cfg.position_noise_m, self.cfg.rotation_noise_rad);
+            let pose = noisy(&mut self.rng, &p_h, sp, sr);
+            out.push(HeadsetReport { tau: t, sample: Stamped { t: t + self.clock, pose }, t_ho: self.t_ho });
+            self.next += 1;
+        }
+        out
+    }
+}
+
 /// Simulates `duration` seconds of `walk`: the mocap stream of the headset marker (rate, noise
 /// and clock of `config.mocap`) and the headset's own stream (`config.headset`), with `T_ho`
 /// drifting and jumping as configured. `jump_at` forces one relocalisation at that time.
-pub fn simulate(
-    config: &Config,
-    rng: &mut Rng,
-    walk: Walk,
-    duration: f64,
-    jump_at: Option<f64>,
-) -> Streams {
-    let (m, h) = (&config.mocap, &config.headset);
-    let t_ro = configured_t_ro(config);
-    let mut t_ho = initial_t_ho(rng);
-    let mocap_clock = m.clock_offset_s;
-    let headset_clock = m.clock_offset_s + h.clock_offset_s;
+pub fn simulate(config: &Config, rng: &mut Rng, walk: Walk, duration: f64, jump_at: Option<f64>) -> Streams {
+    let m = &config.mocap;
+    // The headset's own generator, seeded from the caller's (independent of the mocap noise).
+    let mut model = HeadsetModel::new(config, <Rng as rand::SeedableRng>::seed_from_u64(rng.random()));
+    if let Some(j) = jump_at {
+        model.force_jump_at(j);
+    }
+    let t_ro = model.t_ro;
     let mocap: Vec<Stamped> = (0..(duration * m.rate_hz) as usize)
         .map(|i| {
             let tau = i as f64 / m.rate_hz;
             let p_r = head_pose(walk, tau) * t_ro.inverse();
             Stamped {
-                t: tau + mocap_clock,
+                t: tau + m.clock_offset_s,
                 pose: noisy(rng, &p_r, m.position_noise_m as f64, m.rotation_noise_rad as f64),
             }
         })
         .collect();
-    let dt = 1.0 / h.rate_hz;
-    let jump_probability = h.jumps_per_minute / 60.0 * dt;
-    let mut forced = jump_at;
-    let mut headset = Vec::new();
-    let mut truth = Vec::new();
-    for i in 0..(duration * h.rate_hz) as usize {
-        let tau = i as f64 * dt;
-        // Drift: a step of the random walk, in the headset world frame.
-        if i > 0 {
-            let mut g = || -> f64 { rng.sample(StandardNormal) };
-            let s = dt.sqrt();
-            let step = Pose::from_parts(
-                Translation3::from(Vector3::new(g(), g(), g()) * (h.drift_position_m * s)),
-                UnitQuaternion::from_scaled_axis(
-                    Vector3::new(g(), g(), g()) * (h.drift_rotation_rad * s),
-                ),
-            );
-            t_ho *= step;
-        }
-        let forced_now = forced.is_some_and(|t| tau >= t);
-        if forced_now || rng.random_bool(jump_probability.clamp(0.0, 1.0)) {
-            if forced_now {
-                forced = None;
-            }
-            let dir = random_unit(rng);
-            let axis = random_unit(rng);
-            t_ho *= Pose::from_parts(
-                Translation3::from(dir * h.jump_m),
-                UnitQuaternion::from_scaled_axis(axis * h.jump_rad),
-            );
-        }
-        truth.push((tau, t_ho));
-        let p_h = t_ho.inverse() * head_pose(walk, tau);
-        headset.push(Stamped {
-            t: tau + headset_clock,
-            pose: noisy(rng, &p_h, h.position_noise_m, h.rotation_noise_rad),
-        });
-    }
+    let reports = model.advance(duration - 1e-9, |t| head_pose(walk, t));
+    let truth = HeadsetTruth { t_ro, t_ho: reports.iter().map(|r| (r.tau, r.t_ho)).collect() };
     Streams {
-        headset,
+        headset: reports.iter().map(|r| r.sample).collect(),
         mocap,
-        truth: HeadsetTruth { t_ro, t_ho: truth },
-        clock_offset_s: mocap_clock - headset_clock,
+        truth,
+        clock_offset_s: m.clock_offset_s - model.clock,
     }
 }
 
