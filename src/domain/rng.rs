@@ -17,6 +17,8 @@ pub enum Stream {
     Participant(u32),
     /// Simulated motion-capture noise and drop-outs of one tracked body.
     Mocap(u32),
+    /// The simulated headset's drift, jumps and noise.
+    Headset,
 }
 
 impl Stream {
@@ -25,6 +27,7 @@ impl Stream {
             Stream::Spray => 1,
             Stream::Participant(i) => (2 << 32) | i as u64,
             Stream::Mocap(i) => (3 << 32) | i as u64,
+            Stream::Headset => 4 << 32,
         }
     }
 }

@@ -24,7 +24,7 @@ mod score;
 pub use assist::{AssistAppExt, apply_limits, assist_is};
 pub use ingest::{advance_clock, apply_pose_samples, interpolate_pose};
 pub use present::update_texel_colours;
-pub use scene::spawn_scene;
+pub use scene::{HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, spawn_headset, spawn_scene};
 pub use score::{trial_metrics, update_task_score, update_trial_phase};
 
 use crate::components::*;
@@ -96,6 +96,8 @@ impl Plugin for HolosprayCorePlugin {
             .init_resource::<TaskScore>()
             .init_resource::<TexelIndex>()
             .add_message::<DosesChanged>()
+            .add_message::<Recalibrate>()
+            .init_resource::<WorldAlignment>()
             .configure_sets(
                 FixedUpdate,
                 (

@@ -4,11 +4,29 @@ use crate::components::*;
 use crate::convert::{iso, vec3};
 use crate::domain::metrics::{in_bbox, target_bbox};
 use crate::domain::reward::squared_error;
+use bevy::math::Isometry3d;
 use bevy::prelude::*;
 
 /// Tracked-body ids of the scene.
 pub const MANNEQUIN_ID: u32 = 1;
 pub const ROBOT_ID: u32 = 2;
+pub const HEADSET_ID: u32 = 3;
+
+/// Spawns the headset's tracked body (the marker on the headset) with its inbox for the
+/// headset's own reports. Added by whichever plugin brings a headset (simulated or live), at
+/// `Startup` after [`spawn_scene`].
+pub fn spawn_headset(mut commands: Commands) {
+    commands.spawn((
+        TrackedBody { id: HEADSET_ID, name: "headset".into() },
+        Headset,
+        Pose(Isometry3d::IDENTITY),
+        PoseHistory::default(),
+        PoseSamples::default(),
+        Tracking::default(),
+        HeadsetPose::default(),
+        RecentSamples::default(),
+    ));
+}
 
 /// Spawns the mannequin body, one entity per covering texel, and the robot with its nozzle.
 pub fn spawn_scene(world: &mut World) {

@@ -134,3 +134,72 @@ fn degenerate_walks_are_refused_with_the_motion_that_is_missing() {
         .unwrap_err();
     assert!(e.to_string().contains("nod your head up-down as well"), "{e}");
 }
+
+/// The whole loop in the app: simulated mocap and headset, the calibration plugin.
+fn calibration_app(config: &holospray::config::Config, jump_at: Option<f64>) -> bevy::prelude::App {
+    let scene = holospray_app::load_scene(config).unwrap();
+    let mut app = holospray_app::core_app(config, &scene);
+    app.add_plugins((
+        holospray_sim::SimMocapPlugin,
+        holospray_sim::SimHeadsetPlugin { walk_s: 15.0, jump_at },
+        holospray_calibration::CalibrationPlugin,
+    ));
+    holospray_app::finish_headless(&mut app);
+    app
+}
+
+#[test]
+fn in_the_app_calibration_collects_solves_tracks_and_recovers_from_a_jump() {
+    use holospray::components::*;
+    let mut c = holospray::config::Config::default();
+    c.headset.jumps_per_minute = 0.0;
+    c.headset.jump_rad = 0.0; // a pure 5 cm jump
+    c.headset.drift_position_m = 0.0;
+    c.headset.drift_rotation_rad = 0.0;
+    let jump_at = 20.0;
+    let mut app = calibration_app(&c, Some(jump_at));
+    let mut solved_at = None;
+    let mut seen_collecting = false;
+    let mut before_jump = 0.0;
+    let mut back_at = None;
+    for _ in 0..(35.0 * 120.0) as usize {
+        app.update();
+        let t = app.world().resource::<TrialClock>().t();
+        let a = app.world().resource::<WorldAlignment>().clone();
+        match &a.status {
+            CalibrationStatus::Collecting { pairs, target } => {
+                seen_collecting |= *pairs > 0 && *target == 500;
+            }
+            CalibrationStatus::Tracking { .. } => {
+                solved_at.get_or_insert(t);
+            }
+            CalibrationStatus::Idle if t == 0.0 => {}
+            other => panic!("unexpected status {other:?} at {t:.2} s"),
+        }
+        let Some(t_ho) = a.t_ho else { continue };
+        let truth = app.world().resource::<holospray_sim::SimHeadset>().model.t_ho;
+        let est = holospray::convert::iso_to_na(&t_ho);
+        let err_mm = 1000.0 * (est.translation.vector - truth.translation.vector).norm();
+        if t < jump_at {
+            before_jump = err_mm;
+        } else if back_at.is_none() && t > jump_at + 0.1 && err_mm < 2.0 {
+            back_at = Some(t - jump_at);
+        }
+    }
+    assert!(seen_collecting);
+    let solved_at = solved_at.expect("solved");
+    let q = app.world().resource::<WorldAlignment>().quality;
+    eprintln!(
+        "solved at {solved_at:.2} s: {} pairs ({} kept), residual {:.2} mm {:.2} mrad, clock \
+         {:.4} s; T_ho error before the jump {before_jump:.2} mm; back within 2 mm {:?} s after \
+         it; hologram now {:?} mm",
+        q.pairs, q.inliers, q.residual_mm, q.residual_mrad, q.clock_offset_s, back_at, q.error_mm
+    );
+    assert!(solved_at < 10.0, "500 pairs at 60 Hz take about 8.3 s of walking");
+    assert!((q.clock_offset_s - 0.040).abs() < 0.003);
+    assert!(before_jump < 2.0);
+    // f = 0.01 a sample at 60 Hz: 5 cm shrinks to 2 mm after ln(0.04)/ln(0.99) = 320 samples.
+    let predicted = (0.002f64 / 0.05).ln() / (0.99f64).ln() / 60.0;
+    let back = back_at.expect("recovers from the jump");
+    assert!(back > 0.8 * predicted && back < 1.3 * predicted, "back after {back:.2} s, predicted {predicted:.2} s");
+}

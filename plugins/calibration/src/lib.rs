@@ -4,9 +4,17 @@
 //! Pure parts (no Bevy types): [`se3`] (transforms and the loop residual), [`pairing`] (matching
 //! the two streams, clock offset, hold-off), [`solve`] (the batch solve and its refusals),
 //! [`filter`] (the online drift filter).
+//!
+//! The Bevy side is [`plugin::CalibrationPlugin`], in the `Calibrate` set.
+
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod calibrate;
 pub mod filter;
 pub mod pairing;
 pub mod se3;
 pub mod solve;
+
+pub mod plugin;
+
+pub use plugin::CalibrationPlugin;

@@ -246,3 +246,93 @@ pub fn drive_participant(
     }
     Ok(())
 }
+
+/// The simulated headset: a person doing the calibration walk for `walk_s` seconds, then
+/// standing and looking about; the mocap tracks the marker on the headset, the headset reports
+/// its optical centre in its own drifting world frame ([`headset::HeadsetModel`]).
+pub struct SimHeadsetPlugin {
+    /// Seconds of calibration walk before the person stands still.
+    pub walk_s: f64,
+    /// Force a relocalisation of the headset's world frame at this time.
+    pub jump_at: Option<f64>,
+}
+
+impl Default for SimHeadsetPlugin {
+    fn default() -> Self {
+        Self { walk_s: 15.0, jump_at: None }
+    }
+}
+
+/// The simulated headset's state and hidden truth.
+#[derive(Resource)]
+pub struct SimHeadset {
+    pub model: headset::HeadsetModel,
+    pub walk_s: f64,
+}
+
+/// Where the optical centre truly is at `t`: the calibration walk for `walk_s` seconds, then
+/// standing at its end turning the head slowly (±10° left-right, ±5° up-down).
+pub fn walk_then_stand(walk_s: f64, t: f64) -> holospray_calibration::se3::Pose {
+    use headset::{Walk, head_pose};
+    if t <= walk_s {
+        return head_pose(Walk::Calibration, t);
+    }
+    let s = t - walk_s;
+    let end = head_pose(Walk::Calibration, walk_s);
+    let sway = nalgebra::UnitQuaternion::from_euler_angles(
+        5f64.to_radians() * (0.7 * s).sin(),
+        10f64.to_radians() * (0.5 * s).sin(),
+        0.0,
+    );
+    holospray_calibration::se3::Pose::from_parts(end.translation, end.rotation * sway)
+}
+
+impl Plugin for SimHeadsetPlugin {
+    fn build(&self, app: &mut App) {
+        let config = app.world().resource::<RunConfig>().0.clone();
+        let mut model = headset::HeadsetModel::new(&config, stream(config.sim.seed, Stream::Headset));
+        if let Some(t) = self.jump_at {
+            model.force_jump_at(t);
+        }
+        app.insert_resource(SimHeadset { model, walk_s: self.walk_s })
+            .add_systems(
+                Startup,
+                holospray::systems::spawn_headset.after(spawn_scene).before(attach_sim_mocap),
+            )
+            .add_systems(
+                FixedUpdate,
+                (
+                    drive_headset.in_set(IngestSystems::Sources).before(sample_mocap),
+                    report_alignment_error.in_set(holospray::systems::FrameSystems::Score),
+                ),
+            );
+    }
+}
+
+/// Moves the headset marker's ground truth and delivers the headset's own reports.
+pub fn drive_headset(
+    clock: Res<TrialClock>,
+    mut sim: ResMut<SimHeadset>,
+    mut headsets: Query<(&mut GroundTruth, &mut HeadsetPose), With<Headset>>,
+) {
+    let t = clock.t();
+    let Ok((mut truth, mut inbox)) = headsets.single_mut() else { return };
+    let walk_s = sim.walk_s;
+    let marker = walk_then_stand(walk_s, t) * sim.model.t_ro.inverse();
+    truth.push(t, holospray::convert::iso_from_na(&marker));
+    for r in sim.model.advance(t, |t| walk_then_stand(walk_s, t)) {
+        inbox.samples.push_back(HeadsetSample {
+            t_source: r.sample.t,
+            pose: holospray::convert::iso_from_na(&r.sample.pose),
+        });
+    }
+}
+
+/// Simulation only: the registered hologram's error against the headset's true world frame.
+pub fn report_alignment_error(sim: Res<SimHeadset>, mut alignment: ResMut<WorldAlignment>) {
+    if let Some(t_ho) = alignment.t_ho {
+        let (mm, mrad) = headset::hologram_error(&holospray::convert::iso_to_na(&t_ho), &sim.model.t_ho);
+        alignment.quality.error_mm = Some(mm);
+        alignment.quality.error_mrad = Some(mrad);
+    }
+}

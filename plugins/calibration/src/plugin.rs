@@ -1,0 +1,196 @@
+//! The calibration plugin, in [`FrameSystems::Calibrate`]: collect → solve → track.
+//!
+//! It reads the headset's own reports ([`HeadsetPose`]) and the raw mocap samples of the marker
+//! on the headset ([`RecentSamples`]), keeps both streams on their own clocks, and:
+//!
+//! 1. **collects** until the streams give the configured number of pairs (counted with the
+//!    hold-off; [`CalibrationStatus::Collecting`]);
+//! 2. **solves** the batch ([`crate::calibrate::calibrate`]: clock offset, pairing, solve); a
+//!    refused batch reports what motion was missing ([`CalibrationStatus::Refused`]) and
+//!    collection starts again;
+//! 3. **tracks**: every later headset report is paired with the mocap at the same instant and
+//!    folded into the drift filter ([`crate::filter::DriftFilter`]); [`WorldAlignment::t_ho`] is
+//!    the filtered estimate ([`CalibrationStatus::Tracking`]).
+//!
+//! A [`Recalibrate`] message starts again from 1.
+
+use crate::calibrate::{CalibrateOptions, calibrate};
+use crate::filter::{DriftFilter, Gain};
+use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::convert::{iso_from_na, iso_to_na};
+use holospray::systems::FrameSystems;
+use std::collections::VecDeque;
+
+/// Registers the headset to the mocap and keeps it registered.
+pub struct CalibrationPlugin;
+
+impl Plugin for CalibrationPlugin {
+    fn build(&self, app: &mut App) {
+        let c = app.world().resource::<RunConfig>().0.calibration.clone();
+        let gain = if c.filter_time_constant_s > 0.0 {
+            Gain::TimeConstant(c.filter_time_constant_s)
+        } else {
+            Gain::PerSample(c.filter_f)
+        };
+        app.insert_resource(CalibrationState {
+            options: CalibrateOptions::from_config(&c),
+            target: c.pairs,
+            gain,
+            headset: Vec::new(),
+            mocap: VecDeque::new(),
+            filter: None,
+            clock_offset_s: 0.0,
+            pending: VecDeque::new(),
+            next_count_t: 0.0,
+        })
+        .add_systems(FixedUpdate, calibrate_headset.in_set(FrameSystems::Calibrate));
+    }
+}
+
+/// The plugin's own state: the two streams and, once solved, the filter.
+#[derive(Resource)]
+pub struct CalibrationState {
+    pub options: CalibrateOptions,
+    pub target: usize,
+    pub gain: Gain,
+    /// Headset reports since collection started (headset clock).
+    headset: Vec<Stamped>,
+    /// Marker samples (mocap clock): since collection started, then the last seconds.
+    mocap: VecDeque<Stamped>,
+    filter: Option<DriftFilter>,
+    clock_offset_s: f64,
+    /// Headset reports waiting for the mocap to cover their instant.
+    pending: VecDeque<Stamped>,
+    next_count_t: f64,
+}
+
+/// Longest stretch of collection kept while waiting for enough pairs, seconds.
+const MAX_COLLECTION_S: f64 = 60.0;
+/// Marker history kept while tracking, seconds.
+const TRACKING_HISTORY_S: f64 = 3.0;
+
+/// One step of collect → solve → track.
+pub fn calibrate_headset(
+    clock: Res<TrialClock>,
+    mut state: ResMut<CalibrationState>,
+    mut alignment: ResMut<WorldAlignment>,
+    mut recalibrate: MessageReader<Recalibrate>,
+    mut headsets: Query<(&RecentSamples, &mut HeadsetPose), With<Headset>>,
+) {
+    let Ok((recent, mut inbox)) = headsets.single_mut() else {
+        return;
+    };
+    let state = &mut *state;
+    if recalibrate.read().count() > 0 {
+        state.filter = None;
+        state.headset.clear();
+        state.pending.clear();
+        alignment.status = CalibrationStatus::Collecting { pairs: 0, target: state.target };
+    }
+    // New marker samples, in order.
+    let newest = state.mocap.back().map_or(f64::NEG_INFINITY, |s| s.t);
+    for s in recent.samples.iter().filter(|s| s.t_source > newest) {
+        state.mocap.push_back(Stamped { t: s.t_source, pose: iso_to_na(&s.pose) });
+    }
+    // New headset reports.
+    let reports: Vec<Stamped> = inbox
+        .samples
+        .drain(..)
+        .map(|s| Stamped { t: s.t_source, pose: iso_to_na(&s.pose) })
+        .collect();
+    if let Some(last) = reports.last() {
+        inbox.latest = Some(HeadsetSample { t_source: last.t, pose: iso_from_na(&last.pose) });
+    }
+
+    match state.filter.as_mut() {
+        None => {
+            state.headset.extend(reports);
+            // Keep collection bounded while the person is not yet moving enough.
+            if let Some(last) = state.headset.last().map(|s| s.t) {
+                let keep = state.headset.partition_point(|s| s.t < last - MAX_COLLECTION_S);
+                state.headset.drain(..keep);
+            }
+            if let Some(last) = state.mocap.back().map(|s| s.t) {
+                while state.mocap.front().is_some_and(|s| s.t < last - MAX_COLLECTION_S - 1.0) {
+                    state.mocap.pop_front();
+                }
+            }
+            if clock.t() < state.next_count_t {
+                return;
+            }
+            state.next_count_t = clock.t() + 0.25;
+            let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
+            let o = &state.options;
+            let count = pair_streams(&state.headset, &mocap, 0.0, o.hold_off_m, o.max_gap_s).len();
+            if count < state.target {
+                let pairs = count;
+                let target = state.target;
+                alignment.status = match &alignment.status {
+                    CalibrationStatus::Refused { message, .. } => {
+                        CalibrationStatus::Refused { message: message.clone(), pairs, target }
+                    }
+                    _ => CalibrationStatus::Collecting { pairs, target },
+                };
+                return;
+            }
+            match calibrate(&state.headset, &mocap, o) {
+                Ok(report) => {
+                    let s = &report.solution;
+                    state.clock_offset_s = report.clock_offset_s;
+                    state.filter = Some(DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain));
+                    alignment.t_ho = Some(iso_from_na(&s.t_ho));
+                    alignment.t_ro = Some(iso_from_na(&s.t_ro));
+                    alignment.quality = AlignmentQuality {
+                        residual_mm: s.residual_mm,
+                        residual_mrad: s.residual_mrad,
+                        pairs: s.pairs,
+                        inliers: s.inliers,
+                        clock_offset_s: report.clock_offset_s,
+                        excitation_deg: s.excitation_deg,
+                        error_mm: None,
+                        error_mrad: None,
+                    };
+                    alignment.status = CalibrationStatus::Tracking { samples: 0 };
+                    // Track from the reports after the batch.
+                    let after = report.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
+                    state.pending = state.headset.iter().filter(|h| h.t > after).copied().collect();
+                    state.headset.clear();
+                }
+                Err(e) => {
+                    alignment.status = CalibrationStatus::Refused {
+                        message: e.to_string(),
+                        pairs: 0,
+                        target: state.target,
+                    };
+                    state.headset.clear();
+                }
+            }
+        }
+        Some(filter) => {
+            state.pending.extend(reports);
+            let covered = state.mocap.back().map_or(f64::NEG_INFINITY, |s| s.t);
+            let mocap = state.mocap.make_contiguous();
+            while let Some(h) = state.pending.front().copied() {
+                let t_mocap = h.t + state.clock_offset_s;
+                if t_mocap > covered {
+                    break; // its mocap has not arrived yet
+                }
+                state.pending.pop_front();
+                if let Some(p_r) = sample_at(mocap, t_mocap, state.options.max_gap_s) {
+                    filter.update(&Pair { t: h.t, p_h: h.pose, p_r });
+                }
+            }
+            // Reports the mocap will never cover (a drop-out) are let go after a second.
+            while state.pending.front().is_some_and(|h| h.t + state.clock_offset_s < covered - 1.0) {
+                state.pending.pop_front();
+            }
+            while state.mocap.front().is_some_and(|s| s.t < covered - TRACKING_HISTORY_S) {
+                state.mocap.pop_front();
+            }
+            alignment.t_ho = filter.t_ho.map(|t| iso_from_na(&t));
+            alignment.status = CalibrationStatus::Tracking { samples: filter.samples };
+        }
+    }
+}
