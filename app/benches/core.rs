@@ -127,9 +127,9 @@ fn hits(c: &mut Criterion) {
     // particles emitted (sampled, cast, spawned), all in flight moved, `per_step` landed into
     // their texels, score and colours updated.
     let mut app = scripted(&config, false, true);
-    g.bench_function("ecs_particles_one_step", |b| b.iter(|| app.update()));
     let l = *app.world().resource::<VolumeLedger>();
-    assert!(l.particles_landed > 100_000, "the benchmark sprayed: {l:?}");
+    assert!(l.particles_landed > 1000, "the benchmark sprays: {l:?}");
+    g.bench_function("ecs_particles_one_step", |b| b.iter(|| app.update()));
     g.finish();
 }
 
@@ -137,9 +137,9 @@ fn frame(c: &mut Criterion) {
     let mut g = c.benchmark_group("frame_256");
     let config = endless();
     let mut spraying = scripted(&config, true, true);
-    g.bench_function("sweeping_valve_open", |b| b.iter(|| spraying.update()));
     let l = *spraying.world().resource::<VolumeLedger>();
-    assert!(l.particles_landed > 100_000, "the benchmark sprayed: {l:?}");
+    assert!(l.particles_landed > 1000, "the benchmark sprays: {l:?}");
+    g.bench_function("sweeping_valve_open", |b| b.iter(|| spraying.update()));
     let mut idle = scripted(&config, true, false);
     g.bench_function("sweeping_valve_shut", |b| b.iter(|| idle.update()));
     g.finish();
@@ -214,5 +214,22 @@ fn trial(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, hits, frame, trial);
+criterion_group!(benches, hits, frame, trial, calibration);
 criterion_main!(benches);
+
+fn calibration(c: &mut Criterion) {
+    use holospray_calibration::calibrate::CalibrateOptions;
+    use holospray_calibration::solve::{initial_guess, solve};
+    let config = Config::default();
+    let (report, _) = holospray_app::calibrate_cmd::calibrate_simulated(&config, 1, 500).unwrap();
+    let pairs = report.pairs;
+    assert_eq!(pairs.len(), 500);
+    let o = CalibrateOptions::from_config(&config.calibration);
+    let mut g = c.benchmark_group("calibration");
+    // Baseline: the closed-form initial guess (centroids, SVD, mean T_ro) on the same pairs.
+    g.bench_function("initial_guess_500_pairs", |b| b.iter(|| black_box(initial_guess(&pairs))));
+    g.bench_function("batch_solve_500_pairs", |b| {
+        b.iter(|| black_box(solve(&pairs, &o.solve).unwrap()))
+    });
+    g.finish();
+}

@@ -2,6 +2,7 @@
 //! (`src/main.rs`) and the integration tests both build apps here, so what the tests exercise
 //! is what the user runs.
 
+pub mod calibrate_cmd;
 pub mod output;
 
 use bevy::app::App;

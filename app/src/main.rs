@@ -54,6 +54,47 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
+    /// Register the headset's world frame to the motion capture (seed §III): T_ho, T_ro, the
+    /// clock offset and the residuals, from a simulated walk or a recorded CSV.
+    ///
+    /// The walk: walk round the arena for a few seconds while turning your head left-right and
+    /// nodding up-down. POSES.csv has the header `t,source,px,py,pz,qx,qy,qz,qw`, one pose per
+    /// row, `source` `mocap` (the headset marker) or `headset` (the headset's own pose of its
+    /// optical centre), each stamped by its own clock in seconds; pairing, clock offset and
+    /// hold-off are done here.
+    Calibrate {
+        /// A recorded CSV of the two pose streams.
+        #[arg(value_name = "POSES.csv", conflicts_with_all = ["simulate", "sweep"])]
+        poses: Option<PathBuf>,
+        /// Calibrate a simulated walk (simulated mocap and headset, with their noise, drift and
+        /// clocks), and compare with the hidden truth.
+        #[arg(long)]
+        simulate: bool,
+        /// Pairs used for the solve (default: calibration.pairs = 500; a CSV uses all its pairs
+        /// unless this is given).
+        #[arg(long)]
+        pairs: Option<usize>,
+        /// Seed of the simulated walk.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print JSON (t_ho and t_ro as 4×4 row-major arrays, clock_offset_s, pairs,
+        /// residual_mm, residual_mrad, and in simulation error_mm, error_mrad).
+        #[arg(long)]
+        json: bool,
+        /// Write the simulated walk's two streams as a poses CSV.
+        #[arg(long, value_name = "FILE", requires = "simulate")]
+        write_csv: Option<PathBuf>,
+        /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
+        /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png.
+        #[arg(long)]
+        sweep: bool,
+        /// Output directory of --sweep.
+        #[arg(long, value_name = "DIR", default_value = "out")]
+        out: PathBuf,
+        /// Configuration file (TOML).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
     MakeTargets {
         /// Output directory.
@@ -112,6 +153,75 @@ fn run(command: Command) -> Result<(), String> {
             output::write_outputs(&out, &metrics, &png)?;
             let wall = started.elapsed().as_secs_f64();
             print_summary(&metrics, &out, wall);
+            Ok(())
+        }
+        Command::Calibrate {
+            poses,
+            simulate,
+            pairs,
+            seed,
+            json,
+            write_csv,
+            sweep,
+            out,
+            config,
+        } => {
+            use holospray_app::calibrate_cmd as cal;
+            let cfg = match &config {
+                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
+                None => Config::default(),
+            };
+            if sweep {
+                let counts = [50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000];
+                let reps = 10;
+                eprintln!("sweeping {} pair counts × {reps} simulated walks …", counts.len());
+                let rows = cal::sweep(&cfg, seed, &counts, reps);
+                std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+                let (csv, png) = (out.join("sweep.csv"), out.join("sweep.png"));
+                std::fs::write(&csv, cal::sweep_csv(&rows))
+                    .map_err(|e| format!("{}: {e}", csv.display()))?;
+                std::fs::write(&png, cal::sweep_png(&rows, reps))
+                    .map_err(|e| format!("{}: {e}", png.display()))?;
+                println!("pairs  walk s  hologram error mm (mean ± sd)  mrad (mean ± sd)  refused");
+                for r in &rows {
+                    println!(
+                        "{:>5}  {:>6.1}  {:>8.2} ± {:<5.2}               {:>6.2} ± {:<5.2}     {}",
+                        r.pairs,
+                        r.collection_s_mean,
+                        r.error_mm_mean,
+                        r.error_mm_sd,
+                        r.error_mrad_mean,
+                        r.error_mrad_sd,
+                        r.refused
+                    );
+                }
+                println!("wrote {} and {}", csv.display(), png.display());
+                return Ok(());
+            }
+            let (report, sim, source) = match (&poses, simulate) {
+                (Some(path), _) => {
+                    (cal::calibrate_csv(&cfg, path, pairs)?, None, path.display().to_string())
+                }
+                (None, true) => {
+                    let n = pairs.unwrap_or(cfg.calibration.pairs);
+                    let (r, s) = cal::calibrate_simulated(&cfg, seed, n)?;
+                    if let Some(path) = &write_csv {
+                        let text = holospray_calibration::poses_csv::write(&s.headset, &s.mocap);
+                        std::fs::write(path, text)
+                            .map_err(|e| format!("{}: {e}", path.display()))?;
+                    }
+                    (r, Some(s), format!("simulated walk, seed {seed}"))
+                }
+                (None, false) => {
+                    return Err("give a POSES.csv to calibrate, or --simulate, or --sweep (see holospray calibrate --help)".into());
+                }
+            };
+            let j = cal::to_json(&report, sim.as_ref());
+            if json {
+                println!("{}", serde_json::to_string_pretty(&j).map_err(|e| e.to_string())?);
+            } else {
+                print!("{}", cal::to_text(&source, &j));
+            }
             Ok(())
         }
         Command::MakeTargets { out, atlas_size } => {

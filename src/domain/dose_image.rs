@@ -14,7 +14,8 @@ pub struct RgbImage {
 }
 
 impl RgbImage {
-    fn new(width: u32, height: u32, fill: Srgb8) -> Self {
+    /// An image filled with `fill`.
+    pub fn new(width: u32, height: u32, fill: Srgb8) -> Self {
         let mut pixels = Vec::with_capacity((width * height * 3) as usize);
         for _ in 0..width * height {
             pixels.extend_from_slice(&fill);
@@ -22,14 +23,16 @@ impl RgbImage {
         Self { width, height, pixels }
     }
 
-    fn put(&mut self, x: u32, y: u32, c: Srgb8) {
+    /// Sets one pixel (ignored outside the image).
+    pub fn put(&mut self, x: u32, y: u32, c: Srgb8) {
         if x < self.width && y < self.height {
             let i = ((y * self.width + x) * 3) as usize;
             self.pixels[i..i + 3].copy_from_slice(&c);
         }
     }
 
-    fn fill_rect(&mut self, x: u32, y: u32, w: u32, h: u32, c: Srgb8) {
+    /// Fills a rectangle (clipped to the image).
+    pub fn fill_rect(&mut self, x: u32, y: u32, w: u32, h: u32, c: Srgb8) {
         for yy in y..y + h {
             for xx in x..x + w {
                 self.put(xx, yy, c);
@@ -99,41 +102,14 @@ pub fn render_dose_map(
 
 const LEGEND_BAR: u32 = 20;
 const LEGEND_GAP: u32 = 10;
-const GLYPH_W: u32 = 5;
-const GLYPH_H: u32 = 7;
-
-/// 5×7 bitmaps of the few characters the legend uses (rows top to bottom, bit 4 = left).
-fn glyph(c: char) -> [u8; 7] {
-    match c {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
-        'N' => [0x11, 0x19, 0x15, 0x13, 0x11, 0x11, 0x11],
-        ':' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x0C, 0x00],
-        _ => [0; 7],
-    }
-}
+use super::font::{GLYPH_H, GLYPH_W};
 
 fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, size: u32) {
-    for (i, c) in text.chars().enumerate() {
-        let g = glyph(c);
-        let gx = x + i as u32 * (GLYPH_W + 1) * size;
-        for (row, bits) in g.iter().enumerate() {
-            for col in 0..GLYPH_W {
-                if bits & (0x10 >> col) != 0 {
-                    img.fill_rect(
-                        gx + col * size,
-                        y + row as u32 * size,
-                        size,
-                        size,
-                        [230, 230, 230],
-                    );
-                }
-            }
+    super::font::draw_text(text, x as i64, y as i64, size, |px, py| {
+        if px >= 0 && py >= 0 {
+            img.put(px as u32, py as u32, [230, 230, 230]);
         }
-    }
+    });
 }
 
 #[cfg(test)]

@@ -3,9 +3,11 @@
 pub mod atlas;
 pub mod colour;
 pub mod dose_image;
+pub mod font;
 pub mod mask;
 pub mod mesh;
 pub mod mesh_io;
+pub mod plot;
 
 pub mod metrics;
 pub mod reward;

@@ -34,7 +34,8 @@ pub fn apply_pose_samples(
             for s in inbox.samples.iter().filter(|s| s.t_source > newest) {
                 recent.samples.push_back(*s);
             }
-            let horizon = recent.samples.back().map_or(0.0, |s| s.t_source) - RecentSamples::SECONDS;
+            let horizon =
+                recent.samples.back().map_or(0.0, |s| s.t_source) - RecentSamples::SECONDS;
             while recent.samples.front().is_some_and(|s| s.t_source < horizon) {
                 recent.samples.pop_front();
             }

@@ -201,5 +201,51 @@ fn in_the_app_calibration_collects_solves_tracks_and_recovers_from_a_jump() {
     // f = 0.01 a sample at 60 Hz: 5 cm shrinks to 2 mm after ln(0.04)/ln(0.99) = 320 samples.
     let predicted = (0.002f64 / 0.05).ln() / (0.99f64).ln() / 60.0;
     let back = back_at.expect("recovers from the jump");
-    assert!(back > 0.8 * predicted && back < 1.3 * predicted, "back after {back:.2} s, predicted {predicted:.2} s");
+    assert!(
+        back > 0.8 * predicted && back < 1.3 * predicted,
+        "back after {back:.2} s, predicted {predicted:.2} s"
+    );
+}
+
+#[test]
+fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
+    use holospray_app::calibrate_cmd::{calibrate_csv, calibrate_simulated};
+    let c = holospray::config::Config::default();
+    let (direct, streams) = calibrate_simulated(&c, 7, 500).unwrap();
+    let dir = std::env::temp_dir().join(format!("holospray-it-cal-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("poses.csv");
+    std::fs::write(
+        &path,
+        holospray_calibration::poses_csv::write(&streams.headset, &streams.mocap),
+    )
+    .unwrap();
+    let from_file = calibrate_csv(&c, &path, Some(500)).unwrap();
+    assert_eq!(from_file.solution.pairs, 500);
+    // The same to rounding (the file's quaternions are normalised again when read).
+    assert!((from_file.clock_offset_s - direct.clock_offset_s).abs() < 1e-9);
+    let (dt, dr) =
+        holospray_calibration::se3::distance(&from_file.solution.t_ho, &direct.solution.t_ho);
+    assert!(dt < 1e-9 && dr < 1e-9, "{dt} {dr}");
+    // A broken file says where.
+    std::fs::write(
+        &path,
+        "t,source,px,py,pz,qx,qy,qz,qw\n0.1,mocap,1,2,3,0,0,0,1\n0.2,mocap,1,2\n",
+    )
+    .unwrap();
+    let e = calibrate_csv(&c, &path, None).err().unwrap();
+    assert!(e.contains("line 3") && e.contains("fields"), "{e}");
+}
+
+#[test]
+fn the_sweep_falls_with_pairs() {
+    let c = holospray::config::Config::default();
+    let rows = holospray_app::calibrate_cmd::sweep(&c, 3, &[50, 500], 4);
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|r| r.repetitions == 4 && r.refused == 0));
+    assert!(rows[1].error_mm_mean < rows[0].error_mm_mean, "{rows:?}");
+    assert!(rows[1].error_mrad_mean < rows[0].error_mrad_mean, "{rows:?}");
+    let csv = holospray_app::calibrate_cmd::sweep_csv(&rows);
+    assert!(csv.starts_with("pairs,repetitions,error_mm_mean"));
+    assert!(holospray_app::calibrate_cmd::sweep_png(&rows, 4).starts_with(b"\x89PNG"));
 }

@@ -16,5 +16,6 @@ pub mod se3;
 pub mod solve;
 
 pub mod plugin;
+pub mod poses_csv;
 
 pub use plugin::CalibrationPlugin;

@@ -36,7 +36,7 @@ pub fn sample_at(stream: &[Stamped], t: f64, max_gap: f64) -> Option<Pose> {
     }
     let b = stream.get(i)?;
     let gap = b.t - a.t;
-    if !(gap > 0.0 && gap <= max_gap) {
+    if gap <= 0.0 || gap > max_gap || gap.is_nan() {
         return None;
     }
     Some(interpolate(&a.pose, &b.pose, (t - a.t) / gap))
@@ -147,7 +147,7 @@ fn correlate(
     let h1 = wh[wh.len() - 1].0.min(m1 - centre - range);
     let dt = 0.002;
     let n = ((h1 - h0) / dt).floor();
-    if !(n >= 2.0 / dt) {
+    if n.is_nan() || n < 2.0 / dt {
         return None;
     }
     let grid: Vec<f64> = (0..n as usize).map(|i| h0 + i as f64 * dt).collect();

@@ -183,7 +183,8 @@ pub fn calibrate_headset(
                 }
             }
             // Reports the mocap will never cover (a drop-out) are let go after a second.
-            while state.pending.front().is_some_and(|h| h.t + state.clock_offset_s < covered - 1.0) {
+            while state.pending.front().is_some_and(|h| h.t + state.clock_offset_s < covered - 1.0)
+            {
                 state.pending.pop_front();
             }
             while state.mocap.front().is_some_and(|s| s.t < covered - TRACKING_HISTORY_S) {

@@ -209,7 +209,11 @@ impl HeadsetModel {
             let p_h = self.t_ho.inverse() * head(t);
             let (sp, sr) = (self.cfg.position_noise_m, self.cfg.rotation_noise_rad);
             let pose = noisy(&mut self.rng, &p_h, sp, sr);
-            out.push(HeadsetReport { tau: t, sample: Stamped { t: t + self.clock, pose }, t_ho: self.t_ho });
+            out.push(HeadsetReport {
+                tau: t,
+                sample: Stamped { t: t + self.clock, pose },
+                t_ho: self.t_ho,
+            });
             self.next += 1;
         }
         out
@@ -219,10 +223,17 @@ impl HeadsetModel {
 /// Simulates `duration` seconds of `walk`: the mocap stream of the headset marker (rate, noise
 /// and clock of `config.mocap`) and the headset's own stream (`config.headset`), with `T_ho`
 /// drifting and jumping as configured. `jump_at` forces one relocalisation at that time.
-pub fn simulate(config: &Config, rng: &mut Rng, walk: Walk, duration: f64, jump_at: Option<f64>) -> Streams {
+pub fn simulate(
+    config: &Config,
+    rng: &mut Rng,
+    walk: Walk,
+    duration: f64,
+    jump_at: Option<f64>,
+) -> Streams {
     let m = &config.mocap;
     // The headset's own generator, seeded from the caller's (independent of the mocap noise).
-    let mut model = HeadsetModel::new(config, <Rng as rand::SeedableRng>::seed_from_u64(rng.random()));
+    let mut model =
+        HeadsetModel::new(config, <Rng as rand::SeedableRng>::seed_from_u64(rng.random()));
     if let Some(j) = jump_at {
         model.force_jump_at(j);
     }

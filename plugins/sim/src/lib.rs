@@ -290,7 +290,8 @@ pub fn walk_then_stand(walk_s: f64, t: f64) -> holospray_calibration::se3::Pose 
 impl Plugin for SimHeadsetPlugin {
     fn build(&self, app: &mut App) {
         let config = app.world().resource::<RunConfig>().0.clone();
-        let mut model = headset::HeadsetModel::new(&config, stream(config.sim.seed, Stream::Headset));
+        let mut model =
+            headset::HeadsetModel::new(&config, stream(config.sim.seed, Stream::Headset));
         if let Some(t) = self.jump_at {
             model.force_jump_at(t);
         }
@@ -331,7 +332,8 @@ pub fn drive_headset(
 /// Simulation only: the registered hologram's error against the headset's true world frame.
 pub fn report_alignment_error(sim: Res<SimHeadset>, mut alignment: ResMut<WorldAlignment>) {
     if let Some(t_ho) = alignment.t_ho {
-        let (mm, mrad) = headset::hologram_error(&holospray::convert::iso_to_na(&t_ho), &sim.model.t_ho);
+        let (mm, mrad) =
+            headset::hologram_error(&holospray::convert::iso_to_na(&t_ho), &sim.model.t_ho);
         alignment.quality.error_mm = Some(mm);
         alignment.quality.error_mrad = Some(mrad);
     }

@@ -1,0 +1,299 @@
+//! `holospray calibrate`: register a headset to the mocap from a simulated walk or a recorded
+//! CSV, and `--sweep`, the seed's fig. 3 (registration error against the number of pairs).
+
+use holospray::config::Config;
+use holospray::domain::plot::{LineChart, PALETTE, Series};
+use holospray::domain::rng::{Stream, stream};
+use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate};
+use holospray_calibration::se3::{Pose, distance};
+use holospray_sim::headset::{Streams, Walk, hologram_error, simulate};
+use serde::Serialize;
+use std::path::Path;
+
+/// The registration in `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibrationJson {
+    /// Headset world frame → mocap frame, 4 × 4, row-major.
+    pub t_ho: [[f64; 4]; 4],
+    /// Optical centre → headset marker frame, 4 × 4, row-major.
+    pub t_ro: [[f64; 4]; 4],
+    pub t_ho_translation_m: [f64; 3],
+    pub t_ho_quaternion_xyzw: [f64; 4],
+    pub t_ro_translation_m: [f64; 3],
+    pub t_ro_quaternion_xyzw: [f64; 4],
+    /// Mocap clock minus headset clock, seconds.
+    pub clock_offset_s: f64,
+    pub clock_correlation: Option<f64>,
+    pub pairs: usize,
+    pub inliers: usize,
+    pub residual_mm: f64,
+    pub residual_mrad: f64,
+    pub excitation_deg: [f64; 3],
+    /// Headset time from the first to the last pair, seconds.
+    pub collection_s: f64,
+    /// Simulation only: the registered hologram's error, the error of `T_ro`, the true offset.
+    pub error_mm: Option<f64>,
+    pub error_mrad: Option<f64>,
+    pub t_ro_error_mm: Option<f64>,
+    pub t_ro_error_mrad: Option<f64>,
+    pub true_clock_offset_s: Option<f64>,
+}
+
+fn matrix(p: &Pose) -> [[f64; 4]; 4] {
+    let m = p.to_homogeneous();
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+fn parts(p: &Pose) -> ([f64; 3], [f64; 4]) {
+    let t = p.translation.vector;
+    // q and −q are the same rotation: show the one with w ≥ 0.
+    let q = p.rotation.coords * if p.rotation.coords.w < 0.0 { -1.0 } else { 1.0 };
+    ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+}
+
+/// The JSON of a report (with the simulation's truth when there is one).
+pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
+    let s = &r.solution;
+    let (tht, thq) = parts(&s.t_ho);
+    let (trt, trq) = parts(&s.t_ro);
+    let truth = sim.map(|st| {
+        let end = r.pairs.last().map_or(0.0, |p| p.t) - st.headset[0].t;
+        let (mm, mrad) = hologram_error(&s.t_ho, &st.truth.t_ho_at(end));
+        let (dt, dr) = distance(&s.t_ro, &st.truth.t_ro);
+        (mm, mrad, dt * 1e3, dr * 1e3, st.clock_offset_s)
+    });
+    CalibrationJson {
+        t_ho: matrix(&s.t_ho),
+        t_ro: matrix(&s.t_ro),
+        t_ho_translation_m: tht,
+        t_ho_quaternion_xyzw: thq,
+        t_ro_translation_m: trt,
+        t_ro_quaternion_xyzw: trq,
+        clock_offset_s: r.clock_offset_s,
+        clock_correlation: r.clock.map(|c| c.correlation),
+        pairs: s.pairs,
+        inliers: s.inliers,
+        residual_mm: s.residual_mm,
+        residual_mrad: s.residual_mrad,
+        excitation_deg: s.excitation_deg,
+        collection_s: r.collection_s,
+        error_mm: truth.map(|t| t.0),
+        error_mrad: truth.map(|t| t.1),
+        t_ro_error_mm: truth.map(|t| t.2),
+        t_ro_error_mrad: truth.map(|t| t.3),
+        true_clock_offset_s: truth.map(|t| t.4),
+    }
+}
+
+/// The human-readable report.
+pub fn to_text(source: &str, j: &CalibrationJson) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "holospray calibrate: {source}: {} pairs over {:.1} s of the headset's clock",
+        j.pairs, j.collection_s
+    );
+    let corr =
+        j.clock_correlation.map_or(String::new(), |c| format!(" (profiles correlate {c:.3})"));
+    let _ =
+        writeln!(s, "  clock offset (mocap − headset): {:+.1} ms{corr}", 1000.0 * j.clock_offset_s);
+    for (name, m, t, q) in [
+        ("T_ho (headset world → mocap)", &j.t_ho, &j.t_ho_translation_m, &j.t_ho_quaternion_xyzw),
+        (
+            "T_ro (optical centre → headset marker)",
+            &j.t_ro,
+            &j.t_ro_translation_m,
+            &j.t_ro_quaternion_xyzw,
+        ),
+    ] {
+        let _ = writeln!(s, "  {name}:");
+        for row in m {
+            let _ = writeln!(
+                s,
+                "    [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]",
+                row[0], row[1], row[2], row[3]
+            );
+        }
+        let _ = writeln!(
+            s,
+            "    translation ({:.4}, {:.4}, {:.4}) m, quaternion x y z w ({:.6}, {:.6}, {:.6}, {:.6})",
+            t[0], t[1], t[2], q[0], q[1], q[2], q[3]
+        );
+    }
+    let outliers = if j.inliers < j.pairs {
+        format!("; {} outliers left out", j.pairs - j.inliers)
+    } else {
+        String::new()
+    };
+    let _ = writeln!(
+        s,
+        "  residuals: {:.2} mm, {:.2} mrad RMS over {} of {} pairs{outliers}",
+        j.residual_mm, j.residual_mrad, j.inliers, j.pairs
+    );
+    let e = j.excitation_deg;
+    let _ = writeln!(
+        s,
+        "  head rotation: {:.1}°, {:.1}°, {:.1}° (spread about its principal axes)",
+        e[0], e[1], e[2]
+    );
+    if let (Some(mm), Some(mrad)) = (j.error_mm, j.error_mrad) {
+        let _ = writeln!(
+            s,
+            "  against the truth: hologram {mm:.2} mm, {mrad:.2} mrad; T_ro {:.2} mm, {:.2} mrad; true clock offset {:+.1} ms",
+            j.t_ro_error_mm.unwrap_or(0.0),
+            j.t_ro_error_mrad.unwrap_or(0.0),
+            1000.0 * j.true_clock_offset_s.unwrap_or(0.0)
+        );
+    }
+    s
+}
+
+/// A simulated calibration walk long enough for `pairs` pairs (at the headset's rate, every
+/// report makes a pair at a walking pace), without relocalisations: the sweep measures the
+/// solve, the filter handles jumps.
+pub fn simulated_walk(config: &Config, seed: u64, pairs: usize) -> Streams {
+    let mut c = config.clone();
+    c.headset.jumps_per_minute = 0.0;
+    let duration = pairs as f64 / c.headset.rate_hz * 1.3 + 3.0;
+    simulate(&c, &mut stream(seed, Stream::Headset), Walk::Calibration, duration, None)
+}
+
+/// Calibrates a simulated walk.
+pub fn calibrate_simulated(
+    config: &Config,
+    seed: u64,
+    pairs: usize,
+) -> Result<(Report, Streams), String> {
+    let streams = simulated_walk(config, seed, pairs);
+    let mut o = CalibrateOptions::from_config(&config.calibration);
+    o.pairs = Some(pairs);
+    let r = calibrate(&streams.headset, &streams.mocap, &o).map_err(|e| e.to_string())?;
+    Ok((r, streams))
+}
+
+/// Calibrates a recorded CSV.
+pub fn calibrate_csv(config: &Config, path: &Path, pairs: Option<usize>) -> Result<Report, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let (headset, mocap) = holospray_calibration::poses_csv::read(&text)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut o = CalibrateOptions::from_config(&config.calibration);
+    o.pairs = pairs;
+    calibrate(&headset, &mocap, &o).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// One row of the sweep.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub pairs: usize,
+    pub repetitions: usize,
+    pub error_mm_mean: f64,
+    pub error_mm_sd: f64,
+    pub error_mrad_mean: f64,
+    pub error_mrad_sd: f64,
+    pub residual_mm_mean: f64,
+    pub collection_s_mean: f64,
+    pub refused: usize,
+}
+
+/// One calibration of the sweep: hologram error mm, mrad, residual mm, collection s.
+type Outcome = (f64, f64, f64, f64);
+
+/// The seed's fig. 3: registration error against the number of pairs, `repetitions` walks each
+/// (walk r is seed·1000 + r; the same walks for every pair count, its first N pairs).
+pub fn sweep(config: &Config, seed: u64, counts: &[usize], repetitions: usize) -> Vec<SweepRow> {
+    let max = counts.iter().copied().max().unwrap_or(0);
+    // Per walk, per count: (mm, mrad, residual, collection), or None when refused.
+    let run = |rep: usize| -> Vec<Option<Outcome>> {
+        let streams = simulated_walk(config, seed * 1000 + rep as u64, max);
+        counts
+            .iter()
+            .map(|&n| {
+                let mut o = CalibrateOptions::from_config(&config.calibration);
+                o.pairs = Some(n);
+                o.solve.min_pairs = o.solve.min_pairs.min(n);
+                let r = calibrate(&streams.headset, &streams.mocap, &o).ok()?;
+                let end = r.pairs.last()?.t - streams.headset[0].t;
+                let (mm, mrad) = hologram_error(&r.solution.t_ho, &streams.truth.t_ho_at(end));
+                Some((mm, mrad, r.solution.residual_mm, r.collection_s))
+            })
+            .collect()
+    };
+    // Both cores: repetitions split between two threads, gathered in order.
+    let results: Vec<Vec<Option<Outcome>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..repetitions).map(|rep| s.spawn(move || run(rep))).collect();
+        handles.into_iter().map(|h| h.join().expect("sweep worker")).collect()
+    });
+    counts
+        .iter()
+        .enumerate()
+        .map(|(i, &n)| {
+            let ok: Vec<Outcome> = results.iter().filter_map(|r| r[i]).collect();
+            let stat = |f: fn(&Outcome) -> f64| {
+                let k = ok.len().max(1) as f64;
+                let mean = ok.iter().map(f).sum::<f64>() / k;
+                let var =
+                    ok.iter().map(|x| (f(x) - mean).powi(2)).sum::<f64>() / (k - 1.0).max(1.0);
+                (mean, var.sqrt())
+            };
+            let (mm, mm_sd) = stat(|x| x.0);
+            let (mrad, mrad_sd) = stat(|x| x.1);
+            SweepRow {
+                pairs: n,
+                repetitions: ok.len(),
+                error_mm_mean: mm,
+                error_mm_sd: mm_sd,
+                error_mrad_mean: mrad,
+                error_mrad_sd: mrad_sd,
+                residual_mm_mean: stat(|x| x.2).0,
+                collection_s_mean: stat(|x| x.3).0,
+                refused: repetitions - ok.len(),
+            }
+        })
+        .collect()
+}
+
+/// The sweep as CSV.
+pub fn sweep_csv(rows: &[SweepRow]) -> String {
+    let mut s = String::from(
+        "pairs,repetitions,error_mm_mean,error_mm_sd,error_mrad_mean,error_mrad_sd,residual_mm_mean,collection_s_mean,refused\n",
+    );
+    for r in rows {
+        s += &format!(
+            "{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{}\n",
+            r.pairs,
+            r.repetitions,
+            r.error_mm_mean,
+            r.error_mm_sd,
+            r.error_mrad_mean,
+            r.error_mrad_sd,
+            r.residual_mm_mean,
+            r.collection_s_mean,
+            r.refused
+        );
+    }
+    s
+}
+
+/// The sweep as a chart.
+pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
+    let series = |name: &str, colour, f: fn(&SweepRow) -> (f64, f64)| Series {
+        name: name.into(),
+        colour,
+        points: rows.iter().map(|r| (r.pairs as f64, f(r).0, f(r).1)).collect(),
+    };
+    LineChart {
+        title: format!("REGISTRATION ERROR AGAINST PAIRS ({repetitions} WALKS EACH, MEAN ± SD)"),
+        x_label: "POSE PAIRS".into(),
+        y_label: "ERROR".into(),
+        series: vec![
+            series("POSITION (MM)", PALETTE[0], |r| (r.error_mm_mean, r.error_mm_sd)),
+            series("ANGLE (MRAD)", PALETTE[1], |r| (r.error_mrad_mean, r.error_mrad_sd)),
+        ],
+        width: 900,
+        height: 540,
+    }
+    .render()
+    .to_png()
+}

@@ -1,0 +1,232 @@
+//! Line charts as PNG, with error bars, axes, ticks and a legend (for the calibration sweep and
+//! the study's figures). Plain pixels and the built-in bitmap font: no plotting or font library.
+
+use super::colour::Srgb8;
+use super::dose_image::RgbImage;
+use super::font::{GLYPH_H, draw_text, text_width};
+
+/// One series: points `(x, y, ±error)`.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub name: String,
+    pub colour: Srgb8,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// A chart.
+#[derive(Debug, Clone)]
+pub struct LineChart {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+    pub width: u32,
+    pub height: u32,
+}
+
+const INK: Srgb8 = [30, 30, 30];
+const GRID: Srgb8 = [225, 225, 225];
+const PAPER: Srgb8 = [255, 255, 255];
+/// Colours for series, in order (colour-blind-safe Okabe–Ito).
+pub const PALETTE: [Srgb8; 6] =
+    [[0, 114, 178], [230, 159, 0], [0, 158, 115], [204, 121, 167], [86, 180, 233], [213, 94, 0]];
+
+/// "Nice" tick step for a span divided into about `n` intervals: 1, 2 or 5 × 10^k.
+pub fn nice_step(span: f64, n: f64) -> f64 {
+    let raw = (span / n).max(1e-12);
+    let mag = 10f64.powf(raw.log10().floor());
+    let f = raw / mag;
+    mag * if f <= 1.0 {
+        1.0
+    } else if f <= 2.0 {
+        2.0
+    } else if f <= 5.0 {
+        5.0
+    } else {
+        10.0
+    }
+}
+
+fn label(v: f64, step: f64) -> String {
+    let decimals = if step >= 1.0 { 0 } else { (-step.log10()).ceil() as usize };
+    format!("{v:.decimals$}")
+}
+
+impl LineChart {
+    /// Renders the chart. Axes start at zero when the data are positive.
+    pub fn render(&self) -> RgbImage {
+        let (w, h) = (self.width.max(300), self.height.max(200));
+        let mut img = RgbImage::new(w, h, PAPER);
+        let (left, right, top, bottom) = (80i64, 24i64, 48i64, 64i64);
+        let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
+        let pts = self.series.iter().flat_map(|s| s.points.iter());
+        let (mut x0, mut x1, mut y0, mut y1) = (0.0f64, f64::MIN, 0.0f64, f64::MIN);
+        for &(x, y, e) in pts {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y - e);
+            y1 = y1.max(y + e);
+        }
+        if x1 <= x0 {
+            x1 = x0 + 1.0;
+        }
+        if y1 <= y0 {
+            y1 = y0 + 1.0;
+        }
+        let (xs, ys) = (nice_step(x1 - x0, 8.0), nice_step(y1 - y0, 6.0));
+        let x1 = (x1 / xs).ceil() * xs;
+        let y1 = (y1 / ys).ceil() * ys;
+        let x0 = (x0 / xs).floor() * xs;
+        let y0 = (y0 / ys).floor() * ys;
+        let px = |x: f64| left + ((x - x0) / (x1 - x0) * pw as f64).round() as i64;
+        let py = |y: f64| top + ph - ((y - y0) / (y1 - y0) * ph as f64).round() as i64;
+        let put = |img: &mut RgbImage, x: i64, y: i64, c: Srgb8| {
+            if x >= 0 && y >= 0 {
+                img.put(x as u32, y as u32, c);
+            }
+        };
+        // Grid, ticks and their labels.
+        let mut v = y0;
+        while v <= y1 + 1e-9 * ys {
+            let y = py(v);
+            for x in left..=left + pw {
+                put(&mut img, x, y, GRID);
+            }
+            let l = label(v, ys);
+            draw_text(&l, left - 8 - text_width(&l, 1) as i64, y - 3, 1, |a, b| {
+                put(&mut img, a, b, INK)
+            });
+            v += ys;
+        }
+        let mut v = x0;
+        while v <= x1 + 1e-9 * xs {
+            let x = px(v);
+            for y in top..=top + ph {
+                put(&mut img, x, y, GRID);
+            }
+            let l = label(v, xs);
+            draw_text(&l, x - text_width(&l, 1) as i64 / 2, top + ph + 8, 1, |a, b| {
+                put(&mut img, a, b, INK)
+            });
+            v += xs;
+        }
+        for x in left..=left + pw {
+            put(&mut img, x, top + ph, INK);
+        }
+        for y in top..=top + ph {
+            put(&mut img, left, y, INK);
+        }
+        // Title and axis labels.
+        draw_text(
+            &self.title,
+            (w as i64 - text_width(&self.title, 2) as i64) / 2,
+            14,
+            2,
+            |a, b| put(&mut img, a, b, INK),
+        );
+        draw_text(
+            &self.x_label,
+            left + (pw - text_width(&self.x_label, 1) as i64) / 2,
+            top + ph + 30,
+            1,
+            |a, b| put(&mut img, a, b, INK),
+        );
+        // The y label above the y axis.
+        draw_text(&self.y_label, 10, top - GLYPH_H as i64 - 8, 1, |a, b| put(&mut img, a, b, INK));
+        // Series: error bars, lines, markers.
+        for s in &self.series {
+            for &(x, y, e) in &s.points {
+                let cx = px(x);
+                for yy in py(y + e)..=py(y - e) {
+                    put(&mut img, cx, yy, s.colour);
+                }
+                for dx in -3..=3 {
+                    put(&mut img, cx + dx, py(y + e), s.colour);
+                    put(&mut img, cx + dx, py(y - e), s.colour);
+                }
+            }
+            for w2 in s.points.windows(2) {
+                line(&mut img, (px(w2[0].0), py(w2[0].1)), (px(w2[1].0), py(w2[1].1)), s.colour);
+            }
+            for &(x, y, _) in &s.points {
+                for dy in -2..=2 {
+                    for dx in -2..=2 {
+                        put(&mut img, px(x) + dx, py(y) + dy, s.colour);
+                    }
+                }
+            }
+        }
+        // Legend, top right inside the plot.
+        let mut ly = top + 10;
+        for s in &self.series {
+            let lx = left + pw - 12 - text_width(&s.name, 1) as i64 - 24;
+            for dx in 0..16 {
+                for dy in 0..3 {
+                    put(&mut img, lx + dx, ly + 2 + dy, s.colour);
+                }
+            }
+            draw_text(&s.name, lx + 22, ly, 1, |a, b| put(&mut img, a, b, INK));
+            ly += 14;
+        }
+        img
+    }
+}
+
+/// A 2-pixel line from `a` to `b` (Bresenham).
+fn line(img: &mut RgbImage, a: (i64, i64), b: (i64, i64), c: Srgb8) {
+    let (mut x, mut y) = a;
+    let (dx, dy) = ((b.0 - a.0).abs(), -(b.1 - a.1).abs());
+    let (sx, sy) = (if a.0 < b.0 { 1 } else { -1 }, if a.1 < b.1 { 1 } else { -1 });
+    let mut err = dx + dy;
+    loop {
+        for (ox, oy) in [(0, 0), (0, 1)] {
+            if x + ox >= 0 && y + oy >= 0 {
+                img.put((x + ox) as u32, (y + oy) as u32, c);
+            }
+        }
+        if (x, y) == b {
+            break;
+        }
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            x += sx;
+        }
+        if e2 <= dx {
+            err += dx;
+            y += sy;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nice_steps() {
+        assert_eq!(nice_step(2000.0, 8.0), 500.0);
+        assert_eq!(nice_step(7.3, 6.0), 2.0);
+        assert_eq!(nice_step(0.9, 6.0), 0.2);
+    }
+
+    #[test]
+    fn a_chart_draws_its_series() {
+        let chart = LineChart {
+            title: "TEST".into(),
+            x_label: "X".into(),
+            y_label: "Y".into(),
+            series: vec![Series {
+                name: "A".into(),
+                colour: PALETTE[0],
+                points: vec![(0.0, 1.0, 0.1), (10.0, 2.0, 0.2)],
+            }],
+            width: 400,
+            height: 300,
+        };
+        let img = chart.render();
+        let n = img.pixels.chunks(3).filter(|p| *p == PALETTE[0]).count();
+        assert!(n > 100, "{n} series pixels");
+        assert!(img.to_png().starts_with(b"\x89PNG"));
+    }
+}
