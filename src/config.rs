@@ -214,8 +214,24 @@ pub struct ParticipantConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AssistConfig {
-    /// Name of the mode at start (`manual` here; more modes register themselves as plugins).
+    /// Name of the mode at start: `manual`, `semi_auto`, `auto` (more modes register themselves
+    /// as plugins).
     pub mode: String,
+    /// semi_auto and auto: the robot sprays only while the person holds the trigger (an
+    /// enable); when false the trigger is ignored.
+    pub trigger_enables: bool,
+    /// semi_auto and auto: the valve opens when the predicted net gain of the next step is more
+    /// than this fraction of its total change (Σ Δr / Σ |Δr| > h) and closes when it is below −h.
+    pub hysteresis: f32,
+    /// auto: how far ahead the gantry is planned, seconds.
+    pub horizon_s: f32,
+    /// auto: length of one step of a plan, seconds.
+    pub plan_step_s: f32,
+    /// auto: gantry plans compared each frame (targets evenly over the travel).
+    pub candidates: u32,
+    /// auto: the coarser spray model used for planning (rings × directions per ring).
+    pub plan_rings: u32,
+    pub plan_per_ring: u32,
 }
 
 impl Default for SimConfig {
@@ -332,7 +348,16 @@ impl Default for ParticipantConfig {
 
 impl Default for AssistConfig {
     fn default() -> Self {
-        Self { mode: "manual".into() }
+        Self {
+            mode: "manual".into(),
+            trigger_enables: true,
+            hysteresis: 0.1,
+            horizon_s: 1.0,
+            plan_step_s: 0.2,
+            candidates: 5,
+            plan_rings: 3,
+            plan_per_ring: 8,
+        }
     }
 }
 
@@ -389,9 +414,8 @@ impl Config {
         positive("calibration.max_clock_offset_s", self.calibration.max_clock_offset_s);
         positive("calibration.filter_f", self.calibration.filter_f);
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
-        if self.calibration.filter_f > 1.0 {
-            problems.push("calibration.filter_f must be at most 1".into());
-        }
+        positive("assist.horizon_s", self.assist.horizon_s as f64);
+        positive("assist.plan_step_s", self.assist.plan_step_s as f64);
         if self.calibration.pairs < self.calibration.min_pairs {
             problems.push("calibration.pairs must be at least calibration.min_pairs".into());
         }
@@ -406,6 +430,18 @@ impl Config {
                 "mannequin.atlas_size must be between 8 and 4096 (it is {})",
                 self.mannequin.atlas_size
             ));
+        }
+        if self.calibration.filter_f > 1.0 {
+            problems.push("calibration.filter_f must be at most 1".into());
+        }
+        if self.assist.candidates < 2
+            || self.assist.plan_rings == 0
+            || self.assist.plan_per_ring == 0
+        {
+            problems.push("assist.candidates must be at least 2, assist.plan_rings and assist.plan_per_ring at least 1".into());
+        }
+        if !(0.0..1.0).contains(&self.assist.hysteresis) {
+            problems.push("assist.hysteresis must be in [0, 1)".into());
         }
         if self.spray_model.rings == 0 || self.spray_model.per_ring == 0 {
             problems.push("spray_model.rings and spray_model.per_ring must be at least 1".into());

@@ -118,6 +118,13 @@ pub struct TargetPattern {
     pub resampled_from: Option<(u32, u32)>,
 }
 
+/// Every texel's dose in atlas order, a dense copy of the texels' [`crate::components::Dose`]
+/// kept current in `Score` from [`crate::components::DosesChanged`]: for the systems that read
+/// thousands of doses a frame (prediction, the simulated participant) without an entity look-up
+/// each.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct DoseMirror(pub Vec<f32>);
+
 /// Atlas texel index → texel entity.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct TexelIndex {

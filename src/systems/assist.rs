@@ -3,6 +3,16 @@
 use crate::components::*;
 use bevy::prelude::*;
 
+/// World pose of a nozzle on its robot: `robot · (mount + gantry_offset · Y)` (the robot's body
+/// frame: −Z the spray direction, +Y the gantry axis).
+pub fn nozzle_world_pose(
+    robot: &bevy::math::Isometry3d,
+    nozzle: &Nozzle,
+    gantry_offset: f32,
+) -> bevy::math::Isometry3d {
+    *robot * crate::convert::iso(nozzle.mount + Vec3::Y * gantry_offset, Quat::IDENTITY)
+}
+
 /// Run condition: true while `name` is the [`ActiveAssist`] mode.
 pub fn assist_is(name: &'static str) -> impl Fn(Res<ActiveAssist>) -> bool + Clone {
     move |active: Res<ActiveAssist>| active.0 == name

@@ -21,11 +21,11 @@ mod present;
 mod scene;
 mod score;
 
-pub use assist::{AssistAppExt, apply_limits, assist_is};
+pub use assist::{AssistAppExt, apply_limits, assist_is, nozzle_world_pose};
 pub use ingest::{advance_clock, apply_pose_samples, interpolate_pose};
 pub use present::update_texel_colours;
 pub use scene::{HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, spawn_headset, spawn_scene};
-pub use score::{trial_metrics, update_task_score, update_trial_phase};
+pub use score::{trial_metrics, update_dose_mirror, update_task_score, update_trial_phase};
 
 use crate::components::*;
 use bevy::prelude::*;
@@ -128,7 +128,9 @@ impl Plugin for HolosprayCorePlugin {
                     advance_clock.in_set(IngestSystems::Clock),
                     apply_pose_samples.in_set(IngestSystems::Poses),
                     apply_limits.in_set(AssistSystems::Limits),
-                    (update_task_score, update_trial_phase).chain().in_set(FrameSystems::Score),
+                    (update_dose_mirror, update_task_score, update_trial_phase)
+                        .chain()
+                        .in_set(FrameSystems::Score),
                     update_texel_colours.in_set(FrameSystems::Present),
                 ),
             );

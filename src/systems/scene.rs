@@ -78,6 +78,7 @@ pub fn spawn_scene(world: &mut World) {
         })
         .collect();
     let entities: Vec<Entity> = world.spawn_batch(texels).collect();
+    world.insert_resource(DoseMirror(vec![0.0; entities.len()]));
     world.insert_resource(TexelIndex { entities });
     world.insert_resource(score);
 

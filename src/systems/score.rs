@@ -6,6 +6,21 @@ use crate::domain::metrics::{summarise, time_10_90};
 use crate::domain::reward::{is_covered, reward, squared_error, task_score};
 use bevy::prelude::*;
 
+/// Copies the changed texels' doses into the [`DoseMirror`].
+pub fn update_dose_mirror(
+    mut mirror: ResMut<DoseMirror>,
+    mut changed: MessageReader<DosesChanged>,
+    texels: Query<(&Texel, &Dose)>,
+) {
+    for &entity in changed.read().flat_map(|m| &m.texels) {
+        if let Ok((t, d)) = texels.get(entity)
+            && let Some(slot) = mirror.0.get_mut(t.index as usize)
+        {
+            *slot = d.0;
+        }
+    }
+}
+
 /// Updates each changed texel's reward, error and coverage, and the sums by the difference
 /// (a texel reported twice in a step is simply updated twice: the second difference is zero);
 /// appends this step's point to the score series.

@@ -1,5 +1,6 @@
 //! holospray's integration tests: one binary (Bevy is linked once), one module per concern.
 
+mod assist;
 mod calibration;
 mod common;
 mod pipeline;

@@ -9,6 +9,14 @@
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
+pub mod auto;
+mod common;
+pub mod predict;
+pub mod semi_auto;
+
+pub use auto::AutoAssistPlugin;
+pub use semi_auto::SemiAutoAssistPlugin;
+
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::systems::{AssistAppExt, AssistSystems, assist_is};
@@ -37,16 +45,16 @@ impl Plugin for ManualAssistPlugin {
 /// Valve = the person's trigger; gantry set-point = centre.
 pub fn manual_assist(mut nozzles: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>) {
     for (user, mut valve, mut setpoint) in &mut nozzles {
-        valve.0 = user.0;
-        setpoint.0 = 0.0;
+        valve.set_if_neq(Trigger(user.0));
+        setpoint.set_if_neq(GantrySetpoint(0.0));
     }
 }
 
-/// Every built-in assistance mode.
+/// Every built-in assistance mode: `manual`, `semi_auto`, `auto`.
 pub struct AssistModesPlugin;
 
 impl Plugin for AssistModesPlugin {
     fn build(&self, app: &mut App) {
-        app.add_plugins(ManualAssistPlugin);
+        app.add_plugins((ManualAssistPlugin, SemiAutoAssistPlugin, AutoAssistPlugin));
     }
 }

@@ -29,7 +29,7 @@
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::convert::{from_parry, iso, to_parry};
+use holospray::convert::{from_parry, to_parry};
 use holospray::domain::rng::{Rng, Stream, stream};
 use holospray::domain::spray::{NozzleFrame, sample_offset};
 use holospray::systems::FrameSystems;
@@ -121,8 +121,7 @@ pub fn update_nozzle_pose(
         let Ok((robot, tracking)) = robots.get(parent.parent()) else {
             continue;
         };
-        let local = iso(nozzle.mount + Vec3::Y * nozzle.gantry_offset, Quat::IDENTITY);
-        let current = robot.0 * local;
+        let current = holospray::systems::nozzle_world_pose(&robot.0, nozzle, nozzle.gantry_offset);
         pose.previous = if pose.tracked { pose.current } else { current };
         pose.current = current;
         pose.tracked = !tracking.stale;
