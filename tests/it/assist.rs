@@ -129,7 +129,7 @@ impl Plugin for HalfFlow {
             (|clock: Res<TrialClock>,
               mut q: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>| {
                 for (u, mut t, mut s) in &mut q {
-                    t.0 = u.0 && clock.step % 2 == 0;
+                    t.0 = u.0 && clock.step.is_multiple_of(2);
                     s.0 = 0.0;
                 }
             })
@@ -177,5 +177,5 @@ fn a_mode_from_outside_is_added_with_one_line_and_takes_effect_mid_trial() {
     assert!(switched_at.is_some(), "the participant pressed the trigger");
     assert!(pattern.len() > 50);
     // From the very next step the valve follows the new mode: open exactly on even steps.
-    assert!(pattern.iter().all(|&(s, v)| v == (s % 2 == 0)), "{:?}", &pattern[..6]);
+    assert!(pattern.iter().all(|&(s, v)| v == s.is_multiple_of(2)), "{:?}", &pattern[..6]);
 }
