@@ -4,6 +4,7 @@
 
 pub mod calibrate_cmd;
 pub mod output;
+pub mod study;
 
 use bevy::app::App;
 use bevy::prelude::*;
@@ -96,8 +97,11 @@ pub fn load_scene(config: &Config) -> Result<Scene, SetupError> {
 /// Options of a headless run beyond the configuration.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RunOptions {
-    /// Index of the simulated participant (its own random stream and traits).
+    /// Index of the simulated participant (its own random streams and traits).
     pub participant: u32,
+    /// Seed of the participant's traits (a study keeps one person across trials); `None`: the
+    /// run's seed.
+    pub traits_seed: Option<u64>,
 }
 
 /// A headless app for one simulated trial: core, deposition, assistance modes, simulated mocap
@@ -110,7 +114,10 @@ pub fn headless_app(
     let mut app = core_app(config, scene);
     app.add_plugins((
         holospray_sim::SimMocapPlugin,
-        holospray_sim::SimParticipantPlugin { participant: options.participant },
+        holospray_sim::SimParticipantPlugin {
+            participant: options.participant,
+            traits_seed: options.traits_seed,
+        },
     ));
     check_mode(&app, &config.assist.mode)?;
     finish_headless(&mut app);

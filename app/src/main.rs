@@ -95,6 +95,30 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
+    /// Run the seed's user study headless: every simulated participant does each assistance
+    /// mode once on each pattern (9 trials), modes in a counterbalanced (Latin square) order.
+    ///
+    /// Writes DIR/trials.csv (one row per trial), DIR/summary.csv (per mode × pattern: median,
+    /// mean, SEM of each metric), DIR/time_10_90.png and DIR/mse_bbox.png (the seed's figs. 6
+    /// and 7: mean ± SEM by mode and round). Trials run on every core; the same seed gives the
+    /// same files.
+    Study {
+        /// Number of simulated participants (the seed had 18).
+        #[arg(long, default_value_t = 18)]
+        participants: u32,
+        /// Seed of the study (participants' traits, and each trial's randomness).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "study")]
+        out: PathBuf,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Configuration file (TOML).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
     MakeTargets {
         /// Output directory.
@@ -144,7 +168,7 @@ fn run(command: Command) -> Result<(), String> {
             }
             let started = std::time::Instant::now();
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
-            let mut app = headless_app(&cfg, &scene, RunOptions { participant })
+            let mut app = headless_app(&cfg, &scene, RunOptions { participant, traits_seed: None })
                 .map_err(|e| e.to_string())?;
             run_to_end(&mut app);
             let world = app.world();
@@ -222,6 +246,74 @@ fn run(command: Command) -> Result<(), String> {
             } else {
                 print!("{}", cal::to_text(&source, &j));
             }
+            Ok(())
+        }
+        Command::Study { participants, seed, out, threads, config } => {
+            use holospray_app::study;
+            use std::io::IsTerminal;
+            let cfg = match &config {
+                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
+                None => Config::default(),
+            };
+            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let started = std::time::Instant::now();
+            let tty = std::io::stderr().is_terminal();
+            let mut last_tenth = usize::MAX;
+            let rows = study::run_study(&cfg, participants, seed, threads, |done, total| {
+                let elapsed = started.elapsed().as_secs_f64();
+                if tty {
+                    let width = 30;
+                    let filled = done * width / total.max(1);
+                    eprint!(
+                        "\r[{}{}] {done}/{total} trials, {elapsed:.0} s",
+                        "#".repeat(filled),
+                        ".".repeat(width - filled)
+                    );
+                } else if done * 10 / total.max(1) != last_tenth {
+                    last_tenth = done * 10 / total.max(1);
+                    eprintln!("{done}/{total} trials, {elapsed:.0} s");
+                }
+            })?;
+            if tty {
+                eprintln!();
+            }
+            std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            let write = |name: &str, bytes: &[u8]| {
+                let path = out.join(name);
+                std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+            };
+            write("trials.csv", study::trials_csv(&rows).as_bytes())?;
+            write("summary.csv", study::summary_csv(&rows).as_bytes())?;
+            write(
+                "time_10_90.png",
+                &study::figure(&rows, "time_10_90_s", "TIME FROM 10 % TO 90 % OF THE FINAL SCORE", "SECONDS (MEAN ± SEM)"),
+            )?;
+            write(
+                "mse_bbox.png",
+                &study::figure(&rows, "mse_bbox", "MSE PER TEXEL IN THE TARGET'S BOUNDING BOX", "MSE (MEAN ± SEM)"),
+            )?;
+            println!(
+                "holospray study: {participants} participants × 3 modes × 3 patterns = {} trials in {:.1} s",
+                rows.len(),
+                started.elapsed().as_secs_f64()
+            );
+            println!("  mode        MSE bbox median (mean ± SEM)    10→90 % s median     final score median");
+            let manual = study::summarise(&rows, "manual", None, "mse_bbox").mean;
+            for mode in study::MODES {
+                let m = study::summarise(&rows, mode, None, "mse_bbox");
+                let t = study::summarise(&rows, mode, None, "time_10_90_s");
+                let s = study::summarise(&rows, mode, None, "final_score");
+                println!(
+                    "  {mode:<10}  {:.4} ({:.4} ± {:.4}) {:>+5.0} %   {:>6.1}               {:.3}",
+                    m.median,
+                    m.mean,
+                    m.sem,
+                    100.0 * (m.mean / manual - 1.0),
+                    t.median,
+                    s.median
+                );
+            }
+            println!("  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png", out.display());
             Ok(())
         }
         Command::MakeTargets { out, atlas_size } => {

@@ -230,3 +230,102 @@ mod tests {
         assert!(img.to_png().starts_with(b"\x89PNG"));
     }
 }
+
+/// Grouped bars with error bars (the seed's figs. 6 and 7: a group per round, a bar per mode).
+#[derive(Debug, Clone)]
+pub struct BarChart {
+    pub title: String,
+    pub y_label: String,
+    pub groups: Vec<String>,
+    /// `(name, colour, (value, ±error) per group)`.
+    pub series: Vec<(String, Srgb8, Vec<(f64, f64)>)>,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl BarChart {
+    /// Renders the chart; the value axis starts at zero.
+    pub fn render(&self) -> RgbImage {
+        let (w, h) = (self.width.max(300), self.height.max(200));
+        let mut img = RgbImage::new(w, h, PAPER);
+        let (left, right, top, bottom) = (80i64, 24i64, 56i64, 56i64);
+        let (pw, ph) = (w as i64 - left - right, h as i64 - top - bottom);
+        let ymax = self
+            .series
+            .iter()
+            .flat_map(|s| s.2.iter().map(|(v, e)| v + e))
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max)
+            .max(1e-9);
+        let ys = nice_step(ymax, 6.0);
+        let y1 = (ymax / ys).ceil() * ys;
+        let py = |y: f64| top + ph - ((y / y1) * ph as f64).round() as i64;
+        let put = |img: &mut RgbImage, x: i64, y: i64, c: Srgb8| {
+            if x >= 0 && y >= 0 {
+                img.put(x as u32, y as u32, c);
+            }
+        };
+        let mut v = 0.0;
+        while v <= y1 + 1e-9 * ys {
+            let y = py(v);
+            for x in left..=left + pw {
+                put(&mut img, x, y, GRID);
+            }
+            let l = label(v, ys);
+            draw_text(&l, left - 8 - text_width(&l, 1) as i64, y - 3, 1, |a, b| put(&mut img, a, b, INK));
+            v += ys;
+        }
+        for x in left..=left + pw {
+            put(&mut img, x, top + ph, INK);
+        }
+        for y in top..=top + ph {
+            put(&mut img, left, y, INK);
+        }
+        draw_text(&self.title, (w as i64 - text_width(&self.title, 2) as i64) / 2, 14, 2, |a, b| {
+            put(&mut img, a, b, INK)
+        });
+        draw_text(&self.y_label, 10, top - GLYPH_H as i64 - 8, 1, |a, b| put(&mut img, a, b, INK));
+        let groups = self.groups.len().max(1) as i64;
+        let gw = pw / groups;
+        let nb = self.series.len().max(1) as i64;
+        let bw = (gw * 7 / 10) / nb;
+        for (g, name) in self.groups.iter().enumerate() {
+            let gx = left + g as i64 * gw + (gw - bw * nb) / 2;
+            draw_text(name, left + g as i64 * gw + (gw - text_width(name, 1) as i64) / 2, top + ph + 10, 1, |a, b| {
+                put(&mut img, a, b, INK)
+            });
+            for (s, (_, colour, values)) in self.series.iter().enumerate() {
+                let Some(&(value, err)) = values.get(g) else { continue };
+                if !value.is_finite() {
+                    continue;
+                }
+                let x0 = gx + s as i64 * bw;
+                for x in x0 + 1..x0 + bw - 1 {
+                    for y in py(value)..top + ph {
+                        put(&mut img, x, y, *colour);
+                    }
+                }
+                let cx = x0 + bw / 2;
+                let (ylo, yhi) = (py((value - err).max(0.0)), py(value + err));
+                for y in yhi..=ylo {
+                    put(&mut img, cx, y, INK);
+                }
+                for dx in -4..=4 {
+                    put(&mut img, cx + dx, yhi, INK);
+                    put(&mut img, cx + dx, ylo, INK);
+                }
+            }
+        }
+        let mut lx = left + 12;
+        for (name, colour, _) in &self.series {
+            for dx in 0..12 {
+                for dy in 0..8 {
+                    put(&mut img, lx + dx, top - 22 + dy, *colour);
+                }
+            }
+            draw_text(name, lx + 16, top - 22, 1, |a, b| put(&mut img, a, b, INK));
+            lx += 16 + text_width(name, 1) as i64 + 24;
+        }
+        img
+    }
+}

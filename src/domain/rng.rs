@@ -13,8 +13,11 @@ pub type Rng = ChaCha8Rng;
 pub enum Stream {
     /// Spray particle directions.
     Spray,
-    /// The simulated participant's traits and motion (offset by the participant's index).
+    /// The simulated participant's traits (by the participant's index): the same person in
+    /// every trial of a study.
     Participant(u32),
+    /// The simulated participant's motion noise in one trial (by the participant's index).
+    ParticipantMotion(u32),
     /// Simulated motion-capture noise and drop-outs of one tracked body.
     Mocap(u32),
     /// The simulated headset's drift, jumps and noise.
@@ -28,6 +31,7 @@ impl Stream {
             Stream::Participant(i) => (2 << 32) | i as u64,
             Stream::Mocap(i) => (3 << 32) | i as u64,
             Stream::Headset => 4 << 32,
+            Stream::ParticipantMotion(i) => (5 << 32) | i as u64,
         }
     }
 }

@@ -6,4 +6,5 @@ mod common;
 mod pipeline;
 mod refusals;
 mod spray_model;
+mod study;
 mod trial;

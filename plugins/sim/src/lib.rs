@@ -142,13 +142,16 @@ pub fn sample_mocap(
 /// The simulated participant driving the robot.
 #[derive(Default)]
 pub struct SimParticipantPlugin {
-    /// The participant's index in a study (its own random stream).
+    /// The participant's index in a study (its own random streams).
     pub participant: u32,
+    /// Seed of the participant's traits (the same person in every trial of a study); `None`:
+    /// the run's seed.
+    pub traits_seed: Option<u64>,
 }
 
 impl Plugin for SimParticipantPlugin {
     fn build(&self, app: &mut App) {
-        app.insert_resource(ParticipantIndex(self.participant))
+        app.insert_resource(ParticipantIdentity { index: self.participant, traits_seed: self.traits_seed })
             .add_systems(Startup, create_participant.after(attach_sim_mocap))
             .add_systems(
                 FixedUpdate,
@@ -159,7 +162,10 @@ impl Plugin for SimParticipantPlugin {
 
 /// Which participant this run simulates.
 #[derive(Resource, Debug, Clone, Copy)]
-pub struct ParticipantIndex(pub u32);
+pub struct ParticipantIdentity {
+    pub index: u32,
+    pub traits_seed: Option<u64>,
+}
 
 /// The participant's state.
 #[derive(Resource)]
@@ -169,7 +175,7 @@ pub struct SimParticipant(pub Participant);
 pub fn create_participant(
     mut commands: Commands,
     config: Res<RunConfig>,
-    index: Res<ParticipantIndex>,
+    who: Res<ParticipantIdentity>,
     mannequin: Query<&Pose, With<Mannequin>>,
     nozzles: Query<&NozzlePose>,
 ) -> Result {
@@ -178,9 +184,12 @@ pub fn create_participant(
     let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
     let p = to_local * Vec3::from(nozzle.current.translation);
     let n = to_local.rotation * (nozzle.current.rotation * Vec3::Z);
-    let rng = stream(c.sim.seed, Stream::Participant(index.0));
+    let traits_seed = who.traits_seed.unwrap_or(c.sim.seed);
+    let traits = participant::Traits::draw(&c.participant, &mut stream(traits_seed, Stream::Participant(who.index)));
+    let rng = stream(c.sim.seed, Stream::ParticipantMotion(who.index));
     commands.insert_resource(SimParticipant(Participant::new(
         &c.participant,
+        traits,
         rng,
         to_parry(p),
         to_parry(n),

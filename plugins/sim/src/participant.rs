@@ -167,10 +167,15 @@ pub struct Participant {
 }
 
 impl Participant {
-    /// A participant with traits drawn from `cfg`, holding the tool at `start` (nozzle
-    /// position, mannequin frame) pointing along `-start_normal`.
-    pub fn new(cfg: &ParticipantConfig, mut rng: Rng, start: Vector, start_normal: Vector) -> Self {
-        let traits = Traits::draw(cfg, &mut rng);
+    /// A participant with `traits` (see [`Traits::draw`]), its motion noise from `rng`, holding
+    /// the tool at `start` (nozzle position, mannequin frame) pointing along `-start_normal`.
+    pub fn new(
+        cfg: &ParticipantConfig,
+        traits: Traits,
+        mut rng: Rng,
+        start: Vector,
+        start_normal: Vector,
+    ) -> Self {
         let tremor_phase = [0; 3].map(|_| rng.random_range(0.0..std::f32::consts::TAU));
         Self {
             traits,
@@ -770,9 +775,12 @@ mod tests {
             atlas.texels.iter().map(|t| mask.is_target(t.ix, t.iy)).collect();
         // Everything already at the target: nothing looks unfinished.
         let doses = vec![20.0f32; atlas.texels.len()];
+        let cfg = ParticipantConfig::default();
+        let traits = Traits::draw(&cfg, &mut stream(1, Stream::Participant(0)));
         let mut p = Participant::new(
-            &ParticipantConfig::default(),
-            stream(1, Stream::Participant(0)),
+            &cfg,
+            traits,
+            stream(1, Stream::ParticipantMotion(0)),
             Vector::new(0.0, 0.3, 0.5),
             Vector::Z,
         );

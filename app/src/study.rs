@@ -1,0 +1,292 @@
+//! `holospray study`: the seed's protocol (§V). Each participant does each assistance mode once
+//! on each of the three patterns — 9 trials; the seed's "rounds" are the patterns, in the order
+//! area, strips, islands — with the modes in a counterbalanced order (a cyclic Latin square:
+//! participant p takes row p mod 3, so each mode comes first, second and third equally often).
+//! Trials run headless on every core; the results are gathered in a fixed order, so the same
+//! seed gives the same files.
+
+use crate::{RunOptions, Scene, headless_app, load_scene, run_to_end};
+use holospray::components::StopReason;
+use holospray::config::Config;
+use holospray::domain::mask::BUILTIN_PATTERNS;
+use holospray::domain::plot::{BarChart, PALETTE};
+use holospray_sim::participant::Traits;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The modes compared, in the order of the square's first row.
+pub const MODES: [&str; 3] = ["manual", "semi_auto", "auto"];
+
+/// One trial of the study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialSpec {
+    pub participant: u32,
+    pub mode: String,
+    pub pattern: String,
+    /// 1-based round (the pattern's place: area 1, strips 2, islands 3).
+    pub round: u32,
+    /// 1-based place of this mode in the participant's sequence.
+    pub order: u32,
+    /// 1-based place of the trial in the participant's session.
+    pub trial: u32,
+    /// Seed of this trial's randomness (mocap noise, spray, motion); the participant's traits
+    /// come from the study's seed.
+    pub seed: u64,
+}
+
+/// The mode sequence of participant `p`: row `p mod n` of the cyclic Latin square over `modes`.
+pub fn mode_order(p: u32, modes: &[&str]) -> Vec<String> {
+    let n = modes.len();
+    (0..n).map(|i| modes[(p as usize + i) % n].to_string()).collect()
+}
+
+/// A trial's own seed from the study's (SplitMix64 of the study seed and the trial's place).
+pub fn trial_seed(study: u64, participant: u32, mode: usize, round: u32) -> u64 {
+    let mut z = study ^ ((participant as u64) << 24) ^ ((mode as u64) << 12) ^ round as u64;
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Every trial of a study of `participants`, in session order.
+pub fn plan(participants: u32, seed: u64, modes: &[&str]) -> Vec<TrialSpec> {
+    let mut out = Vec::new();
+    for p in 0..participants {
+        for (o, mode) in mode_order(p, modes).into_iter().enumerate() {
+            let mi = modes.iter().position(|m| *m == mode).unwrap_or(0);
+            for (r, pattern) in BUILTIN_PATTERNS.iter().enumerate() {
+                out.push(TrialSpec {
+                    participant: p,
+                    mode: mode.clone(),
+                    pattern: pattern.to_string(),
+                    round: r as u32 + 1,
+                    order: o as u32 + 1,
+                    trial: (o * BUILTIN_PATTERNS.len() + r) as u32 + 1,
+                    seed: trial_seed(seed, p, mi, r as u32 + 1),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// One trial's results.
+#[derive(Debug, Clone)]
+pub struct TrialRow {
+    pub spec: TrialSpec,
+    pub metrics: holospray::components::TrialMetrics,
+    pub traits: Option<Traits>,
+}
+
+/// Runs one trial of the study.
+pub fn run_trial(base: &Config, scene: &Scene, spec: &TrialSpec, study_seed: u64) -> Result<TrialRow, String> {
+    let mut c = base.clone();
+    c.sim.seed = spec.seed;
+    c.assist.mode = spec.mode.clone();
+    c.target.pattern = spec.pattern.clone();
+    let options = RunOptions { participant: spec.participant, traits_seed: Some(study_seed) };
+    let mut app = headless_app(&c, scene, options).map_err(|e| e.to_string())?;
+    run_to_end(&mut app);
+    let world = app.world();
+    Ok(TrialRow {
+        spec: spec.clone(),
+        metrics: holospray::systems::trial_metrics(world),
+        traits: world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits),
+    })
+}
+
+/// Runs the whole study on `threads` threads; `progress(done, total)` is called from the
+/// calling thread as trials finish.
+pub fn run_study(
+    base: &Config,
+    participants: u32,
+    seed: u64,
+    threads: usize,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<TrialRow>, String> {
+    let specs = plan(participants, seed, &MODES);
+    let mut scenes = Vec::new();
+    for pattern in BUILTIN_PATTERNS {
+        let mut c = base.clone();
+        c.target.pattern = pattern.into();
+        scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
+    }
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<TrialRow, String>>>> = Mutex::new(vec![None; specs.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(spec) = specs.get(i) else { break };
+                    let scene = &scenes[spec.round as usize - 1];
+                    let row = run_trial(base, scene, spec, seed);
+                    results.lock().expect("results lock")[i] = Some(row);
+                    done.fetch_add(1, Ordering::SeqCst);
+                }
+            });
+        }
+        let total = specs.len();
+        loop {
+            let d = done.load(Ordering::SeqCst);
+            progress(d, total);
+            if d >= total {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+    });
+    results.into_inner().expect("results").into_iter().map(|r| r.expect("every trial ran")).collect()
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |x| format!("{x}"))
+}
+
+/// `trials.csv`: one row per trial, tidy.
+pub fn trials_csv(rows: &[TrialRow]) -> String {
+    let mut s = String::from(
+        "participant,mode,pattern,round,order,trial,seed,mse_bbox,time_10_90_s,final_score,coverage,\
+         volume_emitted_ml,volume_deposited_ml,volume_on_target_ml,duration_s,spray_time_s,stop_reason,\
+         n_overdosed_target,n_overdosed_nontarget,speed_m_per_s,standoff_m,reaction_time_s,done_fraction\n",
+    );
+    for r in rows {
+        let (sp, m) = (&r.spec, &r.metrics);
+        let stop = match m.stop_reason {
+            Some(StopReason::ParticipantDone) => "participant_done",
+            Some(StopReason::MaxDuration) => "max_duration",
+            Some(StopReason::Operator) => "operator",
+            None => "",
+        };
+        let t = r.traits;
+        s += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            sp.participant + 1,
+            sp.mode,
+            sp.pattern,
+            sp.round,
+            sp.order,
+            sp.trial,
+            sp.seed,
+            m.mse_bbox,
+            opt(m.time_10_90_s),
+            m.score,
+            m.coverage,
+            m.volume_emitted_ml,
+            m.volume_deposited_ml,
+            m.volume_on_target_ml,
+            m.duration_s,
+            m.spray_time_s,
+            stop,
+            m.n_overdosed_target,
+            m.n_overdosed_nontarget,
+            opt(t.map(|t| t.speed_m_per_s as f64)),
+            opt(t.map(|t| t.standoff_m as f64)),
+            opt(t.map(|t| t.reaction_time_s as f64)),
+            opt(t.map(|t| t.done_fraction as f64)),
+        );
+    }
+    s
+}
+
+/// Median, mean and standard error of the mean.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stats {
+    pub n: usize,
+    pub median: f64,
+    pub mean: f64,
+    pub sem: f64,
+}
+
+pub fn stats(values: &[f64]) -> Stats {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    let n = v.len();
+    if n == 0 {
+        return Stats { n, median: f64::NAN, mean: f64::NAN, sem: f64::NAN };
+    }
+    v.sort_by(f64::total_cmp);
+    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+    let mean = v.iter().sum::<f64>() / n as f64;
+    let sd = if n > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
+    Stats { n, median, mean, sem: sd / (n as f64).sqrt() }
+}
+
+/// The metrics summarised.
+pub const METRICS: [&str; 6] = ["mse_bbox", "time_10_90_s", "final_score", "coverage", "duration_s", "volume_emitted_ml"];
+
+fn metric(r: &TrialRow, name: &str) -> Option<f64> {
+    let m = &r.metrics;
+    match name {
+        "mse_bbox" => Some(m.mse_bbox),
+        "time_10_90_s" => m.time_10_90_s,
+        "final_score" => Some(m.score),
+        "coverage" => Some(m.coverage),
+        "duration_s" => Some(m.duration_s),
+        "volume_emitted_ml" => Some(m.volume_emitted_ml),
+        _ => None,
+    }
+}
+
+/// Stats of `name` over the rows of `mode` (and `pattern`, if given).
+pub fn summarise(rows: &[TrialRow], mode: &str, pattern: Option<&str>, name: &str) -> Stats {
+    let v: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.spec.mode == mode && pattern.is_none_or(|p| r.spec.pattern == p))
+        .filter_map(|r| metric(r, name))
+        .collect();
+    stats(&v)
+}
+
+/// `summary.csv`: per mode × pattern (and `all` patterns), per metric: n, median, mean, SEM.
+pub fn summary_csv(rows: &[TrialRow]) -> String {
+    let mut s = String::from("mode,pattern,metric,n,median,mean,sem\n");
+    for mode in MODES {
+        for pattern in BUILTIN_PATTERNS.iter().map(|p| Some(*p)).chain([None]) {
+            for name in METRICS {
+                let st = summarise(rows, mode, pattern, name);
+                s += &format!(
+                    "{mode},{},{name},{},{},{},{}\n",
+                    pattern.unwrap_or("all"),
+                    st.n,
+                    st.median,
+                    st.mean,
+                    st.sem
+                );
+            }
+        }
+    }
+    s
+}
+
+/// A bar chart of `name` by round and mode (mean ± SEM), in the style of the seed's figs. 6–7.
+pub fn figure(rows: &[TrialRow], name: &str, title: &str, y_label: &str) -> Vec<u8> {
+    BarChart {
+        title: title.into(),
+        y_label: y_label.into(),
+        groups: BUILTIN_PATTERNS
+            .iter()
+            .enumerate()
+            .map(|(i, p)| format!("ROUND {} ({})", i + 1, p.to_uppercase()))
+            .collect(),
+        series: MODES
+            .iter()
+            .enumerate()
+            .map(|(i, mode)| {
+                let values = BUILTIN_PATTERNS
+                    .iter()
+                    .map(|p| {
+                        let st = summarise(rows, mode, Some(p), name);
+                        (st.mean, st.sem)
+                    })
+                    .collect();
+                (mode.to_uppercase(), PALETTE[i], values)
+            })
+            .collect(),
+        width: 900,
+        height: 520,
+    }
+    .render()
+    .to_png()
+}

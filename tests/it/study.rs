@@ -1,0 +1,59 @@
+//! The study runner: plan, statistics, a small study end to end.
+
+use holospray_app::study::*;
+
+#[test]
+fn the_square_counterbalances_the_order() {
+    let specs = plan(6, 1, &MODES);
+    assert_eq!(specs.len(), 54);
+    for mode in MODES {
+        for order in 1..=3 {
+            let n = specs.iter().filter(|s| s.mode == mode && s.order == order && s.round == 1).count();
+            assert_eq!(n, 2, "{mode} at place {order}");
+        }
+    }
+    assert_eq!(mode_order(1, &MODES), ["semi_auto", "auto", "manual"]);
+    let seeds: std::collections::BTreeSet<u64> = specs.iter().map(|s| s.seed).collect();
+    assert_eq!(seeds.len(), 54, "every trial its own seed");
+}
+
+#[test]
+fn stats_of_a_hand_computed_case() {
+    let s = stats(&[1.0, 2.0, 3.0, 10.0]);
+    assert_eq!((s.n, s.median, s.mean), (4, 2.5, 4.0));
+    // sd = sqrt(((9 + 4 + 1 + 36) / 3)) = sqrt(50/3); sem = sd / 2
+    assert!((s.sem - (50.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
+    // A light study (coarser atlas, a tenth of the particles, 10 s trials): this checks the
+    // protocol and its determinism, not the outcomes.
+    let mut c = holospray::config::Config::default();
+    c.sim.max_duration_s = 10.0;
+    c.mannequin.atlas_size = 64;
+    c.nozzle.particle_rate_hz = 2000.0;
+    let a = run_study(&c, 3, 5, 2, |_, _| {}).unwrap();
+    assert_eq!(a.len(), 27);
+    let b = run_study(&c, 3, 5, 1, |_, _| {}).unwrap();
+    assert_eq!(trials_csv(&a), trials_csv(&b), "same seed, other thread count, same file");
+    let csv = trials_csv(&a);
+    let header = csv.lines().next().unwrap();
+    for col in ["participant", "mode", "pattern", "round", "order", "mse_bbox", "time_10_90_s", "final_score", "coverage", "volume_emitted_ml", "duration_s"] {
+        assert!(header.split(',').any(|h| h == col), "trials.csv lacks {col}");
+    }
+    // Each participant: 9 trials, each mode once per pattern.
+    for p in 0..3 {
+        let mine: Vec<_> = a.iter().filter(|r| r.spec.participant == p).collect();
+        assert_eq!(mine.len(), 9);
+        for mode in MODES {
+            assert_eq!(mine.iter().filter(|r| r.spec.mode == mode).count(), 3);
+        }
+        // The same person: the same traits in every trial.
+        assert!(mine.windows(2).all(|w| w[0].traits == w[1].traits));
+    }
+    assert!(summary_csv(&a).lines().count() > 1 + 3 * 4 * 5);
+    assert!(figure(&a, "mse_bbox", "MSE", "MSE").starts_with(b"\x89PNG"));
+    let other = run_study(&c, 3, 6, 2, |_, _| {}).unwrap();
+    assert_ne!(trials_csv(&other), csv);
+}
