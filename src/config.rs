@@ -355,7 +355,7 @@ impl Default for AssistConfig {
             horizon_s: 1.0,
             plan_step_s: 0.2,
             candidates: 5,
-            plan_rings: 3,
+            plan_rings: 2,
             plan_per_ring: 8,
         }
     }

@@ -72,6 +72,19 @@ fn drive(
     }
 }
 
+fn assist(c: &mut Criterion) {
+    // The frame of the sweeping robot under each mode (person's trigger held); the difference
+    // to manual is the mode's decision.
+    let mut g = c.benchmark_group("assist_frame_256");
+    for mode in ["manual", "semi_auto", "auto"] {
+        let mut config = endless();
+        config.assist.mode = mode.into();
+        let mut app = scripted(&config, true, true);
+        g.bench_function(mode, |b| b.iter(|| app.update()));
+    }
+    g.finish();
+}
+
 fn scripted(config: &Config, moving: bool, valve: bool) -> App {
     let scene = load_scene(config).unwrap();
     let mut app = core_app(config, &scene);
@@ -214,7 +227,7 @@ fn trial(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, hits, frame, trial, calibration);
+criterion_group!(benches, hits, frame, trial, calibration, assist);
 criterion_main!(benches);
 
 fn calibration(c: &mut Criterion) {

@@ -61,6 +61,7 @@ pub fn glyph(c: char) -> [u8; 7] {
         '×' => [0x00, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x00],
         'µ' => [0x00, 0x00, 0x11, 0x11, 0x11, 0x1E, 0x10],
         '→' => [0x00, 0x04, 0x02, 0x1F, 0x02, 0x04, 0x00],
+        '\'' => [0x04, 0x04, 0x08, 0x00, 0x00, 0x00, 0x00],
         _ => [0; 7],
     }
 }
@@ -96,7 +97,7 @@ mod tests {
 
     #[test]
     fn every_label_character_has_a_glyph() {
-        for c in "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789().,-+:/%=_°±×µ→".chars() {
+        for c in "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789().,-+:/%=_°±×µ→'".chars() {
             assert!(glyph(c).iter().any(|&r| r != 0), "no glyph for {c}");
             assert!(glyph(c).iter().all(|&r| r < 32), "glyph {c} wider than 5");
         }

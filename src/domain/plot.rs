@@ -316,14 +316,16 @@ impl BarChart {
                 }
             }
         }
-        let mut lx = left + 12;
+        // Legend, right-aligned above the plot.
+        let legend_w: i64 = self.series.iter().map(|(n, _, _)| 16 + text_width(n, 1) as i64 + 24).sum();
+        let mut lx = left + pw - legend_w + 24;
         for (name, colour, _) in &self.series {
             for dx in 0..12 {
                 for dy in 0..8 {
-                    put(&mut img, lx + dx, top - 22 + dy, *colour);
+                    put(&mut img, lx + dx, top - 16 + dy, *colour);
                 }
             }
-            draw_text(name, lx + 16, top - 22, 1, |a, b| put(&mut img, a, b, INK));
+            draw_text(name, lx + 16, top - 16, 1, |a, b| put(&mut img, a, b, INK));
             lx += 16 + text_width(name, 1) as i64 + 24;
         }
         img

@@ -117,8 +117,10 @@ impl SprayModel {
     /// The expected deposit of `volume` mL sprayed from `frame` onto `surface` (range `range`
     /// metres): `(texel, dose increase in mL/m²)` entries appended to `out` (a texel may appear
     /// more than once). Each ray that hits spreads its share over the texels around the hit
-    /// (atlas neighbourhood) with Gaussian weights of σ = distance · tan(kernel), normalised, so
-    /// the volume is kept exactly. Returns the volume that would land.
+    /// (atlas neighbourhood, ±2 σ) with Gaussian weights of σ = distance · tan(kernel) — the
+    /// product of a Gaussian across u and one across v, with the hit texel's own size in metres
+    /// along each (the surface is locally flat at this scale) — times each texel's area,
+    /// normalised, so the volume is kept exactly. Returns the volume that would land.
     pub fn predict(
         &self,
         surface: &Surface,
@@ -136,23 +138,37 @@ impl SprayModel {
             let Some(k0) = hit.texel else { continue };
             let v = volume * w;
             landed += v;
-            let p = frame.origin + dir * hit.distance;
             let centre = atlas.texels[k0 as usize];
             let s = (hit.distance * self.kernel.tan()).max(1e-6);
-            let cell = centre.area.sqrt().max(1e-6);
-            let reach = ((3.0 * s / cell).ceil() as i64).clamp(1, 8);
+            // Metres per cell along u and v at the hit, and where in its cell the hit is.
+            let (du, dv) = cell_size(atlas, centre.ix, centre.iy);
+            let (fx, fy) = (
+                hit.uv[0] * atlas.width as f32 - (centre.ix as f32 + 0.5),
+                hit.uv[1] * atlas.height as f32 - (centre.iy as f32 + 0.5),
+            );
+            let rx = ((2.0 * s / du).ceil() as i64).clamp(1, 8);
+            let ry = ((2.0 * s / dv).ceil() as i64).clamp(1, 8);
+            let (mut wx, mut wy) = ([0.0f32; 17], [0.0f32; 17]);
+            for (i, d) in (-rx..=rx).enumerate() {
+                wx[i] = (-0.5 * ((d as f32 - fx) * du / s).powi(2)).exp();
+            }
+            for (j, d) in (-ry..=ry).enumerate() {
+                wy[j] = (-0.5 * ((d as f32 - fy) * dv / s).powi(2)).exp();
+            }
             near.clear();
             let mut total = 0.0f32;
-            for dy in -reach..=reach {
-                for dx in -reach..=reach {
-                    let (x, y) = (centre.ix as i64 + dx, centre.iy as i64 + dy);
-                    if x < 0 || y < 0 {
+            for (j, dy) in (-ry..=ry).enumerate() {
+                let y = centre.iy as i64 + dy;
+                if y < 0 {
+                    continue;
+                }
+                for (i, dx) in (-rx..=rx).enumerate() {
+                    let x = centre.ix as i64 + dx;
+                    if x < 0 {
                         continue;
                     }
                     let Some(k) = atlas.at(x as u32, y as u32) else { continue };
-                    let t = atlas.texels[k as usize];
-                    let d2 = (Vector::from_array(t.position) - p).length_squared();
-                    let g = (-0.5 * d2 / (s * s)).exp() * t.area;
+                    let g = wx[i] * wy[j] * atlas.texels[k as usize].area;
                     if g > 0.0 {
                         near.push((k, g));
                         total += g;
@@ -169,6 +185,28 @@ impl SprayModel {
         }
         landed
     }
+}
+
+/// Metres per atlas cell along u and v at texel `(ix, iy)`, from the distances to its
+/// neighbours' centroids (its own size where a neighbour is missing).
+fn cell_size(atlas: &super::atlas::Atlas, ix: u32, iy: u32) -> (f32, f32) {
+    let at = |x: i64, y: i64| -> Option<Vector> {
+        (x >= 0 && y >= 0)
+            .then(|| atlas.at(x as u32, y as u32))
+            .flatten()
+            .map(|k| Vector::from_array(atlas.texels[k as usize].position))
+    };
+    let (x, y) = (ix as i64, iy as i64);
+    let own = atlas.at(ix, iy).map_or(0.004, |k| atlas.texels[k as usize].area.sqrt());
+    let c = at(x, y);
+    let along = |dx: i64, dy: i64| -> f32 {
+        match (c, at(x + dx, y + dy), at(x - dx, y - dy)) {
+            (Some(c), Some(n), _) | (Some(c), None, Some(n)) => (n - c).length(),
+            _ => own,
+        }
+        .max(1e-6)
+    };
+    (along(1, 0), along(0, 1))
 }
 
 /// Centre-line dose of one straight pass over a plane (small-angle, untruncated Gaussian):
