@@ -255,7 +255,8 @@ fn run(command: Command) -> Result<(), String> {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
                 None => Config::default(),
             };
-            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let threads = threads
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let started = std::time::Instant::now();
             let tty = std::io::stderr().is_terminal();
             let mut last_tenth = usize::MAX;
@@ -286,18 +287,30 @@ fn run(command: Command) -> Result<(), String> {
             write("summary.csv", study::summary_csv(&rows).as_bytes())?;
             write(
                 "time_10_90.png",
-                &study::figure(&rows, "time_10_90_s", "TIME FROM 10 % TO 90 % OF THE FINAL SCORE", "SECONDS (MEAN ± SEM)"),
+                &study::figure(
+                    &rows,
+                    "time_10_90_s",
+                    "TIME FROM 10 % TO 90 % OF THE FINAL SCORE",
+                    "SECONDS (MEAN ± SEM)",
+                ),
             )?;
             write(
                 "mse_bbox.png",
-                &study::figure(&rows, "mse_bbox", "MSE PER TEXEL IN THE TARGET'S BOUNDING BOX", "MSE (MEAN ± SEM)"),
+                &study::figure(
+                    &rows,
+                    "mse_bbox",
+                    "MSE PER TEXEL IN THE TARGET'S BOUNDING BOX",
+                    "MSE (MEAN ± SEM)",
+                ),
             )?;
             println!(
                 "holospray study: {participants} participants × 3 modes × 3 patterns = {} trials in {:.1} s",
                 rows.len(),
                 started.elapsed().as_secs_f64()
             );
-            println!("  mode        MSE bbox median (mean ± SEM)    10→90 % s median     final score median");
+            println!(
+                "  mode        MSE bbox median (mean ± SEM)    10→90 % s median     final score median"
+            );
             let manual = study::summarise(&rows, "manual", None, "mse_bbox").mean;
             for mode in study::MODES {
                 let m = study::summarise(&rows, mode, None, "mse_bbox");
@@ -313,7 +326,10 @@ fn run(command: Command) -> Result<(), String> {
                     s.median
                 );
             }
-            println!("  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png", out.display());
+            println!(
+                "  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png",
+                out.display()
+            );
             Ok(())
         }
         Command::MakeTargets { out, atlas_size } => {

@@ -80,7 +80,12 @@ pub struct TrialRow {
 }
 
 /// Runs one trial of the study.
-pub fn run_trial(base: &Config, scene: &Scene, spec: &TrialSpec, study_seed: u64) -> Result<TrialRow, String> {
+pub fn run_trial(
+    base: &Config,
+    scene: &Scene,
+    spec: &TrialSpec,
+    study_seed: u64,
+) -> Result<TrialRow, String> {
     let mut c = base.clone();
     c.sim.seed = spec.seed;
     c.assist.mode = spec.mode.clone();
@@ -138,7 +143,12 @@ pub fn run_study(
             std::thread::sleep(std::time::Duration::from_millis(200));
         }
     });
-    results.into_inner().expect("results").into_iter().map(|r| r.expect("every trial ran")).collect()
+    results
+        .into_inner()
+        .expect("results")
+        .into_iter()
+        .map(|r| r.expect("every trial ran"))
+        .collect()
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -209,12 +219,17 @@ pub fn stats(values: &[f64]) -> Stats {
     v.sort_by(f64::total_cmp);
     let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
     let mean = v.iter().sum::<f64>() / n as f64;
-    let sd = if n > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { 0.0 };
+    let sd = if n > 1 {
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+    } else {
+        0.0
+    };
     Stats { n, median, mean, sem: sd / (n as f64).sqrt() }
 }
 
 /// The metrics summarised.
-pub const METRICS: [&str; 6] = ["mse_bbox", "time_10_90_s", "final_score", "coverage", "duration_s", "volume_emitted_ml"];
+pub const METRICS: [&str; 6] =
+    ["mse_bbox", "time_10_90_s", "final_score", "coverage", "duration_s", "volume_emitted_ml"];
 
 fn metric(r: &TrialRow, name: &str) -> Option<f64> {
     let m = &r.metrics;

@@ -272,7 +272,9 @@ impl BarChart {
                 put(&mut img, x, y, GRID);
             }
             let l = label(v, ys);
-            draw_text(&l, left - 8 - text_width(&l, 1) as i64, y - 3, 1, |a, b| put(&mut img, a, b, INK));
+            draw_text(&l, left - 8 - text_width(&l, 1) as i64, y - 3, 1, |a, b| {
+                put(&mut img, a, b, INK)
+            });
             v += ys;
         }
         for x in left..=left + pw {
@@ -281,9 +283,13 @@ impl BarChart {
         for y in top..=top + ph {
             put(&mut img, left, y, INK);
         }
-        draw_text(&self.title, (w as i64 - text_width(&self.title, 2) as i64) / 2, 14, 2, |a, b| {
-            put(&mut img, a, b, INK)
-        });
+        draw_text(
+            &self.title,
+            (w as i64 - text_width(&self.title, 2) as i64) / 2,
+            14,
+            2,
+            |a, b| put(&mut img, a, b, INK),
+        );
         draw_text(&self.y_label, 10, top - GLYPH_H as i64 - 8, 1, |a, b| put(&mut img, a, b, INK));
         let groups = self.groups.len().max(1) as i64;
         let gw = pw / groups;
@@ -291,9 +297,13 @@ impl BarChart {
         let bw = (gw * 7 / 10) / nb;
         for (g, name) in self.groups.iter().enumerate() {
             let gx = left + g as i64 * gw + (gw - bw * nb) / 2;
-            draw_text(name, left + g as i64 * gw + (gw - text_width(name, 1) as i64) / 2, top + ph + 10, 1, |a, b| {
-                put(&mut img, a, b, INK)
-            });
+            draw_text(
+                name,
+                left + g as i64 * gw + (gw - text_width(name, 1) as i64) / 2,
+                top + ph + 10,
+                1,
+                |a, b| put(&mut img, a, b, INK),
+            );
             for (s, (_, colour, values)) in self.series.iter().enumerate() {
                 let Some(&(value, err)) = values.get(g) else { continue };
                 if !value.is_finite() {
@@ -317,7 +327,8 @@ impl BarChart {
             }
         }
         // Legend, right-aligned above the plot.
-        let legend_w: i64 = self.series.iter().map(|(n, _, _)| 16 + text_width(n, 1) as i64 + 24).sum();
+        let legend_w: i64 =
+            self.series.iter().map(|(n, _, _)| 16 + text_width(n, 1) as i64 + 24).sum();
         let mut lx = left + pw - legend_w + 24;
         for (name, colour, _) in &self.series {
             for dx in 0..12 {

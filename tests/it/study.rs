@@ -8,7 +8,8 @@ fn the_square_counterbalances_the_order() {
     assert_eq!(specs.len(), 54);
     for mode in MODES {
         for order in 1..=3 {
-            let n = specs.iter().filter(|s| s.mode == mode && s.order == order && s.round == 1).count();
+            let n =
+                specs.iter().filter(|s| s.mode == mode && s.order == order && s.round == 1).count();
             assert_eq!(n, 2, "{mode} at place {order}");
         }
     }
@@ -39,7 +40,19 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert_eq!(trials_csv(&a), trials_csv(&b), "same seed, other thread count, same file");
     let csv = trials_csv(&a);
     let header = csv.lines().next().unwrap();
-    for col in ["participant", "mode", "pattern", "round", "order", "mse_bbox", "time_10_90_s", "final_score", "coverage", "volume_emitted_ml", "duration_s"] {
+    for col in [
+        "participant",
+        "mode",
+        "pattern",
+        "round",
+        "order",
+        "mse_bbox",
+        "time_10_90_s",
+        "final_score",
+        "coverage",
+        "volume_emitted_ml",
+        "duration_s",
+    ] {
         assert!(header.split(',').any(|h| h == col), "trials.csv lacks {col}");
     }
     // Each participant: 9 trials, each mode once per pattern.

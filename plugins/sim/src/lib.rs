@@ -151,12 +151,15 @@ pub struct SimParticipantPlugin {
 
 impl Plugin for SimParticipantPlugin {
     fn build(&self, app: &mut App) {
-        app.insert_resource(ParticipantIdentity { index: self.participant, traits_seed: self.traits_seed })
-            .add_systems(Startup, create_participant.after(attach_sim_mocap))
-            .add_systems(
-                FixedUpdate,
-                drive_participant.in_set(IngestSystems::Sources).before(sample_mocap),
-            );
+        app.insert_resource(ParticipantIdentity {
+            index: self.participant,
+            traits_seed: self.traits_seed,
+        })
+        .add_systems(Startup, create_participant.after(attach_sim_mocap))
+        .add_systems(
+            FixedUpdate,
+            drive_participant.in_set(IngestSystems::Sources).before(sample_mocap),
+        );
     }
 }
 
@@ -185,7 +188,10 @@ pub fn create_participant(
     let p = to_local * Vec3::from(nozzle.current.translation);
     let n = to_local.rotation * (nozzle.current.rotation * Vec3::Z);
     let traits_seed = who.traits_seed.unwrap_or(c.sim.seed);
-    let traits = participant::Traits::draw(&c.participant, &mut stream(traits_seed, Stream::Participant(who.index)));
+    let traits = participant::Traits::draw(
+        &c.participant,
+        &mut stream(traits_seed, Stream::Participant(who.index)),
+    );
     let rng = stream(c.sim.seed, Stream::ParticipantMotion(who.index));
     commands.insert_resource(SimParticipant(Participant::new(
         &c.participant,
