@@ -8,9 +8,10 @@
 //!
 //! A particle's hit is found once, when it is emitted: a ray cast (parry3d) against the
 //! mannequin's mesh in the mannequin's own frame gives the texel and the instant it lands. When
-//! the mannequin moves by more than `deposition.recast_tolerance_m` (default 3 mm) at any point of its
+//! the mannequin's pose, averaged over 50 ms so that mocap jitter is not taken for motion, has
+//! moved by more than `deposition.recast_tolerance_m` (default 3 mm) at any point of its
 //! bounding sphere, every particle in flight is cast again from where it was at the previous
-//! step, in the new frame ([`recast_on_mannequin_motion`]). So a moving mannequin is followed
+//! step, in the mannequin's current frame ([`recast_on_mannequin_motion`]). So a moving mannequin is followed
 //! with a landing error below that tolerance, and the pose noise of a standing one does not cost
 //! a cast per particle per step.
 //!
@@ -106,7 +107,10 @@ pub struct Emission {
 /// The mannequin pose the particles in flight were cast against, and its epoch.
 #[derive(Resource, Default)]
 pub struct CastFrame {
+    /// The (smoothed) mannequin pose at the last cast of everything in flight.
     pub pose: Option<Isometry3d>,
+    /// The mannequin pose averaged over ~50 ms.
+    pub smoothed: Option<Isometry3d>,
     pub epoch: u32,
     /// Radius of the mannequin's bounding sphere about its origin, metres.
     pub radius: f32,
@@ -278,14 +282,21 @@ pub fn recast_on_mannequin_motion(
             .map(|p| Vec3::from_array(*p).length())
             .fold(0.0, f32::max);
         cast.pose = Some(current);
+        cast.smoothed = Some(current);
         return Ok(());
     };
-    let shift = Vec3::from(current.translation - reference.translation).length()
-        + current.rotation.angle_between(reference.rotation) * cast.radius;
+    // Motion is told from mocap noise on a 50 ms average of the pose: a standing mannequin's
+    // jitter averages out there, a moving one's motion does not.
+    let a = 1.0 - (-(clock.dt as f32) / 0.05).exp();
+    let smoothed =
+        holospray::systems::interpolate_pose(&cast.smoothed.unwrap_or(current), &current, a);
+    cast.smoothed = Some(smoothed);
+    let shift = Vec3::from(smoothed.translation - reference.translation).length()
+        + smoothed.rotation.angle_between(reference.rotation) * cast.radius;
     if shift <= config.0.deposition.recast_tolerance_m {
         return Ok(());
     }
-    cast.pose = Some(current);
+    cast.pose = Some(smoothed);
     cast.epoch = cast.epoch.wrapping_add(1);
     // Particles in flight were emitted in earlier steps; this step moves each from where it
     // was at the previous step (or its emission) to where it is now, so the cast starts there —
