@@ -22,6 +22,7 @@ pub struct Config {
     pub calibration: CalibrationConfig,
     pub participant: ParticipantConfig,
     pub assist: AssistConfig,
+    pub record: RecordConfig,
 }
 
 /// Clock and run length.
@@ -208,6 +209,24 @@ pub struct ParticipantConfig {
     pub min_progress: f32,
     /// Patches still to do smaller than this many texels are ignored (too small to see).
     pub min_patch_texels: u32,
+}
+
+/// What a recording (MCAP) keeps besides the inputs, and how often.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordConfig {
+    /// Dose-map snapshots (image and raw doses) per second; one more at the end.
+    pub dose_snapshot_hz: f64,
+    /// Frame transforms (mannequin, robot, nozzle, headset) per second.
+    pub transforms_hz: f64,
+    /// Score, coverage and MSE per second.
+    pub score_hz: f64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self { dose_snapshot_hz: 1.0, transforms_hz: 30.0, score_hz: 10.0 }
+    }
 }
 
 /// The assistance mode.

@@ -95,13 +95,15 @@ pub fn load_scene(config: &Config) -> Result<Scene, SetupError> {
 }
 
 /// Options of a headless run beyond the configuration.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
     /// Index of the simulated participant (its own random streams and traits).
     pub participant: u32,
     /// Seed of the participant's traits (a study keeps one person across trials); `None`: the
     /// run's seed.
     pub traits_seed: Option<u64>,
+    /// Record the trial to this MCAP file.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// A headless app for one simulated trial: core, deposition, assistance modes, simulated mocap
@@ -112,6 +114,9 @@ pub fn headless_app(
     options: RunOptions,
 ) -> Result<App, SetupError> {
     let mut app = core_app(config, scene);
+    if let Some(path) = &options.record {
+        app.add_plugins(holospray_record::RecordPlugin { path: path.clone() });
+    }
     app.add_plugins((
         holospray_sim::SimMocapPlugin,
         holospray_sim::SimParticipantPlugin {
@@ -169,8 +174,28 @@ pub fn check_mode(app: &App, mode: &str) -> Result<(), SetupError> {
     }
 }
 
+/// A headless app that replays `recording` (its configuration, seed and inputs); under `mode`
+/// instead of the recorded modes when given.
+pub fn replay_app(
+    recording: std::sync::Arc<holospray_record::Recording>,
+    mode: Option<String>,
+) -> Result<App, SetupError> {
+    let config = recording.run.config.clone();
+    let scene = load_scene(&config)?;
+    let mut app = core_app(&config, &scene);
+    app.add_plugins(holospray_record::ReplayPlugin { recording, mode: mode.clone() });
+    check_mode(&app, mode.as_deref().unwrap_or(&config.assist.mode))?;
+    finish_headless(&mut app);
+    Ok(app)
+}
+
+/// Set by Ctrl-C: the running trial stops (as if the operator stopped it), finishes cleanly and
+/// its recording is closed.
+pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// Steps `app` until the trial has finished (the participant stopped or the longest trial was
-/// reached, and every particle has landed). Returns the number of steps.
+/// reached, and every particle has landed). Ctrl-C ([`INTERRUPTED`]) stops it as the operator
+/// would. Returns the number of steps.
 pub fn run_to_end(app: &mut App) -> u64 {
     let config = app.world().resource::<RunConfig>().0.clone();
     // Longest trial plus the flight time of the last particles, with a margin.
@@ -178,8 +203,23 @@ pub fn run_to_end(app: &mut App) -> u64 {
     let limit = ((config.sim.max_duration_s + flight + 1.0) * config.sim.timestep_hz).ceil() as u64;
     let mut steps = 0;
     while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < limit {
+        if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
+            let mut state = app.world_mut().resource_mut::<TrialState>();
+            if state.phase == TrialPhase::Running && state.stop_request.is_none() {
+                state.stop_request = Some(StopReason::Operator);
+            }
+        }
         app.update();
         steps += 1;
     }
+    // A recording still open (the step limit was hit) is closed.
+    if let Some(mut r) = app.world_mut().get_resource_mut::<holospray_record::RecordState>() {
+        let _ = r.finish();
+    }
     steps
+}
+
+/// The recording's problem, if any: the first error it met (the trial went on without it).
+pub fn recording_error(app: &App) -> Option<String> {
+    app.world().get_resource::<holospray_record::RecordState>().and_then(|r| r.error.clone())
 }

@@ -53,6 +53,26 @@ enum Command {
         /// assets/holospray.toml.
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// Do not record the trial (by default it is recorded to DIR/trial.mcap).
+        #[arg(long)]
+        no_record: bool,
+    },
+    /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
+    /// `simulate` does.
+    ///
+    /// With the recorded mode the metrics are the recording's, to the bit. With --mode, the same
+    /// person's motion and trigger under another assistance mode: a counterfactual (what would
+    /// semi_auto have done with this motion?), printed beside the recorded metrics. A recording
+    /// cut short (a killed process) is replayed as far as it goes.
+    Replay {
+        /// The recording (trial.mcap, as `simulate` or `study` write it).
+        recording: PathBuf,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "replay")]
+        out: PathBuf,
+        /// Replay under this assistance mode instead of the recorded one(s).
+        #[arg(long)]
+        mode: Option<String>,
     },
     /// Register the headset's world frame to the motion capture (seed §III): T_ho, T_ro, the
     /// clock offset and the residuals, from a simulated walk or a recorded CSV.
@@ -118,6 +138,9 @@ enum Command {
         /// Configuration file (TOML).
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// Do not record the trials (by default each is recorded to DIR/trials/*.mcap).
+        #[arg(long)]
+        no_record: bool,
     },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
     MakeTargets {
@@ -138,6 +161,16 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Ctrl-C: the trial stops as the operator would stop it, its recording is closed cleanly;
+    // a second Ctrl-C quits at once.
+    let _ = ctrlc::set_handler(|| {
+        if holospray_app::INTERRUPTED.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\nholospray: interrupted: finishing the trial and its recording (Ctrl-C again to quit now)"
+        );
+    });
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -149,7 +182,16 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<(), String> {
     match command {
-        Command::Simulate { pattern, seed, duration, out, mode, participant, config } => {
+        Command::Simulate {
+            pattern,
+            seed,
+            duration,
+            out,
+            mode,
+            participant,
+            config,
+            no_record,
+        } => {
             let mut cfg = match &config {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
                 None => Config::default(),
@@ -168,15 +210,111 @@ fn run(command: Command) -> Result<(), String> {
             }
             let started = std::time::Instant::now();
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
-            let mut app = headless_app(&cfg, &scene, RunOptions { participant, traits_seed: None })
-                .map_err(|e| e.to_string())?;
+            let record = (!no_record).then(|| out.join("trial.mcap"));
+            let options = RunOptions { participant, traits_seed: None, record: record.clone() };
+            let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             run_to_end(&mut app);
+            if let Some(e) = holospray_app::recording_error(&app) {
+                eprintln!("holospray: warning: the recording stopped: {e} (the trial went on)");
+            }
             let world = app.world();
             let metrics = output::metrics_file(world, participant);
             let png = output::dose_png(world);
             output::write_outputs(&out, &metrics, &png)?;
             let wall = started.elapsed().as_secs_f64();
             print_summary(&metrics, &out, wall);
+            if let Some(r) = record {
+                println!("  recorded {}", r.display());
+            }
+            Ok(())
+        }
+        Command::Replay { recording, out, mode } => {
+            let rec = holospray_record::Recording::open(&recording)
+                .map_err(|e| format!("{}: {e}", recording.display()))?;
+            let dt = rec.run.dt;
+            if let Some(why) = &rec.cut_short {
+                eprintln!(
+                    "holospray: {}: the recording was cut short ({why}); it holds the trial up to step {} ({:.2} s): replaying that far",
+                    recording.display(),
+                    rec.last_step,
+                    rec.last_step as f64 * dt
+                );
+            } else if rec.metrics.is_none() {
+                eprintln!(
+                    "holospray: {}: the recording ends before the trial's end (no final metrics): replaying as far as it goes",
+                    recording.display()
+                );
+            }
+            let recorded = rec.metrics.clone();
+            let recorded_mode = rec.run.config.assist.mode.clone();
+            let rec = std::sync::Arc::new(rec);
+            let participant = rec.run.participant;
+            let mut app =
+                holospray_app::replay_app(rec, mode.clone()).map_err(|e| e.to_string())?;
+            run_to_end(&mut app);
+            let world = app.world();
+            let metrics = output::metrics_file(world, participant);
+            let png = output::dose_png(world);
+            output::write_outputs(&out, &metrics, &png)?;
+            let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
+            println!(
+                "holospray replay: {} ({} steps), mode {}",
+                recording.display(),
+                metrics.series.t_s.len(),
+                metrics.mode
+            );
+            match (&mode, &recorded) {
+                (None, Some(rm)) => {
+                    let diffs = holospray_app::output::differences(rm, &replayed);
+                    if diffs.is_empty() {
+                        println!("  metrics identical to the recording's, to the bit");
+                    } else {
+                        println!("  metrics DIFFER from the recording's:");
+                        for d in diffs {
+                            println!("    {d}");
+                        }
+                    }
+                }
+                (Some(m), Some(rm)) => {
+                    println!(
+                        "  {:<24} {:>16} {:>16}",
+                        "metric",
+                        format!("recorded ({recorded_mode})"),
+                        format!("replayed ({m})")
+                    );
+                    for key in [
+                        "score",
+                        "mse_bbox",
+                        "time_10_90_s",
+                        "coverage",
+                        "volume_emitted_ml",
+                        "volume_on_target_ml",
+                        "spray_time_s",
+                        "duration_s",
+                        "n_overdosed_target",
+                        "n_overdosed_nontarget",
+                    ] {
+                        let show = |v: Option<&serde_json::Value>| match v {
+                            Some(serde_json::Value::Number(n)) => {
+                                format!("{:.4}", n.as_f64().unwrap_or(f64::NAN))
+                            }
+                            Some(other) => other.to_string(),
+                            None => "–".into(),
+                        };
+                        println!(
+                            "  {key:<24} {:>16} {:>16}",
+                            show(rm.get(key)),
+                            show(replayed.get(key))
+                        );
+                    }
+                }
+                (_, None) => println!("  (the recording has no final metrics to compare with)"),
+            }
+            println!(
+                "  wrote {} and {}",
+                out.join("metrics.json").display(),
+                out.join("dose.png").display()
+            );
             Ok(())
         }
         Command::Calibrate {
@@ -248,7 +386,7 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Study { participants, seed, out, threads, config } => {
+        Command::Study { participants, seed, out, threads, config, no_record } => {
             use holospray_app::study;
             use std::io::IsTerminal;
             let cfg = match &config {
@@ -260,21 +398,29 @@ fn run(command: Command) -> Result<(), String> {
             let started = std::time::Instant::now();
             let tty = std::io::stderr().is_terminal();
             let mut last_tenth = usize::MAX;
-            let rows = study::run_study(&cfg, participants, seed, threads, |done, total| {
-                let elapsed = started.elapsed().as_secs_f64();
-                if tty {
-                    let width = 30;
-                    let filled = done * width / total.max(1);
-                    eprint!(
-                        "\r[{}{}] {done}/{total} trials, {elapsed:.0} s",
-                        "#".repeat(filled),
-                        ".".repeat(width - filled)
-                    );
-                } else if done * 10 / total.max(1) != last_tenth {
-                    last_tenth = done * 10 / total.max(1);
-                    eprintln!("{done}/{total} trials, {elapsed:.0} s");
-                }
-            })?;
+            let record_dir = (!no_record).then(|| out.join("trials"));
+            let rows = study::run_study(
+                &cfg,
+                participants,
+                seed,
+                threads,
+                record_dir.as_deref(),
+                |done, total| {
+                    let elapsed = started.elapsed().as_secs_f64();
+                    if tty {
+                        let width = 30;
+                        let filled = done * width / total.max(1);
+                        eprint!(
+                            "\r[{}{}] {done}/{total} trials, {elapsed:.0} s",
+                            "#".repeat(filled),
+                            ".".repeat(width - filled)
+                        );
+                    } else if done * 10 / total.max(1) != last_tenth {
+                        last_tenth = done * 10 / total.max(1);
+                        eprintln!("{done}/{total} trials, {elapsed:.0} s");
+                    }
+                },
+            )?;
             if tty {
                 eprintln!();
             }

@@ -18,7 +18,7 @@ pub struct MetricsFile {
     pub pattern: String,
     pub mode: String,
     pub participant: u32,
-    pub participant_traits: Option<holospray_sim::participant::Traits>,
+    pub participant_traits: Option<serde_json::Value>,
     /// The target mask's size when it was resampled to the atlas.
     pub mask_resampled_from: Option<(u32, u32)>,
     pub series: Series,
@@ -54,9 +54,7 @@ pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
         pattern: pattern.name.clone(),
         mode: world.resource::<ActiveAssist>().0.clone(),
         participant,
-        participant_traits: world
-            .get_resource::<holospray_sim::SimParticipant>()
-            .map(|p| p.0.traits),
+        participant_traits: world.get_resource::<ParticipantInfo>().and_then(|p| p.traits.clone()),
         mask_resampled_from: pattern.resampled_from,
         series,
         config,
@@ -72,6 +70,26 @@ pub fn dose_png(world: &World) -> Vec<u8> {
         index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
     let scale = (768 / surface.atlas.width.max(1)).max(1);
     render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale).to_png()
+}
+
+/// The fields where two metric sets (as JSON) differ, as `key: a → b`; empty when identical.
+pub fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return if a == b { vec![] } else { vec!["the two are not comparable".into()] };
+    };
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| a.get(*k) != b.get(*k))
+        .map(|k| {
+            format!(
+                "{k}: {} → {}",
+                a.get(k).map_or("–".into(), |v| v.to_string()),
+                b.get(k).map_or("–".into(), |v| v.to_string())
+            )
+        })
+        .collect()
 }
 
 /// Writes `metrics.json` and `dose.png` into `dir` (created if needed).

@@ -79,18 +79,28 @@ pub struct TrialRow {
     pub traits: Option<Traits>,
 }
 
-/// Runs one trial of the study.
+/// The file a trial is recorded to, in a study's `trials/` directory.
+pub fn recording_name(spec: &TrialSpec) -> String {
+    format!("p{:02}-t{}-{}-{}.mcap", spec.participant + 1, spec.trial, spec.mode, spec.pattern)
+}
+
+/// Runs one trial of the study, recorded into `record_dir` if given.
 pub fn run_trial(
     base: &Config,
     scene: &Scene,
     spec: &TrialSpec,
     study_seed: u64,
+    record_dir: Option<&std::path::Path>,
 ) -> Result<TrialRow, String> {
     let mut c = base.clone();
     c.sim.seed = spec.seed;
     c.assist.mode = spec.mode.clone();
     c.target.pattern = spec.pattern.clone();
-    let options = RunOptions { participant: spec.participant, traits_seed: Some(study_seed) };
+    let options = RunOptions {
+        participant: spec.participant,
+        traits_seed: Some(study_seed),
+        record: record_dir.map(|d| d.join(recording_name(spec))),
+    };
     let mut app = headless_app(&c, scene, options).map_err(|e| e.to_string())?;
     run_to_end(&mut app);
     let world = app.world();
@@ -101,13 +111,14 @@ pub fn run_trial(
     })
 }
 
-/// Runs the whole study on `threads` threads; `progress(done, total)` is called from the
-/// calling thread as trials finish.
+/// Runs the whole study on `threads` threads, each trial recorded into `record_dir` if given;
+/// `progress(done, total)` is called from the calling thread as trials finish.
 pub fn run_study(
     base: &Config,
     participants: u32,
     seed: u64,
     threads: usize,
+    record_dir: Option<&std::path::Path>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<TrialRow>, String> {
     let specs = plan(participants, seed, &MODES);
@@ -127,7 +138,7 @@ pub fn run_study(
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(spec) = specs.get(i) else { break };
                     let scene = &scenes[spec.round as usize - 1];
-                    let row = run_trial(base, scene, spec, seed);
+                    let row = run_trial(base, scene, spec, seed, record_dir);
                     results.lock().expect("results lock")[i] = Some(row);
                     done.fetch_add(1, Ordering::SeqCst);
                 }

@@ -47,6 +47,25 @@ pub struct PoseSamples {
     pub clock_offset: f64,
 }
 
+/// What arrived for a body in this step (its mocap samples, and for the headset its own
+/// reports), noted in `Ingest` before the samples are consumed: what a recorder writes and a
+/// replay feeds back at the same step.
+#[derive(Component, Debug, Clone, Default)]
+pub struct Arrivals {
+    pub samples: Vec<PoseSample>,
+    pub headset: Vec<crate::components::HeadsetSample>,
+    /// Source time of the newest sample and report noted so far.
+    pub last_sample_t: Option<f64>,
+    pub last_headset_t: Option<f64>,
+}
+
+/// Source clock time in seconds from integer nanoseconds. Sources stamp on a nanosecond grid, so
+/// that a recording (which stores nanoseconds) gives back exactly the same `f64`.
+#[inline]
+pub fn seconds_from_ns(ns: i64) -> f64 {
+    ns as f64 * 1e-9
+}
+
 /// Whether a body's pose is current.
 #[derive(Component, Debug, Clone, Copy, Default, PartialEq)]
 pub struct Tracking {

@@ -8,6 +8,15 @@ use bevy::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
 
+/// Who drove the trial: the participant's index, the seed of its traits, and the traits as JSON
+/// (inserted by whichever source drives the robot: the simulated participant, a replay).
+#[derive(Resource, Debug, Clone, Default, PartialEq)]
+pub struct ParticipantInfo {
+    pub index: u32,
+    pub traits_seed: Option<u64>,
+    pub traits: Option<serde_json::Value>,
+}
+
 /// The configuration of the run.
 #[derive(Resource, Debug, Clone)]
 pub struct RunConfig(pub Config);

@@ -9,6 +9,27 @@ pub fn advance_clock(mut clock: ResMut<TrialClock>) {
     clock.step += 1;
 }
 
+/// Notes what arrived this step in each body's inboxes (before they are consumed).
+pub fn note_arrivals(mut bodies: Query<(&PoseSamples, Option<&HeadsetPose>, &mut Arrivals)>) {
+    for (inbox, headset, mut arrivals) in &mut bodies {
+        let arrivals = &mut *arrivals;
+        arrivals.samples.clear();
+        arrivals.headset.clear();
+        let last = arrivals.last_sample_t.unwrap_or(f64::NEG_INFINITY);
+        arrivals.samples.extend(inbox.samples.iter().filter(|s| s.t_source > last));
+        if let Some(s) = arrivals.samples.last() {
+            arrivals.last_sample_t = Some(s.t_source);
+        }
+        if let Some(h) = headset {
+            let last = arrivals.last_headset_t.unwrap_or(f64::NEG_INFINITY);
+            arrivals.headset.extend(h.samples.iter().filter(|s| s.t_source > last));
+            if let Some(s) = arrivals.headset.last() {
+                arrivals.last_headset_t = Some(s.t_source);
+            }
+        }
+    }
+}
+
 /// Interpolates each tracked body's samples to the step time (lerp / slerp between the two
 /// samples around it); when the newest sample is older than the step (the usual case for a live
 /// source with latency), holds it. A body with no sample for longer than `mocap.max_gap_s` is

@@ -22,7 +22,7 @@ mod scene;
 mod score;
 
 pub use assist::{AssistAppExt, apply_limits, assist_is, nozzle_world_pose};
-pub use ingest::{advance_clock, apply_pose_samples, interpolate_pose};
+pub use ingest::{advance_clock, apply_pose_samples, interpolate_pose, note_arrivals};
 pub use present::update_texel_colours;
 pub use scene::{HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, spawn_headset, spawn_scene};
 pub use score::{trial_metrics, update_dose_mirror, update_task_score, update_trial_phase};
@@ -126,7 +126,7 @@ impl Plugin for HolosprayCorePlugin {
                 FixedUpdate,
                 (
                     advance_clock.in_set(IngestSystems::Clock),
-                    apply_pose_samples.in_set(IngestSystems::Poses),
+                    (note_arrivals, apply_pose_samples).chain().in_set(IngestSystems::Poses),
                     apply_limits.in_set(AssistSystems::Limits),
                     (update_dose_mirror, update_task_score, update_trial_phase)
                         .chain()

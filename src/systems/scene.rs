@@ -23,6 +23,7 @@ pub fn spawn_headset(mut commands: Commands) {
         PoseHistory::default(),
         PoseSamples::default(),
         Tracking::default(),
+        Arrivals::default(),
         HeadsetPose::default(),
         RecentSamples::default(),
     ));
@@ -44,6 +45,7 @@ pub fn spawn_scene(world: &mut World) {
         PoseHistory::default(),
         PoseSamples::default(),
         Tracking::default(),
+        Arrivals::default(),
     ));
 
     let atlas = &surface.atlas;
@@ -96,6 +98,7 @@ pub fn spawn_scene(world: &mut World) {
             PoseHistory::default(),
             PoseSamples::default(),
             Tracking::default(),
+            Arrivals::default(),
         ))
         .id();
     let nozzle_pose = robot_pose * iso(vec3(n.mount_offset_m), Quat::IDENTITY);

@@ -4,6 +4,7 @@ mod assist;
 mod calibration;
 mod common;
 mod pipeline;
+mod record;
 mod refusals;
 mod spray_model;
 mod study;

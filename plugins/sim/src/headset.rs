@@ -209,11 +209,11 @@ impl HeadsetModel {
             let p_h = self.t_ho.inverse() * head(t);
             let (sp, sr) = (self.cfg.position_noise_m, self.cfg.rotation_noise_rad);
             let pose = noisy(&mut self.rng, &p_h, sp, sr);
-            out.push(HeadsetReport {
-                tau: t,
-                sample: Stamped { t: t + self.clock, pose },
-                t_ho: self.t_ho,
-            });
+            // On the headset's nanosecond clock.
+            let t_ns = (self.clock * 1e9).round() as i64
+                + (self.next as f64 * self.dt * 1e9).round() as i64;
+            let stamp = holospray::components::seconds_from_ns(t_ns);
+            out.push(HeadsetReport { tau: t, sample: Stamped { t: stamp, pose }, t_ho: self.t_ho });
             self.next += 1;
         }
         out

@@ -92,7 +92,7 @@ pub fn attach_sim_mocap(
             truth,
             SimMocapBody {
                 rng: stream(c.sim.seed, Stream::Mocap(body.id)),
-                next_index: (c.mocap.clock_offset_s * c.mocap.rate_hz).ceil() as i64,
+                next_index: 0,
                 dropout_until: f64::NEG_INFINITY,
             },
         ));
@@ -110,7 +110,10 @@ pub fn sample_mocap(
     let t = clock.t();
     for (truth, mut sim, mut inbox) in &mut bodies {
         loop {
-            let t_source = sim.next_index as f64 / m.rate_hz;
+            // On the mocap's nanosecond clock.
+            let t_ns = (m.clock_offset_s * 1e9).round() as i64
+                + (sim.next_index as f64 * 1e9 / m.rate_hz).round() as i64;
+            let t_source = seconds_from_ns(t_ns);
             let t_sim = t_source - m.clock_offset_s;
             if t_sim + m.latency_s > t + 1e-12 {
                 break;
@@ -193,6 +196,11 @@ pub fn create_participant(
         &mut stream(traits_seed, Stream::Participant(who.index)),
     );
     let rng = stream(c.sim.seed, Stream::ParticipantMotion(who.index));
+    commands.insert_resource(ParticipantInfo {
+        index: who.index,
+        traits_seed: who.traits_seed,
+        traits: serde_json::to_value(traits).ok(),
+    });
     commands.insert_resource(SimParticipant(Participant::new(
         &c.participant,
         traits,

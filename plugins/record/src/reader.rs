@@ -1,0 +1,188 @@
+//! Reading a holospray MCAP back: the run, every input by the step it drove, and how far the
+//! file goes (a file cut short by a killed process is read up to its last whole chunk).
+
+use crate::format::*;
+use bevy::math::{Isometry3d, Quat, Vec3A};
+use foxglove::Decode;
+use foxglove::messages::PoseInFrame;
+use std::collections::BTreeMap;
+
+/// Why a file cannot be replayed. Each says what is wrong and what to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReadError {
+    Io(String),
+    NotMcap(String),
+    NotHolospray { topics: Vec<String> },
+    BadRun(String),
+}
+
+impl std::fmt::Display for ReadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReadError::Io(e) => f.write_str(e),
+            ReadError::NotMcap(e) => {
+                write!(f, "not an MCAP file ({e}): give a .mcap that holospray recorded")
+            }
+            ReadError::NotHolospray { topics } => write!(
+                f,
+                "this MCAP was not recorded by holospray: it has no {RUN} channel (its topics: {}); \
+                 replay needs holospray's own recordings",
+                if topics.is_empty() { "none".to_string() } else { topics.join(", ") }
+            ),
+            ReadError::BadRun(e) => write!(f, "the recording's {RUN} message cannot be read: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ReadError {}
+
+/// One recorded sample: the step it arrived at, its source time, the pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Arrival {
+    pub step: u64,
+    pub t_source: f64,
+    pub pose: Isometry3d,
+}
+
+/// A recording, read back.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    pub run: Run,
+    /// Mocap samples per body id.
+    pub mocap: BTreeMap<u32, Vec<Arrival>>,
+    /// The headset's own reports.
+    pub headset: Vec<Arrival>,
+    pub triggers: Vec<TriggerMsg>,
+    pub modes: Vec<ModeMsg>,
+    pub stop: Option<StopMsg>,
+    /// The final metrics as recorded (`None` if the file was cut short before them).
+    pub metrics: Option<serde_json::Value>,
+    /// Messages read.
+    pub messages: usize,
+    /// The last step any input was recorded at.
+    pub last_step: u64,
+    /// Why reading stopped early (a file cut short, a damaged chunk), if it did.
+    pub cut_short: Option<String>,
+}
+
+fn pose_of(p: &PoseInFrame) -> Option<Isometry3d> {
+    let pose = p.pose.as_ref()?;
+    let (t, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
+    let v = [t.x, t.y, t.z, q.x, q.y, q.z, q.w];
+    if !v.iter().all(|c| c.is_finite()) {
+        return None;
+    }
+    Some(Isometry3d {
+        translation: Vec3A::new(t.x as f32, t.y as f32, t.z as f32),
+        rotation: Quat::from_xyzw(q.x as f32, q.y as f32, q.z as f32, q.w as f32),
+    })
+}
+
+fn stamp_ns(p: &PoseInFrame) -> Option<i64> {
+    let t = p.timestamp.as_ref()?;
+    Some(t.sec() as i64 * 1_000_000_000 + t.nsec() as i64)
+}
+
+impl Recording {
+    /// Reads a recording from its bytes.
+    pub fn read(bytes: &[u8]) -> Result<Self, ReadError> {
+        if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
+            return Err(ReadError::NotMcap("it does not start with the MCAP magic".into()));
+        }
+        let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
+        let stream = mcap::MessageStream::new_with_options(bytes, options)
+            .map_err(|e| ReadError::NotMcap(e.to_string()))?;
+        let mut run: Option<Run> = None;
+        let mut topics: Vec<String> = Vec::new();
+        let mut by_topic: BTreeMap<String, Vec<Arrival>> = BTreeMap::new();
+        let (mut triggers, mut modes, mut stop, mut metrics) = (Vec::new(), Vec::new(), None, None);
+        let (mut messages, mut last_step, mut cut_short) = (0usize, 0u64, None);
+        let mut headset = Vec::new();
+        for item in stream {
+            let m = match item {
+                Ok(m) => m,
+                Err(e) => {
+                    cut_short = Some(e.to_string());
+                    break;
+                }
+            };
+            messages += 1;
+            let topic = m.channel.topic.as_str();
+            if !topics.iter().any(|t| t == topic) {
+                topics.push(topic.to_string());
+            }
+            if topic == RUN {
+                let r: Run = serde_json::from_slice(&m.data)
+                    .map_err(|e| ReadError::BadRun(e.to_string()))?;
+                run = Some(r);
+                continue;
+            }
+            let Some(r) = run.as_ref() else { continue };
+            let step = ns_step(m.log_time, r.dt);
+            let json = |data: &[u8]| serde_json::from_slice::<serde_json::Value>(data).ok();
+            match topic {
+                TRIGGER => {
+                    if let Ok(t) = serde_json::from_slice::<TriggerMsg>(&m.data) {
+                        last_step = last_step.max(t.step);
+                        triggers.push(t);
+                    }
+                }
+                MODE => {
+                    if let Ok(x) = serde_json::from_slice::<ModeMsg>(&m.data) {
+                        last_step = last_step.max(x.step);
+                        modes.push(x);
+                    }
+                }
+                STOP => stop = serde_json::from_slice::<StopMsg>(&m.data).ok(),
+                METRICS => metrics = json(&m.data),
+                t if t == HEADSET || t.starts_with(MOCAP_PREFIX) => {
+                    if let Ok(p) = PoseInFrame::decode(&m.data[..])
+                        && let (Some(pose), Some(ns)) = (pose_of(&p), stamp_ns(&p))
+                    {
+                        last_step = last_step.max(step);
+                        let a = Arrival {
+                            step,
+                            t_source: holospray::components::seconds_from_ns(ns),
+                            pose,
+                        };
+                        if t == HEADSET {
+                            headset.push(a)
+                        } else {
+                            by_topic.entry(t.to_string()).or_default().push(a)
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        let run = run.ok_or(ReadError::NotHolospray { topics: topics.clone() })?;
+        let mut mocap = BTreeMap::new();
+        for body in &run.bodies {
+            mocap.insert(body.id, by_topic.remove(&body.topic).unwrap_or_default());
+        }
+        Ok(Self {
+            run,
+            mocap,
+            headset,
+            triggers,
+            modes,
+            stop,
+            metrics,
+            messages,
+            last_step,
+            cut_short,
+        })
+    }
+
+    /// Reads a recording from a file.
+    pub fn open(path: &std::path::Path) -> Result<Self, ReadError> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| ReadError::Io(format!("cannot read {}: {e}", path.display())))?;
+        Self::read(&bytes)
+    }
+
+    /// Whether the file holds the whole trial (its final metrics were written).
+    pub fn is_complete(&self) -> bool {
+        self.metrics.is_some() && self.cut_short.is_none()
+    }
+}

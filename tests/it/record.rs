@@ -1,0 +1,147 @@
+//! Recording and replay: exact replay, counterfactual replay, and bad files.
+
+use holospray::config::Config;
+use holospray_app::{RunOptions, headless_app, load_scene, output, replay_app, run_to_end};
+use holospray_record::{ReadError, Recording};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("holospray-it-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Simulates and records a trial; returns its metrics file (as JSON text) and the recording.
+fn recorded(pattern: &str, mode: &str, seed: u64, name: &str) -> (String, PathBuf) {
+    let mut c = Config::default();
+    c.target.pattern = pattern.into();
+    c.assist.mode = mode.into();
+    c.sim.seed = seed;
+    c.sim.max_duration_s = 8.0;
+    let scene = load_scene(&c).unwrap();
+    let path = temp(name);
+    let options = RunOptions { record: Some(path.clone()), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    run_to_end(&mut app);
+    assert_eq!(holospray_app::recording_error(&app), None);
+    let m = output::metrics_file(app.world(), 0);
+    (serde_json::to_string_pretty(&m).unwrap(), path)
+}
+
+fn replayed(rec: Recording, mode: Option<&str>) -> (String, output::MetricsFile) {
+    let participant = rec.run.participant;
+    let mut app = replay_app(Arc::new(rec), mode.map(String::from)).unwrap();
+    run_to_end(&mut app);
+    let m = output::metrics_file(app.world(), participant);
+    (serde_json::to_string_pretty(&m).unwrap(), m)
+}
+
+#[test]
+fn a_replay_gives_the_recorded_metrics_to_the_bit() {
+    for (pattern, mode) in [("area", "manual"), ("strips", "auto")] {
+        let (original, path) = recorded(pattern, mode, 4, &format!("{pattern}-{mode}.mcap"));
+        let rec = Recording::open(&path).unwrap();
+        assert!(rec.is_complete(), "{:?}", rec.cut_short);
+        let recorded_metrics = rec.metrics.clone().unwrap();
+        let (again, m) = replayed(rec, None);
+        assert_eq!(original, again, "{pattern}/{mode}: metrics.json of the replay differs");
+        assert_eq!(
+            recorded_metrics,
+            serde_json::to_value(&m.metrics).unwrap(),
+            "against the recorded metrics message"
+        );
+    }
+}
+
+#[test]
+fn a_counterfactual_replay_keeps_the_motion_and_changes_the_robot() {
+    let (original, path) = recorded("strips", "manual", 5, "counterfactual.mcap");
+    let rec = Recording::open(&path).unwrap();
+    let (_, semi) = replayed(rec, Some("semi_auto"));
+    let manual: serde_json::Value = serde_json::from_str(&original).unwrap();
+    assert_eq!(semi.mode, "semi_auto");
+    // Same motion: the same trial length; another robot: other liquid.
+    assert_eq!(manual["duration_s"].as_f64().unwrap(), semi.metrics.duration_s);
+    assert_ne!(manual["volume_emitted_ml"].as_f64().unwrap(), semi.metrics.volume_emitted_ml);
+}
+
+#[test]
+fn a_file_cut_short_is_read_to_its_last_whole_chunk_and_replayed_that_far() {
+    let (_, path) = recorded("area", "manual", 6, "cut.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    let full = Recording::read(&bytes).unwrap();
+    for fraction in [0.3, 0.6, 0.9] {
+        let cut = &bytes[..(bytes.len() as f64 * fraction) as usize];
+        let rec = Recording::read(cut).unwrap();
+        assert!(
+            rec.cut_short.is_some() || rec.metrics.is_none(),
+            "{fraction}: reported as cut short"
+        );
+        assert!(!rec.is_complete());
+        assert!(rec.last_step <= full.last_step);
+        // It replays as far as it goes, and stops there.
+        let last = rec.last_step;
+        let (_, m) = replayed(rec, None);
+        assert!(
+            m.metrics.duration_s <= (last + 2) as f64 / 120.0 + 1e-9,
+            "{fraction}: {} s",
+            m.metrics.duration_s
+        );
+    }
+}
+
+#[test]
+fn random_bytes_a_foreign_mcap_and_a_damaged_chunk_are_refused_or_read_partly_without_panic() {
+    // Random bytes.
+    let mut x: u64 = 0x1234_5678;
+    let noise: Vec<u8> = (0..5000)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        })
+        .collect();
+    let e = Recording::read(&noise).unwrap_err();
+    assert!(matches!(e, ReadError::NotMcap(_)), "{e}");
+    assert!(e.to_string().contains("not an MCAP file"));
+    // An MCAP from another program.
+    let path = temp("foreign.mcap");
+    {
+        let mut w =
+            mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path).unwrap()))
+                .unwrap();
+        let schema = w.add_schema("sensor_msgs/Image", "ros1msg", b"uint32 height").unwrap();
+        let ch = w.add_channel(schema, "/camera/image", "ros1", &Default::default()).unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: 1,
+            log_time: 5,
+            publish_time: 5,
+        };
+        w.write_to_known_channel(&header, &[1, 2, 3, 4]).unwrap();
+        w.finish().unwrap();
+    }
+    let e = Recording::open(&path).unwrap_err();
+    assert!(matches!(e, ReadError::NotHolospray { .. }), "{e}");
+    assert!(
+        e.to_string().contains("/camera/image")
+            && e.to_string().contains("not recorded by holospray"),
+        "{e}"
+    );
+    // A damaged chunk in the middle of a holospray recording.
+    let (_, path) = recorded("islands", "manual", 7, "damaged.mcap");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 64] {
+        *b ^= 0xA5;
+    }
+    match Recording::read(&bytes) {
+        Ok(rec) => assert!(rec.cut_short.is_some(), "the damage is reported"),
+        Err(e) => assert!(!e.to_string().is_empty()),
+    }
+    // Empty and tiny files.
+    assert!(matches!(Recording::read(b""), Err(ReadError::NotMcap(_))));
+    assert!(matches!(Recording::read(b"\x89MCAP0\r\n"), Err(_)));
+}
