@@ -143,5 +143,5 @@ fn random_bytes_a_foreign_mcap_and_a_damaged_chunk_are_refused_or_read_partly_wi
     }
     // Empty and tiny files.
     assert!(matches!(Recording::read(b""), Err(ReadError::NotMcap(_))));
-    assert!(matches!(Recording::read(b"\x89MCAP0\r\n"), Err(_)));
+    assert!(Recording::read(b"\x89MCAP0\r\n").is_err());
 }
