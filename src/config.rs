@@ -23,6 +23,7 @@ pub struct Config {
     pub participant: ParticipantConfig,
     pub assist: AssistConfig,
     pub record: RecordConfig,
+    pub rerun: RerunConfig,
 }
 
 /// Clock and run length.
@@ -151,6 +152,9 @@ pub struct HeadsetConfig {
     /// centre's position in the marker's frame (metres) and its rotation (degrees about X, Y, Z).
     pub optical_centre_in_marker_m: [f64; 3],
     pub optical_centre_in_marker_deg: [f64; 3],
+    /// The display's field of view, degrees horizontal and vertical (drawn as the headset's
+    /// frustum; HoloLens 2: 43 × 29).
+    pub fov_deg: [f64; 2],
 }
 
 /// Registering the headset to the mocap.
@@ -221,6 +225,36 @@ pub struct RecordConfig {
     pub transforms_hz: f64,
     /// Score, coverage and MSE per second.
     pub score_hz: f64,
+}
+
+/// What the Rerun logger sends (`--rerun`), and how often. Nothing here changes a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RerunConfig {
+    /// Poses of the bodies, the nozzle and the headset per second.
+    pub transforms_hz: f64,
+    /// Positions of the particles in flight per second.
+    pub particles_hz: f64,
+    /// Score, coverage, MSE, gantry, valve and calibration residuals per second.
+    pub scalars_hz: f64,
+    /// Dose-colour textures of the mannequin per second (only when a dose changed; one more
+    /// at the end).
+    pub dose_hz: f64,
+    /// The time series are gathered for this long, seconds of simulation, and sent as columns
+    /// (a viewer sees them this much later).
+    pub batch_s: f64,
+}
+
+impl Default for RerunConfig {
+    fn default() -> Self {
+        Self {
+            transforms_hz: 30.0,
+            particles_hz: 30.0,
+            scalars_hz: 10.0,
+            dose_hz: 2.0,
+            batch_s: 0.5,
+        }
+    }
 }
 
 impl Default for RecordConfig {
@@ -327,6 +361,7 @@ impl Default for HeadsetConfig {
             jump_rad: 0.017,
             optical_centre_in_marker_m: [0.0, -0.085, -0.035],
             optical_centre_in_marker_deg: [4.0, -2.0, 1.0],
+            fov_deg: [43.0, 29.0],
         }
     }
 }
@@ -448,6 +483,26 @@ impl Config {
             problems.push(format!(
                 "mannequin.atlas_size must be between 8 and 4096 (it is {})",
                 self.mannequin.atlas_size
+            ));
+        }
+        let r = &self.rerun;
+        for (name, v) in [
+            ("rerun.transforms_hz", r.transforms_hz),
+            ("rerun.particles_hz", r.particles_hz),
+            ("rerun.scalars_hz", r.scalars_hz),
+            ("rerun.dose_hz", r.dose_hz),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                problems.push(format!("{name} must be zero (off) or a positive rate (it is {v})"));
+            }
+        }
+        if !(r.batch_s.is_finite() && r.batch_s > 0.0) {
+            problems.push(format!("rerun.batch_s must be a positive number (it is {})", r.batch_s));
+        }
+        if !self.headset.fov_deg.iter().all(|a| a.is_finite() && *a > 1.0 && *a < 179.0) {
+            problems.push(format!(
+                "headset.fov_deg must be two angles between 1 and 179 degrees (it is {:?})",
+                self.headset.fov_deg
             ));
         }
         if self.calibration.filter_f > 1.0 {

@@ -8,6 +8,9 @@
 //! - `trial`: 60 s of continuous spraying through the whole headless app (simulated mocap
 //!   included), and the default simulated participant's trial on each pattern; the figure is
 //!   simulated seconds per wall second.
+//! - `outputs`: the default participant's trial (area, seed 1) with nothing written, recorded
+//!   to MCAP, and recorded and logged to an .rrd file (the target: both together cost
+//!   at most 10 % of the trial's time); a paired run prints the ratios.
 //!
 //! Run: `cargo bench -p holospray_app --bench core`.
 
@@ -227,7 +230,101 @@ fn trial(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, hits, frame, trial, calibration, assist);
+/// CPU time of the calling thread, and of the whole process, seconds.
+fn cpu_times() -> (f64, f64) {
+    let read = |clock| {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes one timespec.
+        unsafe { libc::clock_gettime(clock, &mut ts) };
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    };
+    (read(libc::CLOCK_THREAD_CPUTIME_ID), read(libc::CLOCK_PROCESS_CPUTIME_ID))
+}
+
+/// The participant's trial with `outputs`: none, the MCAP recording, both it and the Rerun log.
+fn outputs(c: &mut Criterion) {
+    let config = Config::default();
+    let scene = load_scene(&config).unwrap();
+    let dir = std::env::temp_dir().join(format!("holospray-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let variants = ["none", "mcap", "mcap_and_rerun"];
+    let build = |variant: &str| {
+        let options = RunOptions {
+            record: (variant != "none").then(|| dir.join(format!("{variant}.mcap"))),
+            rerun: (variant == "mcap_and_rerun")
+                .then(|| holospray_rerun::RerunSink::Save(dir.join(format!("{variant}.rrd")))),
+            ..Default::default()
+        };
+        headless_app(&config, &scene, options).unwrap()
+    };
+    // Setup excluded; closing the files (the writers' last work) included.
+    let mut g = c.benchmark_group("outputs");
+    g.sample_size(10).measurement_time(Duration::from_secs(20));
+    for variant in variants {
+        g.bench_function(variant, |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    let mut app = build(variant);
+                    let t0 = Instant::now();
+                    run_to_end(&mut app);
+                    total += t0.elapsed();
+                }
+                total
+            })
+        });
+    }
+    g.finish();
+    // Paired: the variants in turn, 9 rounds; medians of wall time, of the frame loop's CPU
+    // time (this thread: what the trial's frames cost) and of the process's CPU time (the
+    // writer threads of the MCAP and of Rerun included).
+    let rounds = 9;
+    let mut wall = vec![Vec::new(); variants.len()];
+    let mut frame_cpu = vec![Vec::new(); variants.len()];
+    let mut all_cpu = vec![Vec::new(); variants.len()];
+    let mut steps = 0;
+    for _ in 0..rounds {
+        for (i, v) in variants.iter().enumerate() {
+            let mut app = build(v);
+            let (t0, (c0, p0)) = (Instant::now(), cpu_times());
+            steps = run_to_end(&mut app);
+            let (c1, p1) = cpu_times();
+            wall[i].push(t0.elapsed().as_secs_f64());
+            frame_cpu[i].push(c1 - c0);
+            all_cpu[i].push(p1 - p0);
+            assert!(holospray_app::recording_error(&app).is_none());
+            assert!(holospray_app::rerun_error(&app).is_none());
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let report = |what: &str, series: Vec<Vec<f64>>| {
+        let m: Vec<f64> = series.into_iter().map(median).collect();
+        let us = |t: f64| t / steps as f64 * 1e6;
+        println!(
+            "outputs/{what} (paired, median of {rounds}, {steps} steps): none {:.1} µs/step, mcap {:.1} ({:.3}×), mcap+rerun {:.1} ({:.3}×)",
+            us(m[0]),
+            us(m[1]),
+            m[1] / m[0],
+            us(m[2]),
+            m[2] / m[0]
+        );
+    };
+    report("wall", wall);
+    report("frame_loop_cpu", frame_cpu);
+    report("process_cpu", all_cpu);
+    let size = |name: &str| std::fs::metadata(dir.join(name)).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "outputs: files of one trial: {:.2} MB MCAP, {:.2} MB .rrd",
+        size("mcap_and_rerun.mcap") as f64 / 1e6,
+        size("mcap_and_rerun.rrd") as f64 / 1e6
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+criterion_group!(benches, hits, frame, trial, calibration, assist, outputs);
 criterion_main!(benches);
 
 fn calibration(c: &mut Criterion) {

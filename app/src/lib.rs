@@ -104,6 +104,36 @@ pub struct RunOptions {
     pub traits_seed: Option<u64>,
     /// Record the trial to this MCAP file.
     pub record: Option<std::path::PathBuf>,
+    /// Log the trial to Rerun (a file, a spawned viewer, a running viewer).
+    pub rerun: Option<holospray_rerun::RerunSink>,
+    /// Add the simulated headset and its calibration: the wearer does the calibration walk,
+    /// then stands and looks about. The headset changes nothing of the spray or the metrics.
+    pub headset: bool,
+}
+
+/// The name a trial's Rerun log gets in the viewer.
+pub fn run_name(config: &Config, participant: u32) -> String {
+    format!(
+        "{}-{}-seed{}-p{:02}",
+        config.target.pattern,
+        config.assist.mode,
+        config.sim.seed,
+        participant + 1
+    )
+}
+
+/// Adds the Rerun logger to `app` when `sink` is given; an unusable sink is refused before
+/// the run starts.
+pub fn add_rerun(
+    app: &mut App,
+    sink: Option<&holospray_rerun::RerunSink>,
+    name: &str,
+) -> Result<(), SetupError> {
+    if let Some(sink) = sink {
+        let stream = holospray_rerun::open_stream(sink, name).map_err(SetupError::Io)?;
+        app.add_plugins(holospray_rerun::RerunPlugin::new(stream));
+    }
+    Ok(())
 }
 
 /// A headless app for one simulated trial: core, deposition, assistance modes, simulated mocap
@@ -117,6 +147,7 @@ pub fn headless_app(
     if let Some(path) = &options.record {
         app.add_plugins(holospray_record::RecordPlugin { path: path.clone() });
     }
+    add_rerun(&mut app, options.rerun.as_ref(), &run_name(config, options.participant))?;
     app.add_plugins((
         holospray_sim::SimMocapPlugin,
         holospray_sim::SimParticipantPlugin {
@@ -124,6 +155,12 @@ pub fn headless_app(
             traits_seed: options.traits_seed,
         },
     ));
+    if options.headset {
+        app.add_plugins((
+            holospray_sim::SimHeadsetPlugin::default(),
+            holospray_calibration::CalibrationPlugin,
+        ));
+    }
     check_mode(&app, &config.assist.mode)?;
     finish_headless(&mut app);
     Ok(app)
@@ -179,10 +216,20 @@ pub fn check_mode(app: &App, mode: &str) -> Result<(), SetupError> {
 pub fn replay_app(
     recording: std::sync::Arc<holospray_record::Recording>,
     mode: Option<String>,
+    rerun: Option<&holospray_rerun::RerunSink>,
 ) -> Result<App, SetupError> {
     let config = recording.run.config.clone();
     let scene = load_scene(&config)?;
     let mut app = core_app(&config, &scene);
+    let name = format!(
+        "replay-{}{}",
+        run_name(&config, recording.run.participant),
+        mode.as_ref().map(|m| format!("-as-{m}")).unwrap_or_default()
+    );
+    add_rerun(&mut app, rerun, &name)?;
+    if !recording.headset.is_empty() {
+        app.add_plugins(holospray_calibration::CalibrationPlugin);
+    }
     app.add_plugins(holospray_record::ReplayPlugin { recording, mode: mode.clone() });
     check_mode(&app, mode.as_deref().unwrap_or(&config.assist.mode))?;
     finish_headless(&mut app);
@@ -216,7 +263,17 @@ pub fn run_to_end(app: &mut App) -> u64 {
     if let Some(mut r) = app.world_mut().get_resource_mut::<holospray_record::RecordState>() {
         let _ = r.finish();
     }
+    if let Some(mut r) = app.world_mut().get_resource_mut::<holospray_rerun::RerunState>()
+        && let Err(e) = r.finish()
+    {
+        r.error.get_or_insert(e);
+    }
     steps
+}
+
+/// The Rerun logger's problem, if any (the trial went on without it).
+pub fn rerun_error(app: &App) -> Option<String> {
+    app.world().get_resource::<holospray_rerun::RerunState>().and_then(|r| r.error.clone())
 }
 
 /// The recording's problem, if any: the first error it met (the trial went on without it).

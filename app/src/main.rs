@@ -56,6 +56,14 @@ enum Command {
         /// Do not record the trial (by default it is recorded to DIR/trial.mcap).
         #[arg(long)]
         no_record: bool,
+        /// Add the simulated headset and its calibration (the wearer does the calibration walk,
+        /// then stands and looks about); it changes nothing of the spray or the metrics.
+        #[arg(long)]
+        headset: bool,
+        /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
+        /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
+        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+        rerun: Option<Vec<String>>,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -73,6 +81,10 @@ enum Command {
         /// Replay under this assistance mode instead of the recorded one(s).
         #[arg(long)]
         mode: Option<String>,
+        /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
+        /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
+        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+        rerun: Option<Vec<String>>,
     },
     /// Register the headset's world frame to the motion capture (seed §III): T_ho, T_ro, the
     /// clock offset and the residuals, from a simulated walk or a recorded CSV.
@@ -141,6 +153,11 @@ enum Command {
         /// Do not record the trials (by default each is recorded to DIR/trials/*.mcap).
         #[arg(long)]
         no_record: bool,
+        /// Log every trial to Rerun: `save FILE.rrd` (one file per trial, named after it:
+        /// FILE-p01-t1-manual-area.rrd, …), `spawn` or `connect [URL]` (each trial its own
+        /// recording in the viewer).
+        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+        rerun: Option<Vec<String>>,
     },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
     MakeTargets {
@@ -157,6 +174,21 @@ enum Command {
         /// Output file; its extension chooses the format (.obj or .glb).
         file: PathBuf,
     },
+}
+
+/// The `--rerun` words, read.
+fn rerun_sink(words: Option<Vec<String>>) -> Result<Option<holospray_rerun::RerunSink>, String> {
+    words.map(|w| holospray_rerun::RerunSink::parse(&w)).transpose()
+}
+
+/// Says what went wrong with the recording or the Rerun log (the trial went on without them).
+fn warn_outputs(app: &bevy::app::App) {
+    if let Some(e) = holospray_app::recording_error(app) {
+        eprintln!("holospray: warning: the recording stopped: {e} (the trial went on)");
+    }
+    if let Some(e) = holospray_app::rerun_error(app) {
+        eprintln!("holospray: warning: {e} (the trial went on)");
+    }
 }
 
 fn main() -> ExitCode {
@@ -191,7 +223,10 @@ fn run(command: Command) -> Result<(), String> {
             participant,
             config,
             no_record,
+            headset,
+            rerun,
         } => {
+            let rerun = rerun_sink(rerun)?;
             let mut cfg = match &config {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
                 None => Config::default(),
@@ -211,12 +246,16 @@ fn run(command: Command) -> Result<(), String> {
             let started = std::time::Instant::now();
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
             let record = (!no_record).then(|| out.join("trial.mcap"));
-            let options = RunOptions { participant, traits_seed: None, record: record.clone() };
+            let options = RunOptions {
+                participant,
+                traits_seed: None,
+                record: record.clone(),
+                rerun: rerun.clone(),
+                headset,
+            };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             run_to_end(&mut app);
-            if let Some(e) = holospray_app::recording_error(&app) {
-                eprintln!("holospray: warning: the recording stopped: {e} (the trial went on)");
-            }
+            warn_outputs(&app);
             let world = app.world();
             let metrics = output::metrics_file(world, participant);
             let png = output::dose_png(world);
@@ -226,9 +265,13 @@ fn run(command: Command) -> Result<(), String> {
             if let Some(r) = record {
                 println!("  recorded {}", r.display());
             }
+            if let Some(holospray_rerun::RerunSink::Save(p)) = &rerun {
+                println!("  Rerun log {} (open it with `rerun {}`)", p.display(), p.display());
+            }
             Ok(())
         }
-        Command::Replay { recording, out, mode } => {
+        Command::Replay { recording, out, mode, rerun } => {
+            let rerun = rerun_sink(rerun)?;
             let rec = holospray_record::Recording::open(&recording)
                 .map_err(|e| format!("{}: {e}", recording.display()))?;
             let dt = rec.run.dt;
@@ -249,9 +292,10 @@ fn run(command: Command) -> Result<(), String> {
             let recorded_mode = rec.run.config.assist.mode.clone();
             let rec = std::sync::Arc::new(rec);
             let participant = rec.run.participant;
-            let mut app =
-                holospray_app::replay_app(rec, mode.clone()).map_err(|e| e.to_string())?;
+            let mut app = holospray_app::replay_app(rec, mode.clone(), rerun.as_ref())
+                .map_err(|e| e.to_string())?;
             run_to_end(&mut app);
+            warn_outputs(&app);
             let world = app.world();
             let metrics = output::metrics_file(world, participant);
             let png = output::dose_png(world);
@@ -386,7 +430,8 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Study { participants, seed, out, threads, config, no_record } => {
+        Command::Study { participants, seed, out, threads, config, no_record, rerun } => {
+            let rerun = rerun_sink(rerun)?;
             use holospray_app::study;
             use std::io::IsTerminal;
             let cfg = match &config {
@@ -405,6 +450,7 @@ fn run(command: Command) -> Result<(), String> {
                 seed,
                 threads,
                 record_dir.as_deref(),
+                rerun.as_ref(),
                 |done, total| {
                     let elapsed = started.elapsed().as_secs_f64();
                     if tty {

@@ -10,6 +10,7 @@ use holospray::components::StopReason;
 use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
 use holospray::domain::plot::{BarChart, PALETTE};
+use holospray_rerun::RerunSink;
 use holospray_sim::participant::Traits;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -84,13 +85,15 @@ pub fn recording_name(spec: &TrialSpec) -> String {
     format!("p{:02}-t{}-{}-{}.mcap", spec.participant + 1, spec.trial, spec.mode, spec.pattern)
 }
 
-/// Runs one trial of the study, recorded into `record_dir` if given.
+/// Runs one trial of the study, recorded into `record_dir` if given, logged to Rerun if
+/// `rerun` is given (a saved file gets the trial's name, see [`RerunSink::for_trial`]).
 pub fn run_trial(
     base: &Config,
     scene: &Scene,
     spec: &TrialSpec,
     study_seed: u64,
     record_dir: Option<&std::path::Path>,
+    rerun: Option<&RerunSink>,
 ) -> Result<TrialRow, String> {
     let mut c = base.clone();
     c.sim.seed = spec.seed;
@@ -100,9 +103,14 @@ pub fn run_trial(
         participant: spec.participant,
         traits_seed: Some(study_seed),
         record: record_dir.map(|d| d.join(recording_name(spec))),
+        rerun: rerun.map(|s| s.for_trial(recording_name(spec).trim_end_matches(".mcap"))),
+        headset: false,
     };
     let mut app = headless_app(&c, scene, options).map_err(|e| e.to_string())?;
     run_to_end(&mut app);
+    for e in [crate::recording_error(&app), crate::rerun_error(&app)].into_iter().flatten() {
+        eprintln!("holospray: warning: trial {}: {e} (the trial went on)", recording_name(spec));
+    }
     let world = app.world();
     Ok(TrialRow {
         spec: spec.clone(),
@@ -111,7 +119,8 @@ pub fn run_trial(
     })
 }
 
-/// Runs the whole study on `threads` threads, each trial recorded into `record_dir` if given;
+/// Runs the whole study on `threads` threads, each trial recorded into `record_dir` and logged
+/// to `rerun` if given;
 /// `progress(done, total)` is called from the calling thread as trials finish.
 pub fn run_study(
     base: &Config,
@@ -119,6 +128,7 @@ pub fn run_study(
     seed: u64,
     threads: usize,
     record_dir: Option<&std::path::Path>,
+    rerun: Option<&RerunSink>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<TrialRow>, String> {
     let specs = plan(participants, seed, &MODES);
@@ -138,7 +148,7 @@ pub fn run_study(
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(spec) = specs.get(i) else { break };
                     let scene = &scenes[spec.round as usize - 1];
-                    let row = run_trial(base, scene, spec, seed, record_dir);
+                    let row = run_trial(base, scene, spec, seed, record_dir, rerun);
                     results.lock().expect("results lock")[i] = Some(row);
                     done.fetch_add(1, Ordering::SeqCst);
                 }

@@ -6,6 +6,7 @@ mod common;
 mod pipeline;
 mod record;
 mod refusals;
+mod rerun;
 mod spray_model;
 mod study;
 mod trial;

@@ -31,7 +31,7 @@ fn recorded(pattern: &str, mode: &str, seed: u64, name: &str) -> (String, PathBu
 
 fn replayed(rec: Recording, mode: Option<&str>) -> (String, output::MetricsFile) {
     let participant = rec.run.participant;
-    let mut app = replay_app(Arc::new(rec), mode.map(String::from)).unwrap();
+    let mut app = replay_app(Arc::new(rec), mode.map(String::from), None).unwrap();
     run_to_end(&mut app);
     let m = output::metrics_file(app.world(), participant);
     (serde_json::to_string_pretty(&m).unwrap(), m)

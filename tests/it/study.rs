@@ -34,9 +34,9 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     c.sim.max_duration_s = 10.0;
     c.mannequin.atlas_size = 64;
     c.nozzle.particle_rate_hz = 2000.0;
-    let a = run_study(&c, 3, 5, 2, None, |_, _| {}).unwrap();
+    let a = run_study(&c, 3, 5, 2, None, None, |_, _| {}).unwrap();
     assert_eq!(a.len(), 27);
-    let b = run_study(&c, 3, 5, 1, None, |_, _| {}).unwrap();
+    let b = run_study(&c, 3, 5, 1, None, None, |_, _| {}).unwrap();
     assert_eq!(trials_csv(&a), trials_csv(&b), "same seed, other thread count, same file");
     let csv = trials_csv(&a);
     let header = csv.lines().next().unwrap();
@@ -67,6 +67,6 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     }
     assert!(summary_csv(&a).lines().count() > 1 + 3 * 4 * 5);
     assert!(figure(&a, "mse_bbox", "MSE", "MSE").starts_with(b"\x89PNG"));
-    let other = run_study(&c, 3, 6, 2, None, |_, _| {}).unwrap();
+    let other = run_study(&c, 3, 6, 2, None, None, |_, _| {}).unwrap();
     assert_ne!(trials_csv(&other), csv);
 }

@@ -26,6 +26,8 @@ impl Plugin for RecordPlugin {
             error: None,
             started: false,
             last: Last::default(),
+            bodies: Vec::new(),
+            nozzle: None,
         });
         match recorder {
             Ok(r) => app.world_mut().resource_mut::<RecordState>().recorder = Some(r),
@@ -43,6 +45,10 @@ pub struct RecordState {
     pub error: Option<String>,
     started: bool,
     last: Last,
+    /// The tracked bodies by id: entity, topic, name, is the headset.
+    bodies: Vec<(Entity, String, String, bool)>,
+    /// The robot's nozzle.
+    nozzle: Option<Entity>,
 }
 
 #[derive(Default)]
@@ -121,8 +127,15 @@ fn due(step: u64, dt: f64, hz: f64) -> bool {
 /// One step of recording.
 pub fn record_step(world: &mut World) {
     let Some(mut state) = world.remove_resource::<RecordState>() else { return };
+    // Hand the messages to the writer every 0.1 s (each hand-over wakes its thread).
+    let clock = *world.resource::<TrialClock>();
+    let hand_over = due(clock.step, clock.dt, 10.0)
+        || world.resource::<TrialState>().phase == TrialPhase::Finished;
     if state.recorder.is_some()
-        && let Err(e) = write_step(world, &mut state)
+        && let Err(e) = write_step(world, &mut state).and_then(|()| match &mut state.recorder {
+            Some(r) if hand_over => r.flush(),
+            _ => Ok(()),
+        })
     {
         state.error.get_or_insert(e.to_string());
         state.recorder = None; // stop recording; the trial goes on
@@ -138,26 +151,32 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     let clock = *world.resource::<TrialClock>();
     let (step, dt) = (clock.step, clock.dt);
     let log_ns = step_ns(step, dt);
-    let config = world.resource::<RunConfig>().0.clone();
     let rec = state.recorder.as_mut().expect("checked");
-    // Bodies, their samples, their poses.
-    let mut bodies = Vec::new();
-    let mut q = world.query::<(&TrackedBody, &PoseSamples, &Arrivals, &Pose, Has<Headset>)>();
-    let mut rows: Vec<(TrackedBody, f64, Arrivals, Isometry3d, bool)> = q
-        .iter(world)
-        .map(|(b, inbox, a, p, h)| (b.clone(), inbox.clock_offset, a.clone(), p.0, h))
-        .collect();
-    rows.sort_by_key(|r| r.0.id);
-    for (b, offset, _, _, _) in &rows {
-        bodies.push(Body {
-            id: b.id,
-            name: b.name.clone(),
-            topic: format!("{MOCAP_PREFIX}{}", b.name),
-            clock_offset: *offset,
-        });
-    }
     if !state.started {
         state.started = true;
+        let config = world.resource::<RunConfig>().0.clone();
+        // The tracked bodies (they do not change during a trial), by id.
+        let mut q = world.query::<(Entity, &TrackedBody, &PoseSamples, Has<Headset>)>();
+        let mut rows: Vec<_> = q
+            .iter(world)
+            .map(|(e, b, inbox, h)| (b.id, e, b.name.clone(), inbox.clock_offset, h))
+            .collect();
+        rows.sort_by_key(|r| r.0);
+        let bodies: Vec<Body> = rows
+            .iter()
+            .map(|(id, _, name, offset, _)| Body {
+                id: *id,
+                name: name.clone(),
+                topic: format!("{MOCAP_PREFIX}{name}"),
+                clock_offset: *offset,
+            })
+            .collect();
+        state.nozzle = world.query_filtered::<Entity, With<Nozzle>>().iter(world).next();
+        state.bodies = rows
+            .iter()
+            .zip(&bodies)
+            .map(|((_, e, name, _, h), b)| (*e, b.topic.clone(), name.clone(), *h))
+            .collect();
         let who = world.get_resource::<ParticipantInfo>().cloned().unwrap_or_default();
         let run = Run {
             format: 1,
@@ -166,7 +185,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             participant: who.index,
             traits_seed: who.traits_seed,
             participant_traits: who.traits,
-            bodies: bodies.clone(),
+            bodies,
             dt,
         };
         // The inputs of step 0 are none; the run info is logged at time 0.
@@ -185,10 +204,11 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             ),
         )?;
     }
-    for ((b, _, arrivals, _, is_headset), body) in rows.iter().zip(&bodies) {
+    for (entity, topic, _, is_headset) in &state.bodies {
+        let Some(arrivals) = world.get::<Arrivals>(*entity) else { continue };
         for s in &arrivals.samples {
             let ns = ns_f(s.t_source);
-            rec.proto(&body.topic, log_ns, ns.max(0) as u64, &pose_msg("mocap", ns, &s.pose))?;
+            rec.proto(topic, log_ns, ns.max(0) as u64, &pose_msg("mocap", ns, &s.pose))?;
         }
         if *is_headset {
             for s in &arrivals.headset {
@@ -201,12 +221,18 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
                 )?;
             }
         }
-        let _ = b;
     }
     // The person's trigger, the mode, the valve and gantry.
-    let mut nq = world.query::<(&UserTrigger, &Trigger, &GantrySetpoint, &Nozzle, &NozzlePose)>();
-    let nozzle =
-        nq.iter(world).next().map(|(u, t, s, n, p)| (u.0, t.0, s.0, n.gantry_offset, p.current));
+    let nozzle = state.nozzle.and_then(|e| {
+        let w = &*world;
+        Some((
+            w.get::<UserTrigger>(e)?.0,
+            w.get::<Trigger>(e)?.0,
+            w.get::<GantrySetpoint>(e)?.0,
+            w.get::<Nozzle>(e)?.gantry_offset,
+            w.get::<NozzlePose>(e)?.current,
+        ))
+    });
     if let Some((user, valve, setpoint, offset, _)) = nozzle {
         if state.last.trigger != Some(user) {
             state.last.trigger = Some(user);
@@ -227,8 +253,8 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             )?;
         }
     }
-    let mode = world.resource::<ActiveAssist>().0.clone();
-    if state.last.mode.as_ref() != Some(&mode) {
+    if state.last.mode.as_deref() != Some(world.resource::<ActiveAssist>().0.as_str()) {
+        let mode = world.resource::<ActiveAssist>().0.clone();
         if state.last.mode.is_some() {
             rec.proto(
                 LOG,
@@ -261,13 +287,22 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     }
     // Calibration.
     if let Some(a) = world.get_resource::<WorldAlignment>() {
-        let status = match &a.status {
-            CalibrationStatus::Idle => "idle".to_string(),
-            CalibrationStatus::Collecting { .. } => "collecting".to_string(),
-            CalibrationStatus::Refused { message, .. } => format!("refused: {message}"),
-            CalibrationStatus::Tracking { .. } => "tracking".to_string(),
+        let unchanged = match (&a.status, state.last.calibration.as_deref()) {
+            (CalibrationStatus::Idle, Some("idle")) => true,
+            (CalibrationStatus::Collecting { .. }, Some("collecting")) => true,
+            (CalibrationStatus::Tracking { .. }, Some("tracking")) => true,
+            (CalibrationStatus::Refused { message, .. }, Some(last)) => {
+                last.strip_prefix("refused: ") == Some(message.as_str())
+            }
+            _ => false,
         };
-        if state.last.calibration.as_ref() != Some(&status) {
+        if !unchanged {
+            let status = match &a.status {
+                CalibrationStatus::Idle => "idle".to_string(),
+                CalibrationStatus::Collecting { .. } => "collecting".to_string(),
+                CalibrationStatus::Refused { message, .. } => format!("refused: {message}"),
+                CalibrationStatus::Tracking { .. } => "tracking".to_string(),
+            };
             if status == "tracking" {
                 rec.proto(
                     LOG,
@@ -301,11 +336,13 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
         }
     }
     // Transforms.
-    let r = &config.record;
+    let r = world.resource::<RunConfig>().0.record.clone();
     if due(step, dt, r.transforms_hz) {
         let mut transforms = Vec::new();
-        for (b, _, _, pose, _) in &rows {
-            transforms.push(transform("mocap", &b.name, log_ns as i64, pose));
+        for (entity, _, name, _) in &state.bodies {
+            if let Some(pose) = world.get::<Pose>(*entity) {
+                transforms.push(transform("mocap", name, log_ns as i64, &pose.0));
+            }
         }
         if let Some((_, _, _, _, nozzle_pose)) = nozzle {
             transforms.push(transform("mocap", "nozzle", log_ns as i64, &nozzle_pose));
@@ -345,54 +382,59 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     Ok(())
 }
 
+/// Queues a dose snapshot: the doses are copied here, and encoded (raw doses as base64, the
+/// colour map as PNG) on the writer thread.
 fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result<(), RecordError> {
-    let mirror = &world.resource::<DoseMirror>().0;
+    let doses = world.resource::<DoseMirror>().0.clone();
     let surface = world.resource::<MannequinSurface>().0.clone();
     let pattern = world.resource::<TargetPattern>();
-    let atlas = &surface.atlas;
-    let mut bytes = Vec::with_capacity(mirror.len() * 4);
-    for d in mirror {
-        bytes.extend_from_slice(&d.to_le_bytes());
-    }
-    rec.json(
-        DOSE,
-        "holospray.Doses",
-        log_ns,
-        &DosesMsg {
-            t,
-            width: atlas.width,
-            height: atlas.height,
-            texels: mirror.len(),
-            doses_f32le_base64: base64::engine::general_purpose::STANDARD.encode(&bytes),
-        },
-    )?;
-    let img = holospray::domain::dose_image::render_dose_map(
-        atlas,
-        &pattern.is_target,
-        mirror,
-        pattern.dose,
-        1,
-    );
-    // Only the atlas (the legend is for people reading the PNG).
-    let png = {
-        let rows = atlas.height as usize;
-        let w = atlas.width as usize;
-        let pixels = img.pixels[..rows * w * 3].to_vec();
+    let (is_target, t_dose) = (pattern.is_target.clone(), pattern.dose);
+    rec.deferred(Box::new(move |sink| {
+        let atlas = &surface.atlas;
+        let mut bytes = Vec::with_capacity(doses.len() * 4);
+        for d in &doses {
+            bytes.extend_from_slice(&d.to_le_bytes());
+        }
+        sink.json(
+            DOSE,
+            "holospray.Doses",
+            log_ns,
+            &DosesMsg {
+                t,
+                width: atlas.width,
+                height: atlas.height,
+                texels: doses.len(),
+                doses_f32le_base64: base64::engine::general_purpose::STANDARD.encode(&bytes),
+            },
+        )?;
         let img =
-            image::RgbImage::from_raw(atlas.width, atlas.height, pixels).expect("atlas-sized");
-        let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png).map_err(|e| RecordError(e.to_string()))?;
-        out.into_inner()
-    };
-    rec.proto(
-        DOSE_IMAGE,
-        log_ns,
-        log_ns,
-        &CompressedImage {
-            timestamp: Some(ts(log_ns as i64)),
-            frame_id: "atlas".into(),
-            data: png.into(),
-            format: "png".into(),
-        },
-    )
+            holospray::domain::dose_image::render_dose_map(atlas, &is_target, &doses, t_dose, 1);
+        // Only the atlas (the legend is for people reading the PNG).
+        let png = {
+            let rows = atlas.height as usize;
+            let w = atlas.width as usize;
+            let pixels = img.pixels[..rows * w * 3].to_vec();
+            let img = image::RgbImage::from_raw(atlas.width, atlas.height, pixels)
+                .ok_or_else(|| RecordError("dose image: wrong size".into()))?;
+            let mut out = Vec::new();
+            let encoder = image::codecs::png::PngEncoder::new_with_quality(
+                &mut out,
+                image::codecs::png::CompressionType::Fast,
+                image::codecs::png::FilterType::Adaptive,
+            );
+            img.write_with_encoder(encoder).map_err(|e| RecordError(e.to_string()))?;
+            out
+        };
+        sink.proto(
+            DOSE_IMAGE,
+            log_ns,
+            log_ns,
+            &CompressedImage {
+                timestamp: Some(ts(log_ns as i64)),
+                frame_id: "atlas".into(),
+                data: png.into(),
+                format: "png".into(),
+            },
+        )
+    }))
 }

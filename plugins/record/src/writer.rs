@@ -1,4 +1,10 @@
 //! Writing an MCAP: channels made on first use, zstd chunks, finished explicitly.
+//!
+//! The frame loop only serialises each message (a few hundred bytes of protobuf or JSON) and
+//! hands it to a writer thread, which owns the file: chunking, zstd, CRCs and I/O happen
+//! there, and so does whatever a [`Recorder::deferred`] job does (the dose snapshots: PNG and
+//! raw doses). The thread takes the messages in the order they were given, so a run's file is
+//! the same bytes every time. A killed process leaves the chunks the thread finished.
 
 use crate::format::{PROFILE, json_schema};
 use foxglove::Encode;
@@ -6,9 +12,11 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
 
 /// What went wrong writing a recording.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct RecordError(pub String);
 
 impl std::fmt::Display for RecordError {
@@ -19,8 +27,241 @@ impl std::fmt::Display for RecordError {
 
 impl std::error::Error for RecordError {}
 
-/// An MCAP being written.
+/// A job run on the writer thread, in order with the messages around it.
+pub type Job = Box<dyn FnOnce(&mut Sink) -> Result<(), RecordError> + Send + Sync>;
+
+enum Cmd {
+    Channel {
+        id: u16,
+        topic: String,
+        schema: (String, String, Vec<u8>),
+        message_encoding: String,
+    },
+    Message {
+        id: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        data: Vec<u8>,
+    },
+    Job(Job),
+    /// The commands of one step (one hand-over to the writer per step, not per message).
+    Batch(Vec<Cmd>),
+    Finish,
+}
+
+/// Steps queued before the frame loop waits for the writer (several seconds of a trial).
+const QUEUE: usize = 1 << 10;
+
+/// An MCAP being written (the frame loop's end of it).
 pub struct Recorder {
+    tx: Option<SyncSender<Cmd>>,
+    thread: Option<std::thread::JoinHandle<Result<PathBuf, RecordError>>>,
+    /// The writer's first error, seen by the next call.
+    failed: Arc<Mutex<Option<RecordError>>>,
+    channels: BTreeMap<String, u16>,
+    path: PathBuf,
+    /// Commands not yet handed over (see [`Recorder::flush`]).
+    pending: Vec<Cmd>,
+}
+
+impl Recorder {
+    /// Creates (or replaces) the file at `path` and starts its writer thread.
+    pub fn create(path: &Path) -> Result<Self, RecordError> {
+        let sink = Sink::create(path)?;
+        let (tx, rx) = sync_channel(QUEUE);
+        let failed = Arc::new(Mutex::new(None));
+        let f = failed.clone();
+        let thread = std::thread::Builder::new()
+            .name("mcap writer".into())
+            .spawn(move || write_thread(sink, rx, f))
+            .map_err(|e| RecordError(format!("cannot start the recording's writer: {e}")))?;
+        Ok(Self {
+            tx: Some(tx),
+            thread: Some(thread),
+            failed,
+            channels: BTreeMap::new(),
+            path: path.to_path_buf(),
+            pending: Vec::new(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn send(&mut self, cmd: Cmd) -> Result<(), RecordError> {
+        self.pending.push(cmd);
+        Ok(())
+    }
+
+    /// Hands what was given since the last call to the writer (the recorder calls it once per
+    /// step). Reports the writer's first error.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        if let Some(e) = self.failed.lock().ok().and_then(|f| f.clone()) {
+            return Err(e);
+        }
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let cmd = Cmd::Batch(std::mem::take(&mut self.pending));
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.send(cmd).is_ok());
+        if sent {
+            Ok(())
+        } else {
+            Err(self.failed.lock().ok().and_then(|f| f.clone()).unwrap_or_else(|| {
+                RecordError(format!("{}: the writer stopped", self.path.display()))
+            }))
+        }
+    }
+
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema: impl FnOnce() -> Result<(String, String, Vec<u8>), RecordError>,
+        message_encoding: &str,
+    ) -> Result<u16, RecordError> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let id = self.channels.len() as u16;
+        let cmd = Cmd::Channel {
+            id,
+            topic: topic.to_string(),
+            schema: schema()?,
+            message_encoding: message_encoding.into(),
+        };
+        self.send(cmd)?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    /// Writes one of holospray's own JSON messages.
+    pub fn json<T: serde::Serialize>(
+        &mut self,
+        topic: &str,
+        schema: &str,
+        log_ns: u64,
+        value: &T,
+    ) -> Result<(), RecordError> {
+        let id = self.channel(
+            topic,
+            || Ok((schema.into(), "jsonschema".into(), json_schema(schema).into_bytes())),
+            "json",
+        )?;
+        let data = serde_json::to_vec(value).map_err(|e| RecordError(format!("{topic}: {e}")))?;
+        self.send(Cmd::Message { id, log_ns, publish_ns: log_ns, data })
+    }
+
+    /// Writes a Foxglove message (protobuf); `publish_ns` is the time of its source.
+    pub fn proto<T: Encode>(
+        &mut self,
+        topic: &str,
+        log_ns: u64,
+        publish_ns: u64,
+        value: &T,
+    ) -> Result<(), RecordError> {
+        let id = self.channel(topic, proto_schema::<T>(topic), &T::get_message_encoding())?;
+        let mut data = Vec::with_capacity(128);
+        value.encode(&mut data).map_err(|e| RecordError(format!("{topic}: {e}")))?;
+        self.send(Cmd::Message { id, log_ns, publish_ns, data })
+    }
+
+    /// Runs `job` on the writer thread after the messages given so far (heavy encoding that
+    /// must not hold up the frame loop).
+    pub fn deferred(&mut self, job: Job) -> Result<(), RecordError> {
+        self.send(Cmd::Job(job))
+    }
+
+    /// Writes the summary and closes the file; waits for the writer.
+    pub fn finish(mut self) -> Result<PathBuf, RecordError> {
+        self.close()
+    }
+
+    fn close(&mut self) -> Result<PathBuf, RecordError> {
+        let flushed = self.flush();
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Cmd::Finish);
+        }
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(result)) => flushed.and(result),
+            Some(Err(_)) => Err(RecordError(format!("{}: the writer failed", self.path.display()))),
+            None => Err(RecordError(format!("{}: already closed", self.path.display()))),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without [`Recorder::finish`] still finishes its file.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.close();
+        }
+    }
+}
+
+fn proto_schema<T: Encode>(
+    topic: &str,
+) -> impl FnOnce() -> Result<(String, String, Vec<u8>), RecordError> + '_ {
+    move || {
+        let s = T::get_schema().ok_or_else(|| RecordError(format!("{topic}: no schema")))?;
+        Ok((s.name.to_string(), s.encoding.to_string(), s.data.to_vec()))
+    }
+}
+
+fn write_thread(
+    mut sink: Sink,
+    rx: Receiver<Cmd>,
+    failed: Arc<Mutex<Option<RecordError>>>,
+) -> Result<PathBuf, RecordError> {
+    let mut ids: Vec<u16> = Vec::new();
+    fn run(cmd: Cmd, sink: &mut Sink, ids: &mut Vec<u16>) -> Result<bool, RecordError> {
+        match cmd {
+            Cmd::Batch(cmds) => {
+                for c in cmds {
+                    if !run(c, sink, ids)? {
+                        return Ok(false);
+                    }
+                }
+            }
+            Cmd::Channel { id, topic, schema, message_encoding } => {
+                let wid =
+                    sink.channel(&topic, (&schema.0, &schema.1, &schema.2), &message_encoding)?;
+                if ids.len() <= id as usize {
+                    ids.resize(id as usize + 1, 0);
+                }
+                ids[id as usize] = wid;
+            }
+            Cmd::Message { id, log_ns, publish_ns, data } => {
+                let wid = ids.get(id as usize).copied().unwrap_or(0);
+                sink.write(wid, log_ns, publish_ns, &data)?;
+            }
+            Cmd::Job(job) => job(sink)?,
+            Cmd::Finish => return Ok(false),
+        }
+        Ok(true)
+    }
+    // Until Finish, or until the frame loop's end is dropped (then finish anyway).
+    while let Ok(cmd) = rx.recv() {
+        match run(cmd, &mut sink, &mut ids) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                if let Ok(mut f) = failed.lock() {
+                    f.get_or_insert(e.clone());
+                }
+                return Err(e);
+            }
+        }
+    }
+    sink.finish().inspect_err(|e| {
+        if let Ok(mut f) = failed.lock() {
+            f.get_or_insert(e.clone());
+        }
+    })
+}
+
+/// The MCAP file itself (on the writer thread).
+pub struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
     channels: BTreeMap<String, u16>,
     sequence: u32,
@@ -28,9 +269,8 @@ pub struct Recorder {
     buf: Vec<u8>,
 }
 
-impl Recorder {
-    /// Creates (or replaces) the file at `path`.
-    pub fn create(path: &Path) -> Result<Self, RecordError> {
+impl Sink {
+    fn create(path: &Path) -> Result<Self, RecordError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .map_err(|e| RecordError(format!("cannot create {}: {e}", dir.display())))?;
@@ -41,6 +281,8 @@ impl Recorder {
             .profile(PROFILE)
             .library(format!("holospray {}", holospray::VERSION))
             .compression(Some(mcap::Compression::Zstd))
+            // zstd on this thread (its worker threads would compete with the frame loop).
+            .compression_threads(0)
             .chunk_size(Some(1 << 20))
             .create(BufWriter::new(file))
             .map_err(|e| RecordError(format!("{}: {e}", path.display())))?;
@@ -51,10 +293,6 @@ impl Recorder {
             path: path.to_path_buf(),
             buf: Vec::new(),
         })
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.path
     }
 
     fn channel(
@@ -76,7 +314,13 @@ impl Recorder {
         Ok(id)
     }
 
-    fn write(&mut self, channel_id: u16, log_ns: u64, publish_ns: u64) -> Result<(), RecordError> {
+    fn write(
+        &mut self,
+        channel_id: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id,
@@ -85,7 +329,7 @@ impl Recorder {
             publish_time: publish_ns,
         };
         self.writer
-            .write_to_known_channel(&header, &self.buf)
+            .write_to_known_channel(&header, data)
             .map_err(|e| RecordError(format!("{}: {e}", self.path.display())))
     }
 
@@ -99,10 +343,13 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let js = json_schema(schema);
         let id = self.channel(topic, (schema, "jsonschema", js.as_bytes()), "json")?;
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, value)
-            .map_err(|e| RecordError(format!("{topic}: {e}")))?;
-        self.write(id, log_ns, log_ns)
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = serde_json::to_writer(&mut buf, value)
+            .map_err(|e| RecordError(format!("{topic}: {e}")))
+            .and_then(|()| self.write(id, log_ns, log_ns, &buf));
+        self.buf = buf;
+        r
     }
 
     /// Writes a Foxglove message (protobuf); `publish_ns` is the time of its source.
@@ -116,19 +363,21 @@ impl Recorder {
         let id = match self.channels.get(topic) {
             Some(&id) => id,
             None => {
-                let schema =
-                    T::get_schema().ok_or_else(|| RecordError(format!("{topic}: no schema")))?;
-                let encoding = T::get_message_encoding();
-                self.channel(topic, (&schema.name, &schema.encoding, &schema.data), &encoding)?
+                let (name, encoding, data) = proto_schema::<T>(topic)()?;
+                self.channel(topic, (&name, &encoding, &data), &T::get_message_encoding())?
             }
         };
-        self.buf.clear();
-        value.encode(&mut self.buf).map_err(|e| RecordError(format!("{topic}: {e}")))?;
-        self.write(id, log_ns, publish_ns)
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = value
+            .encode(&mut buf)
+            .map_err(|e| RecordError(format!("{topic}: {e}")))
+            .and_then(|()| self.write(id, log_ns, publish_ns, &buf));
+        self.buf = buf;
+        r
     }
 
-    /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<PathBuf, RecordError> {
+    fn finish(mut self) -> Result<PathBuf, RecordError> {
         self.writer.finish().map_err(|e| RecordError(format!("{}: {e}", self.path.display())))?;
         Ok(self.path)
     }

@@ -1,0 +1,514 @@
+//! The Bevy adapter: one exclusive system in [`FrameSystems::Present`] logs the step.
+//!
+//! Entities (Y up, metres, the mocap frame is `world`):
+//! - `world/mannequin` (its mocap pose) with `world/mannequin/mesh`: the mesh, textured with the
+//!   dose colours (the texture is re-sent at `rerun.dose_hz` when a dose changed);
+//! - `world/robot` and `world/robot/nozzle` (the nozzle on its gantry, in the robot's frame);
+//! - `world/particles`: the particles in flight;
+//! - `world/headset_marker` (`P_r`), `world/headset_world` (the registered `T_ho`), and under it
+//!   `headset` (`P_h`) with its display frustum `headset/display`;
+//! - `plots/…`: score, coverage, MSE in the target box, gantry offset, valve, calibration
+//!   residuals and error; `events`: trial start and stop, mode switches, calibration.
+//!
+//! Timelines: `sim_time` (seconds of simulation) and `frame` (the fixed step).
+
+use crate::columns::Batch;
+use crate::sink::RerunSink;
+use crate::texture::DoseTexture;
+use bevy::ecs::message::{MessageCursor, Messages};
+use bevy::math::Isometry3d;
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::systems::{FrameSystems, update_texel_colours};
+use rerun::RecordingStream;
+use rerun::blueprint::{
+    Blueprint, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
+};
+
+/// Application id of every holospray log (the viewer groups recordings under it).
+pub const APPLICATION_ID: &str = "holospray";
+
+/// Opens the log of one run, named `name` (a trial, a replay), with the layout the viewer
+/// opens on: the 3D view beside the time series over the event log.
+pub fn open_stream(sink: &RerunSink, name: &str) -> Result<RecordingStream, String> {
+    let blueprint = Blueprint::new(Horizontal::new([
+        Spatial3DView::new("scene").with_origin("/world").into(),
+        Vertical::new([
+            TimeSeriesView::new("score, coverage, MSE").with_origin("/plots").into(),
+            TextLogView::new("events").with_origin("/events").into(),
+        ])
+        .with_row_shares([2.0, 1.0])
+        .into(),
+    ]))
+    .with_auto_views(false);
+    let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+        .recording_name(name)
+        .with_blueprint(blueprint);
+    match sink {
+        RerunSink::Save(path) => builder
+            .save(path)
+            .map_err(|e| format!("cannot write the Rerun log {}: {e}", path.display())),
+        RerunSink::Spawn => builder.spawn().map_err(|e| {
+            format!(
+                "cannot start a Rerun viewer: {e}. Install it (`pip install rerun-sdk==0.36.3` \
+                 puts `rerun` on the PATH), or use `--rerun save FILE.rrd`"
+            )
+        }),
+        RerunSink::Connect(url) => {
+            // The SDK would buffer and retry in the background; a researcher wants to know now.
+            let addr = crate::sink::socket_addr(url)?;
+            std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_secs(2))
+                .map_err(|e| {
+                    format!(
+                        "nothing answers at {url} ({e}): start a viewer there first (`rerun`, \
+                         or `rerun --port {} --save FILE.rrd` without a display)",
+                        addr.port()
+                    )
+                })?;
+            builder
+                .connect_grpc_opts(url.clone())
+                .map_err(|e| format!("cannot connect to the Rerun viewer at {url}: {e}"))
+        }
+    }
+}
+
+/// Logs the run to `stream` (see [`open_stream`]).
+pub struct RerunPlugin {
+    /// Taken by `build` (the app's [`RerunState`] holds the only handle, so that finishing
+    /// the state closes the log).
+    pub stream: std::sync::Mutex<Option<RecordingStream>>,
+}
+
+impl RerunPlugin {
+    pub fn new(stream: RecordingStream) -> Self {
+        Self { stream: std::sync::Mutex::new(Some(stream)) }
+    }
+}
+
+impl Plugin for RerunPlugin {
+    fn build(&self, app: &mut App) {
+        let stream = self.stream.lock().ok().and_then(|mut s| s.take());
+        app.insert_resource(RerunState {
+            stream,
+            error: None,
+            started: false,
+            texture: None,
+            cursor: MessageCursor::default(),
+            last: Last::default(),
+            batch: Batch::default(),
+            batch_started: 0,
+            scene: None,
+        })
+        .add_systems(
+            FixedUpdate,
+            log_step.in_set(FrameSystems::Present).after(update_texel_colours),
+        );
+    }
+}
+
+/// The log and what it last sent.
+#[derive(Resource)]
+pub struct RerunState {
+    stream: Option<RecordingStream>,
+    /// The first error (logging stops; the trial goes on).
+    pub error: Option<String>,
+    started: bool,
+    texture: Option<DoseTexture>,
+    cursor: MessageCursor<DosesChanged>,
+    last: Last,
+    batch: Batch,
+    /// Step of the oldest row in `batch`.
+    batch_started: u64,
+    /// The scene's entities (they do not change during a trial), found at the first step.
+    scene: Option<SceneEntities>,
+}
+
+/// Where the logger reads from, so that a step looks entities up instead of querying.
+struct SceneEntities {
+    /// Tracked bodies with their entity paths.
+    bodies: Vec<(Entity, &'static str)>,
+    robot: Option<Entity>,
+    nozzle: Option<Entity>,
+    headset: Option<Entity>,
+    particles: QueryState<(&'static SprayParticle, &'static Position)>,
+}
+
+impl SceneEntities {
+    fn find(world: &mut World) -> Self {
+        let mut q =
+            world.query::<(Entity, &TrackedBody, Has<Mannequin>, Has<Robot>, Has<Headset>)>();
+        let mut found: Vec<(u32, Entity, &'static str)> = q
+            .iter(world)
+            .filter_map(|(e, b, m, r, h)| {
+                let path = if m {
+                    "world/mannequin"
+                } else if r {
+                    "world/robot"
+                } else if h {
+                    "world/headset_marker"
+                } else {
+                    return None;
+                };
+                Some((b.id, e, path))
+            })
+            .collect();
+        found.sort_by_key(|f| f.0);
+        let robot = found.iter().find(|f| f.2 == "world/robot").map(|f| f.1);
+        let headset = found.iter().find(|f| f.2 == "world/headset_marker").map(|f| f.1);
+        let nozzle = world.query_filtered::<Entity, With<Nozzle>>().iter(world).next();
+        SceneEntities {
+            bodies: found.into_iter().map(|(_, e, p)| (e, p)).collect(),
+            robot,
+            nozzle,
+            headset,
+            particles: world.query(),
+        }
+    }
+}
+
+#[derive(Default)]
+struct Last {
+    mode: Option<String>,
+    phase: Option<TrialPhase>,
+    /// The calibration status last logged: its kind, and the refusal's message.
+    calibration: Option<(u8, String)>,
+}
+
+impl RerunState {
+    /// The dose-colour texture as last updated (after the first step).
+    pub fn texture(&self) -> Option<&DoseTexture> {
+        self.texture.as_ref()
+    }
+
+    /// Whether the log is still open.
+    pub fn is_open(&self) -> bool {
+        self.stream.is_some()
+    }
+
+    /// Sends what is buffered and closes the log (the trial's end, or Ctrl-C). Idempotent.
+    pub fn finish(&mut self) -> Result<(), String> {
+        let Some(stream) = self.stream.take() else { return Ok(()) };
+        let sent = self.batch.send(&stream);
+        match sent.map_err(|e| e.to_string()).and_then(|()| {
+            stream.flush_with_timeout(std::time::Duration::from_secs(20)).map_err(|e| e.to_string())
+        }) {
+            Ok(()) => {
+                drop(stream); // a saved file gets its footer here
+                Ok(())
+            }
+            Err(e) => {
+                // A viewer that went away: dropping the stream would wait for it forever.
+                std::mem::forget(stream);
+                Err(format!("the Rerun log was not fully sent: {e}"))
+            }
+        }
+    }
+}
+
+/// Every `hz` per second, at step `step` of length `dt`.
+fn due(step: u64, dt: f64, hz: f64) -> bool {
+    if hz <= 0.0 {
+        return false;
+    }
+    let every = ((1.0 / hz) / dt).round().max(1.0) as u64;
+    step.is_multiple_of(every)
+}
+
+/// `rec` with its time set to `step`, `t` (the time series go as columns, with their own
+/// times; only the rare row-wise logs need this).
+fn at(rec: &RecordingStream, step: u64, t: f64) -> &RecordingStream {
+    rec.set_time_sequence("frame", step as i64);
+    rec.set_duration_secs("sim_time", t);
+    rec
+}
+
+/// A pose as Rerun's translation and quaternion (x, y, z, w).
+fn parts(p: &Isometry3d) -> ([f32; 3], [f32; 4]) {
+    let (t, q) = (p.translation, p.rotation);
+    ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+}
+
+type LogResult = Result<(), rerun::RecordingStreamError>;
+
+/// One step of logging.
+pub fn log_step(world: &mut World) {
+    let Some(mut state) = world.remove_resource::<RerunState>() else { return };
+    if let Some(stream) = state.stream.clone() {
+        let result = log(world, &mut state, &stream);
+        let finished = world.resource::<TrialState>().phase == TrialPhase::Finished;
+        if let Err(e) = result {
+            state.error.get_or_insert(format!("Rerun logging stopped: {e}"));
+            state.stream = None;
+        } else if finished && let Err(e) = state.finish() {
+            state.error.get_or_insert(e);
+        }
+    }
+    world.insert_resource(state);
+}
+
+fn log(world: &mut World, state: &mut RerunState, rec: &RecordingStream) -> LogResult {
+    let clock = *world.resource::<TrialClock>();
+    let r = world.resource::<RunConfig>().0.rerun.clone();
+    if !state.started {
+        state.started = true;
+        let config = world.resource::<RunConfig>().0.clone();
+        state.scene = Some(SceneEntities::find(world));
+        start(world, state, rec, &config)?;
+    }
+    // Keep the texture current every step (cheap: only changed texels), send it when due.
+    {
+        let messages = world.resource::<Messages<DosesChanged>>();
+        let changed: Vec<Entity> =
+            state.cursor.read(messages).flat_map(|m| m.texels.iter().copied()).collect();
+        if let Some(tex) = state.texture.as_mut() {
+            for e in changed {
+                if let (Some(t), Some(c)) = (world.get::<Texel>(e), world.get::<TexelColour>(e)) {
+                    tex.set(t.index as usize, c.0);
+                }
+            }
+        }
+    }
+    let trial = *world.resource::<TrialState>();
+    let finished = trial.phase == TrialPhase::Finished;
+    if (due(clock.step, clock.dt, r.dose_hz) || finished)
+        && let Some(tex) = state.texture.as_mut()
+        && tex.take_dirty()
+    {
+        at(rec, clock.step, clock.t()).log(
+            "world/mannequin/mesh",
+            &rerun::Mesh3D::update_fields().with_albedo_texture(
+                rerun::datatypes::ImageFormat::rgb8([tex.width, tex.height]),
+                tex.rgb.clone(),
+            ),
+        )?;
+    }
+    let (step, t) = (clock.step, clock.t());
+    if state.batch.rows() == 0 {
+        state.batch_started = step;
+    }
+    let scene = state.scene.as_mut().expect("found at the first step");
+    if due(step, clock.dt, r.transforms_hz) {
+        log_bodies(world, scene, &mut state.batch, step, t);
+    }
+    if due(step, clock.dt, r.particles_hz) {
+        let q = scene.particles.iter(world);
+        let points = q.filter(|(p, _)| p.in_flight).map(|(_, x)| x.0.to_array());
+        state.batch.points("world/particles", step, t, points);
+    }
+    if due(step, clock.dt, r.scalars_hz) {
+        log_scalars(world, scene, &mut state.batch, step, t);
+    }
+    if finished || (step - state.batch_started) as f64 * clock.dt >= r.batch_s {
+        state.batch.send(rec)?;
+    }
+    log_events(world, state, rec, &trial, step, t)
+}
+
+fn start(
+    world: &mut World,
+    state: &mut RerunState,
+    rec: &RecordingStream,
+    config: &holospray::config::Config,
+) -> LogResult {
+    rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Y_UP())?;
+    let surface = world.resource::<MannequinSurface>().0.clone();
+    let mesh = &surface.mesh;
+    let mut m = rerun::Mesh3D::new(mesh.positions.iter().copied())
+        .with_triangle_indices(mesh.triangles.iter().map(|t| rerun::TriangleIndices::from(*t)))
+        .with_vertex_texcoords(mesh.uvs.iter().copied());
+    if let Some(n) = &mesh.normals {
+        m = m.with_vertex_normals(n.iter().copied());
+    }
+    rec.log_static("world/mannequin/mesh", &m)?;
+    // The texture starts from the texels' colours now (all white/blue at the start).
+    let index = world.resource::<TexelIndex>().entities.clone();
+    let colours: Vec<[u8; 3]> = index
+        .iter()
+        .map(|&e| world.get::<TexelColour>(e).map(|c| c.0).unwrap_or([255, 255, 255]))
+        .collect();
+    state.texture = Some(DoseTexture::new(&surface.atlas, |k| colours[k]));
+    for (path, length) in
+        [("world/robot", 0.05), ("world/robot/nozzle", 0.02), ("world/headset_marker", 0.04)]
+    {
+        rec.log_static(path, &rerun::TransformAxes3D::new(length))?;
+    }
+    rec.log_static(
+        "world/particles",
+        &rerun::Points3D::update_fields()
+            .with_radii([0.002])
+            .with_colors([rerun::Color::from_rgb(40, 120, 255)]),
+    )?;
+    let [h, v] = config.headset.fov_deg;
+    let aspect = (h.to_radians() / 2.0).tan() / (v.to_radians() / 2.0).tan();
+    rec.log_static(
+        "world/headset_world/headset/display",
+        &rerun::Pinhole::from_fov_and_aspect_ratio(v.to_radians() as f32, aspect as f32)
+            .with_camera_xyz(rerun::components::ViewCoordinates::RUB)
+            .with_image_plane_distance(0.3),
+    )?;
+    for (path, name) in [
+        ("plots/score", "score"),
+        ("plots/coverage", "coverage"),
+        ("plots/mse_bbox", "MSE in the target box"),
+        ("plots/gantry_offset_mm", "gantry offset (mm)"),
+        ("plots/valve_open", "valve open"),
+        ("plots/calibration/residual_mm", "calibration residual (mm)"),
+        ("plots/calibration/residual_mrad", "calibration residual (mrad)"),
+        ("plots/calibration/error_mm", "hologram error vs truth (mm)"),
+    ] {
+        rec.log_static(path, &rerun::SeriesLines::new().with_names([name]))?;
+    }
+    let who = world.get_resource::<ParticipantInfo>().cloned().unwrap_or_default();
+    at(rec, 0, 0.0).log(
+        "events",
+        &rerun::TextLog::new(format!(
+            "trial start: pattern {}, mode {}, seed {}, participant {}",
+            config.target.pattern,
+            config.assist.mode,
+            config.sim.seed,
+            who.index + 1
+        ))
+        .with_level(rerun::TextLogLevel::INFO),
+    )
+}
+
+fn log_bodies(world: &World, scene: &SceneEntities, batch: &mut Batch, step: u64, t: f64) {
+    for &(entity, path) in &scene.bodies {
+        if let Some(pose) = world.get::<Pose>(entity) {
+            let (tr, q) = parts(&pose.0);
+            batch.pose(path, step, t, tr, q);
+        }
+    }
+    let robot = scene.robot.and_then(|e| world.get::<Pose>(e)).map(|p| p.0);
+    let nozzle = scene.nozzle.and_then(|e| world.get::<NozzlePose>(e));
+    if let (Some(robot), Some(n)) = (robot, nozzle) {
+        let (tr, q) = parts(&(robot.inverse() * n.current));
+        batch.pose("world/robot/nozzle", step, t, tr, q);
+    }
+    if let Some(t_ho) = world.get_resource::<WorldAlignment>().and_then(|a| a.t_ho) {
+        let (tr, q) = parts(&t_ho);
+        batch.pose("world/headset_world", step, t, tr, q);
+    }
+    if let Some(p_h) =
+        scene.headset.and_then(|e| world.get::<HeadsetPose>(e)).and_then(|h| h.latest)
+    {
+        let (tr, q) = parts(&p_h.pose);
+        batch.pose("world/headset_world/headset", step, t, tr, q);
+    }
+}
+
+fn log_scalars(world: &World, scene: &SceneEntities, batch: &mut Batch, step: u64, t: f64) {
+    if let Some(s) = world.resource::<TaskScore>().series.last().copied() {
+        batch.scalar("plots/score", step, t, s.score);
+        batch.scalar("plots/coverage", step, t, s.coverage);
+        batch.scalar("plots/mse_bbox", step, t, s.mse_bbox);
+    }
+    let nozzle =
+        scene.nozzle.and_then(|e| Some((world.get::<Nozzle>(e)?, world.get::<Trigger>(e)?)));
+    if let Some((n, v)) = nozzle {
+        batch.scalar("plots/gantry_offset_mm", step, t, n.gantry_offset as f64 * 1e3);
+        batch.scalar("plots/valve_open", step, t, v.0 as u8 as f64);
+    }
+    if let Some(a) = world.get_resource::<WorldAlignment>()
+        && matches!(a.status, CalibrationStatus::Tracking { .. })
+    {
+        let q = a.quality;
+        batch.scalar("plots/calibration/residual_mm", step, t, q.residual_mm);
+        batch.scalar("plots/calibration/residual_mrad", step, t, q.residual_mrad);
+        if let Some(e) = q.error_mm {
+            batch.scalar("plots/calibration/error_mm", step, t, e);
+        }
+    }
+}
+
+fn log_events(
+    world: &mut World,
+    state: &mut RerunState,
+    rec: &RecordingStream,
+    trial: &TrialState,
+    step: u64,
+    t: f64,
+) -> LogResult {
+    let info = |text: String| rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO);
+    if state.last.mode.as_deref() != Some(world.resource::<ActiveAssist>().0.as_str()) {
+        let mode = world.resource::<ActiveAssist>().0.clone();
+        if state.last.mode.is_some() {
+            at(rec, step, t).log("events", &info(format!("mode switch to {mode} at {t:.2} s")))?;
+        }
+        state.last.mode = Some(mode);
+    }
+    if let Some(a) = world.get_resource::<WorldAlignment>() {
+        let key = match &a.status {
+            CalibrationStatus::Idle => (0, ""),
+            CalibrationStatus::Collecting { .. } => (1, ""),
+            CalibrationStatus::Refused { message, .. } => (2, message.as_str()),
+            CalibrationStatus::Tracking { .. } => (3, ""),
+        };
+        if state.last.calibration.as_ref().is_some_and(|(k, m)| (*k, m.as_str()) == key) {
+            return log_phase(world, state, rec, trial, step, t);
+        }
+        let (text, level) = match &a.status {
+            CalibrationStatus::Idle => (None, rerun::TextLogLevel::INFO),
+            CalibrationStatus::Collecting { target, .. } => (
+                Some(format!("calibration: collecting {target} pose pairs")),
+                rerun::TextLogLevel::INFO,
+            ),
+            CalibrationStatus::Refused { message, .. } => {
+                (Some(format!("calibration refused: {message}")), rerun::TextLogLevel::WARN)
+            }
+            CalibrationStatus::Tracking { .. } => (
+                Some(format!(
+                    "calibration solved: {:.2} mm, {:.2} mrad RMS over {} pairs, clock offset {:.1} ms",
+                    a.quality.residual_mm,
+                    a.quality.residual_mrad,
+                    a.quality.pairs,
+                    a.quality.clock_offset_s * 1e3
+                )),
+                rerun::TextLogLevel::INFO,
+            ),
+        };
+        if let Some(text) = text {
+            at(rec, step, t).log("events", &rerun::TextLog::new(text).with_level(level))?;
+        }
+        state.last.calibration = Some((key.0, key.1.to_string()));
+    }
+    log_phase(world, state, rec, trial, step, t)
+}
+
+fn log_phase(
+    world: &mut World,
+    state: &mut RerunState,
+    rec: &RecordingStream,
+    trial: &TrialState,
+    step: u64,
+    t: f64,
+) -> LogResult {
+    let info = |text: String| rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO);
+    if state.last.phase != Some(trial.phase) {
+        state.last.phase = Some(trial.phase);
+        match trial.phase {
+            TrialPhase::Draining => {
+                let reason = match trial.stop_reason {
+                    Some(StopReason::ParticipantDone) => "the participant is done",
+                    Some(StopReason::MaxDuration) => "the longest trial was reached",
+                    Some(StopReason::Operator) | None => "the operator stopped it",
+                };
+                at(rec, step, t)
+                    .log("events", &info(format!("trial stop at {t:.2} s: {reason}")))?;
+            }
+            TrialPhase::Finished => {
+                let s = world.resource::<TaskScore>().series.last().copied();
+                let score = s.map(|s| s.score).unwrap_or(0.0);
+                let config = &world.resource::<RunConfig>().0;
+                let text = format!(
+                    "trial finished: score {score:.3} (pattern {}, mode {})",
+                    config.target.pattern,
+                    world.resource::<ActiveAssist>().0
+                );
+                at(rec, step, t).log("events", &info(text))?;
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}

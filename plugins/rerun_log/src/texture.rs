@@ -1,0 +1,169 @@
+//! The mannequin's dose-colour texture, kept up to date texel by texel.
+//!
+//! Atlas cells that cover no surface take the colour of a covering neighbour (up to
+//! [`BLEED`] cells away), so a viewer's bilinear filtering does not darken chart edges.
+
+use holospray::domain::atlas::Atlas;
+
+/// How far, in cells, colours bleed into the empty cells around a chart.
+pub const BLEED: i32 = 2;
+
+/// Colour of atlas cells far from any surface.
+pub const EMPTY: [u8; 3] = [96, 96, 96];
+
+/// An RGB8 image over the atlas (row 0 at the top, as Rerun's texture coordinates).
+#[derive(Debug, Clone)]
+pub struct DoseTexture {
+    pub width: u32,
+    pub height: u32,
+    /// `width × height × 3` bytes.
+    pub rgb: Vec<u8>,
+    /// Per texel, where its colour goes: its own cell first, then the empty cells it bleeds
+    /// into (`cells[starts[k]..starts[k + 1]]`).
+    starts: Vec<u32>,
+    cells: Vec<u32>,
+    /// Some texel changed since the last [`DoseTexture::take_dirty`].
+    dirty: bool,
+}
+
+impl DoseTexture {
+    /// The texture of `atlas` with texel `k` in `colour(k)`.
+    pub fn new(atlas: &Atlas, colour: impl Fn(usize) -> [u8; 3]) -> Self {
+        let (w, h) = (atlas.width as i32, atlas.height as i32);
+        // Each empty cell within BLEED of a covering cell takes its nearest one (ties: the
+        // first in scan order, so the result does not depend on anything but the atlas).
+        let mut owner: Vec<(u32, u32)> = Vec::new(); // (texel, cell)
+        for (k, t) in atlas.texels.iter().enumerate() {
+            owner.push((k as u32, t.iy * atlas.width + t.ix));
+        }
+        for y in 0..h {
+            for x in 0..w {
+                if atlas.at(x as u32, y as u32).is_some() {
+                    continue;
+                }
+                let mut best: Option<(i32, u32)> = None;
+                for dy in -BLEED..=BLEED {
+                    for dx in -BLEED..=BLEED {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                            continue;
+                        }
+                        let Some(k) = atlas.at(nx as u32, ny as u32) else { continue };
+                        let d = dx * dx + dy * dy;
+                        if best.is_none_or(|(bd, _)| d < bd) {
+                            best = Some((d, k));
+                        }
+                    }
+                }
+                if let Some((_, k)) = best {
+                    owner.push((k, (y * w + x) as u32));
+                }
+            }
+        }
+        // Stable sort keeps each texel's own cell first.
+        owner.sort_by_key(|&(k, _)| k);
+        let n = atlas.texels.len();
+        let mut starts = vec![0u32; n + 1];
+        for &(k, _) in &owner {
+            starts[k as usize + 1] += 1;
+        }
+        for k in 0..n {
+            starts[k + 1] += starts[k];
+        }
+        let cells = owner.into_iter().map(|(_, c)| c).collect();
+        let mut tex = DoseTexture {
+            width: atlas.width,
+            height: atlas.height,
+            rgb: EMPTY.repeat((atlas.width * atlas.height) as usize),
+            starts,
+            cells,
+            dirty: true,
+        };
+        for k in 0..n {
+            tex.set(k, colour(k));
+        }
+        tex
+    }
+
+    /// Paints texel `k` (and the empty cells it bleeds into).
+    pub fn set(&mut self, k: usize, colour: [u8; 3]) {
+        let (a, b) = (self.starts[k] as usize, self.starts[k + 1] as usize);
+        for &c in &self.cells[a..b] {
+            let i = c as usize * 3;
+            self.rgb[i..i + 3].copy_from_slice(&colour);
+        }
+        self.dirty = true;
+    }
+
+    /// Whether anything changed since the last call, and clears it.
+    pub fn take_dirty(&mut self) -> bool {
+        std::mem::take(&mut self.dirty)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use holospray::domain::atlas::build_atlas;
+    use holospray::domain::mesh::SurfaceMesh;
+
+    #[test]
+    fn every_texel_paints_its_cell_and_empty_cells_near_charts_bleed() {
+        // One triangle over part of the atlas (the built-in mannequin's chart fills all of it).
+        let mesh = SurfaceMesh {
+            positions: vec![[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]],
+            uvs: vec![[0.1, 0.1], [0.6, 0.1], [0.1, 0.6]],
+            normals: None,
+            triangles: vec![[0, 1, 2]],
+        };
+        let atlas = build_atlas(&mesh, 64, 64).unwrap();
+        let mut tex = DoseTexture::new(&atlas, |_| [255, 255, 255]);
+        assert!(tex.take_dirty());
+        assert!(!tex.take_dirty());
+        let px = |tex: &DoseTexture, x: u32, y: u32| {
+            let i = ((y * tex.width + x) * 3) as usize;
+            [tex.rgb[i], tex.rgb[i + 1], tex.rgb[i + 2]]
+        };
+        for t in &atlas.texels {
+            assert_eq!(px(&tex, t.ix, t.iy), [255, 255, 255]);
+        }
+        // An empty cell next to a chart took a chart colour; one far from every chart did not.
+        let mut bled = 0;
+        let mut far = 0;
+        for y in 0..64 {
+            for x in 0..64 {
+                if atlas.at(x, y).is_some() {
+                    continue;
+                }
+                let near = (-BLEED..=BLEED).any(|dy| {
+                    (-BLEED..=BLEED).any(|dx| {
+                        let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                        (0..64).contains(&nx)
+                            && (0..64).contains(&ny)
+                            && atlas.at(nx as u32, ny as u32).is_some()
+                    })
+                });
+                let c = px(&tex, x, y);
+                if near {
+                    assert_eq!(c, [255, 255, 255], "({x}, {y})");
+                    bled += 1;
+                } else {
+                    assert_eq!(c, EMPTY);
+                    far += 1;
+                }
+            }
+        }
+        assert!(bled > 0 && far > 0, "bled {bled}, far {far}");
+        // Painting one texel changes its cell and nothing of another texel's.
+        let k = atlas.texels.len() / 2;
+        tex.set(k, [1, 2, 3]);
+        assert!(tex.take_dirty());
+        let t = &atlas.texels[k];
+        assert_eq!(px(&tex, t.ix, t.iy), [1, 2, 3]);
+        for (j, u) in atlas.texels.iter().enumerate() {
+            if j != k {
+                assert_eq!(px(&tex, u.ix, u.iy), [255, 255, 255]);
+            }
+        }
+    }
+}
