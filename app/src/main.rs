@@ -302,9 +302,9 @@ fn run(command: Command) -> Result<(), String> {
             output::write_outputs(&out, &metrics, &png)?;
             let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
             println!(
-                "holospray replay: {} ({} steps), mode {}",
+                "holospray replay: {} ({:.1} s of trial), mode {}",
                 recording.display(),
-                metrics.series.t_s.len(),
+                metrics.metrics.duration_s,
                 metrics.mode
             );
             match (&mode, &recorded) {
@@ -339,6 +339,9 @@ fn run(command: Command) -> Result<(), String> {
                         "n_overdosed_nontarget",
                     ] {
                         let show = |v: Option<&serde_json::Value>| match v {
+                            Some(serde_json::Value::Number(n)) if n.is_u64() || n.is_i64() => {
+                                n.to_string()
+                            }
                             Some(serde_json::Value::Number(n)) => {
                                 format!("{:.4}", n.as_f64().unwrap_or(f64::NAN))
                             }

@@ -2,7 +2,10 @@
 `rerun rrd verify` accepts it, and `rerun rrd print` shows the expected entities with row
 counts that fit the trial's metrics.json. Used by .ci/run.
 
-    python3 tests/python/check_rrd.py TRIAL.rrd metrics.json [--headset] [--streamed]
+    python3 tests/python/check_rrd.py TRIAL.rrd metrics.json [--headset [--truth]] [--streamed]
+
+--headset: the run had a headset (poses, registration, calibration residuals); --truth: and
+a simulated one, whose hologram error against the truth is logged (not in a replay).
 
 --streamed: the log came through a viewer's gRPC server (`rerun --save`), which writes no
 footer; it is merged with `rerun rrd merge` (which decodes every chunk) before verifying.
@@ -86,7 +89,7 @@ if views != 3 or "/viewport" not in entities:
 if "--headset" in flags:
     expect_rate("/world/headset_marker", "Transform3D:translation", rr["transforms_hz"])
     expect_rate("/world/headset_world/headset", "Transform3D:translation", rr["transforms_hz"])
-    for s in ("residual_mm", "residual_mrad", "error_mm"):
+    for s in ("residual_mm", "residual_mrad") + (("error_mm",) if "--truth" in flags else ()):
         if count(f"/plots/calibration/{s}", "Scalars:scalars") < 1:
             problems.append(f"no calibration {s}")
     if count("/world/headset_world", "Transform3D:translation") < 1:

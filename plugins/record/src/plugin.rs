@@ -1,14 +1,11 @@
 //! The recorder, in [`FrameSystems::Present`]: writes each step's inputs and the run's outputs.
 
 use crate::format::*;
-use crate::writer::{RecordError, Recorder};
+use crate::writer::{PoseRecord, RecordError, Recorder};
 use base64::Engine as _;
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
-use foxglove::messages::{
-    CompressedImage, FrameTransform, FrameTransforms, Log, PoseInFrame, Quaternion, Timestamp,
-    Vector3,
-};
+use foxglove::messages::{CompressedImage, FrameTransform, FrameTransforms, Log, Timestamp};
 use holospray::components::*;
 use holospray::systems::FrameSystems;
 use std::path::PathBuf;
@@ -68,32 +65,16 @@ impl RecordState {
 }
 
 fn ts(ns: i64) -> Timestamp {
-    let ns = ns.max(0);
-    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+    crate::writer::timestamp(ns)
 }
 
-fn pose_msg(frame: &str, ns: i64, p: &Isometry3d) -> PoseInFrame {
-    PoseInFrame {
-        timestamp: Some(ts(ns)),
-        frame_id: frame.into(),
-        pose: Some(foxglove::messages::Pose {
-            position: Some(Vector3 {
-                x: p.translation.x as f64,
-                y: p.translation.y as f64,
-                z: p.translation.z as f64,
-            }),
-            orientation: Some(Quaternion {
-                x: p.rotation.x as f64,
-                y: p.rotation.y as f64,
-                z: p.rotation.z as f64,
-                w: p.rotation.w as f64,
-            }),
-        }),
-    }
+fn pose_record(frame: &'static str, ns: i64, p: &Isometry3d) -> PoseRecord {
+    let (t, q) = (p.translation, p.rotation);
+    PoseRecord { frame, ns, translation: [t.x, t.y, t.z], rotation: [q.x, q.y, q.z, q.w] }
 }
 
 fn transform(parent: &str, child: &str, ns: i64, p: &Isometry3d) -> FrameTransform {
-    let m = pose_msg(child, ns, p);
+    let m = crate::writer::pose_in_frame(&pose_record("", ns, p));
     let pose = m.pose.unwrap_or_default();
     FrameTransform {
         timestamp: m.timestamp,
@@ -208,16 +189,16 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
         let Some(arrivals) = world.get::<Arrivals>(*entity) else { continue };
         for s in &arrivals.samples {
             let ns = ns_f(s.t_source);
-            rec.proto(topic, log_ns, ns.max(0) as u64, &pose_msg("mocap", ns, &s.pose))?;
+            rec.pose(topic, log_ns, ns.max(0) as u64, pose_record("mocap", ns, &s.pose))?;
         }
         if *is_headset {
             for s in &arrivals.headset {
                 let ns = ns_f(s.t_source);
-                rec.proto(
+                rec.pose(
                     HEADSET,
                     log_ns,
                     ns.max(0) as u64,
-                    &pose_msg("headset_world", ns, &s.pose),
+                    pose_record("headset_world", ns, &s.pose),
                 )?;
             }
         }

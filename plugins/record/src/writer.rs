@@ -43,10 +43,49 @@ enum Cmd {
         publish_ns: u64,
         data: Vec<u8>,
     },
+    Pose {
+        id: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        pose: PoseRecord,
+    },
     Job(Job),
     /// The commands of one step (one hand-over to the writer per step, not per message).
     Batch(Vec<Cmd>),
     Finish,
+}
+
+/// A pose sample, written as a `foxglove.PoseInFrame` (encoded on the writer thread: a
+/// trial has several per step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseRecord {
+    pub frame: &'static str,
+    /// Time of the pose on its source's clock, ns.
+    pub ns: i64,
+    pub translation: [f32; 3],
+    /// x, y, z, w.
+    pub rotation: [f32; 4],
+}
+
+/// Seconds and nanoseconds of a time in ns (negative times are clamped to 0).
+pub fn timestamp(ns: i64) -> foxglove::messages::Timestamp {
+    let ns = ns.max(0);
+    foxglove::messages::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+/// The Foxglove message of a pose.
+pub fn pose_in_frame(p: &PoseRecord) -> foxglove::messages::PoseInFrame {
+    use foxglove::messages::{Pose, Quaternion, Vector3};
+    let [x, y, z] = p.translation.map(f64::from);
+    let [qx, qy, qz, qw] = p.rotation.map(f64::from);
+    foxglove::messages::PoseInFrame {
+        timestamp: Some(timestamp(p.ns)),
+        frame_id: p.frame.into(),
+        pose: Some(Pose {
+            position: Some(Vector3 { x, y, z }),
+            orientation: Some(Quaternion { x: qx, y: qy, z: qz, w: qw }),
+        }),
+    }
 }
 
 /// Steps queued before the frame loop waits for the writer (several seconds of a trial).
@@ -166,6 +205,20 @@ impl Recorder {
         self.send(Cmd::Message { id, log_ns, publish_ns, data })
     }
 
+    /// Writes a pose as `foxglove.PoseInFrame`; `publish_ns` is the time of its source.
+    pub fn pose(
+        &mut self,
+        topic: &str,
+        log_ns: u64,
+        publish_ns: u64,
+        pose: PoseRecord,
+    ) -> Result<(), RecordError> {
+        use foxglove::messages::PoseInFrame;
+        let encoding = PoseInFrame::get_message_encoding();
+        let id = self.channel(topic, proto_schema::<PoseInFrame>(topic), &encoding)?;
+        self.send(Cmd::Pose { id, log_ns, publish_ns, pose })
+    }
+
     /// Runs `job` on the writer thread after the messages given so far (heavy encoding that
     /// must not hold up the frame loop).
     pub fn deferred(&mut self, job: Job) -> Result<(), RecordError> {
@@ -234,6 +287,17 @@ fn write_thread(
             Cmd::Message { id, log_ns, publish_ns, data } => {
                 let wid = ids.get(id as usize).copied().unwrap_or(0);
                 sink.write(wid, log_ns, publish_ns, &data)?;
+            }
+            Cmd::Pose { id, log_ns, publish_ns, pose } => {
+                let wid = ids.get(id as usize).copied().unwrap_or(0);
+                let mut buf = std::mem::take(&mut sink.buf);
+                buf.clear();
+                let encoded = pose_in_frame(&pose)
+                    .encode(&mut buf)
+                    .map_err(|e| RecordError(format!("pose: {e}")));
+                let r = encoded.and_then(|()| sink.write(wid, log_ns, publish_ns, &buf));
+                sink.buf = buf;
+                r?;
             }
             Cmd::Job(job) => job(sink)?,
             Cmd::Finish => return Ok(false),

@@ -15,11 +15,10 @@
 use crate::columns::Batch;
 use crate::sink::RerunSink;
 use crate::texture::DoseTexture;
-use bevy::ecs::message::{MessageCursor, Messages};
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::systems::{FrameSystems, update_texel_colours};
+use holospray::systems::FrameSystems;
 use rerun::RecordingStream;
 use rerun::blueprint::{
     Blueprint, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
@@ -93,16 +92,12 @@ impl Plugin for RerunPlugin {
             error: None,
             started: false,
             texture: None,
-            cursor: MessageCursor::default(),
             last: Last::default(),
             batch: Batch::default(),
             batch_started: 0,
             scene: None,
         })
-        .add_systems(
-            FixedUpdate,
-            log_step.in_set(FrameSystems::Present).after(update_texel_colours),
-        );
+        .add_systems(FixedUpdate, log_step.in_set(FrameSystems::Present));
     }
 }
 
@@ -114,7 +109,6 @@ pub struct RerunState {
     pub error: Option<String>,
     started: bool,
     texture: Option<DoseTexture>,
-    cursor: MessageCursor<DosesChanged>,
     last: Last,
     batch: Batch,
     /// Step of the oldest row in `batch`.
@@ -255,24 +249,16 @@ fn log(world: &mut World, state: &mut RerunState, rec: &RecordingStream) -> LogR
         state.scene = Some(SceneEntities::find(world));
         start(world, state, rec, &config)?;
     }
-    // Keep the texture current every step (cheap: only changed texels), send it when due.
-    {
-        let messages = world.resource::<Messages<DosesChanged>>();
-        let changed: Vec<Entity> =
-            state.cursor.read(messages).flat_map(|m| m.texels.iter().copied()).collect();
-        if let Some(tex) = state.texture.as_mut() {
-            for e in changed {
-                if let (Some(t), Some(c)) = (world.get::<Texel>(e), world.get::<TexelColour>(e)) {
-                    tex.set(t.index as usize, c.0);
-                }
-            }
-        }
-    }
+    // The texture, when due: repainted where doses changed, sent if anything did.
     let trial = *world.resource::<TrialState>();
     let finished = trial.phase == TrialPhase::Finished;
     if (due(clock.step, clock.dt, r.dose_hz) || finished)
         && let Some(tex) = state.texture.as_mut()
-        && tex.take_dirty()
+        && {
+            let pattern = world.resource::<TargetPattern>();
+            tex.update(&world.resource::<DoseMirror>().0, &pattern.is_target, pattern.dose);
+            tex.take_dirty()
+        }
     {
         at(rec, clock.step, clock.t()).log(
             "world/mannequin/mesh",
@@ -320,13 +306,10 @@ fn start(
         m = m.with_vertex_normals(n.iter().copied());
     }
     rec.log_static("world/mannequin/mesh", &m)?;
-    // The texture starts from the texels' colours now (all white/blue at the start).
-    let index = world.resource::<TexelIndex>().entities.clone();
-    let colours: Vec<[u8; 3]> = index
-        .iter()
-        .map(|&e| world.get::<TexelColour>(e).map(|c| c.0).unwrap_or([255, 255, 255]))
-        .collect();
-    state.texture = Some(DoseTexture::new(&surface.atlas, |k| colours[k]));
+    // The texture starts from the doses now (none, at the start of a trial).
+    let pattern = world.resource::<TargetPattern>();
+    let doses = &world.resource::<DoseMirror>().0;
+    state.texture = Some(DoseTexture::new(&surface.atlas, doses, &pattern.is_target, pattern.dose));
     for (path, length) in
         [("world/robot", 0.05), ("world/robot/nozzle", 0.02), ("world/headset_marker", 0.04)]
     {

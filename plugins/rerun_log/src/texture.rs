@@ -1,9 +1,12 @@
-//! The mannequin's dose-colour texture, kept up to date texel by texel.
+//! The mannequin's dose-colour texture, repainted texel by texel where the dose changed since
+//! it was last painted (a comparison of two dose arrays when the texture is due, rather than
+//! bookkeeping every step).
 //!
 //! Atlas cells that cover no surface take the colour of a covering neighbour (up to
 //! [`BLEED`] cells away), so a viewer's bilinear filtering does not darken chart edges.
 
 use holospray::domain::atlas::Atlas;
+use holospray::domain::colour::dose_colour;
 
 /// How far, in cells, colours bleed into the empty cells around a chart.
 pub const BLEED: i32 = 2;
@@ -24,11 +27,13 @@ pub struct DoseTexture {
     cells: Vec<u32>,
     /// Some texel changed since the last [`DoseTexture::take_dirty`].
     dirty: bool,
+    /// The dose each texel was painted for.
+    painted: Vec<f32>,
 }
 
 impl DoseTexture {
-    /// The texture of `atlas` with texel `k` in `colour(k)`.
-    pub fn new(atlas: &Atlas, colour: impl Fn(usize) -> [u8; 3]) -> Self {
+    /// The texture of `atlas` painted for `doses` (per texel), in the dose colours.
+    pub fn new(atlas: &Atlas, doses: &[f32], is_target: &[bool], t_dose: f32) -> Self {
         let (w, h) = (atlas.width as i32, atlas.height as i32);
         // Each empty cell within BLEED of a covering cell takes its nearest one (ties: the
         // first in scan order, so the result does not depend on anything but the atlas).
@@ -78,11 +83,26 @@ impl DoseTexture {
             starts,
             cells,
             dirty: true,
+            painted: doses.to_vec(),
         };
         for k in 0..n {
-            tex.set(k, colour(k));
+            tex.set(k, dose_colour(doses[k], is_target[k], t_dose));
         }
         tex
+    }
+
+    /// Repaints the texels whose dose differs from the one they were painted for; returns
+    /// how many.
+    pub fn update(&mut self, doses: &[f32], is_target: &[bool], t_dose: f32) -> usize {
+        let mut changed = 0;
+        for k in 0..self.painted.len().min(doses.len()) {
+            if doses[k] != self.painted[k] {
+                self.painted[k] = doses[k];
+                self.set(k, dose_colour(doses[k], is_target[k], t_dose));
+                changed += 1;
+            }
+        }
+        changed
     }
 
     /// Paints texel `k` (and the empty cells it bleeds into).
@@ -117,7 +137,9 @@ mod tests {
             triangles: vec![[0, 1, 2]],
         };
         let atlas = build_atlas(&mesh, 64, 64).unwrap();
-        let mut tex = DoseTexture::new(&atlas, |_| [255, 255, 255]);
+        let n = atlas.texels.len();
+        let white = dose_colour(0.0, false, 20.0);
+        let mut tex = DoseTexture::new(&atlas, &vec![0.0; n], &vec![false; n], 20.0);
         assert!(tex.take_dirty());
         assert!(!tex.take_dirty());
         let px = |tex: &DoseTexture, x: u32, y: u32| {
@@ -125,7 +147,7 @@ mod tests {
             [tex.rgb[i], tex.rgb[i + 1], tex.rgb[i + 2]]
         };
         for t in &atlas.texels {
-            assert_eq!(px(&tex, t.ix, t.iy), [255, 255, 255]);
+            assert_eq!(px(&tex, t.ix, t.iy), white);
         }
         // An empty cell next to a chart took a chart colour; one far from every chart did not.
         let mut bled = 0;
@@ -145,7 +167,7 @@ mod tests {
                 });
                 let c = px(&tex, x, y);
                 if near {
-                    assert_eq!(c, [255, 255, 255], "({x}, {y})");
+                    assert_eq!(c, white, "({x}, {y})");
                     bled += 1;
                 } else {
                     assert_eq!(c, EMPTY);
@@ -154,15 +176,21 @@ mod tests {
             }
         }
         assert!(bled > 0 && far > 0, "bled {bled}, far {far}");
-        // Painting one texel changes its cell and nothing of another texel's.
-        let k = atlas.texels.len() / 2;
-        tex.set(k, [1, 2, 3]);
+        // A changed dose repaints that texel and nothing of another texel's.
+        let k = n / 2;
+        let mut doses = vec![0.0; n];
+        assert_eq!(tex.update(&doses, &vec![false; n], 20.0), 0);
+        assert!(!tex.take_dirty());
+        doses[k] = 30.0;
+        assert_eq!(tex.update(&doses, &vec![false; n], 20.0), 1);
         assert!(tex.take_dirty());
         let t = &atlas.texels[k];
-        assert_eq!(px(&tex, t.ix, t.iy), [1, 2, 3]);
+        let red = dose_colour(30.0, false, 20.0);
+        assert_ne!(red, white);
+        assert_eq!(px(&tex, t.ix, t.iy), red);
         for (j, u) in atlas.texels.iter().enumerate() {
             if j != k {
-                assert_eq!(px(&tex, u.ix, u.iy), [255, 255, 255]);
+                assert_eq!(px(&tex, u.ix, u.iy), white);
             }
         }
     }
