@@ -282,12 +282,22 @@ fn outputs(c: &mut Criterion) {
     let mut wall = vec![Vec::new(); variants.len()];
     let mut frame_cpu = vec![Vec::new(); variants.len()];
     let mut all_cpu = vec![Vec::new(); variants.len()];
+    let mut frames: Vec<Vec<f64>> = vec![Vec::new(); variants.len()];
     let mut steps = 0;
     for _ in 0..rounds {
         for (i, v) in variants.iter().enumerate() {
             let mut app = build(v);
             let (t0, (c0, p0)) = (Instant::now(), cpu_times());
-            steps = run_to_end(&mut app);
+            // The frames one by one (as run_to_end steps them), then run_to_end closes the
+            // files (the writers' last work).
+            steps = 0;
+            while app.world().resource::<TrialState>().phase != TrialPhase::Finished {
+                let f0 = Instant::now();
+                app.update();
+                frames[i].push(f0.elapsed().as_secs_f64());
+                steps += 1;
+            }
+            run_to_end(&mut app);
             let (c1, p1) = cpu_times();
             wall[i].push(t0.elapsed().as_secs_f64());
             frame_cpu[i].push(c1 - c0);
@@ -312,6 +322,24 @@ fn outputs(c: &mut Criterion) {
             m[2] / m[0]
         );
     };
+    for (i, v) in variants.iter().enumerate() {
+        let mut f = frames[i].clone();
+        f.sort_by(f64::total_cmp);
+        let n = f.len();
+        let mean = f.iter().sum::<f64>() / n as f64;
+        let mut base = frames[0].clone();
+        base.sort_by(f64::total_cmp);
+        let base_mean = base.iter().sum::<f64>() / base.len() as f64;
+        println!(
+            "outputs/frame_time {v}: median {:.1} µs ({:.3}× none), mean {:.1} µs ({:.3}×), p99 {:.1} µs, max {:.0} µs",
+            f[n / 2] * 1e6,
+            f[n / 2] / base[base.len() / 2],
+            mean * 1e6,
+            mean / base_mean,
+            f[n * 99 / 100] * 1e6,
+            f[n - 1] * 1e6
+        );
+    }
     report("wall", wall);
     report("frame_loop_cpu", frame_cpu);
     report("process_cpu", all_cpu);

@@ -1,8 +1,8 @@
 //! The Rerun logger: a trial on Rerun's timeline.
 //!
 //! [`sink`] and [`texture`] are plain Rust (the `--rerun` argument, the dose-colour texture);
-//! [`plugin`] is the Bevy adapter that logs each step from one exclusive system in
-//! `FrameSystems::Present`.
+//! [`columns`] gathers time series to send as columns; [`plugin`] is the Bevy adapter: one
+//! exclusive system in `FrameSystems::Present` gathers each step, a thread logs.
 
 pub mod columns;
 pub mod plugin;

@@ -1,4 +1,6 @@
-//! The Bevy adapter: one exclusive system in [`FrameSystems::Present`] logs the step.
+//! The Bevy adapter: one exclusive system in [`FrameSystems::Present`] gathers the step's
+//! numbers; a logging thread, which owns the stream, makes every Rerun call (Rerun's time is
+//! per thread, so all of them come from that one thread).
 //!
 //! Entities (Y up, metres, the mocap frame is `world`):
 //! - `world/mannequin` (its mocap pose) with `world/mannequin/mesh`: the mesh, textured with the
@@ -87,27 +89,156 @@ impl RerunPlugin {
 impl Plugin for RerunPlugin {
     fn build(&self, app: &mut App) {
         let stream = self.stream.lock().ok().and_then(|mut s| s.take());
+        let worker = stream.map(Worker::start);
+        let error = match &worker {
+            Some(Err(e)) => Some(e.clone()),
+            _ => None,
+        };
         app.insert_resource(RerunState {
-            stream,
-            error: None,
+            worker: worker.and_then(Result::ok),
+            error,
             started: false,
             texture: None,
             last: Last::default(),
             batch: Batch::default(),
             batch_started: 0,
             scene: None,
+            dropped: 0,
         })
         .add_systems(FixedUpdate, log_step.in_set(FrameSystems::Present));
     }
 }
 
-/// The log and what it last sent.
+/// What the frame loop hands the logging thread.
+enum Work {
+    Start {
+        surface: std::sync::Arc<holospray::domain::surface::Surface>,
+        doses: Vec<f32>,
+        is_target: Vec<bool>,
+        t_dose: f32,
+        fov_deg: [f64; 2],
+        text: String,
+    },
+    /// The doses now: the texture is repainted where they changed, and sent if any did.
+    Texture {
+        step: u64,
+        t: f64,
+        doses: Vec<f32>,
+    },
+    Batch(Batch),
+    Event {
+        step: u64,
+        t: f64,
+        text: String,
+        warn: bool,
+    },
+    Finish,
+}
+
+/// The logging thread: it owns the stream and makes every Rerun call (so the frame loop only
+/// gathers numbers), in the order it is given them.
+struct Worker {
+    tx: std::sync::mpsc::SyncSender<Work>,
+    thread: std::thread::JoinHandle<(Result<(), String>, Option<DoseTexture>)>,
+}
+
+/// Hand-overs queued before new ones are dropped (a viewer that cannot keep up must not stall
+/// the trial).
+const QUEUE: usize = 256;
+
+impl Worker {
+    fn start(rec: RecordingStream) -> Result<Self, String> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("rerun logger".into())
+            .spawn(move || work(rec, rx))
+            .map_err(|e| format!("cannot start the Rerun logger: {e}"))?;
+        Ok(Worker { tx, thread })
+    }
+}
+
+fn work(
+    rec: RecordingStream,
+    rx: std::sync::mpsc::Receiver<Work>,
+) -> (Result<(), String>, Option<DoseTexture>) {
+    let mut texture: Option<(DoseTexture, Vec<bool>, f32)> = None;
+    let mut result: LogResult = Ok(());
+    for w in rx.iter() {
+        if matches!(w, Work::Finish) {
+            break;
+        }
+        if result.is_ok() {
+            result = do_work(&rec, w, &mut texture);
+        }
+    }
+    let mut result = result.map_err(|e| format!("Rerun logging stopped: {e}"));
+    match rec.flush_with_timeout(std::time::Duration::from_secs(20)) {
+        Ok(()) => drop(rec), // a saved file gets its footer here
+        Err(e) => {
+            // A viewer that went away: dropping the stream would wait for it forever.
+            std::mem::forget(rec);
+            result = result.and(Err(format!("the Rerun log was not fully sent: {e}")));
+        }
+    }
+    (result, texture.map(|t| t.0))
+}
+
+fn do_work(
+    rec: &RecordingStream,
+    w: Work,
+    texture: &mut Option<(DoseTexture, Vec<bool>, f32)>,
+) -> LogResult {
+    match w {
+        Work::Start { surface, doses, is_target, t_dose, fov_deg, text } => {
+            start(rec, &surface, fov_deg, &text)?;
+            let tex = DoseTexture::new(&surface.atlas, &doses, &is_target, t_dose);
+            *texture = Some((tex, is_target, t_dose));
+            send_texture(rec, texture, 0, 0.0)?;
+        }
+        Work::Texture { step, t, doses } => {
+            if let Some((tex, is_target, t_dose)) = texture.as_mut() {
+                tex.update(&doses, is_target, *t_dose);
+            }
+            send_texture(rec, texture, step, t)?;
+        }
+        Work::Batch(mut b) => b.send(rec)?,
+        Work::Event { step, t, text, warn } => {
+            let level = if warn { rerun::TextLogLevel::WARN } else { rerun::TextLogLevel::INFO };
+            at(rec, step, t).log("events", &rerun::TextLog::new(text).with_level(level))?;
+        }
+        Work::Finish => {}
+    }
+    Ok(())
+}
+
+fn send_texture(
+    rec: &RecordingStream,
+    texture: &mut Option<(DoseTexture, Vec<bool>, f32)>,
+    step: u64,
+    t: f64,
+) -> LogResult {
+    if let Some((tex, _, _)) = texture.as_mut()
+        && tex.take_dirty()
+    {
+        at(rec, step, t).log(
+            "world/mannequin/mesh",
+            &rerun::Mesh3D::update_fields().with_albedo_texture(
+                rerun::datatypes::ImageFormat::rgb8([tex.width, tex.height]),
+                tex.rgb.clone(),
+            ),
+        )?;
+    }
+    Ok(())
+}
+
+/// The logger's frame-loop side, and what it last sent.
 #[derive(Resource)]
 pub struct RerunState {
-    stream: Option<RecordingStream>,
+    worker: Option<Worker>,
     /// The first error (logging stops; the trial goes on).
     pub error: Option<String>,
     started: bool,
+    /// The final texture, once the log is closed.
     texture: Option<DoseTexture>,
     last: Last,
     batch: Batch,
@@ -115,6 +246,8 @@ pub struct RerunState {
     batch_started: u64,
     /// The scene's entities (they do not change during a trial), found at the first step.
     scene: Option<SceneEntities>,
+    /// Hand-overs dropped because the logging thread was behind.
+    dropped: u64,
 }
 
 /// Where the logger reads from, so that a step looks entities up instead of querying.
@@ -169,33 +302,51 @@ struct Last {
 }
 
 impl RerunState {
-    /// The dose-colour texture as last updated (after the first step).
+    /// The dose-colour texture as last sent (once the log is closed).
     pub fn texture(&self) -> Option<&DoseTexture> {
         self.texture.as_ref()
     }
 
     /// Whether the log is still open.
     pub fn is_open(&self) -> bool {
-        self.stream.is_some()
+        self.worker.is_some()
     }
 
-    /// Sends what is buffered and closes the log (the trial's end, or Ctrl-C). Idempotent.
-    pub fn finish(&mut self) -> Result<(), String> {
-        let Some(stream) = self.stream.take() else { return Ok(()) };
-        let sent = self.batch.send(&stream);
-        match sent.map_err(|e| e.to_string()).and_then(|()| {
-            stream.flush_with_timeout(std::time::Duration::from_secs(20)).map_err(|e| e.to_string())
-        }) {
-            Ok(()) => {
-                drop(stream); // a saved file gets its footer here
-                Ok(())
-            }
-            Err(e) => {
-                // A viewer that went away: dropping the stream would wait for it forever.
-                std::mem::forget(stream);
-                Err(format!("the Rerun log was not fully sent: {e}"))
+    /// Hands `w` to the logging thread; drops it if the thread is behind.
+    fn send(&mut self, w: Work) {
+        let Some(worker) = &self.worker else { return };
+        match worker.tx.try_send(w) {
+            Ok(()) => {}
+            Err(std::sync::mpsc::TrySendError::Full(_)) => self.dropped += 1,
+            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                // The thread stopped on an error; finishing collects it.
+                let _ = self.finish();
             }
         }
+    }
+
+    /// Sends what is gathered, waits for the logging thread to send everything and closes the
+    /// log (the trial's end, or Ctrl-C). Idempotent.
+    pub fn finish(&mut self) -> Result<(), String> {
+        let Some(worker) = self.worker.take() else { return Ok(()) };
+        let batch = std::mem::take(&mut self.batch);
+        let _ = worker.tx.send(Work::Batch(batch));
+        let _ = worker.tx.send(Work::Finish);
+        let (result, texture) =
+            worker.thread.join().unwrap_or_else(|_| (Err("the Rerun logger failed".into()), None));
+        self.texture = texture;
+        let result = if self.dropped > 0 {
+            result.and(Err(format!(
+                "the Rerun logger fell behind and dropped {} hand-overs (a slow viewer?)",
+                self.dropped
+            )))
+        } else {
+            result
+        };
+        if let Err(e) = &result {
+            self.error.get_or_insert(e.clone());
+        }
+        result
     }
 }
 
@@ -224,51 +375,50 @@ fn parts(p: &Isometry3d) -> ([f32; 3], [f32; 4]) {
 
 type LogResult = Result<(), rerun::RecordingStreamError>;
 
-/// One step of logging.
+/// One step of logging: gather this step's numbers; hand them over when due.
 pub fn log_step(world: &mut World) {
     let Some(mut state) = world.remove_resource::<RerunState>() else { return };
-    if let Some(stream) = state.stream.clone() {
-        let result = log(world, &mut state, &stream);
-        let finished = world.resource::<TrialState>().phase == TrialPhase::Finished;
-        if let Err(e) = result {
-            state.error.get_or_insert(format!("Rerun logging stopped: {e}"));
-            state.stream = None;
-        } else if finished && let Err(e) = state.finish() {
-            state.error.get_or_insert(e);
+    if state.worker.is_some() {
+        gather(world, &mut state);
+        if world.resource::<TrialState>().phase == TrialPhase::Finished {
+            let _ = state.finish();
         }
     }
     world.insert_resource(state);
 }
 
-fn log(world: &mut World, state: &mut RerunState, rec: &RecordingStream) -> LogResult {
+fn gather(world: &mut World, state: &mut RerunState) {
     let clock = *world.resource::<TrialClock>();
+    let (step, t) = (clock.step, clock.t());
     let r = world.resource::<RunConfig>().0.rerun.clone();
     if !state.started {
         state.started = true;
-        let config = world.resource::<RunConfig>().0.clone();
         state.scene = Some(SceneEntities::find(world));
-        start(world, state, rec, &config)?;
+        let config = &world.resource::<RunConfig>().0;
+        let pattern = world.resource::<TargetPattern>();
+        let who = world.get_resource::<ParticipantInfo>().cloned().unwrap_or_default();
+        let work = Work::Start {
+            surface: world.resource::<MannequinSurface>().0.clone(),
+            doses: world.resource::<DoseMirror>().0.clone(),
+            is_target: pattern.is_target.clone(),
+            t_dose: pattern.dose,
+            fov_deg: config.headset.fov_deg,
+            text: format!(
+                "trial start: pattern {}, mode {}, seed {}, participant {}",
+                config.target.pattern,
+                config.assist.mode,
+                config.sim.seed,
+                who.index + 1
+            ),
+        };
+        state.send(work);
     }
-    // The texture, when due: repainted where doses changed, sent if anything did.
     let trial = *world.resource::<TrialState>();
     let finished = trial.phase == TrialPhase::Finished;
-    if (due(clock.step, clock.dt, r.dose_hz) || finished)
-        && let Some(tex) = state.texture.as_mut()
-        && {
-            let pattern = world.resource::<TargetPattern>();
-            tex.update(&world.resource::<DoseMirror>().0, &pattern.is_target, pattern.dose);
-            tex.take_dirty()
-        }
-    {
-        at(rec, clock.step, clock.t()).log(
-            "world/mannequin/mesh",
-            &rerun::Mesh3D::update_fields().with_albedo_texture(
-                rerun::datatypes::ImageFormat::rgb8([tex.width, tex.height]),
-                tex.rgb.clone(),
-            ),
-        )?;
+    if due(step, clock.dt, r.dose_hz) || finished {
+        let doses = world.resource::<DoseMirror>().0.clone();
+        state.send(Work::Texture { step, t, doses });
     }
-    let (step, t) = (clock.step, clock.t());
     if state.batch.rows() == 0 {
         state.batch_started = step;
     }
@@ -284,20 +434,21 @@ fn log(world: &mut World, state: &mut RerunState, rec: &RecordingStream) -> LogR
     if due(step, clock.dt, r.scalars_hz) {
         log_scalars(world, scene, &mut state.batch, step, t);
     }
-    if finished || (step - state.batch_started) as f64 * clock.dt >= r.batch_s {
-        state.batch.send(rec)?;
+    if !finished && (step - state.batch_started) as f64 * clock.dt >= r.batch_s {
+        let batch = std::mem::take(&mut state.batch);
+        state.send(Work::Batch(batch));
     }
-    log_events(world, state, rec, &trial, step, t)
+    log_events(world, state, &trial, step, t);
 }
 
+/// The static part of the log: axes, the mesh, the frustum, the series' names, the first event.
 fn start(
-    world: &mut World,
-    state: &mut RerunState,
     rec: &RecordingStream,
-    config: &holospray::config::Config,
+    surface: &holospray::domain::surface::Surface,
+    fov_deg: [f64; 2],
+    text: &str,
 ) -> LogResult {
     rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Y_UP())?;
-    let surface = world.resource::<MannequinSurface>().0.clone();
     let mesh = &surface.mesh;
     let mut m = rerun::Mesh3D::new(mesh.positions.iter().copied())
         .with_triangle_indices(mesh.triangles.iter().map(|t| rerun::TriangleIndices::from(*t)))
@@ -306,10 +457,6 @@ fn start(
         m = m.with_vertex_normals(n.iter().copied());
     }
     rec.log_static("world/mannequin/mesh", &m)?;
-    // The texture starts from the doses now (none, at the start of a trial).
-    let pattern = world.resource::<TargetPattern>();
-    let doses = &world.resource::<DoseMirror>().0;
-    state.texture = Some(DoseTexture::new(&surface.atlas, doses, &pattern.is_target, pattern.dose));
     for (path, length) in
         [("world/robot", 0.05), ("world/robot/nozzle", 0.02), ("world/headset_marker", 0.04)]
     {
@@ -321,7 +468,7 @@ fn start(
             .with_radii([0.002])
             .with_colors([rerun::Color::from_rgb(40, 120, 255)]),
     )?;
-    let [h, v] = config.headset.fov_deg;
+    let [h, v] = fov_deg;
     let aspect = (h.to_radians() / 2.0).tan() / (v.to_radians() / 2.0).tan();
     rec.log_static(
         "world/headset_world/headset/display",
@@ -341,18 +488,7 @@ fn start(
     ] {
         rec.log_static(path, &rerun::SeriesLines::new().with_names([name]))?;
     }
-    let who = world.get_resource::<ParticipantInfo>().cloned().unwrap_or_default();
-    at(rec, 0, 0.0).log(
-        "events",
-        &rerun::TextLog::new(format!(
-            "trial start: pattern {}, mode {}, seed {}, participant {}",
-            config.target.pattern,
-            config.assist.mode,
-            config.sim.seed,
-            who.index + 1
-        ))
-        .with_level(rerun::TextLogLevel::INFO),
-    )
+    at(rec, 0, 0.0).log("events", &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO))
 }
 
 fn log_bodies(world: &World, scene: &SceneEntities, batch: &mut Batch, step: u64, t: f64) {
@@ -404,19 +540,14 @@ fn log_scalars(world: &World, scene: &SceneEntities, batch: &mut Batch, step: u6
     }
 }
 
-fn log_events(
-    world: &mut World,
-    state: &mut RerunState,
-    rec: &RecordingStream,
-    trial: &TrialState,
-    step: u64,
-    t: f64,
-) -> LogResult {
-    let info = |text: String| rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO);
+fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, step: u64, t: f64) {
+    let event = |state: &mut RerunState, text: String, warn: bool| {
+        state.send(Work::Event { step, t, text, warn })
+    };
     if state.last.mode.as_deref() != Some(world.resource::<ActiveAssist>().0.as_str()) {
         let mode = world.resource::<ActiveAssist>().0.clone();
         if state.last.mode.is_some() {
-            at(rec, step, t).log("events", &info(format!("mode switch to {mode} at {t:.2} s")))?;
+            event(state, format!("mode switch to {mode} at {t:.2} s"), false);
         }
         state.last.mode = Some(mode);
     }
@@ -427,46 +558,33 @@ fn log_events(
             CalibrationStatus::Refused { message, .. } => (2, message.as_str()),
             CalibrationStatus::Tracking { .. } => (3, ""),
         };
-        if state.last.calibration.as_ref().is_some_and(|(k, m)| (*k, m.as_str()) == key) {
-            return log_phase(world, state, rec, trial, step, t);
-        }
-        let (text, level) = match &a.status {
-            CalibrationStatus::Idle => (None, rerun::TextLogLevel::INFO),
-            CalibrationStatus::Collecting { target, .. } => (
-                Some(format!("calibration: collecting {target} pose pairs")),
-                rerun::TextLogLevel::INFO,
-            ),
-            CalibrationStatus::Refused { message, .. } => {
-                (Some(format!("calibration refused: {message}")), rerun::TextLogLevel::WARN)
-            }
-            CalibrationStatus::Tracking { .. } => (
-                Some(format!(
-                    "calibration solved: {:.2} mm, {:.2} mrad RMS over {} pairs, clock offset {:.1} ms",
-                    a.quality.residual_mm,
-                    a.quality.residual_mrad,
-                    a.quality.pairs,
-                    a.quality.clock_offset_s * 1e3
+        if state.last.calibration.as_ref().is_none_or(|(k, m)| (*k, m.as_str()) != key) {
+            let q = a.quality;
+            let text = match &a.status {
+                CalibrationStatus::Idle => None,
+                CalibrationStatus::Collecting { target, .. } => {
+                    Some((format!("calibration: collecting {target} pose pairs"), false))
+                }
+                CalibrationStatus::Refused { message, .. } => {
+                    Some((format!("calibration refused: {message}"), true))
+                }
+                CalibrationStatus::Tracking { .. } => Some((
+                    format!(
+                        "calibration solved: {:.2} mm, {:.2} mrad RMS over {} pairs, clock offset {:.1} ms",
+                        q.residual_mm,
+                        q.residual_mrad,
+                        q.pairs,
+                        q.clock_offset_s * 1e3
+                    ),
+                    false,
                 )),
-                rerun::TextLogLevel::INFO,
-            ),
-        };
-        if let Some(text) = text {
-            at(rec, step, t).log("events", &rerun::TextLog::new(text).with_level(level))?;
+            };
+            state.last.calibration = Some((key.0, key.1.to_string()));
+            if let Some((text, warn)) = text {
+                event(state, text, warn);
+            }
         }
-        state.last.calibration = Some((key.0, key.1.to_string()));
     }
-    log_phase(world, state, rec, trial, step, t)
-}
-
-fn log_phase(
-    world: &mut World,
-    state: &mut RerunState,
-    rec: &RecordingStream,
-    trial: &TrialState,
-    step: u64,
-    t: f64,
-) -> LogResult {
-    let info = |text: String| rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO);
     if state.last.phase != Some(trial.phase) {
         state.last.phase = Some(trial.phase);
         match trial.phase {
@@ -476,22 +594,18 @@ fn log_phase(
                     Some(StopReason::MaxDuration) => "the longest trial was reached",
                     Some(StopReason::Operator) | None => "the operator stopped it",
                 };
-                at(rec, step, t)
-                    .log("events", &info(format!("trial stop at {t:.2} s: {reason}")))?;
+                event(state, format!("trial stop at {t:.2} s: {reason}"), false);
             }
             TrialPhase::Finished => {
-                let s = world.resource::<TaskScore>().series.last().copied();
-                let score = s.map(|s| s.score).unwrap_or(0.0);
-                let config = &world.resource::<RunConfig>().0;
+                let score = world.resource::<TaskScore>().series.last().map_or(0.0, |s| s.score);
                 let text = format!(
                     "trial finished: score {score:.3} (pattern {}, mode {})",
-                    config.target.pattern,
+                    world.resource::<RunConfig>().0.target.pattern,
                     world.resource::<ActiveAssist>().0
                 );
-                at(rec, step, t).log("events", &info(text))?;
+                event(state, text, false);
             }
-            _ => {}
+            TrialPhase::Running => {}
         }
     }
-    Ok(())
 }
