@@ -39,6 +39,14 @@ pub fn iso(translation: Vec3, rotation: Quat) -> Isometry3d {
     Isometry3d::new(Vec3A::from(translation), rotation)
 }
 
+/// A Bevy isometry as plain arrays: translation, and rotation quaternion (x, y, z, w), for the
+/// file formats and viewers that take them.
+#[inline]
+pub fn iso_parts(iso: &Isometry3d) -> ([f32; 3], [f32; 4]) {
+    let (t, q) = (iso.translation, iso.rotation);
+    ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+}
+
 /// Bevy isometry → nalgebra f64 isometry.
 pub fn iso_to_na(iso: &Isometry3d) -> nalgebra::Isometry3<f64> {
     let t = Vec3::from(iso.translation);

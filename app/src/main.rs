@@ -181,14 +181,23 @@ fn rerun_sink(words: Option<Vec<String>>) -> Result<Option<holospray_rerun::Reru
     words.map(|w| holospray_rerun::RerunSink::parse(&w)).transpose()
 }
 
-/// Says what went wrong with the recording or the Rerun log (the trial went on without them).
-fn warn_outputs(app: &bevy::app::App) {
+/// Runs the trial to its end, says what went wrong with the recording or the Rerun log (the
+/// trial went on without them), and writes DIR/metrics.json and DIR/dose.png.
+fn run_and_write(
+    app: &mut bevy::app::App,
+    out: &std::path::Path,
+    participant: u32,
+) -> Result<output::MetricsFile, String> {
+    run_to_end(app);
     if let Some(e) = holospray_app::recording_error(app) {
         eprintln!("holospray: warning: the recording stopped: {e} (the trial went on)");
     }
     if let Some(e) = holospray_app::rerun_error(app) {
         eprintln!("holospray: warning: {e} (the trial went on)");
     }
+    let metrics = output::metrics_file(app.world(), participant);
+    output::write_outputs(out, &metrics, &output::dose_png(app.world()))?;
+    Ok(metrics)
 }
 
 fn main() -> ExitCode {
@@ -254,12 +263,7 @@ fn run(command: Command) -> Result<(), String> {
                 headset,
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
-            run_to_end(&mut app);
-            warn_outputs(&app);
-            let world = app.world();
-            let metrics = output::metrics_file(world, participant);
-            let png = output::dose_png(world);
-            output::write_outputs(&out, &metrics, &png)?;
+            let metrics = run_and_write(&mut app, &out, participant)?;
             let wall = started.elapsed().as_secs_f64();
             print_summary(&metrics, &out, wall);
             if let Some(r) = record {
@@ -294,12 +298,7 @@ fn run(command: Command) -> Result<(), String> {
             let participant = rec.run.participant;
             let mut app = holospray_app::replay_app(rec, mode.clone(), rerun.as_ref())
                 .map_err(|e| e.to_string())?;
-            run_to_end(&mut app);
-            warn_outputs(&app);
-            let world = app.world();
-            let metrics = output::metrics_file(world, participant);
-            let png = output::dose_png(world);
-            output::write_outputs(&out, &metrics, &png)?;
+            let metrics = run_and_write(&mut app, &out, participant)?;
             let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
             println!(
                 "holospray replay: {} ({:.1} s of trial), mode {}",

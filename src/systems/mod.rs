@@ -27,6 +27,16 @@ pub use present::update_texel_colours;
 pub use scene::{HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, spawn_headset, spawn_scene};
 pub use score::{trial_metrics, update_dose_mirror, update_task_score, update_trial_phase};
 
+/// Whether step `step` (of length `dt`) is one of the steps of something done `hz` times a
+/// second (every `round(1 / (hz · dt))`-th step from step 0; never when `hz` is 0).
+pub fn due(step: u64, dt: f64, hz: f64) -> bool {
+    if hz <= 0.0 {
+        return false;
+    }
+    let every = ((1.0 / hz) / dt).round().max(1.0) as u64;
+    step.is_multiple_of(every)
+}
+
 use crate::components::*;
 use bevy::prelude::*;
 

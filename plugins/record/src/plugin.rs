@@ -7,7 +7,7 @@ use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use foxglove::messages::{CompressedImage, FrameTransform, FrameTransforms, Log, Timestamp};
 use holospray::components::*;
-use holospray::systems::FrameSystems;
+use holospray::systems::{FrameSystems, due};
 use std::path::PathBuf;
 
 /// Records the trial to an MCAP file.
@@ -69,8 +69,8 @@ fn ts(ns: i64) -> Timestamp {
 }
 
 fn pose_record(frame: &'static str, ns: i64, p: &Isometry3d) -> PoseRecord {
-    let (t, q) = (p.translation, p.rotation);
-    PoseRecord { frame, ns, translation: [t.x, t.y, t.z], rotation: [q.x, q.y, q.z, q.w] }
+    let (translation, rotation) = holospray::convert::iso_parts(p);
+    PoseRecord { frame, ns, translation, rotation }
 }
 
 fn transform(parent: &str, child: &str, ns: i64, p: &Isometry3d) -> FrameTransform {
@@ -94,15 +94,6 @@ fn log(level: i32, ns: i64, message: String) -> Log {
         file: String::new(),
         line: 0,
     }
-}
-
-/// Every `hz` per second, at step `step` of length `dt`.
-fn due(step: u64, dt: f64, hz: f64) -> bool {
-    if hz <= 0.0 {
-        return false;
-    }
-    let every = ((1.0 / hz) / dt).round().max(1.0) as u64;
-    step.is_multiple_of(every)
 }
 
 /// One step of recording.

@@ -17,10 +17,10 @@
 use crate::columns::Batch;
 use crate::sink::RerunSink;
 use crate::texture::DoseTexture;
-use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::systems::FrameSystems;
+use holospray::convert::iso_parts as parts;
+use holospray::systems::{FrameSystems, due};
 use rerun::RecordingStream;
 use rerun::blueprint::{
     Blueprint, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
@@ -350,27 +350,12 @@ impl RerunState {
     }
 }
 
-/// Every `hz` per second, at step `step` of length `dt`.
-fn due(step: u64, dt: f64, hz: f64) -> bool {
-    if hz <= 0.0 {
-        return false;
-    }
-    let every = ((1.0 / hz) / dt).round().max(1.0) as u64;
-    step.is_multiple_of(every)
-}
-
 /// `rec` with its time set to `step`, `t` (the time series go as columns, with their own
 /// times; only the rare row-wise logs need this).
 fn at(rec: &RecordingStream, step: u64, t: f64) -> &RecordingStream {
     rec.set_time_sequence("frame", step as i64);
     rec.set_duration_secs("sim_time", t);
     rec
-}
-
-/// A pose as Rerun's translation and quaternion (x, y, z, w).
-fn parts(p: &Isometry3d) -> ([f32; 3], [f32; 4]) {
-    let (t, q) = (p.translation, p.rotation);
-    ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
 }
 
 type LogResult = Result<(), rerun::RecordingStreamError>;
