@@ -241,8 +241,12 @@ pub struct RerunConfig {
     /// at the end).
     pub dose_hz: f64,
     /// The time series are gathered for this long, seconds of simulation, and sent as columns
-    /// (a viewer sees them this much later).
+    /// (a viewer sees them this much later): for a viewer (`spawn`, `connect`).
     pub batch_s: f64,
+    /// The same for a saved `.rrd` (`save`), which nobody watches live: longer batches are
+    /// fewer Arrow chunks, each of which costs Rerun's file writer about 0.1 ms. A process
+    /// killed mid-trial loses up to this much of the log (the MCAP keeps the rest).
+    pub file_batch_s: f64,
 }
 
 impl Default for RerunConfig {
@@ -253,6 +257,7 @@ impl Default for RerunConfig {
             scalars_hz: 10.0,
             dose_hz: 2.0,
             batch_s: 0.5,
+            file_batch_s: 2.0,
         }
     }
 }
@@ -496,8 +501,10 @@ impl Config {
                 problems.push(format!("{name} must be zero (off) or a positive rate (it is {v})"));
             }
         }
-        if !(r.batch_s.is_finite() && r.batch_s > 0.0) {
-            problems.push(format!("rerun.batch_s must be a positive number (it is {})", r.batch_s));
+        for (name, v) in [("rerun.batch_s", r.batch_s), ("rerun.file_batch_s", r.file_batch_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                problems.push(format!("{name} must be a positive number of seconds (it is {v})"));
+            }
         }
         if !self.headset.fov_deg.iter().all(|a| a.is_finite() && *a > 1.0 && *a < 179.0) {
             problems.push(format!(

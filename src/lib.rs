@@ -9,6 +9,7 @@
 //!   ([`systems::FrameSystems`]).
 //! - [`config`] — the run configuration (one TOML file documents every default).
 //! - [`convert`] — the one module that converts between Bevy's glam, parry's glam and nalgebra.
+//! - [`threads`] — background priority for the threads that write files and logs.
 //!
 //! Plugins (deposition, assistance modes, simulated sources, …) live in their own crates under
 //! `plugins/` and depend on this one; nothing here names a plugin.
@@ -20,6 +21,7 @@ pub mod config;
 pub mod convert;
 pub mod domain;
 pub mod systems;
+pub mod threads;
 
 pub use config::Config;
 

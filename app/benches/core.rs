@@ -259,7 +259,7 @@ fn outputs(c: &mut Criterion) {
     };
     // Setup excluded; closing the files (the writers' last work) included.
     let mut g = c.benchmark_group("outputs");
-    g.sample_size(10).measurement_time(Duration::from_secs(20));
+    g.sample_size(10).measurement_time(Duration::from_secs(10));
     for variant in variants {
         g.bench_function(variant, |b| {
             b.iter_custom(|iters| {
@@ -275,17 +275,21 @@ fn outputs(c: &mut Criterion) {
         });
     }
     g.finish();
-    // Paired: the variants in turn, 9 rounds; medians of wall time, of the frame loop's CPU
+    // Paired: the variants in turn (the order rotating from round to round, so that a drift of
+    // the machine's speed falls on each alike), 25 rounds; medians of wall time, of the frame loop's CPU
     // time (this thread: what the trial's frames cost) and of the process's CPU time (the
     // writer threads of the MCAP and of Rerun included).
-    let rounds = 9;
+    let rounds = 25;
     let mut wall = vec![Vec::new(); variants.len()];
     let mut frame_cpu = vec![Vec::new(); variants.len()];
     let mut all_cpu = vec![Vec::new(); variants.len()];
     let mut frames: Vec<Vec<f64>> = vec![Vec::new(); variants.len()];
+    let mut first_last = vec![Vec::new(); variants.len()];
     let mut steps = 0;
-    for _ in 0..rounds {
-        for (i, v) in variants.iter().enumerate() {
+    for round in 0..rounds {
+        for k in 0..variants.len() {
+            let i = (k + round) % variants.len();
+            let v = &variants[i];
             let mut app = build(v);
             let (t0, (c0, p0)) = (Instant::now(), cpu_times());
             // The frames one by one (as run_to_end steps them), then run_to_end closes the
@@ -299,6 +303,8 @@ fn outputs(c: &mut Criterion) {
             }
             run_to_end(&mut app);
             let (c1, p1) = cpu_times();
+            first_last[i]
+                .push((frames[i][frames[i].len() - steps], frames[i][frames[i].len() - 1]));
             wall[i].push(t0.elapsed().as_secs_f64());
             frame_cpu[i].push(c1 - c0);
             all_cpu[i].push(p1 - p0);
@@ -310,19 +316,41 @@ fn outputs(c: &mut Criterion) {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
+
     let report = |what: &str, series: Vec<Vec<f64>>| {
+        // The ratio of each round's pair too (its median and quartiles): the pair ran
+        // back to back, so a slow moment of the machine falls on both.
+        let quartiles = |v: usize| {
+            let mut r: Vec<f64> = (0..rounds).map(|k| series[v][k] / series[0][k]).collect();
+            r.sort_by(f64::total_cmp);
+            (r[rounds / 2], r[rounds / 4], r[rounds * 3 / 4])
+        };
+        let (q1, q2) = (quartiles(1), quartiles(2));
         let m: Vec<f64> = series.into_iter().map(median).collect();
         let us = |t: f64| t / steps as f64 * 1e6;
         println!(
-            "outputs/{what} (paired, median of {rounds}, {steps} steps): none {:.1} µs/step, mcap {:.1} ({:.3}×), mcap+rerun {:.1} ({:.3}×)",
+            "outputs/{what} (paired, median of {rounds}, {steps} steps): none {:.1} µs/step, mcap {:.1} ({:.3}×), mcap+rerun {:.1} ({:.3}×); per-round ratios: mcap {:.3}× [{:.3}, {:.3}], mcap+rerun {:.3}× [{:.3}, {:.3}]",
             us(m[0]),
             us(m[1]),
             m[1] / m[0],
             us(m[2]),
-            m[2] / m[0]
+            m[2] / m[0],
+            q1.0,
+            q1.1,
+            q1.2,
+            q2.0,
+            q2.1,
+            q2.2
         );
     };
     for (i, v) in variants.iter().enumerate() {
+        let first = median(first_last[i].iter().map(|p| p.0).collect());
+        let last = median(first_last[i].iter().map(|p| p.1).collect());
+        println!(
+            "outputs/{v}: first frame {:.1} ms, last frame (the files closed) {:.1} ms (medians)",
+            first * 1e3,
+            last * 1e3
+        );
         let mut f = frames[i].clone();
         f.sort_by(f64::total_cmp);
         let n = f.len();

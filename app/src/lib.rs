@@ -131,7 +131,8 @@ pub fn add_rerun(
 ) -> Result<(), SetupError> {
     if let Some(sink) = sink {
         let stream = holospray_rerun::open_stream(sink, name).map_err(SetupError::Io)?;
-        app.add_plugins(holospray_rerun::RerunPlugin::new(stream));
+        let to_file = matches!(sink, holospray_rerun::RerunSink::Save(_));
+        app.add_plugins(holospray_rerun::RerunPlugin::new(stream, to_file));
     }
     Ok(())
 }

@@ -38,10 +38,19 @@ pub fn dose_colour(d: f32, is_target: bool, t_dose: f32) -> Srgb8 {
     let x = if d.is_finite() { (d / t_dose).max(0.0) } else { f32::INFINITY };
     let table = tables();
     if is_target {
-        table.target[((x.min(2.0) * STEPS as f32).round() as usize).min(2 * STEPS)]
+        table.target[round_index(x.min(2.0) * STEPS as f32).min(2 * STEPS)]
     } else {
-        table.other[((x.min(1.0) * STEPS as f32).round() as usize).min(STEPS)]
+        table.other[round_index(x.min(1.0) * STEPS as f32).min(STEPS)]
     }
+}
+
+/// `v.round() as usize` for `v` in `[0, 2·STEPS]`, without the call to `roundf` that
+/// `f32::round` is on baseline x86-64 (the dose snapshots colour 65 536 texels at a time).
+/// Exact there: `v − ⌊v⌋` has no rounding error below 2²³, and halves round up as `round` does.
+#[inline]
+fn round_index(v: f32) -> usize {
+    let i = v as usize;
+    if v - i as f32 >= 0.5 { i + 1 } else { i }
 }
 
 /// Table entries per T.
@@ -127,6 +136,25 @@ pub fn oklab_to_srgb8(lab: [f32; 3]) -> Srgb8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn round_index_is_round() {
+        // Every f32 in [0, 2·STEPS] near a half or a whole step, and a sweep between.
+        let top = (2 * STEPS) as f32;
+        let mut v = 0.0f32;
+        while v <= top {
+            for w in [v, v.next_up(), v.next_down().max(0.0), v + 0.5, (v + 0.5).next_down()] {
+                if w <= top {
+                    assert_eq!(round_index(w), w.round() as usize, "{w}");
+                }
+            }
+            v += 0.25;
+        }
+        for k in 0..200_000u32 {
+            let w = k as f32 * top / 200_000.0;
+            assert_eq!(round_index(w), w.round() as usize, "{w}");
+        }
+    }
 
     const T: f32 = 20.0;
 

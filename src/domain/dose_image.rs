@@ -50,6 +50,22 @@ impl RgbImage {
     }
 }
 
+/// The atlas alone, one pixel per texel (row-major RGB, `atlas.width × atlas.height`), cells
+/// that cover no surface in [`BACKGROUND`]: the top of [`render_dose_map`] at scale 1, painted
+/// directly (the recorder's dose snapshots, at 1 Hz on a writer thread).
+pub fn atlas_rgb(atlas: &Atlas, is_target: &[bool], doses: &[f32], t_dose: f32) -> RgbImage {
+    let (w, h) = (atlas.width as usize, atlas.height as usize);
+    let mut pixels = BACKGROUND.repeat(w * h);
+    for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
+        let (x, y) = (t.ix as usize, t.iy as usize);
+        if x < w && y < h {
+            let i = (y * w + x) * 3;
+            pixels[i..i + 3].copy_from_slice(&dose_colour(d, target, t_dose));
+        }
+    }
+    RgbImage { width: atlas.width, height: atlas.height, pixels }
+}
+
 /// Renders the atlas (`doses[k]`, `is_target[k]` per atlas texel) at `scale` pixels per texel,
 /// with two legend bars below it: target texels from 0 to 3T, non-target texels from 0 to 2T,
 /// ticks at 0, T, 2T (and 3T).
@@ -138,6 +154,11 @@ mod tests {
         assert_eq!(px(5, 1), GREEN);
         assert_eq!(px(1, 5), WHITE);
         assert_eq!(px(5, 5), RED);
+        // The direct painter gives the same atlas as the picture at scale 1, legend aside.
+        let one = render_dose_map(&atlas, &is_target, &doses, 20.0, 1);
+        let direct = atlas_rgb(&atlas, &is_target, &doses, 20.0);
+        assert_eq!((direct.width, direct.height), (2, 2));
+        assert_eq!(direct.pixels[..], one.pixels[..2 * 2 * 3]);
         assert!(img.to_png().starts_with(b"\x89PNG"));
     }
 }

@@ -32,7 +32,9 @@ fn logging_changes_nothing_of_the_trial_and_closes_its_file() {
         assert_eq!(holospray_app::rerun_error(&app), None);
         app
     };
-    let path = temp("trial.rrd");
+    // In a folder that does not exist yet (made as the MCAP's is).
+    let path = temp("fresh").join("sub").join("trial.rrd");
+    let _ = std::fs::remove_dir_all(temp("fresh"));
     let plain = run(None);
     let mut logged = run(Some(RerunSink::Save(path.clone())));
     let json = |app: &bevy::app::App| {
@@ -84,8 +86,11 @@ fn an_unusable_sink_is_refused_before_the_trial_with_what_to_do() {
             Err(e) => e.to_string(),
         }
     };
-    let e = refuse(RerunSink::Save("/nonexistent-dir/x/trial.rrd".into()));
-    assert!(e.contains("/nonexistent-dir/x/trial.rrd") && e.contains("cannot write"), "{e}");
+    // A folder that cannot be made: its parent is a file.
+    let file = temp("a-file");
+    std::fs::write(&file, b"not a folder").unwrap();
+    let e = refuse(RerunSink::Save(file.join("x").join("trial.rrd")));
+    assert!(e.contains("a-file/x") && e.contains("cannot create"), "{e}");
     // A port nothing listens on (bound, then released).
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let e = refuse(RerunSink::Connect(format!("rerun+http://127.0.0.1:{port}/proxy")));

@@ -354,6 +354,23 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     Ok(())
 }
 
+/// A `holospray.Doses` message as JSON, written directly: the same bytes as serialising
+/// [`DosesMsg`] (base64 needs no escaping, so the long string skips serde's escaping pass).
+pub fn doses_json(t: f64, width: u32, height: u32, doses: &[f32]) -> Vec<u8> {
+    let mut raw = Vec::with_capacity(doses.len() * 4);
+    for d in doses {
+        raw.extend_from_slice(&d.to_le_bytes());
+    }
+    let t = serde_json::to_string(&t).unwrap_or_else(|_| "null".into());
+    let mut out = format!(
+        r#"{{"t":{t},"width":{width},"height":{height},"texels":{},"doses_f32le_base64":""#,
+        doses.len()
+    );
+    base64::engine::general_purpose::STANDARD.encode_string(&raw, &mut out);
+    out.push_str("\"}");
+    out.into_bytes()
+}
+
 /// Queues a dose snapshot: the doses are copied here, and encoded (raw doses as base64, the
 /// colour map as PNG) on the writer thread.
 fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result<(), RecordError> {
@@ -363,30 +380,16 @@ fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result
     let (is_target, t_dose) = (pattern.is_target.clone(), pattern.dose);
     rec.deferred(Box::new(move |sink| {
         let atlas = &surface.atlas;
-        let mut bytes = Vec::with_capacity(doses.len() * 4);
-        for d in &doses {
-            bytes.extend_from_slice(&d.to_le_bytes());
-        }
-        sink.json(
+        sink.json_bytes(
             DOSE,
             "holospray.Doses",
             log_ns,
-            &DosesMsg {
-                t,
-                width: atlas.width,
-                height: atlas.height,
-                texels: doses.len(),
-                doses_f32le_base64: base64::engine::general_purpose::STANDARD.encode(&bytes),
-            },
+            &doses_json(t, atlas.width, atlas.height, &doses),
         )?;
-        let img =
-            holospray::domain::dose_image::render_dose_map(atlas, &is_target, &doses, t_dose, 1);
         // Only the atlas (the legend is for people reading the PNG).
         let png = {
-            let rows = atlas.height as usize;
-            let w = atlas.width as usize;
-            let pixels = img.pixels[..rows * w * 3].to_vec();
-            let img = image::RgbImage::from_raw(atlas.width, atlas.height, pixels)
+            let img = holospray::domain::dose_image::atlas_rgb(atlas, &is_target, &doses, t_dose);
+            let img = image::RgbImage::from_raw(img.width, img.height, img.pixels)
                 .ok_or_else(|| RecordError("dose image: wrong size".into()))?;
             let mut out = Vec::new();
             let encoder = image::codecs::png::PngEncoder::new_with_quality(
@@ -409,4 +412,31 @@ fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result
             },
         )
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn doses_json_is_the_serialised_message() {
+        let doses = [0.0f32, 1.5, -0.25, 1e-7, f32::MAX, 20.0, 3.0e5];
+        for t in [0.0, 0.1, 12.345678901234, 1e-9, 59.99999999999] {
+            let direct = doses_json(t, 4, 2, &doses);
+            let raw: Vec<u8> = doses.iter().flat_map(|d| d.to_le_bytes()).collect();
+            let msg = crate::format::DosesMsg {
+                t,
+                width: 4,
+                height: 2,
+                texels: doses.len(),
+                doses_f32le_base64: base64::engine::general_purpose::STANDARD.encode(&raw),
+            };
+            assert_eq!(
+                String::from_utf8(direct.clone()).unwrap(),
+                serde_json::to_string(&msg).unwrap()
+            );
+            let back: crate::format::DosesMsg = serde_json::from_slice(&direct).unwrap();
+            assert_eq!(back, msg);
+        }
+    }
 }

@@ -112,7 +112,11 @@ impl Recorder {
         let f = failed.clone();
         let thread = std::thread::Builder::new()
             .name("mcap writer".into())
-            .spawn(move || write_thread(sink, rx, f))
+            .spawn(move || {
+                // Below the frame loop's priority (see holospray::threads).
+                holospray::threads::make_background();
+                write_thread(sink, rx, f)
+            })
             .map_err(|e| RecordError(format!("cannot start the recording's writer: {e}")))?;
         Ok(Self {
             tx: Some(tx),
@@ -347,6 +351,7 @@ impl Sink {
             .compression(Some(mcap::Compression::Zstd))
             // zstd on this thread (its worker threads would compete with the frame loop).
             .compression_threads(0)
+            .compression_level(1)
             .chunk_size(Some(1 << 20))
             .create(BufWriter::new(file))
             .map_err(|e| RecordError(format!("{}: {e}", path.display())))?;
@@ -405,8 +410,13 @@ impl Sink {
         log_ns: u64,
         value: &T,
     ) -> Result<(), RecordError> {
-        let js = json_schema(schema);
-        let id = self.channel(topic, (schema, "jsonschema", js.as_bytes()), "json")?;
+        let id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let js = json_schema(schema);
+                self.channel(topic, (schema, "jsonschema", js.as_bytes()), "json")?
+            }
+        };
         let mut buf = std::mem::take(&mut self.buf);
         buf.clear();
         let r = serde_json::to_writer(&mut buf, value)
@@ -414,6 +424,24 @@ impl Sink {
             .and_then(|()| self.write(id, log_ns, log_ns, &buf));
         self.buf = buf;
         r
+    }
+
+    /// Writes one of holospray's own JSON messages, already serialised.
+    pub fn json_bytes(
+        &mut self,
+        topic: &str,
+        schema: &str,
+        log_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let js = json_schema(schema);
+                self.channel(topic, (schema, "jsonschema", js.as_bytes()), "json")?
+            }
+        };
+        self.write(id, log_ns, log_ns, data)
     }
 
     /// Writes a Foxglove message (protobuf); `publish_ns` is the time of its source.

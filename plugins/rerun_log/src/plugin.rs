@@ -45,16 +45,30 @@ pub fn open_stream(sink: &RerunSink, name: &str) -> Result<RecordingStream, Stri
     let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
         .recording_name(name)
         .with_blueprint(blueprint);
-    match sink {
-        RerunSink::Save(path) => builder
-            .save(path)
-            .map_err(|e| format!("cannot write the Rerun log {}: {e}", path.display())),
-        RerunSink::Spawn => builder.spawn().map_err(|e| {
+    if let RerunSink::Spawn = sink {
+        // Not from a background thread: the viewer process would inherit its priority.
+        return builder.spawn().map_err(|e| {
             format!(
                 "cannot start a Rerun viewer: {e}. Install it (`pip install rerun-sdk==0.36.3` \
                  puts `rerun` on the PATH), or use `--rerun save FILE.rrd`"
             )
-        }),
+        });
+    }
+    // Made on a background thread, so that the threads Rerun starts for it (its batcher, its
+    // file writer or network client) run below the frame loop's priority too.
+    holospray::threads::in_background(|| match sink {
+        RerunSink::Save(path) => {
+            // As the MCAP does: the folder is made (`--out o --rerun save o/t.rrd` on a fresh o).
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).map_err(|e| {
+                    format!("cannot create {} for the Rerun log: {e}", dir.display())
+                })?;
+            }
+            builder
+                .save(path)
+                .map_err(|e| format!("cannot write the Rerun log {}: {e}", path.display()))
+        }
+        RerunSink::Spawn => unreachable!("handled above"),
         RerunSink::Connect(url) => {
             // The SDK would buffer and retry in the background; a researcher wants to know now.
             let addr = crate::sink::socket_addr(url)?;
@@ -70,7 +84,7 @@ pub fn open_stream(sink: &RerunSink, name: &str) -> Result<RecordingStream, Stri
                 .connect_grpc_opts(url.clone())
                 .map_err(|e| format!("cannot connect to the Rerun viewer at {url}: {e}"))
         }
-    }
+    })
 }
 
 /// Logs the run to `stream` (see [`open_stream`]).
@@ -78,11 +92,13 @@ pub struct RerunPlugin {
     /// Taken by `build` (the app's [`RerunState`] holds the only handle, so that finishing
     /// the state closes the log).
     pub stream: std::sync::Mutex<Option<RecordingStream>>,
+    /// The log goes to a file (`rerun.file_batch_s` then, not `rerun.batch_s`).
+    pub to_file: bool,
 }
 
 impl RerunPlugin {
-    pub fn new(stream: RecordingStream) -> Self {
-        Self { stream: std::sync::Mutex::new(Some(stream)) }
+    pub fn new(stream: RecordingStream, to_file: bool) -> Self {
+        Self { stream: std::sync::Mutex::new(Some(stream)), to_file }
     }
 }
 
@@ -102,6 +118,7 @@ impl Plugin for RerunPlugin {
             last: Last::default(),
             batch: Batch::default(),
             batch_started: 0,
+            to_file: self.to_file,
             scene: None,
             dropped: 0,
         })
@@ -151,7 +168,10 @@ impl Worker {
         let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE);
         let thread = std::thread::Builder::new()
             .name("rerun logger".into())
-            .spawn(move || work(rec, rx))
+            .spawn(move || {
+                holospray::threads::make_background();
+                work(rec, rx)
+            })
             .map_err(|e| format!("cannot start the Rerun logger: {e}"))?;
         Ok(Worker { tx, thread })
     }
@@ -244,6 +264,7 @@ pub struct RerunState {
     batch: Batch,
     /// Step of the oldest row in `batch`.
     batch_started: u64,
+    to_file: bool,
     /// The scene's entities (they do not change during a trial), found at the first step.
     scene: Option<SceneEntities>,
     /// Hand-overs dropped because the logging thread was behind.
@@ -419,7 +440,8 @@ fn gather(world: &mut World, state: &mut RerunState) {
     if due(step, clock.dt, r.scalars_hz) {
         log_scalars(world, scene, &mut state.batch, step, t);
     }
-    if !finished && (step - state.batch_started) as f64 * clock.dt >= r.batch_s {
+    let batch_s = if state.to_file { r.file_batch_s } else { r.batch_s };
+    if !finished && (step - state.batch_started) as f64 * clock.dt >= batch_s {
         let batch = std::mem::take(&mut state.batch);
         state.send(Work::Batch(batch));
     }
