@@ -3,6 +3,7 @@
 //! is what the user runs.
 
 pub mod calibrate_cmd;
+pub mod mirror_cmd;
 pub mod output;
 pub mod study;
 
@@ -107,7 +108,7 @@ pub struct RunOptions {
     /// Log the trial to Rerun (a file, a spawned viewer, a running viewer).
     pub rerun: Option<holospray_rerun::RerunSink>,
     /// Add the simulated headset and its calibration: the wearer does the calibration walk,
-    /// then stands and looks about. The headset changes nothing of the spray or the metrics.
+    /// then steps up to the mannequin and watches its chest. The headset changes nothing of the spray or the metrics.
     pub headset: bool,
 }
 

@@ -57,13 +57,63 @@ enum Command {
         #[arg(long)]
         no_record: bool,
         /// Add the simulated headset and its calibration (the wearer does the calibration walk,
-        /// then stands and looks about); it changes nothing of the spray or the metrics.
+        /// then steps up to the mannequin and watches its chest); it changes nothing of the spray or the metrics.
         #[arg(long)]
         headset: bool,
         /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
         /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
         #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
         rerun: Option<Vec<String>>,
+    },
+    /// Open the desktop mirror: the AR view on a monitor, on a simulated trial in progress.
+    ///
+    /// The mannequin in its dose colours, the robot with its nozzle on the gantry, the spray,
+    /// the headset and its view frustum; an orbit camera and the view through the headset; the
+    /// trial's controls (mode, participant, pattern, seed, stop, new trial), its metrics and
+    /// live plots. Each trial is the one `simulate` would run with the same settings, and is
+    /// recorded to DIR/trial-NN-….mcap. Needs a display (X11; `xvfb-run` without one).
+    Mirror {
+        /// Target pattern (area, strips, islands or a PNG mask). Default from the configuration.
+        #[arg(long)]
+        pattern: Option<String>,
+        /// Seed of the first trial. Default from the configuration: 1.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Assistance mode of the first trial (switchable in the window).
+        #[arg(long)]
+        mode: Option<String>,
+        /// Index of the simulated participant.
+        #[arg(long, default_value_t = 0)]
+        participant: u32,
+        /// Configuration file (TOML).
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+        /// Folder of the trials' recordings.
+        #[arg(long, value_name = "DIR", default_value = "mirror")]
+        out: PathBuf,
+        /// Do not record the trials.
+        #[arg(long)]
+        no_record: bool,
+        /// Leave out the simulated headset and its calibration (no view through the headset).
+        #[arg(long)]
+        no_headset: bool,
+        /// Log each trial to Rerun, as `simulate --rerun` does.
+        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+        rerun: Option<Vec<String>>,
+        /// Open on this view: orbit, or headset (through the headset, once it is registered).
+        #[arg(long, default_value = "orbit", value_parser = ["orbit", "headset"])]
+        view: String,
+        /// Run the trial to this many seconds before the window opens (for a picture of a
+        /// trial under way).
+        #[arg(long, value_name = "S", default_value_t = 0.0)]
+        at: f64,
+        /// Save a screenshot to FILE.png after --frames frames (each 1/60 s of the trial) and
+        /// exit, once the renderer has compiled everything (documentation, tests).
+        #[arg(long, value_name = "FILE")]
+        screenshot: Option<PathBuf>,
+        /// Frames before the screenshot.
+        #[arg(long, value_name = "N", default_value_t = 60)]
+        frames: u32,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -223,6 +273,78 @@ fn main() -> ExitCode {
 
 fn run(command: Command) -> Result<(), String> {
     match command {
+        Command::Mirror {
+            pattern,
+            seed,
+            mode,
+            participant,
+            config,
+            out,
+            no_record,
+            no_headset,
+            rerun,
+            view,
+            at,
+            screenshot,
+            frames,
+        } => {
+            use holospray_app::mirror_cmd::*;
+            // winit would panic without a display; say what to do instead.
+            match std::env::var("DISPLAY") {
+                Ok(d) => check_display(&d)?,
+                Err(_) => {
+                    return Err("the mirror needs an X11 display, and DISPLAY is not set: run \
+                                it on a desktop, or under a virtual one: `xvfb-run -a -s \
+                                \"-screen 0 1280x720x24\" holospray mirror …`"
+                        .into());
+                }
+            }
+            let rerun = rerun_sink(rerun)?;
+            let mut cfg = match &config {
+                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
+                None => Config::default(),
+            };
+            if let Some(p) = pattern {
+                cfg.target.pattern = p;
+            }
+            if let Some(seed) = seed {
+                cfg.sim.seed = seed;
+            }
+            if let Some(m) = mode {
+                cfg.assist.mode = m;
+            }
+            if !(at.is_finite() && at >= 0.0) {
+                return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
+            }
+            let options = MirrorOptions {
+                record_dir: (!no_record).then(|| out.clone()),
+                rerun,
+                headset: !no_headset,
+            };
+            let setup = first_setup(&cfg, participant);
+            let mut runner =
+                holospray_mirror::TrialRunner::new(trial_factory(cfg.clone(), options), setup)?;
+            let steps = (at / runner.dt()).round() as u64;
+            for _ in 0..steps {
+                if !runner.step() {
+                    break;
+                }
+            }
+            let camera = match view.as_str() {
+                "headset" => holospray_mirror::view::ViewCamera::Headset,
+                _ => holospray_mirror::view::ViewCamera::Orbit,
+            };
+            let capture = screenshot.map(|path| holospray_mirror::Capture {
+                path,
+                frames,
+                sim_s_per_frame: 1.0 / 60.0,
+            });
+            let exit = holospray_app::mirror_cmd::mirror_app(runner, capture, camera).run();
+            match exit {
+                bevy::app::AppExit::Success => Ok(()),
+                bevy::app::AppExit::Error(_) => Err("the mirror stopped with an error".into()),
+            }
+        }
         Command::Simulate {
             pattern,
             seed,

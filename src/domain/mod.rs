@@ -3,6 +3,7 @@
 pub mod atlas;
 pub mod colour;
 pub mod dose_image;
+pub mod dose_texture;
 pub mod font;
 pub mod mask;
 pub mod mesh;

@@ -3,6 +3,7 @@
 mod assist;
 mod calibration;
 mod common;
+mod mirror;
 mod pipeline;
 mod record;
 mod refusals;

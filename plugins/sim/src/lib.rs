@@ -271,7 +271,7 @@ pub fn drive_participant(
 }
 
 /// The simulated headset: a person doing the calibration walk for `walk_s` seconds, then
-/// standing and looking about; the mocap tracks the marker on the headset, the headset reports
+/// stepping up to the mannequin and watching its chest, the head turning a little; the mocap tracks the marker on the headset, the headset reports
 /// its optical centre in its own drifting world frame ([`headset::HeadsetModel`]).
 pub struct SimHeadsetPlugin {
     /// Seconds of calibration walk before the person stands still.
@@ -291,11 +291,38 @@ impl Default for SimHeadsetPlugin {
 pub struct SimHeadset {
     pub model: headset::HeadsetModel,
     pub walk_s: f64,
+    /// Where the wearer stands after the walk ([`spraying_stance`]).
+    pub stance: holospray_calibration::se3::Pose,
+}
+
+/// Seconds the wearer takes from the walk's end to the mannequin.
+pub const STEP_UP_S: f64 = 3.0;
+
+/// Where the wearer stands to spray and what they look at: 1 m in front of the mannequin and
+/// 0.25 m to its left, eyes at 1.65 m, on its chest (a person holding the robot watches the
+/// surface they spray).
+pub fn spraying_stance(config: &holospray::config::Config) -> holospray_calibration::se3::Pose {
+    use nalgebra::{Point3, UnitQuaternion, Vector3};
+    let m = &config.mannequin;
+    let yaw = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), (m.yaw_deg as f64).to_radians());
+    let origin = Vector3::new(m.position[0] as f64, m.position[1] as f64, m.position[2] as f64);
+    let chest = origin + yaw * Vector3::new(0.0, 0.3, 0.0);
+    let mut eye = origin + yaw * Vector3::new(0.25, 0.0, 1.0);
+    eye.y = 1.65;
+    // −Z toward the chest, Y up.
+    let view =
+        nalgebra::Isometry3::look_at_rh(&Point3::from(eye), &Point3::from(chest), &Vector3::y());
+    view.inverse()
 }
 
 /// Where the optical centre truly is at `t`: the calibration walk for `walk_s` seconds, then
-/// standing at its end turning the head slowly (±10° left-right, ±5° up-down).
-pub fn walk_then_stand(walk_s: f64, t: f64) -> holospray_calibration::se3::Pose {
+/// [`STEP_UP_S`] stepping up to `stance`, then standing there turning the head slowly (±10°
+/// left-right, ±5° up-down).
+pub fn walk_then_stand(
+    walk_s: f64,
+    stance: &holospray_calibration::se3::Pose,
+    t: f64,
+) -> holospray_calibration::se3::Pose {
     use headset::{Walk, head_pose};
     if t <= walk_s {
         return head_pose(Walk::Calibration, t);
@@ -307,7 +334,12 @@ pub fn walk_then_stand(walk_s: f64, t: f64) -> holospray_calibration::se3::Pose 
         10f64.to_radians() * (0.5 * s).sin(),
         0.0,
     );
-    holospray_calibration::se3::Pose::from_parts(end.translation, end.rotation * sway)
+    // Smoothstep from the walk's end to the stance (no jump for the mocap's filters to see).
+    let a = (s / STEP_UP_S).clamp(0.0, 1.0);
+    let a = a * a * (3.0 - 2.0 * a);
+    let p = end.translation.vector.lerp(&stance.translation.vector, a);
+    let q = end.rotation.slerp(&stance.rotation, a);
+    holospray_calibration::se3::Pose::from_parts(nalgebra::Translation3::from(p), q * sway)
 }
 
 impl Plugin for SimHeadsetPlugin {
@@ -318,7 +350,8 @@ impl Plugin for SimHeadsetPlugin {
         if let Some(t) = self.jump_at {
             model.force_jump_at(t);
         }
-        app.insert_resource(SimHeadset { model, walk_s: self.walk_s })
+        let stance = spraying_stance(&config);
+        app.insert_resource(SimHeadset { model, walk_s: self.walk_s, stance })
             .add_systems(
                 Startup,
                 holospray::systems::spawn_headset.after(spawn_scene).before(attach_sim_mocap),
@@ -341,10 +374,10 @@ pub fn drive_headset(
 ) {
     let t = clock.t();
     let Ok((mut truth, mut inbox)) = headsets.single_mut() else { return };
-    let walk_s = sim.walk_s;
-    let marker = walk_then_stand(walk_s, t) * sim.model.t_ro.inverse();
+    let (walk_s, stance) = (sim.walk_s, sim.stance);
+    let marker = walk_then_stand(walk_s, &stance, t) * sim.model.t_ro.inverse();
     truth.push(t, holospray::convert::iso_from_na(&marker));
-    for r in sim.model.advance(t, |t| walk_then_stand(walk_s, t)) {
+    for r in sim.model.advance(t, |t| walk_then_stand(walk_s, &stance, t)) {
         inbox.samples.push_back(HeadsetSample {
             t_source: r.sample.t,
             pose: holospray::convert::iso_from_na(&r.sample.pose),

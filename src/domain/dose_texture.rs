@@ -1,12 +1,12 @@
-//! The mannequin's dose-colour texture, repainted texel by texel where the dose changed since
+//! The mannequin's dose-colour texture (the Rerun logger's, the mirror's), repainted texel by texel where the dose changed since
 //! it was last painted (a comparison of two dose arrays when the texture is due, rather than
 //! bookkeeping every step).
 //!
 //! Atlas cells that cover no surface take the colour of a covering neighbour (up to
 //! [`BLEED`] cells away), so a viewer's bilinear filtering does not darken chart edges.
 
-use holospray::domain::atlas::Atlas;
-use holospray::domain::colour::dose_colour;
+use super::atlas::Atlas;
+use super::colour::dose_colour;
 
 /// How far, in cells, colours bleed into the empty cells around a chart.
 pub const BLEED: i32 = 2;
@@ -115,6 +115,12 @@ impl DoseTexture {
         self.dirty = true;
     }
 
+    /// The cells (`y · width + x`) texel `k` paints: its own first, then the empty cells it
+    /// bleeds into. For a texture of another pixel format (the mirror's RGBA).
+    pub fn cells_of(&self, k: usize) -> &[u32] {
+        &self.cells[self.starts[k] as usize..self.starts[k + 1] as usize]
+    }
+
     /// Whether anything changed since the last call, and clears it.
     pub fn take_dirty(&mut self) -> bool {
         std::mem::take(&mut self.dirty)
@@ -124,8 +130,8 @@ impl DoseTexture {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use holospray::domain::atlas::build_atlas;
-    use holospray::domain::mesh::SurfaceMesh;
+    use crate::domain::atlas::build_atlas;
+    use crate::domain::mesh::SurfaceMesh;
 
     #[test]
     fn every_texel_paints_its_cell_and_empty_cells_near_charts_bleed() {

@@ -1,0 +1,96 @@
+//! The desktop mirror: the AR view on a monitor, with what the researcher needs beside it.
+//!
+//! - [`runner`] — the trial being shown: an ordinary headless trial app (built by the app
+//!   crate, so the mirror's trial is `simulate`'s trial), stepped in real time; the controls
+//!   (mode switch, stop, new trial) act on it. No rendering: the tests drive it headless.
+//! - [`view`] — the 3D scene (mannequin in its dose colours, robot and nozzle on the gantry,
+//!   particles, headset and frustum, frames) and the orbit and through-the-headset cameras.
+//! - [`panels`] — the egui panels and live plots.
+//! - [`capture`] — `--screenshot FILE --frames N`.
+//!
+//! The window's app owns the trial app as a non-send resource ([`runner::TrialRunner`]); each
+//! frame it steps the trial, gathers what to show ([`view::Shown`]) and draws it.
+
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
+
+pub mod capture;
+pub mod panels;
+pub mod runner;
+pub mod view;
+
+pub use capture::Capture;
+pub use runner::{OutputClosers, TrialFactory, TrialRunner, TrialSetup};
+
+use bevy::prelude::*;
+use bevy::window::WindowResolution;
+use bevy_egui::{EguiPlugin, EguiPrimaryContextPass};
+
+/// The mirror's systems; needs the [`TrialRunner`] inserted as a non-send resource first.
+pub struct MirrorPlugin {
+    pub capture: Option<Capture>,
+    pub camera: view::ViewCamera,
+}
+
+impl Plugin for MirrorPlugin {
+    fn build(&self, app: &mut App) {
+        let setup = app
+            .world()
+            .get_non_send::<TrialRunner>()
+            .expect("insert the TrialRunner before adding MirrorPlugin")
+            .setup
+            .clone();
+        app.add_plugins(EguiPlugin::default())
+            // The panels get a camera of their own (see view::setup).
+            .insert_resource(bevy_egui::EguiGlobalSettings {
+                auto_create_primary_context: false,
+                ..default()
+            })
+            .insert_resource(ClearColor(Color::srgb(0.08, 0.09, 0.1)))
+            .insert_resource(self.camera)
+            .init_resource::<view::Orbit>()
+            .init_resource::<view::Shown>()
+            .init_resource::<panels::PointerOverUi>()
+            .insert_resource(panels::Draft {
+                participant: setup.participant,
+                pattern: setup.pattern.clone(),
+                seed: setup.seed,
+            })
+            .add_systems(Startup, view::setup)
+            .add_systems(
+                Update,
+                (
+                    view::advance_trial,
+                    view::gather,
+                    view::sync_scene,
+                    view::draw_gizmos,
+                    view::move_camera,
+                )
+                    .chain(),
+            )
+            .add_systems(EguiPrimaryContextPass, panels::panels)
+            .add_systems(Last, close_on_exit);
+        if let Some(c) = &self.capture {
+            app.insert_resource(c.clone());
+            capture::add(app);
+        }
+    }
+}
+
+/// The window and renderer plugins the mirror runs on.
+pub fn window_plugins(title: &str) -> bevy::app::PluginGroupBuilder {
+    DefaultPlugins.set(WindowPlugin {
+        primary_window: Some(Window {
+            title: title.to_string(),
+            resolution: WindowResolution::new(1280, 720),
+            ..default()
+        }),
+        ..default()
+    })
+}
+
+/// Closes the trial (its recording, its log) when the window's app exits.
+fn close_on_exit(mut exit: MessageReader<AppExit>, mut runner: NonSendMut<TrialRunner>) {
+    if exit.read().next().is_some() {
+        runner::close(&mut runner.app);
+    }
+}

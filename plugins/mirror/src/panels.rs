@@ -1,0 +1,247 @@
+//! The researcher's panels (egui): the trial (participant, pattern, seed, mode; start, stop,
+//! pause), its state and metrics, the calibration, live plots of score, coverage and MSE.
+
+use crate::runner::TrialRunner;
+use crate::view::ViewCamera;
+use bevy::prelude::*;
+use bevy_egui::{EguiContexts, egui};
+use egui_plot::{Legend, Line, Plot, PlotPoints};
+use holospray::components::*;
+
+/// The pointer is over a panel (the orbit camera leaves the mouse to it).
+#[derive(Resource, Debug, Default)]
+pub struct PointerOverUi(pub bool);
+
+/// The panel's editable trial setup (applied by "new trial").
+#[derive(Resource, Debug, Clone)]
+pub(crate) struct Draft {
+    pub participant: u32,
+    pub pattern: String,
+    pub seed: u64,
+}
+
+pub(crate) const PANEL_WIDTH: f32 = 330.0;
+pub(crate) const PLOTS_HEIGHT: f32 = 190.0;
+
+pub(crate) fn panels(
+    mut contexts: EguiContexts,
+    mut runner: NonSendMut<TrialRunner>,
+    mut draft: ResMut<Draft>,
+    mut camera: ResMut<ViewCamera>,
+    mut over_ui: ResMut<PointerOverUi>,
+) -> Result {
+    let ctx = contexts.ctx_mut()?.clone();
+    // egui 0.36 panels are shown inside a Ui: one over the whole window, in the background.
+    let mut root = egui::Ui::new(
+        ctx.clone(),
+        "mirror".into(),
+        egui::UiBuilder::new().layer_id(egui::LayerId::background()).max_rect(ctx.viewport_rect()),
+    );
+    let left = egui::Panel::left("holospray")
+        .exact_size(PANEL_WIDTH)
+        .resizable(false)
+        .show(&mut root, |ui| {
+            egui::ScrollArea::vertical().show(ui, |ui| {
+                ui.heading("holospray mirror");
+                source(ui, &runner);
+                ui.separator();
+                trial_controls(ui, &mut runner, &mut draft);
+                ui.separator();
+                status(ui, &runner);
+                ui.separator();
+                calibration(ui, &runner);
+                ui.separator();
+                ui.label(egui::RichText::new("View").strong());
+                ui.horizontal(|ui| {
+                    ui.selectable_value(&mut *camera, ViewCamera::Orbit, "orbit");
+                    let registered = runner
+                        .world()
+                        .get_resource::<WorldAlignment>()
+                        .is_some_and(|a| a.t_ho.is_some());
+                    ui.add_enabled_ui(registered, |ui| {
+                        ui.selectable_value(
+                            &mut *camera,
+                            ViewCamera::Headset,
+                            "through the headset",
+                        )
+                        .on_disabled_hover_text("the headset is not registered yet");
+                    });
+                });
+                ui.small("orbit: left drag turns, right drag pans, wheel zooms");
+            });
+        })
+        .response
+        .rect;
+    let bottom = egui::Panel::bottom("plots")
+        .exact_size(PLOTS_HEIGHT)
+        .resizable(false)
+        .show(&mut root, |ui| {
+            plots(ui, &runner);
+        })
+        .response
+        .rect;
+    // The orbit camera takes the mouse only outside the panels (and not while egui drags).
+    let pointer = ctx.pointer_latest_pos();
+    over_ui.0 = pointer.is_some_and(|p| left.contains(p) || bottom.contains(p))
+        || ctx.egui_is_using_pointer();
+    Ok(())
+}
+
+fn source(ui: &mut egui::Ui, runner: &TrialRunner) {
+    let s = &runner.setup;
+    ui.label(format!(
+        "source: simulated participant {} (seed {}), pattern {}",
+        s.participant, s.seed, s.pattern
+    ));
+}
+
+fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
+    ui.label(egui::RichText::new("Trial").strong());
+    // The mode: switched in the running trial, from the next step.
+    let current = runner.mode();
+    let mut chosen = current.clone();
+    egui::ComboBox::from_label("assistance mode").selected_text(&chosen).show_ui(ui, |ui| {
+        for m in runner.modes() {
+            ui.selectable_value(&mut chosen, m.name.clone(), &m.name).on_hover_text(&m.description);
+        }
+    });
+    if chosen != current {
+        let _ = runner.set_mode(&chosen);
+    }
+    ui.horizontal(|ui| {
+        ui.label("participant");
+        ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
+        ui.label("seed");
+        ui.add(egui::DragValue::new(&mut draft.seed));
+    });
+    egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
+        for p in ["area", "strips", "islands"] {
+            ui.selectable_value(&mut draft.pattern, p.to_string(), p);
+        }
+    });
+    ui.horizontal(|ui| {
+        if ui
+            .button("new trial")
+            .on_hover_text("stop this trial and start one from the settings above")
+            .clicked()
+        {
+            let mut setup = runner.setup.clone();
+            setup.participant = draft.participant;
+            setup.pattern = draft.pattern.clone();
+            setup.seed = draft.seed;
+            let _ = runner.restart(setup);
+        }
+        let running = runner.phase() == TrialPhase::Running;
+        if ui.add_enabled(running, egui::Button::new("stop")).clicked() {
+            runner.stop();
+        }
+        let label = if runner.paused { "resume" } else { "pause" };
+        if ui.button(label).clicked() {
+            runner.paused = !runner.paused;
+        }
+    });
+    ui.horizontal(|ui| {
+        ui.label("speed");
+        ui.add(egui::Slider::new(&mut runner.speed, 0.1..=4.0).logarithmic(true).suffix("×"));
+    });
+    if let Some(m) = &runner.message {
+        ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
+    }
+}
+
+fn status(ui: &mut egui::Ui, runner: &TrialRunner) {
+    let world = runner.world();
+    let score = world.resource::<TaskScore>();
+    let last = score.series.last().copied();
+    let ledger = world.resource::<VolumeLedger>();
+    let state = world.resource::<TrialState>();
+    let phase = match state.phase {
+        TrialPhase::Running => "running",
+        TrialPhase::Draining => "stopped, particles landing",
+        TrialPhase::Finished => "finished",
+    };
+    ui.label(egui::RichText::new("State").strong());
+    egui::Grid::new("status").num_columns(2).show(ui, |ui| {
+        ui.label("time");
+        ui.label(format!("{:.1} s ({phase})", runner.t()));
+        ui.end_row();
+        if runner.behind {
+            ui.label("");
+            ui.colored_label(egui::Color32::YELLOW, "slower than real time");
+            ui.end_row();
+        }
+        ui.label("score");
+        ui.label(last.map(|s| format!("{:.3}", s.score)).unwrap_or_default());
+        ui.end_row();
+        ui.label("coverage");
+        ui.label(last.map(|s| format!("{:.1} %", s.coverage * 100.0)).unwrap_or_default());
+        ui.end_row();
+        ui.label("MSE (bbox)");
+        ui.label(last.map(|s| format!("{:.3}", s.mse_bbox)).unwrap_or_default());
+        ui.end_row();
+        ui.label("liquid");
+        ui.label(format!("{:.3} mL emitted, {:.3} mL landed", ledger.emitted, ledger.deposited));
+        ui.end_row();
+        ui.label("valve open");
+        ui.label(format!("{:.1} s", ledger.valve_open_s));
+        ui.end_row();
+    });
+}
+
+fn calibration(ui: &mut egui::Ui, runner: &TrialRunner) {
+    ui.label(egui::RichText::new("Calibration").strong());
+    let Some(a) = runner.world().get_resource::<WorldAlignment>() else {
+        ui.label("no headset in this trial");
+        return;
+    };
+    let q = &a.quality;
+    let progress = |ui: &mut egui::Ui, pairs: usize, target: usize| {
+        let f = pairs as f32 / target.max(1) as f32;
+        ui.add(egui::ProgressBar::new(f.min(1.0)).text(format!("{pairs} / {target} pairs")));
+    };
+    match &a.status {
+        CalibrationStatus::Idle => {
+            ui.label("waiting for the headset");
+        }
+        CalibrationStatus::Collecting { pairs, target } => {
+            ui.label("collecting pose pairs (the wearer walks, turning the head)");
+            progress(ui, *pairs, *target);
+        }
+        CalibrationStatus::Refused { message, pairs, target } => {
+            ui.colored_label(egui::Color32::from_rgb(230, 120, 90), message);
+            progress(ui, *pairs, *target);
+        }
+        CalibrationStatus::Tracking { samples } => {
+            ui.label(format!("tracking the drift ({samples} samples through the filter)"));
+        }
+    }
+    if a.t_ho.is_some() {
+        ui.label(format!(
+            "solved from {} pairs ({} inliers): residual {:.1} mm, {:.1} mrad",
+            q.pairs, q.inliers, q.residual_mm, q.residual_mrad
+        ));
+        if let Some(e) = q.error_mm {
+            ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
+        }
+    }
+}
+
+fn plots(ui: &mut egui::Ui, runner: &TrialRunner) {
+    let series = &runner.world().resource::<TaskScore>().series;
+    // Every step is a sample; a plot needs a few hundred points at most.
+    let every = (series.len() / 600).max(1);
+    let pick = |f: fn(&ScoreSample) -> f64| -> PlotPoints {
+        series.iter().step_by(every).map(|s| [s.t, f(s)]).collect()
+    };
+    Plot::new("score")
+        .legend(Legend::default())
+        .allow_drag(false)
+        .allow_zoom(false)
+        .allow_scroll(false)
+        .x_axis_label("s")
+        .show(ui, |p| {
+            p.line(Line::new("score", pick(|s| s.score)));
+            p.line(Line::new("coverage", pick(|s| s.coverage)));
+            p.line(Line::new("MSE (bbox)", pick(|s| s.mse_bbox)));
+        });
+}

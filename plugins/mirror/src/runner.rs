@@ -1,0 +1,212 @@
+//! The trial the mirror shows: an ordinary headless trial app (the one `simulate` runs, so a
+//! trial in the mirror is the same trial, step for step), owned by the window's app and stepped
+//! in real time. The researcher's controls act on it here; nothing in this module renders, so
+//! the tests drive it headless.
+
+use bevy::app::App;
+use bevy::prelude::*;
+use holospray::components::*;
+
+/// What a trial is built from (the panels' "trial" section).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialSetup {
+    /// The simulated participant's index.
+    pub participant: u32,
+    /// `area`, `strips`, `islands` or a mask PNG.
+    pub pattern: String,
+    /// An assistance mode's registered name.
+    pub mode: String,
+    /// The run's seed.
+    pub seed: u64,
+    /// How many trials were built before this one in this window (names its recording).
+    pub number: u32,
+}
+
+/// Builds the trial app for a setup (given by the app crate, which knows every plugin).
+pub type TrialFactory = Box<dyn Fn(&TrialSetup) -> Result<App, String>>;
+
+/// The most steps one frame runs: a slow frame makes the trial run slower than real time
+/// rather than the window freeze catching up.
+pub const MAX_STEPS_PER_FRAME: u32 = 16;
+
+/// The trial being shown, and how it is paced.
+pub struct TrialRunner {
+    pub app: App,
+    pub setup: TrialSetup,
+    factory: TrialFactory,
+    /// Simulated seconds per real second.
+    pub speed: f64,
+    pub paused: bool,
+    /// Real time not yet stepped, seconds of simulation.
+    owed: f64,
+    /// Steps the last frame ran.
+    pub last_steps: u32,
+    /// Simulation fell behind real time (a slow frame hit [`MAX_STEPS_PER_FRAME`]).
+    pub behind: bool,
+    /// The last problem a control met (an unknown mode, a trial that could not be built).
+    pub message: Option<String>,
+}
+
+impl TrialRunner {
+    /// Builds the first trial.
+    pub fn new(factory: TrialFactory, setup: TrialSetup) -> Result<Self, String> {
+        let app = factory(&setup)?;
+        Ok(Self {
+            app,
+            setup,
+            factory,
+            speed: 1.0,
+            paused: false,
+            owed: 0.0,
+            last_steps: 0,
+            behind: false,
+            message: None,
+        })
+    }
+
+    pub fn world(&self) -> &World {
+        self.app.world()
+    }
+
+    /// Step length of the trial, seconds.
+    pub fn dt(&self) -> f64 {
+        self.world().resource::<TrialClock>().dt
+    }
+
+    /// Simulation time of the trial, seconds.
+    pub fn t(&self) -> f64 {
+        self.world().resource::<TrialClock>().t()
+    }
+
+    pub fn phase(&self) -> TrialPhase {
+        self.world().resource::<TrialState>().phase
+    }
+
+    /// The registered assistance modes.
+    pub fn modes(&self) -> Vec<AssistModeInfo> {
+        self.world().resource::<AssistRegistry>().modes.clone()
+    }
+
+    pub fn mode(&self) -> String {
+        self.world().resource::<ActiveAssist>().0.clone()
+    }
+
+    /// Switches the running trial's assistance mode: it acts from the next step (the mode is
+    /// read in `Assist`, after the step's `Ingest`). An unknown name changes nothing.
+    pub fn set_mode(&mut self, name: &str) -> Result<(), String> {
+        let known = self.modes();
+        if !known.iter().any(|m| m.name == name) {
+            let names: Vec<_> = known.iter().map(|m| m.name.as_str()).collect();
+            let e = format!("no assistance mode `{name}`: this build has {}", names.join(", "));
+            self.message = Some(e.clone());
+            return Err(e);
+        }
+        self.app.world_mut().resource_mut::<ActiveAssist>().0 = name.to_string();
+        // A new trial built from the panel keeps the mode the researcher chose last.
+        self.setup.mode = name.to_string();
+        self.message = None;
+        Ok(())
+    }
+
+    /// Stops the trial as the operator (the valve shuts, the particles in flight land, the
+    /// recording closes when it has finished).
+    pub fn stop(&mut self) {
+        let mut state = self.app.world_mut().resource_mut::<TrialState>();
+        if state.phase == TrialPhase::Running && state.stop_request.is_none() {
+            state.stop_request = Some(StopReason::Operator);
+        }
+    }
+
+    /// Replaces the trial with a new one built from `setup` (the old one is stopped and its
+    /// recording closed first). On failure the old trial stays.
+    pub fn restart(&mut self, mut setup: TrialSetup) -> Result<(), String> {
+        setup.number = self.setup.number + 1;
+        match (self.factory)(&setup) {
+            Ok(app) => {
+                let mut old = std::mem::replace(&mut self.app, app);
+                close(&mut old);
+                self.setup = setup;
+                self.owed = 0.0;
+                self.message = None;
+                Ok(())
+            }
+            Err(e) => {
+                self.message = Some(e.clone());
+                Err(e)
+            }
+        }
+    }
+
+    /// Steps the trial by `real_dt` seconds of real time (× [`TrialRunner::speed`]); returns
+    /// the steps run. Stops stepping once the trial has finished.
+    pub fn advance(&mut self, real_dt: f64) -> u32 {
+        if self.paused {
+            self.last_steps = 0;
+            return 0;
+        }
+        let dt = self.dt();
+        self.owed += real_dt.max(0.0) * self.speed;
+        let mut steps = 0;
+        while self.owed >= dt && steps < MAX_STEPS_PER_FRAME {
+            if !self.step() {
+                self.owed = 0.0;
+                break;
+            }
+            self.owed -= dt;
+            steps += 1;
+        }
+        self.behind = self.owed >= dt;
+        if self.behind {
+            // Not owed forever: the trial runs slower than real time instead.
+            self.owed = 0.0;
+        }
+        self.last_steps = steps;
+        steps
+    }
+
+    /// One step, unless the trial has finished (then its files are closed); whether it ran.
+    pub fn step(&mut self) -> bool {
+        if self.phase() == TrialPhase::Finished {
+            return false;
+        }
+        self.app.update();
+        if self.phase() == TrialPhase::Finished {
+            close(&mut self.app);
+        }
+        true
+    }
+}
+
+impl Drop for TrialRunner {
+    fn drop(&mut self) {
+        close(&mut self.app);
+    }
+}
+
+/// Most steps [`close`] runs to let the particles in flight land.
+const CLOSE_STEPS: u32 = 2_000;
+
+/// Stops a trial app as the operator, runs it until the particles in flight have landed
+/// (bounded) and closes what it writes (its recording, its Rerun log). Idempotent.
+pub fn close(app: &mut App) {
+    {
+        let mut state = app.world_mut().resource_mut::<TrialState>();
+        if state.phase == TrialPhase::Running && state.stop_request.is_none() {
+            state.stop_request = Some(StopReason::Operator);
+        }
+    }
+    let mut n = 0;
+    while app.world().resource::<TrialState>().phase != TrialPhase::Finished && n < CLOSE_STEPS {
+        app.update();
+        n += 1;
+    }
+    let closers = app.world().get_resource::<OutputClosers>().map(|c| c.0.clone());
+    for closer in closers.unwrap_or_default() {
+        closer(app.world_mut());
+    }
+}
+
+/// What closes a trial app's outputs; the app crate registers one per output plugin (the
+/// mirror does not know them). Each must be idempotent.
+#[derive(Resource, Clone, Default)]
+pub struct OutputClosers(pub Vec<fn(&mut World)>);
