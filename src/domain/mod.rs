@@ -15,3 +15,4 @@ pub mod reward;
 pub mod rng;
 pub mod spray;
 pub mod surface;
+pub mod tlx;

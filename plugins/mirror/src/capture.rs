@@ -27,6 +27,8 @@ pub struct Capture {
 #[derive(Resource, Default)]
 pub(crate) struct CaptureState {
     pub frame: u32,
+    /// Wall time of each frame after the first (the renderer's start-up excluded), seconds.
+    frame_s: Vec<f64>,
     settled: u32,
     requested: bool,
 }
@@ -52,11 +54,16 @@ fn step(
     capture: Res<Capture>,
     mut state: ResMut<CaptureState>,
     waiting: Res<WaitingPipelines>,
+    time: Res<Time<Real>>,
     mut exit: MessageWriter<AppExit>,
 ) {
     state.frame += 1;
     if state.requested {
         return;
+    }
+    // Frames once everything is compiled: what a running mirror costs.
+    if state.settled >= SETTLED_FRAMES {
+        state.frame_s.push(time.delta_secs_f64());
     }
     if waiting.0.load(Ordering::Relaxed) == 0 {
         state.settled += 1;
@@ -65,6 +72,16 @@ fn step(
     }
     if state.frame >= capture.frames && state.settled >= SETTLED_FRAMES {
         state.requested = true;
+        let mut f = std::mem::take(&mut state.frame_s);
+        if f.len() >= 2 {
+            f.sort_by(f64::total_cmp);
+            println!(
+                "frame time over {} frames (compiled pipelines): median {:.1} ms, p95 {:.1} ms",
+                f.len(),
+                f[f.len() / 2] * 1e3,
+                f[f.len() * 95 / 100] * 1e3
+            );
+        }
         let path = capture.path.clone();
         commands.spawn(Screenshot::primary_window()).observe(
             move |shot: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| match save(
