@@ -162,7 +162,8 @@ mod tests {
         for (i, x) in p.iter().enumerate() {
             assert_ne!(x.0, x.1);
             for y in &p[i + 1..] {
-                assert!(!(x.0 == y.0 && x.1 == y.1) && !(x.0 == y.1 && x.1 == y.0));
+                let same = (x.0 == y.0 && x.1 == y.1) || (x.0 == y.1 && x.1 == y.0);
+                assert!(!same, "{x:?} twice");
             }
         }
     }
