@@ -114,6 +114,11 @@ enum Command {
         /// Frames before the screenshot.
         #[arg(long, value_name = "N", default_value_t = 60)]
         frames: u32,
+        /// Show a recorded trial (trial.mcap) replayed from its inputs instead of a simulated
+        /// one; switching the mode in the window replays it under that mode (a counterfactual).
+        /// Replays are not recorded again.
+        #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant"])]
+        replay: Option<PathBuf>,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -287,18 +292,9 @@ fn run(command: Command) -> Result<(), String> {
             at,
             screenshot,
             frames,
+            replay,
         } => {
             use holospray_app::mirror_cmd::*;
-            // winit would panic without a display; say what to do instead.
-            match std::env::var("DISPLAY") {
-                Ok(d) => check_display(&d)?,
-                Err(_) => {
-                    return Err("the mirror needs an X11 display, and DISPLAY is not set: run \
-                                it on a desktop, or under a virtual one: `xvfb-run -a -s \
-                                \"-screen 0 1280x720x24\" holospray mirror …`"
-                        .into());
-                }
-            }
             let rerun = rerun_sink(rerun)?;
             let mut cfg = match &config {
                 Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
@@ -310,6 +306,7 @@ fn run(command: Command) -> Result<(), String> {
             if let Some(seed) = seed {
                 cfg.sim.seed = seed;
             }
+            let cfg_mode = mode.clone();
             if let Some(m) = mode {
                 cfg.assist.mode = m;
             }
@@ -321,9 +318,45 @@ fn run(command: Command) -> Result<(), String> {
                 rerun,
                 headset: !no_headset,
             };
-            let setup = first_setup(&cfg, participant);
-            let mut runner =
-                holospray_mirror::TrialRunner::new(trial_factory(cfg.clone(), options), setup)?;
+            let recording = match &replay {
+                Some(path) => Some(
+                    holospray_record::Recording::open(path)
+                        .map_err(|e| format!("{}: {e}", path.display()))?,
+                ),
+                None => None,
+            };
+            // winit would panic without a display; say what to do instead.
+            match std::env::var("DISPLAY") {
+                Ok(d) => check_display(&d)?,
+                Err(_) => {
+                    return Err("the mirror needs an X11 display, and DISPLAY is not set: run \
+                                it on a desktop, or under a virtual one: `xvfb-run -a -s \
+                                \"-screen 0 1280x720x24\" holospray mirror …`"
+                        .into());
+                }
+            }
+            let mut runner = match (&replay, recording) {
+                (None, _) | (_, None) => {
+                    let setup = first_setup(&cfg, participant);
+                    holospray_mirror::TrialRunner::new(trial_factory(cfg.clone(), options), setup)?
+                }
+                (Some(path), Some(rec)) => {
+                    if let Some(why) = &rec.cut_short {
+                        eprintln!(
+                            "holospray: {}: the recording was cut short ({why}): replaying as far as it goes",
+                            path.display()
+                        );
+                    }
+                    let mut setup = replay_setup(&rec);
+                    if let Some(m) = &cfg_mode {
+                        setup.mode = m.clone();
+                    }
+                    let factory = replay_factory(std::sync::Arc::new(rec), options.rerun.clone());
+                    let mut r = holospray_mirror::TrialRunner::new(factory, setup)?;
+                    r.source = holospray_mirror::runner::TrialSource::Replay(path.clone());
+                    r
+                }
+            };
             let steps = (at / runner.dt()).round() as u64;
             for _ in 0..steps {
                 if !runner.step() {

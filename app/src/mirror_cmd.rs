@@ -44,6 +44,35 @@ pub fn trial_file_name(setup: &TrialSetup) -> String {
     )
 }
 
+/// The first setup of a replay: the recorded trial's.
+pub fn replay_setup(rec: &holospray_record::Recording) -> TrialSetup {
+    TrialSetup {
+        participant: rec.run.participant,
+        pattern: rec.run.config.target.pattern.clone(),
+        mode: rec.run.config.assist.mode.clone(),
+        seed: rec.run.config.sim.seed,
+        number: 0,
+    }
+}
+
+/// Builds each trial as a replay of `rec` (`holospray replay`'s app): the recorded mode (and
+/// its recorded switches) while the setup's mode is the recorded one, else the counterfactual
+/// under the setup's mode. Replays are not recorded again (the source is a recording).
+pub fn replay_factory(
+    rec: std::sync::Arc<holospray_record::Recording>,
+    rerun: Option<holospray_rerun::RerunSink>,
+) -> TrialFactory {
+    Box::new(move |setup: &TrialSetup| {
+        let recorded = &rec.run.config.assist.mode;
+        let mode = (setup.mode != *recorded).then(|| setup.mode.clone());
+        let sink = rerun.as_ref().map(|s| s.for_trial(&trial_file_name(setup)));
+        let mut app = crate::replay_app(rec.clone(), mode, sink.as_ref())
+            .map_err(|e: SetupError| e.to_string())?;
+        app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
+        Ok(app)
+    })
+}
+
 /// Builds each trial as `simulate` would (same plugins, same seed → same trial).
 pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
     Box::new(move |setup: &TrialSetup| {

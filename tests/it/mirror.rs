@@ -107,3 +107,40 @@ fn an_absent_display_is_refused_with_what_to_do() {
         assert!(e.contains("xvfb-run"), "{e}");
     }
 }
+
+#[test]
+fn a_replay_in_the_mirror_is_the_recorded_trial_and_another_mode_is_the_counterfactual() {
+    use holospray_app::mirror_cmd::{replay_factory, replay_setup};
+    let c = config();
+    let dir = std::env::temp_dir().join(format!("holospray-it-mirror-{}", std::process::id()));
+    let path = dir.join("trial.mcap");
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { record: Some(path.clone()), ..Default::default() };
+    let mut recorded = headless_app(&c, &scene, options).unwrap();
+    run_to_end(&mut recorded);
+    let rec = std::sync::Arc::new(holospray_record::Recording::open(&path).unwrap());
+    let recorded_json = rec.metrics.clone().expect("final metrics recorded");
+
+    let replay = |mode: Option<&str>| {
+        let mut setup = replay_setup(&rec);
+        if let Some(m) = mode {
+            setup.mode = m.into();
+        }
+        let mut r = TrialRunner::new(replay_factory(rec.clone(), None), setup).unwrap();
+        while r.phase() != TrialPhase::Finished {
+            r.advance(1.0 / 60.0);
+        }
+        serde_json::to_value(&output::metrics_file(r.world(), 0).metrics).unwrap()
+    };
+    assert_eq!(replay(None), recorded_json, "the mirror's replay is not the recorded trial");
+    // (auto: on the area pattern the first 8 s of semi_auto open the valve exactly as the
+    // person did, so its metrics are the recorded ones; auto moves the gantry.)
+    let other = replay(Some("auto"));
+    assert_ne!(other, recorded_json);
+    // As `holospray replay --mode auto` gives it.
+    let mut cli = holospray_app::replay_app(rec.clone(), Some("auto".into()), None).unwrap();
+    run_to_end(&mut cli);
+    let cli = serde_json::to_value(&output::metrics_file(cli.world(), 0).metrics).unwrap();
+    assert_eq!(other, cli);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,6 +29,7 @@ pub(crate) fn panels(
     mut draft: ResMut<Draft>,
     mut camera: ResMut<ViewCamera>,
     mut over_ui: ResMut<PointerOverUi>,
+    shown: Res<crate::view::Shown>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?.clone();
     // egui 0.36 panels are shown inside a Ui: one over the whole window, in the background.
@@ -49,7 +50,7 @@ pub(crate) fn panels(
                 ui.separator();
                 status(ui, &runner);
                 ui.separator();
-                calibration(ui, &runner);
+                calibration(ui, &runner, shown.headset_marker.is_some());
                 ui.separator();
                 ui.label(egui::RichText::new("View").strong());
                 ui.horizontal(|ui| {
@@ -89,10 +90,19 @@ pub(crate) fn panels(
 
 fn source(ui: &mut egui::Ui, runner: &TrialRunner) {
     let s = &runner.setup;
-    ui.label(format!(
-        "source: simulated participant {} (seed {}), pattern {}",
-        s.participant, s.seed, s.pattern
-    ));
+    match &runner.source {
+        crate::runner::TrialSource::Simulated => ui.label(format!(
+            "source: simulated participant {} (seed {}), pattern {}",
+            s.participant, s.seed, s.pattern
+        )),
+        crate::runner::TrialSource::Replay(path) => ui.label(format!(
+            "source: replay of {} (participant {}, pattern {}, seed {})",
+            path.display(),
+            s.participant,
+            s.pattern,
+            s.seed
+        )),
+    };
 }
 
 fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
@@ -108,16 +118,19 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
     if chosen != current {
         let _ = runner.set_mode(&chosen);
     }
-    ui.horizontal(|ui| {
-        ui.label("participant");
-        ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
-        ui.label("seed");
-        ui.add(egui::DragValue::new(&mut draft.seed));
-    });
-    egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
-        for p in ["area", "strips", "islands"] {
-            ui.selectable_value(&mut draft.pattern, p.to_string(), p);
-        }
+    let simulated = runner.source == crate::runner::TrialSource::Simulated;
+    ui.add_enabled_ui(simulated, |ui| {
+        ui.horizontal(|ui| {
+            ui.label("participant");
+            ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
+            ui.label("seed");
+            ui.add(egui::DragValue::new(&mut draft.seed));
+        });
+        egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
+            for p in ["area", "strips", "islands"] {
+                ui.selectable_value(&mut draft.pattern, p.to_string(), p);
+            }
+        });
     });
     ui.horizontal(|ui| {
         if ui
@@ -188,9 +201,10 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner) {
     });
 }
 
-fn calibration(ui: &mut egui::Ui, runner: &TrialRunner) {
+fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
     ui.label(egui::RichText::new("Calibration").strong());
-    let Some(a) = runner.world().get_resource::<WorldAlignment>() else {
+    let alignment = runner.world().get_resource::<WorldAlignment>();
+    let Some(a) = alignment.filter(|_| has_headset) else {
         ui.label("no headset in this trial");
         return;
     };

@@ -29,10 +29,21 @@ pub type TrialFactory = Box<dyn Fn(&TrialSetup) -> Result<App, String>>;
 /// rather than the window freeze catching up.
 pub const MAX_STEPS_PER_FRAME: u32 = 16;
 
+/// Where the trials come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrialSource {
+    /// A simulated participant, mocap and headset.
+    Simulated,
+    /// A recorded trial replayed from its inputs (the setup's participant, pattern and seed are
+    /// the recording's; a new trial replays it again, under the chosen mode).
+    Replay(std::path::PathBuf),
+}
+
 /// The trial being shown, and how it is paced.
 pub struct TrialRunner {
     pub app: App,
     pub setup: TrialSetup,
+    pub source: TrialSource,
     factory: TrialFactory,
     /// Simulated seconds per real second.
     pub speed: f64,
@@ -54,6 +65,7 @@ impl TrialRunner {
         Ok(Self {
             app,
             setup,
+            source: TrialSource::Simulated,
             factory,
             speed: 1.0,
             paused: false,
@@ -118,9 +130,15 @@ impl TrialRunner {
     }
 
     /// Replaces the trial with a new one built from `setup` (the old one is stopped and its
-    /// recording closed first). On failure the old trial stays.
+    /// recording closed first). On failure the old trial stays. A replay keeps the recording's
+    /// participant, pattern and seed.
     pub fn restart(&mut self, mut setup: TrialSetup) -> Result<(), String> {
         setup.number = self.setup.number + 1;
+        if let TrialSource::Replay(_) = self.source {
+            setup.participant = self.setup.participant;
+            setup.pattern = self.setup.pattern.clone();
+            setup.seed = self.setup.seed;
+        }
         match (self.factory)(&setup) {
             Ok(app) => {
                 let mut old = std::mem::replace(&mut self.app, app);
