@@ -94,15 +94,32 @@ impl DoseTexture {
     /// Repaints the texels whose dose differs from the one they were painted for; returns
     /// how many.
     pub fn update(&mut self, doses: &[f32], is_target: &[bool], t_dose: f32) -> usize {
+        self.update_rect(doses, is_target, t_dose).0
+    }
+
+    /// As [`DoseTexture::update`], and the rectangle of cells it repainted, `(x, y, width,
+    /// height)` (`None` when nothing changed): what a GPU texture needs re-written.
+    pub fn update_rect(
+        &mut self,
+        doses: &[f32],
+        is_target: &[bool],
+        t_dose: f32,
+    ) -> (usize, Option<(u32, u32, u32, u32)>) {
         let mut changed = 0;
+        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
         for k in 0..self.painted.len().min(doses.len()) {
             if doses[k] != self.painted[k] {
                 self.painted[k] = doses[k];
                 self.set(k, dose_colour(doses[k], is_target[k], t_dose));
                 changed += 1;
+                for &c in self.cells_of(k) {
+                    let (x, y) = (c % self.width, c / self.width);
+                    (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+                }
             }
         }
-        changed
+        let rect = (changed > 0).then(|| (x0, y0, x1 - x0 + 1, y1 - y0 + 1));
+        (changed, rect)
     }
 
     /// Paints texel `k` (and the empty cells it bleeds into).
@@ -185,10 +202,18 @@ mod tests {
         // A changed dose repaints that texel and nothing of another texel's.
         let k = n / 2;
         let mut doses = vec![0.0; n];
-        assert_eq!(tex.update(&doses, &vec![false; n], 20.0), 0);
+        assert_eq!(tex.update_rect(&doses, &vec![false; n], 20.0), (0, None));
         assert!(!tex.take_dirty());
         doses[k] = 30.0;
-        assert_eq!(tex.update(&doses, &vec![false; n], 20.0), 1);
+        let (changed, rect) = tex.update_rect(&doses, &vec![false; n], 20.0);
+        assert_eq!(changed, 1);
+        // The rectangle holds every cell the texel paints (its own and those it bleeds into).
+        let (rx, ry, rw, rh) = rect.unwrap();
+        for &c in tex.cells_of(k) {
+            let (x, y) = (c % tex.width, c / tex.width);
+            assert!(x >= rx && x < rx + rw && y >= ry && y < ry + rh, "({x}, {y}) outside");
+        }
+        assert!(rw <= 2 * BLEED as u32 + 1 && rh <= 2 * BLEED as u32 + 1, "{rw}×{rh}");
         assert!(tex.take_dirty());
         let t = &atlas.texels[k];
         let red = dose_colour(30.0, false, 20.0);

@@ -82,7 +82,9 @@ fn a_new_trial_from_the_panel_replaces_the_old_one() {
     let mut setup = r.setup.clone();
     setup.pattern = "islands".into();
     r.restart(setup).unwrap();
+    // A new trial has run its start-up (the scene the view shows exists), and no step yet.
     assert_eq!(r.world().resource::<TrialClock>().step, 0);
+    assert!(!r.world().resource::<TexelIndex>().entities.is_empty());
     assert_eq!(r.world().resource::<TargetPattern>().name, "islands");
     assert_eq!(r.setup.number, 1);
     // A pattern that cannot be loaded keeps the old trial and says why.

@@ -49,6 +49,10 @@ impl Plugin for MirrorPlugin {
             .insert_resource(self.camera)
             .init_resource::<view::Orbit>()
             .init_resource::<view::Shown>()
+            .init_resource::<view::TextureUpload>()
+            .add_plugins(bevy::render::extract_resource::ExtractResourcePlugin::<
+                view::TextureUpload,
+            >::default())
             .init_resource::<panels::PointerOverUi>()
             .insert_resource(panels::Draft {
                 participant: setup.participant,
@@ -69,6 +73,14 @@ impl Plugin for MirrorPlugin {
             )
             .add_systems(EguiPrimaryContextPass, panels::panels)
             .add_systems(Last, close_on_exit);
+        if let Some(render) = app.get_sub_app_mut(bevy::render::RenderApp) {
+            render.add_systems(
+                bevy::render::Render,
+                view::write_dose_texels
+                    .after(bevy::render::RenderSystems::PrepareAssets)
+                    .before(bevy::render::RenderSystems::Render),
+            );
+        }
         if let Some(c) = &self.capture {
             app.insert_resource(c.clone());
             capture::add(app);

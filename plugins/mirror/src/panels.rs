@@ -30,7 +30,12 @@ pub(crate) fn panels(
     mut camera: ResMut<ViewCamera>,
     mut over_ui: ResMut<PointerOverUi>,
     shown: Res<crate::view::Shown>,
+    time: Res<Time<Real>>,
+    mut frame_ms: Local<f64>,
 ) -> Result {
+    // The window's frame time, smoothed over about 30 frames.
+    let ms = time.delta_secs_f64() * 1e3;
+    *frame_ms = if *frame_ms == 0.0 { ms } else { *frame_ms + (ms - *frame_ms) / 30.0 };
     let ctx = contexts.ctx_mut()?.clone();
     // egui 0.36 panels are shown inside a Ui: one over the whole window, in the background.
     let mut root = egui::Ui::new(
@@ -48,7 +53,7 @@ pub(crate) fn panels(
                 ui.separator();
                 trial_controls(ui, &mut runner, &mut draft);
                 ui.separator();
-                status(ui, &runner);
+                status(ui, &runner, *frame_ms);
                 ui.separator();
                 calibration(ui, &runner, shown.headset_marker.is_some());
                 ui.separator();
@@ -162,7 +167,7 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
     }
 }
 
-fn status(ui: &mut egui::Ui, runner: &TrialRunner) {
+fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64) {
     let world = runner.world();
     let score = world.resource::<TaskScore>();
     let last = score.series.last().copied();
@@ -197,6 +202,13 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner) {
         ui.end_row();
         ui.label("valve open");
         ui.label(format!("{:.1} s", ledger.valve_open_s));
+        ui.end_row();
+        ui.label("frame");
+        ui.label(format!(
+            "{frame_ms:.1} ms ({:.0} fps), {} steps",
+            1e3 / frame_ms.max(1e-3),
+            runner.last_steps
+        ));
         ui.end_row();
     });
 }

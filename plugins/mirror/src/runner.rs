@@ -61,7 +61,8 @@ pub struct TrialRunner {
 impl TrialRunner {
     /// Builds the first trial.
     pub fn new(factory: TrialFactory, setup: TrialSetup) -> Result<Self, String> {
-        let app = factory(&setup)?;
+        let mut app = factory(&setup)?;
+        prime(&mut app);
         Ok(Self {
             app,
             setup,
@@ -140,7 +141,8 @@ impl TrialRunner {
             setup.seed = self.setup.seed;
         }
         match (self.factory)(&setup) {
-            Ok(app) => {
+            Ok(mut app) => {
+                prime(&mut app);
                 let mut old = std::mem::replace(&mut self.app, app);
                 close(&mut old);
                 self.setup = setup;
@@ -199,6 +201,12 @@ impl Drop for TrialRunner {
     fn drop(&mut self) {
         close(&mut self.app);
     }
+}
+
+/// Runs a new trial's start-up (it spawns the scene the view shows; the headless app's first
+/// update steps no fixed step, so the trial is still at step 0).
+fn prime(app: &mut App) {
+    app.update();
 }
 
 /// Most steps [`close`] runs to let the particles in flight land.

@@ -251,6 +251,7 @@ pub(crate) fn sync_scene(
     shown: Res<Shown>,
     mut dose_view: ResMut<DoseView>,
     mut images: ResMut<Assets<Image>>,
+    mut upload: ResMut<TextureUpload>,
     mut mannequin: Query<
         &mut Transform,
         (With<MannequinView>, Without<RobotView>, Without<NozzleView>),
@@ -283,20 +284,84 @@ pub(crate) fn sync_scene(
     let pattern = world.resource::<TargetPattern>();
     let doses = &world.resource::<DoseMirror>().0;
     let view = &mut *dose_view;
+    upload.rect = None;
     if view.trial != runner.setup.number {
-        // A new trial: a new texture (its pattern may differ).
+        // A new trial: a new texture (its pattern may differ), uploaded whole.
         let surface = world.resource::<MannequinSurface>().0.clone();
         view.texture = DoseTexture::new(&surface.atlas, doses, &pattern.is_target, pattern.dose);
         view.trial = runner.setup.number;
-    } else {
-        view.texture.update(doses, &pattern.is_target, pattern.dose);
+        if let Some(mut image) = images.get_mut(&view.image)
+            && let Some(data) = image.data.as_mut()
+        {
+            copy_rgba(&view.texture, data);
+        }
+        view.texture.take_dirty();
+        return;
     }
-    if view.texture.take_dirty()
-        && let Some(mut image) = images.get_mut(&view.image)
-        && let Some(data) = image.data.as_mut()
-    {
-        copy_rgba(&view.texture, data);
+    // Only the rectangle of the texels repainted this frame goes to the GPU (render world:
+    // `write_dose_texels`); the image asset is left alone, or Bevy would re-upload it whole.
+    let (_, rect) = view.texture.update_rect(doses, &pattern.is_target, pattern.dose);
+    view.texture.take_dirty();
+    if let Some((x, y, w, h)) = rect {
+        let tw = view.texture.width as usize;
+        upload.rgba.clear();
+        for row in y..y + h {
+            let start = (row as usize * tw + x as usize) * 3;
+            for rgb in view.texture.rgb[start..start + w as usize * 3].chunks_exact(3) {
+                upload.rgba.extend_from_slice(&[rgb[0], rgb[1], rgb[2], 255]);
+            }
+        }
+        upload.rect = Some((x, y, w, h));
+        upload.image = view.image.id();
+        // The asset's own pixels kept current without marking it changed (a later whole
+        // upload, should Bevy prepare the image again, has today's colours).
+        if let Some(image) = images.get_mut_untracked(&view.image)
+            && let Some(data) = image.data.as_mut()
+        {
+            copy_rgba(&view.texture, data);
+        }
+        upload.uploads += 1;
+        upload.bytes += upload.rgba.len() as u64;
     }
+}
+
+/// The rectangle of the dose texture repainted this frame, for the render world to write into
+/// the GPU texture.
+#[derive(Resource, Clone, Default, bevy::render::extract_resource::ExtractResource)]
+pub struct TextureUpload {
+    pub image: AssetId<Image>,
+    pub rect: Option<(u32, u32, u32, u32)>,
+    pub rgba: Vec<u8>,
+    /// Uploads and bytes so far (the panel and the figures).
+    pub uploads: u64,
+    pub bytes: u64,
+}
+
+/// Render world: writes this frame's repainted rectangle into the mannequin's GPU texture.
+pub(crate) fn write_dose_texels(
+    upload: Res<TextureUpload>,
+    images: Res<bevy::render::render_asset::RenderAssets<bevy::render::texture::GpuImage>>,
+    queue: Res<bevy::render::renderer::RenderQueue>,
+) {
+    use bevy::render::render_resource::{
+        Origin3d, TexelCopyBufferLayout, TexelCopyTextureInfo, TextureAspect,
+    };
+    let Some((x, y, w, h)) = upload.rect else { return };
+    let Some(gpu) = images.get(upload.image) else { return };
+    if upload.rgba.len() != (w * h * 4) as usize {
+        return;
+    }
+    queue.write_texture(
+        TexelCopyTextureInfo {
+            texture: &gpu.texture,
+            mip_level: 0,
+            origin: Origin3d { x, y, z: 0 },
+            aspect: TextureAspect::All,
+        },
+        &upload.rgba,
+        TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(w * 4), rows_per_image: Some(h) },
+        Extent3d { width: w, height: h, depth_or_array_layers: 1 },
+    );
 }
 
 /// The particles in flight, the frames, the gantry and the headset with its frustum.
