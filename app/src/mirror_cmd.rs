@@ -118,7 +118,11 @@ pub fn mirror_app(
     let mut app = App::new();
     app.add_plugins(holospray_mirror::window_plugins("holospray mirror"));
     app.insert_non_send(runner);
-    app.add_plugins(holospray_mirror::MirrorPlugin { capture, camera });
+    app.add_plugins(holospray_mirror::MirrorPlugin {
+        capture,
+        camera,
+        interrupt: Some(&crate::INTERRUPTED),
+    });
     app
 }
 

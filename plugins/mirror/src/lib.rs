@@ -29,6 +29,9 @@ use bevy_egui::{EguiPlugin, EguiPrimaryContextPass};
 pub struct MirrorPlugin {
     pub capture: Option<Capture>,
     pub camera: view::ViewCamera,
+    /// Set from outside to close the window (the terminal's Ctrl-C): the trial is stopped and
+    /// its recording closed as when the window is closed.
+    pub interrupt: Option<&'static std::sync::atomic::AtomicBool>,
 }
 
 impl Plugin for MirrorPlugin {
@@ -73,6 +76,13 @@ impl Plugin for MirrorPlugin {
             )
             .add_systems(EguiPrimaryContextPass, panels::panels)
             .add_systems(Last, close_on_exit);
+        if let Some(flag) = self.interrupt {
+            app.add_systems(Update, move |mut exit: MessageWriter<AppExit>| {
+                if flag.load(std::sync::atomic::Ordering::SeqCst) {
+                    exit.write(AppExit::Success);
+                }
+            });
+        }
         if let Some(render) = app.get_sub_app_mut(bevy::render::RenderApp) {
             render.add_systems(
                 bevy::render::Render,
