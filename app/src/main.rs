@@ -232,6 +232,30 @@ enum Command {
 }
 
 /// The `--rerun` words, read.
+/// The configuration file's settings (or the defaults), with the command line's pattern, seed
+/// and mode over them.
+fn load_config(
+    file: Option<&std::path::Path>,
+    pattern: Option<String>,
+    seed: Option<u64>,
+    mode: Option<String>,
+) -> Result<Config, String> {
+    let mut cfg = match file {
+        Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
+        None => Config::default(),
+    };
+    if let Some(p) = pattern {
+        cfg.target.pattern = p;
+    }
+    if let Some(seed) = seed {
+        cfg.sim.seed = seed;
+    }
+    if let Some(m) = mode {
+        cfg.assist.mode = m;
+    }
+    Ok(cfg)
+}
+
 fn rerun_sink(words: Option<Vec<String>>) -> Result<Option<holospray_rerun::RerunSink>, String> {
     words.map(|w| holospray_rerun::RerunSink::parse(&w)).transpose()
 }
@@ -296,20 +320,8 @@ fn run(command: Command) -> Result<(), String> {
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
-            let mut cfg = match &config {
-                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
-                None => Config::default(),
-            };
-            if let Some(p) = pattern {
-                cfg.target.pattern = p;
-            }
-            if let Some(seed) = seed {
-                cfg.sim.seed = seed;
-            }
             let cfg_mode = mode.clone();
-            if let Some(m) = mode {
-                cfg.assist.mode = m;
-            }
+            let cfg = load_config(config.as_deref(), pattern, seed, mode)?;
             if !(at.is_finite() && at >= 0.0) {
                 return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
             }
@@ -391,21 +403,9 @@ fn run(command: Command) -> Result<(), String> {
             rerun,
         } => {
             let rerun = rerun_sink(rerun)?;
-            let mut cfg = match &config {
-                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
-                None => Config::default(),
-            };
-            if let Some(p) = pattern {
-                cfg.target.pattern = p;
-            }
-            if let Some(seed) = seed {
-                cfg.sim.seed = seed;
-            }
+            let mut cfg = load_config(config.as_deref(), pattern, seed, mode)?;
             if let Some(d) = duration {
                 cfg.sim.max_duration_s = d;
-            }
-            if let Some(m) = mode {
-                cfg.assist.mode = m;
             }
             let started = std::time::Instant::now();
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
@@ -530,10 +530,7 @@ fn run(command: Command) -> Result<(), String> {
             config,
         } => {
             use holospray_app::calibrate_cmd as cal;
-            let cfg = match &config {
-                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
-                None => Config::default(),
-            };
+            let cfg = load_config(config.as_deref(), None, None, None)?;
             if sweep {
                 let counts = [50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000];
                 let reps = 10;
@@ -591,10 +588,7 @@ fn run(command: Command) -> Result<(), String> {
             let rerun = rerun_sink(rerun)?;
             use holospray_app::study;
             use std::io::IsTerminal;
-            let cfg = match &config {
-                Some(path) => Config::from_file(path).map_err(|e| e.to_string())?,
-                None => Config::default(),
-            };
+            let cfg = load_config(config.as_deref(), None, None, None)?;
             let threads = threads
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let started = std::time::Instant::now();

@@ -315,13 +315,18 @@ pub(crate) fn sync_scene(
         upload.image = view.image.id();
         // The asset's own pixels kept current without marking it changed (a later whole
         // upload, should Bevy prepare the image again, has today's colours).
+        // Only the rectangle's rows, from the bytes just gathered for the GPU.
         if let Some(image) = images.get_mut_untracked(&view.image)
             && let Some(data) = image.data.as_mut()
         {
-            copy_rgba(&view.texture, data);
+            let row_bytes = w as usize * 4;
+            for (r, src) in upload.rgba.chunks_exact(row_bytes).enumerate() {
+                let start = ((y as usize + r) * tw + x as usize) * 4;
+                if let Some(dst) = data.get_mut(start..start + row_bytes) {
+                    dst.copy_from_slice(src);
+                }
+            }
         }
-        upload.uploads += 1;
-        upload.bytes += upload.rgba.len() as u64;
     }
 }
 
@@ -332,9 +337,6 @@ pub struct TextureUpload {
     pub image: AssetId<Image>,
     pub rect: Option<(u32, u32, u32, u32)>,
     pub rgba: Vec<u8>,
-    /// Uploads and bytes so far (the panel and the figures).
-    pub uploads: u64,
-    pub bytes: u64,
 }
 
 /// Render world: writes this frame's repainted rectangle into the mannequin's GPU texture.

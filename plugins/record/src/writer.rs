@@ -410,18 +410,11 @@ impl Sink {
         log_ns: u64,
         value: &T,
     ) -> Result<(), RecordError> {
-        let id = match self.channels.get(topic) {
-            Some(&id) => id,
-            None => {
-                let js = json_schema(schema);
-                self.channel(topic, (schema, "jsonschema", js.as_bytes()), "json")?
-            }
-        };
         let mut buf = std::mem::take(&mut self.buf);
         buf.clear();
         let r = serde_json::to_writer(&mut buf, value)
             .map_err(|e| RecordError(format!("{topic}: {e}")))
-            .and_then(|()| self.write(id, log_ns, log_ns, &buf));
+            .and_then(|()| self.json_bytes(topic, schema, log_ns, &buf));
         self.buf = buf;
         r
     }
