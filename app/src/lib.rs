@@ -110,6 +110,9 @@ pub struct RunOptions {
     /// Add the simulated headset and its calibration: the wearer does the calibration walk,
     /// then steps up to the mannequin and watches its chest. The headset changes nothing of the spray or the metrics.
     pub headset: bool,
+    /// The robot driven from a desk ([`holospray_sim::DeskDrivePlugin`], the mirror's mouse
+    /// and keyboard) instead of the simulated participant.
+    pub desk: bool,
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -150,13 +153,15 @@ pub fn headless_app(
         app.add_plugins(holospray_record::RecordPlugin { path: path.clone() });
     }
     add_rerun(&mut app, options.rerun.as_ref(), &run_name(config, options.participant))?;
-    app.add_plugins((
-        holospray_sim::SimMocapPlugin,
-        holospray_sim::SimParticipantPlugin {
+    app.add_plugins(holospray_sim::SimMocapPlugin);
+    if options.desk {
+        app.add_plugins(holospray_sim::DeskDrivePlugin);
+    } else {
+        app.add_plugins(holospray_sim::SimParticipantPlugin {
             participant: options.participant,
             traits_seed: options.traits_seed,
-        },
-    ));
+        });
+    }
     if options.headset {
         app.add_plugins((
             holospray_sim::SimHeadsetPlugin::default(),

@@ -117,8 +117,12 @@ enum Command {
         /// Show a recorded trial (trial.mcap) replayed from its inputs instead of a simulated
         /// one; switching the mode in the window replays it under that mode (a counterfactual).
         /// Replays are not recorded again.
-        #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant"])]
+        #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant", "drive"])]
         replay: Option<PathBuf>,
+        /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
+        /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
+        #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
+        drive: String,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -317,6 +321,7 @@ fn run(command: Command) -> Result<(), String> {
             screenshot,
             frames,
             replay,
+            drive,
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
@@ -330,13 +335,6 @@ fn run(command: Command) -> Result<(), String> {
                 rerun,
                 headset: !no_headset,
             };
-            let recording = match &replay {
-                Some(path) => Some(
-                    holospray_record::Recording::open(path)
-                        .map_err(|e| format!("{}: {e}", path.display()))?,
-                ),
-                None => None,
-            };
             // winit would panic without a display; say what to do instead.
             match std::env::var("DISPLAY") {
                 Ok(d) => check_display(&d)?,
@@ -347,28 +345,25 @@ fn run(command: Command) -> Result<(), String> {
                         .into());
                 }
             }
-            let mut runner = match (&replay, recording) {
-                (None, _) | (_, None) => {
-                    let setup = first_setup(&cfg, participant);
-                    holospray_mirror::TrialRunner::new(trial_factory(cfg.clone(), options), setup)?
-                }
-                (Some(path), Some(rec)) => {
-                    if let Some(why) = &rec.cut_short {
-                        eprintln!(
-                            "holospray: {}: the recording was cut short ({why}): replaying as far as it goes",
-                            path.display()
-                        );
-                    }
-                    let mut setup = replay_setup(&rec);
-                    if let Some(m) = &cfg_mode {
-                        setup.mode = m.clone();
-                    }
-                    let factory = replay_factory(std::sync::Arc::new(rec), options.rerun.clone());
-                    let mut r = holospray_mirror::TrialRunner::new(factory, setup)?;
-                    r.source = holospray_mirror::runner::TrialSource::Replay(path.clone());
-                    r
-                }
+            use holospray_mirror::runner::TrialSource;
+            let source = match &replay {
+                Some(path) => TrialSource::Replay(path.clone()),
+                None => TrialSource::Simulated,
             };
+            let mut hint = first_setup(&cfg, participant);
+            if drive == "desk" {
+                hint.driver = holospray_mirror::Driver::Desk;
+            }
+            let switch = source_switch(cfg.clone(), options);
+            let mut runner = holospray_mirror::TrialRunner::from_source(switch, source, hint)?;
+            // A replay opens under its recorded mode; --mode asks for the counterfactual.
+            if let (Some(_), Some(m)) = (&replay, &cfg_mode)
+                && *m != runner.setup.mode
+            {
+                let setup =
+                    holospray_mirror::TrialSetup { mode: m.clone(), ..runner.setup.clone() };
+                runner.restart(setup)?;
+            }
             let steps = (at / runner.dt()).round() as u64;
             for _ in 0..steps {
                 if !runner.step() {
@@ -416,6 +411,7 @@ fn run(command: Command) -> Result<(), String> {
                 record: record.clone(),
                 rerun: rerun.clone(),
                 headset,
+                desk: false,
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;
@@ -626,7 +622,7 @@ fn run(command: Command) -> Result<(), String> {
                 let path = out.join(name);
                 std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))
             };
-            write("trials.csv", study::trials_csv(&rows).as_bytes())?;
+            write("trials.csv", study::trials_csv(&rows, &Default::default()).as_bytes())?;
             write("summary.csv", study::summary_csv(&rows).as_bytes())?;
             write(
                 "time_10_90.png",

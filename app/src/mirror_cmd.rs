@@ -26,6 +26,7 @@ pub fn first_setup(config: &Config, participant: u32) -> TrialSetup {
         mode: config.assist.mode.clone(),
         seed: config.sim.seed,
         number: 0,
+        driver: Default::default(),
     }
 }
 
@@ -35,13 +36,11 @@ pub fn trial_file_name(setup: &TrialSetup) -> String {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| setup.pattern.clone());
-    format!(
-        "trial-{:02}-p{:02}-{pattern}-{}-seed{}",
-        setup.number + 1,
-        setup.participant,
-        setup.mode,
-        setup.seed
-    )
+    let who = match setup.driver {
+        holospray_mirror::Driver::Participant => format!("p{:02}", setup.participant),
+        holospray_mirror::Driver::Desk => "desk".to_string(),
+    };
+    format!("trial-{:02}-{who}-{pattern}-{}-seed{}", setup.number + 1, setup.mode, setup.seed)
 }
 
 /// The first setup of a replay: the recorded trial's.
@@ -52,6 +51,7 @@ pub fn replay_setup(rec: &holospray_record::Recording) -> TrialSetup {
         mode: rec.run.config.assist.mode.clone(),
         seed: rec.run.config.sim.seed,
         number: 0,
+        driver: Default::default(),
     }
 }
 
@@ -73,6 +73,36 @@ pub fn replay_factory(
     })
 }
 
+/// The window's sources: a simulated trial as `simulate` runs it (from the current setup), or
+/// a recording replayed from its inputs (its setup and its recorded mode; switching the mode
+/// then replays it under another). A file that cannot be replayed is refused with the reader's
+/// reason.
+pub fn source_switch(
+    base: Config,
+    options: MirrorOptions,
+) -> holospray_mirror::runner::SourceSwitch {
+    use holospray_mirror::runner::TrialSource;
+    Box::new(move |source: &TrialSource, current: &TrialSetup| match source {
+        TrialSource::Simulated => {
+            let setup = TrialSetup { number: current.number, ..current.clone() };
+            Ok((trial_factory(base.clone(), options.clone()), setup))
+        }
+        TrialSource::Replay(path) => {
+            let rec = holospray_record::Recording::open(path)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+            if let Some(why) = &rec.cut_short {
+                eprintln!(
+                    "holospray: {}: the recording was cut short ({why}): replaying as far as it goes",
+                    path.display()
+                );
+            }
+            let mut setup = replay_setup(&rec);
+            setup.number = current.number;
+            Ok((replay_factory(std::sync::Arc::new(rec), options.rerun.clone()), setup))
+        }
+    })
+}
+
 /// Builds each trial as `simulate` would (same plugins, same seed → same trial).
 pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
     Box::new(move |setup: &TrialSetup| {
@@ -88,6 +118,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             record: options.record_dir.as_ref().map(|d| d.join(format!("{name}.mcap"))),
             rerun: options.rerun.as_ref().map(|s| s.for_trial(&name)),
             headset: options.headset,
+            desk: setup.driver == holospray_mirror::Driver::Desk,
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
@@ -160,5 +191,210 @@ pub fn check_display(display: &str) -> Result<(), String> {
         Some(Ok(_)) => Ok(()),
         Some(Err(e)) => fail(format!("{addr}: {e}")),
         None => fail(format!("cannot resolve {host}")),
+    }
+}
+
+/// A study run in the mirror ([`holospray_mirror::study`]): the study runner's plan, trials
+/// built as `holospray study` builds them (recorded to `DIR/trials/`, the same file names),
+/// results in `DIR/trials.csv` (the study runner's columns, with the NASA-TLX filled in),
+/// `DIR/tlx.csv` (every pairwise choice) and `DIR/summary.csv`, rewritten after every trial and
+/// every form. Rows of participants not run in this session (an earlier session's, in the same
+/// folder) are kept.
+pub struct MirrorStudy {
+    base: Config,
+    scenes: Vec<crate::Scene>,
+    specs: Vec<crate::study::TrialSpec>,
+    listed: Vec<holospray_mirror::study::StudyTrial>,
+    seed: u64,
+    out: PathBuf,
+    record: bool,
+    rerun: Option<holospray_rerun::RerunSink>,
+    desk: bool,
+    rows: Vec<Option<crate::study::TrialRow>>,
+    tlx: crate::study::TlxAnswers,
+    /// Earlier sessions' lines of trials.csv and tlx.csv (other participants).
+    kept_trials: Vec<String>,
+    kept_tlx: Vec<String>,
+}
+
+impl MirrorStudy {
+    /// Participants `first..participants` of a study of `participants` with `seed`.
+    pub fn new(
+        base: &Config,
+        participants: u32,
+        first: u32,
+        seed: u64,
+        out: PathBuf,
+        options: &MirrorOptions,
+        desk: bool,
+    ) -> Result<Self, String> {
+        use crate::study::{MODES, plan};
+        if first >= participants {
+            return Err(format!(
+                "--participant {first} is not in a study of {participants} (0 to {})",
+                participants.saturating_sub(1)
+            ));
+        }
+        let specs: Vec<_> =
+            plan(participants, seed, &MODES).into_iter().filter(|s| s.participant >= first).collect();
+        let mut scenes = Vec::new();
+        for pattern in holospray::domain::mask::BUILTIN_PATTERNS {
+            let mut c = base.clone();
+            c.target.pattern = pattern.into();
+            scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
+        }
+        let listed = specs
+            .iter()
+            .enumerate()
+            .map(|(i, s)| holospray_mirror::study::StudyTrial {
+                participant: s.participant,
+                mode: s.mode.clone(),
+                pattern: s.pattern.clone(),
+                tlx_after: specs
+                    .get(i + 1)
+                    .is_none_or(|n| n.participant != s.participant || n.mode != s.mode),
+            })
+            .collect();
+        std::fs::create_dir_all(&out)
+            .map_err(|e| format!("cannot create the study folder {}: {e}", out.display()))?;
+        let running: Vec<u32> = (first..participants).collect();
+        let empty = crate::study::trials_csv(&[], &Default::default());
+        let kept_trials = kept_lines(&out.join("trials.csv"), empty.trim_end(), &running)?;
+        let tlx_header = crate::study::tlx_csv(&Default::default());
+        let kept_tlx = kept_lines(&out.join("tlx.csv"), tlx_header.trim_end(), &running)?;
+        let n = specs.len();
+        Ok(Self {
+            base: base.clone(),
+            scenes,
+            specs,
+            listed,
+            seed,
+            out,
+            record: options.record_dir.is_some(),
+            rerun: options.rerun.clone(),
+            desk,
+            rows: vec![None; n],
+            tlx: Default::default(),
+            kept_trials,
+            kept_tlx,
+        })
+    }
+
+    /// Writes trials.csv, tlx.csv and summary.csv (each to a temporary name, then renamed, so
+    /// a crash never leaves half a file).
+    fn save(&self) -> Result<(), String> {
+        let rows: Vec<_> = self.rows.iter().flatten().cloned().collect();
+        let merge = |fresh: String, kept: &[String]| -> String {
+            let mut lines = fresh.lines();
+            let header = lines.next().unwrap_or_default().to_string();
+            let mut body: Vec<String> =
+                kept.iter().cloned().chain(lines.map(str::to_string)).collect();
+            // By participant (first column), stably: each participant's rows in their order.
+            body.sort_by_key(|l| l.split(',').next().and_then(|p| p.parse::<u32>().ok()));
+            let mut s = header;
+            s.push('\n');
+            for l in body {
+                s += &l;
+                s.push('\n');
+            }
+            s
+        };
+        let trials = merge(crate::study::trials_csv(&rows, &self.tlx), &self.kept_trials);
+        let tlx = merge(crate::study::tlx_csv(&self.tlx), &self.kept_tlx);
+        for (name, text) in [
+            ("trials.csv", trials),
+            ("tlx.csv", tlx),
+            ("summary.csv", crate::study::summary_csv(&rows)),
+        ] {
+            let path = self.out.join(name);
+            let tmp = self.out.join(format!(".{name}.tmp"));
+            std::fs::write(&tmp, text)
+                .and_then(|_| std::fs::rename(&tmp, &path))
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        }
+        Ok(())
+    }
+}
+
+/// The lines of an earlier session's CSV at `path` whose participant (first column, 1-based)
+/// is not among `running` (0-based); none if the file does not exist. A file with another
+/// header is refused: it is not this kind of study's.
+fn kept_lines(path: &std::path::Path, header: &str, running: &[u32]) -> Result<Vec<String>, String> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
+    };
+    let mut lines = text.lines();
+    if lines.next() != Some(header) {
+        return Err(format!(
+            "{} is not a holospray study's file of this version (its header differs): choose \
+             another --out, or move it away",
+            path.display()
+        ));
+    }
+    Ok(lines
+        .filter(|l| !l.trim().is_empty())
+        .filter(|l| {
+            let p = l.split(',').next().and_then(|p| p.parse::<u32>().ok());
+            !p.is_some_and(|p| p >= 1 && running.contains(&(p - 1)))
+        })
+        .map(str::to_string)
+        .collect())
+}
+
+impl holospray_mirror::study::StudyBook for MirrorStudy {
+    fn trials(&self) -> &[holospray_mirror::study::StudyTrial] {
+        &self.listed
+    }
+
+    fn build(&mut self, index: usize) -> Result<(App, TrialSetup), String> {
+        let spec = &self.specs[index];
+        let scene = &self.scenes[spec.round as usize - 1];
+        let dir = self.out.join("trials");
+        let record = self.record.then_some(dir.as_path());
+        let mut app = crate::study::trial_app(
+            &self.base,
+            scene,
+            spec,
+            self.seed,
+            record,
+            self.rerun.as_ref(),
+            self.desk,
+        )?;
+        app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
+        let setup = TrialSetup {
+            participant: spec.participant,
+            pattern: spec.pattern.clone(),
+            mode: spec.mode.clone(),
+            seed: spec.seed,
+            number: index as u32,
+            driver: if self.desk {
+                holospray_mirror::Driver::Desk
+            } else {
+                holospray_mirror::Driver::Participant
+            },
+        };
+        Ok((app, setup))
+    }
+
+    fn finished(&mut self, index: usize, world: &World) -> Result<(), String> {
+        self.rows[index] = Some(crate::study::trial_row(&self.specs[index], world));
+        self.save()
+    }
+
+    fn questionnaire(
+        &mut self,
+        index: usize,
+        score: &holospray::domain::tlx::TlxScore,
+        choices: &[holospray::domain::tlx::Subscale],
+    ) -> Result<(), String> {
+        let s = &self.specs[index];
+        self.tlx.insert((s.participant, s.mode.clone()), (score.clone(), choices.to_vec()));
+        self.save()
+    }
+
+    fn destination(&self) -> String {
+        self.out.display().to_string()
     }
 }

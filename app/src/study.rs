@@ -9,6 +9,7 @@ use crate::{RunOptions, Scene, headless_app, load_scene, run_to_end};
 use holospray::components::StopReason;
 use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
+use holospray::domain::tlx::{self, Subscale, TlxScore};
 use holospray::domain::plot::{BarChart, PALETTE};
 use holospray_rerun::RerunSink;
 use holospray_sim::participant::Traits;
@@ -95,6 +96,25 @@ pub fn run_trial(
     record_dir: Option<&std::path::Path>,
     rerun: Option<&RerunSink>,
 ) -> Result<TrialRow, String> {
+    let mut app = trial_app(base, scene, spec, study_seed, record_dir, rerun, false)?;
+    run_to_end(&mut app);
+    for e in [crate::recording_error(&app), crate::rerun_error(&app)].into_iter().flatten() {
+        eprintln!("holospray: warning: trial {}: {e} (the trial went on)", recording_name(spec));
+    }
+    Ok(trial_row(spec, app.world()))
+}
+
+/// The app of one trial of the study (not run yet); `desk`: the robot driven from the desk
+/// instead of by the simulated participant (a person doing the study at the mirror).
+pub fn trial_app(
+    base: &Config,
+    scene: &Scene,
+    spec: &TrialSpec,
+    study_seed: u64,
+    record_dir: Option<&std::path::Path>,
+    rerun: Option<&RerunSink>,
+    desk: bool,
+) -> Result<bevy::app::App, String> {
     let mut c = base.clone();
     c.sim.seed = spec.seed;
     c.assist.mode = spec.mode.clone();
@@ -105,18 +125,32 @@ pub fn run_trial(
         record: record_dir.map(|d| d.join(recording_name(spec))),
         rerun: rerun.map(|s| s.for_trial(recording_name(spec).trim_end_matches(".mcap"))),
         headset: false,
+        desk,
     };
-    let mut app = headless_app(&c, scene, options).map_err(|e| e.to_string())?;
-    run_to_end(&mut app);
-    for e in [crate::recording_error(&app), crate::rerun_error(&app)].into_iter().flatten() {
-        eprintln!("holospray: warning: trial {}: {e} (the trial went on)", recording_name(spec));
-    }
-    let world = app.world();
-    Ok(TrialRow {
+    headless_app(&c, scene, options).map_err(|e| e.to_string())
+}
+
+/// The results of a finished trial of the study.
+pub fn trial_row(spec: &TrialSpec, world: &bevy::prelude::World) -> TrialRow {
+    TrialRow {
         spec: spec.clone(),
         metrics: holospray::systems::trial_metrics(world),
         traits: world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits),
-    })
+    }
+}
+
+/// The NASA-TLX forms of a study: per (participant, mode), the scored form and the 15 choices.
+pub type TlxAnswers = std::collections::BTreeMap<(u32, String), (TlxScore, Vec<Subscale>)>;
+
+/// `tlx.csv`: the pairwise choices of every form, one row per pair (long format).
+pub fn tlx_csv(answers: &TlxAnswers) -> String {
+    let mut s = String::from("participant,mode,pair,a,b,chosen\n");
+    for ((p, mode), (_, choices)) in answers {
+        for (i, ((a, b), c)) in tlx::pairs().iter().zip(choices).enumerate() {
+            s += &format!("{},{mode},{},{},{},{}\n", p + 1, i + 1, a.key(), b.key(), c.key());
+        }
+    }
+    s
 }
 
 /// Runs the whole study on `threads` threads, each trial recorded into `record_dir` and logged
@@ -176,13 +210,22 @@ fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x}"))
 }
 
-/// `trials.csv`: one row per trial, tidy.
-pub fn trials_csv(rows: &[TrialRow]) -> String {
+/// `trials.csv`: one row per trial, tidy. The NASA-TLX columns hold the form the participant
+/// filled in after the trial's mode (the same on the mode's three trials; empty without one):
+/// the six ratings, their weights (comparisons won), the weighted and the raw score.
+pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
     let mut s = String::from(
         "participant,mode,pattern,round,order,trial,seed,mse_bbox,time_10_90_s,final_score,coverage,\
          volume_emitted_ml,volume_deposited_ml,volume_on_target_ml,duration_s,spray_time_s,stop_reason,\
-         n_overdosed_target,n_overdosed_nontarget,speed_m_per_s,standoff_m,reaction_time_s,done_fraction\n",
+         n_overdosed_target,n_overdosed_nontarget,speed_m_per_s,standoff_m,reaction_time_s,done_fraction",
     );
+    for sub in Subscale::ALL {
+        s += &format!(",tlx_{}", sub.key());
+    }
+    for sub in Subscale::ALL {
+        s += &format!(",tlx_weight_{}", sub.key());
+    }
+    s += ",tlx_weighted,tlx_raw\n";
     for r in rows {
         let (sp, m) = (&r.spec, &r.metrics);
         let stop = match m.stop_reason {
@@ -218,6 +261,22 @@ pub fn trials_csv(rows: &[TrialRow]) -> String {
             opt(t.map(|t| t.reaction_time_s as f64)),
             opt(t.map(|t| t.done_fraction as f64)),
         );
+        s.pop(); // the newline: the TLX columns follow
+        match tlx.get(&(sp.participant, sp.mode.clone())) {
+            Some((score, _)) => {
+                for v in score.ratings {
+                    s += &format!(",{v}");
+                }
+                for w in score.weights {
+                    s += &format!(",{w}");
+                }
+                s += &format!(",{},{}\n", score.weighted, score.raw);
+            }
+            None => {
+                s += &",".repeat(14);
+                s.push('\n');
+            }
+        }
     }
     s
 }

@@ -34,11 +34,12 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     c.sim.max_duration_s = 10.0;
     c.mannequin.atlas_size = 64;
     c.nozzle.particle_rate_hz = 2000.0;
+    let none = Default::default();
     let a = run_study(&c, 3, 5, 2, None, None, |_, _| {}).unwrap();
     assert_eq!(a.len(), 27);
     let b = run_study(&c, 3, 5, 1, None, None, |_, _| {}).unwrap();
-    assert_eq!(trials_csv(&a), trials_csv(&b), "same seed, other thread count, same file");
-    let csv = trials_csv(&a);
+    assert_eq!(trials_csv(&a, &none), trials_csv(&b, &none), "same seed, other thread count, same file");
+    let csv = trials_csv(&a, &none);
     let header = csv.lines().next().unwrap();
     for col in [
         "participant",
@@ -55,6 +56,11 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     ] {
         assert!(header.split(',').any(|h| h == col), "trials.csv lacks {col}");
     }
+    // Every row has the header's columns (the TLX ones empty without a form).
+    let n = header.split(',').count();
+    assert_eq!(n, 37);
+    assert!(csv.lines().all(|l| l.split(',').count() == n));
+    assert!(csv.lines().nth(1).unwrap().ends_with(",,,,,,,,,,,,,,"));
     // Each participant: 9 trials, each mode once per pattern.
     for p in 0..3 {
         let mine: Vec<_> = a.iter().filter(|r| r.spec.participant == p).collect();
@@ -68,5 +74,5 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert!(summary_csv(&a).lines().count() > 1 + 3 * 4 * 5);
     assert!(figure(&a, "mse_bbox", "MSE", "MSE").starts_with(b"\x89PNG"));
     let other = run_study(&c, 3, 6, 2, None, None, |_, _| {}).unwrap();
-    assert_ne!(trials_csv(&other), csv);
+    assert_ne!(trials_csv(&other, &none), csv);
 }

@@ -14,12 +14,14 @@
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod capture;
+pub mod desk;
 pub mod panels;
 pub mod runner;
+pub mod study;
 pub mod view;
 
 pub use capture::Capture;
-pub use runner::{OutputClosers, TrialFactory, TrialRunner, TrialSetup};
+pub use runner::{Driver, OutputClosers, TrialFactory, TrialRunner, TrialSetup};
 
 use bevy::prelude::*;
 use bevy::window::WindowResolution;
@@ -57,19 +59,24 @@ impl Plugin for MirrorPlugin {
                 view::TextureUpload,
             >::default())
             .init_resource::<panels::PointerOverUi>()
+            .init_resource::<desk::DeskControls>()
             .insert_resource(panels::Draft {
                 participant: setup.participant,
                 pattern: setup.pattern.clone(),
                 seed: setup.seed,
+                driver: setup.driver,
+                replay_path: String::new(),
             })
             .add_systems(Startup, view::setup)
             .add_systems(
                 Update,
                 (
+                    desk::desk_input,
                     view::advance_trial,
                     view::gather,
                     view::sync_scene,
                     view::draw_gizmos,
+                    desk::draw_aim,
                     view::move_camera,
                 )
                     .chain(),

@@ -8,9 +8,14 @@ use bevy_egui::{EguiContexts, egui};
 use egui_plot::{Legend, Line, Plot, PlotPoints};
 use holospray::components::*;
 
-/// The pointer is over a panel (the orbit camera leaves the mouse to it).
+/// What the panels take from the 3D view this frame.
 #[derive(Resource, Debug, Default)]
-pub struct PointerOverUi(pub bool);
+pub struct PointerOverUi {
+    /// The pointer is over a panel (the orbit camera and the desk leave the mouse to it).
+    pub pointer: bool,
+    /// A panel's text field has the keyboard (the desk's keys are ignored).
+    pub keyboard: bool,
+}
 
 /// The panel's editable trial setup (applied by "new trial").
 #[derive(Resource, Debug, Clone)]
@@ -18,6 +23,9 @@ pub(crate) struct Draft {
     pub participant: u32,
     pub pattern: String,
     pub seed: u64,
+    pub driver: crate::Driver,
+    /// The recording to open as a replay source.
+    pub replay_path: String,
 }
 
 pub(crate) const PANEL_WIDTH: f32 = 330.0;
@@ -29,7 +37,9 @@ pub(crate) fn panels(
     mut draft: ResMut<Draft>,
     mut camera: ResMut<ViewCamera>,
     mut over_ui: ResMut<PointerOverUi>,
+    mut desk: ResMut<crate::desk::DeskControls>,
     shown: Res<crate::view::Shown>,
+    mut study: Option<NonSendMut<crate::study::StudySession>>,
     time: Res<Time<Real>>,
     mut frame_ms: Local<f64>,
 ) -> Result {
@@ -49,10 +59,19 @@ pub(crate) fn panels(
         .show(&mut root, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
                 ui.heading("holospray mirror");
-                source(ui, &runner);
+                let in_study = study.is_some();
+                if let Some(s) = study.as_deref_mut() {
+                    study_panel(ui, s, &mut runner);
+                } else {
+                    source(ui, &mut runner, &mut draft);
+                }
                 ui.separator();
-                trial_controls(ui, &mut runner, &mut draft);
+                trial_controls(ui, &mut runner, &mut draft, in_study);
                 ui.separator();
+                if crate::desk::is_desk_trial(&runner) {
+                    desk_controls(ui, &mut desk);
+                    ui.separator();
+                }
                 status(ui, &runner, *frame_ms);
                 ui.separator();
                 calibration(ui, &runner, shown.headset_marker.is_some());
@@ -88,20 +107,51 @@ pub(crate) fn panels(
         .rect;
     // The orbit camera takes the mouse only outside the panels (and not while egui drags).
     let pointer = ctx.pointer_latest_pos();
-    over_ui.0 = pointer.is_some_and(|p| left.contains(p) || bottom.contains(p))
+    over_ui.pointer = pointer.is_some_and(|p| left.contains(p) || bottom.contains(p))
         || ctx.egui_is_using_pointer();
+    over_ui.keyboard = ctx.egui_wants_keyboard_input();
     Ok(())
 }
 
-fn source(ui: &mut egui::Ui, runner: &TrialRunner) {
+fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
+    use crate::runner::TrialSource;
+    if runner.sources.is_some() {
+        ui.label(egui::RichText::new("Source").strong());
+        ui.horizontal(|ui| {
+            let simulated = runner.source == TrialSource::Simulated;
+            if ui.selectable_label(simulated, "simulated").clicked() && !simulated {
+                let _ = runner.set_source(TrialSource::Simulated);
+            }
+            ui.add_enabled(false, egui::Button::new("live")).on_disabled_hover_text(
+                "live motion capture (VRPN) and the robot over serial are not in this build yet",
+            );
+        });
+        ui.horizontal(|ui| {
+            ui.label("replay");
+            ui.add(
+                egui::TextEdit::singleline(&mut draft.replay_path)
+                    .hint_text("trial.mcap")
+                    .desired_width(170.0),
+            );
+            let path = draft.replay_path.trim().to_string();
+            if ui.add_enabled(!path.is_empty(), egui::Button::new("open")).clicked() {
+                let _ = runner.set_source(TrialSource::Replay(path.into()));
+            }
+        });
+    }
     let s = &runner.setup;
     match &runner.source {
-        crate::runner::TrialSource::Simulated => ui.label(format!(
-            "source: simulated participant {} (seed {}), pattern {}",
-            s.participant, s.seed, s.pattern
-        )),
+        crate::runner::TrialSource::Simulated => ui.label(match s.driver {
+            crate::Driver::Participant => format!(
+                "showing: simulated participant {} (seed {}), pattern {}",
+                s.participant, s.seed, s.pattern
+            ),
+            crate::Driver::Desk => {
+                format!("showing: driven from the desk (seed {}), pattern {}", s.seed, s.pattern)
+            }
+        }),
         crate::runner::TrialSource::Replay(path) => ui.label(format!(
-            "source: replay of {} (participant {}, pattern {}, seed {})",
+            "showing: replay of {} (participant {}, pattern {}, seed {})",
             path.display(),
             s.participant,
             s.pattern,
@@ -110,20 +160,23 @@ fn source(ui: &mut egui::Ui, runner: &TrialRunner) {
     };
 }
 
-fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
+fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft, study: bool) {
     ui.label(egui::RichText::new("Trial").strong());
-    // The mode: switched in the running trial, from the next step.
+    // The mode: switched in the running trial, from the next step (a study's order fixes it).
     let current = runner.mode();
     let mut chosen = current.clone();
-    egui::ComboBox::from_label("assistance mode").selected_text(&chosen).show_ui(ui, |ui| {
-        for m in runner.modes() {
-            ui.selectable_value(&mut chosen, m.name.clone(), &m.name).on_hover_text(&m.description);
-        }
+    ui.add_enabled_ui(!study, |ui| {
+        egui::ComboBox::from_label("assistance mode").selected_text(&chosen).show_ui(ui, |ui| {
+            for m in runner.modes() {
+                ui.selectable_value(&mut chosen, m.name.clone(), &m.name)
+                    .on_hover_text(&m.description);
+            }
+        });
     });
     if chosen != current {
         let _ = runner.set_mode(&chosen);
     }
-    let simulated = runner.source == crate::runner::TrialSource::Simulated;
+    let simulated = runner.source == crate::runner::TrialSource::Simulated && !study;
     ui.add_enabled_ui(simulated, |ui| {
         ui.horizontal(|ui| {
             ui.label("participant");
@@ -136,10 +189,17 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
                 ui.selectable_value(&mut draft.pattern, p.to_string(), p);
             }
         });
+        ui.horizontal(|ui| {
+            ui.label("robot driven by");
+            ui.selectable_value(&mut draft.driver, crate::Driver::Participant, "participant")
+                .on_hover_text("the simulated participant");
+            ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
+                .on_hover_text("the mouse and keyboard, from the next trial");
+        });
     });
     ui.horizontal(|ui| {
         if ui
-            .button("new trial")
+            .add_enabled(!study, egui::Button::new("new trial"))
             .on_hover_text("stop this trial and start one from the settings above")
             .clicked()
         {
@@ -147,6 +207,7 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
             setup.participant = draft.participant;
             setup.pattern = draft.pattern.clone();
             setup.seed = draft.seed;
+            setup.driver = draft.driver;
             let _ = runner.restart(setup);
         }
         let running = runner.phase() == TrialPhase::Running;
@@ -165,6 +226,37 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
     if let Some(m) = &runner.message {
         ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
     }
+}
+
+fn desk_controls(ui: &mut egui::Ui, desk: &mut crate::desk::DeskControls) {
+    use holospray_sim::desk::{MAX_TILT, STANDOFF_RANGE};
+    ui.label(egui::RichText::new("Driving the robot").strong());
+    ui.small(
+        "point at the mannequin (no button held); Space or the button below sprays; \
+         Q / E stand-off; arrow keys tilt; R straightens",
+    );
+    let mut cm = desk.standoff_m * 100.0;
+    let range = STANDOFF_RANGE[0] * 100.0..=STANDOFF_RANGE[1] * 100.0;
+    ui.add(egui::Slider::new(&mut cm, range).text("stand-off").suffix(" cm"));
+    desk.standoff_m = cm / 100.0;
+    let max = MAX_TILT.to_degrees();
+    for (i, name) in ["tilt up", "tilt right"].into_iter().enumerate() {
+        let mut deg = desk.tilt[i].to_degrees();
+        ui.add(egui::Slider::new(&mut deg, -max..=max).text(name).suffix("°"));
+        desk.tilt[i] = deg.to_radians();
+    }
+    ui.horizontal(|ui| {
+        let spraying = desk.trigger();
+        let button = egui::Button::new(if spraying { "spraying…" } else { "hold to spray" })
+            .selected(spraying);
+        let r = ui.add(button);
+        desk.button = r.is_pointer_button_down_on();
+        ui.label(match (desk.aim, desk.hovering) {
+            (None, _) => "point at the mannequin",
+            (Some(_), true) => "aiming",
+            (Some(_), false) => "holding the last aim",
+        });
+    });
 }
 
 fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64) {

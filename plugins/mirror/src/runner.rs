@@ -20,10 +20,37 @@ pub struct TrialSetup {
     pub seed: u64,
     /// How many trials were built before this one in this window (names its recording).
     pub number: u32,
+    /// Who moves the robot.
+    pub driver: Driver,
+}
+
+/// Who moves the robot in a simulated trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Driver {
+    /// The simulated participant.
+    #[default]
+    Participant,
+    /// The person at the desk, with the mirror's mouse and keyboard.
+    Desk,
+}
+
+impl Driver {
+    pub fn name(self) -> &'static str {
+        match self {
+            Driver::Participant => "participant",
+            Driver::Desk => "desk",
+        }
+    }
 }
 
 /// Builds the trial app for a setup (given by the app crate, which knows every plugin).
 pub type TrialFactory = Box<dyn Fn(&TrialSetup) -> Result<App, String>>;
+
+/// Makes the factory and the first setup for a source (given by the app crate): the
+/// panel's source choice. `current` is the setup shown now (a simulated source keeps its mode,
+/// participant, pattern and seed).
+pub type SourceSwitch =
+    Box<dyn Fn(&TrialSource, &TrialSetup) -> Result<(TrialFactory, TrialSetup), String>>;
 
 /// The most steps one frame runs: a slow frame makes the trial run slower than real time
 /// rather than the window freeze catching up.
@@ -56,6 +83,8 @@ pub struct TrialRunner {
     pub behind: bool,
     /// The last problem a control met (an unknown mode, a trial that could not be built).
     pub message: Option<String>,
+    /// How to change the source from the window (`None`: fixed).
+    pub sources: Option<SourceSwitch>,
 }
 
 impl TrialRunner {
@@ -74,7 +103,51 @@ impl TrialRunner {
             last_steps: 0,
             behind: false,
             message: None,
+            sources: None,
         })
+    }
+
+    /// The first trial of `source`, with the window able to change source later.
+    pub fn from_source(
+        switch: SourceSwitch,
+        source: TrialSource,
+        hint: TrialSetup,
+    ) -> Result<Self, String> {
+        let (factory, setup) = switch(&source, &hint)?;
+        let mut runner = Self::new(factory, setup)?;
+        runner.source = source;
+        runner.sources = Some(switch);
+        Ok(runner)
+    }
+
+    /// Shows a trial from another source (the old trial is stopped and its files closed). On
+    /// failure (a file that is not a recording, …) the old trial stays, with the message.
+    pub fn set_source(&mut self, source: TrialSource) -> Result<(), String> {
+        let result = match &self.sources {
+            None => Err("this window's source is fixed".to_string()),
+            Some(switch) => switch(&source, &self.setup).and_then(|(factory, mut setup)| {
+                setup.number = self.setup.number + 1;
+                let mut app = factory(&setup)?;
+                prime(&mut app);
+                Ok((factory, setup, app))
+            }),
+        };
+        match result {
+            Ok((factory, setup, app)) => {
+                let mut old = std::mem::replace(&mut self.app, app);
+                close(&mut old);
+                self.factory = factory;
+                self.setup = setup;
+                self.source = source;
+                self.owed = 0.0;
+                self.message = None;
+                Ok(())
+            }
+            Err(e) => {
+                self.message = Some(e.clone());
+                Err(e)
+            }
+        }
     }
 
     pub fn world(&self) -> &World {
@@ -155,6 +228,17 @@ impl TrialRunner {
                 Err(e)
             }
         }
+    }
+
+    /// Shows a trial built elsewhere (a study's next trial): the old one is stopped and its
+    /// files closed; the new one's start-up is run.
+    pub fn show(&mut self, mut app: App, setup: TrialSetup) {
+        prime(&mut app);
+        let mut old = std::mem::replace(&mut self.app, app);
+        close(&mut old);
+        self.setup = setup;
+        self.owed = 0.0;
+        self.message = None;
     }
 
     /// Steps the trial by `real_dt` seconds of real time (× [`TrialRunner::speed`]); returns

@@ -426,7 +426,7 @@ pub(crate) fn move_camera(
     mut camera: Query<(&mut Transform, &mut Projection, &mut Camera), With<MirrorCamera>>,
     window: Query<&Window, With<bevy::window::PrimaryWindow>>,
 ) {
-    if !over_ui.0 {
+    if !over_ui.pointer {
         let d = motion.delta;
         if buttons.pressed(MouseButton::Left) {
             orbit.yaw -= d.x * 0.008;

@@ -6,11 +6,14 @@
 //! - [`SimParticipantPlugin`]: the simulated participant ([`participant`]), which moves the
 //!   robot's ground truth and presses the [`UserTrigger`], and asks the trial to stop when it
 //!   sees no more reasonable progress.
+//! - [`DeskDrivePlugin`]: instead of the participant, a person at a desk drives the robot
+//!   ([`desk`]: point at the mannequin, stand-off, tilt, trigger), through [`DeskInput`].
 //!
 //! Every draw comes from the run's seed, each consumer on its own stream.
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
+pub mod desk;
 pub mod headset;
 pub mod participant;
 
@@ -233,8 +236,8 @@ pub fn drive_participant(
     mut participant: ResMut<SimParticipant>,
     doses: Query<&Dose>,
     mannequin: Query<&GroundTruth, With<Mannequin>>,
-    mut robots: Query<(&mut GroundTruth, &Children), (With<Robot>, Without<Mannequin>)>,
-    mut triggers: Query<(&Nozzle, &mut UserTrigger)>,
+    robots: Query<(&mut GroundTruth, &Children), (With<Robot>, Without<Mannequin>)>,
+    triggers: Query<(&Nozzle, &mut UserTrigger)>,
 ) -> Result {
     let t = clock.t();
     let Some(mannequin_pose) = mannequin.single()?.at(t) else {
@@ -252,15 +255,86 @@ pub fn drive_participant(
     if action.done && state.phase == TrialPhase::Running && state.stop_request.is_none() {
         state.stop_request = Some(StopReason::ParticipantDone);
     }
+    hold_tool(t, &mannequin_pose, &action, robots, triggers)
+}
+
+/// The robot driven from a desk (the mirror's mouse and keyboard) instead of the simulated
+/// participant: whoever holds [`DeskInput`] says where to point, the stand-off, the tilt and
+/// the trigger; [`desk::DeskHand`] moves the robot's ground truth there at a hand's pace. The
+/// trial runs until the operator stops it or its time is up.
+pub struct DeskDrivePlugin;
+
+/// What the desk asks of the robot (written by the mirror each frame, read each step).
+#[derive(Resource, Debug, Clone, Copy, Default)]
+pub struct DeskInput(pub desk::DeskCommand);
+
+/// The desk's hand.
+#[derive(Resource, Debug, Clone, Copy)]
+pub struct DeskHandState(pub desk::DeskHand);
+
+impl Plugin for DeskDrivePlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<DeskInput>()
+            .add_systems(Startup, create_desk_hand.after(attach_sim_mocap))
+            .add_systems(
+                FixedUpdate,
+                drive_desk.in_set(IngestSystems::Sources).before(sample_mocap),
+            );
+    }
+}
+
+/// The desk's hand holds the tool where the robot starts.
+pub fn create_desk_hand(
+    mut commands: Commands,
+    mannequin: Query<&Pose, With<Mannequin>>,
+    nozzles: Query<&NozzlePose>,
+) -> Result {
+    let to_local = mannequin.single()?.0.inverse();
+    let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
+    let p = to_local * Vec3::from(nozzle.current.translation);
+    let f = to_local.rotation * (nozzle.current.rotation * Vec3::NEG_Z);
+    commands.insert_resource(ParticipantInfo {
+        index: 0,
+        traits_seed: None,
+        traits: Some(serde_json::json!({ "driver": "desk" })),
+    });
+    commands.insert_resource(DeskHandState(desk::DeskHand::new(to_parry(p), to_parry(f))));
+    Ok(())
+}
+
+/// One desk step: the robot's true pose and the trigger, from the desk's command.
+pub fn drive_desk(
+    clock: Res<TrialClock>,
+    input: Res<DeskInput>,
+    mut hand: ResMut<DeskHandState>,
+    mannequin: Query<&GroundTruth, With<Mannequin>>,
+    robots: Query<(&mut GroundTruth, &Children), (With<Robot>, Without<Mannequin>)>,
+    triggers: Query<(&Nozzle, &mut UserTrigger)>,
+) -> Result {
+    let t = clock.t();
+    let Some(mannequin_pose) = mannequin.single()?.at(t) else {
+        return Ok(());
+    };
+    let action = hand.0.step(&input.0, clock.dt as f32);
+    hold_tool(t, &mannequin_pose, &action, robots, triggers)
+}
+
+/// Puts the robot where `action` holds the nozzle (at gantry centre) and the finger on the
+/// trigger: the robot's −Z along the spray direction, its +Y (the gantry) as near world up as
+/// the direction allows.
+fn hold_tool(
+    t: f64,
+    mannequin_pose: &Isometry3d,
+    action: &participant::Action,
+    mut robots: Query<(&mut GroundTruth, &Children), (With<Robot>, Without<Mannequin>)>,
+    mut triggers: Query<(&Nozzle, &mut UserTrigger)>,
+) -> Result {
     let (mut truth, children) = robots.single_mut()?;
     for child in children.iter() {
         if let Ok((nozzle, mut user)) = triggers.get_mut(child) {
             user.set_if_neq(UserTrigger(action.trigger));
-            // Robot pose that puts the nozzle (at gantry centre) where the hand holds it:
-            // the robot's −Z along the spray direction, its +Y (the gantry) as near world up as
-            // the direction allows.
             let forward = mannequin_pose.rotation * from_parry(action.forward);
-            let nozzle_world = mannequin_pose * from_parry(action.nozzle);
+            let nozzle_world = *mannequin_pose * from_parry(action.nozzle);
             let up = if forward.y.abs() > 0.95 { Vec3::Z } else { Vec3::Y };
             let rotation = Transform::IDENTITY.looking_to(forward, up).rotation;
             let origin = nozzle_world - rotation * nozzle.mount;
