@@ -123,6 +123,16 @@ enum Command {
         /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
         #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
         drive: String,
+        /// Run a study of this many participants in the window, as `holospray study` plans it
+        /// (each participant all three modes on all three patterns, the modes in a
+        /// counterbalanced order), one participant at a time from --participant on, with the
+        /// NASA-TLX after each mode. --seed is the study's; results in --out (trials.csv with
+        /// the TLX, tlx.csv, summary.csv, trials/*.mcap), saved after every trial and form.
+        #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"])]
+        study: Option<u32>,
+        /// In a study, start each trial as soon as the last one (and its form) is done.
+        #[arg(long, requires = "study")]
+        study_auto: bool,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -322,6 +332,8 @@ fn run(command: Command) -> Result<(), String> {
             frames,
             replay,
             drive,
+            study,
+            study_auto,
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
@@ -346,6 +358,44 @@ fn run(command: Command) -> Result<(), String> {
                 }
             }
             use holospray_mirror::runner::TrialSource;
+            let camera = match view.as_str() {
+                "headset" => holospray_mirror::view::ViewCamera::Headset,
+                _ => holospray_mirror::view::ViewCamera::Orbit,
+            };
+            let capture = screenshot.map(|path| holospray_mirror::Capture {
+                path,
+                frames,
+                sim_s_per_frame: 1.0 / 60.0,
+            });
+            if let Some(participants) = study {
+                let options = MirrorOptions {
+                    record_dir: (!no_record).then(|| out.join("trials")),
+                    ..options
+                };
+                let book = MirrorStudy::new(
+                    &cfg,
+                    participants,
+                    participant,
+                    cfg.sim.seed,
+                    out.clone(),
+                    &options,
+                    drive == "desk",
+                )?;
+                let (session, runner) =
+                    holospray_mirror::study::StudySession::open(Box::new(book), study_auto)?;
+                println!(
+                    "holospray: study of {participants} participants (seed {}), from participant {}: results in {}",
+                    cfg.sim.seed,
+                    participant + 1,
+                    out.display()
+                );
+                let mut app = holospray_app::mirror_cmd::mirror_app(runner, capture, camera);
+                app.insert_non_send(session);
+                return match app.run() {
+                    bevy::app::AppExit::Success => Ok(()),
+                    bevy::app::AppExit::Error(_) => Err("the mirror stopped with an error".into()),
+                };
+            }
             let source = match &replay {
                 Some(path) => TrialSource::Replay(path.clone()),
                 None => TrialSource::Simulated,
@@ -370,15 +420,6 @@ fn run(command: Command) -> Result<(), String> {
                     break;
                 }
             }
-            let camera = match view.as_str() {
-                "headset" => holospray_mirror::view::ViewCamera::Headset,
-                _ => holospray_mirror::view::ViewCamera::Orbit,
-            };
-            let capture = screenshot.map(|path| holospray_mirror::Capture {
-                path,
-                frames,
-                sim_s_per_frame: 1.0 / 60.0,
-            });
             let exit = holospray_app::mirror_cmd::mirror_app(runner, capture, camera).run();
             match exit {
                 bevy::app::AppExit::Success => Ok(()),

@@ -235,8 +235,10 @@ impl MirrorStudy {
                 participants.saturating_sub(1)
             ));
         }
-        let specs: Vec<_> =
-            plan(participants, seed, &MODES).into_iter().filter(|s| s.participant >= first).collect();
+        let specs: Vec<_> = plan(participants, seed, &MODES)
+            .into_iter()
+            .filter(|s| s.participant >= first)
+            .collect();
         let mut scenes = Vec::new();
         for pattern in holospray::domain::mask::BUILTIN_PATTERNS {
             let mut c = base.clone();
@@ -319,7 +321,11 @@ impl MirrorStudy {
 /// The lines of an earlier session's CSV at `path` whose participant (first column, 1-based)
 /// is not among `running` (0-based); none if the file does not exist. A file with another
 /// header is refused: it is not this kind of study's.
-fn kept_lines(path: &std::path::Path, header: &str, running: &[u32]) -> Result<Vec<String>, String> {
+fn kept_lines(
+    path: &std::path::Path,
+    header: &str,
+    running: &[u32],
+) -> Result<Vec<String>, String> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),

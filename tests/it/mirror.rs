@@ -299,8 +299,7 @@ fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
 
     let options = MirrorOptions { record_dir: Some(dir.clone()), rerun: None, headset: false };
     let book = MirrorStudy::new(&c, 2, 1, 5, dir.clone(), &options, false).unwrap();
-    let mut r = runner(&c);
-    let mut s = StudySession::start(Box::new(book), &mut r, false).unwrap();
+    let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
     assert_eq!(s.trials().len(), 9, "participant 2's nine trials");
     assert_eq!(s.step, StudyStep::Ready(0));
     // Participant 2 (index 1) takes row 1 of the square: semi_auto, auto, manual.

@@ -38,7 +38,11 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     let a = run_study(&c, 3, 5, 2, None, None, |_, _| {}).unwrap();
     assert_eq!(a.len(), 27);
     let b = run_study(&c, 3, 5, 1, None, None, |_, _| {}).unwrap();
-    assert_eq!(trials_csv(&a, &none), trials_csv(&b, &none), "same seed, other thread count, same file");
+    assert_eq!(
+        trials_csv(&a, &none),
+        trials_csv(&b, &none),
+        "same seed, other thread count, same file"
+    );
     let csv = trials_csv(&a, &none);
     let header = csv.lines().next().unwrap();
     for col in [

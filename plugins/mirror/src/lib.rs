@@ -64,6 +64,7 @@ impl Plugin for MirrorPlugin {
                 participant: setup.participant,
                 pattern: setup.pattern.clone(),
                 seed: setup.seed,
+                seed_text: setup.seed.to_string(),
                 driver: setup.driver,
                 replay_path: String::new(),
             })
@@ -73,6 +74,7 @@ impl Plugin for MirrorPlugin {
                 (
                     desk::desk_input,
                     view::advance_trial,
+                    study::update,
                     view::gather,
                     view::sync_scene,
                     view::draw_gizmos,
@@ -118,8 +120,17 @@ pub fn window_plugins(title: &str) -> bevy::app::PluginGroupBuilder {
 }
 
 /// Closes the trial (its recording, its log) when the window's app exits.
-fn close_on_exit(mut exit: MessageReader<AppExit>, mut runner: NonSendMut<TrialRunner>) {
+fn close_on_exit(
+    mut exit: MessageReader<AppExit>,
+    mut runner: NonSendMut<TrialRunner>,
+    study: Option<NonSendMut<study::StudySession>>,
+) {
     if exit.read().next().is_some() {
         runner::close(&mut runner.app);
+        if let Some(mut s) = study
+            && let Err(e) = s.closing(&runner)
+        {
+            eprintln!("holospray: the last trial's results were not saved: {e}");
+        }
     }
 }

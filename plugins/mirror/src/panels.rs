@@ -23,6 +23,7 @@ pub(crate) struct Draft {
     pub participant: u32,
     pub pattern: String,
     pub seed: u64,
+    pub seed_text: String,
     pub driver: crate::Driver,
     /// The recording to open as a replay source.
     pub replay_path: String,
@@ -176,27 +177,38 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
     if chosen != current {
         let _ = runner.set_mode(&chosen);
     }
-    let simulated = runner.source == crate::runner::TrialSource::Simulated && !study;
-    ui.add_enabled_ui(simulated, |ui| {
-        ui.horizontal(|ui| {
-            ui.label("participant");
-            ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
-            ui.label("seed");
-            ui.add(egui::DragValue::new(&mut draft.seed));
+    let simulated = runner.source == crate::runner::TrialSource::Simulated;
+    // A study's trials are its own: no setup to edit.
+    if !study {
+        ui.add_enabled_ui(simulated, |ui| {
+            ui.horizontal(|ui| {
+                ui.label("participant");
+                ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
+                ui.label("seed");
+                // Text, not a drag value: seeds are 64-bit and a drag value goes through f64.
+                let r =
+                    ui.add(egui::TextEdit::singleline(&mut draft.seed_text).desired_width(150.0));
+                match draft.seed_text.trim().parse::<u64>() {
+                    Ok(s) => draft.seed = s,
+                    Err(_) => {
+                        r.on_hover_text("a seed is a whole number from 0 to 18446744073709551615");
+                    }
+                }
+            });
+            egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
+                for p in ["area", "strips", "islands"] {
+                    ui.selectable_value(&mut draft.pattern, p.to_string(), p);
+                }
+            });
+            ui.horizontal(|ui| {
+                ui.label("robot driven by");
+                ui.selectable_value(&mut draft.driver, crate::Driver::Participant, "participant")
+                    .on_hover_text("the simulated participant");
+                ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
+                    .on_hover_text("the mouse and keyboard, from the next trial");
+            });
         });
-        egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
-            for p in ["area", "strips", "islands"] {
-                ui.selectable_value(&mut draft.pattern, p.to_string(), p);
-            }
-        });
-        ui.horizontal(|ui| {
-            ui.label("robot driven by");
-            ui.selectable_value(&mut draft.driver, crate::Driver::Participant, "participant")
-                .on_hover_text("the simulated participant");
-            ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
-                .on_hover_text("the mouse and keyboard, from the next trial");
-        });
-    });
+    }
     ui.horizontal(|ui| {
         if ui
             .add_enabled(!study, egui::Button::new("new trial"))
@@ -361,5 +373,112 @@ fn plots(ui: &mut egui::Ui, runner: &TrialRunner) {
             p.line(Line::new("score", pick(|s| s.score)));
             p.line(Line::new("coverage", pick(|s| s.coverage)));
             p.line(Line::new("MSE (bbox)", pick(|s| s.mse_bbox)));
+        });
+}
+
+/// The study's progress and its next step; the TLX form in a window of its own.
+fn study_panel(ui: &mut egui::Ui, s: &mut crate::study::StudySession, runner: &mut TrialRunner) {
+    use crate::study::StudyStep;
+    ui.label(egui::RichText::new("Study").strong());
+    let n = s.trials().len();
+    ui.add(
+        egui::ProgressBar::new(s.finished() as f32 / n.max(1) as f32)
+            .text(format!("{} of {n} trials done", s.finished())),
+    );
+    if let Some(i) = s.current() {
+        let t = s.trials()[i].clone();
+        let first_of_participant = i == 0 || s.trials()[i - 1].participant != t.participant;
+        ui.label(format!(
+            "trial {} of {n}: participant {}, {}, {}",
+            i + 1,
+            t.participant + 1,
+            t.mode,
+            t.pattern
+        ));
+        match s.step {
+            StudyStep::Ready(_) => {
+                if first_of_participant {
+                    ui.label(format!("participant {} is next", t.participant + 1));
+                }
+                if ui.button("start the trial").clicked() {
+                    s.begin(runner);
+                }
+            }
+            StudyStep::Running(_) => {
+                ui.label("running");
+            }
+            StudyStep::Questionnaire(_) => {
+                ui.colored_label(
+                    egui::Color32::YELLOW,
+                    format!("the NASA-TLX for {} is open", t.mode),
+                );
+            }
+            StudyStep::Done => {}
+        }
+    } else {
+        ui.label("the study is done");
+    }
+    ui.checkbox(&mut s.auto_next, "start the next trial by itself");
+    ui.small(format!("results: {}/trials.csv", s.destination()));
+    for (p, mode, w) in &s.submitted {
+        ui.small(format!("TLX participant {} {mode}: {w:.1}", p + 1));
+    }
+    if let Some(m) = &s.message {
+        ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
+    }
+    if let StudyStep::Questionnaire(i) = s.step {
+        let t = s.trials()[i].clone();
+        tlx_window(ui.ctx(), s, runner, &t);
+    }
+}
+
+/// The NASA-TLX form: the six ratings, then the 15 pairs.
+fn tlx_window(
+    ctx: &egui::Context,
+    s: &mut crate::study::StudySession,
+    runner: &mut TrialRunner,
+    t: &crate::study::StudyTrial,
+) {
+    use holospray::domain::tlx::{Subscale, pairs};
+    let title = format!("NASA-TLX: participant {}, {}", t.participant + 1, t.mode);
+    egui::Window::new(title)
+        .collapsible(false)
+        .resizable(false)
+        .default_width(560.0)
+        .anchor(egui::Align2::CENTER_CENTER, [PANEL_WIDTH / 2.0, -PLOTS_HEIGHT / 2.0])
+        .show(ctx, |ui| {
+            egui::ScrollArea::vertical().max_height(560.0).show(ui, |ui| {
+                ui.label("Rate the task you just did in this mode, from low to high.");
+                for sub in Subscale::ALL {
+                    let (name, question) = sub.question();
+                    ui.label(egui::RichText::new(name).strong());
+                    ui.small(question);
+                    let r = &mut s.form.ratings[sub.index()];
+                    ui.add(egui::Slider::new(r, 0.0..=100.0).step_by(5.0));
+                }
+                ui.separator();
+                ui.label("For each pair: which contributed more to the workload of this task?");
+                for (k, (a, b)) in pairs().iter().enumerate() {
+                    ui.horizontal(|ui| {
+                        ui.label(format!("{:>2}.", k + 1));
+                        for x in [*a, *b] {
+                            let on = s.form.choices[k] == Some(x);
+                            if ui.selectable_label(on, x.question().0).clicked() {
+                                s.form.choices[k] = Some(x);
+                            }
+                        }
+                    });
+                }
+                ui.separator();
+                ui.horizontal(|ui| {
+                    let missing = s.form.missing();
+                    if ui.button("submit").clicked() {
+                        let _ = s.submit(runner);
+                    }
+                    if missing > 0 {
+                        ui.label(format!("{missing} pairs to go"));
+                    }
+                });
+            });
         });
 }

@@ -107,6 +107,28 @@ impl TrialRunner {
         })
     }
 
+    /// A runner on a trial built elsewhere (a study's: its trials come from its order, so a
+    /// "new trial" is refused).
+    pub fn from_app(mut app: App, setup: TrialSetup) -> Self {
+        prime(&mut app);
+        let factory: TrialFactory = Box::new(|_: &TrialSetup| {
+            Err("a study's trials come in its order: no other trial can be started".to_string())
+        });
+        Self {
+            app,
+            setup,
+            source: TrialSource::Simulated,
+            factory,
+            speed: 1.0,
+            paused: false,
+            owed: 0.0,
+            last_steps: 0,
+            behind: false,
+            message: None,
+            sources: None,
+        }
+    }
+
     /// The first trial of `source`, with the window able to change source later.
     pub fn from_source(
         switch: SourceSwitch,

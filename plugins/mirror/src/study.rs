@@ -107,15 +107,16 @@ pub struct StudySession {
 }
 
 impl StudySession {
-    /// A session on `book`'s trials; trial 0 is built and shown into `runner`.
-    pub fn start(
-        book: Box<dyn StudyBook>,
-        runner: &mut TrialRunner,
+    /// A session on `book`'s trials, and the runner showing its first trial.
+    pub fn open(
+        mut book: Box<dyn StudyBook>,
         auto_next: bool,
-    ) -> Result<Self, String> {
+    ) -> Result<(Self, TrialRunner), String> {
         if book.trials().is_empty() {
             return Err("the study has no trials".into());
         }
+        let (app, setup) = book.build(0).map_err(|e| format!("trial 1 could not be built: {e}"))?;
+        let mut runner = TrialRunner::from_app(app, setup);
         let mut s = Self {
             book,
             step: StudyStep::Done,
@@ -123,10 +124,11 @@ impl StudySession {
             auto_next,
             message: None,
             submitted: Vec::new(),
-            built: None,
+            built: Some(0),
         };
-        s.enter(0, runner)?;
-        Ok(s)
+        runner.paused = !auto_next;
+        s.step = if auto_next { StudyStep::Running(0) } else { StudyStep::Ready(0) };
+        Ok((s, runner))
     }
 
     pub fn trials(&self) -> &[StudyTrial] {
@@ -186,6 +188,13 @@ impl StudySession {
     /// Called each frame: a finished trial's results are saved, then the form (after a mode's
     /// last trial) or the next trial.
     pub fn update(&mut self, runner: &mut TrialRunner) {
+        // Resumed with the trial's own control instead of "start": running all the same.
+        if let StudyStep::Ready(i) = self.step
+            && self.built == Some(i)
+            && !runner.paused
+        {
+            self.step = StudyStep::Running(i);
+        }
         let StudyStep::Running(i) = self.step else { return };
         if runner.phase() != TrialPhase::Finished {
             return;
@@ -199,6 +208,19 @@ impl StudySession {
         } else {
             let _ = self.enter(i + 1, runner);
         }
+    }
+
+    /// The window is closing and the runner has closed the trial (stopped as the operator):
+    /// a trial that was running is saved as it stands (its stop reason says the operator
+    /// stopped it), so closing loses nothing.
+    pub fn closing(&mut self, runner: &TrialRunner) -> Result<(), String> {
+        if let StudyStep::Running(i) = self.step
+            && runner.phase() == TrialPhase::Finished
+        {
+            self.step = StudyStep::Done;
+            return self.book.finished(i, runner.world());
+        }
+        Ok(())
     }
 
     /// Submits the form: scored, saved, and on to the next trial. A form not filled in is
@@ -216,5 +238,15 @@ impl StudySession {
         self.message = None;
         let _ = self.enter(i + 1, runner);
         Ok(score)
+    }
+}
+
+/// The window's system: moves the study on after the frame's steps.
+pub(crate) fn update(
+    session: Option<bevy::prelude::NonSendMut<StudySession>>,
+    mut runner: bevy::prelude::NonSendMut<TrialRunner>,
+) {
+    if let Some(mut s) = session {
+        s.update(&mut runner);
     }
 }
