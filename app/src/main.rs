@@ -82,7 +82,8 @@ enum Command {
         /// Assistance mode of the first trial (switchable in the window).
         #[arg(long)]
         mode: Option<String>,
-        /// Index of the simulated participant.
+        /// Index of the simulated participant (0-based); with --study, the first participant
+        /// of this session.
         #[arg(long, default_value_t = 0)]
         participant: u32,
         /// Configuration file (TOML).

@@ -374,3 +374,39 @@ fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Closing the window in the middle of a study's trial saves that trial as it stands (stopped
+/// by the operator): nothing already done is lost.
+#[test]
+fn closing_the_window_mid_study_saves_the_running_trial() {
+    use holospray_app::mirror_cmd::MirrorStudy;
+    use holospray_mirror::study::{StudySession, StudyStep};
+    let mut c = holospray::config::Config::default();
+    c.mannequin.atlas_size = 64;
+    c.nozzle.particle_rate_hz = 2000.0;
+    let dir = std::env::temp_dir().join(format!("holospray-it-mclose-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let options = MirrorOptions { record_dir: None, rerun: None, headset: false };
+    let book = MirrorStudy::new(&c, 1, 0, 3, dir.clone(), &options, true).unwrap();
+    let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
+    assert!(
+        holospray_mirror::desk::is_desk_trial(&r),
+        "the study's trials are driven from the desk"
+    );
+    s.begin(&mut r);
+    assert_eq!(s.step, StudyStep::Running(0));
+    for _ in 0..50 {
+        r.advance(1.0 / 60.0);
+        s.update(&mut r);
+    }
+    assert!(!dir.join("trials.csv").exists(), "nothing finished yet");
+    holospray_mirror::runner::close(&mut r.app);
+    s.closing(&r).unwrap();
+    let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
+    let lines: Vec<_> = csv.lines().collect();
+    assert_eq!(lines.len(), 2, "{csv}");
+    assert!(lines[1].starts_with("1,manual,area,1,1,1,"), "{}", lines[1]);
+    assert!(lines[1].contains(",operator,"), "{}", lines[1]);
+    assert_eq!(s.step, StudyStep::Done);
+    let _ = std::fs::remove_dir_all(&dir);
+}
