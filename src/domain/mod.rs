@@ -8,6 +8,7 @@ pub mod font;
 pub mod mask;
 pub mod mesh;
 pub mod mesh_io;
+pub mod outline;
 pub mod plot;
 
 pub mod metrics;

@@ -58,6 +58,25 @@ pub(crate) struct DoseView {
     pub trial: u32,
 }
 
+/// The target patches' outline on the mannequin (its own frame).
+#[derive(Resource, Debug, Clone, Default)]
+pub(crate) struct TargetOutline {
+    pub segments: Vec<[Vec3; 2]>,
+}
+
+impl TargetOutline {
+    fn of(world: &World) -> Self {
+        let surface = &world.resource::<MannequinSurface>().0;
+        let pattern = world.resource::<TargetPattern>();
+        let segments =
+            holospray::domain::outline::target_outline(&surface.atlas, &pattern.is_target, 0.0015)
+                .into_iter()
+                .map(|s| s.map(Vec3::from_array))
+                .collect();
+        Self { segments }
+    }
+}
+
 /// The headset's horizontal and vertical field of view, degrees (from the trial's config).
 #[derive(Resource, Debug, Clone, Copy)]
 pub(crate) struct HeadsetFov(pub [f64; 2]);
@@ -78,6 +97,7 @@ pub(crate) fn setup(
     let texture = DoseTexture::new(&surface.atlas, &doses, &pattern.is_target, pattern.dose);
     let image = images.add(rgba_image(&texture));
     commands.insert_resource(HeadsetFov(world.resource::<RunConfig>().0.headset.fov_deg));
+    commands.insert_resource(TargetOutline::of(world));
 
     let m = &surface.mesh;
     let mut mesh = Mesh::new(PrimitiveTopology::TriangleList, RenderAssetUsages::default());
@@ -252,6 +272,7 @@ pub(crate) fn sync_scene(
     mut dose_view: ResMut<DoseView>,
     mut images: ResMut<Assets<Image>>,
     mut upload: ResMut<TextureUpload>,
+    mut outline: ResMut<TargetOutline>,
     mut mannequin: Query<
         &mut Transform,
         (With<MannequinView>, Without<RobotView>, Without<NozzleView>),
@@ -296,6 +317,7 @@ pub(crate) fn sync_scene(
             copy_rgba(&view.texture, data);
         }
         view.texture.take_dirty();
+        *outline = TargetOutline::of(world);
         return;
     }
     // Only the rectangle of the texels repainted this frame goes to the GPU (render world:
@@ -372,9 +394,16 @@ pub(crate) fn draw_gizmos(
     shown: Res<Shown>,
     fov: Res<HeadsetFov>,
     which: Res<ViewCamera>,
+    outline: Res<TargetOutline>,
 ) {
     // The mocap (world) frame at its origin.
     gizmos.axes(Transform::IDENTITY, 0.25);
+    if let Some(m) = shown.mannequin {
+        let ink = Color::srgb(0.05, 0.05, 0.08);
+        for [a, b] in &outline.segments {
+            gizmos.line(m * *a, m * *b, ink);
+        }
+    }
     let spray = Color::srgb(0.45, 0.75, 1.0);
     for &(x, dir) in &shown.particles {
         // A short streak along the flight.
