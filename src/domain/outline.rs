@@ -113,7 +113,7 @@ mod tests {
             };
             assert!(on(a) && on(b), "{a:?} {b:?}");
         }
-        assert!(target_outline(&atlas, &vec![false; 64], 0.0).is_empty());
+        assert!(target_outline(&atlas, &[false; 64], 0.0).is_empty());
         // All target: only the atlas border (the surface's edge) is outlined: 4 × 8 edges.
         assert_eq!(target_outline(&atlas, &[true; 64], 0.0).len(), 32);
     }

@@ -29,6 +29,11 @@ pub(crate) struct CaptureState {
     pub frame: u32,
     /// Wall time of each frame after the first (the renderer's start-up excluded), seconds.
     frame_s: Vec<f64>,
+    /// Main-world time of each of those frames (`First` to `Last`: the trial's steps, the
+    /// view, the panels; not the render world), seconds.
+    main_s: Vec<f64>,
+    /// When this frame's `First` began.
+    began: Option<std::time::Instant>,
     settled: u32,
     requested: bool,
 }
@@ -39,7 +44,10 @@ struct WaitingPipelines(Arc<AtomicUsize>);
 
 pub(crate) fn add(app: &mut App) {
     let waiting = WaitingPipelines::default();
-    app.insert_resource(waiting.clone()).init_resource::<CaptureState>().add_systems(Last, step);
+    app.insert_resource(waiting.clone())
+        .init_resource::<CaptureState>()
+        .add_systems(First, |mut s: ResMut<CaptureState>| s.began = Some(std::time::Instant::now()))
+        .add_systems(Last, step);
     if let Some(render) = app.get_sub_app_mut(RenderApp) {
         render.insert_resource(waiting).add_systems(Render, count_waiting);
     }
@@ -64,6 +72,9 @@ fn step(
     // Frames once everything is compiled: what a running mirror costs.
     if state.settled >= SETTLED_FRAMES {
         state.frame_s.push(time.delta_secs_f64());
+        if let Some(t) = state.began {
+            state.main_s.push(t.elapsed().as_secs_f64());
+        }
     }
     if waiting.0.load(Ordering::Relaxed) == 0 {
         state.settled += 1;
@@ -73,13 +84,18 @@ fn step(
     if state.frame >= capture.frames && state.settled >= SETTLED_FRAMES {
         state.requested = true;
         let mut f = std::mem::take(&mut state.frame_s);
-        if f.len() >= 2 {
+        let mut m = std::mem::take(&mut state.main_s);
+        if f.len() >= 2 && m.len() >= 2 {
             f.sort_by(f64::total_cmp);
+            m.sort_by(f64::total_cmp);
             println!(
-                "frame time over {} frames (compiled pipelines): median {:.1} ms, p95 {:.1} ms",
+                "frame time over {} frames (compiled pipelines): median {:.1} ms, p95 {:.1} ms; \
+                 main world (trial steps, view, panels; not rendering): median {:.1} ms, p95 {:.1} ms",
                 f.len(),
                 f[f.len() / 2] * 1e3,
-                f[f.len() * 95 / 100] * 1e3
+                f[f.len() * 95 / 100] * 1e3,
+                m[m.len() / 2] * 1e3,
+                m[m.len() * 95 / 100] * 1e3
             );
         }
         let path = capture.path.clone();

@@ -54,6 +54,8 @@ pub(crate) fn panels(
         "mirror".into(),
         egui::UiBuilder::new().layer_id(egui::LayerId::background()).max_rect(ctx.viewport_rect()),
     );
+    // The TLX form's window, when open (the 3D view leaves the mouse to it too).
+    let mut form: Option<egui::Rect> = None;
     let left = egui::Panel::left("holospray")
         .exact_size(PANEL_WIDTH)
         .resizable(false)
@@ -62,7 +64,7 @@ pub(crate) fn panels(
                 ui.heading("holospray mirror");
                 let in_study = study.is_some();
                 if let Some(s) = study.as_deref_mut() {
-                    study_panel(ui, s, &mut runner);
+                    form = study_panel(ui, s, &mut runner);
                 } else {
                     source(ui, &mut runner, &mut draft);
                 }
@@ -108,8 +110,9 @@ pub(crate) fn panels(
         .rect;
     // The orbit camera takes the mouse only outside the panels (and not while egui drags).
     let pointer = ctx.pointer_latest_pos();
-    over_ui.pointer = pointer.is_some_and(|p| left.contains(p) || bottom.contains(p))
-        || ctx.egui_is_using_pointer();
+    over_ui.pointer = pointer.is_some_and(|p| {
+        left.contains(p) || bottom.contains(p) || form.is_some_and(|f| f.contains(p))
+    }) || ctx.egui_is_using_pointer();
     over_ui.keyboard = ctx.egui_wants_keyboard_input();
     Ok(())
 }
@@ -377,7 +380,11 @@ fn plots(ui: &mut egui::Ui, runner: &TrialRunner) {
 }
 
 /// The study's progress and its next step; the TLX form in a window of its own.
-fn study_panel(ui: &mut egui::Ui, s: &mut crate::study::StudySession, runner: &mut TrialRunner) {
+fn study_panel(
+    ui: &mut egui::Ui,
+    s: &mut crate::study::StudySession,
+    runner: &mut TrialRunner,
+) -> Option<egui::Rect> {
     use crate::study::StudyStep;
     ui.label(egui::RichText::new("Study").strong());
     let n = s.trials().len();
@@ -428,8 +435,9 @@ fn study_panel(ui: &mut egui::Ui, s: &mut crate::study::StudySession, runner: &m
     }
     if let StudyStep::Questionnaire(i) = s.step {
         let t = s.trials()[i].clone();
-        tlx_window(ui.ctx(), s, runner, &t);
+        return tlx_window(ui.ctx(), s, runner, &t);
     }
+    None
 }
 
 /// The NASA-TLX form: the six ratings, then the 15 pairs.
@@ -438,7 +446,7 @@ fn tlx_window(
     s: &mut crate::study::StudySession,
     runner: &mut TrialRunner,
     t: &crate::study::StudyTrial,
-) {
+) -> Option<egui::Rect> {
     use holospray::domain::tlx::{Subscale, pairs};
     let title = format!("NASA-TLX: participant {}, {}", t.participant + 1, t.mode);
     egui::Window::new(title)
@@ -480,5 +488,6 @@ fn tlx_window(
                     }
                 });
             });
-        });
+        })
+        .map(|r| r.response.rect)
 }

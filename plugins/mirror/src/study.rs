@@ -250,3 +250,29 @@ pub(crate) fn update(
         s.update(&mut runner);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_form_scores_only_when_every_pair_is_answered() {
+        let mut form = TlxForm::default();
+        assert_eq!(form.missing(), 15);
+        let e = form.score().unwrap_err();
+        assert!(e.contains("15 of the 15"), "{e}");
+        // Everyone picks the pair's second subscale: frustration wins all its five pairs.
+        for (k, (_, b)) in tlx::pairs().iter().enumerate() {
+            form.choices[k] = Some(*b);
+        }
+        form.ratings = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0];
+        let (score, choices) = form.score().unwrap();
+        assert_eq!(choices.len(), 15);
+        // Weights: the j-th subscale is second in j pairs → 0, 1, 2, 3, 4, 5.
+        assert_eq!(score.weights, [0, 1, 2, 3, 4, 5]);
+        let expected = (20.0 + 2.0 * 30.0 + 3.0 * 40.0 + 4.0 * 50.0 + 5.0 * 60.0) / 15.0;
+        assert!((score.weighted - expected).abs() < 1e-12);
+        form.ratings[0] = 120.0;
+        assert!(form.score().unwrap_err().contains("mental_demand"));
+    }
+}
