@@ -113,6 +113,9 @@ pub struct RunOptions {
     /// The robot driven from a desk ([`holospray_sim::DeskDrivePlugin`], the mirror's mouse
     /// and keyboard) instead of the simulated participant.
     pub desk: bool,
+    /// Stream the trial to headsets over the built-in WebXR page: listen address and pairing
+    /// token. Without `headset`, the headset is the WebXR client's (its poses are `P_h`).
+    pub link: Option<(std::net::SocketAddr, String)>,
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -167,6 +170,24 @@ pub fn headless_app(
             holospray_sim::SimHeadsetPlugin::default(),
             holospray_calibration::CalibrationPlugin,
         ));
+    }
+    if let Some((listen, token)) = &options.link {
+        if !options.headset {
+            app.add_systems(
+                Startup,
+                holospray::systems::spawn_headset
+                    .after(holospray::systems::spawn_scene)
+                    .before(holospray_sim::attach_sim_mocap),
+            );
+        }
+        app.add_plugins(holospray_headset::HeadsetLinkPlugin {
+            listen: *listen,
+            token: token.clone(),
+            max_clients: 8,
+        });
+        if let Some(e) = app.world().get_resource::<holospray_headset::HeadsetLinkError>() {
+            return Err(SetupError::Io(e.0.clone()));
+        }
     }
     check_mode(&app, &config.assist.mode)?;
     finish_headless(&mut app);

@@ -454,6 +454,7 @@ fn run(command: Command) -> Result<(), String> {
                 rerun: rerun.clone(),
                 headset,
                 desk: false,
+                link: None,
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;

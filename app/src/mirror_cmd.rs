@@ -119,6 +119,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             rerun: options.rerun.as_ref().map(|s| s.for_trial(&name)),
             headset: options.headset,
             desk: setup.driver == holospray_mirror::Driver::Desk,
+            link: None,
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));

@@ -126,6 +126,7 @@ pub fn trial_app(
         rerun: rerun.map(|s| s.for_trial(recording_name(spec).trim_end_matches(".mcap"))),
         headset: false,
         desk,
+        link: None,
     };
     headless_app(&c, scene, options).map_err(|e| e.to_string())
 }

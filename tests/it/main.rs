@@ -3,6 +3,7 @@
 mod assist;
 mod calibration;
 mod common;
+mod headset;
 mod mirror;
 mod pipeline;
 mod record;

@@ -1,0 +1,281 @@
+//! Headset streaming (DESIGN §5 "headset streaming"): one transport-neutral core and its
+//! transports.
+//!
+//! - In: timestamped `P_h` samples in the headset's own frame, into the headset's
+//!   [`HeadsetPose`] inbox (in `Ingest`), as the simulated headset delivers them.
+//! - Out (in `Present`): the mannequin mesh once per client, the dose texels as they change
+//!   (the rectangle repainted, as the mirror uploads it), the poses of mannequin, robot and
+//!   nozzle in the headset's frame (mocap poses through `T_ho⁻¹`), and a status.
+//!
+//! - [`protocol`] — the messages, version 1 (pure).
+//! - [`server`] — the WebXR transport: the page and a WebSocket on one port (pure threads).
+//! - [`HeadsetLinkPlugin`] — the Bevy adapter.
+
+#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
+
+pub mod protocol;
+pub mod server;
+
+use bevy::prelude::*;
+use holospray::components::*;
+use holospray::domain::dose_texture::DoseTexture;
+use protocol::{ServerMessage, WirePose};
+use server::{Event, Outgoing, Server, ServerConfig};
+use std::sync::Arc;
+
+/// The built-in WebXR client (plain WebGL2 + WebXR), served at `/`.
+pub const PAGE: &str = include_str!("../page/index.html");
+
+/// Poses go out at most this often, Hz.
+const POSE_HZ: f64 = 60.0;
+/// The status goes out this often, Hz.
+const STATUS_HZ: f64 = 2.0;
+
+/// Streams the trial to headsets over the built-in WebXR page.
+pub struct HeadsetLinkPlugin {
+    pub listen: std::net::SocketAddr,
+    pub token: String,
+    pub max_clients: usize,
+}
+
+/// The link's state (the server, what each client was sent).
+#[derive(Resource)]
+pub struct HeadsetLink {
+    pub server: Server,
+    pub token: String,
+    /// The client whose poses drive the headset (the first to join; others observe).
+    pub primary: Option<u32>,
+    /// Poses received from the primary, and from observers (counted, not used).
+    pub poses_in: u64,
+    pub observer_poses: u64,
+    texture: Option<DoseTexture>,
+    mesh: Option<Arc<[u8]>>,
+    last_pose_t: f64,
+    last_status_t: f64,
+    /// What happened, for the log: `(time, text)`.
+    pub log: Vec<(f64, String)>,
+}
+
+impl HeadsetLink {
+    /// The URL a headset opens (with the pairing token).
+    pub fn url(&self) -> String {
+        format!("http://{}/#token={}", self.server.addr, self.token)
+    }
+}
+
+/// A pairing token from the OS's randomness (not the run's seed: it guards the link, and the
+/// run's results never depend on it).
+pub fn new_token() -> String {
+    let mut b = [0u8; 6];
+    if let Ok(mut f) = std::fs::File::open("/dev/urandom") {
+        let _ = std::io::Read::read_exact(&mut f, &mut b);
+    } else {
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0);
+        b.copy_from_slice(&t.to_le_bytes()[..6]);
+    }
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+impl Plugin for HeadsetLinkPlugin {
+    fn build(&self, app: &mut App) {
+        let config = ServerConfig {
+            listen: self.listen,
+            token: self.token.clone(),
+            page: PAGE,
+            max_clients: self.max_clients,
+        };
+        match Server::start(config) {
+            Ok(server) => {
+                app.insert_resource(HeadsetLink {
+                    server,
+                    token: self.token.clone(),
+                    primary: None,
+                    poses_in: 0,
+                    observer_poses: 0,
+                    texture: None,
+                    mesh: None,
+                    last_pose_t: f64::NEG_INFINITY,
+                    last_status_t: f64::NEG_INFINITY,
+                    log: Vec::new(),
+                });
+                app.add_systems(
+                    FixedUpdate,
+                    (
+                        receive.in_set(holospray::systems::IngestSystems::Sources),
+                        transmit.in_set(holospray::systems::FrameSystems::Present),
+                    ),
+                );
+            }
+            Err(e) => {
+                // Refused before the run starts (the app crate checks for this resource).
+                app.insert_resource(HeadsetLinkError(format!(
+                    "cannot listen on {}: {e} (another program on that port? choose one with \
+                     --listen)",
+                    self.listen
+                )));
+            }
+        }
+    }
+}
+
+/// The link could not start.
+#[derive(Resource, Debug, Clone)]
+pub struct HeadsetLinkError(pub String);
+
+fn wire(p: &Isometry3d) -> WirePose {
+    let (t, r) = holospray::convert::iso_parts(p);
+    WirePose { p: t, q: r }
+}
+
+impl HeadsetLink {
+    /// The texture and the mesh message, made on first use.
+    fn prepare(&mut self, surface: &MannequinSurface, pattern: &TargetPattern, doses: &DoseMirror) {
+        if self.texture.is_none() {
+            self.texture = Some(DoseTexture::new(
+                &surface.0.atlas,
+                &doses.0,
+                &pattern.is_target,
+                pattern.dose,
+            ));
+            let m = &surface.0.mesh;
+            let indices: Vec<u32> = m.triangles.iter().flatten().copied().collect();
+            self.mesh = Some(protocol::encode_mesh(&m.positions, &m.uvs, &indices).into());
+        }
+    }
+}
+
+/// Client events: joins get a welcome, the mesh and the whole texture; the primary client's
+/// poses go to the headset's inbox.
+pub fn receive(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    surface: Res<MannequinSurface>,
+    pattern: Res<TargetPattern>,
+    doses: Res<DoseMirror>,
+    mut link: ResMut<HeadsetLink>,
+    mut headsets: Query<&mut HeadsetPose, With<Headset>>,
+) {
+    let t = clock.t();
+    link.prepare(&surface, &pattern, &doses);
+    for e in link.server.events() {
+        match e {
+            Event::Joined { client, peer } => {
+                if link.primary.is_none() {
+                    link.primary = Some(client);
+                }
+                let role =
+                    if link.primary == Some(client) { "drives the headset" } else { "observes" };
+                link.log.push((t, format!("headset client {client} joined from {peer} ({role})")));
+                let c = &config.0;
+                let welcome = ServerMessage::Welcome {
+                    version: protocol::VERSION,
+                    atlas: [surface.0.atlas.width, surface.0.atlas.height],
+                    session: format!("{}-{}-seed{}", c.target.pattern, c.assist.mode, c.sim.seed),
+                };
+                link.server.send(&Outgoing::Text(welcome.to_json().into()), Some(client));
+                send_all(&link, client);
+            }
+            Event::Refresh { client } => send_texture(&link, Some(client)),
+            Event::Pose { client, t: t_client, pose } => {
+                if link.primary != Some(client) {
+                    link.observer_poses += 1;
+                    continue;
+                }
+                link.poses_in += 1;
+                let pose = Isometry3d {
+                    translation: Vec3::from_array(pose.p).into(),
+                    rotation: Quat::from_array(pose.q).normalize(),
+                };
+                for mut inbox in &mut headsets {
+                    if inbox.samples.back().is_some_and(|s| s.t_source >= t_client) {
+                        continue; // out of order: dropped
+                    }
+                    inbox.samples.push_back(HeadsetSample { t_source: t_client, pose });
+                }
+            }
+            Event::Left { client, reason } => {
+                if link.primary == Some(client) {
+                    link.primary = None;
+                }
+                link.log.push((t, format!("headset client {client} left: {reason}")));
+            }
+        }
+    }
+}
+
+/// The mesh and the whole texture to one client.
+fn send_all(link: &HeadsetLink, client: u32) {
+    if let Some(mesh) = &link.mesh {
+        link.server.send(&Outgoing::Binary(mesh.clone()), Some(client));
+    }
+    send_texture(link, Some(client));
+}
+
+fn send_texture(link: &HeadsetLink, client: Option<u32>) {
+    if let Some(tex) = &link.texture {
+        let r = protocol::cut_rect(&tex.rgb, tex.width, (0, 0, tex.width, tex.height), 0);
+        link.server.send(&Outgoing::Texels(Arc::new(r)), client);
+    }
+}
+
+/// The changed texels, the poses in the headset's frame, the status.
+pub fn transmit(
+    clock: Res<TrialClock>,
+    mut link: ResMut<HeadsetLink>,
+    surface: Res<MannequinSurface>,
+    pattern: Res<TargetPattern>,
+    doses: Res<DoseMirror>,
+    alignment: Option<Res<WorldAlignment>>,
+    state: Res<TrialState>,
+    active: Res<ActiveAssist>,
+    score: Res<TaskScore>,
+    mannequin: Query<&Pose, With<Mannequin>>,
+    robot: Query<&Pose, With<Robot>>,
+    nozzle: Query<&NozzlePose>,
+) {
+    let t = clock.t();
+    let link = &mut *link;
+    link.prepare(&surface, &pattern, &doses);
+    if let Some(tex) = link.texture.as_mut() {
+        let (_, rect) = tex.update_rect(&doses.0, &pattern.is_target, pattern.dose);
+        tex.take_dirty();
+        if let Some(rect) = rect {
+            let r = protocol::cut_rect(&tex.rgb, tex.width, rect, 0);
+            link.server.send(&Outgoing::Texels(Arc::new(r)), None);
+        }
+    }
+    for client in link.server.take_behind() {
+        send_texture(link, Some(client));
+    }
+    let t_ho = alignment.as_ref().and_then(|a| a.t_ho);
+    if t - link.last_pose_t >= 1.0 / POSE_HZ - 1e-9 {
+        link.last_pose_t = t;
+        // In the headset's frame once registered; before, in the mocap frame (`registered`
+        // says which), so a page without a registration still shows the scene.
+        let to_headset = t_ho.map(|x| x.inverse()).unwrap_or(Isometry3d::IDENTITY);
+        let msg = ServerMessage::Poses {
+            t,
+            registered: t_ho.is_some(),
+            mannequin: mannequin.iter().next().map(|p| wire(&(to_headset * p.0))),
+            robot: robot.iter().next().map(|p| wire(&(to_headset * p.0))),
+            nozzle: nozzle.iter().next().map(|p| wire(&(to_headset * p.current))),
+        };
+        link.server.send(&Outgoing::Text(msg.to_json().into()), None);
+    }
+    if t - link.last_status_t >= 1.0 / STATUS_HZ - 1e-9 {
+        link.last_status_t = t;
+        let last = score.series.last();
+        let msg = ServerMessage::Status {
+            t,
+            mode: active.0.clone(),
+            phase: format!("{:?}", state.phase).to_lowercase(),
+            score: last.map_or(0.0, |s| s.score),
+            coverage: last.map_or(0.0, |s| s.coverage),
+            registered: t_ho.is_some(),
+        };
+        link.server.send(&Outgoing::Text(msg.to_json().into()), None);
+    }
+}

@@ -1,0 +1,260 @@
+//! The headset link's messages, version 1 (plain Rust, no Bevy types). The same messages go
+//! over every transport that can carry them; the WebSocket carries them as below (documented
+//! in the README, "Headset streaming").
+//!
+//! Control messages are JSON text frames with a `"type"`; the bulky ones are binary frames
+//! whose first byte is their kind:
+//!
+//! | from | message | frame |
+//! |---|---|---|
+//! | client | `hello {version, token}` | text, first; a wrong token closes the connection |
+//! | client | `pose {t, p: [x,y,z], q: [x,y,z,w]}` | text: the viewer's pose in the headset's own frame, `t` on the client's clock (s) |
+//! | client | `refresh {}` | text: send the whole texture again (after a gap in `seq`) |
+//! | server | `welcome {version, atlas: [w, h], session}` | text, after a good hello |
+//! | server | mesh | binary: `0x01`, u32 vertex count n, u32 index count m, n×3 f32 positions, n×2 f32 uvs, m u32 indices (mannequin frame, metres) |
+//! | server | texels | binary: `0x02`, u32 seq, u16 x, u16 y, u16 w, u16 h, w·h·3 bytes RGB (sRGB), row-major: the rectangle of the atlas that changed |
+//! | server | `poses {t, registered, mannequin, robot, nozzle}` | text: each `{p, q}` in the headset's frame (through `T_ho⁻¹`), absent until registered |
+//! | server | `status {t, mode, phase, score, coverage, registered}` | text |
+//!
+//! All binary numbers little-endian. `seq` counts texel messages from 1 per connection; a
+//! full refresh is a texel message covering the whole atlas.
+
+use serde::{Deserialize, Serialize};
+
+/// The protocol's version.
+pub const VERSION: u32 = 1;
+
+/// The largest message a client may send, bytes (a pose is ~150).
+pub const MAX_CLIENT_MESSAGE: usize = 4096;
+
+pub const KIND_MESH: u8 = 1;
+pub const KIND_TEXELS: u8 = 2;
+
+/// A pose: position (m) and unit quaternion (x, y, z, w).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WirePose {
+    pub p: [f32; 3],
+    pub q: [f32; 4],
+}
+
+/// What a client sends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMessage {
+    Hello { version: u32, token: String },
+    Pose { t: f64, p: [f32; 3], q: [f32; 4] },
+    Refresh {},
+}
+
+/// Why a client's message was refused (the connection is closed with this as the reason).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    TooLarge(usize),
+    Binary,
+    Malformed(String),
+    NotFinite,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::TooLarge(n) => {
+                write!(f, "message of {n} bytes, over the limit of {MAX_CLIENT_MESSAGE}")
+            }
+            Refusal::Binary => f.write_str("clients send text messages only"),
+            Refusal::Malformed(e) => write!(f, "malformed or unknown message: {e}"),
+            Refusal::NotFinite => f.write_str("a pose with a non-finite number"),
+        }
+    }
+}
+
+/// Parses a client's text message (limits checked; a pose must be finite with a quaternion
+/// of about unit length).
+pub fn parse_client(text: &str) -> Result<ClientMessage, Refusal> {
+    if text.len() > MAX_CLIENT_MESSAGE {
+        return Err(Refusal::TooLarge(text.len()));
+    }
+    let m: ClientMessage = serde_json::from_str(text).map_err(|e| {
+        // Keep the reason short: it goes into a close frame (≤ 123 bytes).
+        let mut s = e.to_string();
+        s.truncate(80);
+        Refusal::Malformed(s)
+    })?;
+    if let ClientMessage::Pose { t, p, q } = &m {
+        let finite = t.is_finite() && p.iter().chain(q).all(|x| x.is_finite());
+        let norm = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if !finite || !(0.5..2.0).contains(&norm) {
+            return Err(Refusal::NotFinite);
+        }
+    }
+    Ok(m)
+}
+
+/// What the server sends as text.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage {
+    Welcome {
+        version: u32,
+        atlas: [u32; 2],
+        session: String,
+    },
+    Poses {
+        t: f64,
+        registered: bool,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        mannequin: Option<WirePose>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        robot: Option<WirePose>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        nozzle: Option<WirePose>,
+    },
+    Status {
+        t: f64,
+        mode: String,
+        phase: String,
+        score: f64,
+        coverage: f64,
+        registered: bool,
+    },
+}
+
+impl ServerMessage {
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
+/// The mesh message.
+pub fn encode_mesh(positions: &[[f32; 3]], uvs: &[[f32; 2]], indices: &[u32]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(9 + positions.len() * 20 + indices.len() * 4);
+    out.push(KIND_MESH);
+    out.extend_from_slice(&(positions.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(indices.len() as u32).to_le_bytes());
+    for p in positions {
+        for x in p {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    for uv in uvs.iter().take(positions.len()) {
+        for x in uv {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    for i in indices {
+        out.extend_from_slice(&i.to_le_bytes());
+    }
+    out
+}
+
+/// A texel rectangle: `rgb` is `w·h·3` bytes, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TexelRect {
+    pub seq: u32,
+    pub x: u16,
+    pub y: u16,
+    pub w: u16,
+    pub h: u16,
+    pub rgb: Vec<u8>,
+}
+
+impl TexelRect {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(13 + self.rgb.len());
+        out.push(KIND_TEXELS);
+        out.extend_from_slice(&self.seq.to_le_bytes());
+        for v in [self.x, self.y, self.w, self.h] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&self.rgb);
+        out
+    }
+
+    /// Parses a texel message (what a client does; the tests use it).
+    pub fn decode(b: &[u8]) -> Option<Self> {
+        if b.len() < 13 || b[0] != KIND_TEXELS {
+            return None;
+        }
+        let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
+        let seq = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
+        let (x, y, w, h) = (u16_at(5), u16_at(7), u16_at(9), u16_at(11));
+        let rgb = b[13..].to_vec();
+        (rgb.len() == w as usize * h as usize * 3).then_some(Self { seq, x, y, w, h, rgb })
+    }
+}
+
+/// The rectangle `(x, y, w, h)` of an RGB image `width` texels wide.
+pub fn cut_rect(rgb: &[u8], width: u32, rect: (u32, u32, u32, u32), seq: u32) -> TexelRect {
+    let (x, y, w, h) = rect;
+    let mut out = Vec::with_capacity((w * h * 3) as usize);
+    for row in y..y + h {
+        let start = ((row * width + x) * 3) as usize;
+        out.extend_from_slice(&rgb[start..start + (w * 3) as usize]);
+    }
+    TexelRect { seq, x: x as u16, y: y as u16, w: w as u16, h: h as u16, rgb: out }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn client_messages_parse_and_bad_ones_are_refused_with_a_reason() {
+        let hello = parse_client(r#"{"type":"hello","version":1,"token":"abc"}"#).unwrap();
+        assert_eq!(hello, ClientMessage::Hello { version: 1, token: "abc".into() });
+        let pose = parse_client(r#"{"type":"pose","t":1.5,"p":[0,1.6,0],"q":[0,0,0,1]}"#).unwrap();
+        assert_eq!(
+            pose,
+            ClientMessage::Pose { t: 1.5, p: [0.0, 1.6, 0.0], q: [0.0, 0.0, 0.0, 1.0] }
+        );
+        assert_eq!(parse_client(r#"{"type":"refresh"}"#).unwrap(), ClientMessage::Refresh {});
+        for bad in [
+            r#"{"type":"teleport"}"#,
+            r#"{"type":"pose","t":1,"p":[0,0],"q":[0,0,0,1]}"#,
+            r#"{"type":"hello","version":1,"token":"a","extra":1}"#,
+            "not json",
+            "",
+        ] {
+            assert!(matches!(parse_client(bad), Err(Refusal::Malformed(_))), "{bad}");
+        }
+        let zero_q = r#"{"type":"pose","t":1,"p":[0,0,0],"q":[0,0,0,0]}"#;
+        assert_eq!(parse_client(zero_q), Err(Refusal::NotFinite));
+        let big = format!(r#"{{"type":"hello","version":1,"token":"{}"}}"#, "x".repeat(5000));
+        assert!(matches!(parse_client(&big), Err(Refusal::TooLarge(_))));
+        // The reasons fit a WebSocket close frame (123 bytes).
+        for r in [Refusal::Malformed("x".repeat(80)), Refusal::TooLarge(99999), Refusal::Binary] {
+            assert!(r.to_string().len() <= 123, "{r}");
+        }
+    }
+
+    #[test]
+    fn texel_rects_round_trip_and_cut_the_right_bytes() {
+        // A 4 × 3 image whose texel (x, y) holds (x, y, 7).
+        let width = 4;
+        let rgb: Vec<u8> =
+            (0..3).flat_map(|y| (0..4).flat_map(move |x| [x as u8, y as u8, 7])).collect();
+        let r = cut_rect(&rgb, width, (1, 1, 2, 2), 9);
+        assert_eq!(r.rgb, vec![1, 1, 7, 2, 1, 7, 1, 2, 7, 2, 2, 7]);
+        let bytes = r.encode();
+        assert_eq!(bytes.len(), 13 + 12);
+        assert_eq!(TexelRect::decode(&bytes), Some(r));
+        assert_eq!(TexelRect::decode(&bytes[..20]), None, "short");
+        assert_eq!(TexelRect::decode(&[]), None);
+    }
+
+    #[test]
+    fn the_mesh_message_has_the_documented_layout() {
+        let b = encode_mesh(
+            &[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
+            &[[0.5, 0.25], [1.0, 0.0]],
+            &[0, 1, 1],
+        );
+        assert_eq!(b[0], KIND_MESH);
+        assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 2);
+        assert_eq!(u32::from_le_bytes(b[5..9].try_into().unwrap()), 3);
+        assert_eq!(b.len(), 9 + 2 * 12 + 2 * 8 + 3 * 4);
+        assert_eq!(f32::from_le_bytes(b[9..13].try_into().unwrap()), 1.0);
+        assert_eq!(f32::from_le_bytes(b[33..37].try_into().unwrap()), 0.5, "uvs after positions");
+        assert_eq!(u32::from_le_bytes(b[b.len() - 4..].try_into().unwrap()), 1);
+    }
+}

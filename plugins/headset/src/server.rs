@@ -1,0 +1,388 @@
+//! The WebXR transport: one TCP port serving the page (HTTP GET) and the link (WebSocket
+//! upgrade on the same port), a thread per connection. Plain Rust, no Bevy types.
+//!
+//! The frame loop never waits on a client: it hands messages to each client's bounded queue
+//! ([`QUEUE`] messages) with `try_send`; a client whose queue is full misses that message and
+//! is marked for a full refresh, sent when its queue has room again. Each connection's own
+//! thread does the writing (and blocks on a slow network only itself).
+
+use crate::protocol::{self, ClientMessage, Refusal};
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tungstenite::protocol::frame::coding::CloseCode;
+use tungstenite::protocol::{CloseFrame, WebSocketConfig};
+use tungstenite::{Message, WebSocket};
+
+/// Messages a client's queue holds before it counts as behind.
+pub const QUEUE: usize = 32;
+/// A connection must say hello within this.
+const HELLO_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long a connection thread waits for a client's message before looking at its queue.
+const POLL: Duration = Duration::from_millis(5);
+
+/// What the server serves and checks.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub listen: SocketAddr,
+    /// The pairing token a client's hello must carry.
+    pub token: String,
+    /// The page (`GET /`).
+    pub page: &'static str,
+    /// At most this many clients at once.
+    pub max_clients: usize,
+}
+
+/// A message for clients.
+#[derive(Debug, Clone)]
+pub enum Outgoing {
+    Text(Arc<str>),
+    Binary(Arc<[u8]>),
+    /// A texel rectangle; the connection stamps its own `seq` into it.
+    Texels(Arc<protocol::TexelRect>),
+}
+
+/// What happened on the link, for the frame loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A client said a good hello (send it the mesh and the whole texture).
+    Joined {
+        client: u32,
+        peer: SocketAddr,
+    },
+    Pose {
+        client: u32,
+        t: f64,
+        pose: protocol::WirePose,
+    },
+    /// The client asks for the whole texture (it saw a gap).
+    Refresh {
+        client: u32,
+    },
+    /// A connection ended (`reason`: why, for the log).
+    Left {
+        client: u32,
+        reason: String,
+    },
+}
+
+struct Client {
+    id: u32,
+    tx: SyncSender<Outgoing>,
+    /// Missed a message: owes a full refresh.
+    behind: Arc<AtomicBool>,
+    /// Texel messages handed to this client's queue (its `seq`).
+    seq: Arc<AtomicU32>,
+    /// Messages in its queue now.
+    queued: Arc<AtomicUsize>,
+}
+
+#[derive(Default)]
+struct Shared {
+    clients: Mutex<Vec<Client>>,
+    events: Mutex<VecDeque<Event>>,
+    stop: AtomicBool,
+    next_id: AtomicU32,
+    bytes_sent: AtomicU64,
+}
+
+impl Shared {
+    fn event(&self, e: Event) {
+        if let Ok(mut q) = self.events.lock() {
+            // Bounded: a flood of poses from a client is thinned, not hoarded.
+            if q.len() > 10_000 {
+                q.pop_front();
+            }
+            q.push_back(e);
+        }
+    }
+}
+
+/// The running server (stopped when dropped).
+pub struct Server {
+    pub addr: SocketAddr,
+    shared: Arc<Shared>,
+    accept: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Server {
+    /// Binds `config.listen` and starts accepting.
+    pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        let listener = TcpListener::bind(config.listen)?;
+        let addr = listener.local_addr()?;
+        listener.set_nonblocking(true)?;
+        let shared = Arc::new(Shared::default());
+        let s = shared.clone();
+        let accept =
+            std::thread::Builder::new().name("headset-accept".into()).spawn(move || {
+                while !s.stop.load(Ordering::Relaxed) {
+                    match listener.accept() {
+                        Ok((stream, peer)) => {
+                            let (s, config) = (s.clone(), config.clone());
+                            let _ = std::thread::Builder::new()
+                                .name("headset-conn".into())
+                                .spawn(move || connection(stream, peer, &s, &config));
+                        }
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                            std::thread::sleep(Duration::from_millis(20));
+                        }
+                        Err(_) => std::thread::sleep(Duration::from_millis(20)),
+                    }
+                }
+            })?;
+        Ok(Self { addr, shared, accept: Some(accept) })
+    }
+
+    /// Events since the last call.
+    pub fn events(&self) -> Vec<Event> {
+        self.shared.events.lock().map(|mut q| q.drain(..).collect()).unwrap_or_default()
+    }
+
+    /// Clients connected (past their hello).
+    pub fn clients(&self) -> Vec<u32> {
+        self.shared.clients.lock().map(|c| c.iter().map(|c| c.id).collect()).unwrap_or_default()
+    }
+
+    /// Bytes written to all clients so far.
+    pub fn bytes_sent(&self) -> u64 {
+        self.shared.bytes_sent.load(Ordering::Relaxed)
+    }
+
+    /// Hands `msg` to every client (or to `only`); never blocks. A client whose queue is full
+    /// misses it and is marked behind.
+    pub fn send(&self, msg: &Outgoing, only: Option<u32>) {
+        let Ok(clients) = self.shared.clients.lock() else { return };
+        for c in clients.iter().filter(|c| only.is_none_or(|id| id == c.id)) {
+            if let Outgoing::Texels(_) = msg {
+                c.seq.fetch_add(1, Ordering::Relaxed);
+            }
+            let stamped = match msg {
+                Outgoing::Texels(r) => {
+                    let mut r = (**r).clone();
+                    r.seq = c.seq.load(Ordering::Relaxed);
+                    Outgoing::Binary(r.encode().into())
+                }
+                m => m.clone(),
+            };
+            match c.tx.try_send(stamped) {
+                Ok(()) => {
+                    c.queued.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(TrySendError::Full(_)) => c.behind.store(true, Ordering::Relaxed),
+                Err(TrySendError::Disconnected(_)) => {}
+            }
+        }
+    }
+
+    /// Clients that missed a message and now have room for a full refresh (their flag is
+    /// cleared: the caller sends it).
+    pub fn take_behind(&self) -> Vec<u32> {
+        let Ok(clients) = self.shared.clients.lock() else { return Vec::new() };
+        clients
+            .iter()
+            .filter(|c| {
+                c.behind.load(Ordering::Relaxed) && c.queued.load(Ordering::Relaxed) < QUEUE / 2
+            })
+            .filter_map(|c| c.behind.swap(false, Ordering::Relaxed).then_some(c.id))
+            .collect()
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.accept.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// One connection: the page over HTTP, or the link over a WebSocket.
+fn connection(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+    let _ = stream.set_nonblocking(false);
+    let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
+    let _ = stream.set_write_timeout(Some(Duration::from_secs(5)));
+    let mut head = [0u8; 2048];
+    let n = match stream.peek(&mut head) {
+        Ok(n) => n,
+        Err(_) => return,
+    };
+    let text = String::from_utf8_lossy(&head[..n]).to_ascii_lowercase();
+    if text.contains("upgrade: websocket") {
+        websocket(stream, peer, shared, config);
+    } else {
+        http(stream, &text, config);
+    }
+}
+
+fn http(mut stream: TcpStream, head: &str, config: &ServerConfig) {
+    // Consume the request (headers only; a GET has no body).
+    let mut buf = [0u8; 2048];
+    let _ = stream.read(&mut buf);
+    let path = head.split_whitespace().nth(1).unwrap_or("/");
+    let path = path.split(['?', '#']).next().unwrap_or("/");
+    let (status, kind, body) = match (head.starts_with("get "), path) {
+        (true, "/" | "/index.html") => ("200 OK", "text/html; charset=utf-8", config.page),
+        (true, _) => ("404 Not Found", "text/plain", "not found\n"),
+        (false, _) => ("405 Method Not Allowed", "text/plain", "GET only\n"),
+    };
+    let reply = format!(
+        "HTTP/1.1 {status}\r\ncontent-type: {kind}\r\ncontent-length: {}\r\ncache-control: \
+         no-store\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let _ = stream.write_all(reply.as_bytes());
+}
+
+fn close(ws: &mut WebSocket<TcpStream>, code: CloseCode, reason: &str) {
+    let mut r = reason.to_string();
+    r.truncate(120);
+    let _ = ws.close(Some(CloseFrame { code, reason: r.into() }));
+    // Let the close frame go out (bounded).
+    let deadline = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < deadline {
+        match ws.read() {
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => break,
+        }
+    }
+}
+
+fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+    let ws_config = WebSocketConfig::default()
+        .max_message_size(Some(protocol::MAX_CLIENT_MESSAGE))
+        .max_frame_size(Some(protocol::MAX_CLIENT_MESSAGE));
+    let Ok(mut ws) = tungstenite::accept_with_config(stream, Some(ws_config)) else { return };
+    let _ = ws.get_mut().set_read_timeout(Some(POLL));
+    let is_timeout = |e: &tungstenite::Error| matches!(e, tungstenite::Error::Io(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut));
+    // The hello first.
+    let deadline = Instant::now() + HELLO_TIMEOUT;
+    loop {
+        if Instant::now() > deadline {
+            return close(&mut ws, CloseCode::Policy, "no hello within 5 s");
+        }
+        match ws.read() {
+            Ok(Message::Text(t)) => match protocol::parse_client(t.as_str()) {
+                Ok(ClientMessage::Hello { version, token }) => {
+                    if version != protocol::VERSION {
+                        let why = format!(
+                            "protocol version {version}: this server speaks {}",
+                            protocol::VERSION
+                        );
+                        return close(&mut ws, CloseCode::Protocol, &why);
+                    }
+                    if token != config.token {
+                        return close(&mut ws, CloseCode::Policy, "pairing token refused");
+                    }
+                    break;
+                }
+                Ok(_) => return close(&mut ws, CloseCode::Policy, "say hello first"),
+                Err(r) => return close(&mut ws, CloseCode::Invalid, &r.to_string()),
+            },
+            Ok(Message::Binary(_)) => {
+                return close(&mut ws, CloseCode::Unsupported, &Refusal::Binary.to_string());
+            }
+            Ok(_) => {}
+            Err(e) if is_timeout(&e) => {}
+            Err(_) => return,
+        }
+    }
+    let id = shared.next_id.fetch_add(1, Ordering::Relaxed) + 1;
+    let (tx, rx): (SyncSender<Outgoing>, Receiver<Outgoing>) = sync_channel(QUEUE);
+    let queued = Arc::new(AtomicUsize::new(0));
+    {
+        let Ok(mut clients) = shared.clients.lock() else { return };
+        if clients.len() >= config.max_clients {
+            drop(clients);
+            let why = format!("{} clients already connected", config.max_clients);
+            return close(&mut ws, CloseCode::Again, &why);
+        }
+        clients.push(Client {
+            id,
+            tx,
+            behind: Arc::new(AtomicBool::new(false)),
+            seq: Arc::new(AtomicU32::new(0)),
+            queued: queued.clone(),
+        });
+    }
+    shared.event(Event::Joined { client: id, peer });
+    let reason = serve(&mut ws, id, &rx, &queued, shared, &is_timeout);
+    if let Ok(mut clients) = shared.clients.lock() {
+        clients.retain(|c| c.id != id);
+    }
+    shared.event(Event::Left { client: id, reason });
+}
+
+/// The joined client's loop: its queue out, its messages in. Returns why it ended.
+fn serve(
+    ws: &mut WebSocket<TcpStream>,
+    id: u32,
+    rx: &Receiver<Outgoing>,
+    queued: &AtomicUsize,
+    shared: &Shared,
+    is_timeout: &dyn Fn(&tungstenite::Error) -> bool,
+) -> String {
+    loop {
+        if shared.stop.load(Ordering::Relaxed) {
+            close(ws, CloseCode::Away, "holospray is stopping");
+            return "server stopping".into();
+        }
+        // Everything queued goes out.
+        while let Ok(m) = rx.try_recv() {
+            queued.fetch_sub(1, Ordering::Relaxed);
+            let (msg, n) = match m {
+                Outgoing::Text(t) => (Message::Text(t.to_string().into()), t.len()),
+                Outgoing::Binary(b) => (Message::Binary(b.to_vec().into()), b.len()),
+                Outgoing::Texels(r) => {
+                    let b = r.encode();
+                    let n = b.len();
+                    (Message::Binary(b.into()), n)
+                }
+            };
+            if let Err(e) = ws.send(msg) {
+                return format!("write failed: {e}");
+            }
+            shared.bytes_sent.fetch_add(n as u64, Ordering::Relaxed);
+        }
+        match ws.read() {
+            Ok(Message::Text(t)) => match protocol::parse_client(t.as_str()) {
+                Ok(ClientMessage::Pose { t, p, q }) => {
+                    shared.event(Event::Pose { client: id, t, pose: protocol::WirePose { p, q } })
+                }
+                Ok(ClientMessage::Refresh {}) => shared.event(Event::Refresh { client: id }),
+                Ok(ClientMessage::Hello { .. }) => {
+                    close(ws, CloseCode::Policy, "hello twice");
+                    return "hello twice".into();
+                }
+                Err(r) => {
+                    let why = r.to_string();
+                    close(ws, CloseCode::Invalid, &why);
+                    return why;
+                }
+            },
+            Ok(Message::Binary(_)) => {
+                let why = Refusal::Binary.to_string();
+                close(ws, CloseCode::Unsupported, &why);
+                return why;
+            }
+            Ok(Message::Close(_)) => return "closed by the client".into(),
+            Ok(_) => {}
+            Err(e) if is_timeout(&e) => {}
+            Err(tungstenite::Error::Capacity(e)) => {
+                let why = format!("message too large ({e})");
+                close(ws, CloseCode::Size, &why);
+                return why;
+            }
+            Err(e) => return format!("connection lost: {e}"),
+        }
+    }
+}

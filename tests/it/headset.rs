@@ -1,0 +1,220 @@
+//! The headset link over its real transport: a WebSocket client (tungstenite) against the
+//! trial's server on loopback. The pairing token, the messages a client gets, its poses
+//! reaching the headset's inbox, and bad input on the socket closing only that connection.
+
+use holospray::components::*;
+use holospray::config::Config;
+use holospray_app::{RunOptions, headless_app, load_scene};
+use holospray_headset::HeadsetLink;
+use holospray_headset::protocol::{KIND_MESH, TexelRect};
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::Duration;
+use tungstenite::Message;
+
+const TOKEN: &str = "0123abcd";
+
+fn app() -> bevy::app::App {
+    let mut c = Config::default();
+    c.sim.max_duration_s = 30.0;
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions {
+        link: Some(("127.0.0.1:0".parse().unwrap(), TOKEN.into())),
+        ..Default::default()
+    };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    app.update();
+    app
+}
+
+fn addr(app: &bevy::app::App) -> std::net::SocketAddr {
+    app.world().resource::<HeadsetLink>().server.addr
+}
+
+type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
+
+fn connect(app: &bevy::app::App) -> Ws {
+    let (ws, _) = tungstenite::connect(format!("ws://{}/link", addr(app))).unwrap();
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
+        s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    }
+    ws
+}
+
+/// Reads what has arrived, stepping the app between tries, until `done` or ~5 s.
+fn read_until(
+    app: &mut bevy::app::App,
+    ws: &mut Ws,
+    mut done: impl FnMut(&Message) -> bool,
+) -> Vec<Message> {
+    let mut got = Vec::new();
+    for _ in 0..250 {
+        app.update();
+        match ws.read() {
+            Ok(m) => {
+                let stop = done(&m);
+                got.push(m);
+                if stop {
+                    return got;
+                }
+            }
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => panic!("the link failed: {e} after {got:?}"),
+        }
+    }
+    panic!("not there within the time; got {} messages", got.len());
+}
+
+fn close_reason(app: &mut bevy::app::App, ws: &mut Ws) -> String {
+    for _ in 0..250 {
+        app.update();
+        match ws.read() {
+            Ok(Message::Close(Some(f))) => return f.reason.to_string(),
+            Ok(Message::Close(None)) => return String::new(),
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return format!("(no close frame: {e})"),
+        }
+    }
+    panic!("the server never closed the connection");
+}
+
+#[test]
+fn a_client_pairs_receives_the_scene_and_its_poses_reach_the_headset() {
+    let mut app = app();
+    // A wrong token: closed with the reason, nothing else.
+    let mut bad = connect(&app);
+    bad.send(Message::Text(r#"{"type":"hello","version":1,"token":"guess"}"#.into())).unwrap();
+    assert_eq!(close_reason(&mut app, &mut bad), "pairing token refused");
+
+    let mut ws = connect(&app);
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    ws.send(Message::Text(hello.into())).unwrap();
+    let mut mesh_vertices = 0;
+    let mut texels = Vec::new();
+    let mut welcome = None;
+    let got = read_until(&mut app, &mut ws, |m| {
+        if let Message::Text(t) = m {
+            let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+            if v["type"] == "welcome" {
+                welcome = Some(v);
+            }
+        }
+        if let Message::Binary(b) = m {
+            if b[0] == KIND_MESH {
+                mesh_vertices = u32::from_le_bytes(b[1..5].try_into().unwrap());
+            } else if let Some(r) = TexelRect::decode(b) {
+                texels.push(r);
+            }
+        }
+        mesh_vertices > 0 && !texels.is_empty()
+    });
+    let welcome = welcome.expect("a welcome first");
+    assert_eq!(welcome["version"], 1);
+    assert_eq!(welcome["atlas"], serde_json::json!([256, 256]));
+    assert!(matches!(&got[0], Message::Text(_)), "the welcome comes first");
+    let positions = app.world().resource::<MannequinSurface>().0.mesh.positions.len();
+    assert_eq!(mesh_vertices as usize, positions);
+    let full = &texels[0];
+    assert_eq!((full.seq, full.x, full.y, full.w, full.h), (1, 0, 0, 256, 256));
+    // Poses come (in the mocap frame while unregistered).
+    read_until(
+        &mut app,
+        &mut ws,
+        |m| matches!(m, Message::Text(t) if t.as_str().contains("\"poses\"")),
+    );
+
+    // The client's viewer pose reaches the headset's inbox, as `P_h` with the client's time.
+    let pose = r#"{"type":"pose","t":12.5,"p":[0.1,1.6,0.4],"q":[0,0.7071068,0,0.7071068]}"#;
+    ws.send(Message::Text(pose.into())).unwrap();
+    let mut seen = None;
+    for _ in 0..200 {
+        app.update();
+        let world = app.world_mut();
+        let h = world.query::<&HeadsetPose>().single(world).unwrap();
+        if let Some(s) = h.samples.iter().chain(h.latest.iter()).find(|s| s.t_source == 12.5) {
+            seen = Some(*s);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let s = seen.expect("the pose never reached the headset");
+    assert_eq!(Vec3::from(s.pose.translation), bevy::prelude::Vec3::new(0.1, 1.6, 0.4));
+    assert!((s.pose.rotation.y - std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6);
+    assert_eq!(app.world().resource::<HeadsetLink>().poses_in, 1);
+}
+
+use bevy::prelude::Vec3;
+
+#[test]
+fn bad_input_on_the_socket_closes_that_connection_and_the_run_goes_on() {
+    let mut app = app();
+    let a = addr(&app);
+    // Random bytes, a truncated upgrade, a truncated frame: no panic, nothing joins.
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    for n in [1usize, 7, 100, 3000] {
+        let mut s = TcpStream::connect(a).unwrap();
+        let junk: Vec<u8> = (0..n)
+            .map(|_| {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                rng as u8
+            })
+            .collect();
+        let _ = s.write_all(&junk);
+    }
+    {
+        let mut s = TcpStream::connect(a).unwrap();
+        let _ =
+            s.write_all(b"GET /link HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Up");
+    }
+    // Over the size limit, unknown type, binary, a second hello: each closes with its reason.
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    let cases: Vec<(Message, &str)> = vec![
+        (Message::Text("x".repeat(10_000).into()), "too large"),
+        (Message::Text(r#"{"type":"teleport"}"#.into()), "malformed or unknown"),
+        (Message::Binary(vec![1, 2, 3].into()), "text messages only"),
+        (Message::Text(hello.clone().into()), "hello twice"),
+        (Message::Text(r#"{"type":"pose","t":1,"p":[0,0,0],"q":[0,0,0,0]}"#.into()), "non-finite"),
+    ];
+    for (bad, why) in cases {
+        let mut ws = connect(&app);
+        ws.send(Message::Text(hello.clone().into())).unwrap();
+        let _ = ws.send(bad);
+        let reason = close_reason(&mut app, &mut ws);
+        assert!(reason.contains(why), "{why}: closed with `{reason}`");
+    }
+    // A truncated WebSocket frame after a good hello: that connection ends, nothing else.
+    {
+        let mut ws = connect(&app);
+        ws.send(Message::Text(hello.clone().into())).unwrap();
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+            let _ = s.write_all(&[0x81, 0xFE, 0x10]);
+        }
+    }
+    // The run goes on and a good client still pairs.
+    let t0 = app.world().resource::<TrialClock>().t();
+    let mut ws = connect(&app);
+    ws.send(Message::Text(hello.into())).unwrap();
+    read_until(&mut app, &mut ws, |m| matches!(m, Message::Binary(b) if b[0] == KIND_MESH));
+    assert!(app.world().resource::<TrialClock>().t() > t0);
+    // The page is served on the same port.
+    let mut s = TcpStream::connect(a).unwrap();
+    s.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut page = String::new();
+    let _ = s.read_to_string(&mut page);
+    assert!(
+        page.starts_with("HTTP/1.1 200") && page.contains("webgl2"),
+        "{}",
+        &page[..page.len().min(200)]
+    );
+}
