@@ -113,9 +113,10 @@ pub struct RunOptions {
     /// The robot driven from a desk ([`holospray_sim::DeskDrivePlugin`], the mirror's mouse
     /// and keyboard) instead of the simulated participant.
     pub desk: bool,
-    /// Stream the trial to headsets over the built-in WebXR page: listen address and pairing
-    /// token. Without `headset`, the headset is the WebXR client's (its poses are `P_h`).
-    pub link: Option<(std::net::SocketAddr, String)>,
+    /// Stream the trial to headsets over the built-in WebXR page: its server
+    /// ([`holospray_headset::start_server`]) and pairing token. Without `headset`, the headset
+    /// is the WebXR client's (its poses are `P_h`).
+    pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -171,7 +172,7 @@ pub fn headless_app(
             holospray_calibration::CalibrationPlugin,
         ));
     }
-    if let Some((listen, token)) = &options.link {
+    if let Some((server, token)) = &options.link {
         if !options.headset {
             app.add_systems(
                 Startup,
@@ -181,13 +182,9 @@ pub fn headless_app(
             );
         }
         app.add_plugins(holospray_headset::HeadsetLinkPlugin {
-            listen: *listen,
+            server: server.clone(),
             token: token.clone(),
-            max_clients: 8,
         });
-        if let Some(e) = app.world().get_resource::<holospray_headset::HeadsetLinkError>() {
-            return Err(SetupError::Io(e.0.clone()));
-        }
     }
     check_mode(&app, &config.assist.mode)?;
     finish_headless(&mut app);

@@ -134,6 +134,15 @@ enum Command {
         /// In a study, start each trial as soon as the last one (and its form) is done.
         #[arg(long, requires = "study")]
         study_auto: bool,
+        /// The headset: `sim` (the simulated one, calibrated against the simulated mocap) or
+        /// `webxr` (a real headset's browser opens the printed URL; its viewer pose is the
+        /// headset's pose, and it sees the mannequin in its dose colours).
+        #[arg(long, default_value = "sim", value_parser = ["sim", "webxr"], conflicts_with = "no_headset")]
+        headset: String,
+        /// Where the headset link listens (loopback unless you say otherwise: a headset on the
+        /// network needs e.g. 0.0.0.0:8090).
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
+        listen: std::net::SocketAddr,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -335,6 +344,8 @@ fn run(command: Command) -> Result<(), String> {
             drive,
             study,
             study_auto,
+            headset,
+            listen,
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
@@ -343,10 +354,31 @@ fn run(command: Command) -> Result<(), String> {
             if !(at.is_finite() && at >= 0.0) {
                 return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
             }
+            let link = match headset.as_str() {
+                "webxr" => {
+                    let token = holospray_headset::new_token();
+                    let server = holospray_headset::start_server(listen, &token, 8)?;
+                    if !server.addr.ip().is_loopback() {
+                        eprintln!(
+                            "holospray: the headset link listens on {} (not only this machine): \
+                             anyone on the network can load the page; the token guards the link",
+                            server.addr
+                        );
+                    }
+                    println!(
+                        "holospray: headset link: open http://{}/#token={token} in the headset's \
+                         browser (pairing token {token})",
+                        server.addr
+                    );
+                    Some((server, token))
+                }
+                _ => None,
+            };
             let options = MirrorOptions {
                 record_dir: (!no_record).then(|| out.clone()),
                 rerun,
-                headset: !no_headset,
+                headset: !no_headset && headset == "sim",
+                link,
             };
             // winit would panic without a display; say what to do instead.
             match std::env::var("DISPLAY") {

@@ -16,6 +16,9 @@ pub struct MirrorOptions {
     pub rerun: Option<holospray_rerun::RerunSink>,
     /// The simulated headset and its calibration (the view through the headset needs them).
     pub headset: bool,
+    /// Stream each trial to headsets over the built-in WebXR page (one server for the window,
+    /// so a headset stays connected across trials), with the pairing token.
+    pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
 }
 
 /// The first trial's setup from a configuration.
@@ -119,7 +122,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             rerun: options.rerun.as_ref().map(|s| s.for_trial(&name)),
             headset: options.headset,
             desk: setup.driver == holospray_mirror::Driver::Desk,
-            link: None,
+            link: options.link.clone(),
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));

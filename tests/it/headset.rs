@@ -19,7 +19,10 @@ fn app() -> bevy::app::App {
     c.sim.max_duration_s = 30.0;
     let scene = load_scene(&c).unwrap();
     let options = RunOptions {
-        link: Some(("127.0.0.1:0".parse().unwrap(), TOKEN.into())),
+        link: Some((
+            holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap(),
+            TOKEN.into(),
+        )),
         ..Default::default()
     };
     let mut app = headless_app(&c, &scene, options).unwrap();

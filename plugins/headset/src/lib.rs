@@ -31,18 +31,36 @@ const POSE_HZ: f64 = 60.0;
 /// The status goes out this often, Hz.
 const STATUS_HZ: f64 = 2.0;
 
-/// Streams the trial to headsets over the built-in WebXR page.
+/// Streams the trial to headsets over the built-in WebXR page. The server outlives a trial
+/// (the mirror's trials share one, so a headset stays connected across "new trial"): a new
+/// trial app greets the clients already connected with its scene.
 pub struct HeadsetLinkPlugin {
-    pub listen: std::net::SocketAddr,
+    pub server: Arc<Server>,
     pub token: String,
-    pub max_clients: usize,
+}
+
+/// Starts the WebXR server (the page and the WebSocket) on `listen`.
+pub fn start_server(
+    listen: std::net::SocketAddr,
+    token: &str,
+    max_clients: usize,
+) -> Result<Arc<Server>, String> {
+    let config = ServerConfig { listen, token: token.to_string(), page: PAGE, max_clients };
+    Server::start(config).map(Arc::new).map_err(|e| {
+        format!(
+            "cannot listen on {listen}: {e} (another program on that port? choose another with \
+             --listen)"
+        )
+    })
 }
 
 /// The link's state (the server, what each client was sent).
 #[derive(Resource)]
 pub struct HeadsetLink {
-    pub server: Server,
+    pub server: Arc<Server>,
     pub token: String,
+    /// Clients connected before this trial, greeted with its scene at its first step.
+    greet: Vec<u32>,
     /// The client whose poses drive the headset (the first to join; others observe).
     pub primary: Option<u32>,
     /// Poses received from the primary, and from observers (counted, not used).
@@ -81,49 +99,29 @@ pub fn new_token() -> String {
 
 impl Plugin for HeadsetLinkPlugin {
     fn build(&self, app: &mut App) {
-        let config = ServerConfig {
-            listen: self.listen,
+        let greet = self.server.clients();
+        app.insert_resource(HeadsetLink {
+            server: self.server.clone(),
             token: self.token.clone(),
-            page: PAGE,
-            max_clients: self.max_clients,
-        };
-        match Server::start(config) {
-            Ok(server) => {
-                app.insert_resource(HeadsetLink {
-                    server,
-                    token: self.token.clone(),
-                    primary: None,
-                    poses_in: 0,
-                    observer_poses: 0,
-                    texture: None,
-                    mesh: None,
-                    last_pose_t: f64::NEG_INFINITY,
-                    last_status_t: f64::NEG_INFINITY,
-                    log: Vec::new(),
-                });
-                app.add_systems(
-                    FixedUpdate,
-                    (
-                        receive.in_set(holospray::systems::IngestSystems::Sources),
-                        transmit.in_set(holospray::systems::FrameSystems::Present),
-                    ),
-                );
-            }
-            Err(e) => {
-                // Refused before the run starts (the app crate checks for this resource).
-                app.insert_resource(HeadsetLinkError(format!(
-                    "cannot listen on {}: {e} (another program on that port? choose one with \
-                     --listen)",
-                    self.listen
-                )));
-            }
-        }
+            primary: greet.first().copied(),
+            greet,
+            poses_in: 0,
+            observer_poses: 0,
+            texture: None,
+            mesh: None,
+            last_pose_t: f64::NEG_INFINITY,
+            last_status_t: f64::NEG_INFINITY,
+            log: Vec::new(),
+        });
+        app.add_systems(
+            FixedUpdate,
+            (
+                receive.in_set(holospray::systems::IngestSystems::Sources),
+                transmit.in_set(holospray::systems::FrameSystems::Present),
+            ),
+        );
     }
 }
-
-/// The link could not start.
-#[derive(Resource, Debug, Clone)]
-pub struct HeadsetLinkError(pub String);
 
 fn wire(p: &Isometry3d) -> WirePose {
     let (t, r) = holospray::convert::iso_parts(p);
@@ -160,7 +158,14 @@ pub fn receive(
 ) {
     let t = clock.t();
     link.prepare(&surface, &pattern, &doses);
-    for e in link.server.events() {
+    let greet = std::mem::take(&mut link.greet);
+    let peer = link.server.addr;
+    let events: Vec<Event> = greet
+        .into_iter()
+        .map(|client| Event::Joined { client, peer })
+        .chain(link.server.events())
+        .collect();
+    for e in events {
         match e {
             Event::Joined { client, peer } => {
                 if link.primary.is_none() {
