@@ -265,6 +265,36 @@ pub fn replay_app(
 /// its recording is closed.
 pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
+/// Steps `app` in real time (one step per `dt` of wall time; a slow step makes the trial run
+/// behind, not skip) until the trial has finished, `wall_s` seconds have passed or Ctrl-C;
+/// the last two stop it as the operator would, and it is then run to its end (particles land).
+pub fn run_in_real_time(app: &mut App, wall_s: Option<f64>) -> u64 {
+    let dt = app.world().resource::<TrialClock>().dt;
+    let start = std::time::Instant::now();
+    let mut steps = 0u64;
+    while app.world().resource::<TrialState>().phase == TrialPhase::Running {
+        let elapsed = start.elapsed().as_secs_f64();
+        if wall_s.is_some_and(|w| elapsed >= w)
+            || INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
+        {
+            let mut state = app.world_mut().resource_mut::<TrialState>();
+            if state.stop_request.is_none() {
+                state.stop_request = Some(StopReason::Operator);
+            }
+            app.update();
+            steps += 1;
+            continue;
+        }
+        if (steps as f64) * dt <= elapsed {
+            app.update();
+            steps += 1;
+        } else {
+            std::thread::sleep(std::time::Duration::from_micros(500));
+        }
+    }
+    steps + run_to_end(app)
+}
+
 /// Steps `app` until the trial has finished (the participant stopped or the longest trial was
 /// reached, and every particle has landed). Ctrl-C ([`INTERRUPTED`]) stops it as the operator
 /// would. Returns the number of steps.

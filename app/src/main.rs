@@ -21,10 +21,55 @@ struct Cli {
     command: Command,
 }
 
+/// What a trial is built from, for the commands that run trials as they come (the mirror,
+/// live): the first trial's, for the mirror.
+#[derive(clap::Args, Debug)]
+struct TrialArgs {
+    /// Target pattern: area, strips, islands, or a PNG mask over the mannequin's atlas.
+    /// Default from the configuration.
+    #[arg(long)]
+    pattern: Option<String>,
+    /// Seed (of the first trial; of the study with --study). Default from the configuration: 1.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Assistance mode (switchable in the mirror's window). Default from the configuration.
+    #[arg(long)]
+    mode: Option<String>,
+    /// Configuration file (TOML).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
     ///
+    /// Run a trial in real time for real peers: a headset over the built-in WebXR page
+    /// (`--headset webxr`), or the simulated headset. The motion capture and the robot are the
+    /// simulated ones until the lab hardware sources exist. Writes DIR/metrics.json, DIR/dose.png,
+    /// DIR/trial.mcap and DIR/headset_link.json (what the link saw); Ctrl-C stops the trial.
+    Live {
+        #[command(flatten)]
+        trial: TrialArgs,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "live")]
+        out: PathBuf,
+        /// Do not record the trial.
+        #[arg(long)]
+        no_record: bool,
+        /// The headset: `webxr` (a browser opens the printed URL) or `sim`.
+        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr"])]
+        headset: String,
+        /// Where the headset link listens (loopback unless you say otherwise).
+        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
+        listen: std::net::SocketAddr,
+        /// The pairing token (default: a fresh random one, printed).
+        #[arg(long, value_name = "TOKEN")]
+        token: Option<String>,
+        /// Stop the trial after this many seconds of wall time.
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+    },
     /// A simulated participant sweeps the target pattern with the robot (hand speed, tremor and
     /// reaction time drawn from the seed) until it sees no more reasonable progress or the
     /// longest trial is reached. Same seed and inputs, byte-identical outputs.
@@ -73,22 +118,12 @@ enum Command {
     /// live plots. Each trial is the one `simulate` would run with the same settings, and is
     /// recorded to DIR/trial-NN-….mcap. Needs a display (X11; `xvfb-run` without one).
     Mirror {
-        /// Target pattern (area, strips, islands or a PNG mask). Default from the configuration.
-        #[arg(long)]
-        pattern: Option<String>,
-        /// Seed of the first trial. Default from the configuration: 1.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Assistance mode of the first trial (switchable in the window).
-        #[arg(long)]
-        mode: Option<String>,
+        #[command(flatten)]
+        trial: TrialArgs,
         /// Index of the simulated participant (0-based); with --study, the first participant
         /// of this session.
         #[arg(long, default_value_t = 0)]
         participant: u32,
-        /// Configuration file (TOML).
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
         /// Folder of the trials' recordings.
         #[arg(long, value_name = "DIR", default_value = "mirror")]
         out: PathBuf,
@@ -327,11 +362,8 @@ fn main() -> ExitCode {
 fn run(command: Command) -> Result<(), String> {
     match command {
         Command::Mirror {
-            pattern,
-            seed,
-            mode,
+            trial: TrialArgs { pattern, seed, mode, config },
             participant,
-            config,
             out,
             no_record,
             no_headset,
@@ -365,11 +397,14 @@ fn run(command: Command) -> Result<(), String> {
                             server.addr
                         );
                     }
+                    let url = format!("http://{}/#token={token}", server.addr);
                     println!(
-                        "holospray: headset link: open http://{}/#token={token} in the headset's \
-                         browser (pairing token {token})",
-                        server.addr
+                        "holospray: headset link: open {url} in the headset's browser (pairing \
+                         token {token})"
                     );
+                    if let Some(qr) = holospray_headset::qr_text(&url) {
+                        println!("{qr}");
+                    }
                     Some((server, token))
                 }
                 _ => None,
@@ -459,6 +494,71 @@ fn run(command: Command) -> Result<(), String> {
                 bevy::app::AppExit::Error(_) => Err("the mirror stopped with an error".into()),
             }
         }
+        Command::Live {
+            trial: TrialArgs { pattern, seed, mode, config },
+            out,
+            no_record,
+            headset,
+            listen,
+            token,
+            duration,
+        } => {
+            if let Some(d) = duration
+                && !(d.is_finite() && d > 0.0)
+            {
+                return Err(format!("--duration must be a positive number of seconds (it is {d})"));
+            }
+            let cfg = load_config(config.as_deref(), pattern, seed, mode)?;
+            let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
+            let link = match headset.as_str() {
+                "webxr" => {
+                    let token = match token {
+                        Some(t) if !t.is_empty() && t.len() <= 64 => t,
+                        Some(_) => return Err("--token must be 1 to 64 characters".into()),
+                        None => holospray_headset::new_token(),
+                    };
+                    let server = holospray_headset::start_server(listen, &token, 8)?;
+                    let url = format!("http://{}/#token={token}", server.addr);
+                    println!("holospray: headset link: open {url} in the headset's browser");
+                    if let Some(qr) = holospray_headset::qr_text(&url) {
+                        println!("{qr}");
+                    }
+                    Some((server, token))
+                }
+                _ => None,
+            };
+            std::fs::create_dir_all(&out)
+                .map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+            let options = RunOptions {
+                participant: 0,
+                traits_seed: None,
+                record: (!no_record).then(|| out.join("trial.mcap")),
+                rerun: None,
+                headset: headset == "sim",
+                desk: false,
+                link,
+            };
+            let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
+            let started = std::time::Instant::now();
+            use std::io::Write as _;
+            let _ = std::io::stdout().flush();
+            holospray_app::run_in_real_time(&mut app, duration);
+            let metrics = run_and_write(&mut app, &out, 0)?;
+            if let Some(link) = app.world().get_resource::<holospray_headset::HeadsetLink>() {
+                let path = out.join("headset_link.json");
+                let text = serde_json::to_string_pretty(&link.summary()).unwrap_or_default();
+                std::fs::write(&path, text)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+                println!(
+                    "holospray: headset link: {} poses from the headset, {} bytes sent; {}",
+                    link.poses_in,
+                    link.server.bytes_sent(),
+                    path.display()
+                );
+            }
+            print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
+            Ok(())
+        }
         Command::Simulate {
             pattern,
             seed,
@@ -491,7 +591,7 @@ fn run(command: Command) -> Result<(), String> {
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;
             let wall = started.elapsed().as_secs_f64();
-            print_summary(&metrics, &out, wall);
+            print_summary("simulate", &metrics, &out, wall);
             if let Some(r) = record {
                 println!("  recorded {}", r.display());
             }
@@ -784,7 +884,7 @@ fn run(command: Command) -> Result<(), String> {
     }
 }
 
-fn print_summary(m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {
+fn print_summary(command: &str, m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {
     let x = &m.metrics;
     let reason = match x.stop_reason {
         Some(holospray::components::StopReason::ParticipantDone) => {
@@ -795,7 +895,7 @@ fn print_summary(m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {
         None => "not stopped",
     };
     println!(
-        "holospray simulate: pattern {}, mode {}, seed {}, participant {}",
+        "holospray {command}: pattern {}, mode {}, seed {}, participant {}",
         m.pattern, m.mode, m.seed, m.participant
     );
     println!(

@@ -15,16 +15,14 @@ use tungstenite::Message;
 const TOKEN: &str = "0123abcd";
 
 fn app() -> bevy::app::App {
+    app_on(holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap())
+}
+
+fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::app::App {
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions {
-        link: Some((
-            holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap(),
-            TOKEN.into(),
-        )),
-        ..Default::default()
-    };
+    let options = RunOptions { link: Some((server, TOKEN.into())), ..Default::default() };
     let mut app = headless_app(&c, &scene, options).unwrap();
     app.update();
     app
@@ -220,4 +218,25 @@ fn bad_input_on_the_socket_closes_that_connection_and_the_run_goes_on() {
         "{}",
         &page[..page.len().min(200)]
     );
+}
+
+/// The mirror's trials share one server: a headset connected during one trial is greeted with
+/// the next trial's scene (welcome, mesh, whole texture) without reconnecting.
+#[test]
+fn a_new_trial_greets_the_headset_already_connected() {
+    let server = holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap();
+    let mut first = app_on(server.clone());
+    let mut ws = connect(&first);
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    ws.send(Message::Text(hello.into())).unwrap();
+    read_until(&mut first, &mut ws, |m| matches!(m, Message::Binary(b) if b[0] == KIND_MESH));
+    drop(first);
+    let mut second = app_on(server.clone());
+    let mut welcomed = false;
+    read_until(&mut second, &mut ws, |m| {
+        welcomed |= matches!(m, Message::Text(t) if t.as_str().contains("\"welcome\""));
+        welcomed
+            && matches!(m, Message::Binary(b) if TexelRect::decode(b).is_some_and(|r| r.w == 256))
+    });
+    assert_eq!(server.clients().len(), 1);
 }

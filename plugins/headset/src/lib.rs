@@ -28,6 +28,9 @@ pub const PAGE: &str = include_str!("../page/index.html");
 
 /// Poses go out at most this often, Hz.
 const POSE_HZ: f64 = 60.0;
+/// Texel changes are batched and go out this often, Hz (the rectangle of everything
+/// repainted since the last batch).
+const TEXEL_HZ: f64 = 30.0;
 /// The status goes out this often, Hz.
 const STATUS_HZ: f64 = 2.0;
 
@@ -66,19 +69,48 @@ pub struct HeadsetLink {
     /// Poses received from the primary, and from observers (counted, not used).
     pub poses_in: u64,
     pub observer_poses: u64,
+    /// The primary's last pose: its time (client clock) and value.
+    pub last_pose: Option<(f64, WirePose)>,
     texture: Option<DoseTexture>,
     mesh: Option<Arc<[u8]>>,
     last_pose_t: f64,
+    last_texel_t: f64,
     last_status_t: f64,
     /// What happened, for the log: `(time, text)`.
     pub log: Vec<(f64, String)>,
 }
 
 impl HeadsetLink {
+    /// What the link saw, for `headset_link.json`.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "url": self.url(),
+            "clients_now": self.server.clients(),
+            "poses_from_primary": self.poses_in,
+            "poses_from_observers": self.observer_poses,
+            "last_pose": self.last_pose.map(|(t, p)| serde_json::json!({"t": t, "p": p.p, "q": p.q})),
+            "bytes_sent": self.server.bytes_sent(),
+            "log": self.log.iter().map(|(t, s)| serde_json::json!({"t": t, "event": s})).collect::<Vec<_>>(),
+        })
+    }
+
     /// The URL a headset opens (with the pairing token).
     pub fn url(&self) -> String {
         format!("http://{}/#token={}", self.server.addr, self.token)
     }
+}
+
+/// `url` as a QR code of Unicode half blocks, for a terminal (dark modules drawn light, so
+/// it reads on a dark terminal; a quiet zone around it). `None` if it does not fit a code.
+pub fn qr_text(url: &str) -> Option<String> {
+    let code = qrcode::QrCode::new(url.as_bytes()).ok()?;
+    Some(
+        code.render::<qrcode::render::unicode::Dense1x2>()
+            .dark_color(qrcode::render::unicode::Dense1x2::Light)
+            .light_color(qrcode::render::unicode::Dense1x2::Dark)
+            .quiet_zone(true)
+            .build(),
+    )
 }
 
 /// A pairing token from the OS's randomness (not the run's seed: it guards the link, and the
@@ -107,9 +139,11 @@ impl Plugin for HeadsetLinkPlugin {
             greet,
             poses_in: 0,
             observer_poses: 0,
+            last_pose: None,
             texture: None,
             mesh: None,
             last_pose_t: f64::NEG_INFINITY,
+            last_texel_t: f64::NEG_INFINITY,
             last_status_t: f64::NEG_INFINITY,
             log: Vec::new(),
         });
@@ -190,6 +224,7 @@ pub fn receive(
                     continue;
                 }
                 link.poses_in += 1;
+                link.last_pose = Some((t_client, pose));
                 let pose = Isometry3d {
                     translation: Vec3::from_array(pose.p).into(),
                     rotation: Quat::from_array(pose.q).normalize(),
@@ -244,7 +279,10 @@ pub fn transmit(
     let t = clock.t();
     let link = &mut *link;
     link.prepare(&surface, &pattern, &doses);
-    if let Some(tex) = link.texture.as_mut() {
+    if let Some(tex) =
+        link.texture.as_mut().filter(|_| t - link.last_texel_t >= 1.0 / TEXEL_HZ - 1e-9)
+    {
+        link.last_texel_t = t;
         let (_, rect) = tex.update_rect(&doses.0, &pattern.is_target, pattern.dose);
         tex.take_dirty();
         if let Some(rect) = rect {
@@ -282,5 +320,23 @@ pub fn transmit(
             registered: t_ho.is_some(),
         };
         link.server.send(&Outgoing::Text(msg.to_json().into()), None);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_pairing_url_makes_a_qr_code_and_tokens_differ() {
+        let url = "http://192.168.1.20:8090/#token=0123456789ab";
+        let qr = super::qr_text(url).unwrap();
+        let lines: Vec<_> = qr.lines().collect();
+        // A version-3 code is 29 modules (+ 8 of quiet zone): 37 wide, 19 rows of two.
+        assert!(
+            lines.len() >= 15
+                && lines.iter().all(|l| l.chars().count() == lines[0].chars().count())
+        );
+        let (a, b) = (super::new_token(), super::new_token());
+        assert_eq!(a.len(), 12);
+        assert_ne!(a, b);
     }
 }

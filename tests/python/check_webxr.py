@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""The built-in WebXR page against a running holospray, in a real browser: headless Chromium
+(Debian's `chromium`), driven over the DevTools protocol (websocket-client from PyPI).
+
+holospray runs `live --headset webxr` with a known token; Chromium opens the page with a
+viewer pose in the URL, renders inline (no XR device), connects, receives the mesh and the
+texel deltas, and sends its pose back every frame. Checked on both sides:
+- the page: it joined, has the mannequin's mesh, texel messages with no gap in seq, poses
+  sent; its screenshot shows the mannequin (the dry skin's white) and the target colours
+  (the scale from blue to green);
+- holospray: its headset_link.json has poses from the client, the last one equal to the URL's.
+
+Usage: check_webxr.py HOLOSPRAY_BIN WORKDIR
+"""
+import base64, io, json, os, signal, socket, subprocess, sys, time, urllib.request
+import websocket
+from PIL import Image
+
+TOKEN = "ci-pairing-token"
+POSE = [0.0, 1.2, 1.1, 0.0, 0.0, 0.0, 1.0]  # 1.1 m in front of the chest, looking at it (-Z)
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def main():
+    binary, work = sys.argv[1], sys.argv[2]
+    os.makedirs(work, exist_ok=True)
+    port, devtools = free_port(), free_port()
+    out = os.path.join(work, "live")
+    holo = subprocess.Popen(
+        [binary, "live", "--headset", "webxr", "--listen", f"127.0.0.1:{port}", "--token", TOKEN,
+         "--duration", "60", "--no-record", "--out", out],
+        stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True)
+    line = holo.stdout.readline()
+    assert "headset link" in line, f"holospray did not start its link: {line!r}"
+    chrome = subprocess.Popen(
+        ["chromium", "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+         "--enable-unsafe-swiftshader", "--window-size=800,600", f"--remote-debugging-port={devtools}",
+         f"--user-data-dir={os.path.join(work, 'chromium-profile')}", "about:blank"],
+        stdout=subprocess.DEVNULL, stderr=open(os.path.join(work, "chromium.log"), "w"))
+    try:
+        target = None
+        for _ in range(100):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{devtools}/json") as r:
+                    pages = [t for t in json.load(r) if t.get("type") == "page"]
+                if pages:
+                    target = pages[0]["webSocketDebuggerUrl"]
+                    break
+            except OSError:
+                pass
+            time.sleep(0.2)
+        assert target, "Chromium's DevTools never answered"
+        cdp = websocket.create_connection(target, timeout=30, suppress_origin=True)
+        ids = iter(range(1, 10**6))
+
+        def call(method, **params):
+            i = next(ids)
+            cdp.send(json.dumps({"id": i, "method": method, "params": params}))
+            while True:
+                m = json.loads(cdp.recv())
+                if m.get("id") == i:
+                    assert "error" not in m, m
+                    return m["result"]
+
+        url = f"http://127.0.0.1:{port}/#token={TOKEN}&pose=" + ",".join(map(str, POSE))
+        call("Page.enable")
+        call("Page.navigate", url=url)
+        state = {}
+        for _ in range(300):
+            r = call("Runtime.evaluate", expression="JSON.stringify(window.holospray || {})",
+                     returnByValue=True)
+            state = json.loads(r["result"].get("value") or "{}")
+            if state.get("joined") and state.get("mesh", 0) > 0 and state.get("seq", 0) >= 3 \
+                    and state.get("posesSent", 0) >= 30:
+                break
+            time.sleep(0.1)
+        print("page:", state)
+        assert not state.get("closed"), f"the link closed: {state.get('closed')}"
+        assert state.get("joined"), "the page never joined"
+        assert state["mesh"] > 1000, f"mesh of {state['mesh']} vertices"
+        assert state["seq"] >= 3 and state["gaps"] == 0, state
+        assert state["posesSent"] >= 30, state
+        shot = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+        with open(os.path.join(work, "webxr.png"), "wb") as f:
+            f.write(shot)
+        im = Image.open(io.BytesIO(shot)).convert("RGB")
+        px = list(im.getdata())
+        white = sum(all(c >= 250 for c in p) for p in px)
+        # The target scale runs blue → green (→ red when overdosed): saturated, little red.
+        target = sum(max(p) - min(p) > 60 and p[0] < 100 for p in px)
+        print(f"screenshot {im.size}: {white} white px (mannequin), {target} target-coloured px")
+        assert white > 5000, "no mannequin on the page"
+        assert target > 1000, "no target colours on the page"
+        cdp.close()
+    finally:
+        chrome.terminate()
+        chrome.wait(timeout=20)
+    # holospray finishes its trial and writes what the link saw.
+    holo.send_signal(signal.SIGINT)
+    holo.wait(timeout=120)
+    assert holo.returncode == 0, f"holospray exited with {holo.returncode}"
+    with open(os.path.join(out, "headset_link.json")) as f:
+        link = json.load(f)
+    print("holospray:", {k: link[k] for k in ("poses_from_primary", "bytes_sent", "last_pose")})
+    assert link["poses_from_primary"] >= 30, link["poses_from_primary"]
+    last = link["last_pose"]
+    for got, want in zip(last["p"] + last["q"], POSE):
+        assert abs(got - want) < 1e-6, (last, POSE)
+    assert link["bytes_sent"] > 256 * 256 * 3, "less than the first whole texture was sent"
+    print("webxr: the page rendered the mannequin and its poses reached holospray")
+
+
+if __name__ == "__main__":
+    main()
