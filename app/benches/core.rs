@@ -11,6 +11,9 @@
 //! - `outputs`: the default participant's trial (area, seed 1) with nothing written, recorded
 //!   to MCAP, and recorded and logged to an .rrd file (the issue's target: both together cost
 //!   at most 10 % of the trial's time); a paired run prints the ratios.
+//! - `headset`: the headset link's frame-time cost with 0 and 4 WebSocket clients against the
+//!   trial without it (paired), and in real time the bytes per second and the texel latency to
+//!   one client on loopback.
 //!
 //! Run: `cargo bench -p holospray_app --bench core`.
 
@@ -380,7 +383,7 @@ fn outputs(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-criterion_group!(benches, hits, frame, trial, calibration, assist, outputs);
+criterion_group!(benches, hits, frame, trial, calibration, assist, outputs, headset);
 criterion_main!(benches);
 
 fn calibration(c: &mut Criterion) {
@@ -398,4 +401,176 @@ fn calibration(c: &mut Criterion) {
         b.iter(|| black_box(solve(&pairs, &o.solve).unwrap()))
     });
     g.finish();
+}
+
+/// A WebSocket client of the headset link on loopback: pairs, then reads as fast as it can;
+/// returns (bytes read, arrival time of each texel message by its `seq`) when the server ends.
+fn link_client(
+    addr: std::net::SocketAddr,
+    token: String,
+) -> std::thread::JoinHandle<(u64, Vec<(u32, Instant)>)> {
+    std::thread::spawn(move || {
+        let (mut ws, _) = tungstenite::connect(format!("ws://{addr}/link")).unwrap();
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
+            let _ = s.set_nodelay(true);
+        }
+        let hello = format!(r#"{{"type":"hello","version":1,"token":"{token}"}}"#);
+        ws.send(tungstenite::Message::Text(hello.into())).unwrap();
+        let (mut bytes, mut texels) = (0u64, Vec::new());
+        while let Ok(m) = ws.read() {
+            let now = Instant::now();
+            match m {
+                tungstenite::Message::Binary(b) => {
+                    bytes += b.len() as u64;
+                    if b[0] == holospray_headset::protocol::KIND_TEXELS {
+                        texels.push((u32::from_le_bytes([b[1], b[2], b[3], b[4]]), now));
+                    }
+                }
+                tungstenite::Message::Text(t) => bytes += t.len() as u64,
+                tungstenite::Message::Close(_) => break,
+                _ => {}
+            }
+        }
+        (bytes, texels)
+    })
+}
+
+/// The headset link's costs (issue 7's figures), against the same trial without it:
+/// - the frame time of the default trial (as fast as it goes) with no link, with the link and
+///   no client, with 4 clients connected reading all they get (paired, rotating rounds);
+/// - in real time (one step per 1/240 s of wall time, 12 s), one client: the bytes per second it
+///   receives, and the latency from a texel message leaving the frame loop (handed to the
+///   client's queue at the end of the step that repainted it) to the client having read it.
+fn headset(_c: &mut Criterion) {
+    let config = Config::default();
+    let scene = load_scene(&config).unwrap();
+    let token = "bench".to_string();
+    let build = |clients: Option<usize>| {
+        let link = clients.map(|_| {
+            let server =
+                holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), &token, 8).unwrap();
+            (server, token.clone())
+        });
+        let addr = link.as_ref().map(|l| l.0.addr);
+        let options = RunOptions { link, ..Default::default() };
+        let mut app = headless_app(&config, &scene, options).unwrap();
+        app.update();
+        let handles: Vec<_> =
+            (0..clients.unwrap_or(0)).map(|_| link_client(addr.unwrap(), token.clone())).collect();
+        // Wait until they have all joined.
+        if let Some(n) = clients {
+            let link = app.world().resource::<holospray_headset::HeadsetLink>();
+            let t0 = Instant::now();
+            while link.server.clients().len() < n && t0.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        (app, handles)
+    };
+    let variants: [(&str, Option<usize>); 3] =
+        [("no_link", None), ("link_0_clients", Some(0)), ("link_4_clients", Some(4))];
+    let rounds = 10;
+    let mut mean_frame = vec![Vec::new(); variants.len()];
+    let mut wall = vec![Vec::new(); variants.len()];
+    let mut loop_cpu = vec![Vec::new(); variants.len()];
+    let mut received = Vec::new();
+    for round in 0..rounds {
+        for k in 0..variants.len() {
+            let i = (k + round) % variants.len();
+            let (mut app, handles) = build(variants[i].1);
+            let (t0, (c0, _)) = (Instant::now(), cpu_times());
+            let mut steps = 0u64;
+            while app.world().resource::<TrialState>().phase != TrialPhase::Finished {
+                app.update();
+                steps += 1;
+            }
+            let w = t0.elapsed().as_secs_f64();
+            loop_cpu[i].push(cpu_times().0 - c0);
+            wall[i].push(w);
+            mean_frame[i].push(w / steps as f64);
+            drop(app); // the server closes its connections
+            for h in handles {
+                received.push(h.join().unwrap().0);
+            }
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let m: Vec<f64> = mean_frame.iter().cloned().map(median).collect();
+    let ratios = |v: usize| {
+        let mut r: Vec<f64> = (0..rounds).map(|k| wall[v][k] / wall[0][k]).collect();
+        r.sort_by(f64::total_cmp);
+        (r[rounds / 2], r[rounds / 4], r[rounds * 3 / 4])
+    };
+    let (r1, r2) = (ratios(1), ratios(2));
+    let c: Vec<f64> = loop_cpu.iter().cloned().map(median).collect();
+    println!(
+        "headset/frame_loop_cpu (this thread only, median of {rounds}): link with 0 clients {:.3}×, 4 clients {:.3}× the trial without the link",
+        c[1] / c[0],
+        c[2] / c[0]
+    );
+    println!(
+        "headset/frame (paired, median of {rounds}): no link {:.1} µs/step, link with 0 clients {:.1} ({:.3}×, per-round {:.3} [{:.3}, {:.3}]), 4 clients {:.1} ({:.3}×, per-round {:.3} [{:.3}, {:.3}]); each client read {:.2} MB a trial (median)",
+        m[0] * 1e6,
+        m[1] * 1e6,
+        m[1] / m[0],
+        r1.0,
+        r1.1,
+        r1.2,
+        m[2] * 1e6,
+        m[2] / m[0],
+        r2.0,
+        r2.1,
+        r2.2,
+        median(received.iter().map(|&b| b as f64).collect()) / 1e6
+    );
+
+    // Real time, one client.
+    let (mut app, mut handles) = build(Some(1));
+    let server = app.world().resource::<holospray_headset::HeadsetLink>().server.clone();
+    let dt = app.world().resource::<TrialClock>().dt;
+    let (start, mut steps) = (Instant::now(), 0u64);
+    let mut sent: Vec<Instant> = Vec::new();
+    let seconds = 12.0;
+    while start.elapsed().as_secs_f64() < seconds
+        && app.world().resource::<TrialState>().phase == TrialPhase::Running
+    {
+        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
+            let before = server.texels_broadcast();
+            app.update();
+            steps += 1;
+            if server.texels_broadcast() > before {
+                sent.push(Instant::now());
+            }
+        } else {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    drop(app);
+    drop(server);
+    let (bytes, arrivals) = handles.pop().unwrap().join().unwrap();
+    // seq 1 is the whole texture sent on joining; seq k + 1 is the k-th broadcast.
+    let mut latency: Vec<f64> = arrivals
+        .iter()
+        .filter(|(seq, _)| *seq >= 2)
+        .filter_map(|(seq, at)| {
+            sent.get(*seq as usize - 2).map(|s| at.saturating_duration_since(*s).as_secs_f64())
+        })
+        .collect();
+    latency.sort_by(f64::total_cmp);
+    let n = latency.len();
+    let mesh_and_first = 546_205.0 + 196_621.0;
+    println!(
+        "headset/real_time ({elapsed:.1} s, 1 client): {:.1} kB/s received ({:.1} kB/s after the mesh and the first whole texture), {} texel messages ({:.1}/s); texel latency over {n}: median {:.2} ms, p95 {:.2} ms, max {:.2} ms",
+        bytes as f64 / elapsed / 1e3,
+        (bytes as f64 - mesh_and_first) / elapsed / 1e3,
+        sent.len(),
+        sent.len() as f64 / elapsed,
+        latency.get(n / 2).copied().unwrap_or(f64::NAN) * 1e3,
+        latency.get(n * 95 / 100).copied().unwrap_or(f64::NAN) * 1e3,
+        latency.last().copied().unwrap_or(f64::NAN) * 1e3,
+    );
 }

@@ -172,6 +172,8 @@ impl HeadsetLink {
                 &pattern.is_target,
                 pattern.dose,
             ));
+        }
+        if self.mesh.is_none() {
             let m = &surface.0.mesh;
             let indices: Vec<u32> = m.triangles.iter().flatten().copied().collect();
             self.mesh = Some(protocol::encode_mesh(&m.positions, &m.uvs, &indices).into());
@@ -191,7 +193,6 @@ pub fn receive(
     mut headsets: Query<&mut HeadsetPose, With<Headset>>,
 ) {
     let t = clock.t();
-    link.prepare(&surface, &pattern, &doses);
     let greet = std::mem::take(&mut link.greet);
     let peer = link.server.addr;
     let events: Vec<Event> = greet
@@ -202,6 +203,7 @@ pub fn receive(
     for e in events {
         match e {
             Event::Joined { client, peer } => {
+                link.prepare(&surface, &pattern, &doses);
                 if link.primary.is_none() {
                     link.primary = Some(client);
                 }
@@ -217,7 +219,10 @@ pub fn receive(
                 link.server.send(&Outgoing::Text(welcome.to_json().into()), Some(client));
                 send_all(&link, client);
             }
-            Event::Refresh { client } => send_texture(&link, Some(client)),
+            Event::Refresh { client } => {
+                link.prepare(&surface, &pattern, &doses);
+                send_texture(&link, Some(client));
+            }
             Event::Pose { client, t: t_client, pose } => {
                 if link.primary != Some(client) {
                     link.observer_poses += 1;
@@ -278,6 +283,12 @@ pub fn transmit(
 ) {
     let t = clock.t();
     let link = &mut *link;
+    if !link.server.has_clients() {
+        // Nobody to send to: no work. The texture is made again from the doses when a client
+        // joins (it gets the whole of it then anyway).
+        link.texture = None;
+        return;
+    }
     link.prepare(&surface, &pattern, &doses);
     if let Some(tex) =
         link.texture.as_mut().filter(|_| t - link.last_texel_t >= 1.0 / TEXEL_HZ - 1e-9)
