@@ -117,6 +117,8 @@ pub struct RunOptions {
     /// ([`holospray_headset::start_server`]) and pairing token. Without `headset`, the headset
     /// is the WebXR client's (its poses are `P_h`).
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
+    /// Stream the trial to a HoloLens 2 running hl2ss (its head poses are `P_h`).
+    pub hl2ss: Option<holospray_headset::hl2ss::link::Hl2ssConfig>,
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -172,15 +174,18 @@ pub fn headless_app(
             holospray_calibration::CalibrationPlugin,
         ));
     }
+    if (options.link.is_some() || options.hl2ss.is_some()) && !options.headset {
+        app.add_systems(
+            Startup,
+            holospray::systems::spawn_headset
+                .after(holospray::systems::spawn_scene)
+                .before(holospray_sim::attach_sim_mocap),
+        );
+    }
+    if let Some(config) = &options.hl2ss {
+        app.add_plugins(holospray_headset::Hl2ssPlugin { config: config.clone() });
+    }
     if let Some((server, token)) = &options.link {
-        if !options.headset {
-            app.add_systems(
-                Startup,
-                holospray::systems::spawn_headset
-                    .after(holospray::systems::spawn_scene)
-                    .before(holospray_sim::attach_sim_mocap),
-            );
-        }
         app.add_plugins(holospray_headset::HeadsetLinkPlugin {
             server: server.clone(),
             token: token.clone(),

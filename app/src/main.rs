@@ -57,9 +57,14 @@ enum Command {
         /// Do not record the trial.
         #[arg(long)]
         no_record: bool,
-        /// The headset: `webxr` (a browser opens the printed URL) or `sim`.
-        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr"])]
+        /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
+        /// running hl2ss at --hl2ss-host) or `sim`.
+        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss"])]
         headset: String,
+        /// The HoloLens 2's address for `--headset hl2ss` (its Spatial Input on port 3812, its
+        /// Unity Message Queue on 3816).
+        #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
+        hl2ss_host: Option<String>,
         /// Where the headset link listens (loopback unless you say otherwise).
         #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
         listen: std::net::SocketAddr,
@@ -414,6 +419,7 @@ fn run(command: Command) -> Result<(), String> {
                 rerun,
                 headset: !no_headset && headset == "sim",
                 link,
+                hl2ss: None,
             };
             // winit would panic without a display; say what to do instead.
             match std::env::var("DISPLAY") {
@@ -502,6 +508,7 @@ fn run(command: Command) -> Result<(), String> {
             listen,
             token,
             duration,
+            hl2ss_host,
         } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
@@ -527,6 +534,26 @@ fn run(command: Command) -> Result<(), String> {
                 }
                 _ => None,
             };
+            let hl2ss = match (headset.as_str(), &hl2ss_host) {
+                ("hl2ss", Some(host)) => {
+                    let resolve = |port: u16| {
+                        std::net::ToSocketAddrs::to_socket_addrs(&(host.as_str(), port))
+                            .ok()
+                            .and_then(|mut a| a.next())
+                            .ok_or_else(|| format!("cannot resolve the HoloLens address `{host}`"))
+                    };
+                    let config = holospray_headset::hl2ss::link::Hl2ssConfig {
+                        si: resolve(holospray_headset::hl2ss::SI_PORT)?,
+                        umq: resolve(holospray_headset::hl2ss::UMQ_PORT)?,
+                    };
+                    println!(
+                        "holospray: hl2ss: head poses from {}, the scene to {} (reconnecting until the headset answers)",
+                        config.si, config.umq
+                    );
+                    Some(config)
+                }
+                _ => None,
+            };
             std::fs::create_dir_all(&out)
                 .map_err(|e| format!("cannot create {}: {e}", out.display()))?;
             let options = RunOptions {
@@ -537,6 +564,7 @@ fn run(command: Command) -> Result<(), String> {
                 headset: headset == "sim",
                 desk: false,
                 link,
+                hl2ss,
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let started = std::time::Instant::now();
@@ -555,6 +583,12 @@ fn run(command: Command) -> Result<(), String> {
                     link.server.bytes_sent(),
                     path.display()
                 );
+            }
+            if let Some(h) = app.world().get_resource::<holospray_headset::Hl2ssState>() {
+                for (t, line) in &h.log {
+                    println!("  {t:7.2} s  {line}");
+                }
+                println!("holospray: hl2ss: {} head poses from the headset", h.heads_in);
             }
             print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
             Ok(())
@@ -587,6 +621,7 @@ fn run(command: Command) -> Result<(), String> {
                 headset,
                 desk: false,
                 link: None,
+                hl2ss: None,
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;

@@ -19,6 +19,8 @@ pub struct MirrorOptions {
     /// Stream each trial to headsets over the built-in WebXR page (one server for the window,
     /// so a headset stays connected across trials), with the pairing token.
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
+    /// Stream each trial to a HoloLens 2 running hl2ss.
+    pub hl2ss: Option<holospray_headset::hl2ss::link::Hl2ssConfig>,
 }
 
 /// The first trial's setup from a configuration.
@@ -123,6 +125,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             headset: options.headset,
             desk: setup.driver == holospray_mirror::Driver::Desk,
             link: options.link.clone(),
+            hl2ss: options.hl2ss.clone(),
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));

@@ -127,6 +127,7 @@ pub fn trial_app(
         headset: false,
         desk,
         link: None,
+        hl2ss: None,
     };
     headless_app(&c, scene, options).map_err(|e| e.to_string())
 }

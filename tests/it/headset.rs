@@ -240,3 +240,114 @@ fn a_new_trial_greets_the_headset_already_connected() {
     });
     assert_eq!(server.clients().len(), 1);
 }
+
+/// hl2ss: an emulator speaks the headset's side of the byte layouts (a Spatial Input stream
+/// server and a Unity Message Queue server on loopback). Its head poses reach the headset's
+/// inbox as `P_h` (device seconds, right-handed); the Remote Unity Scene commands arrive
+/// decodable: the four objects created, the robot placed in Unity's frame, the dose atlas as
+/// a PNG texture. Garbage on the SI stream ends that connection and the link reconnects.
+#[test]
+fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
+    use holospray_headset::hl2ss::{PACKET_HEADER, SI_PAYLOAD, link::Hl2ssConfig, split_command};
+    use std::net::TcpListener;
+    use std::sync::{Arc, Mutex};
+    let si = TcpListener::bind("127.0.0.1:0").unwrap();
+    let umq = TcpListener::bind("127.0.0.1:0").unwrap();
+    let config = Hl2ssConfig { si: si.local_addr().unwrap(), umq: umq.local_addr().unwrap() };
+    // SI: first connection sends garbage (a wrong payload size); the second 20 head poses.
+    std::thread::spawn(move || {
+        if let Ok((mut s, _)) = si.accept() {
+            let _ = s.write_all(&[1, 2, 3, 4, 5, 6, 7, 8, 0xFF, 0xFF, 0, 0, 9, 9]);
+        }
+        let Ok((mut s, _)) = si.accept() else { return };
+        for k in 0..20u64 {
+            let mut p = Vec::new();
+            p.extend_from_slice(&(1_000_000 + k * 333_333).to_le_bytes());
+            p.extend_from_slice(&(SI_PAYLOAD as u32).to_le_bytes());
+            p.extend_from_slice(&1u32.to_le_bytes());
+            for v in [0.1 * k as f32, 1.6, -0.2, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0] {
+                p.extend_from_slice(&v.to_le_bytes());
+            }
+            p.resize(PACKET_HEADER + SI_PAYLOAD, 0);
+            let _ = s.write_all(&p);
+        }
+        std::thread::sleep(Duration::from_secs(30));
+    });
+    // UMQ: records every command, answers each (a new key for a create).
+    type Commands = Arc<Mutex<Vec<(u32, Vec<u8>)>>>;
+    let commands: Commands = Arc::default();
+    let log = commands.clone();
+    std::thread::spawn(move || {
+        let Ok((mut s, _)) = umq.accept() else { return };
+        let (mut buf, mut chunk, mut key) = (Vec::new(), [0u8; 65536], 100u32);
+        while let Ok(n) = s.read(&mut chunk) {
+            if n == 0 {
+                break;
+            }
+            buf.extend_from_slice(&chunk[..n]);
+            while let Ok(Some((id, payload, used))) = split_command(&buf, 1 << 24) {
+                log.lock().unwrap().push((id, payload.to_vec()));
+                let result = if id == 0 {
+                    key += 1;
+                    key
+                } else {
+                    1
+                };
+                buf.drain(..used);
+                let _ = s.write_all(&result.to_le_bytes());
+            }
+        }
+    });
+    let mut c = Config::default();
+    c.sim.max_duration_s = 30.0;
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { hl2ss: Some(config), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    let mut got = Vec::new();
+    let mut textured = false;
+    for _ in 0..4000 {
+        app.update();
+        let world = app.world_mut();
+        let h = world.query::<&HeadsetPose>().single(world).unwrap();
+        got = h.samples.iter().chain(h.latest.iter()).map(|s| (s.t_source, s.pose)).collect();
+        textured = commands.lock().unwrap().iter().any(|(id, _)| *id == 5);
+        if got.iter().any(|(t, _)| (*t - 0.1 - 19.0 * 0.0333333).abs() < 1e-6) && textured {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let last = got.iter().find(|(t, _)| (*t - (1_000_000.0 + 19.0 * 333_333.0) / 1e7).abs() < 1e-9);
+    let (_, pose) = last.unwrap_or_else(|| panic!("the 20th head pose never came: {got:?}"));
+    assert!((pose.translation.x - 1.9).abs() < 1e-5 && (pose.translation.y - 1.6).abs() < 1e-6);
+    assert!((pose.rotation.w - 1.0).abs() < 1e-6, "looking along −z: identity");
+    let state = app.world().resource::<holospray_headset::Hl2ssState>();
+    assert!(state.log.iter().any(|(_, l)| l.contains("reconnecting")), "{:?}", state.log);
+    assert!(textured, "no texture command");
+    let cmds = commands.lock().unwrap().clone();
+    let creates: Vec<u32> = cmds
+        .iter()
+        .filter(|(id, _)| *id == 0)
+        .map(|(_, p)| u32::from_le_bytes(p[..4].try_into().unwrap()))
+        .collect();
+    assert_eq!(creates, vec![1, 3, 2, 5], "capsule, cube, cylinder, quad");
+    // The robot (the cube, key 102) in Unity's frame: z flipped from the robot's pose.
+    let world = app.world_mut();
+    let robot =
+        world.query_filtered::<&Pose, bevy::prelude::With<Robot>>().single(world).unwrap().0;
+    let placed: Vec<[f32; 3]> = cmds
+        .iter()
+        .filter(|(id, p)| *id == 2 && u32::from_le_bytes(p[..4].try_into().unwrap()) == 102)
+        .map(|(_, p)| {
+            [0, 1, 2].map(|i| f32::from_le_bytes(p[4 + 4 * i..8 + 4 * i].try_into().unwrap()))
+        })
+        .collect();
+    assert!(!placed.is_empty());
+    let near = placed.iter().any(|p| {
+        (p[0] - robot.translation.x).abs() < 0.05
+            && (p[1] - robot.translation.y).abs() < 0.05
+            && (p[2] + robot.translation.z).abs() < 0.05
+    });
+    assert!(near, "robot at {:?}, placed at {:?}", robot.translation, placed.last());
+    let (_, tex) = cmds.iter().find(|(id, _)| *id == 5).unwrap();
+    assert_eq!(&tex[4..8], b"\x89PNG", "the texture is a PNG file");
+}

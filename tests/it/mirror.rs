@@ -13,8 +13,13 @@ fn config() -> Config {
     c
 }
 
+/// The mirror's options for a headless test: no headset, no link.
+fn mirror_options(record_dir: Option<std::path::PathBuf>) -> MirrorOptions {
+    MirrorOptions { record_dir, rerun: None, headset: false, link: None, hl2ss: None }
+}
+
 fn runner(c: &Config) -> TrialRunner {
-    let options = MirrorOptions { record_dir: None, rerun: None, headset: false, link: None };
+    let options = mirror_options(None);
     TrialRunner::new(trial_factory(c.clone(), options), first_setup(c, 0)).unwrap()
 }
 
@@ -157,8 +162,7 @@ fn the_desk_drives_the_robot_and_its_trial_replays() {
     use holospray_sim::{DeskInput, GroundTruth};
     let c = config();
     let dir = std::env::temp_dir().join(format!("holospray-it-desk-{}", std::process::id()));
-    let options =
-        MirrorOptions { record_dir: Some(dir.clone()), rerun: None, headset: false, link: None };
+    let options = mirror_options(Some(dir.clone()));
     let mut setup = first_setup(&c, 0);
     setup.driver = holospray_mirror::Driver::Desk;
     let desk = |trigger: bool, number: u32| {
@@ -246,7 +250,7 @@ fn the_source_is_chosen_in_the_window() {
     run_to_end(&mut recorded);
     drop(recorded);
 
-    let options = MirrorOptions { record_dir: None, rerun: None, headset: false, link: None };
+    let options = mirror_options(None);
     let switch = source_switch(c.clone(), options);
     let mut r =
         TrialRunner::from_source(switch, TrialSource::Simulated, first_setup(&c, 0)).unwrap();
@@ -298,8 +302,7 @@ fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
     let earlier = format!("1,manual,area,1,1,1,99{}", ",0".repeat(35));
     std::fs::write(dir.join("trials.csv"), format!("{header}{earlier}\n")).unwrap();
 
-    let options =
-        MirrorOptions { record_dir: Some(dir.clone()), rerun: None, headset: false, link: None };
+    let options = mirror_options(Some(dir.clone()));
     let book = MirrorStudy::new(&c, 2, 1, 5, dir.clone(), &options, false).unwrap();
     let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
     assert_eq!(s.trials().len(), 9, "participant 2's nine trials");
@@ -388,7 +391,7 @@ fn closing_the_window_mid_study_saves_the_running_trial() {
     c.nozzle.particle_rate_hz = 2000.0;
     let dir = std::env::temp_dir().join(format!("holospray-it-mclose-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let options = MirrorOptions { record_dir: None, rerun: None, headset: false, link: None };
+    let options = mirror_options(None);
     let book = MirrorStudy::new(&c, 1, 0, 3, dir.clone(), &options, true).unwrap();
     let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
     assert!(

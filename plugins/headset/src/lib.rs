@@ -13,6 +13,7 @@
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
+pub mod hl2ss;
 pub mod protocol;
 pub mod server;
 
@@ -266,21 +267,54 @@ fn send_texture(link: &HeadsetLink, client: Option<u32>) {
     }
 }
 
+/// What every transport sends of the scene: the surface, its pattern and doses, and the
+/// tracked poses in the headset's frame.
+#[derive(bevy::ecs::system::SystemParam)]
+pub struct Outbound<'w, 's> {
+    pub surface: Res<'w, MannequinSurface>,
+    pub pattern: Res<'w, TargetPattern>,
+    pub doses: Res<'w, DoseMirror>,
+    pub alignment: Option<Res<'w, WorldAlignment>>,
+    mannequin: Query<'w, 's, &'static Pose, With<Mannequin>>,
+    robot: Query<'w, 's, &'static Pose, With<Robot>>,
+    nozzle: Query<'w, 's, &'static NozzlePose>,
+}
+
+/// The mannequin's, the robot's and the nozzle's poses.
+pub struct ScenePoses {
+    pub mannequin: Option<Isometry3d>,
+    pub robot: Option<Isometry3d>,
+    pub nozzle: Option<Isometry3d>,
+}
+
+impl Outbound<'_, '_> {
+    /// `T_ho`, once registered.
+    pub fn t_ho(&self) -> Option<Isometry3d> {
+        self.alignment.as_ref().and_then(|a| a.t_ho)
+    }
+
+    /// The poses in the headset's frame (mocap poses through `T_ho⁻¹`); before the
+    /// registration, in the mocap frame.
+    pub fn poses(&self) -> ScenePoses {
+        let to_headset = self.t_ho().map(|x| x.inverse()).unwrap_or(Isometry3d::IDENTITY);
+        ScenePoses {
+            mannequin: self.mannequin.iter().next().map(|p| to_headset * p.0),
+            robot: self.robot.iter().next().map(|p| to_headset * p.0),
+            nozzle: self.nozzle.iter().next().map(|p| to_headset * p.current),
+        }
+    }
+}
+
 /// The changed texels, the poses in the headset's frame, the status.
 pub fn transmit(
     clock: Res<TrialClock>,
     mut link: ResMut<HeadsetLink>,
-    surface: Res<MannequinSurface>,
-    pattern: Res<TargetPattern>,
-    doses: Res<DoseMirror>,
-    alignment: Option<Res<WorldAlignment>>,
+    scene: Outbound,
     state: Res<TrialState>,
     active: Res<ActiveAssist>,
     score: Res<TaskScore>,
-    mannequin: Query<&Pose, With<Mannequin>>,
-    robot: Query<&Pose, With<Robot>>,
-    nozzle: Query<&NozzlePose>,
 ) {
+    let (surface, pattern, doses) = (&scene.surface, &scene.pattern, &scene.doses);
     let t = clock.t();
     let link = &mut *link;
     if !link.server.has_clients() {
@@ -289,7 +323,7 @@ pub fn transmit(
         link.texture = None;
         return;
     }
-    link.prepare(&surface, &pattern, &doses);
+    link.prepare(surface, pattern, doses);
     if let Some(tex) =
         link.texture.as_mut().filter(|_| t - link.last_texel_t >= 1.0 / TEXEL_HZ - 1e-9)
     {
@@ -304,18 +338,18 @@ pub fn transmit(
     for client in link.server.take_behind() {
         send_texture(link, Some(client));
     }
-    let t_ho = alignment.as_ref().and_then(|a| a.t_ho);
+    let t_ho = scene.t_ho();
     if t - link.last_pose_t >= 1.0 / POSE_HZ - 1e-9 {
         link.last_pose_t = t;
         // In the headset's frame once registered; before, in the mocap frame (`registered`
         // says which), so a page without a registration still shows the scene.
-        let to_headset = t_ho.map(|x| x.inverse()).unwrap_or(Isometry3d::IDENTITY);
+        let poses = scene.poses();
         let msg = ServerMessage::Poses {
             t,
             registered: t_ho.is_some(),
-            mannequin: mannequin.iter().next().map(|p| wire(&(to_headset * p.0))),
-            robot: robot.iter().next().map(|p| wire(&(to_headset * p.0))),
-            nozzle: nozzle.iter().next().map(|p| wire(&(to_headset * p.current))),
+            mannequin: poses.mannequin.as_ref().map(wire),
+            robot: poses.robot.as_ref().map(wire),
+            nozzle: poses.nozzle.as_ref().map(wire),
         };
         link.server.send(&Outgoing::Text(msg.to_json().into()), None);
     }
@@ -349,5 +383,97 @@ mod tests {
         let (a, b) = (super::new_token(), super::new_token());
         assert_eq!(a.len(), 12);
         assert_ne!(a, b);
+    }
+}
+
+/// Streams the trial to a HoloLens 2 running hl2ss: head poses from its Spatial Input stream
+/// become `P_h`; the scene goes out as Remote Unity Scene commands (see [`hl2ss::link`]).
+pub struct Hl2ssPlugin {
+    pub config: hl2ss::link::Hl2ssConfig,
+}
+
+/// The hl2ss link's state.
+#[derive(Resource)]
+pub struct Hl2ssState {
+    pub link: hl2ss::link::Hl2ssLink,
+    pub heads_in: u64,
+    pub log: Vec<(f64, String)>,
+    last_scene_t: f64,
+    last_png_t: f64,
+}
+
+/// Scene updates to the headset, Hz (RUS is a command queue, not a stream).
+const RUS_HZ: f64 = 30.0;
+/// The dose atlas goes out as a PNG this often, Hz.
+const RUS_PNG_HZ: f64 = 1.0;
+
+impl Plugin for Hl2ssPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(Hl2ssState {
+            link: hl2ss::link::Hl2ssLink::start(self.config.clone()),
+            heads_in: 0,
+            log: Vec::new(),
+            last_scene_t: f64::NEG_INFINITY,
+            last_png_t: f64::NEG_INFINITY,
+        })
+        .add_systems(
+            FixedUpdate,
+            (
+                hl2ss_receive.in_set(holospray::systems::IngestSystems::Sources),
+                hl2ss_transmit.in_set(holospray::systems::FrameSystems::Present),
+            ),
+        );
+    }
+}
+
+fn hl2ss_receive(
+    clock: Res<TrialClock>,
+    mut state: ResMut<Hl2ssState>,
+    mut headsets: Query<&mut HeadsetPose, With<Headset>>,
+) {
+    let t = clock.t();
+    for line in state.link.log() {
+        state.log.push((t, line));
+    }
+    for (t_source, p, q) in state.link.heads() {
+        state.heads_in += 1;
+        let pose = Isometry3d {
+            translation: Vec3::from_array(p).into(),
+            rotation: Quat::from_array(q).normalize(),
+        };
+        for mut inbox in &mut headsets {
+            if inbox.samples.back().is_some_and(|s| s.t_source >= t_source) {
+                continue;
+            }
+            inbox.samples.push_back(HeadsetSample { t_source, pose });
+        }
+    }
+}
+
+fn hl2ss_transmit(clock: Res<TrialClock>, mut state: ResMut<Hl2ssState>, scene: Outbound) {
+    let t = clock.t();
+    if t - state.last_scene_t < 1.0 / RUS_HZ - 1e-9 {
+        return;
+    }
+    state.last_scene_t = t;
+    let parts = |p: Isometry3d| holospray::convert::iso_parts(&p);
+    let poses = scene.poses();
+    let png = (t - state.last_png_t >= 1.0 / RUS_PNG_HZ - 1e-9).then(|| {
+        let image = holospray::domain::dose_image::atlas_rgb(
+            &scene.surface.0.atlas,
+            &scene.pattern.is_target,
+            &scene.doses.0,
+            scene.pattern.dose,
+        );
+        image.to_png()
+    });
+    let update = hl2ss::link::SceneUpdate {
+        mannequin: poses.mannequin.map(parts),
+        robot: poses.robot.map(parts),
+        nozzle: poses.nozzle.map(parts),
+        dose_png: png.clone(),
+    };
+    if state.link.update(update) && png.is_some() {
+        state.last_png_t = t;
     }
 }
