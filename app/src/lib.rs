@@ -118,7 +118,7 @@ pub struct RunOptions {
     /// is the WebXR client's (its poses are `P_h`).
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
     /// Stream the trial to a HoloLens 2 running hl2ss (its head poses are `P_h`).
-    pub hl2ss: Option<holospray_headset::hl2ss::link::Hl2ssConfig>,
+    pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -183,7 +183,7 @@ pub fn headless_app(
         );
     }
     if let Some(config) = &options.hl2ss {
-        app.add_plugins(holospray_headset::Hl2ssPlugin { config: config.clone() });
+        app.add_plugins(holospray_headset::Hl2ssPlugin { link: config.clone() });
     }
     if let Some((server, token)) = &options.link {
         app.add_plugins(holospray_headset::HeadsetLinkPlugin {

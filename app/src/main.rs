@@ -177,8 +177,12 @@ enum Command {
         /// The headset: `sim` (the simulated one, calibrated against the simulated mocap) or
         /// `webxr` (a real headset's browser opens the printed URL; its viewer pose is the
         /// headset's pose, and it sees the mannequin in its dose colours).
-        #[arg(long, default_value = "sim", value_parser = ["sim", "webxr"], conflicts_with = "no_headset")]
+        #[arg(long, default_value = "sim", value_parser = ["sim", "webxr", "hl2ss"], conflicts_with = "no_headset")]
         headset: String,
+        /// The HoloLens 2's address for `--headset hl2ss` (Spatial Input on 3812, the Unity
+        /// Message Queue on 3816).
+        #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
+        hl2ss_host: Option<String>,
         /// Where the headset link listens (loopback unless you say otherwise: a headset on the
         /// network needs e.g. 0.0.0.0:8090).
         #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
@@ -383,6 +387,7 @@ fn run(command: Command) -> Result<(), String> {
             study_auto,
             headset,
             listen,
+            hl2ss_host,
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
@@ -419,7 +424,10 @@ fn run(command: Command) -> Result<(), String> {
                 rerun,
                 headset: !no_headset && headset == "sim",
                 link,
-                hl2ss: None,
+                hl2ss: match (headset.as_str(), &hl2ss_host) {
+                    ("hl2ss", Some(host)) => Some(hl2ss_link(host)?),
+                    _ => None,
+                },
             };
             // winit would panic without a display; say what to do instead.
             match std::env::var("DISPLAY") {
@@ -535,23 +543,7 @@ fn run(command: Command) -> Result<(), String> {
                 _ => None,
             };
             let hl2ss = match (headset.as_str(), &hl2ss_host) {
-                ("hl2ss", Some(host)) => {
-                    let resolve = |port: u16| {
-                        std::net::ToSocketAddrs::to_socket_addrs(&(host.as_str(), port))
-                            .ok()
-                            .and_then(|mut a| a.next())
-                            .ok_or_else(|| format!("cannot resolve the HoloLens address `{host}`"))
-                    };
-                    let config = holospray_headset::hl2ss::link::Hl2ssConfig {
-                        si: resolve(holospray_headset::hl2ss::SI_PORT)?,
-                        umq: resolve(holospray_headset::hl2ss::UMQ_PORT)?,
-                    };
-                    println!(
-                        "holospray: hl2ss: head poses from {}, the scene to {} (reconnecting until the headset answers)",
-                        config.si, config.umq
-                    );
-                    Some(config)
-                }
+                ("hl2ss", Some(host)) => Some(hl2ss_link(host)?),
                 _ => None,
             };
             std::fs::create_dir_all(&out)
@@ -917,6 +909,27 @@ fn run(command: Command) -> Result<(), String> {
             Ok(())
         }
     }
+}
+
+/// Starts the hl2ss link to the HoloLens 2 at `host` (its standard ports).
+fn hl2ss_link(
+    host: &str,
+) -> Result<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>, String> {
+    let resolve = |port: u16| {
+        std::net::ToSocketAddrs::to_socket_addrs(&(host, port))
+            .ok()
+            .and_then(|mut a| a.next())
+            .ok_or_else(|| format!("cannot resolve the HoloLens address `{host}`"))
+    };
+    let config = holospray_headset::hl2ss::link::Hl2ssConfig {
+        si: resolve(holospray_headset::hl2ss::SI_PORT)?,
+        umq: resolve(holospray_headset::hl2ss::UMQ_PORT)?,
+    };
+    println!(
+        "holospray: hl2ss: head poses from {}, the scene to {} (reconnecting until the headset answers)",
+        config.si, config.umq
+    );
+    Ok(std::sync::Arc::new(holospray_headset::hl2ss::link::Hl2ssLink::start(config)))
 }
 
 fn print_summary(command: &str, m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {

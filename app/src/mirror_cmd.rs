@@ -20,7 +20,7 @@ pub struct MirrorOptions {
     /// so a headset stays connected across trials), with the pairing token.
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
     /// Stream each trial to a HoloLens 2 running hl2ss.
-    pub hl2ss: Option<holospray_headset::hl2ss::link::Hl2ssConfig>,
+    pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
 }
 
 /// The first trial's setup from a configuration.

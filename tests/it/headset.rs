@@ -301,7 +301,8 @@ fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions { hl2ss: Some(config), ..Default::default() };
+    let link = holospray_headset::hl2ss::link::Hl2ssLink::start(config);
+    let options = RunOptions { hl2ss: Some(std::sync::Arc::new(link)), ..Default::default() };
     let mut app = headless_app(&c, &scene, options).unwrap();
     let mut got = Vec::new();
     let mut textured = false;

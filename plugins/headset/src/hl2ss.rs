@@ -459,6 +459,12 @@ pub mod link {
         }
     }
 
+    impl std::fmt::Debug for Hl2ssLink {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("Hl2ssLink")
+        }
+    }
+
     impl Drop for Hl2ssLink {
         fn drop(&mut self) {
             self.shared.stop.store(true, Ordering::Relaxed);

@@ -389,13 +389,14 @@ mod tests {
 /// Streams the trial to a HoloLens 2 running hl2ss: head poses from its Spatial Input stream
 /// become `P_h`; the scene goes out as Remote Unity Scene commands (see [`hl2ss::link`]).
 pub struct Hl2ssPlugin {
-    pub config: hl2ss::link::Hl2ssConfig,
+    /// The link (made outside the trial app, so the mirror's trials share one connection).
+    pub link: Arc<hl2ss::link::Hl2ssLink>,
 }
 
 /// The hl2ss link's state.
 #[derive(Resource)]
 pub struct Hl2ssState {
-    pub link: hl2ss::link::Hl2ssLink,
+    pub link: Arc<hl2ss::link::Hl2ssLink>,
     pub heads_in: u64,
     pub log: Vec<(f64, String)>,
     last_scene_t: f64,
@@ -410,7 +411,7 @@ const RUS_PNG_HZ: f64 = 1.0;
 impl Plugin for Hl2ssPlugin {
     fn build(&self, app: &mut App) {
         app.insert_resource(Hl2ssState {
-            link: hl2ss::link::Hl2ssLink::start(self.config.clone()),
+            link: self.link.clone(),
             heads_in: 0,
             log: Vec::new(),
             last_scene_t: f64::NEG_INFINITY,
