@@ -114,6 +114,15 @@ pub fn qr_text(url: &str) -> Option<String> {
     )
 }
 
+/// `url` as QR modules: the side in modules and, row-major, whether each is dark (for a
+/// window to paint). `None` if it does not fit a code.
+pub fn qr_modules(url: &str) -> Option<(usize, Vec<bool>)> {
+    let code = qrcode::QrCode::new(url.as_bytes()).ok()?;
+    let side = code.width();
+    let dark = code.to_colors().into_iter().map(|c| c == qrcode::Color::Dark).collect();
+    Some((side, dark))
+}
+
 /// A pairing token from the OS's randomness (not the run's seed: it guards the link, and the
 /// run's results never depend on it).
 pub fn new_token() -> String {
@@ -380,6 +389,10 @@ mod tests {
             lines.len() >= 15
                 && lines.iter().all(|l| l.chars().count() == lines[0].chars().count())
         );
+        let (side, dark) = super::qr_modules(url).unwrap();
+        assert_eq!(dark.len(), side * side);
+        // The finder pattern's corner module is dark, the one inside its ring light.
+        assert!(dark[0] && !dark[side + 1]);
         let (a, b) = (super::new_token(), super::new_token());
         assert_eq!(a.len(), 12);
         assert_ne!(a, b);

@@ -79,6 +79,7 @@ pub(crate) fn panels(
                 ui.separator();
                 calibration(ui, &runner, shown.headset_marker.is_some());
                 ui.separator();
+                headset_link(ui, &runner);
                 ui.label(egui::RichText::new("View").strong());
                 ui.horizontal(|ui| {
                     ui.selectable_value(&mut *camera, ViewCamera::Orbit, "orbit");
@@ -356,6 +357,51 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
         if let Some(e) = q.error_mm {
             ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
         }
+    }
+}
+
+/// The headset links of the trial: the WebXR page's URL with its QR code and its clients;
+/// hl2ss's head poses and connection log.
+fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
+    let world = runner.world();
+    if let Some(link) = world.get_resource::<holospray_headset::HeadsetLink>() {
+        ui.label(egui::RichText::new("Headset (WebXR)").strong());
+        let url = link.url();
+        ui.label(&url).on_hover_text("open this in the headset's browser");
+        if let Some((side, dark)) = holospray_headset::qr_modules(&url) {
+            let module = 3.0;
+            let quiet = 4.0 * module;
+            let size = egui::vec2(1.0, 1.0) * (side as f32 * module + 2.0 * quiet);
+            let (rect, _) = ui.allocate_exact_size(size, egui::Sense::hover());
+            let painter = ui.painter_at(rect);
+            painter.rect_filled(rect, 0.0, egui::Color32::WHITE);
+            for (k, &d) in dark.iter().enumerate() {
+                if d {
+                    let (x, y) = ((k % side) as f32, (k / side) as f32);
+                    let min = rect.min + egui::vec2(quiet + x * module, quiet + y * module);
+                    painter.rect_filled(
+                        egui::Rect::from_min_size(min, egui::vec2(module, module)),
+                        0.0,
+                        egui::Color32::BLACK,
+                    );
+                }
+            }
+        }
+        let clients = link.server.clients().len();
+        ui.label(format!(
+            "{clients} connected; {} poses from the headset; {:.1} MB sent",
+            link.poses_in,
+            link.server.bytes_sent() as f64 / 1e6
+        ));
+        ui.separator();
+    }
+    if let Some(h) = world.get_resource::<holospray_headset::Hl2ssState>() {
+        ui.label(egui::RichText::new("Headset (hl2ss)").strong());
+        ui.label(format!("{} head poses", h.heads_in));
+        if let Some((_, last)) = h.log.last() {
+            ui.small(last);
+        }
+        ui.separator();
     }
 }
 
