@@ -44,7 +44,7 @@ pub struct ServerConfig {
 pub enum Outgoing {
     Text(Arc<str>),
     Binary(Arc<[u8]>),
-    /// A texel rectangle; the connection stamps its own `seq` into it.
+    /// A texel rectangle; [`Server::send`] stamps each client's own `seq` into it.
     Texels(Arc<protocol::TexelRect>),
 }
 
@@ -74,7 +74,8 @@ pub enum Event {
 
 struct Client {
     id: u32,
-    tx: SyncSender<Outgoing>,
+    /// Ready-to-write messages (their payloads are shared between clients, not copied).
+    tx: SyncSender<Message>,
     /// Missed a message: owes a full refresh.
     behind: Arc<AtomicBool>,
     /// Texel messages handed to this client's queue (its `seq`).
@@ -173,17 +174,26 @@ impl Server {
         if let (Outgoing::Texels(_), None) = (msg, only) {
             self.shared.texels_broadcast.fetch_add(1, Ordering::Relaxed);
         }
+        // Encoded once; a texel message gets each client's own `seq` (bytes 1..5).
+        let shared = match msg {
+            Outgoing::Text(t) => Some(Message::Text(t.as_ref().into())),
+            Outgoing::Binary(b) => Some(Message::Binary(tungstenite::Bytes::copy_from_slice(b))),
+            Outgoing::Texels(_) => None,
+        };
+        let texels = match msg {
+            Outgoing::Texels(r) => Some(r.encode()),
+            _ => None,
+        };
         for c in clients.iter().filter(|c| only.is_none_or(|id| id == c.id)) {
-            if let Outgoing::Texels(_) = msg {
-                c.seq.fetch_add(1, Ordering::Relaxed);
-            }
-            let stamped = match msg {
-                Outgoing::Texels(r) => {
-                    let mut r = (**r).clone();
-                    r.seq = c.seq.load(Ordering::Relaxed);
-                    Outgoing::Binary(r.encode().into())
+            let stamped = match (&shared, &texels) {
+                (Some(m), _) => m.clone(),
+                (None, Some(bytes)) => {
+                    let seq = c.seq.fetch_add(1, Ordering::Relaxed) + 1;
+                    let mut b = bytes.clone();
+                    b[1..5].copy_from_slice(&seq.to_le_bytes());
+                    Message::Binary(b.into())
                 }
-                m => m.clone(),
+                (None, None) => continue,
             };
             match c.tx.try_send(stamped) {
                 Ok(()) => {
@@ -266,6 +276,11 @@ fn http(mut stream: TcpStream, head: &str, config: &ServerConfig) {
     let _ = stream.write_all(reply.as_bytes());
 }
 
+/// A read that found nothing within the socket's timeout (retry), not a failure.
+fn timed_out(e: &tungstenite::Error) -> bool {
+    matches!(e, tungstenite::Error::Io(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut))
+}
+
 fn close(ws: &mut WebSocket<TcpStream>, code: CloseCode, reason: &str) {
     let mut r = reason.to_string();
     r.truncate(120);
@@ -275,11 +290,7 @@ fn close(ws: &mut WebSocket<TcpStream>, code: CloseCode, reason: &str) {
     while Instant::now() < deadline {
         match ws.read() {
             Ok(_) => {}
-            Err(tungstenite::Error::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+            Err(e) if timed_out(&e) => {}
             Err(_) => break,
         }
     }
@@ -291,7 +302,6 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
         .max_frame_size(Some(protocol::MAX_CLIENT_MESSAGE));
     let Ok(mut ws) = tungstenite::accept_with_config(stream, Some(ws_config)) else { return };
     let _ = ws.get_mut().set_read_timeout(Some(POLL));
-    let is_timeout = |e: &tungstenite::Error| matches!(e, tungstenite::Error::Io(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut));
     // The hello first.
     let deadline = Instant::now() + HELLO_TIMEOUT;
     loop {
@@ -320,12 +330,12 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
                 return close(&mut ws, CloseCode::Unsupported, &Refusal::Binary.to_string());
             }
             Ok(_) => {}
-            Err(e) if is_timeout(&e) => {}
+            Err(e) if timed_out(&e) => {}
             Err(_) => return,
         }
     }
     let id = shared.next_id.fetch_add(1, Ordering::Relaxed) + 1;
-    let (tx, rx): (SyncSender<Outgoing>, Receiver<Outgoing>) = sync_channel(QUEUE);
+    let (tx, rx): (SyncSender<Message>, Receiver<Message>) = sync_channel(QUEUE);
     let queued = Arc::new(AtomicUsize::new(0));
     {
         let Ok(mut clients) = shared.clients.lock() else { return };
@@ -343,7 +353,7 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
         });
     }
     shared.event(Event::Joined { client: id, peer });
-    let reason = serve(&mut ws, id, &rx, &queued, shared, &is_timeout);
+    let reason = serve(&mut ws, id, &rx, &queued, shared);
     if let Ok(mut clients) = shared.clients.lock() {
         clients.retain(|c| c.id != id);
     }
@@ -354,10 +364,9 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
 fn serve(
     ws: &mut WebSocket<TcpStream>,
     id: u32,
-    rx: &Receiver<Outgoing>,
+    rx: &Receiver<Message>,
     queued: &AtomicUsize,
     shared: &Shared,
-    is_timeout: &dyn Fn(&tungstenite::Error) -> bool,
 ) -> String {
     loop {
         if shared.stop.load(Ordering::Relaxed) {
@@ -365,17 +374,9 @@ fn serve(
             return "server stopping".into();
         }
         // Everything queued goes out.
-        while let Ok(m) = rx.try_recv() {
+        while let Ok(msg) = rx.try_recv() {
             queued.fetch_sub(1, Ordering::Relaxed);
-            let (msg, n) = match m {
-                Outgoing::Text(t) => (Message::Text(t.to_string().into()), t.len()),
-                Outgoing::Binary(b) => (Message::Binary(b.to_vec().into()), b.len()),
-                Outgoing::Texels(r) => {
-                    let b = r.encode();
-                    let n = b.len();
-                    (Message::Binary(b.into()), n)
-                }
-            };
+            let n = msg.len();
             if let Err(e) = ws.send(msg) {
                 return format!("write failed: {e}");
             }
@@ -404,7 +405,7 @@ fn serve(
             }
             Ok(Message::Close(_)) => return "closed by the client".into(),
             Ok(_) => {}
-            Err(e) if is_timeout(&e) => {}
+            Err(e) if timed_out(&e) => {}
             Err(tungstenite::Error::Capacity(e)) => {
                 let why = format!("message too large ({e})");
                 close(ws, CloseCode::Size, &why);

@@ -90,30 +90,21 @@ pub struct TrialRunner {
 impl TrialRunner {
     /// Builds the first trial.
     pub fn new(factory: TrialFactory, setup: TrialSetup) -> Result<Self, String> {
-        let mut app = factory(&setup)?;
-        prime(&mut app);
-        Ok(Self {
-            app,
-            setup,
-            source: TrialSource::Simulated,
-            factory,
-            speed: 1.0,
-            paused: false,
-            owed: 0.0,
-            last_steps: 0,
-            behind: false,
-            message: None,
-            sources: None,
-        })
+        let app = factory(&setup)?;
+        Ok(Self::with(app, setup, factory))
     }
 
     /// A runner on a trial built elsewhere (a study's: its trials come from its order, so a
     /// "new trial" is refused).
-    pub fn from_app(mut app: App, setup: TrialSetup) -> Self {
-        prime(&mut app);
+    pub fn from_app(app: App, setup: TrialSetup) -> Self {
         let factory: TrialFactory = Box::new(|_: &TrialSetup| {
             Err("a study's trials come in its order: no other trial can be started".to_string())
         });
+        Self::with(app, setup, factory)
+    }
+
+    fn with(mut app: App, setup: TrialSetup, factory: TrialFactory) -> Self {
+        prime(&mut app);
         Self {
             app,
             setup,
@@ -127,6 +118,14 @@ impl TrialRunner {
             message: None,
             sources: None,
         }
+    }
+
+    /// Keeps the message of a control that failed (the panel shows it), and returns it.
+    fn failed<T>(&mut self, result: Result<T, String>) -> Result<T, String> {
+        if let Err(e) = &result {
+            self.message = Some(e.clone());
+        }
+        result
     }
 
     /// The first trial of `source`, with the window able to change source later.
@@ -145,31 +144,18 @@ impl TrialRunner {
     /// Shows a trial from another source (the old trial is stopped and its files closed). On
     /// failure (a file that is not a recording, …) the old trial stays, with the message.
     pub fn set_source(&mut self, source: TrialSource) -> Result<(), String> {
-        let result = match &self.sources {
+        let built = match &self.sources {
             None => Err("this window's source is fixed".to_string()),
             Some(switch) => switch(&source, &self.setup).and_then(|(factory, mut setup)| {
                 setup.number = self.setup.number + 1;
-                let mut app = factory(&setup)?;
-                prime(&mut app);
-                Ok((factory, setup, app))
+                Ok((factory(&setup)?, factory, setup))
             }),
         };
-        match result {
-            Ok((factory, setup, app)) => {
-                let mut old = std::mem::replace(&mut self.app, app);
-                close(&mut old);
-                self.factory = factory;
-                self.setup = setup;
-                self.source = source;
-                self.owed = 0.0;
-                self.message = None;
-                Ok(())
-            }
-            Err(e) => {
-                self.message = Some(e.clone());
-                Err(e)
-            }
-        }
+        let (app, factory, setup) = self.failed(built)?;
+        self.factory = factory;
+        self.source = source;
+        self.show(app, setup);
+        Ok(())
     }
 
     pub fn world(&self) -> &World {
@@ -206,8 +192,7 @@ impl TrialRunner {
         if !known.iter().any(|m| m.name == name) {
             let names: Vec<_> = known.iter().map(|m| m.name.as_str()).collect();
             let e = format!("no assistance mode `{name}`: this build has {}", names.join(", "));
-            self.message = Some(e.clone());
-            return Err(e);
+            return self.failed(Err(e));
         }
         self.app.world_mut().resource_mut::<ActiveAssist>().0 = name.to_string();
         // A new trial built from the panel keeps the mode the researcher chose last.
@@ -219,10 +204,7 @@ impl TrialRunner {
     /// Stops the trial as the operator (the valve shuts, the particles in flight land, the
     /// recording closes when it has finished).
     pub fn stop(&mut self) {
-        let mut state = self.app.world_mut().resource_mut::<TrialState>();
-        if state.phase == TrialPhase::Running && state.stop_request.is_none() {
-            state.stop_request = Some(StopReason::Operator);
-        }
+        request_stop(&mut self.app);
     }
 
     /// Replaces the trial with a new one built from `setup` (the old one is stopped and its
@@ -235,21 +217,10 @@ impl TrialRunner {
             setup.pattern = self.setup.pattern.clone();
             setup.seed = self.setup.seed;
         }
-        match (self.factory)(&setup) {
-            Ok(mut app) => {
-                prime(&mut app);
-                let mut old = std::mem::replace(&mut self.app, app);
-                close(&mut old);
-                self.setup = setup;
-                self.owed = 0.0;
-                self.message = None;
-                Ok(())
-            }
-            Err(e) => {
-                self.message = Some(e.clone());
-                Err(e)
-            }
-        }
+        let built = (self.factory)(&setup);
+        let app = self.failed(built)?;
+        self.show(app, setup);
+        Ok(())
     }
 
     /// Shows a trial built elsewhere (a study's next trial): the old one is stopped and its
@@ -315,18 +286,21 @@ fn prime(app: &mut App) {
     app.update();
 }
 
+/// Asks a running trial to stop, as the operator (the valve shuts, the particles land).
+fn request_stop(app: &mut App) {
+    let mut state = app.world_mut().resource_mut::<TrialState>();
+    if state.phase == TrialPhase::Running && state.stop_request.is_none() {
+        state.stop_request = Some(StopReason::Operator);
+    }
+}
+
 /// Most steps [`close`] runs to let the particles in flight land.
 const CLOSE_STEPS: u32 = 2_000;
 
 /// Stops a trial app as the operator, runs it until the particles in flight have landed
 /// (bounded) and closes what it writes (its recording, its Rerun log). Idempotent.
 pub fn close(app: &mut App) {
-    {
-        let mut state = app.world_mut().resource_mut::<TrialState>();
-        if state.phase == TrialPhase::Running && state.stop_request.is_none() {
-            state.stop_request = Some(StopReason::Operator);
-        }
-    }
+    request_stop(app);
     let mut n = 0;
     while app.world().resource::<TrialState>().phase != TrialPhase::Finished && n < CLOSE_STEPS {
         app.update();

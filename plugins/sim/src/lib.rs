@@ -189,10 +189,7 @@ pub fn create_participant(
     nozzles: Query<&NozzlePose>,
 ) -> Result {
     let c = &config.0;
-    let to_local = mannequin.single()?.0.inverse();
-    let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
-    let p = to_local * Vec3::from(nozzle.current.translation);
-    let n = to_local.rotation * (nozzle.current.rotation * Vec3::Z);
+    let (p, forward) = nozzle_in_mannequin(&mannequin, &nozzles)?;
     let traits_seed = who.traits_seed.unwrap_or(c.sim.seed);
     let traits = participant::Traits::draw(
         &c.participant,
@@ -209,9 +206,20 @@ pub fn create_participant(
         traits,
         rng,
         to_parry(p),
-        to_parry(n),
+        to_parry(-forward),
     )));
     Ok(())
+}
+
+/// Where the nozzle starts and the direction it sprays, in the mannequin's frame.
+fn nozzle_in_mannequin(
+    mannequin: &Query<&Pose, With<Mannequin>>,
+    nozzles: &Query<&NozzlePose>,
+) -> Result<(Vec3, Vec3), BevyError> {
+    let to_local = mannequin.single()?.0.inverse();
+    let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
+    let p = to_local * Vec3::from(nozzle.current.translation);
+    Ok((p, to_local.rotation * (nozzle.current.rotation * Vec3::NEG_Z)))
 }
 
 struct TexelDoses<'a, 'w, 's, 'd> {
@@ -289,10 +297,7 @@ pub fn create_desk_hand(
     mannequin: Query<&Pose, With<Mannequin>>,
     nozzles: Query<&NozzlePose>,
 ) -> Result {
-    let to_local = mannequin.single()?.0.inverse();
-    let nozzle = nozzles.iter().next().ok_or("no nozzle in the scene")?;
-    let p = to_local * Vec3::from(nozzle.current.translation);
-    let f = to_local.rotation * (nozzle.current.rotation * Vec3::NEG_Z);
+    let (p, f) = nozzle_in_mannequin(&mannequin, &nozzles)?;
     commands.insert_resource(ParticipantInfo {
         index: 0,
         traits_seed: None,
