@@ -452,20 +452,21 @@ fn headset(_c: &mut Criterion) {
             (server, token.clone())
         });
         let addr = link.as_ref().map(|l| l.0.addr);
+        let server = link.as_ref().map(|l| l.0.clone());
         let options = RunOptions { link, ..Default::default() };
         let mut app = headless_app(&config, &scene, options).unwrap();
         app.update();
         let handles: Vec<_> =
             (0..clients.unwrap_or(0)).map(|_| link_client(addr.unwrap(), token.clone())).collect();
         // Wait until they have all joined.
-        if let Some(n) = clients {
-            let link = app.world().resource::<holospray_headset::HeadsetLink>();
+        if let (Some(n), Some(server)) = (clients, &server) {
+            use holospray_headset::transport::Transport as _;
             let t0 = Instant::now();
-            while link.server.clients().len() < n && t0.elapsed() < Duration::from_secs(10) {
+            while server.clients().len() < n && t0.elapsed() < Duration::from_secs(10) {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
-        (app, handles)
+        (app, handles, server)
     };
     let variants: [(&str, Option<usize>); 3] =
         [("no_link", None), ("link_0_clients", Some(0)), ("link_4_clients", Some(4))];
@@ -477,7 +478,7 @@ fn headset(_c: &mut Criterion) {
     for round in 0..rounds {
         for k in 0..variants.len() {
             let i = (k + round) % variants.len();
-            let (mut app, handles) = build(variants[i].1);
+            let (mut app, handles, _server) = build(variants[i].1);
             let (t0, (c0, _)) = (Instant::now(), cpu_times());
             let mut steps = 0u64;
             while app.world().resource::<TrialState>().phase != TrialPhase::Finished {
@@ -528,8 +529,8 @@ fn headset(_c: &mut Criterion) {
     );
 
     // Real time, one client.
-    let (mut app, mut handles) = build(Some(1));
-    let server = app.world().resource::<holospray_headset::HeadsetLink>().server.clone();
+    let (mut app, mut handles, server) = build(Some(1));
+    let server = server.unwrap();
     let dt = app.world().resource::<TrialClock>().dt;
     let (start, mut steps) = (Instant::now(), 0u64);
     let mut sent: Vec<Instant> = Vec::new();

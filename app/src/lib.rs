@@ -174,6 +174,13 @@ pub fn headless_app(
             holospray_calibration::CalibrationPlugin,
         ));
     }
+    if options.headset && (options.link.is_some() || options.hl2ss.is_some()) {
+        return Err(SetupError::Config(
+            "the simulated headset and a real headset's link cannot share one trial: choose \
+             one headset"
+                .into(),
+        ));
+    }
     if (options.link.is_some() || options.hl2ss.is_some()) && !options.headset {
         app.add_systems(
             Startup,
@@ -187,7 +194,7 @@ pub fn headless_app(
     }
     if let Some((server, token)) = &options.link {
         app.add_plugins(holospray_headset::HeadsetLinkPlugin {
-            server: server.clone(),
+            transport: server.clone(),
             token: token.clone(),
         });
     }

@@ -572,7 +572,7 @@ fn run(command: Command) -> Result<(), String> {
                 println!(
                     "holospray: headset link: {} poses from the headset, {} bytes sent; {}",
                     link.poses_in,
-                    link.server.bytes_sent(),
+                    link.transport.bytes_sent(),
                     path.display()
                 );
             }

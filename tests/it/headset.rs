@@ -7,6 +7,7 @@ use holospray::config::Config;
 use holospray_app::{RunOptions, headless_app, load_scene};
 use holospray_headset::HeadsetLink;
 use holospray_headset::protocol::{KIND_MESH, TexelRect};
+use holospray_headset::transport::Transport as _;
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::time::Duration;
@@ -29,7 +30,8 @@ fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::ap
 }
 
 fn addr(app: &bevy::app::App) -> std::net::SocketAddr {
-    app.world().resource::<HeadsetLink>().server.addr
+    let url = app.world().resource::<HeadsetLink>().url().expect("a network link has a URL");
+    url.trim_start_matches("http://").split('/').next().unwrap().parse().unwrap()
 }
 
 type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
@@ -351,4 +353,81 @@ fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
     assert!(near, "robot at {:?}, placed at {:?}", robot.translation, placed.last());
     let (_, tex) = cmds.iter().find(|(id, _)| *id == 5).unwrap();
     assert_eq!(&tex[4..8], b"\x89PNG", "the texture is a PNG file");
+}
+
+/// The simulated headset is a client of the same core: its poses go in through the link, and
+/// what the link sends it (encoded as for the WebSocket, read by the reference client) is the
+/// scene: the mesh, the dose atlas texel for texel, and the nozzle where it truly is.
+#[test]
+fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
+    use holospray::domain::dose_texture::DoseTexture;
+    let mut c = Config::default();
+    c.sim.max_duration_s = 30.0;
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { headset: true, ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    holospray_app::run_to_end(&mut app);
+    // More steps after the end: a texel batch (30 Hz: every 8 steps) after the last change,
+    // then a poses message from the step the test looks at.
+    for _ in 0..16 {
+        app.update();
+    }
+    let mut fresh = false;
+    for _ in 0..8 {
+        app.update();
+        let t = app.world().resource::<TrialClock>().t();
+        let sim = app.world().resource::<holospray_sim::SimHeadset>();
+        if let Some(holospray_headset::protocol::ServerMessage::Poses { t: sent, .. }) =
+            sim.client.view().poses
+        {
+            fresh = (sent - t).abs() < 1e-9;
+        }
+        if fresh {
+            break;
+        }
+    }
+    assert!(fresh, "a poses message in the last step");
+    let world = app.world_mut();
+    let nozzle = world.query::<&NozzlePose>().iter(world).next().unwrap().current;
+    let world = app.world();
+    let t = world.resource::<TrialClock>().t();
+    let sim = world.resource::<holospray_sim::SimHeadset>();
+    let link = world.resource::<HeadsetLink>();
+    let view = sim.client.view();
+    assert!(sim.client.unreadable().is_empty(), "{:?}", sim.client.unreadable());
+    // In: every headset report went through the link (the headset reports at its rate from
+    // t = 0).
+    let reports = (t * c.headset.rate_hz).floor() as u64 + 1;
+    assert!(link.poses_in.abs_diff(reports) <= 1, "{} poses in, {reports} reported", link.poses_in);
+    // Out: the session, the mesh, and the atlas equal to a fresh render of the final doses.
+    let surface = world.resource::<MannequinSurface>();
+    let pattern = world.resource::<TargetPattern>();
+    let doses = world.resource::<DoseMirror>();
+    assert_eq!(view.session, "area-manual-seed1");
+    let mesh = view.mesh.as_ref().expect("the mesh arrived");
+    assert_eq!(mesh.positions.len(), surface.0.mesh.positions.len());
+    assert_eq!(mesh.indices.len(), surface.0.mesh.triangles.len() * 3);
+    let fresh_render =
+        DoseTexture::new(&surface.0.atlas, &doses.0, &pattern.is_target, pattern.dose).rgb;
+    let sprayed = doses.0.iter().filter(|&&d| d > 0.0).count();
+    assert!(sprayed > 1000, "the trial sprayed ({sprayed} texels)");
+    assert!(view.texel_messages > 100, "{} texel messages", view.texel_messages);
+    assert_eq!(view.gaps, 0);
+    let differ = view.rgb.iter().zip(&fresh_render).filter(|(a, b)| a != b).count();
+    assert_eq!(differ, 0, "bytes of the atlas the headset has that differ from the doses");
+    // The nozzle where it truly is: its pose in the headset's frame, through the headset's
+    // true world frame, against the mocap's nozzle pose.
+    let (nozzle_h, registered) = view.pose("nozzle").expect("the nozzle's pose");
+    assert!(registered, "calibrated by the end of the walk");
+    let t_ho = sim.model.t_ho;
+    let seen = t_ho * nalgebra::Point3::from(nalgebra::Vector3::from(nozzle_h.p).cast::<f64>());
+    let truth = holospray::convert::iso_to_na(&nozzle).translation.vector;
+    let error_mm = 1000.0 * (seen.coords - truth).norm();
+    let unregistered_mm =
+        1000.0 * (nalgebra::Vector3::from(nozzle_h.p).cast::<f64>() - truth).norm();
+    println!(
+        "nozzle hologram {error_mm:.2} mm from the nozzle ({unregistered_mm:.0} mm apart in the two frames)"
+    );
+    assert!(error_mm < 10.0, "{error_mm} mm");
+    assert!(unregistered_mm > 100.0, "the frames differ: the pose was converted");
 }

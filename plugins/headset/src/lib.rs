@@ -16,13 +16,16 @@
 pub mod hl2ss;
 pub mod protocol;
 pub mod server;
+pub mod sim_client;
+pub mod transport;
 
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::domain::dose_texture::DoseTexture;
 use protocol::{ServerMessage, WirePose};
-use server::{Event, Outgoing, Server, ServerConfig};
+use server::{Server, ServerConfig};
 use std::sync::Arc;
+use transport::{Event, Outgoing, Transport};
 
 /// The built-in WebXR client (plain WebGL2 + WebXR), served at `/`.
 pub const PAGE: &str = include_str!("../page/index.html");
@@ -35,11 +38,12 @@ const TEXEL_HZ: f64 = 30.0;
 /// The status goes out this often, Hz.
 const STATUS_HZ: f64 = 2.0;
 
-/// Streams the trial to headsets over the built-in WebXR page. The server outlives a trial
-/// (the mirror's trials share one, so a headset stays connected across "new trial"): a new
-/// trial app greets the clients already connected with its scene.
+/// Streams the trial to headsets over a transport: the built-in WebXR page's server, or the
+/// simulated headset's in-process client. The transport outlives a trial (the mirror's trials
+/// share one server, so a headset stays connected across "new trial"): a new trial app greets
+/// the clients already connected with its scene.
 pub struct HeadsetLinkPlugin {
-    pub server: Arc<Server>,
+    pub transport: Arc<dyn Transport>,
     pub token: String,
 }
 
@@ -61,7 +65,7 @@ pub fn start_server(
 /// The link's state (the server, what each client was sent).
 #[derive(Resource)]
 pub struct HeadsetLink {
-    pub server: Arc<Server>,
+    pub transport: Arc<dyn Transport>,
     pub token: String,
     /// Clients connected before this trial, greeted with its scene at its first step.
     greet: Vec<u32>,
@@ -85,19 +89,20 @@ impl HeadsetLink {
     /// What the link saw, for `headset_link.json`.
     pub fn summary(&self) -> serde_json::Value {
         serde_json::json!({
+            "transport": self.transport.describe(),
             "url": self.url(),
-            "clients_now": self.server.clients(),
+            "clients_now": self.transport.clients(),
             "poses_from_primary": self.poses_in,
             "poses_from_observers": self.observer_poses,
             "last_pose": self.last_pose.map(|(t, p)| serde_json::json!({"t": t, "p": p.p, "q": p.q})),
-            "bytes_sent": self.server.bytes_sent(),
+            "bytes_sent": self.transport.bytes_sent(),
             "log": self.log.iter().map(|(t, s)| serde_json::json!({"t": t, "event": s})).collect::<Vec<_>>(),
         })
     }
 
-    /// The URL a headset opens (with the pairing token).
-    pub fn url(&self) -> String {
-        format!("http://{}/#token={}", self.server.addr, self.token)
+    /// The URL a headset opens (with the pairing token); `None` for an in-process headset.
+    pub fn url(&self) -> Option<String> {
+        self.transport.url(&self.token)
     }
 }
 
@@ -141,9 +146,9 @@ pub fn new_token() -> String {
 
 impl Plugin for HeadsetLinkPlugin {
     fn build(&self, app: &mut App) {
-        let greet = self.server.clients();
+        let greet = self.transport.clients();
         app.insert_resource(HeadsetLink {
-            server: self.server.clone(),
+            transport: self.transport.clone(),
             token: self.token.clone(),
             primary: greet.first().copied(),
             greet,
@@ -204,11 +209,12 @@ pub fn receive(
 ) {
     let t = clock.t();
     let greet = std::mem::take(&mut link.greet);
-    let peer = link.server.addr;
+    // Clients already there when the trial began: the transport says what they are.
+    let already = link.transport.describe();
     let events: Vec<Event> = greet
         .into_iter()
-        .map(|client| Event::Joined { client, peer })
-        .chain(link.server.events())
+        .map(|client| Event::Joined { client, peer: already.clone() })
+        .chain(link.transport.events())
         .collect();
     for e in events {
         match e {
@@ -219,14 +225,14 @@ pub fn receive(
                 }
                 let role =
                     if link.primary == Some(client) { "drives the headset" } else { "observes" };
-                link.log.push((t, format!("headset client {client} joined from {peer} ({role})")));
+                link.log.push((t, format!("headset client {client} joined ({peer}; {role})")));
                 let c = &config.0;
                 let welcome = ServerMessage::Welcome {
                     version: protocol::VERSION,
                     atlas: [surface.0.atlas.width, surface.0.atlas.height],
                     session: format!("{}-{}-seed{}", c.target.pattern, c.assist.mode, c.sim.seed),
                 };
-                link.server.send(&Outgoing::Text(welcome.to_json().into()), Some(client));
+                link.transport.send(&Outgoing::Text(welcome.to_json().into()), Some(client));
                 send_all(&link, client);
             }
             Event::Refresh { client } => {
@@ -264,7 +270,7 @@ pub fn receive(
 /// The mesh and the whole texture to one client.
 fn send_all(link: &HeadsetLink, client: u32) {
     if let Some(mesh) = &link.mesh {
-        link.server.send(&Outgoing::Binary(mesh.clone()), Some(client));
+        link.transport.send(&Outgoing::Binary(mesh.clone()), Some(client));
     }
     send_texture(link, Some(client));
 }
@@ -272,7 +278,7 @@ fn send_all(link: &HeadsetLink, client: u32) {
 fn send_texture(link: &HeadsetLink, client: Option<u32>) {
     if let Some(tex) = &link.texture {
         let r = protocol::cut_rect(&tex.rgb, tex.width, (0, 0, tex.width, tex.height), 0);
-        link.server.send(&Outgoing::Texels(Arc::new(r)), client);
+        link.transport.send(&Outgoing::Texels(Arc::new(r)), client);
     }
 }
 
@@ -326,7 +332,7 @@ pub fn transmit(
     let (surface, pattern, doses) = (&scene.surface, &scene.pattern, &scene.doses);
     let t = clock.t();
     let link = &mut *link;
-    if !link.server.has_clients() {
+    if !link.transport.has_clients() {
         // Nobody to send to: no work. The texture is made again from the doses when a client
         // joins (it gets the whole of it then anyway).
         link.texture = None;
@@ -341,10 +347,10 @@ pub fn transmit(
         tex.take_dirty();
         if let Some(rect) = rect {
             let r = protocol::cut_rect(&tex.rgb, tex.width, rect, 0);
-            link.server.send(&Outgoing::Texels(Arc::new(r)), None);
+            link.transport.send(&Outgoing::Texels(Arc::new(r)), None);
         }
     }
-    for client in link.server.take_behind() {
+    for client in link.transport.take_behind() {
         send_texture(link, Some(client));
     }
     let t_ho = scene.t_ho();
@@ -360,7 +366,7 @@ pub fn transmit(
             robot: poses.robot.as_ref().map(wire),
             nozzle: poses.nozzle.as_ref().map(wire),
         };
-        link.server.send(&Outgoing::Text(msg.to_json().into()), None);
+        link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }
     if t - link.last_status_t >= 1.0 / STATUS_HZ - 1e-9 {
         link.last_status_t = t;
@@ -373,7 +379,7 @@ pub fn transmit(
             coverage: last.map_or(0.0, |s| s.coverage),
             registered: t_ho.is_some(),
         };
-        link.server.send(&Outgoing::Text(msg.to_json().into()), None);
+        link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }
 }
 

@@ -183,6 +183,130 @@ impl TexelRect {
     }
 }
 
+/// A mesh message, decoded.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MeshMessage {
+    pub positions: Vec<[f32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    pub indices: Vec<u32>,
+}
+
+/// Parses a mesh message (what a client does); `None` if it is not one or its lengths do not
+/// add up.
+pub fn decode_mesh(b: &[u8]) -> Option<MeshMessage> {
+    if b.len() < 9 || b[0] != KIND_MESH {
+        return None;
+    }
+    let word = |i: usize| -> [u8; 4] { [b[i], b[i + 1], b[i + 2], b[i + 3]] };
+    let n = u32::from_le_bytes(word(1)) as usize;
+    let m = u32::from_le_bytes(word(5)) as usize;
+    let expected = n.checked_mul(20).and_then(|x| x.checked_add(m.checked_mul(4)?))?;
+    if b.len() != 9 + expected {
+        return None;
+    }
+    let f = |i: usize| f32::from_le_bytes(word(i));
+    let positions = (0..n).map(|k| 9 + 12 * k).map(|o| [f(o), f(o + 4), f(o + 8)]).collect();
+    let uvs_at = 9 + 12 * n;
+    let uvs = (0..n).map(|k| uvs_at + 8 * k).map(|o| [f(o), f(o + 4)]).collect();
+    let idx_at = uvs_at + 8 * n;
+    let indices = (0..m).map(|k| u32::from_le_bytes(word(idx_at + 4 * k))).collect();
+    let mesh = MeshMessage { positions, uvs, indices };
+    mesh.indices.iter().all(|&i| (i as usize) < n).then_some(mesh)
+}
+
+/// What a client holds of the scene, built from the server's messages alone: the reference
+/// client in Rust (the page does the same in JavaScript). The simulated headset keeps one,
+/// and the tests read a real connection into one.
+#[derive(Debug, Clone, Default)]
+pub struct ClientView {
+    /// From the welcome: the protocol version, the atlas size, the session name.
+    pub version: Option<u32>,
+    pub atlas: [u32; 2],
+    pub session: String,
+    pub mesh: Option<MeshMessage>,
+    /// The atlas as the client has it, RGB row-major (`atlas` w × h).
+    pub rgb: Vec<u8>,
+    /// The last texel message's `seq`, texel messages received, gaps seen.
+    pub seq: u32,
+    pub texel_messages: u64,
+    pub gaps: u64,
+    /// The last `poses` and `status` messages.
+    pub poses: Option<ServerMessage>,
+    pub status: Option<ServerMessage>,
+}
+
+impl ClientView {
+    /// A text message. An unknown or malformed one is an error (the client's own, not the
+    /// server's: it says what it could not read).
+    pub fn text(&mut self, text: &str) -> Result<(), String> {
+        let m: ServerMessage = serde_json::from_str(text)
+            .map_err(|e| format!("unreadable server message ({e}): {text:.80}"))?;
+        match &m {
+            ServerMessage::Welcome { version, atlas, session } => {
+                self.version = Some(*version);
+                self.atlas = *atlas;
+                self.session = session.clone();
+                self.rgb = vec![0; atlas[0] as usize * atlas[1] as usize * 3];
+                self.seq = 0;
+            }
+            ServerMessage::Poses { .. } => self.poses = Some(m),
+            ServerMessage::Status { .. } => self.status = Some(m),
+        }
+        Ok(())
+    }
+
+    /// A binary message. `Ok(true)`: a texel message after a gap in `seq` (ask for a
+    /// refresh).
+    pub fn binary(&mut self, b: &[u8]) -> Result<bool, String> {
+        match b.first() {
+            Some(&KIND_MESH) => {
+                self.mesh = Some(decode_mesh(b).ok_or("a mesh message whose lengths are wrong")?);
+                Ok(false)
+            }
+            Some(&KIND_TEXELS) => {
+                let r = TexelRect::decode(b).ok_or("a texel message whose size is wrong")?;
+                let [aw, ah] = self.atlas;
+                let (x, y, w, h) = (r.x as u32, r.y as u32, r.w as u32, r.h as u32);
+                if x + w > aw || y + h > ah {
+                    return Err(format!(
+                        "texels {w}×{h} at ({x}, {y}) outside the {aw}×{ah} atlas"
+                    ));
+                }
+                let full = (x, y, w, h) == (0, 0, aw, ah);
+                let gap = self.seq != 0 && r.seq != self.seq.wrapping_add(1) && !full;
+                self.gaps += gap as u64;
+                self.seq = r.seq;
+                self.texel_messages += 1;
+                for row in 0..h {
+                    let dst = (((y + row) * aw + x) * 3) as usize;
+                    let src = (row * w * 3) as usize;
+                    self.rgb[dst..dst + (w * 3) as usize]
+                        .copy_from_slice(&r.rgb[src..src + (w * 3) as usize]);
+                }
+                Ok(gap)
+            }
+            Some(k) => Err(format!("a binary message of unknown kind {k}")),
+            None => Err("an empty binary message".into()),
+        }
+    }
+
+    /// The pose of `which` (`mannequin`, `robot`, `nozzle`) in the last `poses`, with whether
+    /// the poses were in the headset's frame (registered).
+    pub fn pose(&self, which: &str) -> Option<(WirePose, bool)> {
+        let Some(ServerMessage::Poses { registered, mannequin, robot, nozzle, .. }) = &self.poses
+        else {
+            return None;
+        };
+        let p = match which {
+            "mannequin" => mannequin,
+            "robot" => robot,
+            "nozzle" => nozzle,
+            _ => &None,
+        };
+        p.map(|p| (p, *registered))
+    }
+}
+
 /// The rectangle `(x, y, w, h)` of an RGB image `width` texels wide.
 pub fn cut_rect(rgb: &[u8], width: u32, rect: (u32, u32, u32, u32), seq: u32) -> TexelRect {
     let (x, y, w, h) = rect;
@@ -256,5 +380,44 @@ mod tests {
         assert_eq!(f32::from_le_bytes(b[9..13].try_into().unwrap()), 1.0);
         assert_eq!(f32::from_le_bytes(b[33..37].try_into().unwrap()), 0.5, "uvs after positions");
         assert_eq!(u32::from_le_bytes(b[b.len() - 4..].try_into().unwrap()), 1);
+        let m = decode_mesh(&b).unwrap();
+        assert_eq!(m.positions[1], [4.0, 5.0, 6.0]);
+        assert_eq!(m.uvs[0], [0.5, 0.25]);
+        assert_eq!(m.indices, vec![0, 1, 1]);
+        assert_eq!(decode_mesh(&b[..b.len() - 1]), None, "short");
+        let mut bad = b.clone();
+        bad[b.len() - 4] = 2; // index 2 of 2 vertices
+        assert_eq!(decode_mesh(&bad), None, "index out of range");
+        let mut huge = b.clone();
+        huge[1..5].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert_eq!(decode_mesh(&huge), None, "lengths that overflow");
+    }
+
+    #[test]
+    fn the_reference_client_applies_texels_and_sees_gaps() {
+        let mut v = ClientView::default();
+        v.text(r#"{"type":"welcome","version":1,"atlas":[4,3],"session":"s"}"#).unwrap();
+        let rgb: Vec<u8> = (0..36).collect();
+        let full = cut_rect(&rgb, 4, (0, 0, 4, 3), 1).encode();
+        assert_eq!(v.binary(&full), Ok(false));
+        assert_eq!(v.rgb, rgb);
+        let patch = TexelRect { seq: 2, x: 3, y: 2, w: 1, h: 1, rgb: vec![9, 9, 9] };
+        assert_eq!(v.binary(&patch.encode()), Ok(false));
+        assert_eq!(&v.rgb[33..36], &[9, 9, 9]);
+        let skipped = TexelRect { seq: 4, ..patch.clone() };
+        assert_eq!(v.binary(&skipped.encode()), Ok(true), "seq 3 never came");
+        let refresh = cut_rect(&rgb, 4, (0, 0, 4, 3), 5).encode();
+        assert_eq!(v.binary(&refresh), Ok(false));
+        assert_eq!((v.gaps, v.texel_messages, v.rgb.clone()), (1, 4, rgb));
+        let outside = TexelRect { seq: 6, x: 3, y: 2, w: 2, h: 1, rgb: vec![0; 6] };
+        assert!(v.binary(&outside.encode()).unwrap_err().contains("outside"));
+        assert!(v.binary(&[7, 1]).is_err());
+        assert!(v.text("{\"type\":\"nope\"}").is_err());
+        v.text(
+            r#"{"type":"poses","t":1.0,"registered":true,"nozzle":{"p":[1,2,3],"q":[0,0,0,1]}}"#,
+        )
+        .unwrap();
+        assert_eq!(v.pose("nozzle").map(|(p, r)| (p.p, r)), Some(([1.0, 2.0, 3.0], true)));
+        assert_eq!(v.pose("robot"), None);
     }
 }

@@ -7,6 +7,7 @@
 //! thread does the writing (and blocks on a slow network only itself).
 
 use crate::protocol::{self, ClientMessage, Refusal};
+use crate::transport::Transport;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -39,38 +40,7 @@ pub struct ServerConfig {
     pub max_clients: usize,
 }
 
-/// A message for clients.
-#[derive(Debug, Clone)]
-pub enum Outgoing {
-    Text(Arc<str>),
-    Binary(Arc<[u8]>),
-    /// A texel rectangle; [`Server::send`] stamps each client's own `seq` into it.
-    Texels(Arc<protocol::TexelRect>),
-}
-
-/// What happened on the link, for the frame loop.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Event {
-    /// A client said a good hello (send it the mesh and the whole texture).
-    Joined {
-        client: u32,
-        peer: SocketAddr,
-    },
-    Pose {
-        client: u32,
-        t: f64,
-        pose: protocol::WirePose,
-    },
-    /// The client asks for the whole texture (it saw a gap).
-    Refresh {
-        client: u32,
-    },
-    /// A connection ended (`reason`: why, for the log).
-    Left {
-        client: u32,
-        reason: String,
-    },
-}
+pub use crate::transport::{Event, Outgoing};
 
 struct Client {
     id: u32,
@@ -142,34 +112,31 @@ impl Server {
         Ok(Self { addr, shared, accept: Some(accept) })
     }
 
-    /// Events since the last call.
-    pub fn events(&self) -> Vec<Event> {
-        self.shared.events.lock().map(|mut q| q.drain(..).collect()).unwrap_or_default()
-    }
-
-    /// Clients connected (past their hello).
-    pub fn clients(&self) -> Vec<u32> {
-        self.shared.clients.lock().map(|c| c.iter().map(|c| c.id).collect()).unwrap_or_default()
-    }
-
     /// Texel broadcasts so far (a client that joined before them has its `seq` = 1 + this).
     pub fn texels_broadcast(&self) -> u64 {
         self.shared.texels_broadcast.load(Ordering::Relaxed)
     }
+}
 
-    /// Whether any client is connected (past its hello).
-    pub fn has_clients(&self) -> bool {
+impl Transport for Server {
+    fn events(&self) -> Vec<Event> {
+        self.shared.events.lock().map(|mut q| q.drain(..).collect()).unwrap_or_default()
+    }
+
+    fn clients(&self) -> Vec<u32> {
+        self.shared.clients.lock().map(|c| c.iter().map(|c| c.id).collect()).unwrap_or_default()
+    }
+
+    fn has_clients(&self) -> bool {
         self.shared.clients.lock().is_ok_and(|c| !c.is_empty())
     }
 
-    /// Bytes written to all clients so far.
-    pub fn bytes_sent(&self) -> u64 {
+    fn bytes_sent(&self) -> u64 {
         self.shared.bytes_sent.load(Ordering::Relaxed)
     }
 
-    /// Hands `msg` to every client (or to `only`); never blocks. A client whose queue is full
-    /// misses it and is marked behind.
-    pub fn send(&self, msg: &Outgoing, only: Option<u32>) {
+    /// Never blocks: a client whose queue is full misses `msg` and is marked behind.
+    fn send(&self, msg: &Outgoing, only: Option<u32>) {
         let Ok(clients) = self.shared.clients.lock() else { return };
         if let (Outgoing::Texels(_), None) = (msg, only) {
             self.shared.texels_broadcast.fetch_add(1, Ordering::Relaxed);
@@ -205,9 +172,8 @@ impl Server {
         }
     }
 
-    /// Clients that missed a message and now have room for a full refresh (their flag is
-    /// cleared: the caller sends it).
-    pub fn take_behind(&self) -> Vec<u32> {
+    /// Those that missed a message and now have room for a full refresh.
+    fn take_behind(&self) -> Vec<u32> {
         let Ok(clients) = self.shared.clients.lock() else { return Vec::new() };
         clients
             .iter()
@@ -216,6 +182,14 @@ impl Server {
             })
             .filter_map(|c| c.behind.swap(false, Ordering::Relaxed).then_some(c.id))
             .collect()
+    }
+
+    fn url(&self, token: &str) -> Option<String> {
+        Some(format!("http://{}/#token={token}", self.addr))
+    }
+
+    fn describe(&self) -> String {
+        format!("WebXR page and WebSocket on {}", self.addr)
     }
 }
 
@@ -352,7 +326,7 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
             queued: queued.clone(),
         });
     }
-    shared.event(Event::Joined { client: id, peer });
+    shared.event(Event::Joined { client: id, peer: peer.to_string() });
     let reason = serve(&mut ws, id, &rx, &queued, shared);
     if let Ok(mut clients) = shared.clients.lock() {
         clients.retain(|c| c.id != id);

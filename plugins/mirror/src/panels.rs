@@ -365,10 +365,13 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
 fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
     let world = runner.world();
     if let Some(link) = world.get_resource::<holospray_headset::HeadsetLink>() {
-        ui.label(egui::RichText::new("Headset (WebXR)").strong());
+        ui.label(egui::RichText::new("Headset link").strong());
+        ui.label(link.transport.describe());
         let url = link.url();
-        ui.label(&url).on_hover_text("open this in the headset's browser");
-        if let Some((side, dark)) = holospray_headset::qr_modules(&url) {
+        if let Some(url) = &url {
+            ui.label(url).on_hover_text("open this in the headset's browser");
+        }
+        if let Some((side, dark)) = url.as_deref().and_then(holospray_headset::qr_modules) {
             let module = 3.0;
             let quiet = 4.0 * module;
             let size = egui::vec2(1.0, 1.0) * (side as f32 * module + 2.0 * quiet);
@@ -387,11 +390,11 @@ fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
                 }
             }
         }
-        let clients = link.server.clients().len();
+        let clients = link.transport.clients().len();
         ui.label(format!(
             "{clients} connected; {} poses from the headset; {:.1} MB sent",
             link.poses_in,
-            link.server.bytes_sent() as f64 / 1e6
+            link.transport.bytes_sent() as f64 / 1e6
         ));
         ui.separator();
     }

@@ -369,6 +369,9 @@ impl Default for SimHeadsetPlugin {
 #[derive(Resource)]
 pub struct SimHeadset {
     pub model: headset::HeadsetModel,
+    /// Its client on the headset link: its poses go in through the link's core like a real
+    /// headset's, and it holds what the core sent it (what the wearer would see).
+    pub client: std::sync::Arc<holospray_headset::sim_client::SimClient>,
     pub walk_s: f64,
     /// Where the wearer stands after the walk ([`spraying_stance`]).
     pub stance: holospray_calibration::se3::Pose,
@@ -430,7 +433,12 @@ impl Plugin for SimHeadsetPlugin {
             model.force_jump_at(t);
         }
         let stance = spraying_stance(&config);
-        app.insert_resource(SimHeadset { model, walk_s: self.walk_s, stance })
+        let client = std::sync::Arc::new(holospray_headset::sim_client::SimClient::new());
+        app.add_plugins(holospray_headset::HeadsetLinkPlugin {
+            transport: client.clone(),
+            token: String::new(),
+        });
+        app.insert_resource(SimHeadset { model, client, walk_s: self.walk_s, stance })
             .add_systems(
                 Startup,
                 holospray::systems::spawn_headset.after(spawn_scene).before(attach_sim_mocap),
@@ -438,29 +446,32 @@ impl Plugin for SimHeadsetPlugin {
             .add_systems(
                 FixedUpdate,
                 (
-                    drive_headset.in_set(IngestSystems::Sources).before(sample_mocap),
+                    drive_headset
+                        .in_set(IngestSystems::Sources)
+                        .before(sample_mocap)
+                        .before(holospray_headset::receive),
                     report_alignment_error.in_set(holospray::systems::FrameSystems::Score),
                 ),
             );
     }
 }
 
-/// Moves the headset marker's ground truth and delivers the headset's own reports.
+/// Moves the headset marker's ground truth and hands the headset's own reports to its client
+/// on the link (the link's core puts them in the headset's inbox, as a real headset's).
 pub fn drive_headset(
     clock: Res<TrialClock>,
     mut sim: ResMut<SimHeadset>,
-    mut headsets: Query<(&mut GroundTruth, &mut HeadsetPose), With<Headset>>,
+    mut headsets: Query<&mut GroundTruth, With<Headset>>,
 ) {
     let t = clock.t();
-    let Ok((mut truth, mut inbox)) = headsets.single_mut() else { return };
+    let Ok(mut truth) = headsets.single_mut() else { return };
     let (walk_s, stance) = (sim.walk_s, sim.stance);
     let marker = walk_then_stand(walk_s, &stance, t) * sim.model.t_ro.inverse();
     truth.push(t, holospray::convert::iso_from_na(&marker));
     for r in sim.model.advance(t, |t| walk_then_stand(walk_s, &stance, t)) {
-        inbox.samples.push_back(HeadsetSample {
-            t_source: r.sample.t,
-            pose: holospray::convert::iso_from_na(&r.sample.pose),
-        });
+        let (p, q) =
+            holospray::convert::iso_parts(&holospray::convert::iso_from_na(&r.sample.pose));
+        sim.client.report(r.sample.t, holospray_headset::protocol::WirePose { p, q });
     }
 }
 
