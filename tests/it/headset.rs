@@ -426,6 +426,12 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
     let unregistered_mm =
         1000.0 * (nalgebra::Vector3::from(nozzle_h.p).cast::<f64>() - truth).norm();
     println!(
+        "{} reports in, {} texel messages, {} bytes",
+        link.poses_in,
+        view.texel_messages,
+        sim.client.bytes_sent()
+    );
+    println!(
         "nozzle hologram {error_mm:.2} mm from the nozzle ({unregistered_mm:.0} mm apart in the two frames)"
     );
     assert!(error_mm < 10.0, "{error_mm} mm");
