@@ -448,7 +448,8 @@ fn headset(_c: &mut Criterion) {
     let build = |clients: Option<usize>| {
         let link = clients.map(|_| {
             let server =
-                holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), &token, 8).unwrap();
+                holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), &token, 8, None)
+                    .unwrap();
             (server, token.clone())
         });
         let addr = link.as_ref().map(|l| l.0.addr);

@@ -40,6 +40,89 @@ struct TrialArgs {
     config: Option<PathBuf>,
 }
 
+/// The WebXR link's options (`--headset webxr`).
+#[derive(clap::Args, Clone, Debug)]
+struct LinkArgs {
+    /// Where the headset link listens: loopback unless you say otherwise (a headset on the
+    /// network needs e.g. 0.0.0.0:8090, and --tls: WebXR needs HTTPS off loopback).
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
+    listen: std::net::SocketAddr,
+    /// The pairing token (default: a fresh random one, printed).
+    #[arg(long, value_name = "TOKEN")]
+    token: Option<String>,
+    /// Serve the page and the link over HTTPS/WSS with a self-signed certificate, made once
+    /// and kept in $XDG_CONFIG_HOME/holospray/tls (~/.config/holospray/tls): the headset's
+    /// browser asks to accept it the first time (compare the printed SHA-256 fingerprint).
+    #[arg(long)]
+    tls: bool,
+    /// Serve HTTPS/WSS with the lab's own certificate instead (PEM; the chain, leaf first).
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM: PKCS#8, PKCS#1 or SEC1).
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+}
+
+/// Starts the WebXR link as `args` say, and prints where a headset opens it (URL, QR code,
+/// the certificate's fingerprint).
+fn webxr_link(
+    args: &LinkArgs,
+) -> Result<(std::sync::Arc<holospray_headset::server::Server>, String), String> {
+    use holospray_headset::transport::Transport as _;
+    let token = match &args.token {
+        Some(t) if !t.is_empty() && t.len() <= 64 && t.chars().all(|c| c.is_ascii_graphic()) => {
+            t.clone()
+        }
+        Some(_) => return Err("--token must be 1 to 64 printable characters, no spaces".into()),
+        None => holospray_headset::new_token(),
+    };
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(cert), Some(key)) => Some(holospray_headset::tls::load(cert, key)?),
+        _ if args.tls => {
+            let dir = holospray_headset::tls::default_dir().ok_or(
+                "--tls: no $XDG_CONFIG_HOME or $HOME to keep the certificate in (give \
+                 --tls-cert and --tls-key)",
+            )?;
+            let names = holospray_headset::tls::local_names(args.listen);
+            let (id, made) = holospray_headset::tls::self_signed(&dir, &names)?;
+            if made {
+                println!(
+                    "holospray: made a self-signed certificate for {}: the headset's browser will \
+                     ask to accept it once",
+                    names.join(", ")
+                );
+            }
+            Some(id)
+        }
+        _ => None,
+    };
+    let server = holospray_headset::start_server(args.listen, &token, 8, tls.as_ref())?;
+    if !server.addr.ip().is_loopback() {
+        eprintln!(
+            "holospray: the headset link listens on {} (not only this machine): anyone on the \
+             network can load the page; the token guards the link",
+            server.addr
+        );
+        if tls.is_none() {
+            eprintln!(
+                "holospray: without --tls a headset's browser will not start WebXR from this \
+                 address (it needs HTTPS off loopback)"
+            );
+        }
+    }
+    if let Some(id) = &tls {
+        println!("holospray: HTTPS with {}; SHA-256 fingerprint {}", id.source, id.fingerprint);
+    }
+    let url = server.url(&token).unwrap_or_default();
+    println!(
+        "holospray: headset link: open {url} in the headset's browser (pairing token {token})"
+    );
+    if let Some(qr) = holospray_headset::qr_text(&url) {
+        println!("{qr}");
+    }
+    Ok((server, token))
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
@@ -65,12 +148,8 @@ enum Command {
         /// Unity Message Queue on 3816).
         #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
         hl2ss_host: Option<String>,
-        /// Where the headset link listens (loopback unless you say otherwise).
-        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
-        listen: std::net::SocketAddr,
-        /// The pairing token (default: a fresh random one, printed).
-        #[arg(long, value_name = "TOKEN")]
-        token: Option<String>,
+        #[command(flatten)]
+        link: LinkArgs,
         /// Stop the trial after this many seconds of wall time.
         #[arg(long, value_name = "S")]
         duration: Option<f64>,
@@ -183,10 +262,8 @@ enum Command {
         /// Message Queue on 3816).
         #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
         hl2ss_host: Option<String>,
-        /// Where the headset link listens (loopback unless you say otherwise: a headset on the
-        /// network needs e.g. 0.0.0.0:8090).
-        #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8090")]
-        listen: std::net::SocketAddr,
+        #[command(flatten)]
+        link: LinkArgs,
     },
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
@@ -386,7 +463,7 @@ fn run(command: Command) -> Result<(), String> {
             study,
             study_auto,
             headset,
-            listen,
+            link: link_args,
             hl2ss_host,
         } => {
             use holospray_app::mirror_cmd::*;
@@ -397,26 +474,7 @@ fn run(command: Command) -> Result<(), String> {
                 return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
             }
             let link = match headset.as_str() {
-                "webxr" => {
-                    let token = holospray_headset::new_token();
-                    let server = holospray_headset::start_server(listen, &token, 8)?;
-                    if !server.addr.ip().is_loopback() {
-                        eprintln!(
-                            "holospray: the headset link listens on {} (not only this machine): \
-                             anyone on the network can load the page; the token guards the link",
-                            server.addr
-                        );
-                    }
-                    let url = format!("http://{}/#token={token}", server.addr);
-                    println!(
-                        "holospray: headset link: open {url} in the headset's browser (pairing \
-                         token {token})"
-                    );
-                    if let Some(qr) = holospray_headset::qr_text(&url) {
-                        println!("{qr}");
-                    }
-                    Some((server, token))
-                }
+                "webxr" => Some(webxr_link(&link_args)?),
                 _ => None,
             };
             let options = MirrorOptions {
@@ -513,8 +571,7 @@ fn run(command: Command) -> Result<(), String> {
             out,
             no_record,
             headset,
-            listen,
-            token,
+            link: link_args,
             duration,
             hl2ss_host,
         } => {
@@ -526,20 +583,7 @@ fn run(command: Command) -> Result<(), String> {
             let cfg = load_config(config.as_deref(), pattern, seed, mode)?;
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
             let link = match headset.as_str() {
-                "webxr" => {
-                    let token = match token {
-                        Some(t) if !t.is_empty() && t.len() <= 64 => t,
-                        Some(_) => return Err("--token must be 1 to 64 characters".into()),
-                        None => holospray_headset::new_token(),
-                    };
-                    let server = holospray_headset::start_server(listen, &token, 8)?;
-                    let url = format!("http://{}/#token={token}", server.addr);
-                    println!("holospray: headset link: open {url} in the headset's browser");
-                    if let Some(qr) = holospray_headset::qr_text(&url) {
-                        println!("{qr}");
-                    }
-                    Some((server, token))
-                }
+                "webxr" => Some(webxr_link(&link_args)?),
                 _ => None,
             };
             let hl2ss = match (headset.as_str(), &hl2ss_host) {

@@ -16,7 +16,7 @@ use tungstenite::Message;
 const TOKEN: &str = "0123abcd";
 
 fn app() -> bevy::app::App {
-    app_on(holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap())
+    app_on(holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap())
 }
 
 fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::app::App {
@@ -31,7 +31,8 @@ fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::ap
 
 fn addr(app: &bevy::app::App) -> std::net::SocketAddr {
     let url = app.world().resource::<HeadsetLink>().url().expect("a network link has a URL");
-    url.trim_start_matches("http://").split('/').next().unwrap().parse().unwrap()
+    let rest = url.split_once("://").map_or(url.as_str(), |(_, r)| r);
+    rest.split('/').next().unwrap().parse().unwrap()
 }
 
 type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
@@ -226,7 +227,8 @@ fn bad_input_on_the_socket_closes_that_connection_and_the_run_goes_on() {
 /// the next trial's scene (welcome, mesh, whole texture) without reconnecting.
 #[test]
 fn a_new_trial_greets_the_headset_already_connected() {
-    let server = holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8).unwrap();
+    let server =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
     let mut first = app_on(server.clone());
     let mut ws = connect(&first);
     let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
@@ -241,6 +243,52 @@ fn a_new_trial_greets_the_headset_already_connected() {
             && matches!(m, Message::Binary(b) if TexelRect::decode(b).is_some_and(|r| r.w == 256))
     });
     assert_eq!(server.clients().len(), 1);
+}
+
+/// The mirror builds the next trial before it closes the last one; a headset that joins while
+/// the last one is being closed (stepped until its particles land) is greeted by the new one.
+#[test]
+fn a_headset_joining_while_the_last_trial_closes_is_greeted_by_the_next() {
+    let server =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
+    let mut old = app_on(server.clone());
+    for _ in 0..50 {
+        old.update();
+    }
+    let mut new = app_on(server.clone()); // built (and primed) first, as the mirror does
+    old.world_mut().resource_mut::<TrialState>().stop_request = Some(StopReason::Operator);
+    let mut ws = connect(&old);
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    ws.send(Message::Text(hello.into())).unwrap();
+    // The old trial closes while the client joins (and sends a pose).
+    let pose = r#"{"type":"pose","t":3.0,"p":[0,1.6,0],"q":[0,0,0,1]}"#;
+    let mut joined = false;
+    for _ in 0..2000 {
+        old.update();
+        if !joined && server.clients().len() == 1 {
+            joined = true;
+            ws.send(Message::Text(pose.into())).unwrap();
+        }
+        if joined && old.world().resource::<TrialState>().phase == TrialPhase::Finished {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(joined, "the client joined during the close");
+    drop(old);
+    let mut welcomed = false;
+    read_until(&mut new, &mut ws, |m| {
+        welcomed |= matches!(m, Message::Text(t) if t.as_str().contains("\"welcome\""));
+        welcomed && matches!(m, Message::Binary(b) if b[0] == KIND_MESH)
+    });
+    for _ in 0..5 {
+        new.update();
+    }
+    let link = new.world().resource::<HeadsetLink>();
+    assert_eq!(link.primary, Some(1), "the new trial's headset is the client");
+    assert_eq!(link.poses_in, 1, "the pose sent during the close reached the new trial");
+    let joins = link.log.iter().filter(|(_, s)| s.contains("joined")).count();
+    assert_eq!(joins, 1, "greeted once: {:?}", link.log);
 }
 
 /// hl2ss: an emulator speaks the headset's side of the byte layouts (a Spatial Input stream
@@ -366,6 +414,15 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
     let scene = load_scene(&c).unwrap();
     let options = RunOptions { headset: true, ..Default::default() };
     let mut app = headless_app(&c, &scene, options).unwrap();
+    // In: while the trial runs, every headset report goes through the link (the headset
+    // reports at its rate from t = 0); a stopped trial leaves them to the next.
+    while app.world().resource::<TrialState>().phase == TrialPhase::Running {
+        app.update();
+    }
+    let t_stop = app.world().resource::<TrialClock>().t();
+    let reports = (t_stop * c.headset.rate_hz).floor() as u64 + 1;
+    let poses_in = app.world().resource::<HeadsetLink>().poses_in;
+    assert!(poses_in.abs_diff(reports) <= 1, "{poses_in} poses in, {reports} reported");
     holospray_app::run_to_end(&mut app);
     // More steps after the end: a texel batch (30 Hz: every 8 steps) after the last change,
     // then a poses message from the step the test looks at.
@@ -390,15 +447,11 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
     let world = app.world_mut();
     let nozzle = world.query::<&NozzlePose>().iter(world).next().unwrap().current;
     let world = app.world();
-    let t = world.resource::<TrialClock>().t();
     let sim = world.resource::<holospray_sim::SimHeadset>();
     let link = world.resource::<HeadsetLink>();
     let view = sim.client.view();
     assert!(sim.client.unreadable().is_empty(), "{:?}", sim.client.unreadable());
-    // In: every headset report went through the link (the headset reports at its rate from
-    // t = 0).
-    let reports = (t * c.headset.rate_hz).floor() as u64 + 1;
-    assert!(link.poses_in.abs_diff(reports) <= 1, "{} poses in, {reports} reported", link.poses_in);
+    assert_eq!(link.poses_in, poses_in, "none after the stop");
     // Out: the session, the mesh, and the atlas equal to a fresh render of the final doses.
     let surface = world.resource::<MannequinSurface>();
     let pattern = world.resource::<TargetPattern>();
@@ -436,4 +489,111 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
     );
     assert!(error_mm < 10.0, "{error_mm} mm");
     assert!(unregistered_mm > 100.0, "the frames differ: the pose was converted");
+}
+
+/// HTTPS and WSS: a TLS client that trusts only the link's self-signed certificate gets the
+/// page and pairs; plain HTTP on that port is sent to https://; a garbage handshake ends only
+/// its connection.
+#[test]
+fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
+    use rustls_pki_types::ServerName;
+    let dir = std::env::temp_dir().join(format!("holospray-it-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let names = holospray_headset::tls::local_names("127.0.0.1:0".parse().unwrap());
+    let (id, made) = holospray_headset::tls::self_signed(&dir, &names).unwrap();
+    assert!(made);
+    let server =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, Some(&id))
+            .unwrap();
+    let url = server.url(TOKEN).unwrap();
+    assert!(url.starts_with("https://127.0.0.1:"), "{url}");
+    let mut app = app_on(server);
+    let addr = addr(&app);
+
+    // The client trusts the one certificate (read back from the PEM file the server kept).
+    let mut roots = rustls::RootCertStore::empty();
+    use rustls_pki_types::pem::PemObject as _;
+    for c in rustls_pki_types::CertificateDer::pem_file_iter(dir.join("cert.pem")).unwrap() {
+        roots.add(c.unwrap()).unwrap();
+    }
+    #[allow(deprecated)]
+    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+    let client_config = std::sync::Arc::new(
+        rustls::ClientConfig::builder_with_provider(provider)
+            .with_safe_default_protocol_versions()
+            .unwrap()
+            .with_root_certificates(roots)
+            .with_no_client_auth(),
+    );
+    let tls_stream = || {
+        let tcp = TcpStream::connect(addr).unwrap();
+        tcp.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        let name = ServerName::try_from("127.0.0.1").unwrap();
+        let conn = rustls::ClientConnection::new(client_config.clone(), name).unwrap();
+        rustls::StreamOwned::new(conn, tcp)
+    };
+
+    // The page over HTTPS.
+    let mut s = tls_stream();
+    s.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+    let mut page = Vec::new();
+    for _ in 0..250 {
+        app.update();
+        let mut buf = [0u8; 65536];
+        match s.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => page.extend_from_slice(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => break,
+            Err(_) => {}
+        }
+    }
+    let page = String::from_utf8_lossy(&page);
+    assert!(page.starts_with("HTTP/1.1 200 OK") && page.contains("WebGL2"), "{:.200}", page);
+
+    // The link over WSS: hello, then the welcome and the mesh.
+    let (mut ws, _) = tungstenite::client(format!("wss://{addr}/link"), tls_stream()).unwrap();
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    ws.send(Message::Text(hello.into())).unwrap();
+    let mut view = holospray_headset::protocol::ClientView::default();
+    for _ in 0..500 {
+        app.update();
+        match ws.read() {
+            Ok(Message::Text(t)) => view.text(t.as_str()).unwrap(),
+            Ok(Message::Binary(b)) => {
+                view.binary(&b).unwrap();
+            }
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => panic!("the link over TLS failed: {e}"),
+        }
+        if view.mesh.is_some() && view.texel_messages > 0 {
+            break;
+        }
+    }
+    assert_eq!(view.version, Some(1));
+    assert!(view.mesh.as_ref().is_some_and(|m| m.positions.len() > 1000));
+    assert!(view.texel_messages > 0);
+
+    // Plain HTTP on the HTTPS port: a redirect.
+    let mut plain = TcpStream::connect(addr).unwrap();
+    plain.write_all(b"GET /?x HTTP/1.1\r\nHost: 127.0.0.1:1234\r\n\r\n").unwrap();
+    let mut reply = String::new();
+    plain.read_to_string(&mut reply).unwrap();
+    assert!(reply.starts_with("HTTP/1.1 301"), "{reply}");
+    assert!(reply.contains("location: https://127.0.0.1:1234/?x"), "{reply}");
+
+    // A handshake of garbage: only that connection ends.
+    let mut junk = TcpStream::connect(addr).unwrap();
+    junk.write_all(&[0x16, 3, 1, 0, 5, 1, 2, 3, 4, 5, 0xff, 0xff]).unwrap();
+    let mut sink = Vec::new();
+    let _ = junk.read_to_end(&mut sink);
+    for _ in 0..10 {
+        app.update();
+    }
+    assert_eq!(app.world().resource::<HeadsetLink>().transport.clients().len(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -10,7 +10,12 @@ texel deltas, and sends its pose back every frame. Checked on both sides:
   (the scale from blue to green);
 - holospray: its headset_link.json has poses from the client, the last one equal to the URL's.
 
-Usage: check_webxr.py HOLOSPRAY_BIN WORKDIR
+With --tls, holospray serves HTTPS/WSS (`--tls`: its self-signed certificate, made in a temp
+config dir) on this machine's network address (loopback only if it has none), and Chromium
+(told to accept the certificate) opens the plain http:// URL: it must be redirected to
+https://, and the page must be a secure context there (what WebXR needs off loopback).
+
+Usage: check_webxr.py HOLOSPRAY_BIN WORKDIR [--tls]
 """
 import base64, io, json, os, signal, socket, subprocess, sys, time, urllib.request
 import websocket
@@ -28,21 +33,48 @@ def free_port():
     return port
 
 
+def network_ip():
+    """This machine's address on its default route, or None (no packet is sent)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.connect(("192.0.2.1", 9))
+        ip = s.getsockname()[0]
+        return None if ip.startswith("127.") or ip == "0.0.0.0" else ip
+    except OSError:
+        return None
+    finally:
+        s.close()
+
+
 def main():
     binary, work = sys.argv[1], sys.argv[2]
+    tls = "--tls" in sys.argv[3:]
     os.makedirs(work, exist_ok=True)
     port, devtools = free_port(), free_port()
+    host = (network_ip() or "127.0.0.1") if tls else "127.0.0.1"
     out = os.path.join(work, "live")
+    env = dict(os.environ, XDG_CONFIG_HOME=os.path.join(work, "config"))
     holo = subprocess.Popen(
-        [binary, "live", "--headset", "webxr", "--listen", f"127.0.0.1:{port}", "--token", TOKEN,
-         "--duration", "60", "--no-record", "--out", out],
-        stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True)
-    line = holo.stdout.readline()
-    assert "headset link" in line, f"holospray did not start its link: {line!r}"
+        [binary, "live", "--headset", "webxr", "--listen", f"{host}:{port}", "--token", TOKEN,
+         "--duration", "60", "--no-record", "--out", out] + (["--tls"] if tls else []),
+        stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True,
+        env=env)
+    said = []
+    while not said or "headset link" not in said[-1]:
+        line = holo.stdout.readline()
+        assert line, f"holospray did not start its link: {said!r}"
+        said.append(line.strip())
+    print("holospray:", " | ".join(said))
+    scheme = "https" if tls else "http"
+    assert f"open {scheme}://{host}:{port}/#token={TOKEN}" in said[-1], said[-1]
+    if tls:
+        assert any("SHA-256 fingerprint" in s for s in said), said
+        assert any("made a self-signed certificate" in s for s in said), said
     chrome = subprocess.Popen(
         ["chromium", "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
          "--enable-unsafe-swiftshader", "--window-size=800,600", f"--remote-debugging-port={devtools}",
-         f"--user-data-dir={os.path.join(work, 'chromium-profile')}", "about:blank"],
+         f"--user-data-dir={os.path.join(work, 'chromium-profile')}", "about:blank"]
+        + (["--ignore-certificate-errors"] if tls else []),
         stdout=subprocess.DEVNULL, stderr=open(os.path.join(work, "chromium.log"), "w"))
     try:
         target = None
@@ -69,7 +101,8 @@ def main():
                     assert "error" not in m, m
                     return m["result"]
 
-        url = f"http://127.0.0.1:{port}/#token={TOKEN}&pose=" + ",".join(map(str, POSE))
+        # Over TLS too the plain http:// address: the server must send the browser on.
+        url = f"http://{host}:{port}/#token={TOKEN}&pose=" + ",".join(map(str, POSE))
         call("Page.enable")
         call("Page.navigate", url=url)
         state = {}
@@ -82,6 +115,14 @@ def main():
                 break
             time.sleep(0.1)
         print("page:", state)
+        where = call("Runtime.evaluate", returnByValue=True, expression=
+                     "JSON.stringify([location.href, window.isSecureContext, 'xr' in navigator])")
+        href, secure, has_xr = json.loads(where["result"]["value"])
+        print(f"page at {href.split('#')[0]}: secure context {secure}, navigator.xr {has_xr}")
+        if tls:
+            assert href.startswith(f"https://{host}:{port}/"), f"not redirected to https: {href}"
+            assert f"token={TOKEN}" in href, "the fragment (token, pose) was lost on the redirect"
+            assert secure, "the page over HTTPS is not a secure context"
         assert not state.get("closed"), f"the link closed: {state.get('closed')}"
         assert state.get("joined"), "the page never joined"
         assert state["mesh"] > 1000, f"mesh of {state['mesh']} vertices"

@@ -17,6 +17,7 @@ pub mod hl2ss;
 pub mod protocol;
 pub mod server;
 pub mod sim_client;
+pub mod tls;
 pub mod transport;
 
 use bevy::prelude::*;
@@ -47,13 +48,16 @@ pub struct HeadsetLinkPlugin {
     pub token: String,
 }
 
-/// Starts the WebXR server (the page and the WebSocket) on `listen`.
+/// Starts the WebXR server (the page and the WebSocket) on `listen`; over HTTPS and WSS with
+/// `tls`.
 pub fn start_server(
     listen: std::net::SocketAddr,
     token: &str,
     max_clients: usize,
+    tls: Option<&tls::TlsIdentity>,
 ) -> Result<Arc<Server>, String> {
-    let config = ServerConfig { listen, token: token.to_string(), page: PAGE, max_clients };
+    let tls = tls.map(|t| t.config.clone());
+    let config = ServerConfig { listen, token: token.to_string(), page: PAGE, max_clients, tls };
     Server::start(config).map(Arc::new).map_err(|e| {
         format!(
             "cannot listen on {listen}: {e} (another program on that port? choose another with \
@@ -69,6 +73,8 @@ pub struct HeadsetLink {
     pub token: String,
     /// Clients connected before this trial, greeted with its scene at its first step.
     greet: Vec<u32>,
+    /// Clients this trial has greeted (a join seen both ways is greeted once).
+    greeted: std::collections::HashSet<u32>,
     /// The client whose poses drive the headset (the first to join; others observe).
     pub primary: Option<u32>,
     /// Poses received from the primary, and from observers (counted, not used).
@@ -152,6 +158,7 @@ impl Plugin for HeadsetLinkPlugin {
             token: self.token.clone(),
             primary: greet.first().copied(),
             greet,
+            greeted: Default::default(),
             poses_in: 0,
             observer_poses: 0,
             last_pose: None,
@@ -197,9 +204,12 @@ impl HeadsetLink {
 }
 
 /// Client events: joins get a welcome, the mesh and the whole texture; the primary client's
-/// poses go to the headset's inbox.
+/// poses go to the headset's inbox. A trial that has stopped leaves the events to the next
+/// trial on the same transport (the mirror builds the next before it closes the last: a
+/// headset joining meanwhile is the new trial's to greet).
 pub fn receive(
     clock: Res<TrialClock>,
+    trial: Res<TrialState>,
     config: Res<RunConfig>,
     surface: Res<MannequinSurface>,
     pattern: Res<TargetPattern>,
@@ -207,6 +217,9 @@ pub fn receive(
     mut link: ResMut<HeadsetLink>,
     mut headsets: Query<&mut HeadsetPose, With<Headset>>,
 ) {
+    if trial.phase != TrialPhase::Running || trial.stop_request.is_some() {
+        return;
+    }
     let t = clock.t();
     let greet = std::mem::take(&mut link.greet);
     // Clients already there when the trial began: the transport says what they are.
@@ -219,6 +232,9 @@ pub fn receive(
     for e in events {
         match e {
             Event::Joined { client, peer } => {
+                if !link.greeted.insert(client) {
+                    continue;
+                }
                 link.prepare(&surface, &pattern, &doses);
                 if link.primary.is_none() {
                     link.primary = Some(client);

@@ -38,6 +38,8 @@ pub struct ServerConfig {
     pub page: &'static str,
     /// At most this many clients at once.
     pub max_clients: usize,
+    /// Serve HTTPS and WSS with this identity (plain HTTP and WS without).
+    pub tls: Option<Arc<rustls::ServerConfig>>,
 }
 
 pub use crate::transport::{Event, Outgoing};
@@ -80,6 +82,8 @@ impl Shared {
 /// The running server (stopped when dropped).
 pub struct Server {
     pub addr: SocketAddr,
+    /// Whether it serves HTTPS/WSS.
+    pub tls: bool,
     shared: Arc<Shared>,
     accept: Option<std::thread::JoinHandle<()>>,
 }
@@ -89,6 +93,7 @@ impl Server {
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
         let listener = TcpListener::bind(config.listen)?;
         let addr = listener.local_addr()?;
+        let tls = config.tls.is_some();
         listener.set_nonblocking(true)?;
         let shared = Arc::new(Shared::default());
         let s = shared.clone();
@@ -109,7 +114,7 @@ impl Server {
                     }
                 }
             })?;
-        Ok(Self { addr, shared, accept: Some(accept) })
+        Ok(Self { addr, tls, shared, accept: Some(accept) })
     }
 
     /// Texel broadcasts so far (a client that joined before them has its `seq` = 1 + this).
@@ -184,12 +189,22 @@ impl Transport for Server {
             .collect()
     }
 
+    /// Listening on all interfaces, the URL names the one with the default route (what a
+    /// headset on the lab's network reaches).
     fn url(&self, token: &str) -> Option<String> {
-        Some(format!("http://{}/#token={token}", self.addr))
+        let mut addr = self.addr;
+        if addr.ip().is_unspecified()
+            && let Some(ip) = crate::tls::primary_ip()
+        {
+            addr.set_ip(ip);
+        }
+        let scheme = if self.tls { "https" } else { "http" };
+        Some(format!("{scheme}://{addr}/#token={token}"))
     }
 
     fn describe(&self) -> String {
-        format!("WebXR page and WebSocket on {}", self.addr)
+        let (page, ws) = if self.tls { ("HTTPS", "WSS") } else { ("HTTP", "WebSocket") };
+        format!("WebXR page ({page}) and {ws} on {}", self.addr)
     }
 }
 
@@ -211,33 +226,132 @@ impl Drop for Server {
     }
 }
 
-/// One connection: the page over HTTP, or the link over a WebSocket.
+/// A connection's byte stream: plain TCP or TLS over it.
+trait Conn: Read + Write {
+    fn tcp(&self) -> &TcpStream;
+}
+
+impl Conn for TcpStream {
+    fn tcp(&self) -> &TcpStream {
+        self
+    }
+}
+
+impl Conn for rustls::StreamOwned<rustls::ServerConnection, TcpStream> {
+    fn tcp(&self) -> &TcpStream {
+        &self.sock
+    }
+}
+
+/// A stream whose first bytes (the request head, already read to route it) are read again.
+struct Replay<S> {
+    head: Vec<u8>,
+    at: usize,
+    inner: S,
+}
+
+impl<S: Conn> Read for Replay<S> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.at < self.head.len() {
+            let n = buf.len().min(self.head.len() - self.at);
+            buf[..n].copy_from_slice(&self.head[self.at..self.at + n]);
+            self.at += n;
+            return Ok(n);
+        }
+        self.inner.read(buf)
+    }
+}
+
+impl<S: Conn> Write for Replay<S> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.inner.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<S: Conn> Conn for Replay<S> {
+    fn tcp(&self) -> &TcpStream {
+        self.inner.tcp()
+    }
+}
+
+/// The longest request head read.
+const MAX_HEAD: usize = 8192;
+
+/// One connection: the page over HTTP(S), or the link over a WebSocket.
 fn connection(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
     let _ = stream.set_nonblocking(false);
     // Small messages (poses, texel batches) go out at once, not held for Nagle's algorithm.
     let _ = stream.set_nodelay(true);
     let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
     let _ = stream.set_write_timeout(Some(Duration::from_secs(5)));
-    let mut head = [0u8; 2048];
-    let n = match stream.peek(&mut head) {
-        Ok(n) => n,
-        Err(_) => return,
-    };
-    let text = String::from_utf8_lossy(&head[..n]).to_ascii_lowercase();
-    if text.contains("upgrade: websocket") {
-        websocket(stream, peer, shared, config);
-    } else {
-        http(stream, &text, config);
+    match &config.tls {
+        None => routed(stream, peer, shared, config),
+        Some(tls) => {
+            // A TLS connection opens with a handshake record (0x16); a browser sent to
+            // http:// on this port gets a plain reply saying where to go.
+            let mut first = [0u8; 1];
+            match stream.peek(&mut first) {
+                Ok(1) if first[0] == 0x16 => {}
+                Ok(1) => return plain_to_https(stream),
+                _ => return,
+            }
+            let Ok(conn) = rustls::ServerConnection::new(tls.clone()) else { return };
+            routed(rustls::StreamOwned::new(conn, stream), peer, shared, config);
+        }
     }
 }
 
-fn http(mut stream: TcpStream, head: &str, config: &ServerConfig) {
-    // Consume the request (headers only; a GET has no body).
-    let mut buf = [0u8; 2048];
-    let _ = stream.read(&mut buf);
+/// Reads the request head and hands the connection to the page or the link.
+fn routed<S: Conn>(mut stream: S, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+    let mut head = Vec::with_capacity(1024);
+    let mut buf = [0u8; 1024];
+    while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+        match stream.read(&mut buf) {
+            Ok(0) | Err(_) => return,
+            Ok(n) => head.extend_from_slice(&buf[..n]),
+        }
+        if head.len() > MAX_HEAD {
+            return http(stream, None, config);
+        }
+    }
+    let text = String::from_utf8_lossy(&head).to_ascii_lowercase();
+    if text.contains("upgrade: websocket") {
+        websocket(Replay { head, at: 0, inner: stream }, peer, shared, config);
+    } else {
+        http(stream, Some(&text), config);
+    }
+}
+
+/// Plain HTTP on the HTTPS port: a redirect to the same address over HTTPS.
+fn plain_to_https(mut stream: TcpStream) {
+    let mut buf = [0u8; MAX_HEAD];
+    let n = stream.read(&mut buf).unwrap_or(0);
+    let head = String::from_utf8_lossy(&buf[..n]);
+    let host = head
+        .lines()
+        .find_map(|l| l.strip_prefix("Host:").or_else(|| l.strip_prefix("host:")))
+        .map(str::trim)
+        .filter(|h| h.chars().all(|c| c.is_ascii_alphanumeric() || ".:-[]".contains(c)));
+    let path = head.split_whitespace().nth(1).filter(|p| p.starts_with('/')).unwrap_or("/");
+    let body = "this port speaks HTTPS: open the https:// address\n";
+    let location = host.map(|h| format!("location: https://{h}{path}\r\n")).unwrap_or_default();
+    let reply = format!(
+        "HTTP/1.1 301 Moved Permanently\r\n{location}content-type: text/plain\r\ncontent-length: \
+         {}\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let _ = stream.write_all(reply.as_bytes());
+}
+
+fn http<S: Conn>(mut stream: S, head: Option<&str>, config: &ServerConfig) {
+    let head = head.unwrap_or("");
     let path = head.split_whitespace().nth(1).unwrap_or("/");
     let path = path.split(['?', '#']).next().unwrap_or("/");
     let (status, kind, body) = match (head.starts_with("get "), path) {
+        _ if head.is_empty() => ("431 Request Header Fields Too Large", "text/plain", "too long\n"),
         (true, "/" | "/index.html") => ("200 OK", "text/html; charset=utf-8", config.page),
         (true, _) => ("404 Not Found", "text/plain", "not found\n"),
         (false, _) => ("405 Method Not Allowed", "text/plain", "GET only\n"),
@@ -248,6 +362,7 @@ fn http(mut stream: TcpStream, head: &str, config: &ServerConfig) {
         body.len()
     );
     let _ = stream.write_all(reply.as_bytes());
+    let _ = stream.flush();
 }
 
 /// A read that found nothing within the socket's timeout (retry), not a failure.
@@ -255,7 +370,7 @@ fn timed_out(e: &tungstenite::Error) -> bool {
     matches!(e, tungstenite::Error::Io(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut))
 }
 
-fn close(ws: &mut WebSocket<TcpStream>, code: CloseCode, reason: &str) {
+fn close<S: Conn>(ws: &mut WebSocket<S>, code: CloseCode, reason: &str) {
     let mut r = reason.to_string();
     r.truncate(120);
     let _ = ws.close(Some(CloseFrame { code, reason: r.into() }));
@@ -270,12 +385,12 @@ fn close(ws: &mut WebSocket<TcpStream>, code: CloseCode, reason: &str) {
     }
 }
 
-fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+fn websocket<S: Conn>(stream: S, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
     let ws_config = WebSocketConfig::default()
         .max_message_size(Some(protocol::MAX_CLIENT_MESSAGE))
         .max_frame_size(Some(protocol::MAX_CLIENT_MESSAGE));
     let Ok(mut ws) = tungstenite::accept_with_config(stream, Some(ws_config)) else { return };
-    let _ = ws.get_mut().set_read_timeout(Some(POLL));
+    let _ = ws.get_ref().tcp().set_read_timeout(Some(POLL));
     // The hello first.
     let deadline = Instant::now() + HELLO_TIMEOUT;
     loop {
@@ -335,8 +450,8 @@ fn websocket(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Serv
 }
 
 /// The joined client's loop: its queue out, its messages in. Returns why it ended.
-fn serve(
-    ws: &mut WebSocket<TcpStream>,
+fn serve<S: Conn>(
+    ws: &mut WebSocket<S>,
     id: u32,
     rx: &Receiver<Message>,
     queued: &AtomicUsize,
