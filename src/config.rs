@@ -24,6 +24,87 @@ pub struct Config {
     pub assist: AssistConfig,
     pub record: RecordConfig,
     pub rerun: RerunConfig,
+    /// Live lab hardware (`holospray live --config lab.toml`); unused in simulation.
+    pub lab: LabConfig,
+}
+
+/// Live lab hardware: the motion capture over VRPN, the robot over a serial port. A section
+/// left out is simulated (the mocap) or absent (the robot: no trigger, no valve).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LabConfig {
+    pub vrpn: Option<VrpnConfig>,
+    pub robot: Option<RobotLinkConfig>,
+}
+
+/// A VRPN server (Vicon Tracker, OptiTrack Motive, Qualisys and others serve VRPN).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VrpnConfig {
+    /// `host` or `host:port` (VRPN's port is 3883).
+    pub server: String,
+    /// The server's up axis: `"y"` or `"z"` (Vicon and Qualisys are Z-up by default; Motive
+    /// streams Y-up unless told otherwise).
+    pub up: String,
+    /// Reports that move a body faster than this are dropped (and counted), m/s and rad/s.
+    pub max_speed_m_per_s: f64,
+    pub max_turn_rad_per_s: f64,
+    /// A body with no kept report for this long takes its next one wherever it is (lost and
+    /// found again), seconds.
+    pub relock_s: f64,
+    /// Longest wait between reconnection attempts, seconds.
+    pub max_backoff_s: f64,
+    /// The trackers, one per tracked body.
+    pub bodies: Vec<VrpnBody>,
+}
+
+impl Default for VrpnConfig {
+    fn default() -> Self {
+        Self {
+            server: "localhost:3883".into(),
+            up: "z".into(),
+            max_speed_m_per_s: 10.0,
+            max_turn_rad_per_s: 60.0,
+            relock_s: 0.25,
+            max_backoff_s: 4.0,
+            bodies: Vec::new(),
+        }
+    }
+}
+
+/// One tracker and the body it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VrpnBody {
+    /// `robot`, `mannequin` or `headset` (the headset's marker).
+    pub body: String,
+    /// The VRPN device name: `Robot` for `Robot@host` (in Vicon Tracker and Motive, the
+    /// object's or rigid body's name).
+    pub tracker: String,
+    /// The sensor of that device (0 for one rigid body per device).
+    #[serde(default)]
+    pub sensor: i32,
+    /// The body's frame in the rigid body's (after the axes are converted), metres and XYZ
+    /// Euler degrees: where the robot's nozzle mount, the mannequin's origin is.
+    #[serde(default)]
+    pub offset_m: [f64; 3],
+    #[serde(default)]
+    pub offset_deg: [f64; 3],
+}
+
+/// The robot's serial link (frames v1: README "Robot link").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotLinkConfig {
+    /// The serial device: `/dev/ttyUSB0`, `/dev/ttyACM0`, `COM3`, or the emulator's pty.
+    pub port: String,
+    pub baud: u32,
+}
+
+impl Default for RobotLinkConfig {
+    fn default() -> Self {
+        Self { port: "/dev/ttyUSB0".into(), baud: 115_200 }
+    }
 }
 
 /// Clock and run length.
@@ -475,6 +556,50 @@ impl Config {
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
         positive("assist.horizon_s", self.assist.horizon_s as f64);
         positive("assist.plan_step_s", self.assist.plan_step_s as f64);
+        if let Some(v) = &self.lab.vrpn {
+            if v.up != "y" && v.up != "z" {
+                problems.push(format!("lab.vrpn.up must be \"y\" or \"z\" (it is {:?})", v.up));
+            }
+            for (name, x) in [
+                ("lab.vrpn.max_speed_m_per_s", v.max_speed_m_per_s),
+                ("lab.vrpn.max_turn_rad_per_s", v.max_turn_rad_per_s),
+                ("lab.vrpn.relock_s", v.relock_s),
+                ("lab.vrpn.max_backoff_s", v.max_backoff_s),
+            ] {
+                if !(x.is_finite() && x > 0.0) {
+                    problems.push(format!("{name} must be a positive number (it is {x})"));
+                }
+            }
+            if v.bodies.is_empty() {
+                problems.push(
+                    "lab.vrpn.bodies is empty: add [[lab.vrpn.bodies]] with body and tracker"
+                        .into(),
+                );
+            }
+            let mut seen = std::collections::HashSet::new();
+            for b in &v.bodies {
+                if !["robot", "mannequin", "headset"].contains(&b.body.as_str()) {
+                    problems.push(format!(
+                        "lab.vrpn.bodies: body {:?} is not one of robot, mannequin, headset",
+                        b.body
+                    ));
+                }
+                if !seen.insert(b.body.clone()) {
+                    problems.push(format!("lab.vrpn.bodies: {} is given twice", b.body));
+                }
+                if b.tracker.is_empty() {
+                    problems.push(format!("lab.vrpn.bodies: {} has no tracker name", b.body));
+                }
+                if !b.offset_m.iter().chain(&b.offset_deg).all(|x| x.is_finite()) {
+                    problems.push(format!("lab.vrpn.bodies: {}'s offset is not finite", b.body));
+                }
+            }
+        }
+        if let Some(r) = &self.lab.robot
+            && (r.port.is_empty() || r.baud == 0)
+        {
+            problems.push("lab.robot needs a port and a baud rate above 0".into());
+        }
         if self.calibration.pairs < self.calibration.min_pairs {
             problems.push("calibration.pairs must be at least calibration.min_pairs".into());
         }

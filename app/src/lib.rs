@@ -119,6 +119,65 @@ pub struct RunOptions {
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
     /// Stream the trial to a HoloLens 2 running hl2ss (its head poses are `P_h`).
     pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
+    /// The lab's hardware ([`lab_links`]): the motion capture over VRPN (it replaces the
+    /// simulated mocap and participant) and the robot over its serial link.
+    pub lab: LabLinks,
+}
+
+/// The lab's hardware links of a run (made outside the trial app, so the mirror's trials
+/// share them).
+#[derive(Clone, Default)]
+pub struct LabLinks {
+    pub vrpn: Option<std::sync::Arc<holospray_lab::vrpn_link::VrpnLink>>,
+    pub robot: Option<std::sync::Arc<holospray_lab::robot_link::RobotLink>>,
+}
+
+impl std::fmt::Debug for LabLinks {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LabLinks")
+            .field("vrpn", &self.vrpn.as_ref().map(|v| v.config.server.clone()))
+            .field("robot", &self.robot.as_ref().map(|r| r.port.clone()))
+            .finish()
+    }
+}
+
+/// Starts the links `config.lab` asks for (they connect in the background and reconnect on
+/// their own).
+pub fn lab_links(config: &Config) -> LabLinks {
+    let vrpn = config.lab.vrpn.as_ref().map(|v| {
+        let trackers = v
+            .bodies
+            .iter()
+            .map(|b| {
+                let [rx, ry, rz] = b.offset_deg.map(f64::to_radians);
+                holospray_lab::vrpn_link::TrackerSpec {
+                    device: b.tracker.clone(),
+                    sensor: b.sensor,
+                    offset: nalgebra::Isometry3::from_parts(
+                        nalgebra::Translation3::from(nalgebra::Vector3::from(b.offset_m)),
+                        nalgebra::UnitQuaternion::from_euler_angles(rx, ry, rz),
+                    ),
+                }
+            })
+            .collect();
+        let up = if v.up == "y" { holospray_lab::vrpn::Up::Y } else { holospray_lab::vrpn::Up::Z };
+        std::sync::Arc::new(holospray_lab::vrpn_link::VrpnLink::start(
+            holospray_lab::vrpn_link::VrpnLinkConfig {
+                server: v.server.clone(),
+                up,
+                trackers,
+                max_speed: v.max_speed_m_per_s,
+                max_turn: v.max_turn_rad_per_s,
+                relock_s: v.relock_s,
+                max_backoff_s: v.max_backoff_s,
+            },
+        ))
+    });
+    let robot =
+        config.lab.robot.as_ref().map(|r| {
+            std::sync::Arc::new(holospray_lab::robot_link::RobotLink::start(&r.port, r.baud))
+        });
+    LabLinks { vrpn, robot }
 }
 
 /// The name a trial's Rerun log gets in the viewer.
@@ -159,13 +218,38 @@ pub fn headless_app(
         app.add_plugins(holospray_record::RecordPlugin { path: path.clone() });
     }
     add_rerun(&mut app, options.rerun.as_ref(), &run_name(config, options.participant))?;
-    app.add_plugins(holospray_sim::SimMocapPlugin);
-    if options.desk {
-        app.add_plugins(holospray_sim::DeskDrivePlugin);
+    let live_mocap = options.lab.vrpn.is_some();
+    if let Some(link) = &options.lab.vrpn {
+        if options.headset {
+            return Err(SetupError::Config(
+                "with the live motion capture the headset must be a real one (--headset webxr \
+                 or hl2ss): the simulated headset's marker is not in the lab's mocap"
+                    .into(),
+            ));
+        }
+        let bodies =
+            config.lab.vrpn.as_ref().map(|v| v.bodies.iter().map(|b| b.body.clone()).collect());
+        app.add_plugins(holospray_lab::VrpnPlugin {
+            link: link.clone(),
+            bodies: bodies.unwrap_or_default(),
+        });
     } else {
-        app.add_plugins(holospray_sim::SimParticipantPlugin {
-            participant: options.participant,
-            traits_seed: options.traits_seed,
+        app.add_plugins(holospray_sim::SimMocapPlugin);
+        if options.desk {
+            app.add_plugins(holospray_sim::DeskDrivePlugin);
+        } else {
+            app.add_plugins(holospray_sim::SimParticipantPlugin {
+                participant: options.participant,
+                traits_seed: options.traits_seed,
+            });
+        }
+    }
+    if let Some(link) = &options.lab.robot {
+        // The handle's trigger is the device's when the person is real (live mocap); with a
+        // simulated participant the device only takes commands.
+        app.add_plugins(holospray_lab::RobotLinkPlugin {
+            link: link.clone(),
+            trigger_from_device: live_mocap,
         });
     }
     if options.headset {
@@ -181,7 +265,11 @@ pub fn headless_app(
                 .into(),
         ));
     }
-    if (options.link.is_some() || options.hl2ss.is_some()) && !options.headset {
+    let mocap_headset =
+        config.lab.vrpn.as_ref().is_some_and(|v| v.bodies.iter().any(|b| b.body == "headset"));
+    if (options.link.is_some() || options.hl2ss.is_some() || (live_mocap && mocap_headset))
+        && !options.headset
+    {
         app.add_systems(
             Startup,
             holospray::systems::spawn_headset

@@ -40,6 +40,45 @@ struct TrialArgs {
     config: Option<PathBuf>,
 }
 
+/// What the lab's links saw (`DIR/lab_links.json`), and a line each on the terminal.
+fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> Result<(), String> {
+    let world = app.world();
+    let mut summary = serde_json::Map::new();
+    if let Some(v) = world.get_resource::<holospray_lab::VrpnState>() {
+        let s = v.link.stats();
+        for (t, line) in &s.log {
+            println!("  {t:7.2} s  vrpn: {line}");
+        }
+        println!(
+            "holospray: VRPN: {} connection(s), {} reports kept, {} dropped as jumps, {} not \
+             finite, {} samples to the bodies",
+            s.connections, s.reports_kept, s.dropped_jumps, s.dropped_not_finite, v.samples_in
+        );
+        let mut j = serde_json::to_value(&s).unwrap_or_default();
+        j["samples_to_bodies"] = v.samples_in.into();
+        j["out_of_order"] = v.out_of_order.into();
+        j["clock_offset_s"] = v.clock_offset.into();
+        summary.insert("vrpn".into(), j);
+    }
+    if let Some(r) = world.get_resource::<holospray_lab::RobotLinkState>() {
+        let s = r.link.stats();
+        for (t, line) in &s.log {
+            println!("  {t:7.2} s  robot: {line}");
+        }
+        println!(
+            "holospray: robot: {} commands sent, {} states in, {} frames refused",
+            s.commands_sent, s.states_in, s.rejected
+        );
+        summary.insert("robot".into(), serde_json::to_value(&s).unwrap_or_default());
+    }
+    if summary.is_empty() {
+        return Ok(());
+    }
+    let path = out.join("lab_links.json");
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
 /// The WebXR link's options (`--headset webxr`).
 #[derive(clap::Args, Clone, Debug)]
 struct LinkArgs {
@@ -601,7 +640,20 @@ fn run(command: Command) -> Result<(), String> {
                 desk: false,
                 link,
                 hl2ss,
+                lab: holospray_app::lab_links(&cfg),
             };
+            if let Some(v) = &cfg.lab.vrpn {
+                let names: Vec<_> =
+                    v.bodies.iter().map(|b| format!("{} = {}", b.body, b.tracker)).collect();
+                println!(
+                    "holospray: motion capture over VRPN from {} ({})",
+                    v.server,
+                    names.join(", ")
+                );
+            }
+            if let Some(r) = &cfg.lab.robot {
+                println!("holospray: robot on {} at {} baud", r.port, r.baud);
+            }
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let started = std::time::Instant::now();
             use std::io::Write as _;
@@ -626,6 +678,7 @@ fn run(command: Command) -> Result<(), String> {
                 }
                 println!("holospray: hl2ss: {} head poses from the headset", h.heads_in);
             }
+            write_lab_summary(&app, &out)?;
             print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
             Ok(())
         }
@@ -658,6 +711,7 @@ fn run(command: Command) -> Result<(), String> {
                 desk: false,
                 link: None,
                 hl2ss: None,
+                lab: Default::default(),
             };
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;

@@ -126,6 +126,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             desk: setup.driver == holospray_mirror::Driver::Desk,
             link: options.link.clone(),
             hl2ss: options.hl2ss.clone(),
+            lab: Default::default(),
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));

@@ -128,6 +128,7 @@ pub fn trial_app(
         desk,
         link: None,
         hl2ss: None,
+        lab: Default::default(),
     };
     headless_app(&c, scene, options).map_err(|e| e.to_string())
 }

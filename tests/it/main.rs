@@ -4,6 +4,7 @@ mod assist;
 mod calibration;
 mod common;
 mod headset;
+mod lab;
 mod mirror;
 mod pipeline;
 mod record;

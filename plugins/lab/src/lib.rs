@@ -6,5 +6,177 @@
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
+#[cfg(unix)]
+pub mod emulator;
 pub mod robot;
+pub mod robot_link;
 pub mod vrpn;
+pub mod vrpn_link;
+
+use bevy::prelude::*;
+use holospray::components::*;
+use std::sync::Arc;
+
+/// The motion capture over VRPN: each configured tracker's reports go into its tracked body's
+/// inbox, with their time moved onto the trial's clock at this boundary (the recording then
+/// replays them as they were used). Replaces the simulated mocap.
+pub struct VrpnPlugin {
+    pub link: Arc<vrpn_link::VrpnLink>,
+    /// The body (`robot`, `mannequin`, `headset`) of each tracker of the link's configuration.
+    pub bodies: Vec<String>,
+}
+
+/// The VRPN source's state in the app.
+#[derive(Resource)]
+pub struct VrpnState {
+    pub link: Arc<vrpn_link::VrpnLink>,
+    pub bodies: Vec<String>,
+    targets: Vec<Option<Entity>>,
+    sync: vrpn::ClockSync,
+    last_t: Vec<f64>,
+    /// Samples handed to the bodies, and those dropped as out of order after the clock move.
+    pub samples_in: u64,
+    pub out_of_order: u64,
+    /// The source clock's offset now (source time − trial time), s.
+    pub clock_offset: Option<f64>,
+}
+
+impl Plugin for VrpnPlugin {
+    fn build(&self, app: &mut App) {
+        let n = self.bodies.len();
+        app.insert_resource(VrpnState {
+            link: self.link.clone(),
+            bodies: self.bodies.clone(),
+            targets: vec![None; n],
+            sync: vrpn::ClockSync::new(5.0),
+            last_t: vec![f64::NEG_INFINITY; n],
+            samples_in: 0,
+            out_of_order: 0,
+            clock_offset: None,
+        })
+        .add_systems(PostStartup, find_vrpn_bodies)
+        .add_systems(FixedUpdate, vrpn_ingest.in_set(holospray::systems::IngestSystems::Sources));
+    }
+}
+
+fn find_vrpn_bodies(
+    mut state: ResMut<VrpnState>,
+    mut bodies: Query<(Entity, &TrackedBody, &mut PoseSamples)>,
+) {
+    let state = &mut *state;
+    for (i, name) in state.bodies.iter().enumerate() {
+        for (e, body, mut inbox) in &mut bodies {
+            if &body.name == name {
+                state.targets[i] = Some(e);
+                // Times are moved onto the trial's clock as they come in.
+                inbox.clock_offset = 0.0;
+            }
+        }
+    }
+}
+
+/// The reports since the last step into their bodies' inboxes.
+pub fn vrpn_ingest(
+    clock: Res<TrialClock>,
+    mut state: ResMut<VrpnState>,
+    mut inboxes: Query<&mut PoseSamples>,
+) {
+    let t_now = clock.t();
+    let state = &mut *state;
+    for r in state.link.take() {
+        // When it arrived, on the trial's clock (the step runs at about real time).
+        let t_arrival = t_now - r.arrived.elapsed().as_secs_f64();
+        let offset = state.sync.observe(r.t_source, t_arrival);
+        state.clock_offset = Some(offset);
+        let t = seconds_from_ns(((r.t_source - offset) * 1e9).round() as i64);
+        let Some(Some(e)) = state.targets.get(r.index) else { continue };
+        if t <= state.last_t[r.index] {
+            state.out_of_order += 1;
+            continue;
+        }
+        if let Ok(mut inbox) = inboxes.get_mut(*e) {
+            state.last_t[r.index] = t;
+            state.samples_in += 1;
+            inbox.samples.push_back(PoseSample {
+                t_source: t,
+                pose: holospray::convert::iso_from_na(&r.pose),
+            });
+        }
+    }
+}
+
+/// The robot over its serial link: the handle's trigger and the gantry's position come in (in
+/// `Ingest`), the valve and the gantry set-point go out every step (in `Present`, after the
+/// assistance mode and the stale check have had their say). With `trigger_from_device` false
+/// (a simulated participant moves the robot) the device only takes commands.
+pub struct RobotLinkPlugin {
+    pub link: Arc<robot_link::RobotLink>,
+    pub trigger_from_device: bool,
+}
+
+/// The robot link's state in the app.
+#[derive(Resource)]
+pub struct RobotLinkState {
+    pub link: Arc<robot_link::RobotLink>,
+    pub trigger_from_device: bool,
+    /// Steps with no fresh state from the device (its trigger then counts as released).
+    pub silent_steps: u64,
+    pub commands: u64,
+}
+
+/// A state older than this is not the device's present.
+const STATE_FRESH: std::time::Duration = std::time::Duration::from_millis(200);
+
+impl Plugin for RobotLinkPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(RobotLinkState {
+            link: self.link.clone(),
+            trigger_from_device: self.trigger_from_device,
+            silent_steps: 0,
+            commands: 0,
+        })
+        .add_systems(
+            FixedUpdate,
+            (
+                robot_in.in_set(holospray::systems::IngestSystems::Sources),
+                robot_out.in_set(holospray::systems::FrameSystems::Present),
+            ),
+        );
+    }
+}
+
+fn robot_in(
+    mut state: ResMut<RobotLinkState>,
+    mut nozzles: Query<(&mut Nozzle, &mut UserTrigger)>,
+) {
+    let latest = state.link.latest().filter(|(_, at)| at.elapsed() < STATE_FRESH);
+    if latest.is_none() {
+        state.silent_steps += 1;
+    }
+    for (mut nozzle, mut trigger) in &mut nozzles {
+        match latest {
+            Some((s, _)) => {
+                // The gantry is where the device says (the core then moves it on toward the
+                // set-point for this step, as it would the simulated one).
+                let half = 0.5 * nozzle.travel;
+                nozzle.gantry_offset = s.gantry_m.clamp(-half, half);
+                if state.trigger_from_device {
+                    trigger.0 = s.trigger;
+                }
+            }
+            None if state.trigger_from_device => trigger.0 = false,
+            None => {}
+        }
+    }
+}
+
+fn robot_out(
+    mut state: ResMut<RobotLinkState>,
+    nozzles: Query<(&Trigger, &GantrySetpoint), With<Nozzle>>,
+) {
+    for (trigger, setpoint) in &nozzles {
+        let g = if setpoint.0.is_finite() { setpoint.0 } else { 0.0 };
+        state.link.send(robot::Command { valve: trigger.0, gantry_m: g });
+        state.commands += 1;
+    }
+}

@@ -98,7 +98,8 @@ impl Command {
 
 impl State {
     pub fn encode(&self, seq: u8) -> Vec<u8> {
-        let flags = self.trigger as u8 | (self.valve as u8) << 1 | (self.heartbeat_tripped as u8) << 2;
+        let flags =
+            self.trigger as u8 | (self.valve as u8) << 1 | (self.heartbeat_tripped as u8) << 2;
         let g = tenth_mm(self.gantry_m).to_le_bytes();
         let mut p = vec![flags, g[0], g[1], self.last_seq];
         p.extend_from_slice(&self.device_ms.to_le_bytes());
@@ -150,7 +151,7 @@ impl Reader {
     }
 
     /// The next good frame, `None` until one is whole.
-    pub fn next(&mut self) -> Option<Frame> {
+    pub fn next_frame(&mut self) -> Option<Frame> {
         loop {
             let start = self.buf.iter().position(|&b| b == START);
             let Some(start) = start else {
@@ -310,7 +311,7 @@ mod tests {
         };
         let mut r = Reader::new();
         r.push(&s.encode(3));
-        assert_eq!(r.next(), Some(Frame::State { seq: 3, state: s }));
+        assert_eq!(r.next_frame(), Some(Frame::State { seq: 3, state: s }));
     }
 
     #[test]
@@ -329,7 +330,7 @@ mod tests {
         let mut got = Vec::new();
         for chunk in stream.chunks(3) {
             r.push(chunk);
-            while let Some(f) = r.next() {
+            while let Some(f) = r.next_frame() {
                 got.push(f);
             }
         }

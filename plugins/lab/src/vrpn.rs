@@ -93,7 +93,7 @@ impl Decoder {
     }
 
     /// The next whole message, `Ok(None)` until enough bytes are there.
-    pub fn next(&mut self) -> Result<Option<Message>, StreamError> {
+    pub fn next_message(&mut self) -> Result<Option<Message>, StreamError> {
         if !self.cookie_seen {
             if self.buf.len() < COOKIE_LEN {
                 return Ok(None);
@@ -117,7 +117,9 @@ impl Decoder {
         if self.buf.len() < HEADER_LEN + padded {
             return Ok(None);
         }
-        let t = u32_at(4) as f64 + u32_at(8) as f64 * 1e-6;
+        // On the nanosecond grid (what a recording stores gives the same f64 back).
+        let ns = u32_at(4) as i64 * 1_000_000_000 + u32_at(8).min(999_999) as i64 * 1000;
+        let t = holospray::components::seconds_from_ns(ns);
         let (sender, kind) = (u32_at(12) as i32, u32_at(16) as i32);
         let payload = self.buf[HEADER_LEN..HEADER_LEN + payload_len].to_vec();
         self.buf.drain(..HEADER_LEN + padded);
@@ -229,8 +231,10 @@ pub fn to_world(
     if !(0.5..2.0).contains(&n) {
         return None;
     }
-    let pose =
-        Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), UnitQuaternion::new_normalize(raw));
+    let pose = Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::new_normalize(raw),
+    );
     let c = match up {
         Up::Y => return Some(pose * offset),
         Up::Z => Isometry3::from_parts(
@@ -283,20 +287,22 @@ impl JumpFilter {
     }
 }
 
-/// The source clock's offset from simulation time: the smallest `t_source − t_sim(arrival)`
-/// seen over the last window (the report that came fastest bounds it: no report can be from
-/// the future). Windows of `window_s`: the estimate follows clocks that drift apart.
+/// The source clock's offset from simulation time: the largest `t_source − t_sim(arrival)`
+/// seen over the last window. A report made at simulation time τ arrives at τ + latency, so
+/// `t_source − t_arrival = offset_true − latency`: its largest value is the fastest report's,
+/// and a report's time less that is its instant plus the smallest latency, never later than
+/// its arrival. Windows of `window_s`: the estimate follows clocks that drift apart.
 #[derive(Debug, Clone)]
 pub struct ClockSync {
     pub window_s: f64,
     current: Option<f64>,
-    window_min: f64,
+    window_max: f64,
     window_start: f64,
 }
 
 impl ClockSync {
     pub fn new(window_s: f64) -> Self {
-        Self { window_s, current: None, window_min: f64::INFINITY, window_start: f64::NAN }
+        Self { window_s, current: None, window_max: f64::NEG_INFINITY, window_start: f64::NAN }
     }
 
     /// A report stamped `t_source` arrived by simulation time `t_sim`; returns the offset to
@@ -306,16 +312,16 @@ impl ClockSync {
         if self.window_start.is_nan() {
             self.window_start = t_sim;
         }
-        self.window_min = self.window_min.min(d);
+        self.window_max = self.window_max.max(d);
         let current = match self.current {
             None => d,
-            Some(c) => c.min(d),
+            Some(c) => c.max(d),
         };
         self.current = Some(current);
         if t_sim - self.window_start >= self.window_s {
-            // A new window: forget minima older than one window.
-            self.current = Some(self.window_min);
-            self.window_min = f64::INFINITY;
+            // A new window: forget maxima older than one window.
+            self.current = Some(self.window_max);
+            self.window_max = f64::NEG_INFINITY;
             self.window_start = t_sim;
         }
         self.current.unwrap_or(d)
@@ -372,7 +378,15 @@ mod tests {
         let mut report = Vec::new();
         report.extend_from_slice(&3i32.to_be_bytes());
         report.extend_from_slice(&3i32.to_be_bytes());
-        for x in [0.5f64, 1.25, -2.0, 0.0, 0.0, 0.7071067811865476, 0.7071067811865476] {
+        for x in [
+            0.5f64,
+            1.25,
+            -2.0,
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ] {
             report.extend_from_slice(&x.to_be_bytes());
         }
         assert_eq!(report.len(), 64);
@@ -383,7 +397,7 @@ mod tests {
         let (mut d, mut names, mut events) = (Decoder::new(), Names::new(), Vec::new());
         for b in &stream {
             d.push(&[*b]);
-            while let Some(m) = d.next().unwrap() {
+            while let Some(m) = d.next_message().unwrap() {
                 events.push(names.handle(&m));
             }
         }
@@ -394,12 +408,12 @@ mod tests {
         assert!((t - 1_700_000_000.25).abs() < 1e-6);
         assert_eq!(report.sensor, 3);
         assert_eq!(report.p, [0.5, 1.25, -2.0]);
-        assert_eq!(report.q[3], 0.7071067811865476, "w last");
+        assert_eq!(report.q[3], std::f64::consts::FRAC_1_SQRT_2, "w last");
         // A length that cannot be: the stream is out of step.
         let mut d = Decoder::new();
         d.push(COOKIE);
         d.push(&[0, 0, 0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
-        assert_eq!(d.next(), Err(StreamError::BadLength(3)));
+        assert_eq!(d.next_message(), Err(StreamError::BadLength(3)));
         assert_eq!(description_name(&[0, 0, 0, 200, b'x']), None, "a length past the end");
     }
 
@@ -414,7 +428,10 @@ mod tests {
         let s = std::f64::consts::FRAC_1_SQRT_2;
         let w = to_world(Up::Z, [0.0; 3], [0.0, 0.0, s, s], &id).unwrap();
         let axis = w.rotation.axis().unwrap();
-        assert!((axis.y - 1.0).abs() < 1e-9 && (w.rotation.angle() - 1.5707963).abs() < 1e-6);
+        assert!(
+            (axis.y - 1.0).abs() < 1e-9
+                && (w.rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-6
+        );
         assert!(to_world(Up::Y, [f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], &id).is_none());
         assert!(to_world(Up::Y, [0.0; 3], [0.0; 4], &id).is_none(), "no rotation in a zero q");
     }
@@ -422,9 +439,7 @@ mod tests {
     #[test]
     fn impossible_jumps_are_dropped_and_a_lost_body_relocks() {
         let mut f = JumpFilter::new(10.0, 50.0, 0.1);
-        let at = |x: f64| {
-            nalgebra::Isometry3::translation(x, 1.0, 0.0)
-        };
+        let at = |x: f64| nalgebra::Isometry3::translation(x, 1.0, 0.0);
         assert!(f.keep(0.0, &at(0.0)));
         assert!(f.keep(1.0 / 360.0, &at(0.01)), "3.6 m/s");
         assert!(!f.keep(2.0 / 360.0, &at(1.0)), "356 m/s");
@@ -445,7 +460,7 @@ mod tests {
             let late = 0.001 + 0.004 * ((k * 7919) % 13) as f64 / 12.0;
             off = c.observe(t_sim - late + 100.0, t_sim);
         }
-        assert!((off - (100.0 - 0.005)).abs() < 1e-9, "{off}");
+        assert!((off - (100.0 - 0.001)).abs() < 1e-9, "the fastest arrival's: {off}");
         // The source clock then runs 1 % slow: the estimate follows within a window or two.
         for k in 1000..2000 {
             let t_sim = k as f64 * 0.01;
@@ -453,6 +468,9 @@ mod tests {
             off = c.observe(src - 0.001, t_sim);
         }
         let expect = 110.0 + 10.0 * 0.99 - 20.0 - 0.001;
-        assert!((off - expect).abs() < 0.03, "{off} vs {expect}");
+        assert!((off - expect).abs() < 0.05, "{off} vs {expect}");
+        // A source clock running fast is followed at once (the largest grows).
+        let t_sim = 20.0;
+        assert!((c.observe(200.0, t_sim) - 180.0).abs() < 1e-9);
     }
 }

@@ -1,0 +1,429 @@
+//! Live lab hardware against real peers on this machine: a VRPN server that speaks VRPN's
+//! bytes (written here by hand from VRPN's `vrpn_Connection.C`, not with holospray's encoder),
+//! and the robot's firmware on a pseudo-terminal pair.
+
+use holospray::components::*;
+use holospray::config::{Config, RobotLinkConfig, VrpnBody, VrpnConfig};
+use holospray_app::{RunOptions, headless_app, lab_links, load_scene};
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// One VRPN message as `vrpn_Endpoint::marshall_message` lays it out.
+fn vrpn_message(t: f64, sender: i32, kind: i32, payload: &[u8]) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&(24 + payload.len() as u32).to_be_bytes());
+    b.extend_from_slice(&(t.floor() as u32).to_be_bytes());
+    b.extend_from_slice(&((t.fract() * 1e6) as u32).to_be_bytes());
+    b.extend_from_slice(&sender.to_be_bytes());
+    b.extend_from_slice(&kind.to_be_bytes());
+    b.extend_from_slice(&0u32.to_be_bytes());
+    b.extend_from_slice(payload);
+    b.resize(b.len().div_ceil(8) * 8, 0);
+    b
+}
+
+fn vrpn_name(name: &str) -> Vec<u8> {
+    let mut p = ((name.len() + 1) as u32).to_be_bytes().to_vec();
+    p.extend_from_slice(name.as_bytes());
+    p.push(0);
+    p
+}
+
+/// `vrpn_Tracker::encode_to`: sensor, sensor again, position, quaternion (x, y, z, w).
+fn pos_quat(sensor: i32, p: [f64; 3], q: [f64; 4]) -> Vec<u8> {
+    let mut b = sensor.to_be_bytes().to_vec();
+    b.extend_from_slice(&sensor.to_be_bytes());
+    for x in p.iter().chain(&q) {
+        b.extend_from_slice(&x.to_be_bytes());
+    }
+    b
+}
+
+/// What the fake server streams: per device, a pose (Z-up, as Vicon's).
+type Poses = Arc<Mutex<Vec<(String, [f64; 3], [f64; 4])>>>;
+
+/// Serves one connection the way a VRPN tracker server does: its cookie, its UDP
+/// description, its senders and types (ids of its own, not in the order the client knows),
+/// then `Pos_Quat` reports at `hz` per device until `stop` or the client goes.
+fn serve_vrpn(mut s: TcpStream, poses: &Poses, hz: f64, stop: &AtomicBool, clock: f64) {
+    let _ = s.set_nodelay(true);
+    let mut cookie = [0u8; 24];
+    cookie[..19].copy_from_slice(b"vrpn: ver. 07.35  0");
+    if s.write_all(&cookie).is_err() {
+        return;
+    }
+    let mut theirs = [0u8; 24];
+    let _ = s.set_read_timeout(Some(Duration::from_secs(2)));
+    if s.read_exact(&mut theirs).is_err() || !theirs.starts_with(b"vrpn: ver. 07.") {
+        return;
+    }
+    let _ = s.set_nonblocking(true);
+    let devices: Vec<String> = poses.lock().unwrap().iter().map(|p| p.0.clone()).collect();
+    let mut hello = vrpn_message(clock, 4000, -3, b"127.0.0.1\0");
+    for (i, d) in devices.iter().enumerate() {
+        hello.extend(vrpn_message(clock, 10 + i as i32, -1, &vrpn_name(d)));
+    }
+    hello.extend(vrpn_message(clock, 3, -2, &vrpn_name("vrpn_Tracker Velocity")));
+    hello.extend(vrpn_message(clock, 7, -2, &vrpn_name("vrpn_Tracker Pos_Quat")));
+    if s.write_all(&hello).is_err() {
+        return;
+    }
+    let start = Instant::now();
+    let mut k = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let t = clock + k as f64 / hz;
+        let mut batch = Vec::new();
+        for (i, (_, p, q)) in poses.lock().unwrap().iter().enumerate() {
+            batch.extend(vrpn_message(t, 10 + i as i32, 7, &pos_quat(0, *p, *q)));
+            // A velocity report too (a type the client skips).
+            batch.extend(vrpn_message(t, 10 + i as i32, 3, &[0u8; 40]));
+        }
+        if s.write_all(&batch).is_err() {
+            return;
+        }
+        k += 1;
+        let next = start + Duration::from_secs_f64(k as f64 / hz);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+        let mut sink = [0u8; 256];
+        if let Ok(0) = s.read(&mut sink) {
+            return; // the client went
+        }
+    }
+}
+
+fn lab_config(port: u16, max_backoff_s: f64) -> Config {
+    let mut c = Config::default();
+    c.sim.max_duration_s = 60.0;
+    let body = |body: &str, tracker: &str| VrpnBody {
+        body: body.into(),
+        tracker: tracker.into(),
+        sensor: 0,
+        offset_m: [0.0; 3],
+        offset_deg: [0.0; 3],
+    };
+    c.lab.vrpn = Some(VrpnConfig {
+        server: format!("127.0.0.1:{port}"),
+        up: "z".into(),
+        max_backoff_s,
+        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust"), body("headset", "Head")],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    c
+}
+
+/// Steps `app` at about real time for `seconds`.
+fn run_for(app: &mut bevy::app::App, seconds: f64) {
+    let dt = app.world().resource::<TrialClock>().dt;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
+            app.update();
+            steps += 1;
+        } else {
+            std::thread::sleep(Duration::from_micros(300));
+        }
+    }
+}
+
+fn body_pose(app: &mut bevy::app::App, name: &str) -> (Pose, Tracking) {
+    let world = app.world_mut();
+    let mut q = world.query::<(&TrackedBody, &Pose, &Tracking)>();
+    let (_, p, t) = q.iter(world).find(|(b, _, _)| b.name == name).unwrap();
+    (*p, *t)
+}
+
+#[test]
+fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let s = (0.5f64).sqrt();
+    let poses: Poses = Arc::new(Mutex::new(vec![
+        // Z-up: 1.3 m high, 0.2 m toward −y; turned 90° about the vertical.
+        ("Robot".into(), [0.1, -0.2, 1.3], [0.0, 0.0, s, s]),
+        ("Bust".into(), [0.0, 0.5, 1.0], [0.0, 0.0, 0.0, 1.0]),
+        ("Head".into(), [-0.3, 1.0, 1.7], [0.0, 0.0, 0.0, 1.0]),
+    ]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let restart = Arc::new(AtomicBool::new(false));
+    let (p2, s2, r2) = (poses.clone(), stop.clone(), restart.clone());
+    let server = std::thread::spawn(move || {
+        // The first session; then the server is down (its port closed) until it restarts.
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_000.0);
+        drop(listener);
+        while !r2.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let listener = TcpListener::bind(("127.0.0.1", port)).unwrap();
+        s2.store(false, Ordering::Relaxed);
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_100.0);
+    });
+    let c = lab_config(port, 0.5);
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    run_for(&mut app, 1.0);
+    let (robot, tracking) = body_pose(&mut app, "robot");
+    assert!(!tracking.stale, "the robot is tracked");
+    let p = robot.0.translation;
+    assert!(
+        (p.x - 0.1).abs() < 1e-6 && (p.y - 1.3).abs() < 1e-6 && (p.z - 0.2).abs() < 1e-6,
+        "{p:?}"
+    );
+    let (axis, angle) = robot.0.rotation.to_axis_angle();
+    assert!((axis.y - 1.0).abs() < 1e-5 && (angle - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+    let (head, _) = body_pose(&mut app, "headset");
+    assert!((head.0.translation.y - 1.7).abs() < 1e-6, "the headset marker: {head:?}");
+    let state = app.world().resource::<holospray_lab::VrpnState>();
+    assert!(state.samples_in > 3 * 300, "{} samples in a second", state.samples_in);
+    // The server goes away: the bodies go stale.
+    stop.store(true, Ordering::Relaxed);
+    run_for(&mut app, 0.3);
+    let (_, tracking) = body_pose(&mut app, "robot");
+    assert!(tracking.stale, "no reports: stale");
+    // It comes back (a new session, a new clock, the robot elsewhere): tracked again.
+    poses.lock().unwrap()[0].1 = [0.4, -0.2, 1.3];
+    restart.store(true, Ordering::Relaxed);
+    let t0 = Instant::now();
+    let mut back = false;
+    while t0.elapsed() < Duration::from_secs(5) && !back {
+        run_for(&mut app, 0.1);
+        let (robot, tracking) = body_pose(&mut app, "robot");
+        back = !tracking.stale && (robot.0.translation.x - 0.4).abs() < 1e-6;
+    }
+    assert!(back, "tracked again after the server's restart");
+    let stats = app.world().resource::<holospray_lab::VrpnState>().link.stats();
+    assert_eq!(stats.connections, 2, "{:?}", stats.log);
+    assert_eq!(stats.dropped_not_finite + stats.dropped_jumps, 0);
+    stop.store(true, Ordering::Relaxed);
+    drop(app);
+    server.join().unwrap();
+}
+
+#[test]
+fn garbage_and_truncated_vrpn_streams_do_not_stop_the_run_and_jumps_are_dropped() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let poses: Poses =
+        Arc::new(Mutex::new(vec![("Robot".into(), [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0])]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (p2, s2) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let cookie = |s: &mut TcpStream| {
+            let mut c = [0u8; 24];
+            c[..19].copy_from_slice(b"vrpn: ver. 07.38  0");
+            let _ = s.write_all(&c);
+        };
+        // 1: not VRPN at all.
+        let (mut c, _) = listener.accept().unwrap();
+        let _ = c.write_all(b"HTTP/1.1 400 Bad Request\r\n\r\nnothing here for you, go away");
+        drop(c);
+        // 2: a cookie, then random bytes.
+        let (mut c, _) = listener.accept().unwrap();
+        cookie(&mut c);
+        let mut x: u32 = 12345;
+        let junk: Vec<u8> = (0..4000)
+            .map(|_| {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                (x >> 16) as u8
+            })
+            .collect();
+        let _ = c.write_all(&junk);
+        drop(c);
+        // 3: a cookie, descriptions, a truncated report, and the connection ends.
+        let (mut c, _) = listener.accept().unwrap();
+        cookie(&mut c);
+        let mut b = vrpn_message(5.0, 0, -1, &vrpn_name("Robot"));
+        b.extend(vrpn_message(5.0, 1, -2, &vrpn_name("vrpn_Tracker Pos_Quat")));
+        let report = vrpn_message(5.0, 0, 1, &pos_quat(0, [0.0; 3], [0.0, 0.0, 0.0, 1.0]));
+        b.extend_from_slice(&report[..40]);
+        let _ = c.write_all(&b);
+        drop(c);
+        // 4: a good stream, with non-finite reports and one impossible jump among them.
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 200.0, &s2, 1000.0);
+    });
+    let c = lab_config(port, 0.5);
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    let t0 = Instant::now();
+    let mut tracked = false;
+    while t0.elapsed() < Duration::from_secs(10) && !tracked {
+        run_for(&mut app, 0.1);
+        tracked = !body_pose(&mut app, "robot").1.stale;
+    }
+    assert!(tracked, "{:?}", app.world().resource::<holospray_lab::VrpnState>().link.stats().log);
+    // Now a NaN, then a jump of 3 m, then back where it was.
+    poses.lock().unwrap()[0].1 = [f64::NAN, 0.0, 1.0];
+    run_for(&mut app, 0.05);
+    poses.lock().unwrap()[0].1 = [3.0, 0.0, 1.0];
+    run_for(&mut app, 0.03);
+    poses.lock().unwrap()[0].1 = [0.0, 0.0, 1.0];
+    run_for(&mut app, 0.2);
+    let (robot, tracking) = body_pose(&mut app, "robot");
+    assert!(!tracking.stale && robot.0.translation.x.abs() < 1e-6, "{robot:?}");
+    let stats = app.world().resource::<holospray_lab::VrpnState>().link.stats();
+    let log: Vec<_> = stats.log.iter().map(|(_, l)| l.clone()).collect();
+    println!("{log:#?}");
+    assert_eq!(stats.connections, 4, "{log:?}");
+    assert!(log.iter().any(|l| l.contains("not a VRPN 07 server")), "{log:?}");
+    assert!(stats.dropped_not_finite >= 5, "{}", stats.dropped_not_finite);
+    assert!(stats.dropped_jumps >= 3, "{}", stats.dropped_jumps);
+    assert_eq!(app.world().resource::<TrialState>().phase, TrialPhase::Running);
+    stop.store(true, Ordering::Relaxed);
+    drop(app);
+    server.join().unwrap();
+}
+
+/// The firmware on a pty in this process (what `holospray-robot-emu` runs).
+struct Emulator {
+    input: std::sync::mpsc::Sender<String>,
+    events: Arc<Mutex<Vec<serde_json::Value>>>,
+    stop: Arc<AtomicBool>,
+    port: String,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Emulator {
+    fn start() -> Self {
+        let pty = holospray_lab::emulator::open_pty().unwrap();
+        let port = pty.name.clone();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let events = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (e, s) = (events.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            holospray_lab::emulator::serve(&pty, 0.025, 0.1, &rx, &s, &mut |v| {
+                e.lock().unwrap().push(v)
+            });
+        });
+        Self { input: tx, events, stop, port, thread: Some(thread) }
+    }
+
+    fn events(&self, kind: &str) -> Vec<serde_json::Value> {
+        self.events.lock().unwrap().iter().filter(|v| v["event"] == kind).cloned().collect()
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !done() {
+        assert!(t0.elapsed() < Duration::from_secs(5), "never: {what}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn robot_commands_round_trip_over_a_pty_the_heartbeat_shuts_the_valve_and_bad_frames_are_refused() {
+    use holospray_lab::robot::Command;
+    let emu = Emulator::start();
+    let link = holospray_lab::robot_link::RobotLink::start(&emu.port, 115_200);
+    // Open the valve, the gantry to +1 cm; keep commanding (as the frame loop does).
+    let open = Command { valve: true, gantry_m: 0.01 };
+    wait_for("the device's valve open", || {
+        link.send(open);
+        link.latest().is_some_and(|(s, _)| s.valve)
+    });
+    wait_for("the gantry at 1 cm", || {
+        link.send(open);
+        link.latest().is_some_and(|(s, _)| (s.gantry_m - 0.01).abs() < 1e-4)
+    });
+    emu.input.send("trigger 1".into()).unwrap();
+    wait_for("the trigger pressed", || {
+        link.send(open);
+        link.latest().is_some_and(|(s, _)| s.trigger)
+    });
+    // A corrupted state frame from the device: refused by its CRC, the next one taken.
+    let before = link.stats().states_in;
+    emu.input.send("garbage".into()).unwrap();
+    wait_for("the corrupted frame refused", || {
+        link.send(open);
+        link.stats().rejected >= 1 && link.stats().states_in > before + 2
+    });
+    // A corrupted command to the device: refused there.
+    let mut bad = open.encode(9);
+    bad[7] ^= 0x01;
+    std::fs::OpenOptions::new().write(true).open(&emu.port).unwrap().write_all(&bad).unwrap();
+    wait_for("the device refusing the corrupted command", || !emu.events("rejected").is_empty());
+    // Commands stop (a stalled frame loop): the heartbeat shuts the valve after 100 ms.
+    let last = Instant::now();
+    let stopped = holospray_lab::emulator::mono();
+    wait_for("the heartbeat", || {
+        link.latest().is_some_and(|(s, _)| !s.valve && s.heartbeat_tripped)
+    });
+    let shut = emu
+        .events("valve")
+        .into_iter()
+        .find(|v| v["open"] == false && v["heartbeat"] == true)
+        .expect("a heartbeat shut in the device's log");
+    let after = shut["mono"].as_f64().unwrap() - stopped;
+    println!("valve shut by the heartbeat {:.1} ms after the last command", after * 1000.0);
+    // 100 ms by the firmware; the margin above is this machine's thread scheduling.
+    assert!((0.090..=0.100 + 0.010).contains(&after), "{after}");
+    assert!(last.elapsed() < Duration::from_secs(1));
+}
+
+#[test]
+fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let poses: Poses = Arc::new(Mutex::new(vec![
+        // In front of the bust's chest, pointing at it.
+        ("Robot".into(), [0.0, 0.3, 1.35], [0.0, 0.0, 0.0, 1.0]),
+    ]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (p2, s2) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 360.0, &s2, 50.0);
+    });
+    let emu = Emulator::start();
+    let mut c = lab_config(port, 0.5);
+    if let Some(v) = c.lab.vrpn.as_mut() {
+        v.bodies.truncate(1);
+    }
+    c.lab.robot = Some(RobotLinkConfig { port: emu.port.clone(), baud: 115_200 });
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    run_for(&mut app, 0.5);
+    assert!(emu.events("valve").is_empty(), "no trigger, no spray");
+    emu.input.send("trigger 1".into()).unwrap();
+    run_for(&mut app, 0.5);
+    let opened = emu.events("valve");
+    assert!(opened.first().is_some_and(|v| v["open"] == true), "{opened:?}");
+    // The mocap loses the robot: stale, the valve shut by command (not by the heartbeat).
+    stop.store(true, Ordering::Relaxed);
+    run_for(&mut app, 0.4);
+    let (_, tracking) = body_pose(&mut app, "robot");
+    assert!(tracking.stale);
+    let v = emu.events("valve");
+    let last = v.last().unwrap();
+    assert!(last["open"] == false && last["heartbeat"] == false, "{v:?}");
+    let world = app.world_mut();
+    let trigger = world.query::<&Trigger>().iter(world).next().unwrap().0;
+    assert!(!trigger);
+    let stats = app.world().resource::<holospray_lab::RobotLinkState>().link.stats();
+    // One command per step is left for the link's thread; it writes the newest it finds.
+    assert!(stats.commands_sent > 100 && stats.states_in > 50, "{stats:?}");
+    drop(app);
+    server.join().unwrap();
+}
