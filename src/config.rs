@@ -721,3 +721,26 @@ mod tests {
         assert!(e.0.contains("participant.speed_m_per_s"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod lab_tests {
+    #[test]
+    fn the_lab_example_parses_and_the_readme_shows_it_whole() {
+        let text = include_str!("../assets/lab.example.toml");
+        let c = super::Config::from_toml_str(text).unwrap();
+        let v = c.lab.vrpn.as_ref().unwrap();
+        assert_eq!((v.up.as_str(), v.bodies.len()), ("z", 3));
+        assert_eq!(v.bodies[0].offset_m, [0.0, -0.04, 0.0]);
+        assert_eq!(c.lab.robot.as_ref().unwrap().baud, 115_200);
+        let readme = include_str!("../README.md");
+        assert!(readme.contains(text), "README.md must show assets/lab.example.toml verbatim");
+        // A wrong up axis, an unknown body, a body twice: refused with the field.
+        let bad = text
+            .replace("up = \"z\"", "up = \"x\"")
+            .replace("body = \"mannequin\"", "body = \"robot\"");
+        let e = super::Config::from_toml_str(&bad).unwrap_err().0;
+        assert!(e.contains("lab.vrpn.up") && e.contains("robot is given twice"), "{e}");
+        let e = super::Config::from_toml_str("[lab.vrpn]\nserver = \"x\"\n").unwrap_err().0;
+        assert!(e.contains("lab.vrpn.bodies is empty"), "{e}");
+    }
+}

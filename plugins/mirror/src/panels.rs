@@ -311,6 +311,30 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64) {
         ui.label("valve open");
         ui.label(format!("{:.1} s", ledger.valve_open_s));
         ui.end_row();
+        // The motion capture: a stale body is held where it was last seen (a stale robot's
+        // valve is shut).
+        if let Some(mut q) = world.try_query::<(&TrackedBody, &Tracking)>() {
+            let mut bodies: Vec<_> =
+                q.iter(world).map(|(b, t)| (b.id, b.name.clone(), *t)).collect();
+            bodies.sort_by_key(|b| b.0);
+            for (_, name, t) in bodies {
+                ui.label(name);
+                let drops = if t.dropouts > 0 {
+                    format!(" ({} drop-outs)", t.dropouts)
+                } else {
+                    String::new()
+                };
+                if t.stale {
+                    ui.colored_label(
+                        egui::Color32::from_rgb(255, 90, 70),
+                        format!("STALE: not tracked{drops}"),
+                    );
+                } else {
+                    ui.label(format!("tracked{drops}"));
+                }
+                ui.end_row();
+            }
+        }
         ui.label("frame");
         ui.label(format!(
             "{frame_ms:.1} ms ({:.0} fps), {} steps",

@@ -320,6 +320,8 @@ struct Last {
     phase: Option<TrialPhase>,
     /// The calibration status last logged: its kind, and the refusal's message.
     calibration: Option<(u8, String)>,
+    /// Bodies last logged as stale.
+    stale: std::collections::HashSet<Entity>,
 }
 
 impl RerunState {
@@ -590,6 +592,24 @@ fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, ste
             if let Some((text, warn)) = text {
                 event(state, text, warn);
             }
+        }
+    }
+    // A body lost by the motion capture, and found again.
+    let mut changes = Vec::new();
+    for (e, b, tracking) in world.query::<(Entity, &TrackedBody, &Tracking)>().iter(world) {
+        let was = state.last.stale.contains(&e);
+        // Not yet tracked at all (before its first sample) is not a loss.
+        if tracking.stale != was && (tracking.last_sample_t.is_some() || was) {
+            changes.push((e, b.name.clone(), tracking.stale));
+        }
+    }
+    for (e, name, stale) in changes {
+        if stale {
+            state.last.stale.insert(e);
+            event(state, format!("{name} stale at {t:.2} s: no motion capture sample"), true);
+        } else {
+            state.last.stale.remove(&e);
+            event(state, format!("{name} tracked again at {t:.2} s"), false);
         }
     }
     if state.last.phase != Some(trial.phase) {
