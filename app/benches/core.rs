@@ -14,8 +14,23 @@
 //! - `headset`: the headset link's frame-time cost with 0 and 4 WebSocket clients against the
 //!   trial without it (paired), and in real time the bytes per second and the texel latency to
 //!   one client on loopback.
+//! - `vrpn`: in real time, a VRPN server on loopback streaming 3 trackers at 360 Hz each: the
+//!   latency from the server writing a report to the end of the frame-loop step whose pose
+//!   has it, against the latency to the link's thread reading it off the socket (same
+//!   reports).
 //!
-//! Run: `cargo bench -p holospray_app --bench core`.
+//! Run: `cargo bench -p holospray_app --bench core` (`-- NAME` runs only the sections whose
+//! name has NAME in it).
+
+#[path = "../../tests/it/vrpn_server.rs"]
+mod vrpn_server;
+
+/// Whether a paired section runs: with a filter on the command line (`cargo bench -- NAME`),
+/// only those whose name contains it.
+fn selected(name: &str) -> bool {
+    let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    filters.is_empty() || filters.iter().any(|f| name.contains(f.as_str()))
+}
 
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
@@ -246,6 +261,9 @@ fn cpu_times() -> (f64, f64) {
 
 /// The participant's trial with `outputs`: none, the MCAP recording, both it and the Rerun log.
 fn outputs(c: &mut Criterion) {
+    if !selected("outputs") {
+        return;
+    }
     let config = Config::default();
     let scene = load_scene(&config).unwrap();
     let dir = std::env::temp_dir().join(format!("holospray-bench-{}", std::process::id()));
@@ -383,7 +401,7 @@ fn outputs(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-criterion_group!(benches, hits, frame, trial, calibration, assist, outputs, headset);
+criterion_group!(benches, hits, frame, trial, calibration, assist, outputs, headset, vrpn);
 criterion_main!(benches);
 
 fn calibration(c: &mut Criterion) {
@@ -442,6 +460,9 @@ fn link_client(
 ///   receives, and the latency from a texel message leaving the frame loop (handed to the
 ///   client's queue at the end of the step that repainted it) to the client having read it.
 fn headset(_c: &mut Criterion) {
+    if !selected("headset") {
+        return;
+    }
     let config = Config::default();
     let scene = load_scene(&config).unwrap();
     let token = "bench".to_string();
@@ -574,5 +595,117 @@ fn headset(_c: &mut Criterion) {
         latency.get(n / 2).copied().unwrap_or(f64::NAN) * 1e3,
         latency.get(n * 95 / 100).copied().unwrap_or(f64::NAN) * 1e3,
         latency.last().copied().unwrap_or(f64::NAN) * 1e3,
+    );
+}
+
+/// VRPN pose latency through the frame loop (issue 8's figure): 3 trackers at 360 Hz each on
+/// loopback, the app stepping in real time for 10 s.
+fn vrpn(_c: &mut Criterion) {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::{Arc, Mutex};
+    if !selected("vrpn") {
+        return;
+    }
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let q = [0.0, 0.0, 0.0, 1.0];
+    let poses: vrpn_server::Poses = Arc::new(Mutex::new(vec![
+        ("Robot".into(), [0.0, 0.3, 1.35], q),
+        ("Bust".into(), [0.0, 0.0, 0.0], q),
+        ("Head".into(), [0.2, 1.0, 1.7], q),
+    ]));
+    let (stop, sent) = (Arc::new(AtomicBool::new(false)), Arc::new(Mutex::new(Vec::new())));
+    let (p2, s2, sent2) = (poses.clone(), stop.clone(), sent.clone());
+    let clock0 = 1_700_000_000.0;
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        vrpn_server::serve_vrpn(c, &p2, 360.0, &s2, clock0, Some(&sent2));
+    });
+    let mut config = Config::default();
+    config.sim.max_duration_s = 60.0;
+    let body = |body: &str, tracker: &str| holospray::config::VrpnBody {
+        body: body.into(),
+        tracker: tracker.into(),
+        sensor: 0,
+        offset_m: [0.0; 3],
+        offset_deg: [0.0; 3],
+    };
+    config.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: format!("127.0.0.1:{port}"),
+        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust"), body("headset", "Head")],
+        ..Default::default()
+    });
+    let scene = load_scene(&config).unwrap();
+    let options = RunOptions { lab: holospray_app::lab_links(&config), ..Default::default() };
+    let mut app = headless_app(&config, &scene, options).unwrap();
+    let dt = app.world().resource::<TrialClock>().dt;
+    // Every sample: its write → the end of the first step whose body has it; and per step,
+    // the age of the newest pose (from its write); the newest's read off the socket.
+    let (mut every, mut through, mut read) = (Vec::new(), Vec::new(), Vec::new());
+    let mut seen = [f64::NEG_INFINITY; 3];
+    let index = |t: f64| ((t - clock0) * 360.0).round() as usize;
+    let (start, mut steps) = (Instant::now(), 0u64);
+    let mut step_ms = Vec::new();
+    while start.elapsed().as_secs_f64() < 10.0 {
+        if steps as f64 * dt > start.elapsed().as_secs_f64() {
+            std::thread::sleep(Duration::from_micros(100));
+            continue;
+        }
+        let t0 = Instant::now();
+        app.update();
+        let done = Instant::now();
+        step_ms.push((done - t0).as_secs_f64() * 1e3);
+        steps += 1;
+        let newest = app.world().resource::<holospray_lab::VrpnState>().newest.clone();
+        let sent = sent.lock().unwrap();
+        for (i, n) in newest.iter().enumerate() {
+            let Some((t, arrived)) = *n else { continue };
+            if t > seen[i] {
+                let first = if seen[i].is_finite() { index(seen[i]) + 1 } else { index(t) };
+                for k in first..=index(t) {
+                    if let Some((_, at)) = sent.get(k) {
+                        every.push(done.saturating_duration_since(*at).as_secs_f64() * 1e3);
+                    }
+                }
+                seen[i] = t;
+                if let Some((_, at)) = sent.get(index(t)) {
+                    through.push(done.saturating_duration_since(*at).as_secs_f64() * 1e3);
+                    read.push(arrived.saturating_duration_since(*at).as_secs_f64() * 1e3);
+                }
+            }
+        }
+    }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let state = app.world().resource::<holospray_lab::VrpnState>();
+    let (samples, stats) = (state.samples_in, state.link.stats());
+    drop(app);
+    server.join().unwrap();
+    let pct = |v: &mut Vec<f64>, p: f64| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[((v.len() - 1) as f64 * p).round() as usize]
+    };
+    let (e50, e95, e99) = (pct(&mut every, 0.5), pct(&mut every, 0.95), pct(&mut every, 0.99));
+    let (t50, t95, t99) =
+        (pct(&mut through, 0.5), pct(&mut through, 0.95), pct(&mut through, 0.99));
+    let (r50, r95) = (pct(&mut read, 0.5), pct(&mut read, 0.95));
+    println!(
+        "vrpn: 3 trackers at 360 Hz for 10 s, {steps} steps of {:.1} ms (median step {:.2} ms): \
+         {samples} samples to the bodies ({} kept by the link), {} newest-per-step measured",
+        dt * 1e3,
+        pct(&mut step_ms, 0.5),
+        stats.reports_kept,
+        through.len()
+    );
+    println!(
+        "vrpn latency, every sample ({}), server write → the end of the first step that has it: \
+         median {e50:.2} ms, p95 {e95:.2} ms, p99 {e99:.2} ms (the step period is {:.1} ms)",
+        every.len(),
+        dt * 1e3
+    );
+    println!(
+        "vrpn: at each step the newest pose was written median {t50:.2} ms before, p95 \
+         {t95:.2} ms, p99 {t99:.2} ms; it was read off the socket median {r50:.3} ms, p95 \
+         {r95:.3} ms after its write (ratio of medians, step end / socket read: {:.0}×)",
+        t50 / r50.max(1e-6)
     );
 }

@@ -525,6 +525,7 @@ fn run(command: Command) -> Result<(), String> {
                     ("hl2ss", Some(host)) => Some(hl2ss_link(host)?),
                     _ => None,
                 },
+                lab: Default::default(),
             };
             // winit would panic without a display; say what to do instead.
             match std::env::var("DISPLAY") {

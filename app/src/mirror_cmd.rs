@@ -21,6 +21,8 @@ pub struct MirrorOptions {
     pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
     /// Stream each trial to a HoloLens 2 running hl2ss.
     pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
+    /// The lab's hardware, for the live source (empty for simulated trials).
+    pub lab: crate::LabLinks,
 }
 
 /// The first trial's setup from a configuration.
@@ -87,10 +89,33 @@ pub fn source_switch(
     options: MirrorOptions,
 ) -> holospray_mirror::runner::SourceSwitch {
     use holospray_mirror::runner::TrialSource;
+    // The lab's links are made the first time the live source is chosen, and kept (the
+    // window's live trials share them).
+    let lab = std::sync::Mutex::new(None::<crate::LabLinks>);
     Box::new(move |source: &TrialSource, current: &TrialSetup| match source {
         TrialSource::Simulated => {
             let setup = TrialSetup { number: current.number, ..current.clone() };
-            Ok((trial_factory(base.clone(), options.clone()), setup))
+            let options = MirrorOptions { lab: Default::default(), ..options.clone() };
+            Ok((trial_factory(base.clone(), options), setup))
+        }
+        TrialSource::Live => {
+            if base.lab.vrpn.is_none() && base.lab.robot.is_none() {
+                return Err("no [lab] in the configuration: start the mirror with --config \
+                            lab.toml (README, \"Live lab hardware\")"
+                    .into());
+            }
+            if options.headset && base.lab.vrpn.is_some() {
+                return Err("the live motion capture needs a real headset: start the mirror \
+                            with --headset webxr or hl2ss, or --no-headset"
+                    .into());
+            }
+            let links = {
+                let mut l = lab.lock().map_err(|_| "the lab links are unusable".to_string())?;
+                l.get_or_insert_with(|| crate::lab_links(&base)).clone()
+            };
+            let setup = TrialSetup { number: current.number, ..current.clone() };
+            let options = MirrorOptions { lab: links, ..options.clone() };
+            Ok((trial_factory(base.clone(), options), setup))
         }
         TrialSource::Replay(path) => {
             let rec = holospray_record::Recording::open(path)
@@ -126,7 +151,7 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
             desk: setup.driver == holospray_mirror::Driver::Desk,
             link: options.link.clone(),
             hl2ss: options.hl2ss.clone(),
-            lab: Default::default(),
+            lab: options.lab.clone(),
         };
         let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));

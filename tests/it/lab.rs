@@ -5,96 +5,13 @@
 use holospray::components::*;
 use holospray::config::{Config, RobotLinkConfig, VrpnBody, VrpnConfig};
 use holospray_app::{RunOptions, headless_app, lab_links, load_scene};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// One VRPN message as `vrpn_Endpoint::marshall_message` lays it out.
-fn vrpn_message(t: f64, sender: i32, kind: i32, payload: &[u8]) -> Vec<u8> {
-    let mut b = Vec::new();
-    b.extend_from_slice(&(24 + payload.len() as u32).to_be_bytes());
-    b.extend_from_slice(&(t.floor() as u32).to_be_bytes());
-    b.extend_from_slice(&((t.fract() * 1e6) as u32).to_be_bytes());
-    b.extend_from_slice(&sender.to_be_bytes());
-    b.extend_from_slice(&kind.to_be_bytes());
-    b.extend_from_slice(&0u32.to_be_bytes());
-    b.extend_from_slice(payload);
-    b.resize(b.len().div_ceil(8) * 8, 0);
-    b
-}
-
-fn vrpn_name(name: &str) -> Vec<u8> {
-    let mut p = ((name.len() + 1) as u32).to_be_bytes().to_vec();
-    p.extend_from_slice(name.as_bytes());
-    p.push(0);
-    p
-}
-
-/// `vrpn_Tracker::encode_to`: sensor, sensor again, position, quaternion (x, y, z, w).
-fn pos_quat(sensor: i32, p: [f64; 3], q: [f64; 4]) -> Vec<u8> {
-    let mut b = sensor.to_be_bytes().to_vec();
-    b.extend_from_slice(&sensor.to_be_bytes());
-    for x in p.iter().chain(&q) {
-        b.extend_from_slice(&x.to_be_bytes());
-    }
-    b
-}
-
-/// What the fake server streams: per device, a pose (Z-up, as Vicon's).
-type Poses = Arc<Mutex<Vec<(String, [f64; 3], [f64; 4])>>>;
-
-/// Serves one connection the way a VRPN tracker server does: its cookie, its UDP
-/// description, its senders and types (ids of its own, not in the order the client knows),
-/// then `Pos_Quat` reports at `hz` per device until `stop` or the client goes.
-fn serve_vrpn(mut s: TcpStream, poses: &Poses, hz: f64, stop: &AtomicBool, clock: f64) {
-    let _ = s.set_nodelay(true);
-    let mut cookie = [0u8; 24];
-    cookie[..19].copy_from_slice(b"vrpn: ver. 07.35  0");
-    if s.write_all(&cookie).is_err() {
-        return;
-    }
-    let mut theirs = [0u8; 24];
-    let _ = s.set_read_timeout(Some(Duration::from_secs(2)));
-    if s.read_exact(&mut theirs).is_err() || !theirs.starts_with(b"vrpn: ver. 07.") {
-        return;
-    }
-    let _ = s.set_nonblocking(true);
-    let devices: Vec<String> = poses.lock().unwrap().iter().map(|p| p.0.clone()).collect();
-    let mut hello = vrpn_message(clock, 4000, -3, b"127.0.0.1\0");
-    for (i, d) in devices.iter().enumerate() {
-        hello.extend(vrpn_message(clock, 10 + i as i32, -1, &vrpn_name(d)));
-    }
-    hello.extend(vrpn_message(clock, 3, -2, &vrpn_name("vrpn_Tracker Velocity")));
-    hello.extend(vrpn_message(clock, 7, -2, &vrpn_name("vrpn_Tracker Pos_Quat")));
-    if s.write_all(&hello).is_err() {
-        return;
-    }
-    let start = Instant::now();
-    let mut k = 0u64;
-    while !stop.load(Ordering::Relaxed) {
-        let t = clock + k as f64 / hz;
-        let mut batch = Vec::new();
-        for (i, (_, p, q)) in poses.lock().unwrap().iter().enumerate() {
-            batch.extend(vrpn_message(t, 10 + i as i32, 7, &pos_quat(0, *p, *q)));
-            // A velocity report too (a type the client skips).
-            batch.extend(vrpn_message(t, 10 + i as i32, 3, &[0u8; 40]));
-        }
-        if s.write_all(&batch).is_err() {
-            return;
-        }
-        k += 1;
-        let next = start + Duration::from_secs_f64(k as f64 / hz);
-        if let Some(d) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
-        }
-        let mut sink = [0u8; 256];
-        if let Ok(0) = s.read(&mut sink) {
-            return; // the client went
-        }
-    }
-}
+use super::vrpn_server::{Poses, pos_quat, serve_vrpn, vrpn_message, vrpn_name};
 
 fn lab_config(port: u16, max_backoff_s: f64) -> Config {
     let mut c = Config::default();
@@ -156,7 +73,7 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
     let server = std::thread::spawn(move || {
         // The first session; then the server is down (its port closed) until it restarts.
         let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_000.0);
+        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_000.0, None);
         drop(listener);
         while !r2.load(Ordering::Relaxed) {
             std::thread::sleep(Duration::from_millis(5));
@@ -164,7 +81,7 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
         let listener = TcpListener::bind(("127.0.0.1", port)).unwrap();
         s2.store(false, Ordering::Relaxed);
         let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_100.0);
+        serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_100.0, None);
     });
     let c = lab_config(port, 0.5);
     let scene = load_scene(&c).unwrap();
@@ -249,7 +166,7 @@ fn garbage_and_truncated_vrpn_streams_do_not_stop_the_run_and_jumps_are_dropped(
         drop(c);
         // 4: a good stream, with non-finite reports and one impossible jump among them.
         let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 200.0, &s2, 1000.0);
+        serve_vrpn(c, &p2, 200.0, &s2, 1000.0, None);
     });
     let c = lab_config(port, 0.5);
     let scene = load_scene(&c).unwrap();
@@ -393,7 +310,7 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     let (p2, s2) = (poses.clone(), stop.clone());
     let server = std::thread::spawn(move || {
         let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 360.0, &s2, 50.0);
+        serve_vrpn(c, &p2, 360.0, &s2, 50.0, None);
     });
     let emu = Emulator::start();
     let mut c = lab_config(port, 0.5);
@@ -425,5 +342,74 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     // One command per step is left for the link's thread; it writes the newest it finds.
     assert!(stats.commands_sent > 100 && stats.states_in > 50, "{stats:?}");
     drop(app);
+    server.join().unwrap();
+}
+
+/// The mirror's "live" source: refused without a `[lab]`; with one, the window's trial takes
+/// the robot from the VRPN server; back to simulated after.
+#[test]
+fn the_mirror_shows_a_live_trial_from_the_lab_config() {
+    use holospray_app::mirror_cmd::{MirrorOptions, first_setup, source_switch};
+    use holospray_mirror::runner::{TrialRunner, TrialSource};
+    let options = MirrorOptions {
+        record_dir: None,
+        rerun: None,
+        headset: false,
+        link: None,
+        hl2ss: None,
+        lab: Default::default(),
+    };
+    let plain = Config::default();
+    let mut r = TrialRunner::from_source(
+        source_switch(plain.clone(), options.clone()),
+        TrialSource::Simulated,
+        first_setup(&plain, 0),
+    )
+    .unwrap();
+    let e = r.set_source(TrialSource::Live).unwrap_err();
+    assert!(e.contains("no [lab]") && e.contains("--config lab.toml"), "{e}");
+    assert_eq!(r.source, TrialSource::Simulated);
+
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let poses: Poses =
+        Arc::new(Mutex::new(vec![("Robot".into(), [0.25, -0.1, 1.2], [0.0, 0.0, 0.0, 1.0])]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (p2, s2) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 360.0, &s2, 10.0, None);
+    });
+    let mut c = lab_config(port, 0.5);
+    if let Some(v) = c.lab.vrpn.as_mut() {
+        v.bodies.truncate(1);
+    }
+    let mut r = TrialRunner::from_source(
+        source_switch(c.clone(), options),
+        TrialSource::Simulated,
+        first_setup(&c, 0),
+    )
+    .unwrap();
+    r.set_source(TrialSource::Live).unwrap();
+    assert_eq!(r.source, TrialSource::Live);
+    let start = Instant::now();
+    let mut last = Instant::now();
+    while start.elapsed() < Duration::from_secs(1) {
+        std::thread::sleep(Duration::from_millis(16));
+        r.advance(last.elapsed().as_secs_f64());
+        last = Instant::now();
+    }
+    let world = r.app.world_mut();
+    let mut q = world.query::<(&TrackedBody, &Pose, &Tracking)>();
+    let (_, pose, tracking) = q.iter(world).find(|(b, _, _)| b.name == "robot").unwrap();
+    assert!(!tracking.stale);
+    let p = pose.0.translation;
+    assert!(
+        (p.x - 0.25).abs() < 1e-6 && (p.y - 1.2).abs() < 1e-6 && (p.z - 0.1).abs() < 1e-6,
+        "{p:?}"
+    );
+    r.set_source(TrialSource::Simulated).unwrap();
+    stop.store(true, Ordering::Relaxed);
+    drop(r);
     server.join().unwrap();
 }

@@ -13,3 +13,4 @@ mod rerun;
 mod spray_model;
 mod study;
 mod trial;
+mod vrpn_server;

@@ -15,7 +15,14 @@ fn config() -> Config {
 
 /// The mirror's options for a headless test: no headset, no link.
 fn mirror_options(record_dir: Option<std::path::PathBuf>) -> MirrorOptions {
-    MirrorOptions { record_dir, rerun: None, headset: false, link: None, hl2ss: None }
+    MirrorOptions {
+        record_dir,
+        rerun: None,
+        headset: false,
+        link: None,
+        hl2ss: None,
+        lab: Default::default(),
+    }
 }
 
 fn runner(c: &Config) -> TrialRunner {

@@ -39,6 +39,9 @@ pub struct VrpnState {
     pub out_of_order: u64,
     /// The source clock's offset now (source time − trial time), s.
     pub clock_offset: Option<f64>,
+    /// Per tracker, the newest sample handed to its body: its time on the server's clock and
+    /// when it was read off the socket (for the latency figures).
+    pub newest: Vec<Option<(f64, std::time::Instant)>>,
 }
 
 impl Plugin for VrpnPlugin {
@@ -53,6 +56,7 @@ impl Plugin for VrpnPlugin {
             samples_in: 0,
             out_of_order: 0,
             clock_offset: None,
+            newest: vec![None; n],
         })
         .add_systems(PostStartup, find_vrpn_bodies)
         .add_systems(FixedUpdate, vrpn_ingest.in_set(holospray::systems::IngestSystems::Sources));
@@ -96,6 +100,7 @@ pub fn vrpn_ingest(
         }
         if let Ok(mut inbox) = inboxes.get_mut(*e) {
             state.last_t[r.index] = t;
+            state.newest[r.index] = Some((r.t_source, r.arrived));
             state.samples_in += 1;
             inbox.samples.push_back(PoseSample {
                 t_source: t,

@@ -127,9 +127,15 @@ fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
             if ui.selectable_label(simulated, "simulated").clicked() && !simulated {
                 let _ = runner.set_source(TrialSource::Simulated);
             }
-            ui.add_enabled(false, egui::Button::new("live")).on_disabled_hover_text(
-                "live motion capture (VRPN) and the robot over serial are not in this build yet",
-            );
+            let live = runner.source == TrialSource::Live;
+            if ui
+                .selectable_label(live, "live")
+                .on_hover_text("the lab's motion capture (VRPN) and robot: the [lab] of --config")
+                .clicked()
+                && !live
+            {
+                let _ = runner.set_source(TrialSource::Live);
+            }
         });
         ui.horizontal(|ui| {
             ui.label("replay");
@@ -155,6 +161,9 @@ fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
                 format!("showing: driven from the desk (seed {}), pattern {}", s.seed, s.pattern)
             }
         }),
+        crate::runner::TrialSource::Live => {
+            ui.label(format!("showing: live from the lab's hardware, pattern {}", s.pattern))
+        }
         crate::runner::TrialSource::Replay(path) => ui.label(format!(
             "showing: replay of {} (participant {}, pattern {}, seed {})",
             path.display(),

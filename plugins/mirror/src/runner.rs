@@ -64,6 +64,9 @@ pub enum TrialSource {
     /// A recorded trial replayed from its inputs (the setup's participant, pattern and seed are
     /// the recording's; a new trial replays it again, under the chosen mode).
     Replay(std::path::PathBuf),
+    /// The lab's hardware (the configuration's `[lab]`: motion capture over VRPN, the robot
+    /// over its serial link).
+    Live,
 }
 
 /// The trial being shown, and how it is paced.
