@@ -69,7 +69,10 @@ fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> Result<(), 
             "holospray: robot: {} commands sent, {} states in, {} frames refused",
             s.commands_sent, s.states_in, s.rejected
         );
-        summary.insert("robot".into(), serde_json::to_value(&s).unwrap_or_default());
+        let mut j = serde_json::to_value(&s).unwrap_or_default();
+        j["max_gantry_gap_m"] = (r.max_gantry_gap_m as f64).into();
+        j["silent_steps"] = r.silent_steps.into();
+        summary.insert("robot".into(), j);
     }
     if summary.is_empty() {
         return Ok(());

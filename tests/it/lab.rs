@@ -303,8 +303,8 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = listener.local_addr().unwrap().port();
     let poses: Poses = Arc::new(Mutex::new(vec![
-        // In front of the bust's chest, pointing at it.
-        ("Robot".into(), [0.0, 0.3, 1.35], [0.0, 0.0, 0.0, 1.0]),
+        // 30 cm in front of the bust's chest (Z-up: y is toward the back), pointing at it.
+        ("Robot".into(), [0.0, -0.3, 1.2], [0.0, 0.0, 0.0, 1.0]),
     ]));
     let stop = Arc::new(AtomicBool::new(false));
     let (p2, s2) = (poses.clone(), stop.clone());
@@ -319,7 +319,11 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     }
     c.lab.robot = Some(RobotLinkConfig { port: emu.port.clone(), baud: 115_200 });
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
+    let dir = std::env::temp_dir().join(format!("holospray-it-lab-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("live.mcap");
+    let options =
+        RunOptions { lab: lab_links(&c), record: Some(path.clone()), ..Default::default() };
     let mut app = headless_app(&c, &scene, options).unwrap();
     run_for(&mut app, 0.5);
     assert!(emu.events("valve").is_empty(), "no trigger, no spray");
@@ -341,8 +345,23 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     let stats = app.world().resource::<holospray_lab::RobotLinkState>().link.stats();
     // One command per step is left for the link's thread; it writes the newest it finds.
     assert!(stats.commands_sent > 100 && stats.states_in > 50, "{stats:?}");
+    // The live trial, recorded, replays to the same metrics (what came from the hardware is
+    // in the recording as it was used).
+    app.world_mut().resource_mut::<TrialState>().stop_request = Some(StopReason::Operator);
+    holospray_app::run_to_end(&mut app);
+    assert_eq!(holospray_app::recording_error(&app), None);
+    let live = serde_json::to_string(&holospray_app::output::metrics_file(app.world(), 0)).unwrap();
     drop(app);
     server.join().unwrap();
+    let rec = holospray_record::Recording::open(&path).unwrap();
+    let mut replay = holospray_app::replay_app(Arc::new(rec), None, None).unwrap();
+    holospray_app::run_to_end(&mut replay);
+    let again =
+        serde_json::to_string(&holospray_app::output::metrics_file(replay.world(), 0)).unwrap();
+    assert_eq!(live, again, "the live trial's replay differs");
+    let m: serde_json::Value = serde_json::from_str(&live).unwrap();
+    assert!(m["volume_deposited_ml"].as_f64().unwrap_or(0.0) > 0.01, "{live:.300}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The mirror's "live" source: refused without a `[lab]`; with one, the window's trial takes

@@ -110,10 +110,12 @@ pub fn vrpn_ingest(
     }
 }
 
-/// The robot over its serial link: the handle's trigger and the gantry's position come in (in
-/// `Ingest`), the valve and the gantry set-point go out every step (in `Present`, after the
-/// assistance mode and the stale check have had their say). With `trigger_from_device` false
-/// (a simulated participant moves the robot) the device only takes commands.
+/// The robot over its serial link: the handle's trigger comes in (in `Ingest`), the valve and
+/// the gantry set-point go out every step (in `Present`, after the assistance mode and the
+/// stale check have had their say). The nozzle is where the core's gantry model puts it (the
+/// recording replays it exactly); the device's reported position is compared with it
+/// ([`RobotLinkState::max_gantry_gap_m`]). With `trigger_from_device` false (a simulated
+/// participant moves the robot) the device only takes commands.
 pub struct RobotLinkPlugin {
     pub link: Arc<robot_link::RobotLink>,
     pub trigger_from_device: bool,
@@ -127,6 +129,9 @@ pub struct RobotLinkState {
     /// Steps with no fresh state from the device (its trigger then counts as released).
     pub silent_steps: u64,
     pub commands: u64,
+    /// The largest gap seen between the gantry's model (what the spray uses) and the device's
+    /// reported position, m.
+    pub max_gantry_gap_m: f32,
 }
 
 /// A state older than this is not the device's present.
@@ -139,6 +144,7 @@ impl Plugin for RobotLinkPlugin {
             trigger_from_device: self.trigger_from_device,
             silent_steps: 0,
             commands: 0,
+            max_gantry_gap_m: 0.0,
         })
         .add_systems(
             FixedUpdate,
@@ -150,21 +156,16 @@ impl Plugin for RobotLinkPlugin {
     }
 }
 
-fn robot_in(
-    mut state: ResMut<RobotLinkState>,
-    mut nozzles: Query<(&mut Nozzle, &mut UserTrigger)>,
-) {
+fn robot_in(mut state: ResMut<RobotLinkState>, mut nozzles: Query<(&Nozzle, &mut UserTrigger)>) {
     let latest = state.link.latest().filter(|(_, at)| at.elapsed() < STATE_FRESH);
     if latest.is_none() {
         state.silent_steps += 1;
     }
-    for (mut nozzle, mut trigger) in &mut nozzles {
+    for (nozzle, mut trigger) in &mut nozzles {
         match latest {
             Some((s, _)) => {
-                // The gantry is where the device says (the core then moves it on toward the
-                // set-point for this step, as it would the simulated one).
-                let half = 0.5 * nozzle.travel;
-                nozzle.gantry_offset = s.gantry_m.clamp(-half, half);
+                let gap = (s.gantry_m - nozzle.gantry_offset).abs();
+                state.max_gantry_gap_m = state.max_gantry_gap_m.max(gap);
                 if state.trigger_from_device {
                     trigger.0 = s.trigger;
                 }
