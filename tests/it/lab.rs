@@ -432,3 +432,88 @@ fn the_mirror_shows_a_live_trial_from_the_lab_config() {
     drop(r);
     server.join().unwrap();
 }
+
+/// Against VRPN's own server code (`tests/vrpn/holo_server.C` built in a VRPN checkout, as its
+/// header says; its path in `HOLOSPRAY_VRPN_SERVER`): the poses arrive with their values in
+/// the world frame; the server hanging makes the bodies stale and the link drop it after 5 s
+/// of silence; the server killed and started again on the same port is tracked again.
+#[test]
+#[ignore = "needs VRPN's server built from VRPN's sources (see tests/vrpn/holo_server.C)"]
+fn vrpns_own_server() {
+    let server = std::env::var("HOLOSPRAY_VRPN_SERVER")
+        .expect("HOLOSPRAY_VRPN_SERVER: the path of tests/vrpn/holo_server.C built");
+    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let start = || {
+        let mut child = std::process::Command::new(&server)
+            .arg(port.to_string())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+        std::io::BufRead::read_line(&mut out, &mut line).unwrap();
+        assert!(line.starts_with("ready"), "{line}");
+        child
+    };
+    let mut vrpn = start();
+    let c = lab_config(port, 0.5);
+    let scene = load_scene(&c).unwrap();
+    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    run_for(&mut app, 1.5);
+    let check = |app: &mut bevy::app::App| {
+        let (robot, tracking) = body_pose(app, "robot");
+        assert!(!tracking.stale, "the robot is tracked");
+        let p = robot.0.translation;
+        assert!(
+            (p.x - 0.1).abs() < 1e-6 && (p.y - 1.3).abs() < 1e-6 && (p.z - 0.2).abs() < 1e-6,
+            "{p:?}"
+        );
+        let (axis, angle) = robot.0.rotation.to_axis_angle();
+        assert!((axis.y - 1.0).abs() < 1e-5 && (angle - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+        let (bust, _) = body_pose(app, "mannequin");
+        assert!(
+            (bust.0.translation.y - 1.0).abs() < 1e-6 && (bust.0.translation.z + 0.5).abs() < 1e-6
+        );
+        let (head, _) = body_pose(app, "headset");
+        assert!((head.0.translation.y - 1.7).abs() < 1e-6);
+    };
+    check(&mut app);
+    let s = app.world().resource::<holospray_lab::VrpnState>();
+    println!(
+        "VRPN's server: {} samples to the bodies in 1.5 s, {:?}",
+        s.samples_in,
+        s.link.stats()
+    );
+    assert!(s.samples_in > 3 * 200, "{} samples", s.samples_in);
+    // The server hangs (stopped): stale at once, and after 5 s of silence the link lets the
+    // connection go (closing first, so the port is free for the restart: VRPN's server does
+    // not set SO_REUSEADDR). Then it is killed and started again on the same port.
+    // SAFETY: a signal to our own child.
+    unsafe { libc::kill(vrpn.id() as i32, libc::SIGSTOP) };
+    run_for(&mut app, 0.5);
+    assert!(body_pose(&mut app, "robot").1.stale, "the server silent: stale");
+    let t0 = Instant::now();
+    let silent = |app: &bevy::app::App| {
+        let log = app.world().resource::<holospray_lab::VrpnState>().link.stats().log;
+        log.iter().any(|(_, l)| l.contains("nothing from the server for 5 s"))
+    };
+    while t0.elapsed() < Duration::from_secs(10) && !silent(&app) {
+        run_for(&mut app, 0.1);
+    }
+    assert!(silent(&app), "the link gave up a silent server");
+    vrpn.kill().unwrap();
+    vrpn.wait().unwrap();
+    let mut vrpn = start();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) && body_pose(&mut app, "robot").1.stale {
+        run_for(&mut app, 0.1);
+    }
+    run_for(&mut app, 0.2);
+    check(&mut app);
+    let stats = app.world().resource::<holospray_lab::VrpnState>().link.stats();
+    assert_eq!(stats.connections, 2, "{:?}", stats.log);
+    assert_eq!(stats.dropped_jumps + stats.dropped_not_finite, 0);
+    vrpn.kill().unwrap();
+    let _ = vrpn.wait();
+}
