@@ -167,12 +167,15 @@ fn webxr_link(
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
+    /// Run a trial in real time with the lab's hardware and real headsets.
     ///
-    /// Run a trial in real time for real peers: a headset over the built-in WebXR page
-    /// (`--headset webxr`), or the simulated headset. The motion capture and the robot are the
-    /// simulated ones until the lab hardware sources exist. Writes DIR/metrics.json, DIR/dose.png,
-    /// DIR/trial.mcap and DIR/headset_link.json (what the link saw); Ctrl-C stops the trial.
+    /// Run a trial in real time for real peers: the lab's hardware (`--config lab.toml`: the
+    /// motion capture over VRPN, the robot over its serial port; README "Live lab hardware"),
+    /// a headset over the built-in WebXR page (`--headset webxr`), hl2ss, or the simulated
+    /// headset. What the configuration leaves out is simulated (the mocap and the participant)
+    /// or absent (the robot). Writes DIR/metrics.json, DIR/dose.png, DIR/trial.mcap,
+    /// DIR/headset_link.json and DIR/lab_links.json (what the links saw); Ctrl-C stops the
+    /// trial.
     Live {
         #[command(flatten)]
         trial: TrialArgs,
@@ -196,6 +199,8 @@ enum Command {
         #[arg(long, value_name = "S")]
         duration: Option<f64>,
     },
+    /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
+    ///
     /// A simulated participant sweeps the target pattern with the robot (hand speed, tremor and
     /// reaction time drawn from the seed) until it sees no more reasonable progress or the
     /// longest trial is reached. Same seed and inputs, byte-identical outputs.
