@@ -3,9 +3,13 @@
 counts that fit the trial's metrics.json. Used by .ci/run.
 
     python3 tests/python/check_rrd.py TRIAL.rrd metrics.json [--headset [--truth]] [--streamed]
+        [--stale]
 
 --headset: the run had a headset (poses, registration, calibration residuals); --truth: and
 a simulated one, whose hologram error against the truth is logged (not in a replay).
+
+--stale: the motion capture lost the robot during the trial: the events must say when it went
+stale and when it was tracked again, in that order.
 
 --streamed: the log came through a viewer's gRPC server (`rerun --save`), which writes no
 footer; it is merged with `rerun rrd merge` (which decodes every chunk) before verifying.
@@ -97,6 +101,19 @@ if "--headset" in flags:
     events_needed = 5  # start, collecting, solved, stop, finished
     if events < events_needed:
         problems.append(f"{events} events with the headset (expected {events_needed})")
+
+if "--stale" in flags:
+    text = run("rrd", "print", "-vvv", path)
+    marks = re.findall(r"robot (stale|tracked again) at ([0-9.]+) s", text)
+    marks = sorted(((float(t), kind) for kind, t in marks))
+    kinds = [k for _, k in marks]
+    if "stale" not in kinds or "tracked again" not in kinds:
+        problems.append(f"no robot stale / tracked again events: {marks[:6]}")
+    elif any(a == b for a, b in zip(kinds, kinds[1:])) or kinds[0] != "stale":
+        problems.append(f"stale and tracked-again events out of turn: {marks[:10]}")
+    else:
+        print(f"rrd: the robot went stale {kinds.count('stale')} times, each followed by "
+              f"'tracked again' (first at {marks[0][0]:.2f} s)")
 
 if problems:
     sys.exit("rrd: " + path + ":\n  " + "\n  ".join(problems))
