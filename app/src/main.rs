@@ -286,6 +286,12 @@ enum Command {
         /// Replays are not recorded again.
         #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant", "drive"])]
         replay: Option<PathBuf>,
+        /// Open on the live source: the lab's hardware in the [lab] of --config lab.toml (the
+        /// motion capture over VRPN, the robot over its serial port; README "Live lab
+        /// hardware"). The window's source section switches between simulated, replay and
+        /// live.
+        #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
+        live: bool,
         /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
         /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
         #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
@@ -506,6 +512,7 @@ fn run(command: Command) -> Result<(), String> {
             screenshot,
             frames,
             replay,
+            live,
             drive,
             study,
             study_auto,
@@ -586,6 +593,7 @@ fn run(command: Command) -> Result<(), String> {
             }
             let source = match &replay {
                 Some(path) => TrialSource::Replay(path.clone()),
+                None if live => TrialSource::Live,
                 None => TrialSource::Simulated,
             };
             let mut hint = first_setup(&cfg, participant);

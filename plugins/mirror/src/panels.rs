@@ -80,6 +80,7 @@ pub(crate) fn panels(
                 calibration(ui, &runner, shown.headset_marker.is_some());
                 ui.separator();
                 headset_link(ui, &runner);
+                lab_links(ui, &runner);
                 ui.label(egui::RichText::new("View").strong());
                 ui.horizontal(|ui| {
                     ui.selectable_value(&mut *camera, ViewCamera::Orbit, "orbit");
@@ -390,6 +391,48 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
         if let Some(e) = q.error_mm {
             ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
         }
+    }
+}
+
+/// The lab's hardware links of a live trial: the motion capture's connection and counts, the
+/// robot's port, commands and refused frames; each link's last log line.
+fn lab_links(ui: &mut egui::Ui, runner: &TrialRunner) {
+    let world = runner.world();
+    let red = egui::Color32::from_rgb(255, 90, 70);
+    if let Some(v) = world.get_resource::<holospray_lab::VrpnState>() {
+        let s = v.link.stats();
+        ui.label(egui::RichText::new("Motion capture (VRPN)").strong());
+        let line = format!("{} ({} connection(s))", v.link.config.server, s.connections);
+        if s.connected {
+            ui.label(format!("connected to {line}"));
+        } else {
+            ui.colored_label(red, format!("not connected: {line}"));
+        }
+        ui.label(format!(
+            "{} reports kept; dropped: {} jumps, {} not finite",
+            s.reports_kept, s.dropped_jumps, s.dropped_not_finite
+        ));
+        if let Some((t, l)) = s.log.last() {
+            ui.label(format!("{t:.1} s: {l}"));
+        }
+        ui.separator();
+    }
+    if let Some(r) = world.get_resource::<holospray_lab::RobotLinkState>() {
+        let s = r.link.stats();
+        ui.label(egui::RichText::new("Robot link").strong());
+        if s.connected {
+            ui.label(format!("{} open", r.link.port));
+        } else {
+            ui.colored_label(red, format!("{} not open", r.link.port));
+        }
+        ui.label(format!(
+            "{} commands, {} states, {} frames refused, {} heartbeat trips",
+            s.commands_sent, s.states_in, s.rejected, s.heartbeat_trips
+        ));
+        if let Some((t, l)) = s.log.last() {
+            ui.label(format!("{t:.1} s: {l}"));
+        }
+        ui.separator();
     }
 }
 
