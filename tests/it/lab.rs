@@ -280,7 +280,7 @@ fn robot_commands_round_trip_over_a_pty_the_heartbeat_shuts_the_valve_and_bad_fr
     bad[7] ^= 0x01;
     std::fs::OpenOptions::new().write(true).open(&emu.port).unwrap().write_all(&bad).unwrap();
     wait_for("the device refusing the corrupted command", || !emu.events("rejected").is_empty());
-    // Commands stop (a stalled frame loop): the heartbeat shuts the valve after 100 ms.
+    // Commands stop (a stalled frame loop): the heartbeat shuts the valve after 90 ms.
     let last = Instant::now();
     let stopped = holospray_lab::emulator::mono();
     wait_for("the heartbeat", || {
@@ -293,8 +293,9 @@ fn robot_commands_round_trip_over_a_pty_the_heartbeat_shuts_the_valve_and_bad_fr
         .expect("a heartbeat shut in the device's log");
     let after = shut["mono"].as_f64().unwrap() - stopped;
     println!("valve shut by the heartbeat {:.1} ms after the last command", after * 1000.0);
-    // 100 ms by the firmware; the margin above is this machine's thread scheduling.
-    assert!((0.090..=0.100 + 0.010).contains(&after), "{after}");
+    // 90 ms by the firmware; the margin above is this machine's thread scheduling.
+    let heartbeat = holospray_lab::robot::HEARTBEAT_S;
+    assert!((heartbeat - 0.010..=heartbeat + 0.010).contains(&after), "{after}");
     assert!(last.elapsed() < Duration::from_secs(1));
 }
 

@@ -31,8 +31,12 @@ pub const KIND_COMMAND: u8 = 0x01;
 pub const KIND_STATE: u8 = 0x81;
 /// The longest payload.
 pub const MAX_PAYLOAD: usize = 16;
-/// The device shuts the valve when no command has come for this long, seconds.
-pub const HEARTBEAT_S: f64 = 0.100;
+/// The device shuts the valve when no command has come for this long, seconds: 90 ms, so that
+/// a holospray killed at any moment is answered within 100 ms, however soon after a command it
+/// died (commands come every step, 8.3 ms at 120 Hz) and however late the device wakes (a
+/// margin of 10 ms). Measured with the emulator before this margin: 94.8–99.7 ms from the kill
+/// with a 100 ms heartbeat, too close to the limit.
+pub const HEARTBEAT_S: f64 = 0.090;
 
 /// CRC-16/CCITT-FALSE.
 pub fn crc16(bytes: &[u8]) -> u16 {
@@ -345,7 +349,7 @@ mod tests {
     }
 
     #[test]
-    fn the_heartbeat_shuts_the_valve_100_ms_after_the_last_command() {
+    fn the_heartbeat_shuts_the_valve_90_ms_after_the_last_command() {
         let mut fw = Firmware::new(0.025, 0.1, 1.0);
         let open = Command { valve: true, gantry_m: 0.05 };
         assert_eq!(
@@ -353,14 +357,14 @@ mod tests {
             Some(FirmwareEvent::Valve { open: true, heartbeat: false })
         );
         assert_eq!(fw.setpoint_m, 0.025, "clamped to the travel");
-        assert_eq!(fw.deadline(), Some(1.1));
+        assert_eq!(fw.deadline(), Some(1.0 + HEARTBEAT_S));
         assert_eq!(fw.tick(1.05), None);
         assert!(fw.valve);
         assert_eq!(fw.command(1.05, 2, open), None, "a command is a heartbeat");
-        assert_eq!(fw.tick(1.149), None);
-        assert_eq!(fw.tick(1.15), Some(FirmwareEvent::Valve { open: false, heartbeat: true }));
-        assert!(!fw.valve && fw.state(1.15).heartbeat_tripped);
-        assert!((fw.gantry_m - 0.015).abs() < 1e-6, "0.1 m/s for 0.15 s: {}", fw.gantry_m);
+        assert_eq!(fw.tick(1.139), None);
+        assert_eq!(fw.tick(1.14), Some(FirmwareEvent::Valve { open: false, heartbeat: true }));
+        assert!(!fw.valve && fw.state(1.14).heartbeat_tripped);
+        assert!((fw.gantry_m - 0.014).abs() < 1e-6, "0.1 m/s for 0.14 s: {}", fw.gantry_m);
         fw.command(1.2, 3, Command { valve: false, gantry_m: 0.0 });
         assert!(!fw.state(1.2).heartbeat_tripped, "cleared by the next command");
     }

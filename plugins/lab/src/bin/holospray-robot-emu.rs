@@ -1,7 +1,7 @@
 //! holospray-robot-emu: the robot's firmware on a pseudo-terminal, for tests and demos
 //! without the robot. It makes a pty pair, prints the port to give holospray
 //! (`{"event":"ready","port":"/dev/pts/N"}`), and then runs the firmware's logic
-//! (`holospray_lab::robot::Firmware`): commands in, the valve and the gantry, the 100 ms
+//! (`holospray_lab::robot::Firmware`): commands in, the valve and the gantry, the 90 ms
 //! heartbeat, a state frame every 10 ms. Every valve change, and the frames it refused, are
 //! printed as JSON lines with the time on CLOCK_MONOTONIC (`mono`, s), so a test can compare
 //! them with when it killed holospray.
