@@ -45,6 +45,12 @@ fn connect(app: &bevy::app::App) -> Ws {
     ws
 }
 
+/// A read that found nothing within the socket's timeout (try again).
+fn nothing_yet(e: &tungstenite::Error) -> bool {
+    matches!(e, tungstenite::Error::Io(e)
+        if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut))
+}
+
 /// Reads what has arrived, stepping the app between tries, until `done` or ~5 s.
 fn read_until(
     app: &mut bevy::app::App,
@@ -62,11 +68,7 @@ fn read_until(
                     return got;
                 }
             }
-            Err(tungstenite::Error::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+            Err(e) if nothing_yet(&e) => {}
             Err(e) => panic!("the link failed: {e} after {got:?}"),
         }
     }
@@ -80,11 +82,7 @@ fn close_reason(app: &mut bevy::app::App, ws: &mut Ws) -> String {
             Ok(Message::Close(Some(f))) => return f.reason.to_string(),
             Ok(Message::Close(None)) => return String::new(),
             Ok(_) => {}
-            Err(tungstenite::Error::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+            Err(e) if nothing_yet(&e) => {}
             Err(e) => return format!("(no close frame: {e})"),
         }
     }
@@ -563,11 +561,7 @@ fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
                 view.binary(&b).unwrap();
             }
             Ok(_) => {}
-            Err(tungstenite::Error::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
+            Err(e) if nothing_yet(&e) => {}
             Err(e) => panic!("the link over TLS failed: {e}"),
         }
         if view.mesh.is_some() && view.texel_messages > 0 {

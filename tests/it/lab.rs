@@ -56,6 +56,20 @@ fn body_pose(app: &mut bevy::app::App, name: &str) -> (Pose, Tracking) {
     (*p, *t)
 }
 
+/// The robot the servers here report, Z-up (0.1, −0.2, 1.3) turned 90° about z, is tracked at
+/// (0.1, 1.3, 0.2) turned 90° about y in the world frame.
+fn assert_robot_as_served(app: &mut bevy::app::App) {
+    let (robot, tracking) = body_pose(app, "robot");
+    assert!(!tracking.stale, "the robot is tracked");
+    let p = robot.0.translation;
+    assert!(
+        (p.x - 0.1).abs() < 1e-6 && (p.y - 1.3).abs() < 1e-6 && (p.z - 0.2).abs() < 1e-6,
+        "{p:?}"
+    );
+    let (axis, angle) = robot.0.rotation.to_axis_angle();
+    assert!((axis.y - 1.0).abs() < 1e-5 && (angle - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+}
+
 #[test]
 fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
@@ -88,15 +102,7 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
     let options = RunOptions { lab: lab_links(&c), ..Default::default() };
     let mut app = headless_app(&c, &scene, options).unwrap();
     run_for(&mut app, 1.0);
-    let (robot, tracking) = body_pose(&mut app, "robot");
-    assert!(!tracking.stale, "the robot is tracked");
-    let p = robot.0.translation;
-    assert!(
-        (p.x - 0.1).abs() < 1e-6 && (p.y - 1.3).abs() < 1e-6 && (p.z - 0.2).abs() < 1e-6,
-        "{p:?}"
-    );
-    let (axis, angle) = robot.0.rotation.to_axis_angle();
-    assert!((axis.y - 1.0).abs() < 1e-5 && (angle - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+    assert_robot_as_served(&mut app);
     let (head, _) = body_pose(&mut app, "headset");
     assert!((head.0.translation.y - 1.7).abs() < 1e-6, "the headset marker: {head:?}");
     let state = app.world().resource::<holospray_lab::VrpnState>();
@@ -463,15 +469,7 @@ fn vrpns_own_server() {
     let mut app = headless_app(&c, &scene, options).unwrap();
     run_for(&mut app, 1.5);
     let check = |app: &mut bevy::app::App| {
-        let (robot, tracking) = body_pose(app, "robot");
-        assert!(!tracking.stale, "the robot is tracked");
-        let p = robot.0.translation;
-        assert!(
-            (p.x - 0.1).abs() < 1e-6 && (p.y - 1.3).abs() < 1e-6 && (p.z - 0.2).abs() < 1e-6,
-            "{p:?}"
-        );
-        let (axis, angle) = robot.0.rotation.to_axis_angle();
-        assert!((axis.y - 1.0).abs() < 1e-5 && (angle - std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+        assert_robot_as_served(app);
         let (bust, _) = body_pose(app, "mannequin");
         assert!(
             (bust.0.translation.y - 1.0).abs() < 1e-6 && (bust.0.translation.z + 0.5).abs() < 1e-6

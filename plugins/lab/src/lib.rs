@@ -12,6 +12,7 @@ pub mod robot;
 pub mod robot_link;
 pub mod vrpn;
 pub mod vrpn_link;
+mod worker;
 
 use bevy::prelude::*;
 use holospray::components::*;

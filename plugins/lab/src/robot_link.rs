@@ -35,10 +35,8 @@ struct Shared {
 
 impl Shared {
     fn log(&self, text: String) {
-        if let Ok(mut s) = self.stats.lock()
-            && s.log.len() < 1000
-        {
-            s.log.push((self.started.elapsed().as_secs_f64(), text));
+        if let Ok(mut s) = self.stats.lock() {
+            crate::worker::push_log(&mut s.log, self.started, text);
         }
     }
 }
@@ -95,7 +93,7 @@ impl Drop for RobotLink {
 }
 
 fn run(shared: &Shared, port: &str, baud: u32) {
-    let mut backoff = 0.25;
+    let mut backoff = crate::worker::Backoff::new(4.0);
     while !shared.stop.load(Ordering::Relaxed) {
         let opened = serialport::new(port, baud)
             .timeout(Duration::from_millis(1))
@@ -107,16 +105,12 @@ fn run(shared: &Shared, port: &str, baud: u32) {
         let mut p = match opened {
             Ok(p) => p,
             Err(e) => {
-                shared.log(format!("cannot open {port}: {e}; again in {backoff:.2} s"));
-                let end = Instant::now() + Duration::from_secs_f64(backoff);
-                while Instant::now() < end && !shared.stop.load(Ordering::Relaxed) {
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                backoff = (backoff * 2.0f64).min(4.0);
+                shared.log(format!("cannot open {port}: {e}; again in {:.2} s", backoff.next));
+                backoff.wait(&shared.stop);
                 continue;
             }
         };
-        backoff = 0.25;
+        backoff.reset();
         shared.log(format!("opened {port} at {baud} baud"));
         if let Ok(mut s) = shared.stats.lock() {
             s.connected = true;

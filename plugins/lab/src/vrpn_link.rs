@@ -74,10 +74,8 @@ struct Shared {
 
 impl Shared {
     fn log(&self, text: String) {
-        if let Ok(mut s) = self.stats.lock()
-            && s.log.len() < 1000
-        {
-            s.log.push((self.started.elapsed().as_secs_f64(), text));
+        if let Ok(mut s) = self.stats.lock() {
+            crate::worker::push_log(&mut s.log, self.started, text);
         }
     }
 }
@@ -136,20 +134,13 @@ fn resolve(server: &str) -> Result<SocketAddr, String> {
         .ok_or_else(|| format!("the VRPN server {server} has no address"))
 }
 
-fn sleep_unless_stopped(shared: &Shared, d: Duration) {
-    let end = Instant::now() + d;
-    while Instant::now() < end && !shared.stop.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 fn run(shared: &Shared, config: &VrpnLinkConfig) {
     let mut filters: Vec<JumpFilter> = config
         .trackers
         .iter()
         .map(|_| JumpFilter::new(config.max_speed, config.max_turn, config.relock_s))
         .collect();
-    let mut backoff = 0.25;
+    let mut backoff = crate::worker::Backoff::new(config.max_backoff_s);
     while !shared.stop.load(Ordering::Relaxed) {
         let outcome = resolve(&config.server).and_then(|addr| {
             let s = TcpStream::connect_timeout(&addr, Duration::from_secs(1))
@@ -159,9 +150,8 @@ fn run(shared: &Shared, config: &VrpnLinkConfig) {
         let (addr, stream) = match outcome {
             Ok(x) => x,
             Err(e) => {
-                shared.log(format!("{e}; again in {backoff:.2} s"));
-                sleep_unless_stopped(shared, Duration::from_secs_f64(backoff));
-                backoff = (backoff * 2.0).min(config.max_backoff_s);
+                shared.log(format!("{e}; again in {:.2} s", backoff.next));
+                backoff.wait(&shared.stop);
                 continue;
             }
         };
@@ -175,14 +165,13 @@ fn run(shared: &Shared, config: &VrpnLinkConfig) {
             s.connected = false;
         }
         if reported {
-            backoff = 0.25;
+            backoff.reset();
         }
         if shared.stop.load(Ordering::Relaxed) {
             break;
         }
-        shared.log(format!("connection to {addr} ended: {why}; again in {backoff:.2} s"));
-        sleep_unless_stopped(shared, Duration::from_secs_f64(backoff));
-        backoff = (backoff * 2.0).min(config.max_backoff_s);
+        shared.log(format!("connection to {addr} ended: {why}; again in {:.2} s", backoff.next));
+        backoff.wait(&shared.stop);
     }
 }
 
