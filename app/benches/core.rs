@@ -10,7 +10,8 @@
 //!   simulated seconds per wall second.
 //! - `outputs`: the default participant's trial (area, seed 1) with nothing written, recorded
 //!   to MCAP, and recorded and logged to an .rrd file (the target: both together cost
-//!   at most 10 % of the trial's time); a paired run prints the ratios.
+//!   at most 10 % of the trial's frame time); a paired run prints the ratios of the frames, of
+//!   the frame loop's CPU and of the whole trial until both files are closed.
 //! - `headset`: the headset link's frame-time cost with 0 and 4 WebSocket clients against the
 //!   trial without it (paired), and in real time the bytes per second and the texel latency to
 //!   one client on loopback.
@@ -368,7 +369,7 @@ fn outputs(c: &mut Criterion) {
         let first = median(first_last[i].iter().map(|p| p.0).collect());
         let last = median(first_last[i].iter().map(|p| p.1).collect());
         println!(
-            "outputs/{v}: first frame {:.1} ms, last frame (the files closed) {:.1} ms (medians)",
+            "outputs/{v}: first frame {:.1} ms, last frame (it hands the close to the writers) {:.1} ms (medians)",
             first * 1e3,
             last * 1e3
         );

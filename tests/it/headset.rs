@@ -354,9 +354,14 @@ fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
     let mut app = headless_app(&c, &scene, options).unwrap();
     let mut got = Vec::new();
     let mut textured = false;
+    // The robot's poses as the steps went (the link's commands trail the steps a little).
+    let mut robot_path = Vec::new();
     for _ in 0..4000 {
         app.update();
         let world = app.world_mut();
+        let robot =
+            world.query_filtered::<&Pose, bevy::prelude::With<Robot>>().single(world).unwrap().0;
+        robot_path.push(robot.translation);
         let h = world.query::<&HeadsetPose>().single(world).unwrap();
         got = h.samples.iter().chain(h.latest.iter()).map(|s| (s.t_source, s.pose)).collect();
         textured = commands.lock().unwrap().iter().any(|(id, _)| *id == 5);
@@ -379,10 +384,8 @@ fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
         .map(|(_, p)| u32::from_le_bytes(p[..4].try_into().unwrap()))
         .collect();
     assert_eq!(creates, vec![1, 3, 2, 5], "capsule, cube, cylinder, quad");
-    // The robot (the cube, key 102) in Unity's frame: z flipped from the robot's pose.
-    let world = app.world_mut();
-    let robot =
-        world.query_filtered::<&Pose, bevy::prelude::With<Robot>>().single(world).unwrap().0;
+    // The robot (the cube, key 102) in Unity's frame: z flipped from the robot's pose at one
+    // of the steps (not necessarily the last: under load the link's thread trails the steps).
     let placed: Vec<[f32; 3]> = cmds
         .iter()
         .filter(|(id, p)| *id == 2 && u32::from_le_bytes(p[..4].try_into().unwrap()) == 102)
@@ -391,12 +394,20 @@ fn hl2ss_head_poses_come_in_and_rus_commands_go_out() {
         })
         .collect();
     assert!(!placed.is_empty());
-    let near = placed.iter().any(|p| {
-        (p[0] - robot.translation.x).abs() < 0.05
-            && (p[1] - robot.translation.y).abs() < 0.05
-            && (p[2] + robot.translation.z).abs() < 0.05
-    });
-    assert!(near, "robot at {:?}, placed at {:?}", robot.translation, placed.last());
+    let near = |p: &[f32; 3]| {
+        robot_path.iter().any(|r| {
+            (p[0] - r.x).abs() < 0.005 && (p[1] - r.y).abs() < 0.005 && (p[2] + r.z).abs() < 0.005
+        })
+    };
+    let matched = placed.iter().filter(|p| near(p)).count();
+    assert!(
+        matched * 2 > placed.len(),
+        "{matched} of {} placements match a robot pose of the trial (z flipped); last robot at \
+         {:?}, last placed at {:?}",
+        placed.len(),
+        robot_path.last(),
+        placed.last()
+    );
     let (_, tex) = cmds.iter().find(|(id, _)| *id == 5).unwrap();
     assert_eq!(&tex[4..8], b"\x89PNG", "the texture is a PNG file");
 }

@@ -54,6 +54,36 @@ fn a_replay_gives_the_recorded_metrics_to_the_bit() {
     }
 }
 
+/// The trial's last frame only tells the writers to close (it does not wait for them); an app
+/// dropped right after it still leaves a whole MCAP and a whole .rrd.
+#[test]
+fn files_closing_after_the_last_frame_are_whole_when_the_app_goes() {
+    let mut c = Config::default();
+    c.sim.max_duration_s = 4.0;
+    let scene = load_scene(&c).unwrap();
+    let (mcap, rrd) = (temp("dropped.mcap"), temp("dropped.rrd"));
+    let options = RunOptions {
+        record: Some(mcap.clone()),
+        rerun: Some(holospray_rerun::RerunSink::Save(rrd.clone())),
+        ..Default::default()
+    };
+    let mut app = headless_app(&c, &scene, options).unwrap();
+    use holospray::components::{TrialPhase, TrialState};
+    let mut steps = 0;
+    while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < 2000 {
+        app.update();
+        steps += 1;
+    }
+    assert_eq!(app.world().resource::<TrialState>().phase, TrialPhase::Finished);
+    drop(app);
+    let rec = Recording::open(&mcap).unwrap();
+    assert!(rec.is_complete(), "{:?}", rec.cut_short);
+    assert!(rec.metrics.is_some(), "no metrics message");
+    let bytes = std::fs::read(&rrd).unwrap();
+    let tail = &bytes[bytes.len() - 16..];
+    assert!(tail.windows(8).any(|w| w == b"RRF2FOOT"), "no footer: the .rrd was not finished");
+}
+
 #[test]
 fn a_counterfactual_replay_keeps_the_motion_and_changes_the_robot() {
     let (original, path) = recorded("strips", "manual", 5, "counterfactual.mcap");

@@ -1,12 +1,13 @@
 //! The recorder, in [`FrameSystems::Present`]: writes each step's inputs and the run's outputs.
 
 use crate::format::*;
-use crate::writer::{PoseRecord, RecordError, Recorder};
+use crate::writer::{Closing, PoseRecord, RecordError, Recorder};
 use base64::Engine as _;
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use foxglove::messages::{CompressedImage, FrameTransform, FrameTransforms, Log, Timestamp};
 use holospray::components::*;
+use holospray::domain::dose_image::AtlasPainter;
 use holospray::systems::{FrameSystems, due};
 use std::path::PathBuf;
 
@@ -20,11 +21,13 @@ impl Plugin for RecordPlugin {
         let recorder = Recorder::create(&self.path);
         app.insert_resource(RecordState {
             recorder: None,
+            closing: None,
             error: None,
             started: false,
             last: Last::default(),
             bodies: Vec::new(),
             nozzle: None,
+            painter: None,
         });
         match recorder {
             Ok(r) => app.world_mut().resource_mut::<RecordState>().recorder = Some(r),
@@ -34,10 +37,12 @@ impl Plugin for RecordPlugin {
     }
 }
 
-/// The recorder and what it last wrote.
-#[derive(Resource)]
+/// The recorder and what it last wrote. (`Default`: no recording.)
+#[derive(Resource, Default)]
 pub struct RecordState {
     pub recorder: Option<Recorder>,
+    /// The recording after the trial's last frame, while its writer closes the file.
+    closing: Option<Closing>,
     /// The first error (the recording stops; the trial goes on).
     pub error: Option<String>,
     started: bool,
@@ -46,6 +51,8 @@ pub struct RecordState {
     bodies: Vec<(Entity, String, String, bool)>,
     /// The robot's nozzle.
     nozzle: Option<Entity>,
+    /// The dose snapshots' picture, kept between snapshots (used on the writer thread only).
+    painter: Option<std::sync::Arc<std::sync::Mutex<AtlasPainter>>>,
 }
 
 #[derive(Default)]
@@ -58,9 +65,23 @@ struct Last {
 }
 
 impl RecordState {
-    /// Writes the summary and closes the file (the trial's end, or Ctrl-C). Returns its path.
+    /// Writes the summary and closes the file (the trial's end, or Ctrl-C), or waits for the
+    /// writer to have closed it (after the trial's last frame); returns its path. An error is
+    /// kept in [`RecordState::error`] too. `None` once closed.
     pub fn finish(&mut self) -> Option<Result<PathBuf, RecordError>> {
-        self.recorder.take().map(Recorder::finish)
+        if let Some(r) = self.recorder.take() {
+            self.closing = Some(r.finish_in_background());
+        }
+        let result = self.closing.take().map(Closing::wait);
+        if let Some(Err(e)) = &result {
+            self.error.get_or_insert(e.to_string());
+        }
+        result
+    }
+
+    /// Whether the file is still being written (not yet closed by [`RecordState::finish`]).
+    pub fn is_open(&self) -> bool {
+        self.recorder.is_some() || self.closing.is_some()
     }
 }
 
@@ -98,7 +119,10 @@ fn log(level: i32, ns: i64, message: String) -> Log {
 
 /// One step of recording.
 pub fn record_step(world: &mut World) {
-    let Some(mut state) = world.remove_resource::<RecordState>() else { return };
+    // Taken out of its slot, not removed from the world: a resource removed and inserted again
+    // moves between archetypes every step.
+    let Some(mut slot) = world.get_resource_mut::<RecordState>() else { return };
+    let mut state = std::mem::take(&mut *slot);
     // Hand the messages to the writer every 0.1 s (each hand-over wakes its thread).
     let clock = *world.resource::<TrialClock>();
     let hand_over = due(clock.step, clock.dt, 10.0)
@@ -112,7 +136,7 @@ pub fn record_step(world: &mut World) {
         state.error.get_or_insert(e.to_string());
         state.recorder = None; // stop recording; the trial goes on
     }
-    world.insert_resource(state);
+    *world.resource_mut::<RecordState>() = state;
 }
 
 fn ns_f(t: f64) -> i64 {
@@ -336,7 +360,11 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     }
     let finished = trial.phase == TrialPhase::Finished;
     if due(step, dt, r.dose_snapshot_hz) || finished {
-        write_doses(world, rec, log_ns, clock.t())?;
+        let painter = state.painter.get_or_insert_with(|| {
+            let surface = &world.resource::<MannequinSurface>().0;
+            std::sync::Arc::new(std::sync::Mutex::new(AtlasPainter::new(&surface.atlas)))
+        });
+        write_doses(world, rec, painter.clone(), log_ns, clock.t())?;
     }
     if finished {
         let metrics = holospray::systems::trial_metrics(world);
@@ -347,8 +375,10 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             log_ns,
             &log(2, log_ns as i64, format!("trial finished: score {:.3}", metrics.score)),
         )?;
-        if let Some(r) = state.finish() {
-            r?;
+        // The writer closes the file on its thread; `finish` waits for it (the end of
+        // `run_to_end`, the mirror's runner), so this frame does not.
+        if let Some(r) = state.recorder.take() {
+            state.closing = Some(r.finish_in_background());
         }
     }
     Ok(())
@@ -373,7 +403,13 @@ pub fn doses_json(t: f64, width: u32, height: u32, doses: &[f32]) -> Vec<u8> {
 
 /// Queues a dose snapshot: the doses are copied here, and encoded (raw doses as base64, the
 /// colour map as PNG) on the writer thread.
-fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result<(), RecordError> {
+fn write_doses(
+    world: &World,
+    rec: &mut Recorder,
+    painter: std::sync::Arc<std::sync::Mutex<AtlasPainter>>,
+    log_ns: u64,
+    t: f64,
+) -> Result<(), RecordError> {
     let doses = world.resource::<DoseMirror>().0.clone();
     let surface = world.resource::<MannequinSurface>().0.clone();
     let pattern = world.resource::<TargetPattern>();
@@ -388,16 +424,25 @@ fn write_doses(world: &World, rec: &mut Recorder, log_ns: u64, t: f64) -> Result
         )?;
         // Only the atlas (the legend is for people reading the PNG).
         let png = {
-            let img = holospray::domain::dose_image::atlas_rgb(atlas, &is_target, &doses, t_dose);
-            let img = image::RgbImage::from_raw(img.width, img.height, img.pixels)
-                .ok_or_else(|| RecordError("dose image: wrong size".into()))?;
+            // Repainted where the doses changed since the last snapshot (the same pixels as
+            // `atlas_rgb`).
+            let mut painter =
+                painter.lock().map_err(|_| RecordError("dose image: painter failed".into()))?;
+            let img = painter.paint(atlas, &is_target, &doses, t_dose);
             let mut out = Vec::new();
             let encoder = image::codecs::png::PngEncoder::new_with_quality(
                 &mut out,
                 image::codecs::png::CompressionType::Fast,
                 image::codecs::png::FilterType::Adaptive,
             );
-            img.write_with_encoder(encoder).map_err(|e| RecordError(e.to_string()))?;
+            image::ImageEncoder::write_image(
+                encoder,
+                &img.pixels,
+                img.width,
+                img.height,
+                image::ExtendedColorType::Rgb8,
+            )
+            .map_err(|e| RecordError(format!("dose image: {e}")))?;
             out
         };
         sink.proto(

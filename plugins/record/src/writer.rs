@@ -230,15 +230,53 @@ impl Recorder {
     }
 
     /// Writes the summary and closes the file; waits for the writer.
-    pub fn finish(mut self) -> Result<PathBuf, RecordError> {
-        self.close()
+    pub fn finish(self) -> Result<PathBuf, RecordError> {
+        self.finish_in_background().wait()
     }
 
-    fn close(&mut self) -> Result<PathBuf, RecordError> {
+    /// Hands over what is pending and tells the writer to write the summary and close the
+    /// file, without waiting for it: the trial's last frame does not wait for the writer's
+    /// last chunk. [`Closing::wait`] collects the result.
+    pub fn finish_in_background(mut self) -> Closing {
         let flushed = self.flush();
         if let Some(tx) = self.tx.take() {
             let _ = tx.send(Cmd::Finish);
         }
+        Closing { path: self.path.clone(), thread: self.thread.take(), flushed }
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without [`Recorder::finish`] still finishes its file.
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let closing = Closing {
+                path: self.path.clone(),
+                thread: self.thread.take(),
+                flushed: self.flush(),
+            };
+            self.tx = None; // the writer finishes when its channel closes
+            let _ = closing.wait();
+        }
+    }
+}
+
+/// A recording whose writer was told to finish (see [`Recorder::finish_in_background`]).
+pub struct Closing {
+    path: PathBuf,
+    thread: Option<std::thread::JoinHandle<Result<PathBuf, RecordError>>>,
+    /// The result of the last hand-over.
+    flushed: Result<(), RecordError>,
+}
+
+impl Closing {
+    /// Waits for the writer to close the file; its path, or the first error.
+    pub fn wait(mut self) -> Result<PathBuf, RecordError> {
+        self.join()
+    }
+
+    fn join(&mut self) -> Result<PathBuf, RecordError> {
+        let flushed = std::mem::replace(&mut self.flushed, Ok(()));
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(result)) => flushed.and(result),
             Some(Err(_)) => Err(RecordError(format!("{}: the writer failed", self.path.display()))),
@@ -247,11 +285,11 @@ impl Recorder {
     }
 }
 
-impl Drop for Recorder {
-    /// A recorder dropped without [`Recorder::finish`] still finishes its file.
+impl Drop for Closing {
+    /// Not waited for: the file is still finished before the handle goes.
     fn drop(&mut self) {
         if self.thread.is_some() {
-            let _ = self.close();
+            let _ = self.join();
         }
     }
 }

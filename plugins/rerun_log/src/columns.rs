@@ -27,6 +27,11 @@ impl Index {
     fn is_empty(&self) -> bool {
         self.frames.is_empty()
     }
+
+    fn reserved_like(&self) -> Self {
+        let n = self.frames.len();
+        Self { frames: Vec::with_capacity(n), seconds: Vec::with_capacity(n) }
+    }
 }
 
 #[derive(Default)]
@@ -104,6 +109,49 @@ impl Batch {
         self.rows
     }
 
+    /// Takes the rows gathered so far and leaves an empty batch with room for as many of each
+    /// entity's, so that the next batch's columns do not grow (and copy) step by step.
+    pub fn take_reserved(&mut self) -> Batch {
+        let poses = self.poses.iter().map(|(k, p)| {
+            let n = p.translations.len();
+            (
+                *k,
+                Poses {
+                    index: p.index.reserved_like(),
+                    translations: Vec::with_capacity(n),
+                    rotations: Vec::with_capacity(n),
+                },
+            )
+        });
+        let series = self.series.iter().map(|(k, s)| {
+            (
+                *k,
+                Series {
+                    index: s.index.reserved_like(),
+                    values: Vec::with_capacity(s.values.len()),
+                },
+            )
+        });
+        let points = self.points.iter().map(|(k, p)| {
+            (
+                *k,
+                Points {
+                    index: p.index.reserved_like(),
+                    lengths: Vec::with_capacity(p.lengths.len()),
+                    // A little more: the number of particles in flight varies.
+                    positions: Vec::with_capacity(p.positions.len() + p.positions.len() / 4),
+                },
+            )
+        });
+        let next = Batch {
+            poses: poses.collect(),
+            series: series.collect(),
+            points: points.collect(),
+            rows: 0,
+        };
+        std::mem::replace(self, next)
+    }
+
     /// Sends every entity's rows as columns and empties the batch.
     pub fn send(&mut self, rec: &RecordingStream) -> Result<(), RecordingStreamError> {
         for (entity, p) in &mut self.poses {
@@ -136,5 +184,31 @@ impl Batch {
         }
         self.rows = 0;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reserved_batch_is_empty_with_room_for_the_last_ones_rows() {
+        let mut b = Batch::default();
+        for step in 0..100u64 {
+            b.pose("world/robot", step, step as f64 / 120.0, [0.0; 3], [0.0, 0.0, 0.0, 1.0]);
+            b.scalar("plots/score", step, 0.0, 0.5);
+            b.points("world/particles", step, 0.0, (0..7).map(|i| [i as f32; 3]));
+        }
+        let taken = b.take_reserved();
+        assert_eq!(taken.rows(), 300);
+        assert_eq!(taken.points["world/particles"].positions.len(), 700);
+        assert_eq!(b.rows(), 0);
+        let p = &b.poses["world/robot"];
+        assert!(p.index.is_empty() && p.translations.is_empty());
+        assert!(p.translations.capacity() >= 100 && p.index.frames.capacity() >= 100);
+        assert!(b.series["plots/score"].values.capacity() >= 100);
+        let pts = &b.points["world/particles"];
+        assert!(pts.positions.is_empty() && pts.positions.capacity() >= 700);
+        assert!(pts.lengths.capacity() >= 100);
     }
 }

@@ -112,6 +112,7 @@ impl Plugin for RerunPlugin {
         };
         app.insert_resource(RerunState {
             worker: worker.and_then(Result::ok),
+            closing: None,
             error,
             started: false,
             texture: None,
@@ -156,8 +157,11 @@ enum Work {
 /// gathers numbers), in the order it is given them.
 struct Worker {
     tx: std::sync::mpsc::SyncSender<Work>,
-    thread: std::thread::JoinHandle<(Result<(), String>, Option<DoseTexture>)>,
+    thread: LoggerThread,
 }
+
+/// The logging thread: its result and the texture as last sent.
+type LoggerThread = std::thread::JoinHandle<(Result<(), String>, Option<DoseTexture>)>;
 
 /// Hand-overs queued before new ones are dropped (a viewer that cannot keep up must not stall
 /// the trial).
@@ -251,10 +255,12 @@ fn send_texture(
     Ok(())
 }
 
-/// The logger's frame-loop side, and what it last sent.
-#[derive(Resource)]
+/// The logger's frame-loop side, and what it last sent. (`Default`: no log.)
+#[derive(Resource, Default)]
 pub struct RerunState {
     worker: Option<Worker>,
+    /// The logging thread after the trial's last frame, while it sends the rest and closes.
+    closing: Option<LoggerThread>,
     /// The first error (logging stops; the trial goes on).
     pub error: Option<String>,
     started: bool,
@@ -279,6 +285,8 @@ struct SceneEntities {
     nozzle: Option<Entity>,
     headset: Option<Entity>,
     particles: QueryState<(&'static SprayParticle, &'static Position)>,
+    /// The tracked bodies' tracking state (a body lost and found again).
+    tracking: QueryState<(Entity, &'static TrackedBody, &'static Tracking)>,
 }
 
 impl SceneEntities {
@@ -310,6 +318,7 @@ impl SceneEntities {
             nozzle,
             headset,
             particles: world.query(),
+            tracking: world.query(),
         }
     }
 }
@@ -324,15 +333,24 @@ struct Last {
     stale: std::collections::HashSet<Entity>,
 }
 
+impl Drop for RerunState {
+    /// A log that was closing when the app went is still closed before it goes (its file whole).
+    fn drop(&mut self) {
+        if let Some(thread) = self.closing.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
 impl RerunState {
     /// The dose-colour texture as last sent (once the log is closed).
     pub fn texture(&self) -> Option<&DoseTexture> {
         self.texture.as_ref()
     }
 
-    /// Whether the log is still open.
+    /// Whether the log is still open (not yet closed by [`RerunState::finish`]).
     pub fn is_open(&self) -> bool {
-        self.worker.is_some()
+        self.worker.is_some() || self.closing.is_some()
     }
 
     /// Hands `w` to the logging thread; drops it if the thread is behind.
@@ -348,15 +366,23 @@ impl RerunState {
         }
     }
 
-    /// Sends what is gathered, waits for the logging thread to send everything and closes the
-    /// log (the trial's end, or Ctrl-C). Idempotent.
-    pub fn finish(&mut self) -> Result<(), String> {
-        let Some(worker) = self.worker.take() else { return Ok(()) };
+    /// Sends what is gathered and tells the logging thread to send everything and close the
+    /// log, without waiting for it (the trial's last frame). Idempotent.
+    fn finish_in_background(&mut self) {
+        let Some(worker) = self.worker.take() else { return };
         let batch = std::mem::take(&mut self.batch);
         let _ = worker.tx.send(Work::Batch(batch));
         let _ = worker.tx.send(Work::Finish);
+        self.closing = Some(worker.thread);
+    }
+
+    /// Sends what is gathered, waits for the logging thread to send everything and closes the
+    /// log (the trial's end, or Ctrl-C). Idempotent.
+    pub fn finish(&mut self) -> Result<(), String> {
+        self.finish_in_background();
+        let Some(thread) = self.closing.take() else { return Ok(()) };
         let (result, texture) =
-            worker.thread.join().unwrap_or_else(|_| (Err("the Rerun logger failed".into()), None));
+            thread.join().unwrap_or_else(|_| (Err("the Rerun logger failed".into()), None));
         self.texture = texture;
         let result = if self.dropped > 0 {
             result.and(Err(format!(
@@ -385,14 +411,19 @@ type LogResult = Result<(), rerun::RecordingStreamError>;
 
 /// One step of logging: gather this step's numbers; hand them over when due.
 pub fn log_step(world: &mut World) {
-    let Some(mut state) = world.remove_resource::<RerunState>() else { return };
+    // Taken out of its slot, not removed from the world: a resource removed and inserted again
+    // moves between archetypes every step.
+    let Some(mut slot) = world.get_resource_mut::<RerunState>() else { return };
+    let mut state = std::mem::take(&mut *slot);
     if state.worker.is_some() {
         gather(world, &mut state);
         if world.resource::<TrialState>().phase == TrialPhase::Finished {
-            let _ = state.finish();
+            // The logging thread closes the log; `finish` waits for it (the end of
+            // `run_to_end`, the mirror's runner), so this frame does not.
+            state.finish_in_background();
         }
     }
-    world.insert_resource(state);
+    *world.resource_mut::<RerunState>() = state;
 }
 
 fn gather(world: &mut World, state: &mut RerunState) {
@@ -444,7 +475,7 @@ fn gather(world: &mut World, state: &mut RerunState) {
     }
     let batch_s = if state.to_file { r.file_batch_s } else { r.batch_s };
     if !finished && (step - state.batch_started) as f64 * clock.dt >= batch_s {
-        let batch = std::mem::take(&mut state.batch);
+        let batch = state.batch.take_reserved();
         state.send(Work::Batch(batch));
     }
     log_events(world, state, &trial, step, t);
@@ -596,7 +627,8 @@ fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, ste
     }
     // A body lost by the motion capture, and found again.
     let mut changes = Vec::new();
-    for (e, b, tracking) in world.query::<(Entity, &TrackedBody, &Tracking)>().iter(world) {
+    let scene = state.scene.as_mut().expect("found at the first step");
+    for (e, b, tracking) in scene.tracking.iter(world) {
         let was = state.last.stale.contains(&e);
         // Not yet tracked at all (before its first sample) is not a loss.
         if tracking.stale != was && (tracking.last_sample_t.is_some() || was) {
