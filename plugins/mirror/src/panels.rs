@@ -216,10 +216,25 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
             });
             ui.horizontal(|ui| {
                 ui.label("robot driven by");
-                ui.selectable_value(&mut draft.driver, crate::Driver::Participant, "participant")
-                    .on_hover_text("the simulated participant");
-                ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
-                    .on_hover_text("the mouse and keyboard, from the next trial");
+                match &runner.source {
+                    crate::runner::TrialSource::Simulated => {
+                        ui.selectable_value(
+                            &mut draft.driver,
+                            crate::Driver::Participant,
+                            "participant",
+                        )
+                        .on_hover_text("the simulated participant");
+                        ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
+                            .on_hover_text("the mouse and keyboard, from the next trial");
+                    }
+                    // Not a choice here: say who it is.
+                    crate::runner::TrialSource::Live => {
+                        ui.label("the person holding it (live motion capture)");
+                    }
+                    crate::runner::TrialSource::Replay(_) => {
+                        ui.label("the recorded motion");
+                    }
+                }
             });
         });
     }
