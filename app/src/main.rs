@@ -49,14 +49,28 @@ fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> Result<(), 
         for (t, line) in &s.log {
             println!("  {t:7.2} s  vrpn: {line}");
         }
+        // Kept by the link until now, which is after the trial's last step.
+        let after = s.reports_kept.saturating_sub(v.reports_taken);
         println!(
-            "holospray: VRPN: {} connection(s), {} reports kept, {} dropped as jumps, {} not \
-             finite, {} samples to the bodies",
-            s.connections, s.reports_kept, s.dropped_jumps, s.dropped_not_finite, v.samples_in
+            "holospray: VRPN: {} connection(s), {} reports kept ({} dropped as jumps, {} not \
+             finite); the trial took {}: {} samples to the bodies, {} out of order, {} for no \
+             body; {} came after its last step",
+            s.connections,
+            s.reports_kept,
+            s.dropped_jumps,
+            s.dropped_not_finite,
+            v.reports_taken,
+            v.samples_in,
+            v.out_of_order,
+            v.without_body,
+            after
         );
         let mut j = serde_json::to_value(&s).unwrap_or_default();
+        j["reports_taken_by_the_trial"] = v.reports_taken.into();
+        j["reports_after_the_last_step"] = after.into();
         j["samples_to_bodies"] = v.samples_in.into();
         j["out_of_order"] = v.out_of_order.into();
+        j["reports_for_no_body"] = v.without_body.into();
         j["clock_offset_s"] = v.clock_offset.into();
         summary.insert("vrpn".into(), j);
     }

@@ -107,6 +107,10 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
     assert!((head.0.translation.y - 1.7).abs() < 1e-6, "the headset marker: {head:?}");
     let state = app.world().resource::<holospray_lab::VrpnState>();
     assert!(state.samples_in > 3 * 300, "{} samples in a second", state.samples_in);
+    // Every report the steps took is accounted for, and none is taken that was not kept.
+    assert_eq!(state.samples_in + state.out_of_order + state.without_body, state.reports_taken);
+    assert!(state.reports_taken <= state.link.stats().reports_kept);
+    assert_eq!(state.without_body, 0, "all three trackers have their bodies");
     // The server goes away: the bodies go stale.
     stop.store(true, Ordering::Relaxed);
     run_for(&mut app, 0.3);

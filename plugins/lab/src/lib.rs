@@ -38,6 +38,11 @@ pub struct VrpnState {
     /// Samples handed to the bodies, and those dropped as out of order after the clock move.
     pub samples_in: u64,
     pub out_of_order: u64,
+    /// Reports the trial's steps took from the link (`samples_in + out_of_order +
+    /// without_body`); the link's `reports_kept` beyond it came after the last step.
+    pub reports_taken: u64,
+    /// Reports of a tracker whose body is not in the trial.
+    pub without_body: u64,
     /// The source clock's offset now (source time − trial time), s.
     pub clock_offset: Option<f64>,
     /// Per tracker, the newest sample handed to its body: its time on the server's clock and
@@ -56,6 +61,8 @@ impl Plugin for VrpnPlugin {
             last_t: vec![f64::NEG_INFINITY; n],
             samples_in: 0,
             out_of_order: 0,
+            reports_taken: 0,
+            without_body: 0,
             clock_offset: None,
             newest: vec![None; n],
         })
@@ -89,25 +96,30 @@ pub fn vrpn_ingest(
     let t_now = clock.t();
     let state = &mut *state;
     for r in state.link.take() {
+        state.reports_taken += 1;
         // When it arrived, on the trial's clock (the step runs at about real time).
         let t_arrival = t_now - r.arrived.elapsed().as_secs_f64();
         let offset = state.sync.observe(r.t_source, t_arrival);
         state.clock_offset = Some(offset);
         let t = seconds_from_ns(((r.t_source - offset) * 1e9).round() as i64);
-        let Some(Some(e)) = state.targets.get(r.index) else { continue };
+        let Some(Some(e)) = state.targets.get(r.index) else {
+            state.without_body += 1;
+            continue;
+        };
         if t <= state.last_t[r.index] {
             state.out_of_order += 1;
             continue;
         }
-        if let Ok(mut inbox) = inboxes.get_mut(*e) {
-            state.last_t[r.index] = t;
-            state.newest[r.index] = Some((r.t_source, r.arrived));
-            state.samples_in += 1;
-            inbox.samples.push_back(PoseSample {
-                t_source: t,
-                pose: holospray::convert::iso_from_na(&r.pose),
-            });
-        }
+        let Ok(mut inbox) = inboxes.get_mut(*e) else {
+            state.without_body += 1;
+            continue;
+        };
+        state.last_t[r.index] = t;
+        state.newest[r.index] = Some((r.t_source, r.arrived));
+        state.samples_in += 1;
+        inbox
+            .samples
+            .push_back(PoseSample { t_source: t, pose: holospray::convert::iso_from_na(&r.pose) });
     }
 }
 
