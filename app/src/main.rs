@@ -200,8 +200,9 @@ enum Command {
         #[arg(long)]
         no_record: bool,
         /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
-        /// running hl2ss at --hl2ss-host) or `sim`.
-        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss"])]
+        /// running hl2ss at --hl2ss-host), `sim`, or `none` (no headset and no link: the
+        /// motion capture and the robot alone, say to try the hardware out).
+        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss", "none"])]
         headset: String,
         /// The HoloLens 2's address for `--headset hl2ss` (its Spatial Input on port 3812, its
         /// Unity Message Queue on 3816).
