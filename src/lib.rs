@@ -10,6 +10,7 @@
 //! - [`config`] — the run configuration (one TOML file documents every default).
 //! - [`convert`] — the one module that converts between Bevy's glam, parry's glam and nalgebra.
 //! - [`threads`] — background priority for the threads that write files and logs.
+//! - [`net`] — network addresses as people write them (a default port, IPv6 brackets).
 //!
 //! Plugins (deposition, assistance modes, simulated sources, …) live in their own crates under
 //! `plugins/` and depend on this one; nothing here names a plugin.
@@ -20,6 +21,7 @@ pub mod components;
 pub mod config;
 pub mod convert;
 pub mod domain;
+pub mod net;
 pub mod systems;
 pub mod threads;
 

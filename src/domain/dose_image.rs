@@ -66,52 +66,6 @@ pub fn atlas_rgb(atlas: &Atlas, is_target: &[bool], doses: &[f32], t_dose: f32) 
     RgbImage { width: atlas.width, height: atlas.height, pixels }
 }
 
-/// [`atlas_rgb`] kept from one dose snapshot to the next and repainted only at the texels
-/// whose dose changed (most of the atlas, away from the spray, does not).
-pub struct AtlasPainter {
-    image: RgbImage,
-    /// The dose each texel was painted for (`None` before the first paint).
-    painted: Option<Vec<f32>>,
-}
-
-impl AtlasPainter {
-    pub fn new(atlas: &Atlas) -> Self {
-        let (w, h) = (atlas.width, atlas.height);
-        Self { image: RgbImage::new(w, h, BACKGROUND), painted: None }
-    }
-
-    /// The atlas painted for `doses`: the same pixels as [`atlas_rgb`] of the same arguments.
-    pub fn paint(
-        &mut self,
-        atlas: &Atlas,
-        is_target: &[bool],
-        doses: &[f32],
-        t_dose: f32,
-    ) -> &RgbImage {
-        let (w, h) = (atlas.width as usize, atlas.height as usize);
-        let same_size = (self.image.width, self.image.height) == (atlas.width, atlas.height);
-        let painted = self.painted.as_mut().filter(|p| same_size && p.len() == doses.len());
-        let Some(painted) = painted else {
-            self.image = atlas_rgb(atlas, is_target, doses, t_dose);
-            self.painted = Some(doses.to_vec());
-            return &self.image;
-        };
-        for (k, ((t, &target), &d)) in atlas.texels.iter().zip(is_target).zip(doses).enumerate() {
-            // Bits, not values: a NaN is repainted as atlas_rgb would paint it.
-            if painted[k].to_bits() == d.to_bits() {
-                continue;
-            }
-            painted[k] = d;
-            let (x, y) = (t.ix as usize, t.iy as usize);
-            if x < w && y < h {
-                let i = (y * w + x) * 3;
-                self.image.pixels[i..i + 3].copy_from_slice(&dose_colour(d, target, t_dose));
-            }
-        }
-        &self.image
-    }
-}
-
 /// Renders the atlas (`doses[k]`, `is_target[k]` per atlas texel) at `scale` pixels per texel,
 /// with two legend bars below it: target texels from 0 to 3T, non-target texels from 0 to 2T,
 /// ticks at 0, T, 2T (and 3T).
@@ -206,42 +160,5 @@ mod tests {
         assert_eq!((direct.width, direct.height), (2, 2));
         assert_eq!(direct.pixels[..], one.pixels[..2 * 2 * 3]);
         assert!(img.to_png().starts_with(b"\x89PNG"));
-    }
-
-    #[test]
-    fn the_painter_repaints_what_changed_into_the_direct_painting() {
-        let mesh = crate::domain::mesh::SurfaceMesh {
-            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
-            uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
-            normals: None,
-            triangles: vec![[0, 1, 2], [0, 2, 3]],
-        };
-        let atlas = crate::domain::atlas::build_atlas(&mesh, 16, 16).unwrap();
-        let n = atlas.texels.len();
-        let is_target: Vec<bool> = (0..n).map(|k| k % 3 == 0).collect();
-        let mut doses = vec![0.0f32; n];
-        let mut painter = AtlasPainter::new(&atlas);
-        // Doses that grow here and there, one that goes NaN, one that goes back to 0.
-        for round in 0..12u32 {
-            for k in (0..n).filter(|k| (k * 7 + round as usize).is_multiple_of(5)) {
-                doses[k] += 3.0 + round as f32;
-            }
-            if round == 5 {
-                doses[1] = f32::NAN;
-            }
-            if round == 8 {
-                doses[1] = 0.0;
-                doses[2] = 0.0;
-            }
-            let direct = atlas_rgb(&atlas, &is_target, &doses, 20.0);
-            let kept = painter.paint(&atlas, &is_target, &doses, 20.0);
-            assert_eq!(kept.pixels, direct.pixels, "round {round}");
-        }
-        // Another atlas size starts again.
-        let small = crate::domain::atlas::build_atlas(&mesh, 4, 4).unwrap();
-        let d = vec![10.0; small.texels.len()];
-        let t = vec![true; small.texels.len()];
-        let direct = atlas_rgb(&small, &t, &d, 20.0);
-        assert_eq!(painter.paint(&small, &t, &d, 20.0).pixels, direct.pixels);
     }
 }

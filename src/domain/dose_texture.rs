@@ -34,8 +34,23 @@ pub struct DoseTexture {
 impl DoseTexture {
     /// The texture of `atlas` painted for `doses` (per texel), in the dose colours.
     pub fn new(atlas: &Atlas, doses: &[f32], is_target: &[bool], t_dose: f32) -> Self {
+        Self::with_bleed(atlas, doses, is_target, t_dose, BLEED, EMPTY)
+    }
+
+    /// As [`DoseTexture::new`], with colours bleeding `bleed` cells into the empty ones and
+    /// the rest in `empty`. With no bleed and [`BACKGROUND`](super::dose_image::BACKGROUND)
+    /// it is [`atlas_rgb`](super::dose_image::atlas_rgb), kept up to date texel by texel (the
+    /// recorder's dose pictures).
+    pub fn with_bleed(
+        atlas: &Atlas,
+        doses: &[f32],
+        is_target: &[bool],
+        t_dose: f32,
+        bleed: i32,
+        empty: [u8; 3],
+    ) -> Self {
         let (w, h) = (atlas.width as i32, atlas.height as i32);
-        // Each empty cell within BLEED of a covering cell takes its nearest one (ties: the
+        // Each empty cell within `bleed` of a covering cell takes its nearest one (ties: the
         // first in scan order, so the result does not depend on anything but the atlas).
         let mut owner: Vec<(u32, u32)> = Vec::new(); // (texel, cell)
         for (k, t) in atlas.texels.iter().enumerate() {
@@ -47,8 +62,8 @@ impl DoseTexture {
                     continue;
                 }
                 let mut best: Option<(i32, u32)> = None;
-                for dy in -BLEED..=BLEED {
-                    for dx in -BLEED..=BLEED {
+                for dy in -bleed..=bleed {
+                    for dx in -bleed..=bleed {
                         let (nx, ny) = (x + dx, y + dy);
                         if nx < 0 || ny < 0 || nx >= w || ny >= h {
                             continue;
@@ -79,7 +94,7 @@ impl DoseTexture {
         let mut tex = DoseTexture {
             width: atlas.width,
             height: atlas.height,
-            rgb: EMPTY.repeat((atlas.width * atlas.height) as usize),
+            rgb: empty.repeat((atlas.width * atlas.height) as usize),
             starts,
             cells,
             dirty: true,
@@ -224,5 +239,45 @@ mod tests {
                 assert_eq!(px(&tex, u.ix, u.iy), white);
             }
         }
+    }
+
+    #[test]
+    fn with_no_bleed_updates_give_the_direct_painting_of_the_atlas() {
+        use crate::domain::dose_image::{BACKGROUND, atlas_rgb};
+        let mesh = SurfaceMesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+            uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
+            normals: None,
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+        };
+        let atlas = build_atlas(&mesh, 16, 16).unwrap();
+        let n = atlas.texels.len();
+        let is_target: Vec<bool> = (0..n).map(|k| k % 3 == 0).collect();
+        let mut doses = vec![0.0f32; n];
+        let mut tex = DoseTexture::with_bleed(&atlas, &doses, &is_target, 20.0, 0, BACKGROUND);
+        // Doses that grow here and there, one that goes NaN, one that goes back to 0.
+        for round in 0..12u32 {
+            for k in (0..n).filter(|k| (k * 7 + round as usize).is_multiple_of(5)) {
+                doses[k] += 3.0 + round as f32;
+            }
+            if round == 5 {
+                doses[1] = f32::NAN;
+            }
+            if round == 8 {
+                doses[1] = 0.0;
+                doses[2] = 0.0;
+            }
+            tex.update(&doses, &is_target, 20.0);
+            let direct = atlas_rgb(&atlas, &is_target, &doses, 20.0);
+            assert_eq!(tex.rgb, direct.pixels, "round {round}");
+        }
+        // Part of the atlas covers no surface: those cells keep the background.
+        let mut part = mesh.clone();
+        part.triangles.truncate(1);
+        let atlas = build_atlas(&part, 16, 16).unwrap();
+        let n = atlas.texels.len();
+        let (d, t) = (vec![10.0; n], vec![true; n]);
+        let tex = DoseTexture::with_bleed(&atlas, &d, &t, 20.0, 0, BACKGROUND);
+        assert_eq!(tex.rgb, atlas_rgb(&atlas, &t, &d, 20.0).pixels);
     }
 }

@@ -34,6 +34,13 @@ fn lab_config(port: u16, max_backoff_s: f64) -> Config {
     c
 }
 
+/// The headless app on the lab links of `c` (its mocap, no robot).
+fn live_app(c: &Config) -> bevy::app::App {
+    let scene = load_scene(c).unwrap();
+    let options = RunOptions { lab: lab_links(c), ..Default::default() };
+    headless_app(c, &scene, options).unwrap()
+}
+
 /// Steps `app` at about real time for `seconds`.
 fn run_for(app: &mut bevy::app::App, seconds: f64) {
     let dt = app.world().resource::<TrialClock>().dt;
@@ -97,10 +104,7 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
         let (c, _) = listener.accept().unwrap();
         serve_vrpn(c, &p2, 360.0, &s2, 1_700_000_100.0, None);
     });
-    let c = lab_config(port, 0.5);
-    let scene = load_scene(&c).unwrap();
-    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let mut app = live_app(&lab_config(port, 0.5));
     run_for(&mut app, 1.0);
     assert_robot_as_served(&mut app);
     let (head, _) = body_pose(&mut app, "headset");
@@ -178,10 +182,7 @@ fn garbage_and_truncated_vrpn_streams_do_not_stop_the_run_and_jumps_are_dropped(
         let (c, _) = listener.accept().unwrap();
         serve_vrpn(c, &p2, 200.0, &s2, 1000.0, None);
     });
-    let c = lab_config(port, 0.5);
-    let scene = load_scene(&c).unwrap();
-    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let mut app = live_app(&lab_config(port, 0.5));
     let t0 = Instant::now();
     let mut tracked = false;
     while t0.elapsed() < Duration::from_secs(10) && !tracked {
@@ -467,10 +468,7 @@ fn vrpns_own_server() {
         child
     };
     let mut vrpn = start();
-    let c = lab_config(port, 0.5);
-    let scene = load_scene(&c).unwrap();
-    let options = RunOptions { lab: lab_links(&c), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let mut app = live_app(&lab_config(port, 0.5));
     run_for(&mut app, 1.5);
     let check = |app: &mut bevy::app::App| {
         assert_robot_as_served(app);

@@ -122,12 +122,7 @@ impl Drop for VrpnLink {
 }
 
 fn resolve(server: &str) -> Result<SocketAddr, String> {
-    let with_port = if server.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) {
-        server.to_string()
-    } else {
-        format!("{server}:3883")
-    };
-    with_port
+    holospray::net::with_default_port(server, 3883)
         .to_socket_addrs()
         .map_err(|e| format!("cannot resolve the VRPN server {server}: {e}"))?
         .next()

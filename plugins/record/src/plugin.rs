@@ -7,7 +7,7 @@ use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use foxglove::messages::{CompressedImage, FrameTransform, FrameTransforms, Log, Timestamp};
 use holospray::components::*;
-use holospray::domain::dose_image::AtlasPainter;
+use holospray::domain::dose_texture::DoseTexture;
 use holospray::systems::{FrameSystems, due};
 use std::path::PathBuf;
 
@@ -27,7 +27,7 @@ impl Plugin for RecordPlugin {
             last: Last::default(),
             bodies: Vec::new(),
             nozzle: None,
-            painter: None,
+            picture: Default::default(),
         });
         match recorder {
             Ok(r) => app.world_mut().resource_mut::<RecordState>().recorder = Some(r),
@@ -51,9 +51,12 @@ pub struct RecordState {
     bodies: Vec<(Entity, String, String, bool)>,
     /// The robot's nozzle.
     nozzle: Option<Entity>,
-    /// The dose snapshots' picture, kept between snapshots (used on the writer thread only).
-    painter: Option<std::sync::Arc<std::sync::Mutex<AtlasPainter>>>,
+    /// The dose snapshots' picture, kept between snapshots and repainted where the doses
+    /// changed (made and used on the writer thread only).
+    picture: Picture,
 }
+
+type Picture = std::sync::Arc<std::sync::Mutex<Option<DoseTexture>>>;
 
 #[derive(Default)]
 struct Last {
@@ -69,14 +72,19 @@ impl RecordState {
     /// writer to have closed it (after the trial's last frame); returns its path. An error is
     /// kept in [`RecordState::error`] too. `None` once closed.
     pub fn finish(&mut self) -> Option<Result<PathBuf, RecordError>> {
-        if let Some(r) = self.recorder.take() {
-            self.closing = Some(r.finish_in_background());
-        }
+        self.finish_in_background();
         let result = self.closing.take().map(Closing::wait);
         if let Some(Err(e)) = &result {
             self.error.get_or_insert(e.to_string());
         }
         result
+    }
+
+    /// Tells the writer to write the summary and close the file, without waiting for it.
+    fn finish_in_background(&mut self) {
+        if let Some(r) = self.recorder.take() {
+            self.closing = Some(r.finish_in_background());
+        }
     }
 
     /// Whether the file is still being written (not yet closed by [`RecordState::finish`]).
@@ -360,11 +368,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     }
     let finished = trial.phase == TrialPhase::Finished;
     if due(step, dt, r.dose_snapshot_hz) || finished {
-        let painter = state.painter.get_or_insert_with(|| {
-            let surface = &world.resource::<MannequinSurface>().0;
-            std::sync::Arc::new(std::sync::Mutex::new(AtlasPainter::new(&surface.atlas)))
-        });
-        write_doses(world, rec, painter.clone(), log_ns, clock.t())?;
+        write_doses(world, rec, state.picture.clone(), log_ns, clock.t())?;
     }
     if finished {
         let metrics = holospray::systems::trial_metrics(world);
@@ -377,9 +381,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
         )?;
         // The writer closes the file on its thread; `finish` waits for it (the end of
         // `run_to_end`, the mirror's runner), so this frame does not.
-        if let Some(r) = state.recorder.take() {
-            state.closing = Some(r.finish_in_background());
-        }
+        state.finish_in_background();
     }
     Ok(())
 }
@@ -406,7 +408,7 @@ pub fn doses_json(t: f64, width: u32, height: u32, doses: &[f32]) -> Vec<u8> {
 fn write_doses(
     world: &World,
     rec: &mut Recorder,
-    painter: std::sync::Arc<std::sync::Mutex<AtlasPainter>>,
+    picture: Picture,
     log_ns: u64,
     t: f64,
 ) -> Result<(), RecordError> {
@@ -424,11 +426,23 @@ fn write_doses(
         )?;
         // Only the atlas (the legend is for people reading the PNG).
         let png = {
-            // Repainted where the doses changed since the last snapshot (the same pixels as
-            // `atlas_rgb`).
-            let mut painter =
-                painter.lock().map_err(|_| RecordError("dose image: painter failed".into()))?;
-            let img = painter.paint(atlas, &is_target, &doses, t_dose);
+            // `atlas_rgb`'s pixels, repainted where the doses changed since the last snapshot.
+            let mut picture =
+                picture.lock().map_err(|_| RecordError("dose image: painter failed".into()))?;
+            let img = match picture.as_mut() {
+                Some(img) => {
+                    img.update(&doses, &is_target, t_dose);
+                    img
+                }
+                None => picture.insert(DoseTexture::with_bleed(
+                    atlas,
+                    &doses,
+                    &is_target,
+                    t_dose,
+                    0,
+                    holospray::domain::dose_image::BACKGROUND,
+                )),
+            };
             let mut out = Vec::new();
             let encoder = image::codecs::png::PngEncoder::new_with_quality(
                 &mut out,
@@ -437,7 +451,7 @@ fn write_doses(
             );
             image::ImageEncoder::write_image(
                 encoder,
-                &img.pixels,
+                &img.rgb,
                 img.width,
                 img.height,
                 image::ExtendedColorType::Rgb8,

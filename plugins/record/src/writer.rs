@@ -238,6 +238,10 @@ impl Recorder {
     /// file, without waiting for it: the trial's last frame does not wait for the writer's
     /// last chunk. [`Closing::wait`] collects the result.
     pub fn finish_in_background(mut self) -> Closing {
+        self.close()
+    }
+
+    fn close(&mut self) -> Closing {
         let flushed = self.flush();
         if let Some(tx) = self.tx.take() {
             let _ = tx.send(Cmd::Finish);
@@ -250,13 +254,7 @@ impl Drop for Recorder {
     /// A recorder dropped without [`Recorder::finish`] still finishes its file.
     fn drop(&mut self) {
         if self.thread.is_some() {
-            let closing = Closing {
-                path: self.path.clone(),
-                thread: self.thread.take(),
-                flushed: self.flush(),
-            };
-            self.tx = None; // the writer finishes when its channel closes
-            let _ = closing.wait();
+            let _ = self.close().wait();
         }
     }
 }

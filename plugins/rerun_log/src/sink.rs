@@ -66,12 +66,7 @@ pub fn socket_addr(url: &str) -> Result<std::net::SocketAddr, String> {
     check_url(url)?;
     let rest = url.split_once("://").map(|(_, r)| r).unwrap_or(url);
     let host_port = rest.split('/').next().unwrap_or_default();
-    let with_port = if host_port.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) {
-        host_port.to_string()
-    } else {
-        format!("{host_port}:9876")
-    };
-    with_port
+    holospray::net::with_default_port(host_port, 9876)
         .to_socket_addrs()
         .ok()
         .and_then(|mut a| a.next())
