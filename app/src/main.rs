@@ -204,10 +204,8 @@ enum Command {
         /// motion capture and the robot alone, say to try the hardware out).
         #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss", "none"])]
         headset: String,
-        /// The HoloLens 2's address for `--headset hl2ss` (its Spatial Input on port 3812, its
-        /// Unity Message Queue on 3816).
-        #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
-        hl2ss_host: Option<String>,
+        #[command(flatten)]
+        hl2ss: Hl2ssArgs,
         #[command(flatten)]
         link: LinkArgs,
         /// Stop the trial after this many seconds of wall time.
@@ -326,10 +324,8 @@ enum Command {
         /// headset's pose, and it sees the mannequin in its dose colours).
         #[arg(long, default_value = "sim", value_parser = ["sim", "webxr", "hl2ss"], conflicts_with = "no_headset")]
         headset: String,
-        /// The HoloLens 2's address for `--headset hl2ss` (Spatial Input on 3812, the Unity
-        /// Message Queue on 3816).
-        #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
-        hl2ss_host: Option<String>,
+        #[command(flatten)]
+        hl2ss: Hl2ssArgs,
         #[command(flatten)]
         link: LinkArgs,
     },
@@ -533,7 +529,7 @@ fn run(command: Command) -> Result<(), String> {
             study_auto,
             headset,
             link: link_args,
-            hl2ss_host,
+            hl2ss: hl2ss_args,
         } => {
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
@@ -551,8 +547,8 @@ fn run(command: Command) -> Result<(), String> {
                 rerun,
                 headset: !no_headset && headset == "sim",
                 link,
-                hl2ss: match (headset.as_str(), &hl2ss_host) {
-                    ("hl2ss", Some(host)) => Some(hl2ss_link(host)?),
+                hl2ss: match headset.as_str() {
+                    "hl2ss" => Some(hl2ss_link(&hl2ss_args)?),
                     _ => None,
                 },
                 lab: Default::default(),
@@ -644,7 +640,7 @@ fn run(command: Command) -> Result<(), String> {
             headset,
             link: link_args,
             duration,
-            hl2ss_host,
+            hl2ss: hl2ss_args,
         } => {
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
@@ -657,8 +653,8 @@ fn run(command: Command) -> Result<(), String> {
                 "webxr" => Some(webxr_link(&link_args)?),
                 _ => None,
             };
-            let hl2ss = match (headset.as_str(), &hl2ss_host) {
-                ("hl2ss", Some(host)) => Some(hl2ss_link(host)?),
+            let hl2ss = match headset.as_str() {
+                "hl2ss" => Some(hl2ss_link(&hl2ss_args)?),
                 _ => None,
             };
             std::fs::create_dir_all(&out)
@@ -708,7 +704,21 @@ fn run(command: Command) -> Result<(), String> {
                 for (t, line) in &h.log {
                     println!("  {t:7.2} s  {line}");
                 }
-                println!("holospray: hl2ss: {} head poses from the headset", h.heads_in);
+                let path = out.join("headset_link.json");
+                let text = serde_json::to_string_pretty(&h.summary()).unwrap_or_default();
+                std::fs::write(&path, text)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+                let s = h.link.stats();
+                println!(
+                    "holospray: hl2ss: {} head poses from the headset; {} display lists, {} failed \
+                     results, {:.1} of {:.0} MB of textures; {}",
+                    h.heads_in,
+                    s.display_lists,
+                    s.failures(),
+                    s.texture_bytes as f64 / (1u64 << 20) as f64,
+                    s.texture_budget_bytes as f64 / (1u64 << 20) as f64,
+                    path.display()
+                );
             }
             write_lab_summary(&app, &out)?;
             print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
@@ -1041,25 +1051,40 @@ fn run(command: Command) -> Result<(), String> {
     }
 }
 
-/// Starts the hl2ss link to the HoloLens 2 at `host` (its standard ports).
+/// Where the HoloLens 2 is and what it may be left holding.
+#[derive(clap::Args, Debug, Clone)]
+struct Hl2ssArgs {
+    /// The HoloLens 2's address for `--headset hl2ss` (its Spatial Input on port 3812, its
+    /// Unity Message Queue on 3816, the version asked on 3809).
+    #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
+    hl2ss_host: Option<String>,
+    /// Textures the hl2ss link may leave on the headset over its life, MB (Remote Unity Scene
+    /// frees none): past it the atlas picture above the mannequin is hidden; the coloured
+    /// patches on the mannequin go on.
+    #[arg(long, value_name = "MB", default_value_t = 64.0)]
+    hl2ss_texture_mb: f64,
+}
+
+/// Starts the hl2ss link to the HoloLens 2 (its standard ports).
 fn hl2ss_link(
-    host: &str,
+    args: &Hl2ssArgs,
 ) -> Result<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>, String> {
-    let resolve = |port: u16| {
-        std::net::ToSocketAddrs::to_socket_addrs(&(host, port))
-            .ok()
-            .and_then(|mut a| a.next())
-            .ok_or_else(|| format!("cannot resolve the HoloLens address `{host}`"))
-    };
-    let config = holospray_headset::hl2ss::link::Hl2ssConfig {
-        si: resolve(holospray_headset::hl2ss::SI_PORT)?,
-        umq: resolve(holospray_headset::hl2ss::UMQ_PORT)?,
-    };
+    use holospray_headset::hl2ss::link::{Hl2ssConfig, Hl2ssLink};
+    let host = args.hl2ss_host.as_deref().ok_or("--headset hl2ss needs --hl2ss-host HOST")?;
+    if !(args.hl2ss_texture_mb.is_finite() && args.hl2ss_texture_mb >= 0.0) {
+        return Err(format!(
+            "--hl2ss-texture-mb must be 0 or more megabytes (it is {})",
+            args.hl2ss_texture_mb
+        ));
+    }
+    let mut config = Hl2ssConfig::standard(host)?;
+    config.texture_budget_bytes = (args.hl2ss_texture_mb * (1u64 << 20) as f64) as u64;
     println!(
-        "holospray: hl2ss: head poses from {}, the scene to {} (reconnecting until the headset answers)",
-        config.si, config.umq
+        "holospray: hl2ss: head poses from {}, the scene to {}, the version from {}; up to {} MB \
+         of textures (reconnecting until the headset answers)",
+        config.si, config.umq, config.rc, args.hl2ss_texture_mb
     );
-    Ok(std::sync::Arc::new(holospray_headset::hl2ss::link::Hl2ssLink::start(config)))
+    Ok(std::sync::Arc::new(Hl2ssLink::start(config)))
 }
 
 fn print_summary(command: &str, m: &output::MetricsFile, out: &std::path::Path, wall_s: f64) {

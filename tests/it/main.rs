@@ -4,6 +4,8 @@ mod assist;
 mod calibration;
 mod common;
 mod headset;
+mod hl2ss;
+mod hl2ss_emu;
 mod lab;
 mod mirror;
 mod pipeline;

@@ -422,7 +422,10 @@ mod tests {
 }
 
 /// Streams the trial to a HoloLens 2 running hl2ss: head poses from its Spatial Input stream
-/// become `P_h`; the scene goes out as Remote Unity Scene commands (see [`hl2ss::link`]).
+/// become `P_h`; the scene goes out as Remote Unity Scene commands (see [`hl2ss::link`]): the
+/// robot and the nozzle at [`RUS_HZ`], the dose as coloured patches on the mannequin
+/// ([`hl2ss::patches`], recomputed at [`RUS_COLOUR_HZ`]) and as the atlas picture on a quad above
+/// it (at most every [`RUS_ATLAS_PERIOD_S`], when the doses changed, within the texture budget).
 pub struct Hl2ssPlugin {
     /// The link (made outside the trial app, so the mirror's trials share one connection).
     pub link: Arc<hl2ss::link::Hl2ssLink>,
@@ -434,14 +437,37 @@ pub struct Hl2ssState {
     pub link: Arc<hl2ss::link::Hl2ssLink>,
     pub heads_in: u64,
     pub log: Vec<(f64, String)>,
+    /// The surface patches of this trial's mannequin.
+    pub layout: Option<Arc<hl2ss::patches::PatchLayout>>,
     last_scene_t: f64,
-    last_png_t: f64,
+    last_colour_t: f64,
+    last_atlas_t: f64,
+    /// The doses changed since the last atlas picture.
+    atlas_stale: bool,
 }
 
-/// Scene updates to the headset, Hz (RUS is a command queue, not a stream).
-const RUS_HZ: f64 = 30.0;
-/// The dose atlas goes out as a PNG this often, Hz.
-const RUS_PNG_HZ: f64 = 1.0;
+impl Hl2ssState {
+    /// What the link did, for `headset_link.json`.
+    pub fn summary(&self) -> serde_json::Value {
+        let stats = self.link.stats();
+        serde_json::json!({
+            "transport": "hl2ss",
+            "head_poses_in_trial": self.heads_in,
+            "link": stats,
+            "log": self.log.iter().map(|(t, l)| serde_json::json!({"t": t, "line": l})).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// Scene updates to the headset (poses), Hz: Remote Unity Scene is a command queue, not a
+/// stream, and each update is one display list.
+pub const RUS_HZ: f64 = 30.0;
+/// The patches' colours are recomputed this often, Hz.
+pub const RUS_COLOUR_HZ: f64 = 5.0;
+/// The atlas picture goes out at most this often, seconds (each one stays on the headset).
+pub const RUS_ATLAS_PERIOD_S: f64 = 5.0;
+/// The patches' size, metres.
+pub const RUS_PATCH_M: f32 = 0.04;
 
 impl Plugin for Hl2ssPlugin {
     fn build(&self, app: &mut App) {
@@ -449,8 +475,11 @@ impl Plugin for Hl2ssPlugin {
             link: self.link.clone(),
             heads_in: 0,
             log: Vec::new(),
+            layout: None,
             last_scene_t: f64::NEG_INFINITY,
-            last_png_t: f64::NEG_INFINITY,
+            last_colour_t: f64::NEG_INFINITY,
+            last_atlas_t: f64::NEG_INFINITY,
+            atlas_stale: true,
         })
         .add_systems(
             FixedUpdate,
@@ -486,30 +515,51 @@ fn hl2ss_receive(
     }
 }
 
-fn hl2ss_transmit(clock: Res<TrialClock>, mut state: ResMut<Hl2ssState>, scene: Outbound) {
+fn hl2ss_transmit(
+    clock: Res<TrialClock>,
+    mut state: ResMut<Hl2ssState>,
+    scene: Outbound,
+    mut changed: MessageReader<DosesChanged>,
+) {
     let t = clock.t();
-    if t - state.last_scene_t < 1.0 / RUS_HZ - 1e-9 {
+    if changed.read().next().is_some() {
+        state.atlas_stale = true;
+        changed.clear();
+    }
+    if t - state.last_scene_t < 1.0 / RUS_HZ - 1e-9 || state.link.scene_stopped() {
         return;
     }
     state.last_scene_t = t;
+    let atlas = &scene.surface.0.atlas;
+    let layout = state
+        .layout
+        .get_or_insert_with(|| Arc::new(hl2ss::patches::PatchLayout::new(atlas, RUS_PATCH_M)))
+        .clone();
+    let colours = (t - state.last_colour_t >= 1.0 / RUS_COLOUR_HZ - 1e-9).then(|| {
+        state.last_colour_t = t;
+        let c = layout.colours(atlas, &scene.pattern.is_target, &scene.doses.0, scene.pattern.dose);
+        (t, Arc::new(c))
+    });
+    let atlas_png = (state.atlas_stale && t - state.last_atlas_t >= RUS_ATLAS_PERIOD_S - 1e-9)
+        .then(|| {
+            state.atlas_stale = false;
+            state.last_atlas_t = t;
+            hl2ss::patches::atlas_picture(
+                atlas,
+                &scene.pattern.is_target,
+                &scene.doses.0,
+                scene.pattern.dose,
+            )
+        });
     let parts = |p: Isometry3d| holospray::convert::iso_parts(&p);
     let poses = scene.poses();
-    let png = (t - state.last_png_t >= 1.0 / RUS_PNG_HZ - 1e-9).then(|| {
-        let image = holospray::domain::dose_image::atlas_rgb(
-            &scene.surface.0.atlas,
-            &scene.pattern.is_target,
-            &scene.doses.0,
-            scene.pattern.dose,
-        );
-        image.to_png()
-    });
-    let update = hl2ss::link::SceneUpdate {
+    state.link.update(hl2ss::link::SceneUpdate {
+        t,
         mannequin: poses.mannequin.map(parts),
         robot: poses.robot.map(parts),
         nozzle: poses.nozzle.map(parts),
-        dose_png: png.clone(),
-    };
-    if state.link.update(update) && png.is_some() {
-        state.last_png_t = t;
-    }
+        layout: Some(layout),
+        colours,
+        atlas_png,
+    });
 }

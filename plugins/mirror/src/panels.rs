@@ -491,7 +491,32 @@ fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
     }
     if let Some(h) = world.get_resource::<holospray_headset::Hl2ssState>() {
         ui.label(egui::RichText::new("Headset (hl2ss)").strong());
-        ui.label(format!("{} head poses", h.heads_in));
+        let s = h.link.stats();
+        if let Some(v) = &s.version {
+            ui.label(format!("hl2ss {v}"));
+        }
+        if let Some(why) = &s.stopped {
+            ui.colored_label(egui::Color32::from_rgb(220, 60, 60), why);
+        }
+        ui.label(format!(
+            "{} head poses; {} objects shown ({} patches); {} display lists",
+            h.heads_in, s.objects, s.patches, s.display_lists
+        ));
+        let failed = s.failures();
+        let text = format!("{failed} failed results");
+        if failed > 0 {
+            let detail: Vec<String> = s.failed.iter().map(|(k, n)| format!("{k}: {n}")).collect();
+            ui.colored_label(egui::Color32::from_rgb(220, 160, 40), text)
+                .on_hover_text(detail.join("\n"));
+        } else {
+            ui.label(text);
+        }
+        ui.label(format!(
+            "textures on the headset {:.1} of {:.0} MB{}",
+            s.texture_bytes as f64 / (1u64 << 20) as f64,
+            s.texture_budget_bytes as f64 / (1u64 << 20) as f64,
+            if s.atlas_over_budget { " (atlas hidden)" } else { "" }
+        ));
         if let Some((_, last)) = h.log.last() {
             ui.small(last);
         }

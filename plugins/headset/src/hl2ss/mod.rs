@@ -1,17 +1,124 @@
-//! hl2ss wire layouts (the HoloLens 2 streaming server; `../shared/protocols/hl2ss.md`
-//! summarises them from its repository, which is the reference: the Python client
-//! `viewer/hl2ss.py`, `viewer/hl2ss_rus.py`). Plain Rust, no Bevy types, no sockets: the
-//! layouts only, pinned by unit tests against bytes packed as the reference packs them
-//! (Python `struct`, little-endian).
+//! hl2ss, the HoloLens 2 streaming server (`../shared/protocols/hl2ss.md` summarises it from
+//! its repository, which is the reference: the Python client `viewer/hl2ss.py` and
+//! `viewer/hl2ss_rus.py`, the server's `hl2ss/hl2ss/ipc_mq.cpp`, `message_queue.cpp` and
+//! `ipc_rc.cpp`, and the Unity script `hl2ss_unity/Assets/Scripts/RemoteUnityScene.cs`).
+//! Targeted: hl2ss v1.0.25.0 and later, checked against upstream commit 9a70fad.
 //!
-//! Targeted layout: the Spatial Input stream in stream mode 0 (no pose after the payload) with
-//! the 1936-byte payload below, and the Unity Message Queue commands of Remote Unity Scene as
-//! listed in the summary (ids 0–8, 16–20).
+//! - This module: the wire layouts, plain Rust, no Bevy types, no sockets, pinned by unit
+//!   tests against bytes packed as the reference packs them (Python `struct`, little-endian):
+//!   the Spatial Input stream in stream mode 0 (no pose after the payload) with the 1936-byte
+//!   payload, the Remote Unity Scene commands of the Unity Message Queue (ids 0–8, 16–20), the
+//!   application-version query of the remote configuration port, the meaning of a result.
+//! - [`patches`]: the dose as coloured quads on the mannequin's surface (pure).
+//! - [`link`]: the threads that talk to the headset.
+//!
+//! # What Remote Unity Scene does that the layouts do not show
+//!
+//! Read from `RemoteUnityScene.cs` and the server's queue, and what the link does about it:
+//!
+//! - A created object starts hidden (`SetActive(false)`): the link sends set active after
+//!   every create.
+//! - Unity's `Update` runs `while (GetMessage() && m_loop);`: one command a frame, except
+//!   between begin (18) and end (19) display list, which run in one frame as far as their bytes
+//!   have arrived. The link wraps every batch in a display list, and keeps the batches that
+//!   change what the wearer sees small (poses and colours: a few hundred bytes), so each lands
+//!   on one frame. Only the batch that builds the scene is large; what it creates shows on the
+//!   frame that runs its last byte, or the next.
+//! - Objects outlive a connection, and the commands still queued when it drops are still run:
+//!   the link sends remove all (17) first on each new connection.
+//! - Set texture (5) makes a new `Texture2D` every call and nothing frees one (no command does,
+//!   and removing the object leaves its texture): see [`texture_cost`] and [`link`]'s budget.
+//! - The standalone hl2ss app (no Unity app) answers every command `0xFFFFFFFF`
+//!   ([`RusResult::NotRunning`]); Remote Unity Scene answers 0 for a failure, 1 for success and
+//!   the new key for a create. Keys are Unity instance ids cast to `u32` (negative for objects
+//!   made at run time, so large numbers): nothing here assumes a small key.
 
 /// Spatial Input (head pose, eye ray, hands), TCP; the headset is the server.
 pub const SI_PORT: u16 = 3812;
 /// Unity Message Queue (Remote Unity Scene commands), TCP.
 pub const UMQ_PORT: u16 = 3816;
+/// Remote configuration (here only its application-version query), TCP.
+pub const RC_PORT: u16 = 3809;
+/// The oldest hl2ss whose layouts this module speaks (the SI payload's `valid` became a `u32`).
+pub const MIN_VERSION: [u16; 4] = [1, 0, 25, 0];
+/// From this version on, Spatial Input streams at 60 Hz (30 Hz before).
+pub const SI_60HZ_VERSION: [u16; 4] = [1, 0, 34, 0];
+
+/// The remote configuration's "get application version" command (`ipc_rc`'s
+/// `_CMD_EE_GET_APPLICATION_VERSION`): one byte; the answer is four `u16`.
+pub const RC_GET_APPLICATION_VERSION: u8 = 0x00;
+
+/// The application version from its 8-byte answer: major, minor, build, revision.
+#[must_use]
+pub fn parse_version(answer: [u8; 8]) -> [u16; 4] {
+    [0, 1, 2, 3].map(|i| u16::from_le_bytes([answer[2 * i], answer[2 * i + 1]]))
+}
+
+/// `1.0.34.0`.
+#[must_use]
+pub fn version_text(v: [u16; 4]) -> String {
+    format!("{}.{}.{}.{}", v[0], v[1], v[2], v[3])
+}
+
+/// The head pose rate of an hl2ss version, Hz.
+#[must_use]
+pub fn si_rate_hz(v: [u16; 4]) -> f64 {
+    if v >= SI_60HZ_VERSION { 60.0 } else { 30.0 }
+}
+
+/// What a Remote Unity Scene result means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RusResult {
+    /// `0xFFFFFFFF`: no Remote Unity Scene answered (the standalone hl2ss app, without the
+    /// Unity app, answers every command so), or the queue's disconnect marker.
+    NotRunning,
+    /// 0: the command failed (an unknown key, a short payload, a text command on a primitive).
+    Failed,
+    /// Anything else: success; for a create, the new object's key.
+    Ok(u32),
+}
+
+impl RusResult {
+    #[must_use]
+    pub fn of(word: u32) -> Self {
+        match word {
+            u32::MAX => RusResult::NotRunning,
+            0 => RusResult::Failed,
+            k => RusResult::Ok(k),
+        }
+    }
+}
+
+/// What a texture costs on the headset for good: `LoadImage` into a `new Texture2D(2, 2)`
+/// (RGBA32 with a mipmap chain) of a `width × height` image, bytes: `Σ_levels 4·w_l·h_l` with
+/// `w_l = max(1, ⌊w / 2^l⌋)`, about 4/3 of `4·w·h`.
+///
+/// ```
+/// assert_eq!(holospray_headset::hl2ss::texture_cost(2, 2), 4 * (4 + 1));
+/// assert_eq!(holospray_headset::hl2ss::texture_cost(128, 128), 87_380);
+/// ```
+#[must_use]
+pub fn texture_cost(width: u32, height: u32) -> u64 {
+    let (mut w, mut h, mut total) = (width.max(1) as u64, height.max(1) as u64, 0);
+    loop {
+        total += 4 * w * h;
+        if w == 1 && h == 1 {
+            return total;
+        }
+        w = (w / 2).max(1);
+        h = (h / 2).max(1);
+    }
+}
+
+/// A PNG's size from its header (`IHDR` width and height), if the bytes are a PNG.
+#[must_use]
+pub fn png_size(png: &[u8]) -> Option<(u32, u32)> {
+    if png.len() < 24 || &png[..8] != b"\x89PNG\r\n\x1a\n" || &png[12..16] != b"IHDR" {
+        return None;
+    }
+    let be = |i: usize| u32::from_be_bytes(png[i..i + 4].try_into().expect("4 bytes"));
+    Some((be(16), be(20)))
+}
 
 /// SI payload: `u32 valid`, head position, forward, up (9 f32), eye ray origin and direction
 /// (6 f32), 2 hands × 26 joints × (orientation 4 f32, position 3 f32, radius f32, accuracy i32).
@@ -192,6 +299,25 @@ pub enum RusCommand {
 }
 
 impl RusCommand {
+    /// The command's name in `hl2ss_rus.py`.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            RusCommand::CreatePrimitive(_) => "create_primitive",
+            RusCommand::SetActive { .. } => "set_active",
+            RusCommand::SetWorldTransform { .. } => "set_world_transform",
+            RusCommand::SetColor { .. } => "set_color",
+            RusCommand::SetTexture { .. } => "set_texture",
+            RusCommand::CreateText => "create_text",
+            RusCommand::SetText { .. } => "set_text",
+            RusCommand::Remove(_) => "remove",
+            RusCommand::RemoveAll => "remove_all",
+            RusCommand::BeginDisplayList => "begin_display_list",
+            RusCommand::EndDisplayList => "end_display_list",
+            RusCommand::SetTargetMode(_) => "set_target_mode",
+        }
+    }
+
     pub fn id(&self) -> u32 {
         match self {
             RusCommand::CreatePrimitive(_) => 0,
@@ -270,6 +396,9 @@ pub fn split_command(buf: &[u8], max_size: usize) -> Result<Option<(u32, &[u8], 
     }
     Ok(Some((id, &buf[8..8 + size], 8 + size)))
 }
+
+pub mod link;
+pub mod patches;
 
 #[cfg(test)]
 mod tests {
@@ -375,272 +504,5 @@ mod tests {
             let want = if i == 2 { -a[i] } else { a[i] };
             assert!((b[i] - want).abs() < 1e-6, "{a:?} {b:?}");
         }
-    }
-}
-
-/// The hl2ss transport: holospray is the client of the headset's Spatial Input stream (head
-/// poses in) and of its Unity Message Queue (Remote Unity Scene commands out). Each runs on its
-/// own thread and reconnects with back-off; the frame loop only exchanges messages with them.
-pub mod link {
-    use super::*;
-    use std::io::{Read, Write};
-    use std::net::{SocketAddr, TcpStream};
-    use std::sync::atomic::{AtomicBool, Ordering};
-    use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
-    use std::sync::{Arc, Mutex};
-    use std::time::Duration;
-
-    /// Where the headset is.
-    #[derive(Debug, Clone)]
-    pub struct Hl2ssConfig {
-        pub si: SocketAddr,
-        pub umq: SocketAddr,
-    }
-
-    /// What the scene on the headset should show now (the RUS thread turns it into commands:
-    /// objects created on first use, then moved). Poses in the right-handed headset frame.
-    #[derive(Debug, Clone, Default)]
-    pub struct SceneUpdate {
-        /// The mannequin stands in for itself as a capsule (RUS has no mesh command).
-        pub mannequin: Option<([f32; 3], [f32; 4])>,
-        pub robot: Option<([f32; 3], [f32; 4])>,
-        pub nozzle: Option<([f32; 3], [f32; 4])>,
-        /// The dose atlas as a PNG, on a quad above the mannequin.
-        pub dose_png: Option<Vec<u8>>,
-    }
-
-    /// A head pose from SI: the device's seconds and the pose (right-handed, y up).
-    pub type HeadSample = (f64, [f32; 3], [f32; 4]);
-
-    #[derive(Default)]
-    struct Shared {
-        heads: Mutex<Vec<HeadSample>>,
-        log: Mutex<Vec<String>>,
-        stop: AtomicBool,
-    }
-
-    /// The running link (its threads stop when dropped).
-    pub struct Hl2ssLink {
-        shared: Arc<Shared>,
-        scene: SyncSender<SceneUpdate>,
-    }
-
-    impl Hl2ssLink {
-        pub fn start(config: Hl2ssConfig) -> Self {
-            let shared = Arc::new(Shared::default());
-            let (tx, rx) = sync_channel(4);
-            let s = shared.clone();
-            let si = config.si;
-            let _ = std::thread::Builder::new()
-                .name("hl2ss-si".into())
-                .spawn(move || reconnecting(&s, "Spatial Input", si, si_loop));
-            let s = shared.clone();
-            let umq = config.umq;
-            let rx = Arc::new(Mutex::new(rx));
-            let _ = std::thread::Builder::new().name("hl2ss-rus".into()).spawn(move || {
-                reconnecting(&s, "Unity Message Queue", umq, |st, s| rus_loop(st, s, &rx))
-            });
-            Self { shared, scene: tx }
-        }
-
-        /// Head samples since the last call.
-        pub fn heads(&self) -> Vec<HeadSample> {
-            self.shared.heads.lock().map(|mut h| std::mem::take(&mut *h)).unwrap_or_default()
-        }
-
-        /// What happened (connections, refusals), since the last call.
-        pub fn log(&self) -> Vec<String> {
-            self.shared.log.lock().map(|mut l| std::mem::take(&mut *l)).unwrap_or_default()
-        }
-
-        /// Hands the scene to the RUS thread; never blocks (a busy headset misses updates).
-        pub fn update(&self, scene: SceneUpdate) -> bool {
-            !matches!(self.scene.try_send(scene), Err(TrySendError::Full(_)))
-        }
-    }
-
-    impl std::fmt::Debug for Hl2ssLink {
-        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-            f.write_str("Hl2ssLink")
-        }
-    }
-
-    impl Drop for Hl2ssLink {
-        fn drop(&mut self) {
-            self.shared.stop.store(true, Ordering::Relaxed);
-        }
-    }
-
-    fn note(shared: &Shared, s: String) {
-        if let Ok(mut l) = shared.log.lock() {
-            l.push(s);
-        }
-    }
-
-    /// Connects, runs `body` until it fails, and connects again after a back-off (0.25 s
-    /// doubling to 4 s), until the link is dropped.
-    fn reconnecting(
-        shared: &Shared,
-        what: &str,
-        addr: SocketAddr,
-        body: impl Fn(&mut TcpStream, &Shared) -> Result<(), String>,
-    ) {
-        let mut wait = Duration::from_millis(250);
-        while !shared.stop.load(Ordering::Relaxed) {
-            match TcpStream::connect_timeout(&addr, Duration::from_secs(2)) {
-                Ok(mut stream) => {
-                    let _ = stream.set_nodelay(true);
-                    let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
-                    note(shared, format!("hl2ss {what}: connected to {addr}"));
-                    wait = Duration::from_millis(250);
-                    if let Err(e) = body(&mut stream, shared) {
-                        note(shared, format!("hl2ss {what}: {e}; reconnecting"));
-                    }
-                }
-                Err(e) => note(shared, format!("hl2ss {what}: cannot connect to {addr}: {e}")),
-            }
-            let mut slept = Duration::ZERO;
-            while slept < wait && !shared.stop.load(Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(20));
-                slept += Duration::from_millis(20);
-            }
-            wait = (wait * 2).min(Duration::from_secs(4));
-        }
-    }
-
-    fn timed_out(e: &std::io::Error) -> bool {
-        matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut)
-    }
-
-    fn si_loop(stream: &mut TcpStream, shared: &Shared) -> Result<(), String> {
-        let mut buf = Vec::new();
-        let mut chunk = [0u8; 8192];
-        while !shared.stop.load(Ordering::Relaxed) {
-            match stream.read(&mut chunk) {
-                Ok(0) => return Err("the headset closed the stream".into()),
-                Ok(n) => buf.extend_from_slice(&chunk[..n]),
-                Err(e) if timed_out(&e) => continue,
-                Err(e) => return Err(e.to_string()),
-            }
-            // Every whole packet; a bad one ends this connection (the stream is out of step).
-            while let Some((frame, used)) = parse_si(&buf).map_err(|e| e.to_string())? {
-                buf.drain(..used);
-                if let Some(h) = frame.head
-                    && let Ok(mut heads) = shared.heads.lock()
-                {
-                    if heads.len() > 10_000 {
-                        heads.remove(0);
-                    }
-                    heads.push((frame.seconds(), h.position, h.rotation()));
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// The objects on the headset, by their RUS keys.
-    #[derive(Default)]
-    struct Objects {
-        mannequin: Option<u32>,
-        robot: Option<u32>,
-        nozzle: Option<u32>,
-        dose: Option<u32>,
-    }
-
-    /// Sends `commands` as one batch and reads one `u32` result per command.
-    fn batch(stream: &mut TcpStream, commands: &[RusCommand]) -> Result<Vec<u32>, String> {
-        let mut out = Vec::new();
-        for c in commands {
-            c.encode(&mut out);
-        }
-        stream.write_all(&out).map_err(|e| e.to_string())?;
-        let mut results = Vec::with_capacity(commands.len());
-        let mut word = [0u8; 4];
-        let deadline = std::time::Instant::now() + Duration::from_secs(5);
-        for _ in commands {
-            let mut got = 0;
-            while got < 4 {
-                match stream.read(&mut word[got..]) {
-                    Ok(0) => return Err("the headset closed the queue".into()),
-                    Ok(n) => got += n,
-                    Err(e) if timed_out(&e) && std::time::Instant::now() < deadline => {}
-                    Err(e) => return Err(format!("no result from the headset: {e}")),
-                }
-            }
-            results.push(u32::from_le_bytes(word));
-        }
-        Ok(results)
-    }
-
-    fn rus_loop(
-        stream: &mut TcpStream,
-        shared: &Shared,
-        rx: &Mutex<Receiver<SceneUpdate>>,
-    ) -> Result<(), String> {
-        let mut objects = Objects::default();
-        while !shared.stop.load(Ordering::Relaxed) {
-            let scene = {
-                let rx = rx.lock().map_err(|_| "lock".to_string())?;
-                match rx.recv_timeout(Duration::from_millis(50)) {
-                    Ok(s) => s,
-                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-                    Err(_) => return Ok(()),
-                }
-            };
-            // Objects not made yet: created first (their keys come back as the results).
-            let wanted = [
-                (scene.mannequin.is_some() && objects.mannequin.is_none(), Primitive::Capsule, 0),
-                (scene.robot.is_some() && objects.robot.is_none(), Primitive::Cube, 1),
-                (scene.nozzle.is_some() && objects.nozzle.is_none(), Primitive::Cylinder, 2),
-                (scene.dose_png.is_some() && objects.dose.is_none(), Primitive::Quad, 3),
-            ];
-            let create: Vec<_> = wanted.iter().filter(|w| w.0).collect();
-            if !create.is_empty() {
-                let cmds: Vec<_> =
-                    create.iter().map(|w| RusCommand::CreatePrimitive(w.1)).collect();
-                let keys = batch(stream, &cmds)?;
-                for (w, key) in create.iter().zip(keys) {
-                    if key == 0 {
-                        return Err(format!("the headset could not create a {:?}", w.1));
-                    }
-                    let slot = match w.2 {
-                        0 => &mut objects.mannequin,
-                        1 => &mut objects.robot,
-                        2 => &mut objects.nozzle,
-                        _ => &mut objects.dose,
-                    };
-                    *slot = Some(key);
-                }
-            }
-            let mut cmds = Vec::new();
-            let mut place =
-                |key: Option<u32>, pose: Option<([f32; 3], [f32; 4])>, scale: [f32; 3]| {
-                    if let (Some(key), Some((p, q))) = (key, pose) {
-                        let (position, rotation) = to_unity(p, q);
-                        cmds.push(RusCommand::SetWorldTransform { key, position, rotation, scale });
-                    }
-                };
-            // A capsule the bust's size (Unity's capsule is 1 × 2 × 1 at scale 1), centred on
-            // the chest.
-            place(
-                objects.mannequin,
-                scene.mannequin.map(|(p, q)| ([p[0], p[1] + 0.3, p[2]], q)),
-                [0.36, 0.4, 0.24],
-            );
-            place(objects.robot, scene.robot, [0.05, 0.2, 0.05]);
-            place(objects.nozzle, scene.nozzle, [0.016, 0.015, 0.016]);
-            place(
-                objects.dose,
-                scene.mannequin.map(|(p, q)| ([p[0], p[1] + 1.05, p[2]], q)),
-                [0.4, 0.4, 1.0],
-            );
-            if let (Some(key), Some(png)) = (objects.dose, scene.dose_png) {
-                cmds.push(RusCommand::SetTexture { key, image: png });
-            }
-            if !cmds.is_empty() {
-                batch(stream, &cmds)?;
-            }
-        }
-        Ok(())
     }
 }
