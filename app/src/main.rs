@@ -711,7 +711,7 @@ fn run(command: Command) -> Result<(), String> {
                 let s = h.link.stats();
                 println!(
                     "holospray: hl2ss: {} head poses from the headset; {} display lists, {} failed \
-                     results, {:.1} of {:.0} MB of textures; {}",
+                     results, {:.1} of {:.0} MiB of textures; {}",
                     h.heads_in,
                     s.display_lists,
                     s.failures(),
@@ -1058,7 +1058,7 @@ struct Hl2ssArgs {
     /// Unity Message Queue on 3816, the version asked on 3809).
     #[arg(long, value_name = "HOST", required_if_eq("headset", "hl2ss"))]
     hl2ss_host: Option<String>,
-    /// Textures the hl2ss link may leave on the headset over its life, MB (Remote Unity Scene
+    /// Textures the hl2ss link may leave on the headset over its life, MiB (Remote Unity Scene
     /// frees none): past it the atlas picture above the mannequin is hidden; the coloured
     /// patches on the mannequin go on.
     #[arg(long, value_name = "MB", default_value_t = 64.0)]
@@ -1073,14 +1073,14 @@ fn hl2ss_link(
     let host = args.hl2ss_host.as_deref().ok_or("--headset hl2ss needs --hl2ss-host HOST")?;
     if !(args.hl2ss_texture_mb.is_finite() && args.hl2ss_texture_mb >= 0.0) {
         return Err(format!(
-            "--hl2ss-texture-mb must be 0 or more megabytes (it is {})",
+            "--hl2ss-texture-mb must be 0 or more MiB (it is {})",
             args.hl2ss_texture_mb
         ));
     }
     let mut config = Hl2ssConfig::standard(host)?;
     config.texture_budget_bytes = (args.hl2ss_texture_mb * (1u64 << 20) as f64) as u64;
     println!(
-        "holospray: hl2ss: head poses from {}, the scene to {}, the version from {}; up to {} MB \
+        "holospray: hl2ss: head poses from {}, the scene to {}, the version from {}; up to {} MiB \
          of textures (reconnecting until the headset answers)",
         config.si, config.umq, config.rc, args.hl2ss_texture_mb
     );

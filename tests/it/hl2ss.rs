@@ -463,3 +463,49 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
     assert!(emu.visible().values().any(|o| o.serial == 3 && o.texture == Some(textures)));
     assert_eq!(stats.failures(), 0, "{:?}", stats.failed);
 }
+
+/// A budget of three atlas pictures: the third that would pass it is not sent, the atlas quad
+/// is hidden with a message, and the patches go on being recoloured.
+#[test]
+fn hl2ss_past_the_texture_budget_the_atlas_quad_is_hidden_and_the_patches_go_on() {
+    const SPEED: f64 = 10.0;
+    let emu = Hl2ssEmu::start(EmuOptions { speed: SPEED, ..Default::default() });
+    let budget = 3 * holospray_headset::hl2ss::texture_cost(128, 128);
+    let mut c = Config::default();
+    c.sim.max_duration_s = 40.0;
+    let mut app = app_with(&c, Hl2ssLink::start(emu.config(budget)));
+    let mut recoloured_after = 0;
+    let mut hidden_at = None;
+    let mut seen = Seen::default();
+    paced(&mut app, SPEED, 40.0, |app, _| {
+        let t = app.world().resource::<TrialClock>().t();
+        for f in emu.frames() {
+            for (k, o) in &f.changed {
+                if let (Some(o), Some(old)) = (o, seen.objects.get(k))
+                    && o.serial >= 4
+                    && o.colour != old.colour
+                    && hidden_at.is_some()
+                {
+                    recoloured_after += 1;
+                }
+            }
+            seen.apply(&f);
+            let atlas = seen.objects.values().find(|o| o.serial == 3);
+            if hidden_at.is_none() && atlas.is_some_and(|a| !a.active && a.texture.is_some()) {
+                hidden_at = Some(t);
+            }
+        }
+    });
+    let state = app.world().resource::<Hl2ssState>();
+    let stats = state.link.stats();
+    let (textures, bytes) = emu.textures();
+    assert_eq!(textures, 3, "three pictures fit the budget");
+    assert!(bytes <= budget && stats.atlas_over_budget, "{stats:?}");
+    let t = hidden_at.expect("the atlas quad was hidden");
+    assert!(
+        (10.0..=16.0).contains(&t),
+        "hidden at {t} s (pictures at 0, 5, 10 s; the 4th at 15 s)"
+    );
+    assert!(state.log.iter().any(|(_, l)| l.contains("atlas quad is hidden")), "{:?}", state.log);
+    assert!(recoloured_after > 50, "{recoloured_after} patches recoloured after it was hidden");
+}

@@ -10,6 +10,11 @@
 //! - [`protocol`] — the messages, version 1 (pure).
 //! - [`server`] — the WebXR transport: the page and a WebSocket on one port (pure threads).
 //! - [`HeadsetLinkPlugin`] — the Bevy adapter.
+//! - [`hl2ss`] — a HoloLens 2 running hl2ss and Remote Unity Scene, which speaks another
+//!   protocol and takes the same scene ([`Outbound`]) and inbox: its wire layouts, the dose as
+//!   coloured patches on the mannequin ([`hl2ss::patches`]), the link's threads
+//!   ([`hl2ss::link`]) and its Bevy adapter [`Hl2ssPlugin`]. Its module docs say what Remote
+//!   Unity Scene does that its byte layouts do not show, and what the link does about it.
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 

@@ -512,7 +512,7 @@ fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
             ui.label(text);
         }
         ui.label(format!(
-            "textures on the headset {:.1} of {:.0} MB{}",
+            "textures on the headset {:.1} of {:.0} MiB{}",
             s.texture_bytes as f64 / (1u64 << 20) as f64,
             s.texture_budget_bytes as f64 / (1u64 << 20) as f64,
             if s.atlas_over_budget { " (atlas hidden)" } else { "" }

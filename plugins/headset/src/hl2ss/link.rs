@@ -720,7 +720,7 @@ fn texture(
                 shared,
                 format!(
                     "hl2ss: the atlas quad is hidden: one more picture would pass the budget of \
-                     {:.0} MB of textures (the headset frees none); the patches go on showing \
+                     {:.0} MiB of textures (the headset frees none); the patches go on showing \
                      the dose",
                     budget as f64 / (1 << 20) as f64
                 ),

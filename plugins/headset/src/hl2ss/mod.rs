@@ -478,6 +478,31 @@ mod tests {
         assert_eq!(parse_si(&nan), Err(Hl2ssError::NotFinite));
     }
 
+    /// `struct.pack('<HHHH', 1, 0, 34, 2)` as `ipc_rc.cpp` answers the version query; a result
+    /// word as `hl2ss_rus.py` reads it.
+    #[test]
+    fn the_version_answer_results_and_png_sizes() {
+        let v = parse_version(hex("0100000022000200").try_into().unwrap());
+        assert_eq!(v, [1, 0, 34, 2]);
+        assert_eq!(version_text(v), "1.0.34.2");
+        assert_eq!(si_rate_hz(v), 60.0);
+        assert_eq!(si_rate_hz([1, 0, 33, 9]), 30.0);
+        assert!(
+            [1, 0, 24, 9] < MIN_VERSION
+                && [1, 0, 25, 0] >= MIN_VERSION
+                && [2, 0, 0, 0] > MIN_VERSION
+        );
+        assert_eq!(RusResult::of(0xFFFF_FFFF), RusResult::NotRunning);
+        assert_eq!(RusResult::of(0), RusResult::Failed);
+        // A key: an instance id of −1012 as u32.
+        assert_eq!(RusResult::of((-1012i32) as u32), RusResult::Ok(0xFFFF_FC0C));
+        let png = holospray::domain::dose_image::RgbImage::new(7, 3, [1, 2, 3]).to_png();
+        assert_eq!(png_size(&png), Some((7, 3)));
+        assert_eq!(png_size(b"not a png at all, not at all"), None);
+        assert_eq!(texture_cost(1, 1), 4);
+        assert_eq!(texture_cost(4, 1), 4 * (4 + 2 + 1));
+    }
+
     #[test]
     fn a_turned_head_and_the_unity_frame() {
         // Looking along −x (turned 90° left about y).
