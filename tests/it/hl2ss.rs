@@ -1,12 +1,12 @@
 //! The hl2ss link against the emulated HoloLens 2 of [`crate::hl2ss_emu`] (written from hl2ss's
 //! and Remote Unity Scene's sources): what a wearer would see, frame by frame.
 
-use crate::hl2ss_emu::{EmuOptions, FrameReport, Hl2ssEmu, Obj};
 use bevy::prelude::With;
 use holospray::components::*;
 use holospray::config::Config;
 use holospray_app::{RunOptions, headless_app, load_scene};
 use holospray_headset::Hl2ssState;
+use holospray_headset::hl2ss::emulator::{EmuOptions, FrameReport, Hl2ssEmu, Obj};
 use holospray_headset::hl2ss::link::{COLOUR_STEP, DEFAULT_TEXTURE_BUDGET, Hl2ssLink};
 use holospray_headset::hl2ss::{PACKET_HEADER, SI_PAYLOAD};
 use std::collections::{BTreeMap, BTreeSet};
@@ -115,7 +115,7 @@ fn garbage_then_poses() -> std::net::SocketAddr {
 /// connection. The robot is placed in Unity's frame (z flipped).
 #[test]
 fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame() {
-    let emu = Hl2ssEmu::start(EmuOptions::default());
+    let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
     let mut config = emu.config(DEFAULT_TEXTURE_BUDGET);
     config.si = garbage_then_poses();
     let mut c = Config::default();
@@ -226,7 +226,7 @@ fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame(
 /// so the headset holds exactly one set of objects, not the old one beside it as ghosts.
 #[test]
 fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
-    let emu = Hl2ssEmu::start(EmuOptions::default());
+    let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
     let mut app = app_with(&c, Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
@@ -259,7 +259,7 @@ fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
 /// the link ends with a message that says what is missing, head poses go on, the trial goes on.
 #[test]
 fn hl2ss_standalone_ends_the_scene_with_a_message_and_the_trial_goes_on() {
-    let emu = Hl2ssEmu::start(EmuOptions { standalone: true, ..Default::default() });
+    let emu = Hl2ssEmu::start(EmuOptions { standalone: true, ..Default::default() }).unwrap();
     let mut c = Config::default();
     c.sim.max_duration_s = 3.0;
     let mut app = app_with(&c, Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
@@ -286,7 +286,7 @@ fn hl2ss_standalone_ends_the_scene_with_a_message_and_the_trial_goes_on() {
 fn hl2ss_the_version_is_asked_old_ones_refused_and_both_pose_rates_come_in() {
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
-    let old = Hl2ssEmu::start(EmuOptions { version: [1, 0, 24, 3], ..Default::default() });
+    let old = Hl2ssEmu::start(EmuOptions { version: [1, 0, 24, 3], ..Default::default() }).unwrap();
     let mut app = app_with(&c, Hl2ssLink::start(old.config(DEFAULT_TEXTURE_BUDGET)));
     paced(&mut app, 1.0, 1.0, |_, _| {});
     let stats = app.world().resource::<Hl2ssState>().link.stats();
@@ -295,7 +295,7 @@ fn hl2ss_the_version_is_asked_old_ones_refused_and_both_pose_rates_come_in() {
     assert!(old.frames().is_empty(), "no command reached the old headset");
     drop(app);
     for (version, hz) in [([1, 0, 33, 0], 30.0), ([1, 0, 34, 0], 60.0)] {
-        let emu = Hl2ssEmu::start(EmuOptions { version, ..Default::default() });
+        let emu = Hl2ssEmu::start(EmuOptions { version, ..Default::default() }).unwrap();
         let mut app = app_with(&c, Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
         let mut times = Vec::new();
         paced(&mut app, 1.0, 2.0, |app, _| {
@@ -324,7 +324,7 @@ fn hl2ss_the_version_is_asked_old_ones_refused_and_both_pose_rates_come_in() {
 fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() {
     const SPEED: f64 = 10.0;
     const MAX_AGE: f64 = 2.0;
-    let emu = Hl2ssEmu::start(EmuOptions { speed: SPEED, ..Default::default() });
+    let emu = Hl2ssEmu::start(EmuOptions { speed: SPEED, ..Default::default() }).unwrap();
     let mut c = Config::default();
     c.sim.max_duration_s = 600.0;
     // A slow, thin spray and a participant who never gives a patch up: liquid lands all along.
@@ -338,6 +338,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
     let mut next_truth = 0.0;
     let mut seen = Seen::default();
     let mut lists: BTreeMap<u64, BTreeSet<u64>> = BTreeMap::new();
+    let mut sizes: BTreeMap<u64, usize> = BTreeMap::new();
     let mut recoloured = [0u32; 10];
     let (mut checked, mut next_check, mut worst) = (0u32, 0.0, (0.0f64, String::new()));
     let mut fresh_half_second = 0u32;
@@ -346,10 +347,9 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
                        truth: &[Vec<(f64, [u8; 3])>]| {
         for f in frames {
             for r in &f.ran {
-                lists
-                    .entry(r.list.expect("every command in a display list"))
-                    .or_default()
-                    .insert(f.frame);
+                let list = r.list.expect("every command in a display list");
+                lists.entry(list).or_default().insert(f.frame);
+                *sizes.entry(list).or_insert(0usize) += 1;
             }
             let i = steps.partition_point(|s| s.0 <= f.wall);
             let now = if i == 0 { 0.0 } else { steps[i - 1].1 };
@@ -447,6 +447,22 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
         DEFAULT_TEXTURE_BUDGET as f64 / (1 << 20) as f64,
         stats.scenes_superseded,
     );
+    // The updates stay small: the mannequin's objects are placed again only when it moved.
+    let mut updates: Vec<usize> = sizes.values().skip(1).copied().collect();
+    updates.sort_unstable();
+    let median = updates[updates.len() / 2];
+    let large = updates.iter().filter(|&&n| n > 100).count();
+    eprintln!(
+        "hl2ss 10-minute trial: commands per update, median {median}, largest {}; {large} of {} over 100",
+        updates.last().unwrap(),
+        updates.len()
+    );
+    assert!(median <= 20, "median update of {median} commands");
+    assert!(
+        large * 100 <= updates.len(),
+        "{large} of {} updates placed the mannequin again",
+        updates.len()
+    );
     assert!(checked > 5000, "{checked} checks");
     assert!(recoloured.iter().all(|&n| n > 0), "the picture froze: {recoloured:?}");
     let (&build, _) = lists.iter().next().unwrap();
@@ -469,7 +485,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
 #[test]
 fn hl2ss_past_the_texture_budget_the_atlas_quad_is_hidden_and_the_patches_go_on() {
     const SPEED: f64 = 10.0;
-    let emu = Hl2ssEmu::start(EmuOptions { speed: SPEED, ..Default::default() });
+    let emu = Hl2ssEmu::start(EmuOptions { speed: SPEED, ..Default::default() }).unwrap();
     let budget = 3 * holospray_headset::hl2ss::texture_cost(128, 128);
     let mut c = Config::default();
     c.sim.max_duration_s = 40.0;

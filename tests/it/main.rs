@@ -5,7 +5,6 @@ mod calibration;
 mod common;
 mod headset;
 mod hl2ss;
-mod hl2ss_emu;
 mod lab;
 mod mirror;
 mod pipeline;

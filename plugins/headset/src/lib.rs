@@ -449,6 +449,9 @@ pub struct Hl2ssState {
     last_atlas_t: f64,
     /// The doses changed since the last atlas picture.
     atlas_stale: bool,
+    /// The mannequin's pose smoothed over [`RUS_MANNEQUIN_TAU_S`]: the patches are placed from
+    /// it, so the motion capture's noise on a still mannequin does not move 700 objects.
+    mannequin: Option<Isometry3d>,
 }
 
 impl Hl2ssState {
@@ -473,6 +476,10 @@ pub const RUS_COLOUR_HZ: f64 = 5.0;
 pub const RUS_ATLAS_PERIOD_S: f64 = 5.0;
 /// The patches' size, metres.
 pub const RUS_PATCH_M: f32 = 0.04;
+/// The time constant of the mannequin's smoothed pose, seconds (a jump of more than
+/// [`RUS_MANNEQUIN_SNAP_M`] is taken at once).
+pub const RUS_MANNEQUIN_TAU_S: f64 = 0.3;
+pub const RUS_MANNEQUIN_SNAP_M: f32 = 0.05;
 
 impl Plugin for Hl2ssPlugin {
     fn build(&self, app: &mut App) {
@@ -485,6 +492,7 @@ impl Plugin for Hl2ssPlugin {
             last_colour_t: f64::NEG_INFINITY,
             last_atlas_t: f64::NEG_INFINITY,
             atlas_stale: true,
+            mannequin: None,
         })
         .add_systems(
             FixedUpdate,
@@ -558,9 +566,19 @@ fn hl2ss_transmit(
         });
     let parts = |p: Isometry3d| holospray::convert::iso_parts(&p);
     let poses = scene.poses();
+    let a = (1.0 - (-1.0 / (RUS_HZ * RUS_MANNEQUIN_TAU_S)).exp()) as f32;
+    state.mannequin = match (state.mannequin, poses.mannequin) {
+        (Some(s), Some(m)) if s.translation.distance(m.translation) < RUS_MANNEQUIN_SNAP_M => {
+            Some(Isometry3d {
+                translation: s.translation.lerp(m.translation, a),
+                rotation: s.rotation.slerp(m.rotation, a),
+            })
+        }
+        (_, m) => m,
+    };
     state.link.update(hl2ss::link::SceneUpdate {
         t,
-        mannequin: poses.mannequin.map(parts),
+        mannequin: state.mannequin.map(parts),
         robot: poses.robot.map(parts),
         nozzle: poses.nozzle.map(parts),
         layout: Some(layout),

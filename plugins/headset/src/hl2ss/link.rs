@@ -40,8 +40,8 @@ use std::time::Duration;
 /// headset shows.
 pub const COLOUR_STEP: u8 = 3;
 /// The mannequin's objects are placed again when a point of the mannequin moved this far,
-/// metres.
-pub const MOVE_M: f32 = 0.002;
+/// metres (the frame loop smooths the mannequin's pose first).
+pub const MOVE_M: f32 = 0.003;
 /// The default budget of textures sent to the headset over the link's life, bytes.
 pub const DEFAULT_TEXTURE_BUDGET: u64 = 64 << 20;
 

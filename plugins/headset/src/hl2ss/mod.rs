@@ -11,6 +11,8 @@
 //!   application-version query of the remote configuration port, the meaning of a result.
 //! - [`patches`]: the dose as coloured quads on the mannequin's surface (pure).
 //! - [`link`]: the threads that talk to the headset.
+//! - [`emulator`]: a HoloLens 2 with hl2ss and Remote Unity Scene, written from their sources,
+//!   for the tests and for `holospray-hl2ss-emu`.
 //!
 //! # What Remote Unity Scene does that the layouts do not show
 //!
@@ -397,6 +399,7 @@ pub fn split_command(buf: &[u8], max_size: usize) -> Result<Option<(u32, &[u8], 
     Ok(Some((id, &buf[8..8 + size], 8 + size)))
 }
 
+pub mod emulator;
 pub mod link;
 pub mod patches;
 

@@ -1,5 +1,6 @@
 //! An emulated HoloLens 2 running hl2ss and its Unity app's Remote Unity Scene, written from
-//! their sources (upstream commit 9a70fad), not from holospray's client:
+//! their sources (upstream commit 9a70fad), not from holospray's client (the tests' headset, and
+//! the `holospray-hl2ss-emu` program to try the link without one):
 //!
 //! - the Unity Message Queue server (`hl2ss/hl2ss/ipc_mq.cpp`, `message_queue.cpp`): one client
 //!   at a time; each command `u32 id, u32 size, payload` is queued as it arrives; results go back
@@ -43,11 +44,13 @@ pub struct EmuOptions {
     pub standalone: bool,
     /// Emulated seconds per wall second.
     pub speed: f64,
+    /// Listen on the standard ports of this address; `None`: on free ports of loopback.
+    pub listen: Option<std::net::IpAddr>,
 }
 
 impl Default for EmuOptions {
     fn default() -> Self {
-        Self { version: [1, 0, 34, 0], standalone: false, speed: 1.0 }
+        Self { version: [1, 0, 34, 0], standalone: false, speed: 1.0, listen: None }
     }
 }
 
@@ -319,9 +322,13 @@ impl Drop for Hl2ssEmu {
 }
 
 impl Hl2ssEmu {
-    pub fn start(options: EmuOptions) -> Self {
-        let listen = || TcpListener::bind("127.0.0.1:0").unwrap();
-        let (si, umq, rc) = (listen(), listen(), listen());
+    /// Starts the emulator (its listening sockets bound before it returns).
+    pub fn start(options: EmuOptions) -> std::io::Result<Self> {
+        let ip = options.listen.unwrap_or(std::net::Ipv4Addr::LOCALHOST.into());
+        let port = |p: u16| if options.listen.is_some() { p } else { 0 };
+        let listen = |p: u16| TcpListener::bind((ip, port(p)));
+        let (si, umq, rc) =
+            (listen(super::SI_PORT)?, listen(super::UMQ_PORT)?, listen(super::RC_PORT)?);
         let state = Arc::new(State {
             options,
             epoch: Instant::now(),
@@ -334,9 +341,9 @@ impl Hl2ssEmu {
             connections: Mutex::new(0),
         });
         let emu = Self {
-            si: si.local_addr().unwrap(),
-            umq: umq.local_addr().unwrap(),
-            rc: rc.local_addr().unwrap(),
+            si: si.local_addr()?,
+            umq: umq.local_addr()?,
+            rc: rc.local_addr()?,
             state: state.clone(),
         };
         let s = state.clone();
@@ -346,12 +353,12 @@ impl Hl2ssEmu {
         let s = state.clone();
         std::thread::spawn(move || umq_server(&s, umq));
         std::thread::spawn(move || unity_frames(&state));
-        emu
+        Ok(emu)
     }
 
     /// The link's configuration for this emulator.
-    pub fn config(&self, budget: u64) -> holospray_headset::hl2ss::link::Hl2ssConfig {
-        holospray_headset::hl2ss::link::Hl2ssConfig {
+    pub fn config(&self, budget: u64) -> super::link::Hl2ssConfig {
+        super::link::Hl2ssConfig {
             host: "the emulated HoloLens".into(),
             si: self.si,
             umq: self.umq,
@@ -385,6 +392,23 @@ impl Hl2ssEmu {
     /// Clients served on the queue so far.
     pub fn connections(&self) -> u32 {
         *self.state.connections.lock().unwrap()
+    }
+
+    /// What a person would see now, and the counts, as JSON (the program's status lines).
+    pub fn status(&self) -> serde_json::Value {
+        let names = ["sphere", "capsule", "cylinder", "cube", "plane", "quad", "text"];
+        let mut visible = BTreeMap::new();
+        for o in self.visible().values() {
+            *visible.entry(names[o.kind.min(6) as usize]).or_insert(0u32) += 1;
+        }
+        let (textures, texture_bytes) = self.textures();
+        serde_json::json!({
+            "connections": self.connections(),
+            "objects": self.objects(),
+            "visible": visible,
+            "textures": textures,
+            "texture_bytes": texture_bytes,
+        })
     }
 
     /// Drops the current queue client, as a Wi-Fi drop-out would.
