@@ -2,9 +2,9 @@
 
 use crate::pairing::{
     ClockOffset, Pair, Stamped, estimate_clock_offset, median_time_difference, pair_streams,
+    twist_at,
 };
-use crate::se3::residual;
-use crate::solve::{CalibrationError, Solution, SolveOptions, solve};
+use crate::solve::{CalibrationError, Solution, SolveOptions, solve, solve_with_clock};
 use holospray::config::CalibrationConfig;
 
 /// How to calibrate a pair of streams.
@@ -51,34 +51,33 @@ pub struct Report {
     pub solution: Solution,
     /// The clock offset used (mocap minus headset clock), and how it was found.
     pub clock_offset_s: f64,
+    /// The first estimate (angular-speed correlation), where the motion gave one.
     pub clock: Option<ClockOffset>,
+    /// The standard error of the offset from the joint solve, seconds.
+    pub clock_se_s: Option<f64>,
+    /// Set when the offset was not estimated: why, and what was used instead.
+    pub clock_note: Option<String>,
     /// The pairs solved on.
     pub pairs: Vec<Pair>,
     /// Headset-clock time from the first to the last pair used, seconds.
     pub collection_s: f64,
 }
 
-/// Golden-section search for the minimum of `f` on `[a, b]` to within `tol`.
-fn golden_minimum(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-    let (mut fc, mut fd) = (f(c), f(d));
-    while b - a > tol {
-        if fc < fd {
-            (b, d, fd) = (d, c, fc);
-            c = b - g * (b - a);
-            fc = f(c);
-        } else {
-            (a, c, fc) = (c, d, fd);
-            d = a + g * (b - a);
-            fd = f(d);
-        }
-    }
-    0.5 * (a + b)
-}
+/// The largest standard error of a clock offset that is used, seconds: a walk whose motion
+/// fixes the offset no better than this is solved with the clocks as they are known.
+pub const MAX_CLOCK_SE_S: f64 = 0.001;
+/// The half-baseline of the marker's velocity, seconds.
+const TWIST_H_S: f64 = 0.02;
 
-/// Aligns the clocks (angular-speed correlation, then refined as one more unknown of the
-/// solve), pairs the streams and solves.
+/// Aligns the clocks, pairs the streams and solves.
+///
+/// The offset is one more unknown of the solve ([`solve_with_clock`]): the streams are paired at
+/// the current offset, the joint solve gives `T_ho`, `T_ro` and a correction of the offset, and
+/// the streams are paired again at the corrected offset, until it moves by less than 0.05 ms.
+/// It starts from the angular-speed correlation (or the prior, when the head's speed profile
+/// gives none). An offset whose standard error is over [`MAX_CLOCK_SE_S`], or that wanders out
+/// of `prior ± max_clock_offset_s`, is not used: the walk is solved with the prior, and
+/// [`Report::clock_note`] says so.
 pub fn calibrate(
     headset: &[Stamped],
     mocap: &[Stamped],
@@ -91,7 +90,6 @@ pub fn calibrate(
         if (prior != 0.0) && o.prior_offset_s.is_none() { 5.0 } else { o.max_clock_offset_s };
     let clock =
         if o.estimate_offset { estimate_clock_offset(headset, mocap, prior, range) } else { None };
-    let mut clock_offset_s = clock.map_or(prior, |c| c.offset_s);
     let pair = |offset: f64| {
         let mut p = pair_streams(headset, mocap, offset, o.hold_off_m, o.max_gap_s);
         if let Some(n) = o.pairs {
@@ -99,38 +97,60 @@ pub fn calibrate(
         }
         p
     };
-    let mut pairs = pair(clock_offset_s);
-    let mut solution = solve(&pairs, &o.solve)?;
-    if clock.is_some() {
-        // The offset as one more unknown: with the transforms of the solve held, the offset that
-        // makes the pairs fit them best (a head turning at ω rad/s misaligned by Δt seconds
-        // leaves ω·Δt of rotation in every residual), then the solve again there. Twice.
-        for _ in 0..2 {
-            let (x, y) = (solution.t_ho, solution.t_ro);
-            let misfit = |offset: f64| -> f64 {
-                let p = pair(offset);
-                let n = p.len().max(1) as f64;
-                let mut e: Vec<f64> =
-                    p.iter().map(|q| residual(&x, &y, &q.p_h, &q.p_r).norm()).collect();
-                // Median: robust to glitches.
-                e.sort_by(f64::total_cmp);
-                if e.is_empty() { f64::INFINITY } else { e[(n as usize) / 2] }
-            };
-            let refined =
-                golden_minimum(misfit, clock_offset_s - 0.015, clock_offset_s + 0.015, 2e-4);
-            let candidate = pair(refined);
-            if let Ok(s) = solve(&candidate, &o.solve) {
-                let better = s.residual_mm.powi(2) + s.residual_mrad.powi(2)
-                    < solution.residual_mm.powi(2) + solution.residual_mrad.powi(2);
-                if better {
-                    (clock_offset_s, pairs, solution) = (refined, candidate, s);
-                }
-            }
+    let report = |offset: f64, pairs: Vec<Pair>, solution: Solution, se, note| {
+        let collection_s = match (pairs.first(), pairs.last()) {
+            (Some(a), Some(b)) => b.t - a.t,
+            _ => 0.0,
+        };
+        Report {
+            solution,
+            clock_offset_s: offset,
+            clock,
+            clock_se_s: se,
+            clock_note: note,
+            pairs,
+            collection_s,
+        }
+    };
+    if !o.estimate_offset {
+        let pairs = pair(prior);
+        let solution = solve(&pairs, &o.solve)?;
+        return Ok(report(prior, pairs, solution, None, None));
+    }
+    let mut offset = clock.map_or(prior, |c| c.offset_s);
+    let mut last = None;
+    for _ in 0..12 {
+        // The pairs whose marker velocity can be had (not at the very ends of the mocap).
+        let (pairs, twists): (Vec<Pair>, Vec<_>) =
+            pair_streams(headset, mocap, offset, o.hold_off_m, o.max_gap_s)
+                .into_iter()
+                .filter_map(|p| {
+                    twist_at(mocap, p.t + offset, TWIST_H_S, o.max_gap_s).map(|x| (p, x))
+                })
+                .take(o.pairs.unwrap_or(usize::MAX))
+                .unzip();
+        let solution = solve_with_clock(&pairs, &twists, &o.solve)?;
+        let eps = solution.clock_correction_s.unwrap_or(0.0);
+        let done = eps.abs() < 5e-5;
+        last = Some((offset + eps, pairs, solution));
+        offset += eps.clamp(-0.05, 0.05);
+        if done || (offset - prior).abs() > range + 0.05 {
+            break;
         }
     }
-    let collection_s = match (pairs.first(), pairs.last()) {
-        (Some(a), Some(b)) => b.t - a.t,
-        _ => 0.0,
-    };
-    Ok(Report { solution, clock_offset_s, clock, pairs, collection_s })
+    let Some((found, pairs, solution)) = last else { return Err(CalibrationError::NoConvergence) };
+    let se = solution.clock_se_s.unwrap_or(f64::INFINITY);
+    if se <= MAX_CLOCK_SE_S && (found - prior).abs() <= range {
+        return Ok(report(found, pairs, solution, Some(se), None));
+    }
+    let note = format!(
+        "the motion does not fix the clock offset (estimate {:+.1} ms, standard error {:.1} ms): \
+         solved with the clocks {}",
+        found * 1e3,
+        se * 1e3,
+        if prior == 0.0 { "in sync".to_string() } else { format!("{:+.1} ms apart", prior * 1e3) }
+    );
+    let pairs = pair(prior);
+    let solution = solve(&pairs, &o.solve)?;
+    Ok(report(prior, pairs, solution, Some(se), Some(note)))
 }

@@ -14,6 +14,7 @@ pub mod filter;
 pub mod pairing;
 pub mod se3;
 pub mod solve;
+pub mod walks;
 
 pub mod plugin;
 pub mod poses_csv;

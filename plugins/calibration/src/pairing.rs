@@ -42,6 +42,26 @@ pub fn sample_at(stream: &[Stamped], t: f64, max_gap: f64) -> Option<Pose> {
     Some(interpolate(&a.pose, &b.pose, (t - a.t) / gap))
 }
 
+/// The velocity of a stream's body at time `t` in its own frame, `[v; ω]` (m/s, rad/s), such
+/// that its pose a small `ε` later is `P(t) · Exp(ξ ε)`: the central difference of the
+/// interpolated poses `h` seconds either side, `v = R(t)ᵀ (p(t+h) − p(t−h)) / 2h`,
+/// `ω = log(R(t−h)ᵀ R(t+h)) / 2h`.
+pub fn twist_at(
+    stream: &[Stamped],
+    t: f64,
+    h: f64,
+    max_gap: f64,
+) -> Option<nalgebra::Vector6<f64>> {
+    let (a, b, c) = (
+        sample_at(stream, t - h, max_gap)?,
+        sample_at(stream, t, max_gap)?,
+        sample_at(stream, t + h, max_gap)?,
+    );
+    let v = b.rotation.inverse() * (c.translation.vector - a.translation.vector) / (2.0 * h);
+    let w = (a.rotation.inverse() * c.rotation).scaled_axis() / (2.0 * h);
+    Some(nalgebra::Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z))
+}
+
 /// Pairs every headset sample with the mocap stream at `t + clock_offset` (mocap clock minus
 /// headset clock); keeps a pair only when the marker has moved at least `hold_off` metres since
 /// the last kept one.
@@ -80,19 +100,23 @@ pub struct ClockOffset {
 /// each sample over the time between them (a baseline of 50 ms averages the pose noise down
 /// without blurring head motion, which stays below a few hertz).
 fn angular_speed(stream: &[Stamped]) -> Vec<(f64, f64)> {
-    const HALF: f64 = 0.025;
+    // At least one sample either side: a 30 Hz stream's samples are 33 ms apart.
+    let mut gaps: Vec<f64> = stream.windows(2).map(|w| w[1].t - w[0].t).collect();
+    gaps.sort_by(f64::total_cmp);
+    let spacing = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
+    let half = 0.025f64.max(1.01 * spacing);
     let mut out = Vec::with_capacity(stream.len());
     let (mut lo, mut hi) = (0usize, 0usize);
     for (i, s) in stream.iter().enumerate() {
-        while lo < i && stream[lo].t < s.t - HALF {
+        while lo < i && stream[lo].t < s.t - half {
             lo += 1;
         }
         hi = hi.max(i);
-        while hi + 1 < stream.len() && stream[hi + 1].t <= s.t + HALF {
+        while hi + 1 < stream.len() && stream[hi + 1].t <= s.t + half {
             hi += 1;
         }
         let (a, b) = (&stream[lo], &stream[hi]);
-        if b.t - a.t < HALF {
+        if b.t - a.t < half {
             continue;
         }
         out.push((0.5 * (a.t + b.t), a.pose.rotation.angle_to(&b.pose.rotation) / (b.t - a.t)));

@@ -65,6 +65,10 @@ pub struct Solution {
     pub iterations: usize,
     /// Spread of the head's rotation about its three principal axes, largest first, degrees.
     pub excitation_deg: [f64; 3],
+    /// With the marker's velocities ([`solve_with_clock`]): the correction of the clock offset
+    /// the pairs were made with, seconds, and its standard error.
+    pub clock_correction_s: Option<f64>,
+    pub clock_se_s: Option<f64>,
 }
 
 /// Why a batch cannot determine the answer, with the motion that is missing.
@@ -157,6 +161,28 @@ fn mean_rotation(rs: impl Iterator<Item = UnitQuaternion<f64>>) -> UnitQuaternio
 
 /// Solves the batch.
 pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, CalibrationError> {
+    solve_inner(pairs, None, opts)
+}
+
+/// Solves the batch with the clock offset as a 13th unknown: `twists[i]` is the marker's
+/// velocity at pair `i` in its own frame, `[v; ω]` (m/s, rad/s), so that the marker's pose a
+/// small `ε` later is `P_r · Exp(ξ ε)`. The pair's loop residual then moves by
+/// `∂E/∂ε = −Ad(T_ro⁻¹) ξ = −[R_roᵀ (v − t_ro × ω); R_roᵀ ω]`; the solution carries `ε`
+/// ([`Solution::clock_correction_s`]) and its standard error from the covariance
+/// `σ² (JᵀJ)⁻¹`, `σ²` the weighted residual variance.
+pub fn solve_with_clock(
+    pairs: &[Pair],
+    twists: &[Vector6<f64>],
+    opts: &SolveOptions,
+) -> Result<Solution, CalibrationError> {
+    solve_inner(pairs, Some(twists), opts)
+}
+
+fn solve_inner(
+    pairs: &[Pair],
+    twists: Option<&[Vector6<f64>]>,
+    opts: &SolveOptions,
+) -> Result<Solution, CalibrationError> {
     if pairs.len() < opts.min_pairs.max(3) {
         return Err(CalibrationError::TooFewPairs {
             got: pairs.len(),
@@ -185,20 +211,24 @@ pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, Calibratio
             spread_deg: [excitation_deg[0], excitation_deg[1]],
         });
     }
+    let twists = twists.filter(|t| t.len() == pairs.len());
     let (mut t_ho, mut t_ro) = initial_guess(pairs);
+    let mut eps = 0.0;
     let mut weights = vec![1.0f64; pairs.len()];
     let mut iterations = 0;
     let rounds = if opts.robust { 4 } else { 1 };
     for round in 0..rounds {
-        let (x, y, it) = levenberg_marquardt(pairs, &weights, t_ho, t_ro, opts.max_iterations)?;
-        (t_ho, t_ro) = (x, y);
+        let (x, y, e, it) =
+            levenberg_marquardt(pairs, twists, &weights, t_ho, t_ro, eps, opts.max_iterations)?;
+        (t_ho, t_ro, eps) = (x, y, e);
         iterations += it;
         if !opts.robust {
             break;
         }
         // Robust scale from the median residual norm (mm/mrad units).
-        let norms: Vec<f64> =
-            pairs.iter().map(|p| scaled(&residual(&t_ho, &t_ro, &p.p_h, &p.p_r)).norm()).collect();
+        let norms: Vec<f64> = (0..pairs.len())
+            .map(|i| scaled(&pair_residual(pairs, twists, i, &t_ho, &t_ro, eps)).norm())
+            .collect();
         let mut sorted = norms.clone();
         sorted.sort_by(f64::total_cmp);
         let scale = (sorted[sorted.len() / 2] / 0.6745).max(1e-9);
@@ -215,16 +245,20 @@ pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, Calibratio
             }
         }
     }
-    let kept: Vec<Vector6<f64>> = pairs
-        .iter()
-        .zip(&weights)
-        .filter(|(_, w)| **w > 0.0)
-        .map(|(p, _)| scaled(&residual(&t_ho, &t_ro, &p.p_h, &p.p_r)))
+    let kept: Vec<Vector6<f64>> = (0..pairs.len())
+        .filter(|&i| weights[i] > 0.0)
+        .map(|i| scaled(&pair_residual(pairs, twists, i, &t_ho, &t_ro, eps)))
         .collect();
     let n = kept.len().max(1) as f64;
     let rms = |r: std::ops::Range<usize>| {
         (kept.iter().map(|v| r.clone().map(|i| v[i] * v[i]).sum::<f64>()).sum::<f64>() / n).sqrt()
     };
+    let clock_se_s = twists.and_then(|_| {
+        let (jtj, _) = normal_equations(pairs, twists, &weights, &t_ho, &t_ro, eps);
+        let dof = (6 * kept.len()).saturating_sub(13).max(1) as f64;
+        let sigma2 = kept.iter().map(|v| v.norm_squared()).sum::<f64>() / dof;
+        jtj.try_inverse().map(|inv| (sigma2 * inv[(12, 12)]).max(0.0).sqrt())
+    });
     Ok(Solution {
         t_ho,
         t_ro,
@@ -234,6 +268,8 @@ pub fn solve(pairs: &[Pair], opts: &SolveOptions) -> Result<Solution, Calibratio
         inliers: kept.len(),
         iterations,
         excitation_deg,
+        clock_correction_s: twists.map(|_| eps),
+        clock_se_s,
     })
 }
 
@@ -268,66 +304,110 @@ pub fn initial_guess(pairs: &[Pair]) -> (Pose, Pose) {
     (t_ho, Pose::from_parts(Translation3::from(ty), ry))
 }
 
-type M12 = SMatrix<f64, 12, 12>;
-type V12 = SVector<f64, 12>;
+type M13 = SMatrix<f64, 13, 13>;
+type V13 = SVector<f64, 13>;
 
-fn cost(pairs: &[Pair], w: &[f64], x: &Pose, y: &Pose) -> f64 {
-    pairs
-        .iter()
-        .zip(w)
-        .map(|(p, w)| w * scaled(&residual(x, y, &p.p_h, &p.p_r)).norm_squared())
+/// The marker's pose of pair `i` moved `eps` seconds along its velocity.
+fn moved_marker(p: &Pair, twist: Option<&Vector6<f64>>, eps: f64) -> Pose {
+    match twist {
+        Some(xi) if eps != 0.0 => {
+            let v = Vector3::new(xi[0], xi[1], xi[2]) * eps;
+            let w = Vector3::new(xi[3], xi[4], xi[5]) * eps;
+            p.p_r * Pose::from_parts(Translation3::from(v), UnitQuaternion::from_scaled_axis(w))
+        }
+        _ => p.p_r,
+    }
+}
+
+fn pair_residual(
+    pairs: &[Pair],
+    twists: Option<&[Vector6<f64>]>,
+    i: usize,
+    x: &Pose,
+    y: &Pose,
+    eps: f64,
+) -> Vector6<f64> {
+    let p = &pairs[i];
+    residual(x, y, &p.p_h, &moved_marker(p, twists.map(|t| &t[i]), eps))
+}
+
+fn cost(
+    pairs: &[Pair],
+    twists: Option<&[Vector6<f64>]>,
+    w: &[f64],
+    x: &Pose,
+    y: &Pose,
+    eps: f64,
+) -> f64 {
+    (0..pairs.len())
+        .map(|i| w[i] * scaled(&pair_residual(pairs, twists, i, x, y, eps)).norm_squared())
         .sum()
 }
 
-/// Weighted Levenberg–Marquardt from `(x, y)`; returns the transforms and the iterations used.
+/// `JᵀWJ` and `JᵀWr` over the 13 unknowns (`T_ho`, `T_ro`, the clock correction; without
+/// velocities the last is held by a unit diagonal and a zero gradient).
+fn normal_equations(
+    pairs: &[Pair],
+    twists: Option<&[Vector6<f64>]>,
+    w: &[f64],
+    x: &Pose,
+    y: &Pose,
+    eps: f64,
+) -> (M13, V13) {
+    let mut jtj = M13::zeros();
+    let mut jtr = V13::zeros();
+    let ry = y.rotation.to_rotation_matrix().matrix().transpose();
+    let ty = y.translation.vector;
+    for (i, (p, &wi)) in pairs.iter().zip(w).enumerate() {
+        if wi == 0.0 {
+            continue;
+        }
+        let r = scaled(&pair_residual(pairs, twists, i, x, y, eps));
+        let rt = p.p_h.rotation.to_rotation_matrix().matrix().transpose();
+        let tt = skew(&p.p_h.translation.vector);
+        let mut j = SMatrix::<f64, 6, 13>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * tt));
+        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+        j.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        if let Some(t) = twists {
+            let xi = &t[i];
+            let (v, om) = (Vector3::new(xi[0], xi[1], xi[2]), Vector3::new(xi[3], xi[4], xi[5]));
+            j.fixed_view_mut::<3, 1>(0, 12).copy_from(&(-ry * (v - ty.cross(&om))));
+            j.fixed_view_mut::<3, 1>(3, 12).copy_from(&(-ry * om));
+        }
+        let j = j * 1000.0;
+        jtj += j.transpose() * j * wi;
+        jtr += j.transpose() * r * wi;
+    }
+    if twists.is_none() {
+        jtj[(12, 12)] = 1.0;
+        jtr[12] = 0.0;
+    }
+    (jtj, jtr)
+}
+
+/// Weighted Levenberg–Marquardt from `(x, y, eps)`; returns the unknowns and the iterations
+/// used.
 fn levenberg_marquardt(
     pairs: &[Pair],
+    twists: Option<&[Vector6<f64>]>,
     w: &[f64],
     mut x: Pose,
     mut y: Pose,
+    mut eps: f64,
     max_iterations: usize,
-) -> Result<(Pose, Pose, usize), CalibrationError> {
+) -> Result<(Pose, Pose, f64, usize), CalibrationError> {
     let mut lambda = 1e-3;
-    let mut current = cost(pairs, w, &x, &y);
+    let mut current = cost(pairs, twists, w, &x, &y, eps);
     let mut it = 0;
     while it < max_iterations {
         it += 1;
-        // Normal equations from the per-pair Jacobian blocks [J_x | −I] (scaled by 1000).
-        let mut jtj = M12::zeros();
-        let mut jtr = V12::zeros();
-        for (p, &wi) in pairs.iter().zip(w) {
-            if wi == 0.0 {
-                continue;
-            }
-            let r = scaled(&residual(&x, &y, &p.p_h, &p.p_r));
-            let rt = p.p_h.rotation.to_rotation_matrix().matrix().transpose();
-            let tt = skew(&p.p_h.translation.vector);
-            let mut jx = Matrix6::zeros();
-            jx.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-            jx.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * tt));
-            jx.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
-            let jx = jx * 1000.0;
-            let jy = Matrix6::<f64>::identity() * -1000.0;
-            let a = jx.transpose() * jx * wi;
-            let b = jx.transpose() * jy * wi;
-            let c = jy.transpose() * jy * wi;
-            let mut add = |r0: usize, c0: usize, m: &Matrix6<f64>| {
-                let mut v = jtj.fixed_view_mut::<6, 6>(r0, c0);
-                v += m;
-            };
-            add(0, 0, &a);
-            add(0, 6, &b);
-            add(6, 0, &b.transpose());
-            add(6, 6, &c);
-            let mut top = jtr.fixed_rows_mut::<6>(0);
-            top += jx.transpose() * r * wi;
-            let mut bottom = jtr.fixed_rows_mut::<6>(6);
-            bottom += jy.transpose() * r * wi;
-        }
+        let (jtj, jtr) = normal_equations(pairs, twists, w, &x, &y, eps);
         let mut accepted = false;
         for _ in 0..12 {
             let mut a = jtj;
-            for i in 0..12 {
+            for i in 0..13 {
                 a[(i, i)] += lambda * jtj[(i, i)].max(1e-9);
             }
             let Some(chol) = a.cholesky() else {
@@ -337,14 +417,15 @@ fn levenberg_marquardt(
             let delta = chol.solve(&(-jtr));
             let nx = retract(&x, &delta.fixed_rows::<6>(0).into_owned());
             let ny = retract(&y, &delta.fixed_rows::<6>(6).into_owned());
-            let c = cost(pairs, w, &nx, &ny);
+            let ne = if twists.is_some() { eps + delta[12] } else { eps };
+            let c = cost(pairs, twists, w, &nx, &ny, ne);
             if c.is_finite() && c <= current {
                 let gain = current - c;
-                (x, y, current) = (nx, ny, c);
+                (x, y, eps, current) = (nx, ny, ne, c);
                 lambda = (lambda * 0.3).max(1e-12);
                 accepted = true;
                 if delta.norm() < 1e-12 || gain <= 1e-15 * current.max(1e-30) {
-                    return Ok((x, y, it));
+                    return Ok((x, y, eps, it));
                 }
                 break;
             }
@@ -352,10 +433,10 @@ fn levenberg_marquardt(
         }
         if !accepted {
             // No step lowers the cost: a minimum (to the Jacobian's accuracy).
-            return Ok((x, y, it));
+            return Ok((x, y, eps, it));
         }
     }
-    if current.is_finite() { Ok((x, y, it)) } else { Err(CalibrationError::NoConvergence) }
+    if current.is_finite() { Ok((x, y, eps, it)) } else { Err(CalibrationError::NoConvergence) }
 }
 
 #[cfg(test)]
@@ -398,6 +479,28 @@ mod tests {
                 Pair { t: s, p_h, p_r }
             })
             .collect()
+    }
+
+    /// The clock column of the Jacobian against central differences of the residual.
+    #[test]
+    fn the_clock_derivative_matches_finite_differences() {
+        let (x, y) = truth();
+        let p = walk(10, [0.6, 0.35, 0.08], true)[7];
+        let xi = Vector6::new(0.2, -0.1, 0.3, 0.8, -0.5, 0.3);
+        let r = |e: f64| pair_residual(&[p], Some(&[xi]), 0, &x, &y, e);
+        let h = 1e-6;
+        let numeric = (r(h) - r(-h)) / (2.0 * h);
+        let (jtj, _) = normal_equations(&[p], Some(&[xi]), &[1.0], &x, &y, 0.0);
+        // jtj[(12, 12)] = |J_δ|² (×1000²): compare the norm and, through jtj's cross terms with
+        // T_ro's block (−I), the vector itself.
+        let analytic = -Vector6::from_iterator((6..12).map(|i| jtj[(i, 12)])) / 1e6;
+        assert!(
+            (jtj[(12, 12)] / 1e6 - numeric.norm_squared()).abs() < 1e-6 * numeric.norm_squared(),
+            "{} {}",
+            jtj[(12, 12)] / 1e6,
+            numeric.norm_squared()
+        );
+        assert!((analytic - numeric).norm() < 1e-6 * numeric.norm(), "{analytic:?} {numeric:?}");
     }
 
     #[test]

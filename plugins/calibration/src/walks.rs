@@ -1,0 +1,318 @@
+//! Calibration walks from a second generator, written apart from `holospray_sim::headset`
+//! (which the rest of holospray tests itself with), to test the calibration on motion it was
+//! not tuned on: other motion spectra (mixed, slow turns, fast nods, pauses, a circle, a figure
+//! eight), other marker placements, headset rates of 30–90 Hz and any clock offset. Pure: a
+//! walk is a function of its [`WalkSpec`].
+//!
+//! The optical centre's true path `O(τ)`: a walking path, with the head's yaw, pitch and roll a
+//! sum of sinusoids of random frequency and phase in the motion's band, about the walking
+//! direction. The marker is `P_r = O · T_ro⁻¹` in the mocap frame, sampled at 240 Hz and stamped
+//! `τ + offset` (0.5 mm and 1 mrad of noise per axis); the headset reports
+//! `P_h = T_ho⁻¹ · O` at its rate, stamped `τ` (2 mm and 3 mrad). `T_ho` and `T_ro` are drawn
+//! per walk: the marker 5–12 cm from the optical centre and turned 15–45° about a random axis.
+
+use crate::pairing::Stamped;
+use crate::se3::Pose;
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// The kind of head motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Turning and nodding at mixed frequencies (0.2–1.5 Hz) while walking a line back and
+    /// forth.
+    Mixed,
+    /// Slow wide turns (0.05–0.25 Hz).
+    SlowTurns,
+    /// Fast nods (1.5–3 Hz) over a slow turn.
+    FastNods,
+    /// Mixed motion that stops dead for 1–2 s at a time.
+    Pauses,
+    /// Walking a circle, looking around.
+    Circle,
+    /// Walking a figure eight, looking around.
+    FigureEight,
+    /// Creeping: the head turns and the body moves so slowly (0.02–0.04 Hz) that a clock
+    /// offset of a few milliseconds moves no pair beyond the noise.
+    Creep,
+}
+
+impl Motion {
+    pub const ALL: [Motion; 6] = [
+        Motion::Mixed,
+        Motion::SlowTurns,
+        Motion::FastNods,
+        Motion::Pauses,
+        Motion::Circle,
+        Motion::FigureEight,
+    ];
+}
+
+/// One walk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WalkSpec {
+    pub seed: u64,
+    pub motion: Motion,
+    /// Headset pose rate, Hz.
+    pub headset_hz: f64,
+    /// Mocap clock minus headset clock, seconds.
+    pub offset_s: f64,
+    pub duration_s: f64,
+}
+
+/// A generated walk: the two streams and the truth.
+#[derive(Debug, Clone)]
+pub struct Walk {
+    pub headset: Vec<Stamped>,
+    pub mocap: Vec<Stamped>,
+    pub t_ho: Pose,
+    pub t_ro: Pose,
+}
+
+/// A sum of sinusoids.
+struct Wave(Vec<(f64, f64, f64)>);
+
+impl Wave {
+    fn new(rng: &mut ChaCha8Rng, amplitude: f64, band: (f64, f64), n: usize) -> Self {
+        let parts = (0..n)
+            .map(|_| {
+                let f = rng.random_range(band.0..band.1);
+                let a = amplitude * rng.random_range(0.5..1.0) / (n as f64).sqrt();
+                (a, std::f64::consts::TAU * f, rng.random_range(0.0..std::f64::consts::TAU))
+            })
+            .collect();
+        Wave(parts)
+    }
+
+    fn at(&self, t: f64) -> f64 {
+        self.0.iter().map(|(a, w, p)| a * (w * t + p).sin()).sum()
+    }
+}
+
+fn random_rotation(rng: &mut ChaCha8Rng, angle: f64) -> UnitQuaternion<f64> {
+    let axis = Vector3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
+    let axis = if axis.norm() < 1e-3 { Vector3::y() } else { axis.normalize() };
+    UnitQuaternion::from_scaled_axis(axis * angle)
+}
+
+/// Generates a walk.
+#[must_use]
+pub fn generate(spec: &WalkSpec) -> Walk {
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_ca11_b7a7_e000);
+    // The marker: 5–12 cm from the optical centre, turned 15–45°.
+    let dir = random_rotation(&mut rng, 1.0) * Vector3::new(0.0, 1.0, 0.3).normalize();
+    let (distance, turn) = (rng.random_range(0.05..0.12), rng.random_range(15f64..45.0));
+    let t_ro = Pose::from_parts(
+        Translation3::from(dir * distance),
+        random_rotation(&mut rng, turn.to_radians()),
+    );
+    // The headset's world frame in the mocap frame: anywhere in the room, any heading.
+    let t_ho = Pose::from_parts(
+        Translation3::new(
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-0.5..0.5),
+            rng.random_range(-2.0..2.0),
+        ),
+        UnitQuaternion::from_euler_angles(
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-3.1..3.1),
+            rng.random_range(-0.05..0.05),
+        ),
+    );
+    let (yaw_a, yaw_band, pitch_a, pitch_band, roll_a) = match spec.motion {
+        Motion::Mixed | Motion::Pauses => (0.5, (0.2, 1.2), 0.3, (0.3, 1.5), 0.1),
+        Motion::SlowTurns => (0.9, (0.05, 0.25), 0.3, (0.08, 0.3), 0.08),
+        Motion::FastNods => (0.4, (0.08, 0.3), 0.25, (1.5, 3.0), 0.05),
+        Motion::Circle | Motion::FigureEight => (0.35, (0.15, 0.8), 0.25, (0.2, 1.0), 0.08),
+        Motion::Creep => (0.5, (0.02, 0.04), 0.3, (0.02, 0.04), 0.05),
+    };
+    let yaw = Wave::new(&mut rng, yaw_a, yaw_band, 3);
+    let pitch = Wave::new(&mut rng, pitch_a, pitch_band, 3);
+    let roll = Wave::new(&mut rng, roll_a, (0.1, 0.6), 2);
+    let bob =
+        Wave::new(&mut rng, if spec.motion == Motion::Creep { 0.0 } else { 0.01 }, (1.6, 2.0), 1);
+    let pace = if spec.motion == Motion::Creep { 0.1 } else { 1.0 };
+    // Pauses: the motion's clock stands still for 1–2 s every 3–5 s.
+    let mut stops = Vec::new();
+    if spec.motion == Motion::Pauses {
+        let mut t = rng.random_range(2.0..4.0);
+        while t < spec.duration_s {
+            let len = rng.random_range(1.0..2.0);
+            stops.push((t, len));
+            t += len + rng.random_range(3.0..5.0);
+        }
+    }
+    let motion_time = |tau: f64| -> f64 {
+        let mut t = tau;
+        for &(s, len) in &stops {
+            if tau > s {
+                t -= (tau - s).min(len);
+            }
+        }
+        t
+    };
+    let centre = Vector3::new(0.3, 1.65, -0.2);
+    let path = |s: f64| -> (Vector3<f64>, f64) {
+        match spec.motion {
+            Motion::Circle => {
+                let a = 0.33 * s;
+                (
+                    centre + Vector3::new(1.2 * a.cos(), 0.0, 1.2 * a.sin()),
+                    a + std::f64::consts::FRAC_PI_2,
+                )
+            }
+            Motion::FigureEight => {
+                let a = 0.25 * s;
+                let p = Vector3::new(1.3 * a.sin(), 0.0, 0.7 * (2.0 * a).sin());
+                let v = Vector3::new(1.3 * a.cos(), 0.0, 1.4 * (2.0 * a).cos());
+                (centre + p, v.x.atan2(v.z))
+            }
+            _ => {
+                // Back and forth along a 2 m line, turning at the ends.
+                let s = pace * s;
+                let x = 1.0 * (0.2 * s).sin();
+                // Facing the way of walking, turning round smoothly at the ends.
+                let heading = std::f64::consts::FRAC_PI_2 * (1.0 - (3.0 * (0.2 * s).cos()).tanh());
+                (centre + Vector3::new(x, 0.0, 0.0), heading + 0.3 * (0.2 * s).sin())
+            }
+        }
+    };
+    let optical_centre = |tau: f64| -> Pose {
+        let s = motion_time(tau);
+        let (p, heading) = path(s);
+        let r = UnitQuaternion::from_euler_angles(0.0, heading + yaw.at(s), 0.0)
+            * UnitQuaternion::from_euler_angles(pitch.at(s), 0.0, roll.at(s));
+        Pose::from_parts(Translation3::from(p + Vector3::new(0.0, bob.at(s), 0.0)), r)
+    };
+    let noisy = |rng: &mut ChaCha8Rng, p: Pose, mm: f64, mrad: f64| -> Pose {
+        let n = |rng: &mut ChaCha8Rng, s: f64| {
+            Normal::new(0.0, s).expect("a positive deviation").sample(rng)
+        };
+        let dp = Vector3::new(n(rng, mm), n(rng, mm), n(rng, mm)) * 1e-3;
+        let dr = Vector3::new(n(rng, mrad), n(rng, mrad), n(rng, mrad)) * 1e-3;
+        Pose::from_parts(
+            Translation3::from(p.translation.vector + dp),
+            p.rotation * UnitQuaternion::from_scaled_axis(dr),
+        )
+    };
+    let mut headset = Vec::new();
+    let hn = (spec.duration_s * spec.headset_hz) as usize;
+    for k in 0..hn {
+        let tau = k as f64 / spec.headset_hz;
+        let p = t_ho.inverse() * optical_centre(tau);
+        headset.push(Stamped { t: tau, pose: noisy(&mut rng, p, 2.0, 3.0) });
+    }
+    let mut mocap = Vec::new();
+    // The mocap runs from before the headset's first sample to after its last, whatever the
+    // offset.
+    let (m0, m1) = (-0.5 - spec.offset_s.abs(), spec.duration_s + 0.5 + spec.offset_s.abs());
+    let mut j = (m0 * 240.0).floor() as i64;
+    while (j as f64) / 240.0 <= m1 {
+        let tau = j as f64 / 240.0;
+        let p = optical_centre(tau) * t_ro.inverse();
+        mocap.push(Stamped { t: tau + spec.offset_s, pose: noisy(&mut rng, p, 0.5, 1.0) });
+        j += 1;
+    }
+    Walk { headset, mocap, t_ho, t_ro }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibrate::{CalibrateOptions, calibrate};
+
+    fn options() -> CalibrateOptions {
+        let mut o = CalibrateOptions::from_config(&holospray::config::CalibrationConfig::default());
+        o.pairs = None;
+        o
+    }
+
+    /// The hologram error of an estimate: the mean distance, over a 2 m × 1 m × 2 m box around
+    /// the walk, between where a point is drawn and where it is, mm.
+    fn hologram_mm(est: &Pose, truth: &Pose) -> f64 {
+        let d = truth * est.inverse();
+        let mut sum = 0.0;
+        for i in 0..5 {
+            for j in 0..3 {
+                for k in 0..5 {
+                    let p = nalgebra::Point3::new(
+                        -0.7 + 0.5 * i as f64,
+                        1.15 + 0.5 * j as f64,
+                        -1.2 + 0.5 * k as f64,
+                    );
+                    sum += (d * p - p).norm();
+                }
+            }
+        }
+        1000.0 * sum / 75.0
+    }
+
+    /// 20 walks of the independent generator for each of four clock offsets (in sync, 10 ms,
+    /// 37 ms, −60 ms), every motion kind and headset rates of 30, 60 and 90 Hz: the offset is
+    /// found within 2 ms on every walk.
+    #[test]
+    fn the_offset_is_found_on_walks_of_another_generator() {
+        let o = options();
+        let mut worst = (0.0f64, String::new());
+        let mut errors = Vec::new();
+        for (i, offset) in [0.0, 0.010, 0.037, -0.060].into_iter().enumerate() {
+            for seed in 0..20u64 {
+                let motion = Motion::ALL[seed as usize % Motion::ALL.len()];
+                let hz = [30.0, 60.0, 90.0, 45.0][(seed as usize / 2) % 4];
+                let spec = WalkSpec {
+                    seed: seed + 1000 * i as u64,
+                    motion,
+                    headset_hz: hz,
+                    offset_s: offset,
+                    duration_s: 10.0,
+                };
+                let w = generate(&spec);
+                let r =
+                    calibrate(&w.headset, &w.mocap, &o).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+                assert!(r.clock_note.is_none(), "{spec:?}: {:?}", r.clock_note);
+                let err = (r.clock_offset_s - offset).abs();
+                if err > worst.0 {
+                    worst = (err, format!("{spec:?}"));
+                }
+                assert!(err < 0.002, "{spec:?}: offset {:+.2} ms", r.clock_offset_s * 1e3);
+                errors.push(hologram_mm(&r.solution.t_ho, &w.t_ho));
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        println!(
+            "80 walks: worst offset error {:.2} ms ({}); hologram median {:.2} mm, worst {:.2} mm",
+            worst.0 * 1e3,
+            worst.1,
+            errors[errors.len() / 2],
+            errors.last().unwrap()
+        );
+    }
+
+    /// A walk whose motion is too slow to fix the clock offset is solved with the clocks in
+    /// sync, and says so.
+    #[test]
+    fn a_walk_that_cannot_fix_the_offset_says_so() {
+        let spec = WalkSpec {
+            seed: 3,
+            motion: Motion::Creep,
+            headset_hz: 60.0,
+            offset_s: 0.0,
+            duration_s: 60.0,
+        };
+        let w = generate(&spec);
+        let r = calibrate(&w.headset, &w.mocap, &options()).unwrap();
+        let note = r.clock_note.clone().expect("no note");
+        assert!(
+            note.contains("does not fix the clock offset") && note.contains("in sync"),
+            "{note}"
+        );
+        assert_eq!(r.clock_offset_s, 0.0);
+        assert!(r.clock_se_s.unwrap() > crate::calibrate::MAX_CLOCK_SE_S);
+    }
+}
