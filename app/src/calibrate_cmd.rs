@@ -24,6 +24,10 @@ pub struct CalibrationJson {
     /// Mocap clock minus headset clock, seconds.
     pub clock_offset_s: f64,
     pub clock_correlation: Option<f64>,
+    /// The offset's standard error from the joint solve, seconds.
+    pub clock_offset_se_s: Option<f64>,
+    /// Set when the walk's motion did not fix the offset: what was used instead.
+    pub clock_note: Option<String>,
     pub pairs: usize,
     pub inliers: usize,
     pub residual_mm: f64,
@@ -71,6 +75,8 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         t_ro_quaternion_xyzw: trq,
         clock_offset_s: r.clock_offset_s,
         clock_correlation: r.clock.map(|c| c.correlation),
+        clock_offset_se_s: r.clock_se_s,
+        clock_note: r.clock_note.clone(),
         pairs: s.pairs,
         inliers: s.inliers,
         residual_mm: s.residual_mm,
@@ -94,10 +100,12 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
         "holospray calibrate: {source}: {} pairs over {:.1} s of the headset's clock",
         j.pairs, j.collection_s
     );
-    let corr =
-        j.clock_correlation.map_or(String::new(), |c| format!(" (profiles correlate {c:.3})"));
+    let se = j.clock_offset_se_s.map_or(String::new(), |e| format!(" ± {:.2} ms", 1000.0 * e));
     let _ =
-        writeln!(s, "  clock offset (mocap − headset): {:+.1} ms{corr}", 1000.0 * j.clock_offset_s);
+        writeln!(s, "  clock offset (mocap − headset): {:+.1} ms{se}", 1000.0 * j.clock_offset_s);
+    if let Some(note) = &j.clock_note {
+        let _ = writeln!(s, "  {note}");
+    }
     for (name, m, t, q) in [
         ("T_ho (headset world → mocap)", &j.t_ho, &j.t_ho_translation_m, &j.t_ho_quaternion_xyzw),
         (
@@ -296,4 +304,98 @@ pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
     }
     .render()
     .to_png()
+}
+
+/// One walk of `--walks`: the second generator's walk, holospray's answer, and the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct WalkRow {
+    pub name: String,
+    pub motion: String,
+    pub headset_hz: f64,
+    pub true_offset_s: f64,
+    pub clock_offset_s: f64,
+    pub clock_offset_se_s: Option<f64>,
+    pub clock_note: Option<String>,
+    pub pairs: usize,
+    /// 4 × 4 row-major: holospray's `T_ho`, the true `T_ho` and `T_ro`.
+    pub t_ho: [[f64; 4]; 4],
+    pub true_t_ho: [[f64; 4]; 4],
+    pub true_t_ro: [[f64; 4]; 4],
+    /// Mean over the working box of [`holospray_calibration::walks::hologram_error`], mm, mrad.
+    pub error_mm: f64,
+    pub error_mrad: f64,
+    /// The walk's pairs at the true clock offset (what a method with no offset estimate gets
+    /// with the clocks in sync), relative to DIR.
+    pub true_pairs_csv: String,
+}
+
+/// `--walks N`: N walks of the second, independent generator for each clock offset (in sync,
+/// +10, +37 and −60 ms), each calibrated; writes DIR/walks.json and, per walk, its two streams
+/// (`DIR/walks/NAME.csv`, the poses CSV) and its pairs at the true offset
+/// (`DIR/walks/NAME-pairs.csv`: `t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,…,rqw`, `P_h` then `P_r`).
+pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow>, String> {
+    use holospray_calibration::pairing::pair_streams;
+    use holospray_calibration::walks::{Motion, WalkSpec, generate, hologram_error};
+    let dir = out.join("walks");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let mut o = CalibrateOptions::from_config(&cfg.calibration);
+    o.pairs = None;
+    let mut rows = Vec::new();
+    for (i, offset) in [0.0, 0.010, 0.037, -0.060].into_iter().enumerate() {
+        for k in 0..n {
+            let spec = WalkSpec {
+                seed: k + 1000 * i as u64,
+                motion: Motion::ALL[k as usize % Motion::ALL.len()],
+                headset_hz: [30.0, 60.0, 90.0, 45.0][(k as usize / 2) % 4],
+                offset_s: offset,
+                duration_s: 10.0,
+            };
+            let w = generate(&spec);
+            let name = format!("{:+04.0}ms-{k:02}", offset * 1e3);
+            let poses = holospray_calibration::poses_csv::write(&w.headset, &w.mocap);
+            let write = |file: String, text: String| {
+                let path = dir.join(&file);
+                std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+            };
+            write(format!("{name}.csv"), poses)?;
+            let truth_pairs = pair_streams(&w.headset, &w.mocap, offset, o.hold_off_m, o.max_gap_s);
+            let mut csv =
+                String::from("t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,rpy,rpz,rqx,rqy,rqz,rqw\n");
+            for p in &truth_pairs {
+                use std::fmt::Write as _;
+                let (ht, hq) = parts(&p.p_h);
+                let (rt, rq) = parts(&p.p_r);
+                let _ = write!(csv, "{}", p.t);
+                for v in ht.iter().chain(&hq).chain(&rt).chain(&rq) {
+                    let _ = write!(csv, ",{v}");
+                }
+                csv.push('\n');
+            }
+            let pairs_file = format!("{name}-pairs.csv");
+            write(pairs_file.clone(), csv)?;
+            let r = calibrate(&w.headset, &w.mocap, &o)
+                .map_err(|e| format!("walk {name} ({:?}): {e}", spec.motion))?;
+            let (mm, mrad) = hologram_error(&r.solution.t_ho, &w.t_ho);
+            rows.push(WalkRow {
+                name,
+                motion: format!("{:?}", spec.motion),
+                headset_hz: spec.headset_hz,
+                true_offset_s: offset,
+                clock_offset_s: r.clock_offset_s,
+                clock_offset_se_s: r.clock_se_s,
+                clock_note: r.clock_note.clone(),
+                pairs: r.pairs.len(),
+                t_ho: matrix(&r.solution.t_ho),
+                true_t_ho: matrix(&w.t_ho),
+                true_t_ro: matrix(&w.t_ro),
+                error_mm: mm,
+                error_mrad: mrad,
+                true_pairs_csv: format!("walks/{pairs_file}"),
+            });
+        }
+    }
+    let path = out.join("walks.json");
+    let text = serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(rows)
 }

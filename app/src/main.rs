@@ -360,7 +360,7 @@ enum Command {
     /// hold-off are done here.
     Calibrate {
         /// A recorded CSV of the two pose streams.
-        #[arg(value_name = "POSES.csv", conflicts_with_all = ["simulate", "sweep"])]
+        #[arg(value_name = "POSES.csv", conflicts_with_all = ["simulate", "sweep", "walks"])]
         poses: Option<PathBuf>,
         /// Calibrate a simulated walk (simulated mocap and headset, with their noise, drift and
         /// clocks), and compare with the hidden truth.
@@ -384,7 +384,13 @@ enum Command {
         /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png.
         #[arg(long)]
         sweep: bool,
-        /// Output directory of --sweep.
+        /// Calibrate N walks of the second, independent walk generator for each of four clock
+        /// offsets (in sync, +10, +37, −60 ms), written to DIR/walks.json with each walk's streams
+        /// and its pairs at the true offset (for another tool, such as OpenCV's hand-eye
+        /// calibration, to solve the same walks).
+        #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep"])]
+        walks: Option<u64>,
+        /// Output directory of --sweep and --walks.
         #[arg(long, value_name = "DIR", default_value = "out")]
         out: PathBuf,
         /// Configuration file (TOML).
@@ -864,11 +870,34 @@ fn run(command: Command) -> Result<(), String> {
             json,
             write_csv,
             sweep,
+            walks,
             out,
             config,
         } => {
             use holospray_app::calibrate_cmd as cal;
             let cfg = load_config(config.as_deref(), None, None, None)?;
+            if let Some(n) = walks {
+                let rows = cal::independent_walks(&cfg, n, &out)?;
+                println!(
+                    "walk         motion        Hz   offset ms  found ms  ± se    hologram mm  mrad"
+                );
+                for r in &rows {
+                    println!(
+                        "{:<12} {:<12} {:>4.0}  {:>+8.1}  {:>+8.2}  {:>5.2}  {:>9.2}  {:>6.2}{}",
+                        r.name,
+                        r.motion,
+                        r.headset_hz,
+                        r.true_offset_s * 1e3,
+                        r.clock_offset_s * 1e3,
+                        r.clock_offset_se_s.unwrap_or(f64::NAN) * 1e3,
+                        r.error_mm,
+                        r.error_mrad,
+                        r.clock_note.as_ref().map_or(String::new(), |n| format!("  ({n})"))
+                    );
+                }
+                println!("wrote {}", out.join("walks.json").display());
+                return Ok(());
+            }
             if sweep {
                 let counts = [50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000];
                 let reps = 10;

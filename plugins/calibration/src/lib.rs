@@ -2,8 +2,11 @@
 //! DESIGN §4 "Calibration").
 //!
 //! Pure parts (no Bevy types): [`se3`] (transforms and the loop residual), [`pairing`] (matching
-//! the two streams, clock offset, hold-off), [`solve`] (the batch solve and its refusals),
-//! [`filter`] (the online drift filter).
+//! the two streams, the first guess of the clock offset, the marker's velocity, hold-off),
+//! [`solve`] (the batch solve, with the clock offset as a 13th unknown, and its refusals),
+//! [`calibrate`] (the two recorded streams end to end), [`filter`] (the online drift filter), and
+//! [`walks`], a second walk generator written apart from the simulated headset, to test all of
+//! it on motion it was not tuned on.
 //!
 //! The Bevy side is [`plugin::CalibrationPlugin`], in the `Calibrate` set.
 

@@ -222,6 +222,29 @@ pub fn generate(spec: &WalkSpec) -> Walk {
     Walk { headset, mocap, t_ho, t_ro }
 }
 
+/// The error of a registered hologram with the estimate `est` when the headset's world frame
+/// truly is `truth`: the mean distance between where a point is drawn and where it is, over a
+/// 5 × 3 × 5 grid of the 2 m × 1 m × 2 m box the walks cover (x −0.7…1.3, y 1.15…2.15,
+/// z −1.2…0.8, metres), mm; and the rotation of `truth · est⁻¹`, mrad.
+#[must_use]
+pub fn hologram_error(est: &Pose, truth: &Pose) -> (f64, f64) {
+    let d = truth * est.inverse();
+    let mut sum = 0.0;
+    for i in 0..5 {
+        for j in 0..3 {
+            for k in 0..5 {
+                let p = nalgebra::Point3::new(
+                    -0.7 + 0.5 * i as f64,
+                    1.15 + 0.5 * j as f64,
+                    -1.2 + 0.5 * k as f64,
+                );
+                sum += (d * p - p).norm();
+            }
+        }
+    }
+    (1000.0 * sum / 75.0, 1000.0 * d.rotation.angle())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,26 +254,6 @@ mod tests {
         let mut o = CalibrateOptions::from_config(&holospray::config::CalibrationConfig::default());
         o.pairs = None;
         o
-    }
-
-    /// The hologram error of an estimate: the mean distance, over a 2 m × 1 m × 2 m box around
-    /// the walk, between where a point is drawn and where it is, mm.
-    fn hologram_mm(est: &Pose, truth: &Pose) -> f64 {
-        let d = truth * est.inverse();
-        let mut sum = 0.0;
-        for i in 0..5 {
-            for j in 0..3 {
-                for k in 0..5 {
-                    let p = nalgebra::Point3::new(
-                        -0.7 + 0.5 * i as f64,
-                        1.15 + 0.5 * j as f64,
-                        -1.2 + 0.5 * k as f64,
-                    );
-                    sum += (d * p - p).norm();
-                }
-            }
-        }
-        1000.0 * sum / 75.0
     }
 
     /// 20 walks of the independent generator for each of four clock offsets (in sync, 10 ms,
@@ -281,7 +284,7 @@ mod tests {
                     worst = (err, format!("{spec:?}"));
                 }
                 assert!(err < 0.002, "{spec:?}: offset {:+.2} ms", r.clock_offset_s * 1e3);
-                errors.push(hologram_mm(&r.solution.t_ho, &w.t_ho));
+                errors.push(hologram_error(&r.solution.t_ho, &w.t_ho).0);
             }
         }
         errors.sort_by(f64::total_cmp);
