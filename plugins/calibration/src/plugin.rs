@@ -5,18 +5,21 @@
 //!
 //! 1. **collects** until the streams give the configured number of pairs (counted with the
 //!    hold-off; [`CalibrationStatus::Collecting`]);
-//! 2. **solves** the batch ([`crate::calibrate::calibrate`]: clock offset, pairing, solve); a
-//!    refused batch reports what motion was missing ([`CalibrationStatus::Refused`]) and
-//!    collection starts again;
+//! 2. **solves** the batch ([`crate::calibrate::calibrate`]: clock offset, pairing, solve) on a
+//!    thread of its own, never inside a frame: the answer is taken [`SOLVE_LATENCY_S`] of trial
+//!    time after the solve started (waiting for it then, if it is not done), so a trial is the
+//!    same whatever the machine's speed; a refused batch reports what motion was missing
+//!    ([`CalibrationStatus::Refused`]) and collection starts again;
 //! 3. **tracks**: every later headset report is paired with the mocap at the same instant and
 //!    folded into the drift filter ([`crate::filter::DriftFilter`]); [`WorldAlignment::t_ho`] is
 //!    the filtered estimate ([`CalibrationStatus::Tracking`]).
 //!
 //! A [`Recalibrate`] message starts again from 1.
 
-use crate::calibrate::{CalibrateOptions, calibrate};
+use crate::calibrate::{CalibrateOptions, Report, calibrate};
 use crate::filter::{DriftFilter, Gain};
 use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
+use crate::solve::CalibrationError;
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::convert::{iso_from_na, iso_to_na};
@@ -44,6 +47,7 @@ impl Plugin for CalibrationPlugin {
             clock_offset_s: 0.0,
             pending: VecDeque::new(),
             next_count_t: 0.0,
+            solving: None,
         })
         .add_systems(FixedUpdate, calibrate_headset.in_set(FrameSystems::Calibrate));
     }
@@ -64,7 +68,13 @@ pub struct CalibrationState {
     /// Headset reports waiting for the mocap to cover their instant.
     pending: VecDeque<Stamped>,
     next_count_t: f64,
+    /// The batch being solved, and the trial time its answer is taken.
+    solving: Option<(std::thread::JoinHandle<Result<Report, CalibrationError>>, f64)>,
 }
+
+/// Trial time from the start of a batch solve to the use of its answer, seconds. The solve takes
+/// a few milliseconds on its own thread; the frames go on meanwhile.
+pub const SOLVE_LATENCY_S: f64 = 0.25;
 
 /// Longest stretch of collection kept while waiting for enough pairs, seconds.
 const MAX_COLLECTION_S: f64 = 60.0;
@@ -85,6 +95,7 @@ pub fn calibrate_headset(
     let state = &mut *state;
     if recalibrate.read().count() > 0 {
         state.filter = None;
+        state.solving = None;
         state.headset.clear();
         state.pending.clear();
         alignment.status = CalibrationStatus::Collecting { pairs: 0, target: state.target };
@@ -117,12 +128,21 @@ pub fn calibrate_headset(
                     state.mocap.pop_front();
                 }
             }
+            if let Some((_, at)) = &state.solving {
+                if clock.t() + 1e-9 < *at {
+                    return;
+                }
+                let (handle, _) = state.solving.take().expect("a solve under way");
+                let result = handle.join().unwrap_or(Err(CalibrationError::NoConvergence));
+                apply(state, &mut alignment, result);
+                return;
+            }
             if clock.t() < state.next_count_t {
                 return;
             }
             state.next_count_t = clock.t() + 0.25;
             let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
-            let o = &state.options;
+            let o = state.options;
             let count = pair_streams(&state.headset, &mocap, 0.0, o.hold_off_m, o.max_gap_s).len();
             if count < state.target {
                 let pairs = count;
@@ -135,36 +155,16 @@ pub fn calibrate_headset(
                 };
                 return;
             }
-            match calibrate(&state.headset, &mocap, o) {
-                Ok(report) => {
-                    let s = &report.solution;
-                    state.clock_offset_s = report.clock_offset_s;
-                    state.filter = Some(DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain));
-                    alignment.t_ho = Some(iso_from_na(&s.t_ho));
-                    alignment.t_ro = Some(iso_from_na(&s.t_ro));
-                    alignment.quality = AlignmentQuality {
-                        residual_mm: s.residual_mm,
-                        residual_mrad: s.residual_mrad,
-                        pairs: s.pairs,
-                        inliers: s.inliers,
-                        clock_offset_s: report.clock_offset_s,
-                        excitation_deg: s.excitation_deg,
-                        error_mm: None,
-                        error_mrad: None,
-                    };
-                    alignment.status = CalibrationStatus::Tracking { samples: 0 };
-                    // Track from the reports after the batch.
-                    let after = report.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
-                    state.pending = state.headset.iter().filter(|h| h.t > after).copied().collect();
-                    state.headset.clear();
-                }
-                Err(e) => {
-                    alignment.status = CalibrationStatus::Refused {
-                        message: e.to_string(),
-                        pairs: 0,
-                        target: state.target,
-                    };
-                    state.headset.clear();
+            alignment.status = CalibrationStatus::Collecting { pairs: count, target: state.target };
+            let headset = state.headset.clone();
+            let solve = move || calibrate(&headset, &mocap, &o);
+            match std::thread::Builder::new().name("calibration-solve".into()).spawn(solve) {
+                Ok(handle) => state.solving = Some((handle, clock.t() + SOLVE_LATENCY_S)),
+                // No thread to be had: solve here.
+                Err(_) => {
+                    let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
+                    let result = calibrate(&state.headset, &mocap, &o);
+                    apply(state, &mut alignment, result);
                 }
             }
         }
@@ -192,6 +192,46 @@ pub fn calibrate_headset(
             }
             alignment.t_ho = filter.t_ho.map(|t| iso_from_na(&t));
             alignment.status = CalibrationStatus::Tracking { samples: filter.samples };
+        }
+    }
+}
+
+/// Takes a batch's answer: tracking from the reports after it, or the refusal.
+fn apply(
+    state: &mut CalibrationState,
+    alignment: &mut WorldAlignment,
+    result: Result<Report, CalibrationError>,
+) {
+    match result {
+        Ok(report) => {
+            let s = &report.solution;
+            state.clock_offset_s = report.clock_offset_s;
+            state.filter = Some(DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain));
+            alignment.t_ho = Some(iso_from_na(&s.t_ho));
+            alignment.t_ro = Some(iso_from_na(&s.t_ro));
+            alignment.quality = AlignmentQuality {
+                residual_mm: s.residual_mm,
+                residual_mrad: s.residual_mrad,
+                pairs: s.pairs,
+                inliers: s.inliers,
+                clock_offset_s: report.clock_offset_s,
+                excitation_deg: s.excitation_deg,
+                error_mm: None,
+                error_mrad: None,
+            };
+            alignment.status = CalibrationStatus::Tracking { samples: 0 };
+            // Track from the reports after the batch (those of the solve's time among them).
+            let after = report.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
+            state.pending = state.headset.iter().filter(|h| h.t > after).copied().collect();
+            state.headset.clear();
+        }
+        Err(e) => {
+            alignment.status = CalibrationStatus::Refused {
+                message: e.to_string(),
+                pairs: 0,
+                target: state.target,
+            };
+            state.headset.clear();
         }
     }
 }
