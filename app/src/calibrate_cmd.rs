@@ -41,6 +41,9 @@ pub struct CalibrationJson {
     pub t_ro_error_mm: Option<f64>,
     pub t_ro_error_mrad: Option<f64>,
     pub true_clock_offset_s: Option<f64>,
+    /// `--track S`: the tracking after the batch.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<TrackingReport>,
 }
 
 fn matrix(p: &Pose) -> [[f64; 4]; 4] {
@@ -88,6 +91,7 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         t_ro_error_mm: truth.map(|t| t.2),
         t_ro_error_mrad: truth.map(|t| t.3),
         true_clock_offset_s: truth.map(|t| t.4),
+        tracking: None,
     }
 }
 
@@ -152,6 +156,25 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
             j.t_ro_error_mm.unwrap_or(0.0),
             j.t_ro_error_mrad.unwrap_or(0.0),
             1000.0 * j.true_clock_offset_s.unwrap_or(0.0)
+        );
+    }
+    if let Some(t) = &j.tracking {
+        let rec: Vec<String> = t
+            .recovery_s
+            .iter()
+            .map(|r| r.map_or("never".to_string(), |r| format!("{r:.2} s")))
+            .collect();
+        let _ = writeln!(
+            s,
+            "  tracking {:.0} s: {} jumps, {} detected, {} false detections; back within 2 mm after \
+             [{}]; hologram error median {:.2} mm, 95th percentile {:.2} mm",
+            t.seconds,
+            t.jumps,
+            t.detected,
+            t.false_detections,
+            rec.join(", "),
+            t.error_mm_p50,
+            t.error_mm_p95
         );
     }
     s
@@ -398,4 +421,86 @@ pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow
     let text = serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?;
     std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(rows)
+}
+
+/// What `--track S` measured: the drift filter after the batch, over S seconds of a simulated
+/// walk with the configured drift and jumps.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackingReport {
+    pub seconds: f64,
+    /// Jumps of the headset's true frame after the batch (a step of more than 1 cm or 5 mrad
+    /// between two headset samples).
+    pub jumps: usize,
+    /// Jumps detected within 0.5 s.
+    pub detected: usize,
+    /// Detections with no jump in the 0.5 s before them.
+    pub false_detections: usize,
+    /// Per jump: seconds until the hologram was back within 2 mm (`None`: never).
+    pub recovery_s: Vec<Option<f64>>,
+    /// The registered hologram's error over the tracked samples, mm.
+    pub error_mm_p50: f64,
+    pub error_mm_p95: f64,
+}
+
+/// `--track S`: the batch of `pairs` pairs, then `seconds` of tracking with jump detection.
+pub fn track_simulated(
+    config: &Config,
+    seed: u64,
+    pairs: usize,
+    seconds: f64,
+) -> Result<(Report, Streams, TrackingReport), String> {
+    use holospray_calibration::filter::{DriftFilter, Gain, JumpDetection};
+    use holospray_calibration::pairing::{Pair, sample_at};
+    let duration = pairs as f64 / config.headset.rate_hz * 1.3 + 3.0 + seconds;
+    let s = simulate(config, &mut stream(seed, Stream::Headset), Walk::Calibration, duration, None);
+    let mut o = CalibrateOptions::from_config(&config.calibration);
+    o.pairs = Some(pairs);
+    let r = calibrate(&s.headset, &s.mocap, &o).map_err(|e| e.to_string())?;
+    let c = &config.calibration;
+    let gain = if c.filter_time_constant_s > 0.0 {
+        Gain::TimeConstant(c.filter_time_constant_s)
+    } else {
+        Gain::PerSample(c.filter_f)
+    };
+    let mut filter = DriftFilter::new(r.solution.t_ro, Some(r.solution.t_ho), gain)
+        .with_jump_detection(JumpDetection::default());
+    let after = r.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
+    let end = after + seconds;
+    let mut errors: Vec<(f64, f64)> = Vec::new();
+    let mut jumps = Vec::new();
+    for (i, h) in s.headset.iter().enumerate() {
+        if h.t <= after || h.t > end {
+            continue;
+        }
+        let (d_t, d_r) = distance(&s.truth.t_ho[i].1, &s.truth.t_ho[i - 1].1);
+        if d_t > 0.01 || d_r > 0.005 {
+            jumps.push(h.t);
+        }
+        let Some(p_r) = sample_at(&s.mocap, h.t + r.clock_offset_s, c.max_gap_s) else { continue };
+        if let Some(est) = filter.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
+            errors.push((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0));
+        }
+    }
+    let detected =
+        jumps.iter().filter(|&&j| filter.jumps.iter().any(|&d| d >= j && d <= j + 0.5)).count();
+    let false_detections =
+        filter.jumps.iter().filter(|&&d| !jumps.iter().any(|&j| d >= j && d <= j + 0.5)).count();
+    let recovery_s = jumps
+        .iter()
+        .map(|&j| errors.iter().find(|(t, e)| *t > j && *e < 2.0).map(|(t, _)| t - j))
+        .collect();
+    let mut e: Vec<f64> = errors.iter().map(|x| x.1).collect();
+    e.sort_by(f64::total_cmp);
+    let pct =
+        |q: f64| e.get(((e.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN);
+    let tracking = TrackingReport {
+        seconds,
+        jumps: jumps.len(),
+        detected,
+        false_detections,
+        recovery_s,
+        error_mm_p50: pct(0.5),
+        error_mm_p95: pct(0.95),
+    };
+    Ok((r, s, tracking))
 }

@@ -380,6 +380,12 @@ enum Command {
         /// Write the simulated walk's two streams as a poses CSV.
         #[arg(long, value_name = "FILE", requires = "simulate")]
         write_csv: Option<PathBuf>,
+        /// After the batch, track S seconds of the simulated walk with its drift and jumps
+        /// (headset.jumps_per_minute), and report the jumps, how many were detected, false
+        /// detections, each recovery (until the hologram is back within 2 mm) and the error's
+        /// median and 95th percentile.
+        #[arg(long, value_name = "S", requires = "simulate")]
+        track: Option<f64>,
         /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
         /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png.
         #[arg(long)]
@@ -869,6 +875,7 @@ fn run(command: Command) -> Result<(), String> {
             seed,
             json,
             write_csv,
+            track,
             sweep,
             walks,
             out,
@@ -925,9 +932,22 @@ fn run(command: Command) -> Result<(), String> {
                 println!("wrote {} and {}", csv.display(), png.display());
                 return Ok(());
             }
+            let mut tracking = None;
             let (report, sim, source) = match (&poses, simulate) {
                 (Some(path), _) => {
                     (cal::calibrate_csv(&cfg, path, pairs)?, None, path.display().to_string())
+                }
+                (None, true) if track.is_some() => {
+                    let n = pairs.unwrap_or(cfg.calibration.pairs);
+                    let secs = track.unwrap_or(0.0);
+                    if !(secs.is_finite() && secs > 0.0) {
+                        return Err(format!(
+                            "--track needs a positive number of seconds (it is {secs})"
+                        ));
+                    }
+                    let (r, s, t) = cal::track_simulated(&cfg, seed, n, secs)?;
+                    tracking = Some(t);
+                    (r, Some(s), format!("simulated walk, seed {seed}, then {secs} s tracked"))
                 }
                 (None, true) => {
                     let n = pairs.unwrap_or(cfg.calibration.pairs);
@@ -943,7 +963,8 @@ fn run(command: Command) -> Result<(), String> {
                     return Err("give a POSES.csv to calibrate, or --simulate, or --sweep (see holospray calibrate --help)".into());
                 }
             };
-            let j = cal::to_json(&report, sim.as_ref());
+            let mut j = cal::to_json(&report, sim.as_ref());
+            j.tracking = tracking;
             if json {
                 println!("{}", serde_json::to_string_pretty(&j).map_err(|e| e.to_string())?);
             } else {

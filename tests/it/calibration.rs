@@ -162,9 +162,14 @@ fn in_the_app_calibration_collects_solves_tracks_and_recovers_from_a_jump() {
     let mut seen_collecting = false;
     let mut before_jump = 0.0;
     let mut back_at = None;
+    let mut detected_at = None;
     for _ in 0..(35.0 * 120.0) as usize {
         app.update();
         let t = app.world().resource::<TrialClock>().t();
+        let state = app.world().resource::<holospray_calibration::plugin::CalibrationState>();
+        if !state.jumps().is_empty() {
+            detected_at.get_or_insert(t);
+        }
         let a = app.world().resource::<WorldAlignment>().clone();
         match &a.status {
             CalibrationStatus::Collecting { pairs, target } => {
@@ -191,20 +196,29 @@ fn in_the_app_calibration_collects_solves_tracks_and_recovers_from_a_jump() {
     let q = app.world().resource::<WorldAlignment>().quality;
     eprintln!(
         "solved at {solved_at:.2} s: {} pairs ({} kept), residual {:.2} mm {:.2} mrad, clock \
-         {:.4} s; T_ho error before the jump {before_jump:.2} mm; back within 2 mm {:?} s after \
-         it; hologram now {:?} mm",
-        q.pairs, q.inliers, q.residual_mm, q.residual_mrad, q.clock_offset_s, back_at, q.error_mm
+         {:.4} s; T_ho error before the jump {before_jump:.2} mm; the jump detected at {:?} s; back \
+         within 2 mm {:?} s after it; hologram now {:?} mm",
+        q.pairs,
+        q.inliers,
+        q.residual_mm,
+        q.residual_mrad,
+        q.clock_offset_s,
+        detected_at,
+        back_at,
+        q.error_mm
     );
     assert!(solved_at < 10.0, "500 pairs at 60 Hz take about 8.3 s of walking");
     assert!((q.clock_offset_s - 0.040).abs() < 0.003);
     assert!(before_jump < 2.0);
-    // f = 0.01 a sample at 60 Hz: 5 cm shrinks to 2 mm after ln(0.04)/ln(0.99) = 320 samples.
-    let predicted = (0.002f64 / 0.05).ln() / (0.99f64).ln() / 60.0;
+    // The jump is detected once, right after it, and the filter re-seeded there: without that,
+    // f = 0.01 a sample at 60 Hz would shrink 5 cm to 2 mm only after ln(0.04)/ln(0.99) = 320
+    // samples (5.3 s).
+    let jumps = app.world().resource::<holospray_calibration::plugin::CalibrationState>().jumps();
+    assert_eq!(jumps.len(), 1, "{jumps:?}");
+    let detected = detected_at.unwrap() - jump_at;
+    assert!((0.0..0.5).contains(&detected), "detected {detected:.3} s after the jump");
     let back = back_at.expect("recovers from the jump");
-    assert!(
-        back > 0.8 * predicted && back < 1.3 * predicted,
-        "back after {back:.2} s, predicted {predicted:.2} s"
-    );
+    assert!(back < 1.0, "back after {back:.2} s");
 }
 
 #[test]
@@ -248,4 +262,32 @@ fn the_sweep_falls_with_pairs() {
     let csv = holospray_app::calibrate_cmd::sweep_csv(&rows);
     assert!(csv.starts_with("pairs,repetitions,error_mm_mean"));
     assert!(holospray_app::calibrate_cmd::sweep_png(&rows, 4).starts_with(b"\x89PNG"));
+}
+
+/// Ten simulated minutes of tracking after the batch, with the simulated headset's jumps (0.5 a
+/// minute) and drift: every jump detected within 0.5 s, no false detection, each recovery
+/// measured; with the jumps off, no detection in ten minutes.
+#[test]
+fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
+    use holospray_app::calibrate_cmd::track_simulated;
+    let mut c = holospray::config::Config::default();
+    let mut recoveries = Vec::new();
+    let mut jumps = 0;
+    for seed in 1..=3 {
+        let (_, _, t) = track_simulated(&c, seed, 500, 600.0).unwrap();
+        eprintln!("seed {seed}: {t:?}");
+        assert_eq!((t.detected, t.false_detections), (t.jumps, 0), "seed {seed}: {t:?}");
+        jumps += t.jumps;
+        for r in &t.recovery_s {
+            recoveries
+                .push(r.unwrap_or_else(|| panic!("seed {seed}: a jump never recovered: {t:?}")));
+        }
+    }
+    assert!(jumps >= 10, "{jumps} jumps in 30 minutes");
+    recoveries.sort_by(f64::total_cmp);
+    eprintln!("{jumps} jumps, back within 2 mm after {recoveries:.2?} s");
+    assert!(*recoveries.last().unwrap() < 1.5, "{recoveries:?}");
+    c.headset.jumps_per_minute = 0.0;
+    let (_, _, t) = track_simulated(&c, 1, 500, 600.0).unwrap();
+    assert_eq!((t.jumps, t.detected, t.false_detections), (0, 0, 0), "{t:?}");
 }

@@ -7,6 +7,15 @@
 //! time since the last sample, `f = 1 − e^{−Δt/τ}`, so the filter's speed does not depend on the
 //! headset's rate. After a jump of size J the remaining error is `J·(1 − f)^n` after n samples,
 //! `J·e^{−t/τ}` after t seconds.
+//!
+//! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over at `f`: each
+//! one-pair estimate's deviation from the filtered one is measured where the person is (the
+//! displacement of the marker's position under `T_new · T_filtered⁻¹`, plus its rotation angle
+//! times 1 m); the deviations' running mean is the noise scale. [`JumpDetection::samples`]
+//! pairs in a row that deviate by more than [`JumpDetection::sigmas`] scales (and at least
+//! [`JumpDetection::min_m`]), and agree with each other, are a jump: the filter is re-seeded at
+//! their mean and then averages the pairs after it (gain `1/n` until that falls to `f`). A
+//! single deviating pair (a glitch) is left out and changes nothing.
 
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -30,6 +39,42 @@ impl Gain {
     }
 }
 
+/// How jumps of the headset's frame are told from noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JumpDetection {
+    /// Pairs in a row that must deviate.
+    pub samples: usize,
+    /// How many noise scales a deviation must pass.
+    pub sigmas: f64,
+    /// The smallest deviation that counts, metres.
+    pub min_m: f64,
+}
+
+impl Default for JumpDetection {
+    fn default() -> Self {
+        Self { samples: 5, sigmas: 4.0, min_m: 0.015 }
+    }
+}
+
+/// The deviation of `new` from `old` where the person is (at mocap point `at`): the point's
+/// displacement under `new · old⁻¹` plus the rotation angle times 1 m, metres.
+#[must_use]
+pub fn deviation(new: &Pose, old: &Pose, at: &nalgebra::Point3<f64>) -> f64 {
+    let d = new * old.inverse();
+    (d * at - at).norm() + d.rotation.angle()
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
+struct Detector {
+    config: JumpDetection,
+    /// Running mean of the deviations of accepted pairs.
+    scale: Option<f64>,
+    /// Deviating pairs in a row, their one-pair estimates.
+    run: Vec<Pose>,
+    /// Pairs since the last re-seed (the averaging gain `1/n`).
+    since_seed: Option<u64>,
+}
+
 /// The filtered `T_ho`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriftFilter {
@@ -42,12 +87,30 @@ pub struct DriftFilter {
     pub samples: u64,
     /// Pairs refused (non-finite poses).
     pub refused: u64,
+    detector: Option<Detector>,
+    /// Jumps detected, and the pair times they were detected at.
+    pub jumps: Vec<f64>,
 }
 
 impl DriftFilter {
     /// A filter with a known `T_ro`, starting from `t_ho` (the batch solve's) if given.
     pub fn new(t_ro: Pose, t_ho: Option<Pose>, gain: Gain) -> Self {
-        Self { t_ro, gain, t_ho, last_t: None, samples: 0, refused: 0 }
+        Self {
+            t_ro,
+            gain,
+            t_ho,
+            last_t: None,
+            samples: 0,
+            refused: 0,
+            detector: None,
+            jumps: Vec::new(),
+        }
+    }
+
+    /// The same, re-seeded at detected jumps.
+    pub fn with_jump_detection(mut self, config: JumpDetection) -> Self {
+        self.detector = Some(Detector { config, ..Default::default() });
+        self
     }
 
     /// The one-pair estimate, `P_r · T_ro · P_h⁻¹`.
@@ -62,7 +125,7 @@ impl DriftFilter {
             return self.t_ho;
         }
         let new = self.instantaneous(pair);
-        let f = match self.gain {
+        let mut f = match self.gain {
             Gain::PerSample(f) => f,
             Gain::TimeConstant(tau) => {
                 let dt = self.last_t.map_or(0.0, |t| (pair.t - t).max(0.0));
@@ -71,6 +134,48 @@ impl DriftFilter {
         };
         self.last_t = Some(pair.t);
         self.samples += 1;
+        if let (Some(d), Some(old)) = (self.detector.as_mut(), self.t_ho) {
+            let at = nalgebra::Point3::from(pair.p_r.translation.vector);
+            let dev = deviation(&new, &old, &at);
+            let c = d.config;
+            let threshold = d.scale.map_or(f64::INFINITY, |s| (c.sigmas * s).max(c.min_m));
+            if dev > threshold {
+                d.run.push(new);
+                let n = d.run.len();
+                if n < c.samples {
+                    return self.t_ho;
+                }
+                // Do they agree with each other (one step, not scattered glitches)?
+                let mean = d
+                    .run
+                    .iter()
+                    .skip(1)
+                    .enumerate()
+                    .fold(d.run[0], |m, (i, p)| interpolate(&m, p, 1.0 / (i as f64 + 2.0)));
+                let spread = d.run.iter().map(|p| deviation(p, &mean, &at)).fold(0.0, f64::max);
+                if spread > 0.5 * threshold {
+                    d.run.remove(0);
+                    return self.t_ho;
+                }
+                d.run.clear();
+                d.since_seed = Some(n as u64);
+                self.jumps.push(pair.t);
+                self.t_ho = Some(mean);
+                return self.t_ho;
+            }
+            d.run.clear();
+            // The noise scale: a running mean over about 200 pairs.
+            d.scale = Some(d.scale.map_or(dev, |s| s + (dev - s) / 200.0));
+            if let Some(n) = d.since_seed.as_mut() {
+                *n += 1;
+                let g = 1.0 / *n as f64;
+                if g > f {
+                    f = g;
+                } else {
+                    d.since_seed = None;
+                }
+            }
+        }
         let next = match self.t_ho {
             None => new,
             Some(old) => interpolate(&old, &new, f.clamp(0.0, 1.0)),
@@ -123,6 +228,76 @@ mod tests {
                 "{gain:?}: within 2 mm after {n} samples, predicted {predicted:.1}"
             );
         }
+    }
+
+    /// A walk's pairs in a frame `t_ho`, with 2 mm / 3 mrad of headset noise.
+    fn noisy_pair(i: usize, t_ho: &Pose, t_ro: &Pose, rng: &mut u64) -> Pair {
+        let mut g = || {
+            // A small xorshift and Box–Muller: the test needs no crate.
+            let mut u = || {
+                *rng ^= *rng << 13;
+                *rng ^= *rng >> 7;
+                *rng ^= *rng << 17;
+                (*rng >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let (a, b) = (u().max(1e-12), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        let s = i as f64 / 60.0;
+        let o = Pose::from_parts(
+            Translation3::new((0.5 * s).cos(), 1.6, (0.5 * s).sin()),
+            UnitQuaternion::from_euler_angles(0.3 * (1.1 * s).sin(), 0.5 * s, 0.0),
+        );
+        let noise = Pose::from_parts(
+            Translation3::new(0.002 * g(), 0.002 * g(), 0.002 * g()),
+            UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(g(), g(), g()) * 0.003),
+        );
+        Pair { t: s, p_h: t_ho.inverse() * o * noise, p_r: o * t_ro.inverse() }
+    }
+
+    #[test]
+    fn a_jump_is_detected_re_seeded_and_noise_and_a_glitch_are_not() {
+        let t_ro =
+            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
+        let t_ho = Pose::from_parts(
+            Translation3::new(0.5, 0.0, 0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
+        );
+        let jumped = Pose::from_parts(
+            Translation3::new(0.55, 0.0, 0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.417, 0.0),
+        );
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut f = DriftFilter::new(t_ro, Some(t_ho), Gain::PerSample(0.01))
+            .with_jump_detection(JumpDetection::default());
+        // Ten minutes of noise: nothing detected.
+        for i in 0..36_000 {
+            f.update(&noisy_pair(i, &t_ho, &t_ro, &mut rng));
+        }
+        assert!(f.jumps.is_empty(), "false detections at {:?}", f.jumps);
+        assert!(distance(&f.t_ho.unwrap(), &t_ho).0 < 0.002);
+        // One glitch pair (10 cm off): left out.
+        let before = f.t_ho.unwrap();
+        let mut glitch = noisy_pair(36_000, &t_ho, &t_ro, &mut rng);
+        glitch.p_r.translation.vector.x += 0.1;
+        f.update(&glitch);
+        assert_eq!(f.t_ho.unwrap(), before);
+        // The jump: detected after the 5 pairs that show it; then the pairs after it are
+        // averaged (T_ho's origin, 1–2 m from the walk, within 5 mm after 0.5 s and 2 mm after
+        // 1.5 s; the plain filter would still be 4 cm off then).
+        for i in 36_001..36_100 {
+            f.update(&noisy_pair(i, &jumped, &t_ro, &mut rng));
+            let (m, _) = distance(&f.t_ho.unwrap(), &jumped);
+            if i == 36_001 + 30 {
+                assert_eq!(f.jumps.len(), 1);
+                assert!(m < 0.005, "{:.2} mm off 0.5 s after the jump", m * 1e3);
+            }
+            if i == 36_001 + 90 {
+                assert!(m < 0.002, "{:.2} mm off 1.5 s after the jump", m * 1e3);
+            }
+        }
+        assert_eq!(f.jumps.len(), 1);
+        assert!((f.jumps[0] - 36_005.0 / 60.0).abs() < 1e-9, "{:?}", f.jumps);
     }
 
     #[test]

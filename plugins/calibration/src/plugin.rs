@@ -11,13 +11,14 @@
 //!    same whatever the machine's speed; a refused batch reports what motion was missing
 //!    ([`CalibrationStatus::Refused`]) and collection starts again;
 //! 3. **tracks**: every later headset report is paired with the mocap at the same instant and
-//!    folded into the drift filter ([`crate::filter::DriftFilter`]); [`WorldAlignment::t_ho`] is
-//!    the filtered estimate ([`CalibrationStatus::Tracking`]).
+//!    folded into the drift filter ([`crate::filter::DriftFilter`], re-seeded at a detected jump
+//!    of the headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
+//!    ([`CalibrationStatus::Tracking`]).
 //!
 //! A [`Recalibrate`] message starts again from 1.
 
 use crate::calibrate::{CalibrateOptions, Report, calibrate};
-use crate::filter::{DriftFilter, Gain};
+use crate::filter::{DriftFilter, Gain, JumpDetection};
 use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
 use crate::solve::CalibrationError;
 use bevy::prelude::*;
@@ -70,6 +71,13 @@ pub struct CalibrationState {
     next_count_t: f64,
     /// The batch being solved, and the trial time its answer is taken.
     solving: Option<(std::thread::JoinHandle<Result<Report, CalibrationError>>, f64)>,
+}
+
+impl CalibrationState {
+    /// The headset-clock times of the jumps the filter detected.
+    pub fn jumps(&self) -> &[f64] {
+        self.filter.as_ref().map_or(&[], |f| &f.jumps)
+    }
 }
 
 /// Trial time from the start of a batch solve to the use of its answer, seconds. The solve takes
@@ -206,7 +214,10 @@ fn apply(
         Ok(report) => {
             let s = &report.solution;
             state.clock_offset_s = report.clock_offset_s;
-            state.filter = Some(DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain));
+            state.filter = Some(
+                DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain)
+                    .with_jump_detection(JumpDetection::default()),
+            );
             alignment.t_ho = Some(iso_from_na(&s.t_ho));
             alignment.t_ro = Some(iso_from_na(&s.t_ro));
             alignment.quality = AlignmentQuality {
