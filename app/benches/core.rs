@@ -409,7 +409,8 @@ fn calibration(c: &mut Criterion) {
     use holospray_calibration::calibrate::CalibrateOptions;
     use holospray_calibration::solve::{initial_guess, solve};
     let config = Config::default();
-    let (report, _) = holospray_app::calibrate_cmd::calibrate_simulated(&config, 1, 500).unwrap();
+    let (report, streams) =
+        holospray_app::calibrate_cmd::calibrate_simulated(&config, 1, 500).unwrap();
     let pairs = report.pairs;
     assert_eq!(pairs.len(), 500);
     let o = CalibrateOptions::from_config(&config.calibration);
@@ -418,6 +419,15 @@ fn calibration(c: &mut Criterion) {
     g.bench_function("initial_guess_500_pairs", |b| b.iter(|| black_box(initial_guess(&pairs))));
     g.bench_function("batch_solve_500_pairs", |b| {
         b.iter(|| black_box(solve(&pairs, &o.solve).unwrap()))
+    });
+    // The whole off-frame solve: the first guess of the clock offset, then the solve with the
+    // offset as a 13th unknown, re-paired until it settles.
+    g.bench_function("calibrate_with_clock_500_pairs", |b| {
+        b.iter(|| {
+            let r =
+                holospray_calibration::calibrate::calibrate(&streams.headset, &streams.mocap, &o);
+            black_box(r.unwrap())
+        })
     });
     g.finish();
 }

@@ -28,6 +28,8 @@ pub struct CalibrationJson {
     pub clock_offset_se_s: Option<f64>,
     /// Set when the walk's motion did not fix the offset: what was used instead.
     pub clock_note: Option<String>,
+    /// The time constant `T_ho` was followed to the walk's end with (none: no drift seen), s.
+    pub drift_tau_s: Option<f64>,
     pub pairs: usize,
     pub inliers: usize,
     pub residual_mm: f64,
@@ -80,6 +82,7 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_correlation: r.clock.map(|c| c.correlation),
         clock_offset_se_s: r.clock_se_s,
         clock_note: r.clock_note.clone(),
+        drift_tau_s: r.drift_tau_s,
         pairs: s.pairs,
         inliers: s.inliers,
         residual_mm: s.residual_mm,
@@ -109,6 +112,13 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
         writeln!(s, "  clock offset (mocap − headset): {:+.1} ms{se}", 1000.0 * j.clock_offset_s);
     if let Some(note) = &j.clock_note {
         let _ = writeln!(s, "  {note}");
+    }
+    if let Some(tau) = j.drift_tau_s {
+        let _ = writeln!(
+            s,
+            "  the headset's frame drifted during the walk: T_ho followed to its end (time \
+             constant {tau:.1} s)"
+        );
     }
     for (name, m, t, q) in [
         ("T_ho (headset world → mocap)", &j.t_ho, &j.t_ho_translation_m, &j.t_ho_quaternion_xyzw),

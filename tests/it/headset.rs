@@ -420,8 +420,12 @@ fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
     };
 
     // The page over HTTPS.
+    // The TLS handshake runs inside the first write and blocks (the server's threads answer
+    // it, not the frames): a read timeout of seconds for it, then the short one.
     let mut s = tls_stream();
+    s.sock.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     s.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+    s.sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
     let mut page = Vec::new();
     for _ in 0..250 {
         app.update();
@@ -437,7 +441,11 @@ fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
     assert!(page.starts_with("HTTP/1.1 200 OK") && page.contains("WebGL2"), "{:.200}", page);
 
     // The link over WSS: hello, then the welcome and the mesh.
-    let (mut ws, _) = tungstenite::client(format!("wss://{addr}/link"), tls_stream()).unwrap();
+    // The same for the TLS and WebSocket handshakes of the link.
+    let handshake = tls_stream();
+    handshake.sock.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let (mut ws, _) = tungstenite::client(format!("wss://{addr}/link"), handshake).unwrap();
+    ws.get_ref().sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
     let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
     ws.send(Message::Text(hello.into())).unwrap();
     let mut view = holospray_headset::protocol::ClientView::default();

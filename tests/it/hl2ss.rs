@@ -341,6 +341,8 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
     let mut sizes: BTreeMap<u64, usize> = BTreeMap::new();
     let mut recoloured = [0u32; 10];
     let (mut checked, mut next_check, mut worst) = (0u32, 0.0, (0.0f64, String::new()));
+    // The longest stretch of the trial between two checks, seconds.
+    let (mut last_check, mut longest_gap) = (None::<f64>, 0.0f64);
     let mut fresh_half_second = 0u32;
     let mut analyse = |frames: Vec<FrameReport>,
                        steps: &[(Instant, f64)],
@@ -367,6 +369,10 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
             }
             next_check = now + 0.1;
             checked += 1;
+            if let Some(l) = last_check {
+                longest_gap = longest_gap.max(now - l);
+            }
+            last_check = Some(now);
             // The age of the picture: the largest, over the patches, of how far back in the
             // trial one must go to find the colour shown.
             let mut frame_age: f64 = 0.0;
@@ -435,7 +441,8 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
     let stats = app.world().resource::<Hl2ssState>().link.stats();
     let (textures, texture_bytes) = emu.textures();
     eprintln!(
-        "hl2ss 10-minute trial: {wall:.0} s wall ({:.1}× real time); {checked} checks, the \
+        "hl2ss 10-minute trial: {wall:.0} s wall ({:.1}× real time); {checked} checks (at most \
+         {longest_gap:.2} s apart), the \
          picture at most {} old (at {}), within 0.5 s at {fresh_half_second}; patches \
          recoloured per minute {recoloured:?}; {} display lists; {textures} textures, {:.1} MB \
          of {:.0}; {} scenes superseded in the slot",
@@ -463,7 +470,12 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
         "{large} of {} updates placed the mannequin again",
         updates.len()
     );
-    assert!(checked > 5000, "{checked} checks");
+    // The picture was checked all through the trial, never more than half a second apart.
+    assert!(
+        checked > 1000 && longest_gap <= 0.5,
+        "{checked} checks, {longest_gap:.2} s apart at most"
+    );
+    assert!(last_check.is_some_and(|l| l > 599.0), "checked up to {last_check:?} s");
     assert!(recoloured.iter().all(|&n| n > 0), "the picture froze: {recoloured:?}");
     let (&build, _) = lists.iter().next().unwrap();
     for (list, frames) in &lists {

@@ -23,6 +23,23 @@ pub struct CalibrateOptions {
     /// else 0.
     pub prior_offset_s: Option<f64>,
     pub solve: SolveOptions,
+    /// How the headset frame's drift during the walk is met.
+    pub drift: Drift,
+}
+
+/// The registration at the walk's end: the batch's `T_ho` is one frame for the whole walk, and
+/// the headset's frame drifts during it. With a time constant, `T_ho` is then followed over the
+/// pairs in time order, `T_ro` fixed, by the drift filter's exponential average from the batch's
+/// answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Drift {
+    /// The batch's `T_ho`.
+    Ignore,
+    /// Followed with this time constant, seconds.
+    TimeConstant(f64),
+    /// Followed with the time constant the pairs' own variogram gives (none when it shows no
+    /// drift): see [`drift_time_constant`].
+    FromPairs,
 }
 
 impl CalibrateOptions {
@@ -35,6 +52,7 @@ impl CalibrateOptions {
             max_clock_offset_s: c.max_clock_offset_s,
             estimate_offset: true,
             prior_offset_s: None,
+            drift: Drift::FromPairs,
             solve: SolveOptions {
                 min_pairs: c.min_pairs,
                 min_rotation_rad: c.min_rotation_deg.to_radians(),
@@ -57,10 +75,73 @@ pub struct Report {
     pub clock_se_s: Option<f64>,
     /// Set when the offset was not estimated: why, and what was used instead.
     pub clock_note: Option<String>,
+    /// The time constant `T_ho` was followed with to the walk's end ([`Drift`]), seconds.
+    pub drift_tau_s: Option<f64>,
     /// The pairs solved on.
     pub pairs: Vec<Pair>,
     /// Headset-clock time from the first to the last pair used, seconds.
     pub collection_s: f64,
+}
+
+/// The time constant that follows the headset's drift best, from the pairs themselves: the
+/// one-pair estimates `T_i = P_r·T_ro·P_h⁻¹` differ from the batch's `T_ho` by noise (the same
+/// at every lag) and drift (growing with the lag): their variogram `γ(L) = ½·E|e(t+L) − e(t)|²`
+/// is fitted as `r + ½·q·L` (`e` the displacement at the walk's centre and the rotation × 1 m),
+/// and the steady-state Kalman gain `K` of a random walk of rate `q` seen with noise `r` every
+/// `Δt` gives `τ = Δt / K`. `None` when the variogram shows no drift.
+pub fn drift_time_constant(pairs: &[Pair], s: &Solution) -> Option<f64> {
+    let n = pairs.len();
+    if n < 50 {
+        return None;
+    }
+    let c = pairs.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.p_r.translation.vector)
+        / n as f64;
+    let at = nalgebra::Point3::from(c);
+    let inv = s.t_ho.inverse();
+    let e: Vec<(f64, nalgebra::Vector6<f64>)> = pairs
+        .iter()
+        .map(|p| {
+            let d = p.p_r * s.t_ro * p.p_h.inverse() * inv;
+            let t = d * at - at;
+            let r = d.rotation.scaled_axis();
+            (p.t, nalgebra::Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z))
+        })
+        .collect();
+    let span = e[n - 1].0 - e[0].0;
+    let dt = span / (n - 1) as f64;
+    // Lags of 1 pair up to 2 s (or half the walk).
+    let max_lag = ((2.0f64.min(span / 2.0)) / dt).floor() as usize;
+    if max_lag < 4 {
+        return None;
+    }
+    let (mut sl, mut sg, mut sll, mut slg, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in (1..=max_lag).step_by((max_lag / 20).max(1)) {
+        let mut g = 0.0;
+        for i in 0..n - k {
+            g += 0.5 * (e[i + k].1 - e[i].1).norm_squared();
+        }
+        g /= (n - k) as f64;
+        let l = e[k].0 - e[0].0;
+        sl += l;
+        sg += g;
+        sll += l * l;
+        slg += l * g;
+        m += 1.0;
+    }
+    let b = (m * slg - sl * sg) / (m * sll - sl * sl);
+    let a = (sg - b * sl) / m;
+    if !(b > 0.0 && a > 0.0) {
+        return None;
+    }
+    let (q, r) = (2.0 * b * dt, a);
+    // Steady state of P⁻ = P + q, K = P⁻/(P⁻ + r), P = (1 − K)·P⁻.
+    let mut p = r;
+    for _ in 0..500 {
+        let prior = p + q;
+        p = prior * r / (prior + r);
+    }
+    let k = (p + q) / (p + q + r);
+    Some(dt / k)
 }
 
 /// The largest standard error of a clock offset that is used, seconds: a walk whose motion
@@ -69,7 +150,8 @@ pub const MAX_CLOCK_SE_S: f64 = 0.001;
 /// The half-baseline of the marker's velocity, seconds.
 const TWIST_H_S: f64 = 0.02;
 
-/// Aligns the clocks, pairs the streams and solves.
+/// Aligns the clocks, pairs the streams, solves, and follows `T_ho` to the walk's end
+/// ([`CalibrateOptions::drift`]).
 ///
 /// The offset is one more unknown of the solve ([`solve_with_clock`]): the streams are paired at
 /// the current offset, the joint solve gives `T_ho`, `T_ro` and a correction of the offset, and
@@ -97,7 +179,25 @@ pub fn calibrate(
         }
         p
     };
-    let report = |offset: f64, pairs: Vec<Pair>, solution: Solution, se, note| {
+    let report = |offset: f64, pairs: Vec<Pair>, mut solution: Solution, se, note| {
+        let tau = match o.drift {
+            Drift::Ignore => None,
+            Drift::TimeConstant(t) => Some(t),
+            Drift::FromPairs => drift_time_constant(&pairs, &solution),
+        };
+        if let Some(tau) = tau {
+            let mut f = crate::filter::DriftFilter::new(
+                solution.t_ro,
+                Some(solution.t_ho),
+                crate::filter::Gain::TimeConstant(tau),
+            );
+            for p in &pairs {
+                f.update(p);
+            }
+            if let Some(t) = f.t_ho {
+                solution.t_ho = t;
+            }
+        }
         let collection_s = match (pairs.first(), pairs.last()) {
             (Some(a), Some(b)) => b.t - a.t,
             _ => 0.0,
@@ -108,6 +208,7 @@ pub fn calibrate(
             clock,
             clock_se_s: se,
             clock_note: note,
+            drift_tau_s: tau,
             pairs,
             collection_s,
         }
