@@ -467,12 +467,7 @@ pub fn track_simulated(
     o.pairs = Some(pairs);
     let r = calibrate(&s.headset, &s.mocap, &o).map_err(|e| e.to_string())?;
     let c = &config.calibration;
-    let gain = if c.filter_time_constant_s > 0.0 {
-        Gain::TimeConstant(c.filter_time_constant_s)
-    } else {
-        Gain::PerSample(c.filter_f)
-    };
-    let mut filter = DriftFilter::new(r.solution.t_ro, Some(r.solution.t_ho), gain)
+    let mut filter = DriftFilter::new(r.solution.t_ro, Some(r.solution.t_ho), Gain::from_config(c))
         .with_jump_detection(JumpDetection::default());
     let after = r.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
     let end = after + seconds;

@@ -30,6 +30,16 @@ pub enum Gain {
 }
 
 impl Gain {
+    /// The configured gain: the time constant when one is set, else the per-sample `f`.
+    #[must_use]
+    pub fn from_config(c: &holospray::config::CalibrationConfig) -> Self {
+        if c.filter_time_constant_s > 0.0 {
+            Gain::TimeConstant(c.filter_time_constant_s)
+        } else {
+            Gain::PerSample(c.filter_f)
+        }
+    }
+
     /// Samples (per-sample gain) or seconds (time constant) for an error to shrink by `factor`.
     pub fn settling(&self, factor: f64) -> f64 {
         match *self {

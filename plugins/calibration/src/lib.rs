@@ -9,6 +9,12 @@
 //! it on motion it was not tuned on.
 //!
 //! The Bevy side is [`plugin::CalibrationPlugin`], in the `Calibrate` set.
+//!
+//! Departures from DESIGN.md §"Calibration", each measured in the README: the clock offset is
+//! found with the transforms (a 13th unknown of the solve), not only by pairing; the batch's
+//! `T_ho` is followed to the walk's end when the walk shows drift, so the registration is the
+//! frame at the end of the walk rather than one frame for all of it; and the online filter is
+//! re-seeded at a detected jump of the headset's frame instead of sliding there at `f`.
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 

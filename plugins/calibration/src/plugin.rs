@@ -33,11 +33,7 @@ pub struct CalibrationPlugin;
 impl Plugin for CalibrationPlugin {
     fn build(&self, app: &mut App) {
         let c = app.world().resource::<RunConfig>().0.calibration.clone();
-        let gain = if c.filter_time_constant_s > 0.0 {
-            Gain::TimeConstant(c.filter_time_constant_s)
-        } else {
-            Gain::PerSample(c.filter_f)
-        };
+        let gain = Gain::from_config(&c);
         app.insert_resource(CalibrationState {
             options: CalibrateOptions::from_config(&c),
             target: c.pairs,
