@@ -262,6 +262,12 @@ pub struct CalibrationConfig {
     /// … or, when above zero, a time constant in seconds (f = 1 − e^(−Δt/τ)), independent of the
     /// headset's rate.
     pub filter_time_constant_s: f64,
+    /// The headset frame's expected drift, per axis per √second: metres and radians. The
+    /// predicted error of a registration counts at least this much drift since the walk's mean
+    /// frame (a walk of seconds rarely shows its own drift above its noise). Set them from a
+    /// measurement of your headset; 0 counts none.
+    pub drift_m_per_sqrt_s: f64,
+    pub drift_rad_per_sqrt_s: f64,
 }
 
 /// The simulated participant. Each participant draws its own values from these ranges
@@ -464,6 +470,8 @@ impl Default for CalibrationConfig {
             min_second_axis_deg: 3.0,
             filter_f: 0.01,
             filter_time_constant_s: 0.0,
+            drift_m_per_sqrt_s: 0.0005,
+            drift_rad_per_sqrt_s: 0.0002,
         }
     }
 }
@@ -614,6 +622,15 @@ impl Config {
                 "mannequin.atlas_size must be between 8 and 4096 (it is {})",
                 self.mannequin.atlas_size
             ));
+        }
+        for (name, v) in [
+            ("calibration.drift_m_per_sqrt_s", self.calibration.drift_m_per_sqrt_s),
+            ("calibration.drift_rad_per_sqrt_s", self.calibration.drift_rad_per_sqrt_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                problems
+                    .push(format!("{name} must be zero (none) or a positive drift (it is {v})"));
+            }
         }
         let r = &self.rerun;
         for (name, v) in [

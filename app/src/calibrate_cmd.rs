@@ -30,6 +30,12 @@ pub struct CalibrationJson {
     pub clock_note: Option<String>,
     /// The time constant `T_ho` was followed to the walk's end with (none: no drift seen), s.
     pub drift_tau_s: Option<f64>,
+    /// The hologram error the solve predicts over the working volume (2 m × 1 m × 2 m, the
+    /// same as `error_mm`), and its 95 % bound: mm, mrad.
+    pub predicted_error_mm: Option<f64>,
+    pub predicted_error_mrad: Option<f64>,
+    pub bound_error_mm: Option<f64>,
+    pub bound_error_mrad: Option<f64>,
     pub pairs: usize,
     pub inliers: usize,
     pub residual_mm: f64,
@@ -83,6 +89,10 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_offset_se_s: r.clock_se_s,
         clock_note: r.clock_note.clone(),
         drift_tau_s: r.drift_tau_s,
+        predicted_error_mm: r.prediction.map(|p| p.error_mm),
+        predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
+        bound_error_mm: r.prediction.map(|p| p.bound_mm),
+        bound_error_mrad: r.prediction.map(|p| p.bound_mrad),
         pairs: s.pairs,
         inliers: s.inliers,
         residual_mm: s.residual_mm,
@@ -159,6 +169,15 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
         "  head rotation: {:.1}°, {:.1}°, {:.1}° (spread about its principal axes)",
         e[0], e[1], e[2]
     );
+    if let (Some(mm), Some(mrad), Some(bmm), Some(bmrad)) =
+        (j.predicted_error_mm, j.predicted_error_mrad, j.bound_error_mm, j.bound_error_mrad)
+    {
+        let _ = writeln!(
+            s,
+            "  predicted hologram error {mm:.2} mm, {mrad:.2} mrad (95 % under {bmm:.2} mm, \
+             {bmrad:.2} mrad)"
+        );
+    }
     if let (Some(mm), Some(mrad)) = (j.error_mm, j.error_mrad) {
         let _ = writeln!(
             s,

@@ -291,3 +291,36 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     let (_, _, t) = track_simulated(&c, 1, 500, 600.0).unwrap();
     assert_eq!((t.jumps, t.detected, t.false_detections), (0, 0, 0), "{t:?}");
 }
+
+/// The predicted error and its 95 % bound over 100 simulated walks: the prediction's median
+/// against the true error's, and how often the true error lies under the bound.
+#[test]
+fn the_predicted_bound_covers_most_walks() {
+    use holospray_app::calibrate_cmd::{calibrate_simulated, to_json};
+    let c = holospray::config::Config::default();
+    let (mut under_mm, mut under_mrad) = (0, 0);
+    let (mut pred, mut truth) = (Vec::new(), Vec::new());
+    for seed in 1..=100 {
+        let (r, s) = calibrate_simulated(&c, seed, 500).unwrap();
+        let j = to_json(&r, Some(&s));
+        let (e, b) = (j.error_mm.unwrap(), j.bound_error_mm.unwrap());
+        under_mm += (e <= b) as u32;
+        under_mrad += (j.error_mrad.unwrap() <= j.bound_error_mrad.unwrap()) as u32;
+        assert!(j.predicted_error_mm.unwrap() < b);
+        pred.push(j.predicted_error_mm.unwrap());
+        truth.push(e);
+    }
+    pred.sort_by(f64::total_cmp);
+    truth.sort_by(f64::total_cmp);
+    eprintln!(
+        "100 walks: under the bound {under_mm} (mm), {under_mrad} (mrad); predicted median \
+         {:.2} mm, true median {:.2} mm",
+        pred[50], truth[50]
+    );
+    // The prediction is about right on the median, and the bound is not always far above.
+    assert!((pred[50] / truth[50] - 1.0).abs() < 0.25, "{} vs {}", pred[50], truth[50]);
+    assert!(
+        (80..=99).contains(&under_mm) && (80..=99).contains(&under_mrad),
+        "{under_mm} {under_mrad}"
+    );
+}

@@ -25,6 +25,10 @@ pub struct CalibrateOptions {
     pub solve: SolveOptions,
     /// How the headset frame's drift during the walk is met.
     pub drift: Drift,
+    /// The working volume the predicted error is averaged over.
+    pub volume: crate::predict::Volume,
+    /// The least drift the prediction counts, per axis per √s: m, rad.
+    pub drift_prior: (f64, f64),
 }
 
 /// The registration at the walk's end: the batch's `T_ho` is one frame for the whole walk, and
@@ -53,6 +57,8 @@ impl CalibrateOptions {
             estimate_offset: true,
             prior_offset_s: None,
             drift: Drift::FromPairs,
+            volume: crate::predict::Volume::ROOM,
+            drift_prior: (c.drift_m_per_sqrt_s, c.drift_rad_per_sqrt_s),
             solve: SolveOptions {
                 min_pairs: c.min_pairs,
                 min_rotation_rad: c.min_rotation_deg.to_radians(),
@@ -77,6 +83,8 @@ pub struct Report {
     pub clock_note: Option<String>,
     /// The time constant `T_ho` was followed with to the walk's end ([`Drift`]), seconds.
     pub drift_tau_s: Option<f64>,
+    /// The predicted hologram error over [`CalibrateOptions::volume`] and its 95 % bound.
+    pub prediction: Option<crate::predict::Prediction>,
     /// The pairs solved on.
     pub pairs: Vec<Pair>,
     /// Headset-clock time from the first to the last pair used, seconds.
@@ -90,58 +98,115 @@ pub struct Report {
 /// and the steady-state Kalman gain `K` of a random walk of rate `q` seen with noise `r` every
 /// `Δt` gives `τ = Δt / K`. `None` when the variogram shows no drift.
 pub fn drift_time_constant(pairs: &[Pair], s: &Solution) -> Option<f64> {
-    let n = pairs.len();
-    if n < 50 {
-        return None;
-    }
-    let c = pairs.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.p_r.translation.vector)
-        / n as f64;
-    let at = nalgebra::Point3::from(c);
-    let inv = s.t_ho.inverse();
-    let e: Vec<(f64, nalgebra::Vector6<f64>)> = pairs
-        .iter()
-        .map(|p| {
-            let d = p.p_r * s.t_ro * p.p_h.inverse() * inv;
-            let t = d * at - at;
-            let r = d.rotation.scaled_axis();
-            (p.t, nalgebra::Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z))
-        })
-        .collect();
-    let span = e[n - 1].0 - e[0].0;
-    let dt = span / (n - 1) as f64;
-    // Lags of 1 pair up to 2 s (or half the walk).
-    let max_lag = ((2.0f64.min(span / 2.0)) / dt).floor() as usize;
-    if max_lag < 4 {
-        return None;
-    }
-    let (mut sl, mut sg, mut sll, mut slg, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for k in (1..=max_lag).step_by((max_lag / 20).max(1)) {
-        let mut g = 0.0;
-        for i in 0..n - k {
-            g += 0.5 * (e[i + k].1 - e[i].1).norm_squared();
-        }
-        g /= (n - k) as f64;
-        let l = e[k].0 - e[0].0;
-        sl += l;
-        sg += g;
-        sll += l * l;
-        slg += l * g;
-        m += 1.0;
-    }
-    let b = (m * slg - sl * sg) / (m * sll - sl * sl);
-    let a = (sg - b * sl) / m;
-    if !(b > 0.0 && a > 0.0) {
-        return None;
-    }
-    let (q, r) = (2.0 * b * dt, a);
-    // Steady state of P⁻ = P + q, K = P⁻/(P⁻ + r), P = (1 − K)·P⁻.
+    let fit = DriftFit::of(pairs, s)?;
+    let (r, q) = fit.all?;
+    Some(fit.dt / steady_gain(q, r).0)
+}
+
+/// The steady state of a random walk of `q` a step seen with noise `r`: `P⁻ = P + q`,
+/// `K = P⁻/(P⁻ + r)`, `P = (1 − K)·P⁻`. Returns `(K, P)`.
+fn steady_gain(q: f64, r: f64) -> (f64, f64) {
     let mut p = r;
     for _ in 0..500 {
         let prior = p + q;
         p = prior * r / (prior + r);
     }
-    let k = (p + q) / (p + q + r);
-    Some(dt / k)
+    ((p + q) / (p + q + r), p)
+}
+
+/// The variogram of the one-pair estimates against the batch's `T_ho`, fitted as `r + ½qL`
+/// (per pair step `Δt`: `r` the noise, `q` the random walk's variance a step): for all six
+/// components together, and for the translation (at the walk's centre, m², summed over the
+/// axes) and the rotation (rad²) apart. `None` for a part that shows no drift.
+#[derive(Debug, Clone, Copy)]
+struct DriftFit {
+    dt: f64,
+    span: f64,
+    centre: nalgebra::Point3<f64>,
+    all: Option<(f64, f64)>,
+    translation: Option<(f64, f64)>,
+    rotation: Option<(f64, f64)>,
+}
+
+impl DriftFit {
+    fn of(pairs: &[Pair], s: &Solution) -> Option<Self> {
+        let n = pairs.len();
+        if n < 50 {
+            return None;
+        }
+        let c = pairs.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.p_r.translation.vector)
+            / n as f64;
+        let at = nalgebra::Point3::from(c);
+        let inv = s.t_ho.inverse();
+        let e: Vec<(f64, nalgebra::Vector6<f64>)> = pairs
+            .iter()
+            .map(|p| {
+                let d = p.p_r * s.t_ro * p.p_h.inverse() * inv;
+                let t = d * at - at;
+                let r = d.rotation.scaled_axis();
+                (p.t, nalgebra::Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z))
+            })
+            .collect();
+        let span = e[n - 1].0 - e[0].0;
+        let dt = span / (n - 1) as f64;
+        // Lags of 1 pair up to 2 s (or half the walk).
+        let max_lag = ((2.0f64.min(span / 2.0)) / dt).floor() as usize;
+        if max_lag < 4 {
+            return None;
+        }
+        let fit = |part: &dyn Fn(&nalgebra::Vector6<f64>) -> f64| {
+            let (mut sl, mut sg, mut sll, mut slg, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for k in (1..=max_lag).step_by((max_lag / 20).max(1)) {
+                let mut g = 0.0;
+                for i in 0..n - k {
+                    g += 0.5 * part(&(e[i + k].1 - e[i].1));
+                }
+                g /= (n - k) as f64;
+                let l = e[k].0 - e[0].0;
+                sl += l;
+                sg += g;
+                sll += l * l;
+                slg += l * g;
+                m += 1.0;
+            }
+            let b = (m * slg - sl * sg) / (m * sll - sl * sl);
+            let a = (sg - b * sl) / m;
+            (b > 0.0 && a > 0.0).then_some((a, 2.0 * b * dt))
+        };
+        Some(Self {
+            dt,
+            span,
+            centre: at,
+            all: fit(&|v| v.norm_squared()),
+            translation: fit(&|v| v[0] * v[0] + v[1] * v[1] + v[2] * v[2]),
+            rotation: fit(&|v| v[3] * v[3] + v[4] * v[4] + v[5] * v[5]),
+        })
+    }
+
+    /// The spread per axis of the drift the registration carries: followed (the steady-state
+    /// posterior of each part) or not (the walk's drift about its mean frame, `q·T/3` per step
+    /// rate; nothing for a part that shows no drift).
+    ///
+    /// `prior` is the least drift counted (per axis per √s): the walk's own variogram rarely
+    /// shows drift above its noise.
+    fn spread(&self, followed: bool, prior: (f64, f64)) -> crate::predict::DriftSpread {
+        let per_axis = |part: Option<(f64, f64)>, prior: f64| {
+            // Per axis, a step.
+            let q_prior = prior * prior * self.dt;
+            match part {
+                Some((r, q)) if followed => steady_gain((q / 3.0).max(q_prior), r / 3.0).1.sqrt(),
+                _ => {
+                    let q = part.map_or(0.0, |(_, q)| q / 3.0).max(q_prior);
+                    (q / self.dt * self.span / 3.0).sqrt()
+                }
+            }
+        };
+        crate::predict::DriftSpread {
+            centre: self.centre,
+            translation_m: per_axis(self.translation, prior.0),
+            rotation_rad: per_axis(self.rotation, prior.1),
+        }
+    }
 }
 
 /// The largest standard error of a clock offset that is used, seconds: a walk whose motion
@@ -185,6 +250,12 @@ pub fn calibrate(
             Drift::TimeConstant(t) => Some(t),
             Drift::FromPairs => drift_time_constant(&pairs, &solution),
         };
+        let fit = DriftFit::of(&pairs, &solution);
+        let prediction = solution.t_ho_covariance.map(|cov| {
+            let followed = tau.is_some();
+            let drift = fit.map(|f| f.spread(followed, o.drift_prior));
+            crate::predict::predict(&o.volume, &solution.t_ho, &cov, drift, 400)
+        });
         if let Some(tau) = tau {
             let mut f = crate::filter::DriftFilter::new(
                 solution.t_ro,
@@ -209,6 +280,7 @@ pub fn calibrate(
             clock_se_s: se,
             clock_note: note,
             drift_tau_s: tau,
+            prediction,
             pairs,
             collection_s,
         }

@@ -21,6 +21,7 @@
 pub mod calibrate;
 pub mod filter;
 pub mod pairing;
+pub mod predict;
 pub mod se3;
 pub mod solve;
 pub mod walks;

@@ -69,6 +69,9 @@ pub struct Solution {
     /// the pairs were made with, seconds, and its standard error.
     pub clock_correction_s: Option<f64>,
     pub clock_se_s: Option<f64>,
+    /// The covariance of `T_ho`'s error as a right-multiplied increment `[ρ; φ]` (m, rad), from
+    /// `σ² (JᵀJ)⁻¹` of the last pass.
+    pub t_ho_covariance: Option<Matrix6<f64>>,
 }
 
 /// Why a batch cannot determine the answer, with the motion that is missing.
@@ -253,12 +256,15 @@ fn solve_inner(
     let rms = |r: std::ops::Range<usize>| {
         (kept.iter().map(|v| r.clone().map(|i| v[i] * v[i]).sum::<f64>()).sum::<f64>() / n).sqrt()
     };
-    let clock_se_s = twists.and_then(|_| {
+    let covariance = {
         let (jtj, _) = normal_equations(pairs, twists, &weights, &t_ho, &t_ro, eps);
-        let dof = (6 * kept.len()).saturating_sub(13).max(1) as f64;
+        let unknowns = if twists.is_some() { 13 } else { 12 };
+        let dof = (6 * kept.len()).saturating_sub(unknowns).max(1) as f64;
         let sigma2 = kept.iter().map(|v| v.norm_squared()).sum::<f64>() / dof;
-        jtj.try_inverse().map(|inv| (sigma2 * inv[(12, 12)]).max(0.0).sqrt())
-    });
+        jtj.try_inverse().map(|inv| inv * sigma2)
+    };
+    let clock_se_s = twists.and_then(|_| covariance.as_ref().map(|c| c[(12, 12)].max(0.0).sqrt()));
+    let t_ho_covariance = covariance.map(|c| c.fixed_view::<6, 6>(0, 0).into_owned());
     Ok(Solution {
         t_ho,
         t_ro,
@@ -270,6 +276,7 @@ fn solve_inner(
         excitation_deg,
         clock_correction_s: twists.map(|_| eps),
         clock_se_s,
+        t_ho_covariance,
     })
 }
 

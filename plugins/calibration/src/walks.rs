@@ -228,22 +228,12 @@ pub fn generate(spec: &WalkSpec) -> Walk {
 /// z −1.2…0.8, metres), mm; and the rotation of `truth · est⁻¹`, mrad.
 #[must_use]
 pub fn hologram_error(est: &Pose, truth: &Pose) -> (f64, f64) {
-    let d = truth * est.inverse();
-    let mut sum = 0.0;
-    for i in 0..5 {
-        for j in 0..3 {
-            for k in 0..5 {
-                let p = nalgebra::Point3::new(
-                    -0.7 + 0.5 * i as f64,
-                    1.15 + 0.5 * j as f64,
-                    -1.2 + 0.5 * k as f64,
-                );
-                sum += (d * p - p).norm();
-            }
-        }
-    }
-    (1000.0 * sum / 75.0, 1000.0 * d.rotation.angle())
+    WALKS.error(est, truth)
 }
+
+/// The box the walks cover (x −0.7…1.3, y 1.15…2.15, z −1.2…0.8, metres).
+pub const WALKS: crate::predict::Volume =
+    crate::predict::Volume { min: [-0.7, 1.15, -1.2], max: [1.3, 2.15, 0.8] };
 
 #[cfg(test)]
 mod tests {

@@ -12,7 +12,7 @@ use holospray::config::Config;
 use holospray::domain::rng::Rng;
 use holospray_calibration::pairing::Stamped;
 use holospray_calibration::se3::Pose;
-use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use rand::Rng as _;
 use rand_distr::StandardNormal;
 
@@ -278,18 +278,5 @@ fn random_unit(rng: &mut Rng) -> Vector3<f64> {
 /// `T_true·T_est⁻¹·p`. Mean distance over the working volume (a 2 m × 1 m × 2 m box around the
 /// arena centre, 0.8–1.8 m high), mm; and the rotation of `T_true·T_est⁻¹`, mrad.
 pub fn hologram_error(t_ho_est: &Pose, t_ho_true: &Pose) -> (f64, f64) {
-    let d = t_ho_true * t_ho_est.inverse();
-    let mut sum = 0.0;
-    let mut n = 0;
-    for i in 0..5 {
-        for j in 0..3 {
-            for k in 0..5 {
-                let p =
-                    Point3::new(-1.0 + 0.5 * i as f64, 0.8 + 0.5 * j as f64, -1.0 + 0.5 * k as f64);
-                sum += (d * p - p).norm();
-                n += 1;
-            }
-        }
-    }
-    (1000.0 * sum / n as f64, 1000.0 * d.rotation.angle())
+    holospray_calibration::predict::Volume::ROOM.error(t_ho_est, t_ho_true)
 }
