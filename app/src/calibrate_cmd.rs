@@ -387,64 +387,55 @@ pub struct WalkRow {
 /// (`DIR/walks/NAME-pairs.csv`: `t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,…,rqw`, `P_h` then `P_r`).
 pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow>, String> {
     use holospray_calibration::pairing::pair_streams;
-    use holospray_calibration::walks::{Motion, WalkSpec, generate, hologram_error};
+    use holospray_calibration::walks::{generate, hologram_error, suite};
     let dir = out.join("walks");
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let mut o = CalibrateOptions::from_config(&cfg.calibration);
     o.pairs = None;
     let mut rows = Vec::new();
-    for (i, offset) in [0.0, 0.010, 0.037, -0.060].into_iter().enumerate() {
-        for k in 0..n {
-            let spec = WalkSpec {
-                seed: k + 1000 * i as u64,
-                motion: Motion::ALL[k as usize % Motion::ALL.len()],
-                headset_hz: [30.0, 60.0, 90.0, 45.0][(k as usize / 2) % 4],
-                offset_s: offset,
-                duration_s: 10.0,
-            };
-            let w = generate(&spec);
-            let name = format!("{:+04.0}ms-{k:02}", offset * 1e3);
-            let poses = holospray_calibration::poses_csv::write(&w.headset, &w.mocap);
-            let write = |file: String, text: String| {
-                let path = dir.join(&file);
-                std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
-            };
-            write(format!("{name}.csv"), poses)?;
-            let truth_pairs = pair_streams(&w.headset, &w.mocap, offset, o.hold_off_m, o.max_gap_s);
-            let mut csv =
-                String::from("t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,rpy,rpz,rqx,rqy,rqz,rqw\n");
-            for p in &truth_pairs {
-                use std::fmt::Write as _;
-                let (ht, hq) = parts(&p.p_h);
-                let (rt, rq) = parts(&p.p_r);
-                let _ = write!(csv, "{}", p.t);
-                for v in ht.iter().chain(&hq).chain(&rt).chain(&rq) {
-                    let _ = write!(csv, ",{v}");
-                }
-                csv.push('\n');
+    let write = |file: String, text: String| {
+        let path = dir.join(&file);
+        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+    };
+    for (k, spec) in suite(n) {
+        let offset = spec.offset_s;
+        let w = generate(&spec);
+        let name = format!("{:+04.0}ms-{k:02}", offset * 1e3);
+        let poses = holospray_calibration::poses_csv::write(&w.headset, &w.mocap);
+        write(format!("{name}.csv"), poses)?;
+        let truth_pairs = pair_streams(&w.headset, &w.mocap, offset, o.hold_off_m, o.max_gap_s);
+        let mut csv = String::from("t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,rpy,rpz,rqx,rqy,rqz,rqw\n");
+        for p in &truth_pairs {
+            use std::fmt::Write as _;
+            let (ht, hq) = parts(&p.p_h);
+            let (rt, rq) = parts(&p.p_r);
+            let _ = write!(csv, "{}", p.t);
+            for v in ht.iter().chain(&hq).chain(&rt).chain(&rq) {
+                let _ = write!(csv, ",{v}");
             }
-            let pairs_file = format!("{name}-pairs.csv");
-            write(pairs_file.clone(), csv)?;
-            let r = calibrate(&w.headset, &w.mocap, &o)
-                .map_err(|e| format!("walk {name} ({:?}): {e}", spec.motion))?;
-            let (mm, mrad) = hologram_error(&r.solution.t_ho, &w.t_ho);
-            rows.push(WalkRow {
-                name,
-                motion: format!("{:?}", spec.motion),
-                headset_hz: spec.headset_hz,
-                true_offset_s: offset,
-                clock_offset_s: r.clock_offset_s,
-                clock_offset_se_s: r.clock_se_s,
-                clock_note: r.clock_note.clone(),
-                pairs: r.pairs.len(),
-                t_ho: matrix(&r.solution.t_ho),
-                true_t_ho: matrix(&w.t_ho),
-                true_t_ro: matrix(&w.t_ro),
-                error_mm: mm,
-                error_mrad: mrad,
-                true_pairs_csv: format!("walks/{pairs_file}"),
-            });
+            csv.push('\n');
         }
+        let pairs_file = format!("{name}-pairs.csv");
+        write(pairs_file.clone(), csv)?;
+        let r = calibrate(&w.headset, &w.mocap, &o)
+            .map_err(|e| format!("walk {name} ({:?}): {e}", spec.motion))?;
+        let (mm, mrad) = hologram_error(&r.solution.t_ho, &w.t_ho);
+        rows.push(WalkRow {
+            name,
+            motion: format!("{:?}", spec.motion),
+            headset_hz: spec.headset_hz,
+            true_offset_s: offset,
+            clock_offset_s: r.clock_offset_s,
+            clock_offset_se_s: r.clock_se_s,
+            clock_note: r.clock_note.clone(),
+            pairs: r.pairs.len(),
+            t_ho: matrix(&r.solution.t_ho),
+            true_t_ho: matrix(&w.t_ho),
+            true_t_ro: matrix(&w.t_ro),
+            error_mm: mm,
+            error_mrad: mrad,
+            true_pairs_csv: format!("walks/{pairs_file}"),
+        });
     }
     let path = out.join("walks.json");
     let text = serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?;

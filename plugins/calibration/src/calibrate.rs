@@ -98,9 +98,7 @@ pub struct Report {
 /// and the steady-state Kalman gain `K` of a random walk of rate `q` seen with noise `r` every
 /// `Δt` gives `τ = Δt / K`. `None` when the variogram shows no drift.
 pub fn drift_time_constant(pairs: &[Pair], s: &Solution) -> Option<f64> {
-    let fit = DriftFit::of(pairs, s)?;
-    let (r, q) = fit.all?;
-    Some(fit.dt / steady_gain(q, r).0)
+    DriftFit::of(pairs, s)?.time_constant()
 }
 
 /// The steady state of a random walk of `q` a step seen with noise `r`: `P⁻ = P + q`,
@@ -183,6 +181,12 @@ impl DriftFit {
         })
     }
 
+    /// `τ = Δt / K` of the whole fit (see [`drift_time_constant`]).
+    fn time_constant(&self) -> Option<f64> {
+        let (r, q) = self.all?;
+        Some(self.dt / steady_gain(q, r).0)
+    }
+
     /// The spread per axis of the drift the registration carries: followed (the steady-state
     /// posterior of each part) or not (the walk's drift about its mean frame, `q·T/3` per step
     /// rate; nothing for a part that shows no drift).
@@ -245,12 +249,12 @@ pub fn calibrate(
         p
     };
     let report = |offset: f64, pairs: Vec<Pair>, mut solution: Solution, se, note| {
+        let fit = DriftFit::of(&pairs, &solution);
         let tau = match o.drift {
             Drift::Ignore => None,
             Drift::TimeConstant(t) => Some(t),
-            Drift::FromPairs => drift_time_constant(&pairs, &solution),
+            Drift::FromPairs => fit.and_then(|f| f.time_constant()),
         };
-        let fit = DriftFit::of(&pairs, &solution);
         let prediction = solution.t_ho_covariance.map(|cov| {
             let followed = tau.is_some();
             let drift = fit.map(|f| f.spread(followed, o.drift_prior));

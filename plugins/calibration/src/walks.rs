@@ -62,6 +62,32 @@ pub struct WalkSpec {
     pub duration_s: f64,
 }
 
+/// The clock offsets of [`suite`]: in sync, +10, +37 and −60 ms.
+pub const SUITE_OFFSETS_S: [f64; 4] = [0.0, 0.010, 0.037, -0.060];
+
+/// `n` walks for each offset of [`SUITE_OFFSETS_S`], 10 s each: the motions and the headset
+/// rates (30, 60, 90, 45 Hz) taken in turn, a seed of their own for each. Returns each walk's
+/// index within its offset with its spec.
+#[must_use]
+pub fn suite(n: u64) -> Vec<(u64, WalkSpec)> {
+    SUITE_OFFSETS_S
+        .iter()
+        .enumerate()
+        .flat_map(|(i, &offset_s)| {
+            (0..n).map(move |k| {
+                let spec = WalkSpec {
+                    seed: k + 1000 * i as u64,
+                    motion: Motion::ALL[k as usize % Motion::ALL.len()],
+                    headset_hz: [30.0, 60.0, 90.0, 45.0][(k as usize / 2) % 4],
+                    offset_s,
+                    duration_s: 10.0,
+                };
+                (k, spec)
+            })
+        })
+        .collect()
+}
+
 /// A generated walk: the two streams and the truth.
 #[derive(Debug, Clone)]
 pub struct Walk {
@@ -254,28 +280,16 @@ mod tests {
         let o = options();
         let mut worst = (0.0f64, String::new());
         let mut errors = Vec::new();
-        for (i, offset) in [0.0, 0.010, 0.037, -0.060].into_iter().enumerate() {
-            for seed in 0..20u64 {
-                let motion = Motion::ALL[seed as usize % Motion::ALL.len()];
-                let hz = [30.0, 60.0, 90.0, 45.0][(seed as usize / 2) % 4];
-                let spec = WalkSpec {
-                    seed: seed + 1000 * i as u64,
-                    motion,
-                    headset_hz: hz,
-                    offset_s: offset,
-                    duration_s: 10.0,
-                };
-                let w = generate(&spec);
-                let r =
-                    calibrate(&w.headset, &w.mocap, &o).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
-                assert!(r.clock_note.is_none(), "{spec:?}: {:?}", r.clock_note);
-                let err = (r.clock_offset_s - offset).abs();
-                if err > worst.0 {
-                    worst = (err, format!("{spec:?}"));
-                }
-                assert!(err < 0.002, "{spec:?}: offset {:+.2} ms", r.clock_offset_s * 1e3);
-                errors.push(hologram_error(&r.solution.t_ho, &w.t_ho).0);
+        for (_, spec) in suite(20) {
+            let w = generate(&spec);
+            let r = calibrate(&w.headset, &w.mocap, &o).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+            assert!(r.clock_note.is_none(), "{spec:?}: {:?}", r.clock_note);
+            let err = (r.clock_offset_s - spec.offset_s).abs();
+            if err > worst.0 {
+                worst = (err, format!("{spec:?}"));
             }
+            assert!(err < 0.002, "{spec:?}: offset {:+.2} ms", r.clock_offset_s * 1e3);
+            errors.push(hologram_error(&r.solution.t_ho, &w.t_ho).0);
         }
         errors.sort_by(f64::total_cmp);
         println!(

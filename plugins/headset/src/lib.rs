@@ -535,7 +535,7 @@ fn hl2ss_transmit(
     mut changed: MessageReader<DosesChanged>,
 ) {
     let t = clock.t();
-    if changed.read().next().is_some() {
+    if !changed.is_empty() {
         state.atlas_stale = true;
         changed.clear();
     }
@@ -569,15 +569,11 @@ fn hl2ss_transmit(
     let a = (1.0 - (-1.0 / (RUS_HZ * RUS_MANNEQUIN_TAU_S)).exp()) as f32;
     state.mannequin = match (state.mannequin, poses.mannequin) {
         (Some(s), Some(m)) if s.translation.distance(m.translation) < RUS_MANNEQUIN_SNAP_M => {
-            Some(Isometry3d {
-                translation: s.translation.lerp(m.translation, a),
-                rotation: s.rotation.slerp(m.rotation, a),
-            })
+            Some(holospray::systems::interpolate_pose(&s, &m, a))
         }
         (_, m) => m,
     };
     state.link.update(hl2ss::link::SceneUpdate {
-        t,
         mannequin: state.mannequin.map(parts),
         robot: poses.robot.map(parts),
         nozzle: poses.nozzle.map(parts),

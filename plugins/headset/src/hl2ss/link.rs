@@ -82,8 +82,6 @@ pub type Pose = ([f32; 3], [f32; 4]);
 /// What the headset should show now, in the headset's right-handed frame.
 #[derive(Debug, Clone, Default)]
 pub struct SceneUpdate {
-    /// The trial time the scene is of, seconds.
-    pub t: f64,
     pub mannequin: Option<Pose>,
     pub robot: Option<Pose>,
     pub nozzle: Option<Pose>,
@@ -660,7 +658,6 @@ fn refresh(
         }
         scene.mannequin_at = Some(m);
     }
-    let mut changes = 0;
     let mut recoloured = Vec::new();
     if let Some((_, colours)) = &update.colours
         && colours.len() == scene.colours.len()
@@ -669,7 +666,6 @@ fn refresh(
             if (0..3).any(|j| now[j].abs_diff(shown[j]) >= COLOUR_STEP) {
                 cmds.push(RusCommand::SetColor { key: scene.patches[k], rgba: rgba(now) });
                 recoloured.push(k);
-                changes += 1;
             }
         }
     }
@@ -683,6 +679,7 @@ fn refresh(
         return Ok(());
     }
     if let Some((t, colours)) = &update.colours {
+        let changes = recoloured.len() as u64;
         for k in recoloured {
             scene.colours[k] = colours[k];
         }
@@ -705,10 +702,14 @@ fn texture(
 ) -> Result<(), Fail> {
     let Some((w, h)) = png_size(&png) else { return Ok(()) };
     let cost = texture_cost(w, h);
-    let spent = shared.stats.lock().map(|s| s.texture_bytes).unwrap_or(u64::MAX);
-    if spent + cost > budget {
-        if scene.atlas_visible || !shared.stats.lock().map(|s| s.atlas_over_budget).unwrap_or(true)
-        {
+    let (spent, said) = shared
+        .stats
+        .lock()
+        .map(|s| (s.texture_bytes, s.atlas_over_budget))
+        .unwrap_or((u64::MAX, true));
+    if spent.saturating_add(cost) > budget {
+        // Hidden once (and said once); a quad not yet shown is hidden all the same.
+        if scene.atlas_visible || !said {
             display_list(
                 stream,
                 shared,

@@ -519,12 +519,7 @@ mod tests {
         assert_eq!(to_unity(p, r), ([1.0, 2.0, 3.0], q));
         // The mirror S·R·S: a vector turned in the right-handed frame and then mirrored equals the
         // mirrored vector turned by the converted rotation.
-        let rot = |q: [f32; 4], v: [f32; 3]| {
-            let (u, w) = ([q[0], q[1], q[2]], q[3]);
-            let t = cross(u, v).map(|x| 2.0 * x);
-            let c = cross(u, t);
-            [v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2]]
-        };
+        let rot = patches::rotate;
         let v = [0.3, -0.2, 0.9];
         let a = rot(q, v);
         let b = rot(r, [v[0], v[1], -v[2]]);

@@ -194,11 +194,8 @@ pub fn facing(n: [f32; 3]) -> [f32; 4] {
 #[must_use]
 pub fn rotate(q: [f32; 4], v: [f32; 3]) -> [f32; 3] {
     let u = [q[0], q[1], q[2]];
-    let cross = |a: [f32; 3], b: [f32; 3]| {
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    };
-    let t = cross(u, v).map(|x| 2.0 * x);
-    let c = cross(u, t);
+    let t = super::cross(u, v).map(|x| 2.0 * x);
+    let c = super::cross(u, t);
     [0, 1, 2].map(|i| v[i] + q[3] * t[i] + c[i])
 }
 
