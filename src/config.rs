@@ -262,12 +262,18 @@ pub struct CalibrationConfig {
     /// … or, when above zero, a time constant in seconds (f = 1 − e^(−Δt/τ)), independent of the
     /// headset's rate.
     pub filter_time_constant_s: f64,
-    /// The headset frame's expected drift, per axis per √second: metres and radians. The
-    /// predicted error of a registration counts at least this much drift since the walk's mean
-    /// frame (a walk of seconds rarely shows its own drift above its noise). Set them from a
-    /// measurement of your headset; 0 counts none.
+    /// The headset frame's drift, a random walk per axis per √second: metres and radians. The
+    /// batch follows the frame over the walk at this rate, or at the multiple of it (0 to 10)
+    /// that the walk's own pairs make clearly more likely, and registers the frame at the walk's
+    /// end. Set them from a measurement of your headset; 0 follows no drift.
     pub drift_m_per_sqrt_s: f64,
     pub drift_rad_per_sqrt_s: f64,
+    /// Stop collecting as soon as the registration's predicted 95 % bound of the hologram
+    /// error is under this, mm (0: collect `pairs` pairs). At least `min_pairs` are collected,
+    /// at most `pairs`.
+    pub stop_at_mm: f64,
+    /// The same for the rotation, mrad (0: no condition on it).
+    pub stop_at_mrad: f64,
 }
 
 /// The simulated participant. Each participant draws its own values from these ranges
@@ -472,6 +478,8 @@ impl Default for CalibrationConfig {
             filter_time_constant_s: 0.0,
             drift_m_per_sqrt_s: 0.0005,
             drift_rad_per_sqrt_s: 0.0002,
+            stop_at_mm: 0.0,
+            stop_at_mrad: 0.0,
         }
     }
 }
@@ -630,6 +638,14 @@ impl Config {
             if !(v.is_finite() && v >= 0.0) {
                 problems
                     .push(format!("{name} must be zero (none) or a positive drift (it is {v})"));
+            }
+        }
+        for (name, v) in [
+            ("calibration.stop_at_mm", self.calibration.stop_at_mm),
+            ("calibration.stop_at_mrad", self.calibration.stop_at_mrad),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                problems.push(format!("{name} must be zero (off) or a positive bound (it is {v})"));
             }
         }
         let r = &self.rerun;

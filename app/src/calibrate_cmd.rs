@@ -4,7 +4,7 @@
 use holospray::config::Config;
 use holospray::domain::plot::{LineChart, PALETTE, Series};
 use holospray::domain::rng::{Stream, stream};
-use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate};
+use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate, calibrate_until};
 use holospray_calibration::se3::{Pose, distance};
 use holospray_sim::headset::{Streams, Walk, hologram_error, simulate};
 use serde::Serialize;
@@ -28,8 +28,9 @@ pub struct CalibrationJson {
     pub clock_offset_se_s: Option<f64>,
     /// Set when the walk's motion did not fix the offset: what was used instead.
     pub clock_note: Option<String>,
-    /// The time constant `T_ho` was followed to the walk's end with (none: no drift seen), s.
-    pub drift_tau_s: Option<f64>,
+    /// Whether `T_ho` is the frame at the walk's end (the drift followed), not the batch's one
+    /// frame for the whole walk.
+    pub drift_followed: bool,
     /// The hologram error the solve predicts over the working volume (2 m × 1 m × 2 m, the
     /// same as `error_mm`), and its 95 % bound: mm, mrad.
     pub predicted_error_mm: Option<f64>,
@@ -88,7 +89,7 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_correlation: r.clock.map(|c| c.correlation),
         clock_offset_se_s: r.clock_se_s,
         clock_note: r.clock_note.clone(),
-        drift_tau_s: r.drift_tau_s,
+        drift_followed: r.followed.is_some(),
         predicted_error_mm: r.prediction.map(|p| p.error_mm),
         predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
         bound_error_mm: r.prediction.map(|p| p.bound_mm),
@@ -123,12 +124,8 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
     if let Some(note) = &j.clock_note {
         let _ = writeln!(s, "  {note}");
     }
-    if let Some(tau) = j.drift_tau_s {
-        let _ = writeln!(
-            s,
-            "  the headset's frame drifted during the walk: T_ho followed to its end (time \
-             constant {tau:.1} s)"
-        );
+    if j.drift_followed {
+        let _ = writeln!(s, "  T_ho is the headset's frame at the walk's end (its drift followed)");
     }
     for (name, m, t, q) in [
         ("T_ho (headset world → mocap)", &j.t_ho, &j.t_ho_translation_m, &j.t_ho_quaternion_xyzw),
@@ -228,7 +225,7 @@ pub fn calibrate_simulated(
     let streams = simulated_walk(config, seed, pairs);
     let mut o = CalibrateOptions::from_config(&config.calibration);
     o.pairs = Some(pairs);
-    let r = calibrate(&streams.headset, &streams.mocap, &o).map_err(|e| e.to_string())?;
+    let r = calibrate_until(&streams.headset, &streams.mocap, &o).map_err(|e| e.to_string())?;
     Ok((r, streams))
 }
 
@@ -240,7 +237,7 @@ pub fn calibrate_csv(config: &Config, path: &Path, pairs: Option<usize>) -> Resu
         .map_err(|e| format!("{}: {e}", path.display()))?;
     let mut o = CalibrateOptions::from_config(&config.calibration);
     o.pairs = pairs;
-    calibrate(&headset, &mocap, &o).map_err(|e| format!("{}: {e}", path.display()))
+    calibrate_until(&headset, &mocap, &o).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// One row of the sweep.
@@ -342,6 +339,7 @@ pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
         name: name.into(),
         colour,
         points: rows.iter().map(|r| (r.pairs as f64, f(r).0, f(r).1)).collect(),
+        joined: true,
     };
     LineChart {
         title: format!("REGISTRATION ERROR AGAINST PAIRS ({repetitions} WALKS EACH, MEAN ± SD)"),
@@ -518,4 +516,119 @@ pub fn track_simulated(
         error_mm_p95: pct(0.95),
     };
     Ok((r, s, tracking))
+}
+
+/// One walk of `--coverage`: the true hologram error against the predicted error and its 95 %
+/// bound.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct CoverageRow {
+    pub seed: u64,
+    /// Pairs solved on, and the headset time they span (less than `calibration.pairs` when
+    /// `calibration.stop_at_mm` stopped the walk), seconds.
+    pub pairs: usize,
+    pub collection_s: f64,
+    pub error_mm: f64,
+    pub predicted_mm: f64,
+    pub bound_mm: f64,
+    pub error_mrad: f64,
+    pub predicted_mrad: f64,
+    pub bound_mrad: f64,
+}
+
+/// `--coverage N`: N simulated walks (seeds 1…N) of `calibration.pairs` pairs, each calibrated,
+/// its predicted error and bound set against the truth. Walks that are refused are left out.
+pub fn coverage(config: &Config, n: u64) -> Vec<CoverageRow> {
+    let run = |seed: u64| -> Option<CoverageRow> {
+        let (r, s) = calibrate_simulated(config, seed, config.calibration.pairs).ok()?;
+        let j = to_json(&r, Some(&s));
+        Some(CoverageRow {
+            seed,
+            pairs: j.pairs,
+            collection_s: j.collection_s,
+            error_mm: j.error_mm?,
+            predicted_mm: j.predicted_error_mm?,
+            bound_mm: j.bound_error_mm?,
+            error_mrad: j.error_mrad?,
+            predicted_mrad: j.predicted_error_mrad?,
+            bound_mrad: j.bound_error_mrad?,
+        })
+    };
+    // Both cores: odd and even seeds.
+    let mut rows: Vec<CoverageRow> = std::thread::scope(|s| {
+        let h: Vec<_> = (0..2u64)
+            .map(|k| {
+                s.spawn(move || (1..=n).filter(|i| i % 2 == k).filter_map(run).collect::<Vec<_>>())
+            })
+            .collect();
+        h.into_iter().flat_map(|h| h.join().expect("coverage worker")).collect()
+    });
+    rows.sort_by_key(|r| r.seed);
+    rows
+}
+
+/// How many of `rows` lie under their bound: (mm, mrad).
+#[must_use]
+pub fn covered(rows: &[CoverageRow]) -> (usize, usize) {
+    (
+        rows.iter().filter(|r| r.error_mm <= r.bound_mm).count(),
+        rows.iter().filter(|r| r.error_mrad <= r.bound_mrad).count(),
+    )
+}
+
+/// The coverage as CSV.
+pub fn coverage_csv(rows: &[CoverageRow]) -> String {
+    let mut s = String::from(
+        "seed,pairs,collection_s,error_mm,predicted_mm,bound_mm,error_mrad,predicted_mrad,bound_mrad\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+            r.seed,
+            r.pairs,
+            r.collection_s,
+            r.error_mm,
+            r.predicted_mm,
+            r.bound_mm,
+            r.error_mrad,
+            r.predicted_mrad,
+            r.bound_mrad
+        ));
+    }
+    s
+}
+
+/// The coverage as a scatter: the 95 % bound (y) against the true error (x), one point a walk,
+/// for mm and mrad, and the line y = x (a walk below it lies outside its bound).
+pub fn coverage_png(rows: &[CoverageRow]) -> Vec<u8> {
+    let (mm, mrad) = covered(rows);
+    let top = rows.iter().fold(0.0f64, |a, r| a.max(r.error_mm).max(r.error_mrad)).max(0.1);
+    let dots = |name: String, colour, f: fn(&CoverageRow) -> (f64, f64)| Series {
+        name,
+        colour,
+        points: rows.iter().map(|r| (f(r).0, f(r).1, 0.0)).collect(),
+        joined: false,
+    };
+    LineChart {
+        title: format!("PREDICTED 95 % BOUND AGAINST TRUE ERROR ({} WALKS)", rows.len()),
+        x_label: "TRUE HOLOGRAM ERROR (MM, MRAD)".into(),
+        y_label: "95 % BOUND".into(),
+        series: vec![
+            dots(format!("POSITION MM ({mm} UNDER THE BOUND)"), PALETTE[0], |r| {
+                (r.error_mm, r.bound_mm)
+            }),
+            dots(format!("ANGLE MRAD ({mrad} UNDER THE BOUND)"), PALETTE[1], |r| {
+                (r.error_mrad, r.bound_mrad)
+            }),
+            Series {
+                name: "BOUND = TRUE ERROR".into(),
+                colour: [120, 120, 120],
+                points: vec![(0.0, 0.0, 0.0), (top, top, 0.0)],
+                joined: true,
+            },
+        ],
+        width: 900,
+        height: 640,
+    }
+    .render()
+    .to_png()
 }

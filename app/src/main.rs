@@ -396,7 +396,13 @@ enum Command {
         /// calibration, to solve the same walks).
         #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep"])]
         walks: Option<u64>,
-        /// Output directory of --sweep and --walks.
+        /// Calibrate N simulated walks of calibration.pairs pairs and set each one's predicted
+        /// hologram error and 95 % bound against its true error: DIR/coverage.csv and
+        /// DIR/coverage.png (the bound against the true error), and how many walks lie under
+        /// their bound.
+        #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep", "walks"])]
+        coverage: Option<u64>,
+        /// Output directory of --sweep, --walks and --coverage.
         #[arg(long, value_name = "DIR", default_value = "out")]
         out: PathBuf,
         /// Configuration file (TOML).
@@ -878,6 +884,7 @@ fn run(command: Command) -> Result<(), String> {
             track,
             sweep,
             walks,
+            coverage,
             out,
             config,
         } => {
@@ -903,6 +910,36 @@ fn run(command: Command) -> Result<(), String> {
                     );
                 }
                 println!("wrote {}", out.join("walks.json").display());
+                return Ok(());
+            }
+            if let Some(n) = coverage {
+                eprintln!("calibrating {n} simulated walks of {} pairs …", cfg.calibration.pairs);
+                let rows = cal::coverage(&cfg, n);
+                std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+                let (csv, png) = (out.join("coverage.csv"), out.join("coverage.png"));
+                std::fs::write(&csv, cal::coverage_csv(&rows))
+                    .map_err(|e| format!("{}: {e}", csv.display()))?;
+                std::fs::write(&png, cal::coverage_png(&rows))
+                    .map_err(|e| format!("{}: {e}", png.display()))?;
+                let (mm, mrad) = cal::covered(&rows);
+                let median = |f: fn(&cal::CoverageRow) -> f64| {
+                    let mut v: Vec<f64> = rows.iter().map(f).collect();
+                    v.sort_by(f64::total_cmp);
+                    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+                };
+                println!(
+                    "{} walks ({} refused): the true error under the 95 % bound in {mm} (mm) and {mrad} \
+                     (mrad); median predicted {:.2} mm, true {:.2} mm; median {:.0} pairs over {:.1} s \
+                     (longest {:.1} s)",
+                    rows.len(),
+                    n as usize - rows.len(),
+                    median(|r| r.predicted_mm),
+                    median(|r| r.error_mm),
+                    median(|r| r.pairs as f64),
+                    median(|r| r.collection_s),
+                    rows.iter().map(|r| r.collection_s).fold(0.0, f64::max)
+                );
+                println!("wrote {} and {}", csv.display(), png.display());
                 return Ok(());
             }
             if sweep {

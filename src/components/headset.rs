@@ -78,6 +78,11 @@ pub struct AlignmentQuality {
     /// Simulation only: the registered hologram's error against the truth, mm and mrad.
     pub error_mm: Option<f64>,
     pub error_mrad: Option<f64>,
+    /// The hologram error the last solve predicts over the working volume, and its 95 % bound:
+    /// mm, mrad (while collecting with `calibration.stop_at_mm`, the bound of the pairs so far).
+    pub predicted_mm: Option<f64>,
+    pub bound_mm: Option<f64>,
+    pub bound_mrad: Option<f64>,
 }
 
 /// Ask the calibration to collect and solve again.

@@ -1,16 +1,17 @@
-//! Line charts as PNG, with error bars, axes, ticks and a legend (for the calibration sweep and
+//! Line charts and scatter plots as PNG, with error bars, axes, ticks and a legend (for the calibration sweep and
 //! the study's figures). Plain pixels and the built-in bitmap font: no plotting or font library.
 
 use super::colour::Srgb8;
 use super::dose_image::RgbImage;
 use super::font::{GLYPH_H, draw_text, text_width};
 
-/// One series: points `(x, y, ±error)`.
+/// One series: points `(x, y, ±error)`, joined by a line or drawn as a scatter.
 #[derive(Debug, Clone)]
 pub struct Series {
     pub name: String,
     pub colour: Srgb8,
     pub points: Vec<(f64, f64, f64)>,
+    pub joined: bool,
 }
 
 /// A chart.
@@ -145,7 +146,7 @@ impl LineChart {
                     put(&mut img, cx + dx, py(y - e), s.colour);
                 }
             }
-            for w2 in s.points.windows(2) {
+            for w2 in s.points.windows(if s.joined { 2 } else { usize::MAX }) {
                 line(&mut img, (px(w2[0].0), py(w2[0].1)), (px(w2[1].0), py(w2[1].1)), s.colour);
             }
             for &(x, y, _) in &s.points {
@@ -220,6 +221,7 @@ mod tests {
                 name: "A".into(),
                 colour: PALETTE[0],
                 points: vec![(0.0, 1.0, 0.1), (10.0, 2.0, 0.2)],
+                joined: true,
             }],
             width: 400,
             height: 300,

@@ -221,6 +221,46 @@ fn in_the_app_calibration_collects_solves_tracks_and_recovers_from_a_jump() {
     assert!(back < 1.0, "back after {back:.2} s");
 }
 
+/// With `calibration.stop_at_mm`, the plugin solves the pairs so far every half second and stops
+/// collecting once the predicted bound is under it, showing the bound meanwhile.
+#[test]
+fn in_the_app_collection_stops_when_the_bound_is_good_enough() {
+    use holospray::components::*;
+    let mut c = holospray::config::Config::default();
+    c.headset.rate_hz = 30.0;
+    c.headset.jumps_per_minute = 0.0;
+    c.calibration.stop_at_mm = 2.0;
+    let mut app = calibration_app(&c, None);
+    let (mut bounds, mut solved_at) = (Vec::new(), None);
+    for _ in 0..(15.0 * 120.0) as usize {
+        app.update();
+        let t = app.world().resource::<TrialClock>().t();
+        let a = app.world().resource::<WorldAlignment>();
+        match a.status {
+            CalibrationStatus::Collecting { .. } => {
+                if let Some(b) = a.quality.bound_mm
+                    && bounds.last() != Some(&b)
+                {
+                    bounds.push(b);
+                }
+            }
+            CalibrationStatus::Tracking { .. } => {
+                solved_at = Some(t);
+                break;
+            }
+            _ => {}
+        }
+    }
+    let q = app.world().resource::<WorldAlignment>().quality;
+    eprintln!("bounds while collecting {bounds:.2?} mm; solved at {solved_at:?} s: {q:?}");
+    let solved_at = solved_at.expect("the bound fell under 2 mm within the walk");
+    assert!(q.pairs < 500, "stopped before calibration.pairs: {q:?}");
+    assert!(q.bound_mm.unwrap() <= 2.0, "{q:?}");
+    assert!(bounds.len() >= 2 && bounds.iter().all(|b| *b > 2.0), "{bounds:?}");
+    // 500 pairs at 30 Hz would be 16.7 s of walking.
+    assert!(solved_at < 15.0);
+}
+
 #[test]
 fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
     use holospray_app::calibrate_cmd::{calibrate_csv, calibrate_simulated};
@@ -320,7 +360,7 @@ fn the_predicted_bound_covers_most_walks() {
     // The prediction is about right on the median, and the bound is not always far above.
     assert!((pred[50] / truth[50] - 1.0).abs() < 0.25, "{} vs {}", pred[50], truth[50]);
     assert!(
-        (80..=99).contains(&under_mm) && (80..=99).contains(&under_mrad),
+        (90..=99).contains(&under_mm) && (90..=99).contains(&under_mrad),
         "{under_mm} {under_mrad}"
     );
 }

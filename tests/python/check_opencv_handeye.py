@@ -5,9 +5,8 @@ independent generator) and, for each walk, solves the walk's pairs at the true c
 clocks in sync) with `cv2.calibrateRobotWorldHandEye` (Shah's method). Both answers are scored
 here with the same hologram error (the mean distance over the same 5 x 3 x 5 grid of the working
 box). Asserts, on every walk, holospray's clock offset within 2 ms of the truth (and no fallback
-to the clocks as known), and over the walks a median hologram error below OpenCV's with the
-clocks in sync. Lists the walks where holospray is worse than OpenCV's plus 0.5 mm (the target of
-issue 17, not yet met on every walk).
+to the clocks as known) and a hologram error no worse than OpenCV's with the clocks in sync plus
+0.5 mm, and over the walks a median hologram error below OpenCV's.
 
 The loop T_ho . P_h = P_r . T_ro is OpenCV's A X = Z B with A = P_h^-1 (world to camera: the
 headset world into the optical centre), B = P_r^-1 (base to gripper: mocap into the marker),
@@ -96,7 +95,7 @@ def main():
         f"holospray better on {sum(o < t for o, t in zip(ours_all, theirs_all))}"
     )
     for b in behind:
-        print(f"worse than OpenCV Shah + 0.5 mm: {b}")
+        failures.append(f"worse than OpenCV Shah + 0.5 mm: {b}")
     if np.median(ours_all) >= np.median(theirs_all):
         failures.append("holospray's median hologram error is not below OpenCV Shah's")
     if failures:

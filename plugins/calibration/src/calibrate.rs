@@ -1,5 +1,6 @@
 //! Calibration of two recorded streams, end to end: clock offset → pairing → batch solve.
 
+use crate::drift::DriftRate;
 use crate::pairing::{
     ClockOffset, Pair, Stamped, estimate_clock_offset, median_time_difference, pair_streams,
     twist_at,
@@ -27,23 +28,21 @@ pub struct CalibrateOptions {
     pub drift: Drift,
     /// The working volume the predicted error is averaged over.
     pub volume: crate::predict::Volume,
-    /// The least drift the prediction counts, per axis per √s: m, rad.
-    pub drift_prior: (f64, f64),
+    /// Collection stops once the predicted 95 % bound is under this: mm and mrad (0: no
+    /// condition; both 0: collect `pairs`).
+    pub stop_at: (f64, f64),
 }
 
-/// The registration at the walk's end: the batch's `T_ho` is one frame for the whole walk, and
-/// the headset's frame drifts during it. With a time constant, `T_ho` is then followed over the
-/// pairs in time order, `T_ro` fixed, by the drift filter's exponential average from the batch's
-/// answer.
+/// How the headset frame's drift during the walk is met.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Drift {
-    /// The batch's `T_ho`.
+    /// One `T_ho` for the whole walk (the seed's batch solve); its prediction counts no drift.
     Ignore,
-    /// Followed with this time constant, seconds.
-    TimeConstant(f64),
-    /// Followed with the time constant the pairs' own variogram gives (none when it shows no
-    /// drift): see [`drift_time_constant`].
-    FromPairs,
+    /// `T_ho(t)` a random walk of this rate, followed to the walk's end ([`crate::drift::follow`]).
+    Follow(DriftRate),
+    /// The same at the multiple of this prior rate the walk's pairs make most likely
+    /// ([`crate::drift::follow_fitted`]).
+    Fitted(DriftRate),
 }
 
 impl CalibrateOptions {
@@ -56,15 +55,67 @@ impl CalibrateOptions {
             max_clock_offset_s: c.max_clock_offset_s,
             estimate_offset: true,
             prior_offset_s: None,
-            drift: Drift::FromPairs,
+            drift: Drift::Fitted(DriftRate {
+                translation_m: c.drift_m_per_sqrt_s,
+                rotation_rad: c.drift_rad_per_sqrt_s,
+            }),
             volume: crate::predict::Volume::ROOM,
-            drift_prior: (c.drift_m_per_sqrt_s, c.drift_rad_per_sqrt_s),
+            stop_at: (c.stop_at_mm, c.stop_at_mrad),
             solve: SolveOptions {
                 min_pairs: c.min_pairs,
                 min_rotation_rad: c.min_rotation_deg.to_radians(),
                 min_second_axis_rad: c.min_second_axis_deg.to_radians(),
                 ..SolveOptions::default()
             },
+        }
+    }
+
+    /// Whether collection stops on the bound ([`CalibrateOptions::stop_at`]).
+    #[must_use]
+    pub fn stops(&self) -> bool {
+        self.stop_at.0 > 0.0 || self.stop_at.1 > 0.0
+    }
+
+    /// Whether `r`'s predicted bound is under [`CalibrateOptions::stop_at`] (false without a
+    /// stop or a prediction).
+    #[must_use]
+    pub fn good_enough(&self, r: &Report) -> bool {
+        let (mm, mrad) = self.stop_at;
+        self.stops()
+            && r.prediction.is_some_and(|p| {
+                (mm <= 0.0 || p.bound_mm <= mm) && (mrad <= 0.0 || p.bound_mrad <= mrad)
+            })
+    }
+}
+
+/// How often, in the headset's time, a walk that stops on its bound is solved to see whether it
+/// is good enough, seconds.
+pub const STOP_CHECK_S: f64 = 0.5;
+
+/// [`calibrate`] on the shortest start of the walk that is good enough
+/// ([`CalibrateOptions::good_enough`]), tried every [`STOP_CHECK_S`] of the headset's reports:
+/// the walk as a lab with `calibration.stop_at_mm` would have collected it. Without a stop, or
+/// when no start is good enough before `pairs` pairs or the end of the walk, the same as
+/// [`calibrate`] on all of it.
+pub fn calibrate_until(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    o: &CalibrateOptions,
+) -> Result<Report, CalibrationError> {
+    let Some(first) = headset.first().map(|h| h.t) else { return calibrate(headset, mocap, o) };
+    if !o.stops() {
+        return calibrate(headset, mocap, o);
+    }
+    let mut k = 1;
+    loop {
+        let cut = headset.partition_point(|h| h.t <= first + k as f64 * STOP_CHECK_S);
+        if cut >= headset.len() {
+            return calibrate(headset, mocap, o);
+        }
+        k += 1;
+        let Ok(r) = calibrate(&headset[..cut], mocap, o) else { continue };
+        if o.good_enough(&r) || o.pairs.is_some_and(|n| r.pairs.len() >= n) {
+            return Ok(r);
         }
     }
 }
@@ -81,136 +132,14 @@ pub struct Report {
     pub clock_se_s: Option<f64>,
     /// Set when the offset was not estimated: why, and what was used instead.
     pub clock_note: Option<String>,
-    /// The time constant `T_ho` was followed with to the walk's end ([`Drift`]), seconds.
-    pub drift_tau_s: Option<f64>,
+    /// With [`Drift::Follow`]: the frame at the walk's end, as the solution's `T_ho`.
+    pub followed: Option<crate::drift::Followed>,
     /// The predicted hologram error over [`CalibrateOptions::volume`] and its 95 % bound.
     pub prediction: Option<crate::predict::Prediction>,
     /// The pairs solved on.
     pub pairs: Vec<Pair>,
     /// Headset-clock time from the first to the last pair used, seconds.
     pub collection_s: f64,
-}
-
-/// The time constant that follows the headset's drift best, from the pairs themselves: the
-/// one-pair estimates `T_i = P_r·T_ro·P_h⁻¹` differ from the batch's `T_ho` by noise (the same
-/// at every lag) and drift (growing with the lag): their variogram `γ(L) = ½·E|e(t+L) − e(t)|²`
-/// is fitted as `r + ½·q·L` (`e` the displacement at the walk's centre and the rotation × 1 m),
-/// and the steady-state Kalman gain `K` of a random walk of rate `q` seen with noise `r` every
-/// `Δt` gives `τ = Δt / K`. `None` when the variogram shows no drift.
-pub fn drift_time_constant(pairs: &[Pair], s: &Solution) -> Option<f64> {
-    DriftFit::of(pairs, s)?.time_constant()
-}
-
-/// The steady state of a random walk of `q` a step seen with noise `r`: `P⁻ = P + q`,
-/// `K = P⁻/(P⁻ + r)`, `P = (1 − K)·P⁻`. Returns `(K, P)`.
-fn steady_gain(q: f64, r: f64) -> (f64, f64) {
-    let mut p = r;
-    for _ in 0..500 {
-        let prior = p + q;
-        p = prior * r / (prior + r);
-    }
-    ((p + q) / (p + q + r), p)
-}
-
-/// The variogram of the one-pair estimates against the batch's `T_ho`, fitted as `r + ½qL`
-/// (per pair step `Δt`: `r` the noise, `q` the random walk's variance a step): for all six
-/// components together, and for the translation (at the walk's centre, m², summed over the
-/// axes) and the rotation (rad²) apart. `None` for a part that shows no drift.
-#[derive(Debug, Clone, Copy)]
-struct DriftFit {
-    dt: f64,
-    span: f64,
-    centre: nalgebra::Point3<f64>,
-    all: Option<(f64, f64)>,
-    translation: Option<(f64, f64)>,
-    rotation: Option<(f64, f64)>,
-}
-
-impl DriftFit {
-    fn of(pairs: &[Pair], s: &Solution) -> Option<Self> {
-        let n = pairs.len();
-        if n < 50 {
-            return None;
-        }
-        let c = pairs.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.p_r.translation.vector)
-            / n as f64;
-        let at = nalgebra::Point3::from(c);
-        let inv = s.t_ho.inverse();
-        let e: Vec<(f64, nalgebra::Vector6<f64>)> = pairs
-            .iter()
-            .map(|p| {
-                let d = p.p_r * s.t_ro * p.p_h.inverse() * inv;
-                let t = d * at - at;
-                let r = d.rotation.scaled_axis();
-                (p.t, nalgebra::Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z))
-            })
-            .collect();
-        let span = e[n - 1].0 - e[0].0;
-        let dt = span / (n - 1) as f64;
-        // Lags of 1 pair up to 2 s (or half the walk).
-        let max_lag = ((2.0f64.min(span / 2.0)) / dt).floor() as usize;
-        if max_lag < 4 {
-            return None;
-        }
-        let fit = |part: &dyn Fn(&nalgebra::Vector6<f64>) -> f64| {
-            let (mut sl, mut sg, mut sll, mut slg, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for k in (1..=max_lag).step_by((max_lag / 20).max(1)) {
-                let mut g = 0.0;
-                for i in 0..n - k {
-                    g += 0.5 * part(&(e[i + k].1 - e[i].1));
-                }
-                g /= (n - k) as f64;
-                let l = e[k].0 - e[0].0;
-                sl += l;
-                sg += g;
-                sll += l * l;
-                slg += l * g;
-                m += 1.0;
-            }
-            let b = (m * slg - sl * sg) / (m * sll - sl * sl);
-            let a = (sg - b * sl) / m;
-            (b > 0.0 && a > 0.0).then_some((a, 2.0 * b * dt))
-        };
-        Some(Self {
-            dt,
-            span,
-            centre: at,
-            all: fit(&|v| v.norm_squared()),
-            translation: fit(&|v| v[0] * v[0] + v[1] * v[1] + v[2] * v[2]),
-            rotation: fit(&|v| v[3] * v[3] + v[4] * v[4] + v[5] * v[5]),
-        })
-    }
-
-    /// `τ = Δt / K` of the whole fit (see [`drift_time_constant`]).
-    fn time_constant(&self) -> Option<f64> {
-        let (r, q) = self.all?;
-        Some(self.dt / steady_gain(q, r).0)
-    }
-
-    /// The spread per axis of the drift the registration carries: followed (the steady-state
-    /// posterior of each part) or not (the walk's drift about its mean frame, `q·T/3` per step
-    /// rate; nothing for a part that shows no drift).
-    ///
-    /// `prior` is the least drift counted (per axis per √s): the walk's own variogram rarely
-    /// shows drift above its noise.
-    fn spread(&self, followed: bool, prior: (f64, f64)) -> crate::predict::DriftSpread {
-        let per_axis = |part: Option<(f64, f64)>, prior: f64| {
-            // Per axis, a step.
-            let q_prior = prior * prior * self.dt;
-            match part {
-                Some((r, q)) if followed => steady_gain((q / 3.0).max(q_prior), r / 3.0).1.sqrt(),
-                _ => {
-                    let q = part.map_or(0.0, |(_, q)| q / 3.0).max(q_prior);
-                    (q / self.dt * self.span / 3.0).sqrt()
-                }
-            }
-        };
-        crate::predict::DriftSpread {
-            centre: self.centre,
-            translation_m: per_axis(self.translation, prior.0),
-            rotation_rad: per_axis(self.rotation, prior.1),
-        }
-    }
 }
 
 /// The largest standard error of a clock offset that is used, seconds: a walk whose motion
@@ -249,30 +178,23 @@ pub fn calibrate(
         p
     };
     let report = |offset: f64, pairs: Vec<Pair>, mut solution: Solution, se, note| {
-        let fit = DriftFit::of(&pairs, &solution);
-        let tau = match o.drift {
+        let followed = match o.drift {
             Drift::Ignore => None,
-            Drift::TimeConstant(t) => Some(t),
-            Drift::FromPairs => fit.and_then(|f| f.time_constant()),
+            Drift::Follow(rate) => {
+                crate::drift::follow(&pairs, &solution.t_ho, &solution.t_ro, rate)
+            }
+            Drift::Fitted(prior) => {
+                crate::drift::follow_fitted(&pairs, &solution.t_ho, &solution.t_ro, prior)
+            }
         };
-        let prediction = solution.t_ho_covariance.map(|cov| {
-            let followed = tau.is_some();
-            let drift = fit.map(|f| f.spread(followed, o.drift_prior));
-            crate::predict::predict(&o.volume, &solution.t_ho, &cov, drift, 400)
-        });
-        if let Some(tau) = tau {
-            let mut f = crate::filter::DriftFilter::new(
-                solution.t_ro,
-                Some(solution.t_ho),
-                crate::filter::Gain::TimeConstant(tau),
-            );
-            for p in &pairs {
-                f.update(p);
-            }
-            if let Some(t) = f.t_ho {
-                solution.t_ho = t;
-            }
+        if let Some(f) = &followed {
+            solution.t_ho = f.t_ho;
+            solution.t_ro = f.t_ro;
+            solution.t_ho_covariance = Some(f.covariance);
         }
+        let prediction = solution
+            .t_ho_covariance
+            .map(|cov| crate::predict::predict(&o.volume, &solution.t_ho, &cov, 400));
         let collection_s = match (pairs.first(), pairs.last()) {
             (Some(a), Some(b)) => b.t - a.t,
             _ => 0.0,
@@ -283,7 +205,7 @@ pub fn calibrate(
             clock,
             clock_se_s: se,
             clock_note: note,
-            drift_tau_s: tau,
+            followed,
             prediction,
             pairs,
             collection_s,

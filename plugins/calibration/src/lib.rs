@@ -19,6 +19,7 @@
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod calibrate;
+pub mod drift;
 pub mod filter;
 pub mod pairing;
 pub mod predict;

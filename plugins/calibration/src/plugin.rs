@@ -4,7 +4,10 @@
 //! on the headset ([`RecentSamples`]), keeps both streams on their own clocks, and:
 //!
 //! 1. **collects** until the streams give the configured number of pairs (counted with the
-//!    hold-off; [`CalibrationStatus::Collecting`]);
+//!    hold-off; [`CalibrationStatus::Collecting`]), or, with `calibration.stop_at_mm` (or
+//!    `_mrad`), until a solve of the pairs so far, tried every [`STOP_CHECK_S`] from
+//!    `min_pairs` on, predicts a 95 % bound under it ([`AlignmentQuality::bound_mm`] shows the
+//!    bound falling meanwhile);
 //! 2. **solves** the batch ([`crate::calibrate::calibrate`]: clock offset, pairing, solve) on a
 //!    thread of its own, never inside a frame: the answer is taken [`SOLVE_LATENCY_S`] of trial
 //!    time after the solve started (waiting for it then, if it is not done), so a trial is the
@@ -17,7 +20,7 @@
 //!
 //! A [`Recalibrate`] message starts again from 1.
 
-use crate::calibrate::{CalibrateOptions, Report, calibrate};
+use crate::calibrate::{CalibrateOptions, Report, STOP_CHECK_S, calibrate};
 use crate::filter::{DriftFilter, Gain, JumpDetection};
 use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
 use crate::solve::CalibrationError;
@@ -44,6 +47,7 @@ impl Plugin for CalibrationPlugin {
             clock_offset_s: 0.0,
             pending: VecDeque::new(),
             next_count_t: 0.0,
+            next_check_t: 0.0,
             solving: None,
         })
         .add_systems(FixedUpdate, calibrate_headset.in_set(FrameSystems::Calibrate));
@@ -65,8 +69,19 @@ pub struct CalibrationState {
     /// Headset reports waiting for the mocap to cover their instant.
     pending: VecDeque<Stamped>,
     next_count_t: f64,
-    /// The batch being solved, and the trial time its answer is taken.
-    solving: Option<(std::thread::JoinHandle<Result<Report, CalibrationError>>, f64)>,
+    /// When the pairs so far are next solved to see whether they are good enough.
+    next_check_t: f64,
+    /// The batch being solved.
+    solving: Option<Solving>,
+}
+
+/// A batch solve under way on its own thread.
+struct Solving {
+    handle: std::thread::JoinHandle<Result<Report, CalibrationError>>,
+    /// Trial time its answer is taken.
+    at: f64,
+    /// A try of the pairs so far (`calibration.stop_at_mm`): taken only when good enough.
+    interim: bool,
 }
 
 impl CalibrationState {
@@ -100,6 +115,8 @@ pub fn calibrate_headset(
     if recalibrate.read().count() > 0 {
         state.filter = None;
         state.solving = None;
+        alignment.quality.bound_mm = None;
+        alignment.quality.bound_mrad = None;
         state.headset.clear();
         state.pending.clear();
         alignment.status = CalibrationStatus::Collecting { pairs: 0, target: state.target };
@@ -132,13 +149,20 @@ pub fn calibrate_headset(
                     state.mocap.pop_front();
                 }
             }
-            if let Some((_, at)) = &state.solving {
-                if clock.t() + 1e-9 < *at {
+            if let Some(solving) = &state.solving {
+                if clock.t() + 1e-9 < solving.at {
                     return;
                 }
-                let (handle, _) = state.solving.take().expect("a solve under way");
+                let Solving { handle, interim, .. } = state.solving.take().expect("a solve");
                 let result = handle.join().unwrap_or(Err(CalibrationError::NoConvergence));
-                apply(state, &mut alignment, result);
+                match result {
+                    Ok(r) if interim && !state.options.good_enough(&r) => {
+                        // Not yet: show how good it is and go on collecting.
+                        set_prediction(&mut alignment.quality, &r);
+                    }
+                    Err(_) if interim => {}
+                    result => apply(state, &mut alignment, result),
+                }
                 return;
             }
             if clock.t() < state.next_count_t {
@@ -148,9 +172,13 @@ pub fn calibrate_headset(
             let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
             let o = state.options;
             let count = pair_streams(&state.headset, &mocap, 0.0, o.hold_off_m, o.max_gap_s).len();
-            if count < state.target {
+            let target = state.target;
+            let check = o.stops()
+                && count >= o.solve.min_pairs
+                && count < target
+                && clock.t() >= state.next_check_t;
+            if count < target && !check {
                 let pairs = count;
-                let target = state.target;
                 alignment.status = match &alignment.status {
                     CalibrationStatus::Refused { message, .. } => {
                         CalibrationStatus::Refused { message: message.clone(), pairs, target }
@@ -159,16 +187,29 @@ pub fn calibrate_headset(
                 };
                 return;
             }
-            alignment.status = CalibrationStatus::Collecting { pairs: count, target: state.target };
+            if check {
+                state.next_check_t = clock.t() + STOP_CHECK_S;
+            } else {
+                alignment.status = CalibrationStatus::Collecting { pairs: count, target };
+            }
             let headset = state.headset.clone();
             let solve = move || calibrate(&headset, &mocap, &o);
             match std::thread::Builder::new().name("calibration-solve".into()).spawn(solve) {
-                Ok(handle) => state.solving = Some((handle, clock.t() + SOLVE_LATENCY_S)),
+                Ok(handle) => {
+                    state.solving =
+                        Some(Solving { handle, at: clock.t() + SOLVE_LATENCY_S, interim: check })
+                }
                 // No thread to be had: solve here.
                 Err(_) => {
                     let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
                     let result = calibrate(&state.headset, &mocap, &o);
-                    apply(state, &mut alignment, result);
+                    match result {
+                        Ok(r) if check && !o.good_enough(&r) => {
+                            set_prediction(&mut alignment.quality, &r)
+                        }
+                        Err(_) if check => {}
+                        result => apply(state, &mut alignment, result),
+                    }
                 }
             }
         }
@@ -200,6 +241,13 @@ pub fn calibrate_headset(
     }
 }
 
+/// The report's predicted error and bound into `q`.
+fn set_prediction(q: &mut AlignmentQuality, r: &Report) {
+    q.predicted_mm = r.prediction.map(|p| p.error_mm);
+    q.bound_mm = r.prediction.map(|p| p.bound_mm);
+    q.bound_mrad = r.prediction.map(|p| p.bound_mrad);
+}
+
 /// Takes a batch's answer: tracking from the reports after it, or the refusal.
 fn apply(
     state: &mut CalibrationState,
@@ -225,7 +273,9 @@ fn apply(
                 excitation_deg: s.excitation_deg,
                 error_mm: None,
                 error_mrad: None,
+                ..AlignmentQuality::default()
             };
+            set_prediction(&mut alignment.quality, &report);
             alignment.status = CalibrationStatus::Tracking { samples: 0 };
             // Track from the reports after the batch (those of the solve's time among them).
             let after = report.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);

@@ -1,15 +1,15 @@
 //! How far off a registered hologram is likely to be, before anyone looks: the registration's
 //! uncertainty carried to the hologram error over a working volume.
 //!
-//! The error of `T_ho` is modelled as Gaussian: the batch solve's covariance of its
-//! right-multiplied increment `[ρ; φ]` and, when the walk showed drift, the random walk of the
-//! frame since (per axis, translation at the walk's centre and rotation). Draws of that error
+//! The error of `T_ho` is modelled as Gaussian, with the covariance of its right-multiplied
+//! increment `[ρ; φ]`: the drift filter's at the walk's end ([`crate::drift`]), which holds the
+//! noise, the drift and the uncertainty of `T_ro`, or the batch solve's. Draws of that error
 //! give the distribution of the hologram error `mean_p |E·p − p|` over the volume's grid (mm) and
 //! of the rotation angle (mrad): the predicted error is their mean, the bound their 95th
 //! percentile.
 
 use crate::se3::{Pose, retract};
-use nalgebra::{Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix6, Point3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -58,23 +58,13 @@ pub struct Prediction {
     pub bound_mrad: f64,
 }
 
-/// Drift since the batch's frame: standard deviation per axis of the translation at `centre`
-/// (m) and of the rotation (rad).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriftSpread {
-    pub centre: Point3<f64>,
-    pub translation_m: f64,
-    pub rotation_rad: f64,
-}
-
-/// Predicts the error of `t_ho` over `volume` from the covariance of its increment and the
-/// drift, with `draws` draws of a fixed seed.
+/// Predicts the error of `t_ho` over `volume` from the covariance of its increment, with
+/// `draws` draws of a fixed seed.
 #[must_use]
 pub fn predict(
     volume: &Volume,
     t_ho: &Pose,
     covariance: &Matrix6<f64>,
-    drift: Option<DriftSpread>,
     draws: usize,
 ) -> Prediction {
     // Cholesky of the covariance (a small ridge for a nearly singular one).
@@ -88,15 +78,7 @@ pub fn predict(
     let (mut mm, mut mrad) = (Vec::with_capacity(draws), Vec::with_capacity(draws));
     for _ in 0..draws.max(2) {
         let z = Vector6::from_fn(|_, _| g());
-        let mut est = retract(t_ho, &(l * z));
-        if let Some(d) = drift {
-            let dt = Vector3::new(g(), g(), g()) * d.translation_m;
-            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(g(), g(), g()) * d.rotation_rad);
-            // A rotation about the walk's centre, then the translation.
-            let c = d.centre.coords;
-            let about = Pose::from_parts(Translation3::from(c + dt - dr * c), dr);
-            est = about * est;
-        }
+        let est = retract(t_ho, &(l * z));
         let (a, b) = volume.error(&est, t_ho);
         mm.push(a);
         mrad.push(b);
@@ -123,13 +105,9 @@ mod tests {
         for i in 0..3 {
             c[(i, i)] = 1e-6;
         }
-        let p = predict(&Volume::ROOM, &Pose::identity(), &c, None, 4000);
+        let p = predict(&Volume::ROOM, &Pose::identity(), &c, 4000);
         assert!((p.error_mm - 1.596).abs() < 0.05, "{p:?}");
         assert!((p.bound_mm - 2.795).abs() < 0.1, "{p:?}");
         assert!(p.error_mrad < 1e-3, "only the ridge of 1e-18 rad²: {p:?}");
-        // The same through the drift term.
-        let d = DriftSpread { centre: Point3::origin(), translation_m: 0.001, rotation_rad: 0.0 };
-        let q = predict(&Volume::ROOM, &Pose::identity(), &Matrix6::zeros(), Some(d), 4000);
-        assert!((q.error_mm - 1.596).abs() < 0.05, "{q:?}");
     }
 }

@@ -378,9 +378,18 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
         return;
     };
     let q = &a.quality;
+    let stop_mm =
+        runner.world().get_resource::<RunConfig>().map_or(0.0, |c| c.0.calibration.stop_at_mm);
     let progress = |ui: &mut egui::Ui, pairs: usize, target: usize| {
         let f = pairs as f32 / target.max(1) as f32;
-        ui.add(egui::ProgressBar::new(f.min(1.0)).text(format!("{pairs} / {target} pairs")));
+        let mut text = format!("{pairs} / {target} pairs");
+        if stop_mm > 0.0 {
+            text += &match q.bound_mm {
+                Some(b) => format!(" · 95 % bound {b:.1} mm, stops under {stop_mm:.1}"),
+                None => format!(" · stops when the 95 % bound is under {stop_mm:.1} mm"),
+            };
+        }
+        ui.add(egui::ProgressBar::new(f.min(1.0)).text(text));
     };
     match &a.status {
         CalibrationStatus::Idle => {
@@ -403,6 +412,9 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
             "solved from {} pairs ({} inliers): residual {:.1} mm, {:.1} mrad",
             q.pairs, q.inliers, q.residual_mm, q.residual_mrad
         ));
+        if let (Some(p), Some(b)) = (q.predicted_mm, q.bound_mm) {
+            ui.label(format!("predicted hologram error {p:.1} mm (95 % under {b:.1} mm)"));
+        }
         if let Some(e) = q.error_mm {
             ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
         }

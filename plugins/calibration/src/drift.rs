@@ -1,0 +1,319 @@
+//! The batch solve with the headset frame's drift in it: `T_ho(t)` a random walk, `T_ro` fixed,
+//! followed over the walk's pairs in time order by a Kalman filter, so the registration is the
+//! frame at the walk's *end* and its covariance is the uncertainty of that frame.
+//!
+//! Linearised about the batch's answer `(T̂_ho, T̂_ro)`: the frame at pair `i` is
+//! `T̂_ho · Exp(δᵢ)` and the offset `T̂_ro · Exp(γ)`; pair `i`'s loop residual is then
+//!
+//! `rᵢ ≈ rᵢ⁰ + Ad(P_hᵢ⁻¹)·δᵢ − γ`, with noise `vᵢ ~ N(0, R)`,
+//!
+//! and the frame's drift is `δᵢ₊₁ = δᵢ + wᵢ`, `wᵢ ~ N(0, Q·Δtᵢ)`, `Q = diag(σ_t², σ_t², σ_t², σ_r²,
+//! σ_r², σ_r²)` per second (the rates of [`DriftRate`], per axis per √s, as the headset drifts:
+//! a right-multiplied step of `T_ho`). The state `[δ; γ]` (12 numbers, `γ` with no process noise)
+//! is filtered from a wide prior; at the last pair the filter's estimate is the maximum a
+//! posteriori estimate of the whole linear model given all pairs, so `T̂_ho·Exp(δ_N)` is the
+//! frame at the walk's end, `T̂_ro·Exp(γ)` the offset with the drift taken out, and the filter's
+//! covariance of `δ_N` the registration's.
+//!
+//! `R` is estimated from the pairs: half the covariance of consecutive residuals' differences
+//! (the drift is slow and cancels in a difference; the noise of two pairs adds). A pair whose
+//! innovation is beyond [`GATE`] (its Mahalanobis distance squared) is left out as an outlier.
+
+use crate::pairing::Pair;
+use crate::se3::{Pose, residual, retract, skew};
+use nalgebra::{Matrix6, SMatrix, SVector, Vector6};
+
+type M12 = SMatrix<f64, 12, 12>;
+type V12 = SVector<f64, 12>;
+type M6x12 = SMatrix<f64, 6, 12>;
+
+/// How fast the headset's world frame wanders, per axis per √s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriftRate {
+    /// Translation, m/√s.
+    pub translation_m: f64,
+    /// Rotation, rad/√s.
+    pub rotation_rad: f64,
+}
+
+/// Innovations whose squared Mahalanobis distance is beyond this are outliers (χ² with 6 degrees
+/// of freedom: 1 in 10⁶ of honest pairs).
+pub const GATE: f64 = 35.9;
+
+/// The frame at the walk's end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Followed {
+    /// `T_ho` at the last pair.
+    pub t_ho: Pose,
+    /// `T_ro` with the drift taken out.
+    pub t_ro: Pose,
+    /// Covariance of `T_ho`'s error at the last pair, as a right-multiplied increment `[ρ; φ]`
+    /// (m, rad).
+    pub covariance: Matrix6<f64>,
+    /// The noise covariance of a pair's residual that was used.
+    pub noise: Matrix6<f64>,
+    /// Pairs left out by the gate.
+    pub gated: usize,
+    /// The drift rate followed with.
+    pub rate: DriftRate,
+    /// The log-likelihood of the pairs' innovations under that rate (up to a constant).
+    pub log_likelihood: f64,
+}
+
+/// The multiples of a prior drift rate [`follow_fitted`] chooses from.
+pub const RATE_SCALES: [f64; 6] = [0.0, 0.1, 0.3, 1.0, 3.0, 10.0];
+
+/// How much more likely (log-likelihood, nats) another rate must make the pairs than the prior
+/// rate to be chosen over it: a likelihood ratio of e² ≈ 7.4. Over 300 simulated walks (whose
+/// drift is the prior's) it raised the bound's coverage from 286 to 289 (mm) and 277 to 278
+/// (mrad); on the 80 walks of [`crate::walks`] (no drift) the median error went from 1.03 to
+/// 1.05 mm, where 4 nats gave 1.11 and left one walk behind OpenCV's Shah by more than 0.5 mm.
+pub const PRIOR_MARGIN: f64 = 2.0;
+
+/// [`follow`] at the multiple of `prior` ([`RATE_SCALES`]; none, for a frame that does not
+/// drift) under which the pairs are most likely, the prior's own rate unless another beats it
+/// by [`PRIOR_MARGIN`]: the rate is measured on the walk itself, so a
+/// headset that drifts less than its prior is not followed with more noise than it has, and one
+/// that drifts more is not under-followed.
+#[must_use]
+pub fn follow_fitted(
+    pairs: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    prior: DriftRate,
+) -> Option<Followed> {
+    let at = |k: f64| {
+        follow(
+            pairs,
+            t_ho,
+            t_ro,
+            DriftRate {
+                translation_m: k * prior.translation_m,
+                rotation_rad: k * prior.rotation_rad,
+            },
+        )
+    };
+    let prior_fit = at(1.0)?;
+    let best = RATE_SCALES
+        .iter()
+        .filter(|&&k| k != 1.0)
+        .filter_map(|&k| at(k))
+        .max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood));
+    Some(match best {
+        Some(b) if b.log_likelihood > prior_fit.log_likelihood + PRIOR_MARGIN => b,
+        _ => prior_fit,
+    })
+}
+
+/// `Ad(P⁻¹)` restricted to what the residual needs: `[[Rᵀ, −Rᵀ·[t]ₓ], [0, Rᵀ]]`.
+fn adjoint_inverse(p: &Pose) -> Matrix6<f64> {
+    let rt = p.rotation.to_rotation_matrix().matrix().transpose();
+    let mut a = Matrix6::zeros();
+    a.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+    a.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * skew(&p.translation.vector)));
+    a.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+    a
+}
+
+/// The noise covariance of a pair's residual: `½·Cov(rᵢ₊₁ − rᵢ)`, leaving out differences more
+/// than 5 times the median's size (outliers). `None` with fewer than 10 pairs.
+#[must_use]
+pub fn residual_noise(residuals: &[Vector6<f64>]) -> Option<Matrix6<f64>> {
+    if residuals.len() < 10 {
+        return None;
+    }
+    let d: Vec<Vector6<f64>> = residuals.windows(2).map(|w| w[1] - w[0]).collect();
+    let mut norms: Vec<f64> = d.iter().map(|v| v.norm()).collect();
+    norms.sort_by(f64::total_cmp);
+    let limit = 5.0 * norms[norms.len() / 2];
+    let (mut c, mut n) = (Matrix6::zeros(), 0.0);
+    for v in d.iter().filter(|v| v.norm() <= limit) {
+        c += v * v.transpose();
+        n += 1.0;
+    }
+    (n >= 5.0).then(|| c / (2.0 * n))
+}
+
+/// Follows the frame over `pairs` (time order) from the batch's `t_ho`, `t_ro`. `None` with fewer
+/// than 10 pairs or when the noise cannot be estimated.
+#[must_use]
+pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Option<Followed> {
+    let r0: Vec<Vector6<f64>> =
+        pairs.iter().map(|p| residual(t_ho, t_ro, &p.p_h, &p.p_r)).collect();
+    let noise = residual_noise(&r0)?;
+    // A small floor keeps R invertible on noise-free data.
+    let r = noise + Matrix6::identity() * 1e-14;
+    let q = Vector6::new(
+        rate.translation_m.powi(2),
+        rate.translation_m.powi(2),
+        rate.translation_m.powi(2),
+        rate.rotation_rad.powi(2),
+        rate.rotation_rad.powi(2),
+        rate.rotation_rad.powi(2),
+    );
+    // A wide prior: 10 cm, 0.1 rad on every increment.
+    let mut x = V12::zeros();
+    let mut p = M12::identity() * 0.01;
+    let mut last_t = pairs.first()?.t;
+    let mut gated = 0;
+    let mut log_likelihood = 0.0;
+    for (pair, r0) in pairs.iter().zip(&r0) {
+        let dt = (pair.t - last_t).max(0.0);
+        last_t = pair.t;
+        for k in 0..6 {
+            p[(k, k)] += q[k] * dt;
+        }
+        let mut h = M6x12::zeros();
+        h.fixed_view_mut::<6, 6>(0, 0).copy_from(&adjoint_inverse(&pair.p_h));
+        h.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        // Predicted residual r⁰ + H·x should be the noise.
+        let innovation = -(r0 + h * x);
+        let s = h * p * h.transpose() + r;
+        let Some(chol) = s.cholesky() else { continue };
+        let d2 = innovation.dot(&chol.solve(&innovation));
+        if !d2.is_finite() || d2 > GATE {
+            gated += 1;
+            continue;
+        }
+        let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+        log_likelihood -= 0.5 * (log_det + d2);
+        // K = P Hᵀ S⁻¹; Joseph form for a covariance that stays symmetric and positive.
+        let pht = p * h.transpose();
+        let k = chol.solve(&pht.transpose()).transpose();
+        x += k * innovation;
+        let ikh = M12::identity() - k * h;
+        p = ikh * p * ikh.transpose() + k * r * k.transpose();
+    }
+    let delta = x.fixed_rows::<6>(0).into_owned();
+    let gamma = x.fixed_rows::<6>(6).into_owned();
+    Some(Followed {
+        t_ho: retract(t_ho, &delta),
+        t_ro: retract(t_ro, &gamma),
+        covariance: p.fixed_view::<6, 6>(0, 0).into_owned(),
+        noise,
+        gated,
+        rate,
+        log_likelihood,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A walk whose frame drifts at `rate`, with 2 mm / 3 mrad of headset noise at 60 Hz.
+    fn drifting_walk(n: usize, rate: DriftRate, seed: u64) -> (Vec<Pair>, Vec<Pose>, Pose) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut g = move || -> f64 { StandardNormal.sample(&mut rng) };
+        let t_ro = Pose::from_parts(
+            Translation3::new(0.01, -0.08, 0.03),
+            UnitQuaternion::from_euler_angles(0.2, -0.4, 0.1),
+        );
+        let mut t_ho = Pose::from_parts(
+            Translation3::new(0.4, -0.2, 1.1),
+            UnitQuaternion::from_euler_angles(0.05, 1.2, -0.02),
+        );
+        let dt = 1.0 / 60.0;
+        let (mut pairs, mut truth) = (Vec::new(), Vec::new());
+        for i in 0..n {
+            let t = i as f64 * dt;
+            if i > 0 {
+                let s = dt.sqrt();
+                t_ho *= Pose::from_parts(
+                    Translation3::from(Vector3::new(g(), g(), g()) * rate.translation_m * s),
+                    UnitQuaternion::from_scaled_axis(
+                        Vector3::new(g(), g(), g()) * rate.rotation_rad * s,
+                    ),
+                );
+            }
+            let o = Pose::from_parts(
+                Translation3::new(1.2 * (0.5 * t).cos(), 1.6, 0.8 * (0.5 * t).sin()),
+                UnitQuaternion::from_euler_angles(
+                    0.35 * (2.5 * t).sin(),
+                    0.5 * t + 0.6 * (2.5 * t).sin(),
+                    0.1 * (1.9 * t).sin(),
+                ),
+            );
+            let p_h = t_ho.inverse() * o;
+            let p_h = Pose::from_parts(
+                Translation3::from(p_h.translation.vector + Vector3::new(g(), g(), g()) * 0.002),
+                UnitQuaternion::from_scaled_axis(Vector3::new(g(), g(), g()) * 0.003)
+                    * p_h.rotation,
+            );
+            pairs.push(Pair { t, p_h, p_r: o * t_ro.inverse() });
+            truth.push(t_ho);
+        }
+        (pairs, truth, t_ro)
+    }
+
+    #[test]
+    fn the_frame_at_the_end_is_found_and_its_covariance_is_honest() {
+        let rate = DriftRate { translation_m: 0.0005, rotation_rad: 0.0002 };
+        let mut inside = 0;
+        let trials = 40;
+        let (mut batch_err, mut followed_err) = (0.0, 0.0);
+        for seed in 0..trials {
+            let (pairs, truth, _) = drifting_walk(600, rate, seed);
+            let s = crate::solve::solve(&pairs, &Default::default()).expect("solves");
+            let f = follow(&pairs, &s.t_ho, &s.t_ro, rate).expect("follows");
+            let end = truth.last().unwrap();
+            // The error as an increment of the estimate: est · Exp(e) = truth.
+            let e = f.t_ho.inverse() * end;
+            let ev = Vector6::new(
+                e.translation.vector.x,
+                e.translation.vector.y,
+                e.translation.vector.z,
+                e.rotation.scaled_axis().x,
+                e.rotation.scaled_axis().y,
+                e.rotation.scaled_axis().z,
+            );
+            let m2 = ev.dot(&(f.covariance.try_inverse().unwrap() * ev));
+            // χ² with 6 dof: 95 % below 12.59.
+            if m2 < 12.59 {
+                inside += 1;
+            }
+            let at = nalgebra::Point3::new(0.0, 1.2, 0.0);
+            batch_err += (end * at - s.t_ho * at).norm();
+            followed_err += (end * at - f.t_ho * at).norm();
+        }
+        assert!(followed_err < 0.7 * batch_err, "followed {followed_err} batch {batch_err}");
+        // 95 % expected: 34–40 of 40 is within the binomial spread.
+        assert!((34..=40).contains(&inside), "{inside} of {trials} inside the 95 % ellipsoid");
+    }
+
+    #[test]
+    fn without_drift_it_agrees_with_the_batch() {
+        let rate = DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
+        let (pairs, truth, t_ro) = drifting_walk(400, rate, 7);
+        let s = crate::solve::solve(&pairs, &Default::default()).unwrap();
+        let f = follow(&pairs, &s.t_ho, &s.t_ro, rate).unwrap();
+        let (dt, dr) = crate::se3::distance(&f.t_ho, &s.t_ho);
+        assert!(dt < 2e-4 && dr < 2e-4, "{dt} {dr}");
+        let (et, _) = crate::se3::distance(&f.t_ro, &t_ro);
+        assert!(et < 2e-3, "{et}");
+        let (et, _) = crate::se3::distance(&f.t_ho, &truth[0]);
+        assert!(et < 2e-3, "{et}");
+        assert_eq!(f.gated, 0);
+    }
+
+    #[test]
+    fn the_noise_is_estimated_from_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut g = move || -> f64 { StandardNormal.sample(&mut rng) };
+        // White noise of 2 on the first component, 1 on the rest, on top of a slow ramp.
+        let r: Vec<Vector6<f64>> = (0..4000)
+            .map(|i| {
+                let ramp = i as f64 * 1e-3;
+                Vector6::new(2.0 * g() + ramp, g(), g(), g(), g(), g() - ramp)
+            })
+            .collect();
+        let c = residual_noise(&r).unwrap();
+        assert!((c[(0, 0)] - 4.0).abs() < 0.3, "{c}");
+        assert!((c[(5, 5)] - 1.0).abs() < 0.1, "{c}");
+        assert!(residual_noise(&r[..5]).is_none());
+    }
+}
