@@ -257,7 +257,11 @@ pub struct CalibrationConfig {
     pub min_rotation_deg: f64,
     /// Smallest head rotation about the second axis, degrees.
     pub min_second_axis_deg: f64,
-    /// Online drift filter: the coefficient f per sample (the seed's 0.01) …
+    /// Online drift filter after the batch: `kalman` (the drift's model, from the batch's
+    /// covariance, drift rate and pair noise) or `exponential` (the seed's eqs. 10–11, with
+    /// `filter_f` or `filter_time_constant_s`).
+    pub tracking: TrackingFilter,
+    /// Exponential drift filter: the coefficient f per sample (the seed's 0.01) …
     pub filter_f: f64,
     /// … or, when above zero, a time constant in seconds (f = 1 − e^(−Δt/τ)), independent of the
     /// headset's rate.
@@ -274,6 +278,17 @@ pub struct CalibrationConfig {
     pub stop_at_mm: f64,
     /// The same for the rotation, mrad (0: no condition on it).
     pub stop_at_mrad: f64,
+}
+
+/// The online drift filter ([`CalibrationConfig::tracking`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingFilter {
+    /// An error-state Kalman filter of the frame as a random walk.
+    #[default]
+    Kalman,
+    /// The seed's exponential average.
+    Exponential,
 }
 
 /// The simulated participant. Each participant draws its own values from these ranges
@@ -474,6 +489,7 @@ impl Default for CalibrationConfig {
             min_pairs: 50,
             min_rotation_deg: 10.0,
             min_second_axis_deg: 3.0,
+            tracking: TrackingFilter::Kalman,
             filter_f: 0.01,
             filter_time_constant_s: 0.0,
             drift_m_per_sqrt_s: 0.0005,

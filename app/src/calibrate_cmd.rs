@@ -31,6 +31,9 @@ pub struct CalibrationJson {
     /// Whether `T_ho` is the frame at the walk's end (the drift followed), not the batch's one
     /// frame for the whole walk.
     pub drift_followed: bool,
+    /// Set when the headset's frame jumped during the walk: seconds from the walk's start to
+    /// the first report after it (only the reports after it were solved).
+    pub frame_jump_s: Option<f64>,
     /// The hologram error the solve predicts over the working volume (2 m × 1 m × 2 m, the
     /// same as `error_mm`), and its 95 % bound: mm, mrad.
     pub predicted_error_mm: Option<f64>,
@@ -90,6 +93,7 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_offset_se_s: r.clock_se_s,
         clock_note: r.clock_note.clone(),
         drift_followed: r.followed.is_some(),
+        frame_jump_s: r.frame_jump_s,
         predicted_error_mm: r.prediction.map(|p| p.error_mm),
         predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
         bound_error_mm: r.prediction.map(|p| p.bound_mm),
@@ -123,6 +127,13 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
         writeln!(s, "  clock offset (mocap − headset): {:+.1} ms{se}", 1000.0 * j.clock_offset_s);
     if let Some(note) = &j.clock_note {
         let _ = writeln!(s, "  {note}");
+    }
+    if let Some(t) = j.frame_jump_s {
+        let _ = writeln!(
+            s,
+            "  the headset's frame jumped (relocalised) during the walk: solved on the {t:.1} s \
+             after it"
+        );
     }
     if j.drift_followed {
         let _ = writeln!(s, "  T_ho is the headset's frame at the walk's end (its drift followed)");
@@ -251,11 +262,15 @@ pub struct SweepRow {
     pub error_mrad_sd: f64,
     pub residual_mm_mean: f64,
     pub collection_s_mean: f64,
+    /// The mean of the solves' own predicted hologram error (the model's expectation of
+    /// `error_mm_mean`), mm.
+    pub predicted_mm_mean: f64,
     pub refused: usize,
 }
 
-/// One calibration of the sweep: hologram error mm, mrad, residual mm, collection s.
-type Outcome = (f64, f64, f64, f64);
+/// One calibration of the sweep: hologram error mm, mrad, residual mm, collection s, predicted
+/// error mm.
+type Outcome = (f64, f64, f64, f64, f64);
 
 /// The seed's fig. 3: registration error against the number of pairs, `repetitions` walks each
 /// (walk r is seed·1000 + r; the same walks for every pair count, its first N pairs).
@@ -273,7 +288,8 @@ pub fn sweep(config: &Config, seed: u64, counts: &[usize], repetitions: usize) -
                 let r = calibrate(&streams.headset, &streams.mocap, &o).ok()?;
                 let end = r.pairs.last()?.t - streams.headset[0].t;
                 let (mm, mrad) = hologram_error(&r.solution.t_ho, &streams.truth.t_ho_at(end));
-                Some((mm, mrad, r.solution.residual_mm, r.collection_s))
+                let predicted = r.prediction.map_or(f64::NAN, |p| p.error_mm);
+                Some((mm, mrad, r.solution.residual_mm, r.collection_s, predicted))
             })
             .collect()
     };
@@ -305,6 +321,7 @@ pub fn sweep(config: &Config, seed: u64, counts: &[usize], repetitions: usize) -
                 error_mrad_sd: mrad_sd,
                 residual_mm_mean: stat(|x| x.2).0,
                 collection_s_mean: stat(|x| x.3).0,
+                predicted_mm_mean: stat(|x| x.4).0,
                 refused: repetitions - ok.len(),
             }
         })
@@ -314,11 +331,11 @@ pub fn sweep(config: &Config, seed: u64, counts: &[usize], repetitions: usize) -
 /// The sweep as CSV.
 pub fn sweep_csv(rows: &[SweepRow]) -> String {
     let mut s = String::from(
-        "pairs,repetitions,error_mm_mean,error_mm_sd,error_mrad_mean,error_mrad_sd,residual_mm_mean,collection_s_mean,refused\n",
+        "pairs,repetitions,error_mm_mean,error_mm_sd,error_mrad_mean,error_mrad_sd,residual_mm_mean,collection_s_mean,predicted_mm_mean,refused\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{}\n",
+            "{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.4},{}\n",
             r.pairs,
             r.repetitions,
             r.error_mm_mean,
@@ -327,6 +344,7 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
             r.error_mrad_sd,
             r.residual_mm_mean,
             r.collection_s_mean,
+            r.predicted_mm_mean,
             r.refused
         );
     }
@@ -348,6 +366,7 @@ pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
         series: vec![
             series("POSITION (MM)", PALETTE[0], |r| (r.error_mm_mean, r.error_mm_sd)),
             series("ANGLE (MRAD)", PALETTE[1], |r| (r.error_mrad_mean, r.error_mrad_sd)),
+            series("PREDICTED POSITION (MM)", PALETTE[2], |r| (r.predicted_mm_mean, 0.0)),
         ],
         width: 900,
         height: 540,
@@ -467,7 +486,7 @@ pub fn track_simulated(
     pairs: usize,
     seconds: f64,
 ) -> Result<(Report, Streams, TrackingReport), String> {
-    use holospray_calibration::filter::{DriftFilter, Gain, JumpDetection};
+    use holospray_calibration::filter::DriftFilter;
     use holospray_calibration::pairing::{Pair, sample_at};
     let duration = pairs as f64 / config.headset.rate_hz * 1.3 + 3.0 + seconds;
     let s = simulate(config, &mut stream(seed, Stream::Headset), Walk::Calibration, duration, None);
@@ -475,8 +494,7 @@ pub fn track_simulated(
     o.pairs = Some(pairs);
     let r = calibrate(&s.headset, &s.mocap, &o).map_err(|e| e.to_string())?;
     let c = &config.calibration;
-    let mut filter = DriftFilter::new(r.solution.t_ro, Some(r.solution.t_ho), Gain::from_config(c))
-        .with_jump_detection(JumpDetection::default());
+    let mut filter = DriftFilter::after(&r, c);
     let after = r.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
     let end = after + seconds;
     let mut errors: Vec<(f64, f64)> = Vec::new();

@@ -953,14 +953,17 @@ fn run(command: Command) -> Result<(), String> {
                     .map_err(|e| format!("{}: {e}", csv.display()))?;
                 std::fs::write(&png, cal::sweep_png(&rows, reps))
                     .map_err(|e| format!("{}: {e}", png.display()))?;
-                println!("pairs  walk s  hologram error mm (mean ± sd)  mrad (mean ± sd)  refused");
+                println!(
+                    "pairs  walk s  hologram error mm (mean ± sd)  predicted mm  mrad (mean ± sd)  refused"
+                );
                 for r in &rows {
                     println!(
-                        "{:>5}  {:>6.1}  {:>8.2} ± {:<5.2}               {:>6.2} ± {:<5.2}     {}",
+                        "{:>5}  {:>6.1}  {:>8.2} ± {:<5.2}               {:>8.2}     {:>6.2} ± {:<5.2}     {}",
                         r.pairs,
                         r.collection_s_mean,
                         r.error_mm_mean,
                         r.error_mm_sd,
+                        r.predicted_mm_mean,
                         r.error_mrad_mean,
                         r.error_mrad_sd,
                         r.refused

@@ -261,6 +261,32 @@ fn in_the_app_collection_stops_when_the_bound_is_good_enough() {
     assert!(solved_at < 15.0);
 }
 
+/// A relocalisation during the walk splits it: solved on the reports after the jump, or refused
+/// when too few came after it; a walk without one is not split.
+#[test]
+fn a_jump_of_the_frame_during_the_walk_is_found_and_solved_around() {
+    let mut c = Config::default();
+    c.headset.jumps_per_minute = 0.0;
+    let o = CalibrateOptions::from_config(&c.calibration);
+    let s = simulate(&c, &mut stream(5, Stream::Mocap(3)), Walk::Calibration, 16.0, Some(4.0));
+    let r = calibrate(&s.headset, &s.mocap, &o).unwrap();
+    let (mm, mrad) = errors(&s, &r);
+    eprintln!("jump at 4 s: split at {:?} s; hologram {mm:.2} mm {mrad:.2} mrad", r.frame_jump_s);
+    let at = r.frame_jump_s.expect("the jump is found");
+    assert!((3.99..4.2).contains(&at), "split at {at} s");
+    assert!(mm < 3.0 && mrad < 2.0, "{mm} {mrad}");
+    // A jump 0.7 s before the end of a walk leaves too few pairs after it (40 of 50).
+    let s = simulate(&c, &mut stream(5, Stream::Mocap(3)), Walk::Calibration, 8.0, Some(7.3));
+    match calibrate(&s.headset, &s.mocap, &o) {
+        Err(CalibrationError::FrameJumped { after_s }) => {
+            assert!((7.29..7.5).contains(&after_s), "{after_s}")
+        }
+        other => panic!("{:?}", other.map(|r| (r.frame_jump_s, r.pairs.len()))),
+    }
+    let (_, s) = walk(5, Walk::Calibration, |_| {});
+    assert_eq!(calibrate(&s.headset, &s.mocap, &o).unwrap().frame_jump_s, None);
+}
+
 #[test]
 fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
     use holospray_app::calibrate_cmd::{calibrate_csv, calibrate_simulated};
@@ -291,17 +317,22 @@ fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
     assert!(e.contains("line 3") && e.contains("fields"), "{e}");
 }
 
+/// The seed's fig. 3 with the drift followed: at 500 pairs the frame at the walk's end within
+/// 1 mm and 1 mrad (mean of 10 walks), and the error and its prediction both lower than at 50.
 #[test]
 fn the_sweep_falls_with_pairs() {
     let c = holospray::config::Config::default();
-    let rows = holospray_app::calibrate_cmd::sweep(&c, 3, &[50, 500], 4);
+    let rows = holospray_app::calibrate_cmd::sweep(&c, 1, &[50, 500], 10);
+    eprintln!("{rows:?}");
     assert_eq!(rows.len(), 2);
-    assert!(rows.iter().all(|r| r.repetitions == 4 && r.refused == 0));
+    assert!(rows.iter().all(|r| r.repetitions == 10 && r.refused == 0));
     assert!(rows[1].error_mm_mean < rows[0].error_mm_mean, "{rows:?}");
     assert!(rows[1].error_mrad_mean < rows[0].error_mrad_mean, "{rows:?}");
+    assert!(rows[1].predicted_mm_mean < rows[0].predicted_mm_mean, "{rows:?}");
+    assert!(rows[1].error_mm_mean <= 1.0 && rows[1].error_mrad_mean <= 1.0, "{:?}", rows[1]);
     let csv = holospray_app::calibrate_cmd::sweep_csv(&rows);
     assert!(csv.starts_with("pairs,repetitions,error_mm_mean"));
-    assert!(holospray_app::calibrate_cmd::sweep_png(&rows, 4).starts_with(b"\x89PNG"));
+    assert!(holospray_app::calibrate_cmd::sweep_png(&rows, 10).starts_with(b"\x89PNG"));
 }
 
 /// Ten simulated minutes of tracking after the batch, with the simulated headset's jumps (0.5 a
@@ -326,7 +357,7 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     assert!(jumps >= 10, "{jumps} jumps in 30 minutes");
     recoveries.sort_by(f64::total_cmp);
     eprintln!("{jumps} jumps, back within 2 mm after {recoveries:.2?} s");
-    assert!(*recoveries.last().unwrap() < 1.5, "{recoveries:?}");
+    assert!(*recoveries.last().unwrap() < 1.0, "{recoveries:?}");
     c.headset.jumps_per_minute = 0.0;
     let (_, _, t) = track_simulated(&c, 1, 500, 600.0).unwrap();
     assert_eq!((t.jumps, t.detected, t.false_detections), (0, 0, 0), "{t:?}");

@@ -134,6 +134,10 @@ pub struct Report {
     pub clock_note: Option<String>,
     /// With [`Drift::Follow`]: the frame at the walk's end, as the solution's `T_ho`.
     pub followed: Option<crate::drift::Followed>,
+    /// Set when the headset's frame jumped during the walk: the headset time from the walk's
+    /// start to the first report after the jump, seconds (only the reports after it were
+    /// solved).
+    pub frame_jump_s: Option<f64>,
     /// The predicted hologram error over [`CalibrateOptions::volume`] and its 95 % bound.
     pub prediction: Option<crate::predict::Prediction>,
     /// The pairs solved on.
@@ -151,6 +155,40 @@ const TWIST_H_S: f64 = 0.02;
 /// Aligns the clocks, pairs the streams, solves, and follows `T_ho` to the walk's end
 /// ([`CalibrateOptions::drift`]).
 ///
+/// A jump of the headset's frame during the walk (a relocalisation, [`crate::drift::JUMP_RUN`]
+/// pairs in a row beyond the drift filter's gate) splits the walk: it is solved again on the
+/// reports after the jump ([`Report::frame_jump_s`] says where it was), or refused with
+/// [`CalibrationError::FrameJumped`] when too few pairs came after it.
+pub fn calibrate(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    o: &CalibrateOptions,
+) -> Result<Report, CalibrationError> {
+    let start = headset.first().map_or(0.0, |h| h.t);
+    let mut from = 0;
+    loop {
+        let mut r = calibrate_once(&headset[from..], mocap, o)?;
+        let Some(jump) = r.followed.as_ref().and_then(|f| f.jump_at) else {
+            if from > 0 {
+                r.frame_jump_s = Some(headset[from].t - start);
+            }
+            return Ok(r);
+        };
+        let next = from + headset[from..].partition_point(|h| h.t < jump);
+        if next <= from {
+            return Err(CalibrationError::FrameJumped { after_s: jump - start });
+        }
+        from = next;
+        let after =
+            pair_streams(&headset[from..], mocap, r.clock_offset_s, o.hold_off_m, o.max_gap_s);
+        if after.len() < o.solve.min_pairs.max(3) {
+            return Err(CalibrationError::FrameJumped { after_s: jump - start });
+        }
+    }
+}
+
+/// One calibration of the whole stretch (see [`calibrate`]).
+///
 /// The offset is one more unknown of the solve ([`solve_with_clock`]): the streams are paired at
 /// the current offset, the joint solve gives `T_ho`, `T_ro` and a correction of the offset, and
 /// the streams are paired again at the corrected offset, until it moves by less than 0.05 ms.
@@ -158,7 +196,7 @@ const TWIST_H_S: f64 = 0.02;
 /// gives none). An offset whose standard error is over [`MAX_CLOCK_SE_S`], or that wanders out
 /// of `prior ± max_clock_offset_s`, is not used: the walk is solved with the prior, and
 /// [`Report::clock_note`] says so.
-pub fn calibrate(
+fn calibrate_once(
     headset: &[Stamped],
     mocap: &[Stamped],
     o: &CalibrateOptions,
@@ -206,6 +244,7 @@ pub fn calibrate(
             clock_se_s: se,
             clock_note: note,
             followed,
+            frame_jump_s: None,
             prediction,
             pairs,
             collection_s,

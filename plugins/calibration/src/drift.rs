@@ -58,7 +58,18 @@ pub struct Followed {
     pub rate: DriftRate,
     /// The log-likelihood of the pairs' innovations under that rate (up to a constant).
     pub log_likelihood: f64,
+    /// The time of the first of [`JUMP_RUN`] pairs in a row beyond the gate: the frame jumped
+    /// there (a relocalisation), and the answer is the frame before it.
+    pub jump_at: Option<f64>,
 }
+
+/// Pairs in a row beyond [`GATE`] that make a jump of the frame rather than outliers, when
+/// nearly all (9 in 10) of the [`JUMP_CONFIRM`] pairs from the first of them are beyond it too
+/// (so a jump in the walk's last half second is left to the tracking filter's detector) and
+/// their one-pair estimates agree on one frame away from the filtered one.
+pub const JUMP_RUN: usize = 5;
+/// See [`JUMP_RUN`].
+pub const JUMP_CONFIRM: usize = 30;
 
 /// The multiples of a prior drift rate [`follow_fitted`] chooses from.
 pub const RATE_SCALES: [f64; 6] = [0.0, 0.1, 0.3, 1.0, 3.0, 10.0];
@@ -105,6 +116,65 @@ pub fn follow_fitted(
     })
 }
 
+/// One error-state Kalman update of a frame `t_ho` with covariance `p` (of its right-multiplied
+/// increment) by one pair, `T_ro` known: the innovation is the pair's loop residual, `H =
+/// Ad(P_h⁻¹)`. Returns the innovation's squared Mahalanobis distance, or `None` (and no change)
+/// when it is beyond [`GATE`] or not finite.
+pub fn update_frame(
+    t_ho: &mut Pose,
+    p: &mut Matrix6<f64>,
+    t_ro: &Pose,
+    pair: &Pair,
+    noise: &Matrix6<f64>,
+) -> Option<f64> {
+    let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
+    let h = adjoint_inverse(&pair.p_h);
+    let s = h * *p * h.transpose() + noise;
+    let chol = s.cholesky()?;
+    let innovation = -r;
+    let d2 = innovation.dot(&chol.solve(&innovation));
+    if !d2.is_finite() || d2 > GATE {
+        return None;
+    }
+    let k = chol.solve(&(h * *p)).transpose();
+    *t_ho = retract(t_ho, &(k * innovation));
+    let ikh = Matrix6::identity() - k * h;
+    *p = ikh * *p * ikh.transpose() + k * noise * k.transpose();
+    Some(d2)
+}
+
+/// The drift's covariance per second of a rate: `diag(σ_t², σ_t², σ_t², σ_r², σ_r², σ_r²)`.
+#[must_use]
+pub fn process_noise(rate: DriftRate) -> Vector6<f64> {
+    let (t, r) = (rate.translation_m.powi(2), rate.rotation_rad.powi(2));
+    Vector6::new(t, t, t, r, r, r)
+}
+
+/// Whether `window`'s one-pair estimates `P_r·T_ro·P_h⁻¹` agree on one frame that is away from
+/// `frame`: their median deviation from it (where the person is, [`crate::filter::deviation`])
+/// over [`crate::filter::JumpDetection`]'s smallest jump, and their median deviation from their
+/// own mean under half of that. A clock error or a glitch scatters them with the motion.
+fn is_a_step(window: &[Pair], frame: &Pose, t_ro: &Pose) -> bool {
+    use crate::filter::deviation;
+    let estimates: Vec<(Pose, nalgebra::Point3<f64>)> = window
+        .iter()
+        .map(|p| (p.p_r * t_ro * p.p_h.inverse(), nalgebra::Point3::from(p.p_r.translation.vector)))
+        .collect();
+    let Some(first) = estimates.first() else { return false };
+    let mean = estimates
+        .iter()
+        .skip(1)
+        .enumerate()
+        .fold(first.0, |m, (i, e)| crate::se3::interpolate(&m, &e.0, 1.0 / (i as f64 + 2.0)));
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let away = median(estimates.iter().map(|(e, at)| deviation(e, frame, at)).collect());
+    let spread = median(estimates.iter().map(|(e, at)| deviation(e, &mean, at)).collect());
+    away > crate::filter::JumpDetection::default().min_m && spread < 0.5 * away
+}
+
 /// `Ad(P⁻¹)` restricted to what the residual needs: `[[Rᵀ, −Rᵀ·[t]ₓ], [0, Rᵀ]]`.
 fn adjoint_inverse(p: &Pose) -> Matrix6<f64> {
     let rt = p.rotation.to_rotation_matrix().matrix().transpose();
@@ -138,48 +208,76 @@ pub fn residual_noise(residuals: &[Vector6<f64>]) -> Option<Matrix6<f64>> {
 /// than 10 pairs or when the noise cannot be estimated.
 #[must_use]
 pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Option<Followed> {
-    let r0: Vec<Vector6<f64>> =
+    let residuals: Vec<Vector6<f64>> =
         pairs.iter().map(|p| residual(t_ho, t_ro, &p.p_h, &p.p_r)).collect();
-    let noise = residual_noise(&r0)?;
+    let noise = residual_noise(&residuals)?;
     // A small floor keeps R invertible on noise-free data.
     let r = noise + Matrix6::identity() * 1e-14;
-    let q = Vector6::new(
-        rate.translation_m.powi(2),
-        rate.translation_m.powi(2),
-        rate.translation_m.powi(2),
-        rate.rotation_rad.powi(2),
-        rate.rotation_rad.powi(2),
-        rate.rotation_rad.powi(2),
-    );
+    let q = process_noise(rate);
+    let q_rate = q;
     // A wide prior: 10 cm, 0.1 rad on every increment.
     let mut x = V12::zeros();
     let mut p = M12::identity() * 0.01;
     let mut last_t = pairs.first()?.t;
     let mut gated = 0;
     let mut log_likelihood = 0.0;
-    for (pair, r0) in pairs.iter().zip(&r0) {
-        let dt = (pair.t - last_t).max(0.0);
-        last_t = pair.t;
-        for k in 0..6 {
-            p[(k, k)] += q[k] * dt;
-        }
+    let (mut in_a_row, mut jump_at) = (0usize, None);
+    // H of a pair, and its innovation and S against the state (x, p).
+    let measure = |pair: &Pair, r0: &Vector6<f64>, x: &V12, p: &M12| {
         let mut h = M6x12::zeros();
         h.fixed_view_mut::<6, 6>(0, 0).copy_from(&adjoint_inverse(&pair.p_h));
         h.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
         // Predicted residual r⁰ + H·x should be the noise.
         let innovation = -(r0 + h * x);
-        let s = h * p * h.transpose() + r;
-        let Some(chol) = s.cholesky() else { continue };
+        let chol = (h * p * h.transpose() + r).cholesky()?;
         let d2 = innovation.dot(&chol.solve(&innovation));
-        if !d2.is_finite() || d2 > GATE {
+        Some((h, innovation, chol, d2))
+    };
+    let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
+    for (i, (pair, r0)) in pairs.iter().zip(&residuals).enumerate() {
+        let dt = (pair.t - last_t).max(0.0);
+        last_t = pair.t;
+        for k in 0..6 {
+            p[(k, k)] += q[k] * dt;
+        }
+        let Some((h, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
+        if beyond(d2) {
             gated += 1;
+            in_a_row += 1;
+            if in_a_row == JUMP_RUN {
+                // A jump stays: nearly all of the next JUMP_CONFIRM pairs are beyond the gate of
+                // the frame before it too (a wrong clock or a glitch comes and goes with the
+                // motion).
+                let start = i + 1 - JUMP_RUN;
+                let next = &pairs[start..pairs.len().min(start + JUMP_CONFIRM)];
+                let far = next
+                    .iter()
+                    .zip(&residuals[start..])
+                    .filter(|&(q, r0)| {
+                        let mut pq = p;
+                        for k in 0..6 {
+                            pq[(k, k)] += q_rate[k] * (q.t - pair.t).max(0.0);
+                        }
+                        measure(q, r0, &x, &pq).is_none_or(|m| beyond(m.3))
+                    })
+                    .count();
+                let frame = retract(t_ho, &x.fixed_rows::<6>(0).into_owned());
+                let offset = retract(t_ro, &x.fixed_rows::<6>(6).into_owned());
+                if next.len() == JUMP_CONFIRM
+                    && far * 10 >= JUMP_CONFIRM * 9
+                    && is_a_step(next, &frame, &offset)
+                {
+                    jump_at = Some(pairs[start].t);
+                    break;
+                }
+            }
             continue;
         }
+        in_a_row = 0;
         let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
         log_likelihood -= 0.5 * (log_det + d2);
         // K = P Hᵀ S⁻¹; Joseph form for a covariance that stays symmetric and positive.
-        let pht = p * h.transpose();
-        let k = chol.solve(&pht.transpose()).transpose();
+        let k = chol.solve(&(h * p)).transpose();
         x += k * innovation;
         let ikh = M12::identity() - k * h;
         p = ikh * p * ikh.transpose() + k * r * k.transpose();
@@ -194,6 +292,7 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
         gated,
         rate,
         log_likelihood,
+        jump_at,
     })
 }
 

@@ -8,6 +8,12 @@
 //! headset's rate. After a jump of size J the remaining error is `J·(1 − f)^n` after n samples,
 //! `J·e^{−t/τ}` after t seconds.
 //!
+//! [`Gain::Kalman`] (the plugin's default, `calibration.tracking = "kalman"`) replaces the fixed
+//! `f` by the drift's own model: an error-state Kalman filter of `T_ho` as a random walk
+//! ([`crate::drift::update_frame`]), from the batch's covariance, rate and pair noise; its gain
+//! is what the drift and the noise call for, in all six directions apart, and it is `1/n`-like
+//! after a re-seed by itself.
+//!
 //! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over at `f`: each
 //! one-pair estimate's deviation from the filtered one is measured where the person is (the
 //! displacement of the marker's position under `T_new · T_filtered⁻¹`, plus its rotation angle
@@ -22,11 +28,15 @@ use crate::se3::{Pose, interpolate, is_finite};
 
 /// How fast the filter follows.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(clippy::large_enum_variant)] // one per filter, copied rarely
 pub enum Gain {
     /// The same coefficient for every sample.
     PerSample(f64),
     /// Time constant, seconds.
     TimeConstant(f64),
+    /// The drift's model: `T_ho` a random walk of `rate`, each pair's residual seen with the
+    /// `noise` covariance (the batch's [`crate::drift::Followed`]).
+    Kalman { rate: crate::drift::DriftRate, noise: nalgebra::Matrix6<f64> },
 }
 
 impl Gain {
@@ -40,11 +50,13 @@ impl Gain {
         }
     }
 
-    /// Samples (per-sample gain) or seconds (time constant) for an error to shrink by `factor`.
-    pub fn settling(&self, factor: f64) -> f64 {
+    /// Samples (per-sample gain) or seconds (time constant) for an error to shrink by `factor`;
+    /// `None` for [`Gain::Kalman`], whose gain changes with its covariance.
+    pub fn settling(&self, factor: f64) -> Option<f64> {
         match *self {
-            Gain::PerSample(f) => factor.ln() / (1.0 - f).ln(),
-            Gain::TimeConstant(tau) => -tau * factor.ln(),
+            Gain::PerSample(f) => Some(factor.ln() / (1.0 - f).ln()),
+            Gain::TimeConstant(tau) => Some(-tau * factor.ln()),
+            Gain::Kalman { .. } => None,
         }
     }
 }
@@ -80,7 +92,7 @@ struct Detector {
     /// Running mean of the deviations of accepted pairs.
     scale: Option<f64>,
     /// Deviating pairs in a row, their one-pair estimates.
-    run: Vec<Pose>,
+    run: Vec<(Pose, Pair)>,
     /// Pairs since the last re-seed (the averaging gain `1/n`).
     since_seed: Option<u64>,
 }
@@ -100,7 +112,12 @@ pub struct DriftFilter {
     detector: Option<Detector>,
     /// Jumps detected, and the pair times they were detected at.
     pub jumps: Vec<f64>,
+    /// With [`Gain::Kalman`]: the covariance of `t_ho`'s error (right-multiplied increment).
+    pub covariance: Option<nalgebra::Matrix6<f64>>,
 }
+
+/// The covariance a [`Gain::Kalman`] filter starts from when it has no better: 10 cm, 0.1 rad.
+const WIDE: f64 = 0.01;
 
 impl DriftFilter {
     /// A filter with a known `T_ro`, starting from `t_ho` (the batch solve's) if given.
@@ -114,7 +131,51 @@ impl DriftFilter {
             refused: 0,
             detector: None,
             jumps: Vec::new(),
+            covariance: matches!(gain, Gain::Kalman { .. })
+                .then(|| nalgebra::Matrix6::identity() * WIDE),
         }
+    }
+
+    /// The filter that tracks after a batch, with jump detection: [`Gain::Kalman`] from the
+    /// frame at the walk's end, its covariance, drift rate and pair noise when the configuration
+    /// asks for it and the batch followed the drift, else [`Gain::from_config`] from the batch's
+    /// `T_ho`.
+    #[must_use]
+    pub fn after(
+        report: &crate::calibrate::Report,
+        c: &holospray::config::CalibrationConfig,
+    ) -> Self {
+        let s = &report.solution;
+        let f = match (&report.followed, c.tracking) {
+            (Some(f), holospray::config::TrackingFilter::Kalman) => DriftFilter::new(
+                s.t_ro,
+                Some(s.t_ho),
+                Gain::Kalman { rate: f.rate, noise: f.noise },
+            )
+            .with_covariance(f.covariance),
+            _ => DriftFilter::new(s.t_ro, Some(s.t_ho), Gain::from_config(c)),
+        };
+        let mut f = f.with_jump_detection(JumpDetection::default());
+        // The noise scale from the batch's last pairs, as the detector would have measured it.
+        let last = &report.pairs[report.pairs.len().saturating_sub(200)..];
+        if let Some(d) = f.detector.as_mut()
+            && !last.is_empty()
+        {
+            let dev = |p: &Pair| {
+                let at = nalgebra::Point3::from(p.p_r.translation.vector);
+                deviation(&(p.p_r * s.t_ro * p.p_h.inverse()), &s.t_ho, &at)
+            };
+            d.scale = Some(last.iter().map(dev).sum::<f64>() / last.len() as f64);
+        }
+        f
+    }
+
+    /// The same, with the covariance of the starting `t_ho` (a [`Gain::Kalman`] filter's).
+    pub fn with_covariance(mut self, covariance: nalgebra::Matrix6<f64>) -> Self {
+        if self.covariance.is_some() {
+            self.covariance = Some(covariance);
+        }
+        self
     }
 
     /// The same, re-seeded at detected jumps.
@@ -135,14 +196,19 @@ impl DriftFilter {
             return self.t_ho;
         }
         let new = self.instantaneous(pair);
+        let dt = self.last_t.map_or(0.0, |t| (pair.t - t).max(0.0));
         let mut f = match self.gain {
             Gain::PerSample(f) => f,
-            Gain::TimeConstant(tau) => {
-                let dt = self.last_t.map_or(0.0, |t| (pair.t - t).max(0.0));
-                1.0 - (-dt / tau.max(1e-9)).exp()
-            }
+            Gain::TimeConstant(tau) => 1.0 - (-dt / tau.max(1e-9)).exp(),
+            Gain::Kalman { .. } => 0.0,
         };
         self.last_t = Some(pair.t);
+        if let (Gain::Kalman { rate, .. }, Some(p)) = (self.gain, self.covariance.as_mut()) {
+            let q = crate::drift::process_noise(rate);
+            for k in 0..6 {
+                p[(k, k)] += q[k] * dt;
+            }
+        }
         self.samples += 1;
         if let (Some(d), Some(old)) = (self.detector.as_mut(), self.t_ho) {
             let at = nalgebra::Point3::from(pair.p_r.translation.vector);
@@ -150,27 +216,36 @@ impl DriftFilter {
             let c = d.config;
             let threshold = d.scale.map_or(f64::INFINITY, |s| (c.sigmas * s).max(c.min_m));
             if dev > threshold {
-                d.run.push(new);
+                d.run.push((new, *pair));
                 let n = d.run.len();
                 if n < c.samples {
                     return self.t_ho;
                 }
                 // Do they agree with each other (one step, not scattered glitches)?
-                let mean = d
-                    .run
-                    .iter()
-                    .skip(1)
-                    .enumerate()
-                    .fold(d.run[0], |m, (i, p)| interpolate(&m, p, 1.0 / (i as f64 + 2.0)));
-                let spread = d.run.iter().map(|p| deviation(p, &mean, &at)).fold(0.0, f64::max);
+                let mean =
+                    d.run.iter().skip(1).enumerate().fold(d.run[0].0, |m, (i, p)| {
+                        interpolate(&m, &p.0, 1.0 / (i as f64 + 2.0))
+                    });
+                let spread = d.run.iter().map(|p| deviation(&p.0, &mean, &at)).fold(0.0, f64::max);
                 if spread > 0.5 * threshold {
                     d.run.remove(0);
                     return self.t_ho;
                 }
-                d.run.clear();
-                d.since_seed = Some(n as u64);
+                let run = std::mem::take(&mut d.run);
                 self.jumps.push(pair.t);
                 self.t_ho = Some(mean);
+                match (self.gain, self.covariance.as_mut()) {
+                    // Re-seeded wide at the mean, then the run's pairs folded in.
+                    (Gain::Kalman { noise, .. }, Some(p)) => {
+                        *p = nalgebra::Matrix6::identity() * WIDE;
+                        let mut t = mean;
+                        for (_, q) in &run {
+                            crate::drift::update_frame(&mut t, p, &self.t_ro, q, &noise);
+                        }
+                        self.t_ho = Some(t);
+                    }
+                    _ => d.since_seed = Some(n as u64),
+                }
                 return self.t_ho;
             }
             d.run.clear();
@@ -185,6 +260,12 @@ impl DriftFilter {
                     d.since_seed = None;
                 }
             }
+        }
+        if let (Gain::Kalman { noise, .. }, Some(p), Some(t)) =
+            (self.gain, self.covariance.as_mut(), self.t_ho.as_mut())
+        {
+            crate::drift::update_frame(t, p, &self.t_ro, pair, &noise);
+            return self.t_ho;
         }
         let next = match self.t_ho {
             None => new,
@@ -228,10 +309,11 @@ mod tests {
                 }
             }
             let n = n_within.expect("converges") as f64;
+            let settling = gain.settling(0.002 / 0.05).unwrap();
             let predicted = match gain {
-                Gain::PerSample(_) => gain.settling(0.002 / 0.05),
                 // Seconds → samples at 60 Hz (the first sample has Δt = 0).
-                Gain::TimeConstant(_) => gain.settling(0.002 / 0.05) * rate + 1.0,
+                Gain::TimeConstant(_) => settling * rate + 1.0,
+                _ => settling,
             };
             assert!(
                 (n - predicted).abs() <= 2.0,

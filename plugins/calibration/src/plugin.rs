@@ -14,14 +14,15 @@
 //!    same whatever the machine's speed; a refused batch reports what motion was missing
 //!    ([`CalibrationStatus::Refused`]) and collection starts again;
 //! 3. **tracks**: every later headset report is paired with the mocap at the same instant and
-//!    folded into the drift filter ([`crate::filter::DriftFilter`], re-seeded at a detected jump
-//!    of the headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
+//!    folded into the drift filter ([`crate::filter::DriftFilter::after`]: by default a Kalman
+//!    filter of the frame from the batch's covariance, re-seeded at a detected jump of the
+//!    headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
 //!    ([`CalibrationStatus::Tracking`]).
 //!
 //! A [`Recalibrate`] message starts again from 1.
 
 use crate::calibrate::{CalibrateOptions, Report, STOP_CHECK_S, calibrate};
-use crate::filter::{DriftFilter, Gain, JumpDetection};
+use crate::filter::DriftFilter;
 use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
 use crate::solve::CalibrationError;
 use bevy::prelude::*;
@@ -36,11 +37,10 @@ pub struct CalibrationPlugin;
 impl Plugin for CalibrationPlugin {
     fn build(&self, app: &mut App) {
         let c = app.world().resource::<RunConfig>().0.calibration.clone();
-        let gain = Gain::from_config(&c);
         app.insert_resource(CalibrationState {
             options: CalibrateOptions::from_config(&c),
             target: c.pairs,
-            gain,
+            config: c.clone(),
             headset: Vec::new(),
             mocap: VecDeque::new(),
             filter: None,
@@ -59,7 +59,8 @@ impl Plugin for CalibrationPlugin {
 pub struct CalibrationState {
     pub options: CalibrateOptions,
     pub target: usize,
-    pub gain: Gain,
+    /// The calibration's configuration (the tracking filter is made from it).
+    pub config: holospray::config::CalibrationConfig,
     /// Headset reports since collection started (headset clock).
     headset: Vec<Stamped>,
     /// Marker samples (mocap clock): since collection started, then the last seconds.
@@ -258,10 +259,7 @@ fn apply(
         Ok(report) => {
             let s = &report.solution;
             state.clock_offset_s = report.clock_offset_s;
-            state.filter = Some(
-                DriftFilter::new(s.t_ro, Some(s.t_ho), state.gain)
-                    .with_jump_detection(JumpDetection::default()),
-            );
+            state.filter = Some(DriftFilter::after(&report, &state.config));
             alignment.t_ho = Some(iso_from_na(&s.t_ho));
             alignment.t_ro = Some(iso_from_na(&s.t_ro));
             alignment.quality = AlignmentQuality {

@@ -77,11 +77,26 @@ pub struct Solution {
 /// Why a batch cannot determine the answer, with the motion that is missing.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CalibrationError {
-    TooFewPairs { got: usize, need: usize },
-    NonFinite { pair: usize },
-    TooLittleRotation { spread_deg: f64 },
-    OneAxisOnly { turned: &'static str, spread_deg: [f64; 2] },
+    TooFewPairs {
+        got: usize,
+        need: usize,
+    },
+    NonFinite {
+        pair: usize,
+    },
+    TooLittleRotation {
+        spread_deg: f64,
+    },
+    OneAxisOnly {
+        turned: &'static str,
+        spread_deg: [f64; 2],
+    },
     NoConvergence,
+    /// The headset's world frame jumped (a relocalisation) this long into the walk, and too
+    /// few pairs came after it.
+    FrameJumped {
+        after_s: f64,
+    },
 }
 
 impl std::fmt::Display for CalibrationError {
@@ -112,6 +127,11 @@ impl std::fmt::Display for CalibrationError {
                     "up-down" => "turn your head left-right as well as nodding it up-down",
                     _ => "turn your head left-right and nod it up-down, not only tilt it",
                 }
+            ),
+            CalibrationError::FrameJumped { after_s } => write!(
+                f,
+                "the headset's world frame jumped (it relocalised) {after_s:.1} s into the walk, \
+                 and too few pairs came after it: keep walking, turning your head"
             ),
             CalibrationError::NoConvergence => write!(
                 f,
