@@ -420,8 +420,22 @@ fn calibration(c: &mut Criterion) {
     g.bench_function("batch_solve_500_pairs", |b| {
         b.iter(|| black_box(solve(&pairs, &o.solve).unwrap()))
     });
+    // The drift followed over the same pairs from the batch's answer, at the six rates tried.
+    let s = solve(&pairs, &o.solve).unwrap();
+    let prior = holospray_calibration::drift::DriftRate {
+        translation_m: config.calibration.drift_m_per_sqrt_s,
+        rotation_rad: config.calibration.drift_rad_per_sqrt_s,
+    };
+    g.bench_function("follow_drift_500_pairs", |b| {
+        b.iter(|| {
+            black_box(
+                holospray_calibration::drift::follow_fitted(&pairs, &s.t_ho, &s.t_ro, prior)
+                    .unwrap(),
+            )
+        })
+    });
     // The whole off-frame solve: the first guess of the clock offset, then the solve with the
-    // offset as a 13th unknown, re-paired until it settles.
+    // offset as a 13th unknown, re-paired until it settles, the drift followed, the prediction.
     g.bench_function("calibrate_with_clock_500_pairs", |b| {
         b.iter(|| {
             let r =

@@ -34,6 +34,8 @@ pub struct CalibrationJson {
     /// Set when the headset's frame jumped during the walk: seconds from the walk's start to
     /// the first report after it (only the reports after it were solved).
     pub frame_jump_s: Option<f64>,
+    /// Set when the drift was not followed: why.
+    pub drift_note: Option<String>,
     /// The hologram error the solve predicts over the working volume (2 m × 1 m × 2 m, the
     /// same as `error_mm`), and its 95 % bound: mm, mrad.
     pub predicted_error_mm: Option<f64>,
@@ -94,6 +96,7 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_note: r.clock_note.clone(),
         drift_followed: r.followed.is_some(),
         frame_jump_s: r.frame_jump_s,
+        drift_note: r.drift_note.clone(),
         predicted_error_mm: r.prediction.map(|p| p.error_mm),
         predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
         bound_error_mm: r.prediction.map(|p| p.bound_mm),
@@ -134,6 +137,9 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
             "  the headset's frame jumped (relocalised) during the walk: solved on the {t:.1} s \
              after it"
         );
+    }
+    if let Some(note) = &j.drift_note {
+        let _ = writeln!(s, "  {note}");
     }
     if j.drift_followed {
         let _ = writeln!(s, "  T_ho is the headset's frame at the walk's end (its drift followed)");

@@ -138,6 +138,8 @@ pub struct Report {
     /// start to the first report after the jump, seconds (only the reports after it were
     /// solved).
     pub frame_jump_s: Option<f64>,
+    /// Set when the drift was to be followed and was not: why.
+    pub drift_note: Option<String>,
     /// The predicted hologram error over [`CalibrateOptions::volume`] and its 95 % bound.
     pub prediction: Option<crate::predict::Prediction>,
     /// The pairs solved on.
@@ -149,6 +151,9 @@ pub struct Report {
 /// The largest standard error of a clock offset that is used, seconds: a walk whose motion
 /// fixes the offset no better than this is solved with the clocks as they are known.
 pub const MAX_CLOCK_SE_S: f64 = 0.001;
+/// The largest share of pairs beyond the drift filter's gate (percent) with which its answer is
+/// taken: more, and the pairs do not fit the drift model.
+pub const MAX_GATED_PERCENT: usize = 5;
 /// The half-baseline of the marker's velocity, seconds.
 const TWIST_H_S: f64 = 0.02;
 
@@ -158,34 +163,39 @@ const TWIST_H_S: f64 = 0.02;
 /// A jump of the headset's frame during the walk (a relocalisation, [`crate::drift::JUMP_RUN`]
 /// pairs in a row beyond the drift filter's gate) splits the walk: it is solved again on the
 /// reports after the jump ([`Report::frame_jump_s`] says where it was), or refused with
-/// [`CalibrationError::FrameJumped`] when too few pairs came after it.
+/// [`CalibrationError::FrameJumped`] when too few pairs came after it. When the reports after
+/// it show a jump again, or more than [`MAX_GATED_PERCENT`] of the pairs are beyond the gate,
+/// the drift model does not fit the pairs: the batch's one frame is the answer, and
+/// [`Report::drift_note`] says so.
 pub fn calibrate(
     headset: &[Stamped],
     mocap: &[Stamped],
     o: &CalibrateOptions,
 ) -> Result<Report, CalibrationError> {
     let start = headset.first().map_or(0.0, |h| h.t);
-    let mut from = 0;
-    loop {
-        let mut r = calibrate_once(&headset[from..], mocap, o)?;
-        let Some(jump) = r.followed.as_ref().and_then(|f| f.jump_at) else {
-            if from > 0 {
-                r.frame_jump_s = Some(headset[from].t - start);
-            }
-            return Ok(r);
-        };
-        let next = from + headset[from..].partition_point(|h| h.t < jump);
-        if next <= from {
-            return Err(CalibrationError::FrameJumped { after_s: jump - start });
-        }
-        from = next;
-        let after =
-            pair_streams(&headset[from..], mocap, r.clock_offset_s, o.hold_off_m, o.max_gap_s);
-        if after.len() < o.solve.min_pairs.max(3) {
-            return Err(CalibrationError::FrameJumped { after_s: jump - start });
-        }
+    let r = calibrate_once(headset, mocap, o)?;
+    let Some(jump) = r.followed.as_ref().and_then(|f| f.jump_at) else { return Ok(r) };
+    let from = headset.partition_point(|h| h.t < jump);
+    let after = pair_streams(&headset[from..], mocap, r.clock_offset_s, o.hold_off_m, o.max_gap_s);
+    if from == 0 || after.len() < o.solve.min_pairs.max(3) {
+        return Err(CalibrationError::FrameJumped { after_s: jump - start });
     }
+    let mut r = calibrate_once(&headset[from..], mocap, o)?;
+    if r.followed.as_ref().is_some_and(|f| f.jump_at.is_some()) {
+        // A second jump: more likely pairs the drift model does not fit than two
+        // relocalisations in seconds. The batch's one frame for the whole walk.
+        let batch = CalibrateOptions { drift: Drift::Ignore, ..*o };
+        let mut r = calibrate_once(headset, mocap, &batch)?;
+        r.drift_note = Some(NOT_FOLLOWED.to_string());
+        return Ok(r);
+    }
+    r.frame_jump_s = Some(headset[from].t - start);
+    Ok(r)
 }
+
+/// [`Report::drift_note`] when the drift model does not fit the pairs.
+const NOT_FOLLOWED: &str = "the pairs do not fit the drift model (a wrong clock offset, a \
+    marker that moved on the headset?): T_ho is the batch's one frame for the whole walk";
 
 /// One calibration of the whole stretch (see [`calibrate`]).
 ///
@@ -225,6 +235,13 @@ fn calibrate_once(
                 crate::drift::follow_fitted(&pairs, &solution.t_ho, &solution.t_ro, prior)
             }
         };
+        // A drift model the pairs do not fit (many beyond its gate, without a jump: a wrong
+        // clock, a bent marker) is not followed; the batch's answer stands.
+        let fits = |f: &crate::drift::Followed| {
+            f.jump_at.is_some() || f.gated * 100 <= pairs.len() * MAX_GATED_PERCENT
+        };
+        let drift_note = followed.as_ref().filter(|f| !fits(f)).map(|_| NOT_FOLLOWED.to_string());
+        let followed = followed.filter(fits);
         if let Some(f) = &followed {
             solution.t_ho = f.t_ho;
             solution.t_ro = f.t_ro;
@@ -245,6 +262,7 @@ fn calibrate_once(
             clock_note: note,
             followed,
             frame_jump_s: None,
+            drift_note,
             prediction,
             pairs,
             collection_s,

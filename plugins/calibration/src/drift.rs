@@ -223,15 +223,17 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
     let mut log_likelihood = 0.0;
     let (mut in_a_row, mut jump_at) = (0usize, None);
     // H of a pair, and its innovation and S against the state (x, p).
+    // H = [A, −I] of a pair, A = Ad(P_h⁻¹): H·P, the innovation and S against (x, p).
     let measure = |pair: &Pair, r0: &Vector6<f64>, x: &V12, p: &M12| {
-        let mut h = M6x12::zeros();
-        h.fixed_view_mut::<6, 6>(0, 0).copy_from(&adjoint_inverse(&pair.p_h));
-        h.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        let a = adjoint_inverse(&pair.p_h);
+        let hp: M6x12 = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
         // Predicted residual r⁰ + H·x should be the noise.
-        let innovation = -(r0 + h * x);
-        let chol = (h * p * h.transpose() + r).cholesky()?;
+        let hx = a * x.fixed_rows::<6>(0) - x.fixed_rows::<6>(6);
+        let innovation = -(r0 + hx);
+        let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + r;
+        let chol = s.cholesky()?;
         let d2 = innovation.dot(&chol.solve(&innovation));
-        Some((h, innovation, chol, d2))
+        Some((hp, innovation, chol, d2))
     };
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
     for (i, (pair, r0)) in pairs.iter().zip(&residuals).enumerate() {
@@ -240,7 +242,7 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
         for k in 0..6 {
             p[(k, k)] += q[k] * dt;
         }
-        let Some((h, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
+        let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
         if beyond(d2) {
             gated += 1;
             in_a_row += 1;
@@ -276,11 +278,11 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
         in_a_row = 0;
         let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
         log_likelihood -= 0.5 * (log_det + d2);
-        // K = P Hᵀ S⁻¹; Joseph form for a covariance that stays symmetric and positive.
-        let k = chol.solve(&(h * p)).transpose();
-        x += k * innovation;
-        let ikh = M12::identity() - k * h;
-        p = ikh * p * ikh.transpose() + k * r * k.transpose();
+        // K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ; P ← P − K H P, kept symmetric.
+        let w = chol.solve(&hp);
+        x += w.transpose() * innovation;
+        p -= hp.transpose() * w;
+        p = (p + p.transpose()) * 0.5;
     }
     let delta = x.fixed_rows::<6>(0).into_owned();
     let gamma = x.fixed_rows::<6>(6).into_owned();
