@@ -22,6 +22,7 @@ pub mod config;
 pub mod convert;
 pub mod domain;
 pub mod net;
+pub mod stdout;
 pub mod systems;
 pub mod threads;
 

@@ -47,11 +47,11 @@ fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> Result<(), 
     if let Some(v) = world.get_resource::<holospray_lab::VrpnState>() {
         let s = v.link.stats();
         for (t, line) in &s.log {
-            println!("  {t:7.2} s  vrpn: {line}");
+            holospray::outln!("  {t:7.2} s  vrpn: {line}");
         }
         // Kept by the link until now, which is after the trial's last step.
         let after = s.reports_kept.saturating_sub(v.reports_taken);
-        println!(
+        holospray::outln!(
             "holospray: VRPN: {} connection(s), {} reports kept ({} dropped as jumps, {} not \
              finite); the trial took {}: {} samples to the bodies, {} out of order, {} for no \
              body; {} came after its last step",
@@ -77,11 +77,13 @@ fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> Result<(), 
     if let Some(r) = world.get_resource::<holospray_lab::RobotLinkState>() {
         let s = r.link.stats();
         for (t, line) in &s.log {
-            println!("  {t:7.2} s  robot: {line}");
+            holospray::outln!("  {t:7.2} s  robot: {line}");
         }
-        println!(
+        holospray::outln!(
             "holospray: robot: {} commands sent, {} states in, {} frames refused",
-            s.commands_sent, s.states_in, s.rejected
+            s.commands_sent,
+            s.states_in,
+            s.rejected
         );
         let mut j = serde_json::to_value(&s).unwrap_or_default();
         j["max_gantry_gap_m"] = (r.max_gantry_gap_m as f64).into();
@@ -142,7 +144,7 @@ fn webxr_link(
             let names = holospray_headset::tls::local_names(args.listen);
             let (id, made) = holospray_headset::tls::self_signed(&dir, &names)?;
             if made {
-                println!(
+                holospray::outln!(
                     "holospray: made a self-signed certificate for {}: the headset's browser will \
                      ask to accept it once",
                     names.join(", ")
@@ -167,14 +169,18 @@ fn webxr_link(
         }
     }
     if let Some(id) = &tls {
-        println!("holospray: HTTPS with {}; SHA-256 fingerprint {}", id.source, id.fingerprint);
+        holospray::outln!(
+            "holospray: HTTPS with {}; SHA-256 fingerprint {}",
+            id.source,
+            id.fingerprint
+        );
     }
     let url = server.url(&token).unwrap_or_default();
-    println!(
+    holospray::outln!(
         "holospray: headset link: open {url} in the headset's browser (pairing token {token})"
     );
     if let Some(qr) = holospray_headset::qr_text(&url) {
-        println!("{qr}");
+        holospray::outln!("{qr}");
     }
     Ok((server, token))
 }
@@ -314,7 +320,7 @@ enum Command {
         /// counterbalanced order), one participant at a time from --participant on, with the
         /// NASA-TLX after each mode. --seed is the study's; results in --out (trials.csv with
         /// the TLX, tlx.csv, summary.csv, trials/*.mcap), saved after every trial and form.
-        #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"])]
+        #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"], value_parser = clap::value_parser!(u32).range(1..))]
         study: Option<u32>,
         /// In a study, start each trial as soon as the last one (and its form) is done.
         #[arg(long, requires = "study")]
@@ -417,8 +423,8 @@ enum Command {
     /// and 7: mean ± SEM by mode and round). Trials run on every core; the same seed gives the
     /// same files.
     Study {
-        /// Number of simulated participants (the seed had 18).
-        #[arg(long, default_value_t = 18)]
+        /// Number of simulated participants (the seed had 18), at least 1.
+        #[arg(long, default_value_t = 18, value_parser = clap::value_parser!(u32).range(1..))]
         participants: u32,
         /// Seed of the study (participants' traits, and each trial's randomness).
         #[arg(long, default_value_t = 1)]
@@ -506,17 +512,32 @@ fn run_and_write(
     Ok(metrics)
 }
 
+/// "1 participant", "18 participants".
+fn participants_text(n: u32) -> String {
+    if n == 1 { "1 participant".into() } else { format!("{n} participants") }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // Ctrl-C: the trial stops as the operator would stop it, its recording is closed cleanly;
     // a second Ctrl-C quits at once.
-    let _ = ctrlc::set_handler(|| {
-        if holospray_app::INTERRUPTED.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            std::process::exit(130);
+    // Signals within a second of the first count as one (`timeout -s INT` and some terminals
+    // deliver two).
+    let first: std::sync::Mutex<Option<std::time::Instant>> = std::sync::Mutex::new(None);
+    let _ = ctrlc::set_handler(move || {
+        let mut first = first.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        match *first {
+            Some(at) if at.elapsed() < std::time::Duration::from_secs(1) => {}
+            Some(_) => std::process::exit(130),
+            None => {
+                *first = Some(std::time::Instant::now());
+                holospray_app::INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
+                eprintln!(
+                    "\nholospray: interrupted: finishing the trial and its recording (Ctrl-C \
+                     again, a second or more later, to quit now)"
+                );
+            }
         }
-        eprintln!(
-            "\nholospray: interrupted: finishing the trial and its recording (Ctrl-C again to quit now)"
-        );
     });
     match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
@@ -549,6 +570,7 @@ fn run(command: Command) -> Result<(), String> {
             link: link_args,
             hl2ss: hl2ss_args,
         } => {
+            let _out = holospray_app::out_dir::claim(&out)?;
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
             let cfg_mode = mode.clone();
@@ -607,8 +629,9 @@ fn run(command: Command) -> Result<(), String> {
                 )?;
                 let (session, runner) =
                     holospray_mirror::study::StudySession::open(Box::new(book), study_auto)?;
-                println!(
-                    "holospray: study of {participants} participants (seed {}), from participant {}: results in {}",
+                holospray::outln!(
+                    "holospray: study of {} (seed {}), from participant {}: results in {}",
+                    participants_text(participants),
                     cfg.sim.seed,
                     participant + 1,
                     out.display()
@@ -660,6 +683,7 @@ fn run(command: Command) -> Result<(), String> {
             duration,
             hl2ss: hl2ss_args,
         } => {
+            let _out = holospray_app::out_dir::claim(&out)?;
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
             {
@@ -691,14 +715,14 @@ fn run(command: Command) -> Result<(), String> {
             if let Some(v) = &cfg.lab.vrpn {
                 let names: Vec<_> =
                     v.bodies.iter().map(|b| format!("{} = {}", b.body, b.tracker)).collect();
-                println!(
+                holospray::outln!(
                     "holospray: motion capture over VRPN from {} ({})",
                     v.server,
                     names.join(", ")
                 );
             }
             if let Some(r) = &cfg.lab.robot {
-                println!("holospray: robot on {} at {} baud", r.port, r.baud);
+                holospray::outln!("holospray: robot on {} at {} baud", r.port, r.baud);
             }
             let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
             let started = std::time::Instant::now();
@@ -711,7 +735,7 @@ fn run(command: Command) -> Result<(), String> {
                 let text = serde_json::to_string_pretty(&link.summary()).unwrap_or_default();
                 std::fs::write(&path, text)
                     .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-                println!(
+                holospray::outln!(
                     "holospray: headset link: {} poses from the headset, {} bytes sent; {}",
                     link.poses_in,
                     link.transport.bytes_sent(),
@@ -720,14 +744,14 @@ fn run(command: Command) -> Result<(), String> {
             }
             if let Some(h) = app.world().get_resource::<holospray_headset::Hl2ssState>() {
                 for (t, line) in &h.log {
-                    println!("  {t:7.2} s  {line}");
+                    holospray::outln!("  {t:7.2} s  {line}");
                 }
                 let path = out.join("headset_link.json");
                 let text = serde_json::to_string_pretty(&h.summary()).unwrap_or_default();
                 std::fs::write(&path, text)
                     .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
                 let s = h.link.stats();
-                println!(
+                holospray::outln!(
                     "holospray: hl2ss: {} head poses from the headset; {} display lists, {} failed \
                      results, {:.1} of {:.0} MiB of textures; {}",
                     h.heads_in,
@@ -754,6 +778,7 @@ fn run(command: Command) -> Result<(), String> {
             headset,
             rerun,
         } => {
+            let _out = holospray_app::out_dir::claim(&out)?;
             let rerun = rerun_sink(rerun)?;
             let mut cfg = load_config(config.as_deref(), pattern, seed, mode)?;
             if let Some(d) = duration {
@@ -778,14 +803,19 @@ fn run(command: Command) -> Result<(), String> {
             let wall = started.elapsed().as_secs_f64();
             print_summary("simulate", &metrics, &out, wall);
             if let Some(r) = record {
-                println!("  recorded {}", r.display());
+                holospray::outln!("  recorded {}", r.display());
             }
             if let Some(holospray_rerun::RerunSink::Save(p)) = &rerun {
-                println!("  Rerun log {} (open it with `rerun {}`)", p.display(), p.display());
+                holospray::outln!(
+                    "  Rerun log {} (open it with `rerun {}`)",
+                    p.display(),
+                    p.display()
+                );
             }
             Ok(())
         }
         Command::Replay { recording, out, mode, rerun } => {
+            let _out = holospray_app::out_dir::claim(&out)?;
             let rerun = rerun_sink(rerun)?;
             let rec = holospray_record::Recording::open(&recording)
                 .map_err(|e| format!("{}: {e}", recording.display()))?;
@@ -811,7 +841,7 @@ fn run(command: Command) -> Result<(), String> {
                 .map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;
             let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
-            println!(
+            holospray::outln!(
                 "holospray replay: {} ({:.1} s of trial), mode {}",
                 recording.display(),
                 metrics.metrics.duration_s,
@@ -821,16 +851,16 @@ fn run(command: Command) -> Result<(), String> {
                 (None, Some(rm)) => {
                     let diffs = holospray_app::output::differences(rm, &replayed);
                     if diffs.is_empty() {
-                        println!("  metrics identical to the recording's, to the bit");
+                        holospray::outln!("  metrics identical to the recording's, to the bit");
                     } else {
-                        println!("  metrics DIFFER from the recording's:");
+                        holospray::outln!("  metrics DIFFER from the recording's:");
                         for d in diffs {
-                            println!("    {d}");
+                            holospray::outln!("    {d}");
                         }
                     }
                 }
                 (Some(m), Some(rm)) => {
-                    println!(
+                    holospray::outln!(
                         "  {:<24} {:>16} {:>16}",
                         "metric",
                         format!("recorded ({recorded_mode})"),
@@ -858,16 +888,18 @@ fn run(command: Command) -> Result<(), String> {
                             Some(other) => other.to_string(),
                             None => "–".into(),
                         };
-                        println!(
+                        holospray::outln!(
                             "  {key:<24} {:>16} {:>16}",
                             show(rm.get(key)),
                             show(replayed.get(key))
                         );
                     }
                 }
-                (_, None) => println!("  (the recording has no final metrics to compare with)"),
+                (_, None) => {
+                    holospray::outln!("  (the recording has no final metrics to compare with)")
+                }
             }
-            println!(
+            holospray::outln!(
                 "  wrote {} and {}",
                 out.join("metrics.json").display(),
                 out.join("dose.png").display()
@@ -890,13 +922,16 @@ fn run(command: Command) -> Result<(), String> {
         } => {
             use holospray_app::calibrate_cmd as cal;
             let cfg = load_config(config.as_deref(), None, None, None)?;
+            let _out = (sweep || walks.is_some() || coverage.is_some())
+                .then(|| holospray_app::out_dir::claim(&out))
+                .transpose()?;
             if let Some(n) = walks {
                 let rows = cal::independent_walks(&cfg, n, &out)?;
-                println!(
+                holospray::outln!(
                     "walk         motion        Hz   offset ms  found ms  ± se    hologram mm  mrad"
                 );
                 for r in &rows {
-                    println!(
+                    holospray::outln!(
                         "{:<12} {:<12} {:>4.0}  {:>+8.1}  {:>+8.2}  {:>5.2}  {:>9.2}  {:>6.2}{}",
                         r.name,
                         r.motion,
@@ -909,7 +944,7 @@ fn run(command: Command) -> Result<(), String> {
                         r.clock_note.as_ref().map_or(String::new(), |n| format!("  ({n})"))
                     );
                 }
-                println!("wrote {}", out.join("walks.json").display());
+                holospray::outln!("wrote {}", out.join("walks.json").display());
                 return Ok(());
             }
             if let Some(n) = coverage {
@@ -927,7 +962,7 @@ fn run(command: Command) -> Result<(), String> {
                     v.sort_by(f64::total_cmp);
                     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
                 };
-                println!(
+                holospray::outln!(
                     "{} walks ({} refused): the true error under the 95 % bound in {mm} (mm) and {mrad} \
                      (mrad); median predicted {:.2} mm, true {:.2} mm; median {:.0} pairs over {:.1} s \
                      (longest {:.1} s)",
@@ -939,7 +974,7 @@ fn run(command: Command) -> Result<(), String> {
                     median(|r| r.collection_s),
                     rows.iter().map(|r| r.collection_s).fold(0.0, f64::max)
                 );
-                println!("wrote {} and {}", csv.display(), png.display());
+                holospray::outln!("wrote {} and {}", csv.display(), png.display());
                 return Ok(());
             }
             if sweep {
@@ -953,11 +988,11 @@ fn run(command: Command) -> Result<(), String> {
                     .map_err(|e| format!("{}: {e}", csv.display()))?;
                 std::fs::write(&png, cal::sweep_png(&rows, reps))
                     .map_err(|e| format!("{}: {e}", png.display()))?;
-                println!(
+                holospray::outln!(
                     "pairs  walk s  hologram error mm (mean ± sd)  predicted mm  mrad (mean ± sd)  refused"
                 );
                 for r in &rows {
-                    println!(
+                    holospray::outln!(
                         "{:>5}  {:>6.1}  {:>8.2} ± {:<5.2}               {:>8.2}     {:>6.2} ± {:<5.2}     {}",
                         r.pairs,
                         r.collection_s_mean,
@@ -969,7 +1004,7 @@ fn run(command: Command) -> Result<(), String> {
                         r.refused
                     );
                 }
-                println!("wrote {} and {}", csv.display(), png.display());
+                holospray::outln!("wrote {} and {}", csv.display(), png.display());
                 return Ok(());
             }
             let mut tracking = None;
@@ -996,6 +1031,13 @@ fn run(command: Command) -> Result<(), String> {
                         let text = holospray_calibration::poses_csv::write(&s.headset, &s.mocap);
                         std::fs::write(path, text)
                             .map_err(|e| format!("{}: {e}", path.display()))?;
+                        eprintln!(
+                            "holospray calibrate: wrote the walk's two streams to {} ({} headset \
+                             and {} mocap poses)",
+                            path.display(),
+                            s.headset.len(),
+                            s.mocap.len()
+                        );
                     }
                     (r, Some(s), format!("simulated walk, seed {seed}"))
                 }
@@ -1006,13 +1048,17 @@ fn run(command: Command) -> Result<(), String> {
             let mut j = cal::to_json(&report, sim.as_ref());
             j.tracking = tracking;
             if json {
-                println!("{}", serde_json::to_string_pretty(&j).map_err(|e| e.to_string())?);
+                holospray::outln!(
+                    "{}",
+                    serde_json::to_string_pretty(&j).map_err(|e| e.to_string())?
+                );
             } else {
-                print!("{}", cal::to_text(&source, &j));
+                holospray::out!("{}", cal::to_text(&source, &j));
             }
             Ok(())
         }
         Command::Study { participants, seed, out, threads, config, no_record, rerun } => {
+            let _out = holospray_app::out_dir::claim(&out)?;
             let rerun = rerun_sink(rerun)?;
             use holospray_app::study;
             use std::io::IsTerminal;
@@ -1074,12 +1120,13 @@ fn run(command: Command) -> Result<(), String> {
                     "MSE (MEAN ± SEM)",
                 ),
             )?;
-            println!(
-                "holospray study: {participants} participants × 3 modes × 3 patterns = {} trials in {:.1} s",
+            holospray::outln!(
+                "holospray study: {} × 3 modes × 3 patterns = {} trials in {:.1} s",
+                participants_text(participants),
                 rows.len(),
                 started.elapsed().as_secs_f64()
             );
-            println!(
+            holospray::outln!(
                 "  mode        MSE bbox median (mean ± SEM)    10→90 % s median     final score median"
             );
             let manual = study::summarise(&rows, "manual", None, "mse_bbox").mean;
@@ -1087,7 +1134,7 @@ fn run(command: Command) -> Result<(), String> {
                 let m = study::summarise(&rows, mode, None, "mse_bbox");
                 let t = study::summarise(&rows, mode, None, "time_10_90_s");
                 let s = study::summarise(&rows, mode, None, "final_score");
-                println!(
+                holospray::outln!(
                     "  {mode:<10}  {:.4} ({:.4} ± {:.4}) {:>+5.0} %   {:>6.1}               {:.3}",
                     m.median,
                     m.mean,
@@ -1097,7 +1144,7 @@ fn run(command: Command) -> Result<(), String> {
                     s.median
                 );
             }
-            println!(
+            holospray::outln!(
                 "  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png",
                 out.display()
             );
@@ -1117,7 +1164,7 @@ fn run(command: Command) -> Result<(), String> {
                 let path = out.join(format!("{name}.png"));
                 std::fs::write(&path, mask.to_png())
                     .map_err(|e| format!("{}: {e}", path.display()))?;
-                println!(
+                holospray::outln!(
                     "{}: {} target texels, boundary/area {:.3}",
                     path.display(),
                     mask.target.iter().filter(|&&t| t).count(),
@@ -1135,7 +1182,7 @@ fn run(command: Command) -> Result<(), String> {
                 _ => return Err(format!("{}: use a .obj or .glb file name", file.display())),
             };
             std::fs::write(&file, bytes).map_err(|e| format!("{}: {e}", file.display()))?;
-            println!("{}: {} triangles", file.display(), mesh.triangles.len());
+            holospray::outln!("{}: {} triangles", file.display(), mesh.triangles.len());
             Ok(())
         }
     }
@@ -1169,10 +1216,13 @@ fn hl2ss_link(
     }
     let mut config = Hl2ssConfig::standard(host)?;
     config.texture_budget_bytes = (args.hl2ss_texture_mb * (1u64 << 20) as f64) as u64;
-    println!(
+    holospray::outln!(
         "holospray: hl2ss: head poses from {}, the scene to {}, the version from {}; up to {} MiB \
          of textures (reconnecting until the headset answers)",
-        config.si, config.umq, config.rc, args.hl2ss_texture_mb
+        config.si,
+        config.umq,
+        config.rc,
+        args.hl2ss_texture_mb
     );
     Ok(std::sync::Arc::new(Hl2ssLink::start(config)))
 }
@@ -1187,26 +1237,33 @@ fn print_summary(command: &str, m: &output::MetricsFile, out: &std::path::Path, 
         Some(holospray::components::StopReason::Operator) => "stopped by the operator",
         None => "not stopped",
     };
-    println!(
+    holospray::outln!(
         "holospray {command}: pattern {}, mode {}, seed {}, participant {}",
-        m.pattern, m.mode, m.seed, m.participant
+        m.pattern,
+        m.mode,
+        m.seed,
+        m.participant
     );
-    println!(
+    holospray::outln!(
         "  trial: {:.1} s, valve open {:.1} s; ended because {reason}",
-        x.duration_s, x.spray_time_s
+        x.duration_s,
+        x.spray_time_s
     );
     let t1090 = x.time_10_90_s.map_or("n/a".to_string(), |t| format!("{t:.1} s"));
-    println!(
+    holospray::outln!(
         "  score {:.3}   MSE in target bbox {:.3}   10→90 % time {t1090}   coverage {:.1} %",
         x.score,
         x.mse_bbox,
         100.0 * x.coverage
     );
-    println!(
+    holospray::outln!(
         "  liquid: emitted {:.3} mL = deposited {:.3} + missed {:.3}; {:.3} mL on target",
-        x.volume_emitted_ml, x.volume_deposited_ml, x.volume_missed_ml, x.volume_on_target_ml
+        x.volume_emitted_ml,
+        x.volume_deposited_ml,
+        x.volume_missed_ml,
+        x.volume_on_target_ml
     );
-    println!(
+    holospray::outln!(
         "  wrote {} and {} ({:.1} s wall, {:.0}× real time)",
         out.join("metrics.json").display(),
         out.join("dose.png").display(),

@@ -13,13 +13,17 @@ pub const HEADER: &str = "t,source,px,py,pz,qx,qy,qz,qw";
 /// What is wrong with a poses file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CsvError {
-    pub line: usize,
+    /// The line (from 1), or `None` for what is wrong with the file as a whole.
+    pub line: Option<usize>,
     pub message: String,
 }
 
 impl std::fmt::Display for CsvError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "line {}: {}", self.line, self.message)
+        match self.line {
+            Some(line) => write!(f, "line {line}: {}", self.message),
+            None => f.write_str(&self.message),
+        }
     }
 }
 
@@ -29,7 +33,7 @@ impl std::error::Error for CsvError {}
 /// number of fields, an unknown source, a value that is not a finite number, or a quaternion
 /// far from unit length (within 1 % it is normalised).
 pub fn read(text: &str) -> Result<(Vec<Stamped>, Vec<Stamped>), CsvError> {
-    let err = |line: usize, message: String| CsvError { line, message };
+    let err = |line: usize, message: String| CsvError { line: Some(line), message };
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().ok_or_else(|| err(1, "the file is empty".into()))?;
     let fields: Vec<&str> = header.split(',').map(str::trim).collect();
@@ -70,10 +74,13 @@ pub fn read(text: &str) -> Result<(Vec<Stamped>, Vec<Stamped>), CsvError> {
     }
     for (name, s) in [("headset", &mut headset), ("mocap", &mut mocap)] {
         if s.len() < 2 {
-            return Err(err(
-                0,
-                format!("the file has {} `{name}` rows: both streams are needed", s.len()),
-            ));
+            return Err(CsvError {
+                line: None,
+                message: format!(
+                    "the file has {} `{name}` rows: both streams are needed, at least 2 of each",
+                    s.len()
+                ),
+            });
         }
         s.sort_by(|a, b| a.t.total_cmp(&b.t));
     }
@@ -122,7 +129,7 @@ mod tests {
         assert!(read("t,src\n").unwrap_err().message.contains("header"));
         let bad = format!("{HEADER}\n0,mocap,1,2,x,0,0,0,1\n");
         let e = read(&bad).unwrap_err();
-        assert_eq!(e.line, 2);
+        assert_eq!(e.line, Some(2));
         assert!(e.message.contains("`x`"));
         let e = read(&format!("{HEADER}\n0,camera,1,2,3,0,0,0,1\n")).unwrap_err();
         assert!(e.message.contains("camera"));
@@ -131,5 +138,7 @@ mod tests {
         let e =
             read(&format!("{HEADER}\n0,mocap,1,2,3,0,0,0,1\n1,mocap,1,2,3,0,0,0,1\n")).unwrap_err();
         assert!(e.message.contains("headset"));
+        assert_eq!(e.line, None, "the file as a whole, no line 0");
+        assert!(!e.to_string().contains("line"), "{e}");
     }
 }

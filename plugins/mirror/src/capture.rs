@@ -88,7 +88,7 @@ fn step(
         if f.len() >= 2 && m.len() >= 2 {
             f.sort_by(f64::total_cmp);
             m.sort_by(f64::total_cmp);
-            println!(
+            holospray::outln!(
                 "frame time over {} frames (compiled pipelines): median {:.1} ms, p95 {:.1} ms; \
                  main world (trial steps, view, panels; not rendering): median {:.1} ms, p95 {:.1} ms",
                 f.len(),
@@ -105,7 +105,7 @@ fn step(
                 &path,
             ) {
                 Ok((w, h)) => {
-                    println!("wrote {} ({w}×{h})", path.display());
+                    holospray::outln!("wrote {} ({w}×{h})", path.display());
                     exit.write(AppExit::Success);
                 }
                 Err(e) => {
