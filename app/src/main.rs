@@ -420,8 +420,13 @@ enum Command {
     ///
     /// Writes DIR/trials.csv (one row per trial), DIR/summary.csv (per mode × pattern: median,
     /// mean, SEM of each metric), DIR/time_10_90.png and DIR/mse_bbox.png (the seed's figs. 6
-    /// and 7: mean ± SEM by mode and round). Trials run on every core; the same seed gives the
-    /// same files.
+    /// and 7: mean ± SEM by mode and round), and DIR/study.json (the study's state). Trials run
+    /// on every core; the same seed gives the same files.
+    ///
+    /// Ctrl-C starts no new trial and stops the running ones as the operator would: they are
+    /// marked `interrupted` in trials.csv and left out of summary.csv and the figures; `study
+    /// --resume DIR` then runs exactly the trials missing, and the folder ends as an
+    /// uninterrupted run's.
     Study {
         /// Number of simulated participants (the seed had 18), at least 1.
         #[arg(long, default_value_t = 18, value_parser = clap::value_parser!(u32).range(1..))]
@@ -446,6 +451,10 @@ enum Command {
         /// recording in the viewer).
         #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
         rerun: Option<Vec<String>>,
+        /// Go on with the interrupted study in DIR (its participants, seed, configuration and
+        /// recording as it was started), running the trials it lacks.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["participants", "seed", "out", "config", "no_record"])]
+        resume: Option<PathBuf>,
     },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
     MakeTargets {
@@ -1057,25 +1066,46 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Study { participants, seed, out, threads, config, no_record, rerun } => {
+        Command::Study { participants, seed, out, threads, config, no_record, rerun, resume } => {
+            let out = resume.clone().unwrap_or(out);
             let _out = holospray_app::out_dir::claim(&out)?;
             let rerun = rerun_sink(rerun)?;
             use holospray_app::study;
             use std::io::IsTerminal;
-            let cfg = load_config(config.as_deref(), None, None, None)?;
+            let (cfg, participants, seed, record, done) = match &resume {
+                Some(dir) => {
+                    let path = dir.join("study.json");
+                    let text = std::fs::read_to_string(&path).map_err(|e| {
+                        format!(
+                            "cannot resume from {}: {e} (holospray study writes it into its --out)",
+                            path.display()
+                        )
+                    })?;
+                    let state: study::StudyState = serde_json::from_str(&text)
+                        .map_err(|e| format!("{}: not a study's state: {e}", path.display()))?;
+                    let done = state.rows();
+                    (state.config, state.participants, state.seed, state.record, done)
+                }
+                None => {
+                    let cfg = load_config(config.as_deref(), None, None, None)?;
+                    let n = study::plan(participants, seed, &study::MODES).len();
+                    (cfg, participants, seed, !no_record, vec![None; n])
+                }
+            };
             let threads = threads
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             let started = std::time::Instant::now();
             let tty = std::io::stderr().is_terminal();
             let mut last_tenth = usize::MAX;
-            let record_dir = (!no_record).then(|| out.join("trials"));
-            let rows = study::run_study(
+            let record_dir = record.then(|| out.join("trials"));
+            let planned = study::resume_study(
                 &cfg,
                 participants,
                 seed,
                 threads,
                 record_dir.as_deref(),
                 rerun.as_ref(),
+                done,
                 |done, total| {
                     let elapsed = started.elapsed().as_secs_f64();
                     if tty {
@@ -1092,14 +1122,22 @@ fn run(command: Command) -> Result<(), String> {
                     }
                 },
             )?;
+            let state = study::StudyState::of(participants, seed, record, &cfg, &planned);
+            let missing = state.trials.iter().filter(|t| t.is_none()).count();
+            let rows: Vec<study::TrialRow> = planned.into_iter().flatten().collect();
             if tty {
                 eprintln!();
             }
             std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+            // Each file under a temporary name, then renamed: never half written.
             let write = |name: &str, bytes: &[u8]| {
-                let path = out.join(name);
-                std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+                let (path, tmp) = (out.join(name), out.join(format!(".{name}.tmp")));
+                std::fs::write(&tmp, bytes)
+                    .and_then(|()| std::fs::rename(&tmp, &path))
+                    .map_err(|e| format!("{}: {e}", path.display()))
             };
+            let json = serde_json::to_string_pretty(&state).map_err(|e| e.to_string())?;
+            write("study.json", json.as_bytes())?;
             write("trials.csv", study::trials_csv(&rows, &Default::default()).as_bytes())?;
             write("summary.csv", study::summary_csv(&rows).as_bytes())?;
             write(
@@ -1121,9 +1159,10 @@ fn run(command: Command) -> Result<(), String> {
                 ),
             )?;
             holospray::outln!(
-                "holospray study: {} × 3 modes × 3 patterns = {} trials in {:.1} s",
+                "holospray study: {} × 3 modes × 3 patterns = {} trials, {} finished in {:.1} s",
                 participants_text(participants),
-                rows.len(),
+                state.trials.len(),
+                state.trials.len() - missing,
                 started.elapsed().as_secs_f64()
             );
             holospray::outln!(
@@ -1145,9 +1184,20 @@ fn run(command: Command) -> Result<(), String> {
                 );
             }
             holospray::outln!(
-                "  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png",
+                "  wrote {}/trials.csv, summary.csv, time_10_90.png, mse_bbox.png, study.json",
                 out.display()
             );
+            if missing > 0 {
+                let total = state.trials.len();
+                let stopped = rows.iter().filter(|r| r.interrupted).count();
+                return Err(format!(
+                    "the study was interrupted: {} of {total} trials finished ({stopped} stopped, \
+                     marked `interrupted` in trials.csv and left out of summary.csv and the \
+                     figures); `holospray study --resume {}` runs the {missing} missing",
+                    total - missing,
+                    out.display()
+                ));
+            }
             Ok(())
         }
         Command::MakeTargets { out, atlas_size } => {

@@ -79,6 +79,9 @@ pub struct TrialRow {
     pub spec: TrialSpec,
     pub metrics: holospray::components::TrialMetrics,
     pub traits: Option<Traits>,
+    /// Stopped by Ctrl-C: written to `trials.csv` as `interrupted`, left out of `summary.csv`
+    /// and the figures, and run again by `study --resume`.
+    pub interrupted: bool,
 }
 
 /// The file a trial is recorded to, in a study's `trials/` directory.
@@ -101,7 +104,10 @@ pub fn run_trial(
     for e in [crate::recording_error(&app), crate::rerun_error(&app)].into_iter().flatten() {
         eprintln!("holospray: warning: trial {}: {e} (the trial went on)", recording_name(spec));
     }
-    Ok(trial_row(spec, app.world()))
+    let mut row = trial_row(spec, app.world());
+    row.interrupted = crate::INTERRUPTED.load(Ordering::SeqCst)
+        && row.metrics.stop_reason == Some(StopReason::Operator);
+    Ok(row)
 }
 
 /// The app of one trial of the study (not run yet); `desk`: the robot driven from the desk
@@ -139,6 +145,7 @@ pub fn trial_row(spec: &TrialSpec, world: &bevy::prelude::World) -> TrialRow {
         spec: spec.clone(),
         metrics: holospray::systems::trial_metrics(world),
         traits: world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits),
+        interrupted: false,
     }
 }
 
@@ -166,47 +173,148 @@ pub fn run_study(
     threads: usize,
     record_dir: Option<&std::path::Path>,
     rerun: Option<&RerunSink>,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<Vec<TrialRow>, String> {
+    let n = plan(participants, seed, &MODES).len();
+    let rows = resume_study(
+        base,
+        participants,
+        seed,
+        threads,
+        record_dir,
+        rerun,
+        vec![None; n],
+        progress,
+    )?;
+    Ok(rows.into_iter().flatten().collect())
+}
+
+/// [`run_study`] with the trials of `done` (one entry per trial of the plan, in plan order)
+/// already run: only the others are run. After Ctrl-C ([`crate::INTERRUPTED`]) no new trial
+/// starts and the running ones stop as the operator would, marked
+/// [`TrialRow::interrupted`]; the trials never started are `None`.
+#[allow(clippy::too_many_arguments)] // the study's parameters, as run_study's
+pub fn resume_study(
+    base: &Config,
+    participants: u32,
+    seed: u64,
+    threads: usize,
+    record_dir: Option<&std::path::Path>,
+    rerun: Option<&RerunSink>,
+    done: Vec<Option<TrialRow>>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<Option<TrialRow>>, String> {
     let specs = plan(participants, seed, &MODES);
+    if done.len() != specs.len() {
+        return Err(format!(
+            "the study's state has {} trials, its plan {}: it is not this study's",
+            done.len(),
+            specs.len()
+        ));
+    }
     let mut scenes = Vec::new();
     for pattern in BUILTIN_PATTERNS {
         let mut c = base.clone();
         c.target.pattern = pattern.into();
         scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
     }
+    let todo: Vec<usize> = (0..specs.len()).filter(|&i| done[i].is_none()).collect();
     let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<TrialRow, String>>>> = Mutex::new(vec![None; specs.len()]);
+    let finished = AtomicUsize::new(0);
+    let running = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<TrialRow, String>>>> =
+        Mutex::new(done.into_iter().map(|d| d.map(Ok)).collect());
+    let already = specs.len() - todo.len();
     std::thread::scope(|s| {
         for _ in 0..threads.max(1) {
             s.spawn(|| {
                 loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(spec) = specs.get(i) else { break };
+                    if crate::INTERRUPTED.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    running.fetch_add(1, Ordering::SeqCst);
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&i) = todo.get(k) else {
+                        running.fetch_sub(1, Ordering::SeqCst);
+                        break;
+                    };
+                    let spec = &specs[i];
                     let scene = &scenes[spec.round as usize - 1];
                     let row = run_trial(base, scene, spec, seed, record_dir, rerun);
                     results.lock().expect("results lock")[i] = Some(row);
-                    done.fetch_add(1, Ordering::SeqCst);
+                    finished.fetch_add(1, Ordering::SeqCst);
+                    running.fetch_sub(1, Ordering::SeqCst);
                 }
             });
         }
         let total = specs.len();
         loop {
-            let d = done.load(Ordering::SeqCst);
+            let d = already + finished.load(Ordering::SeqCst);
             progress(d, total);
-            if d >= total {
+            let stopped =
+                crate::INTERRUPTED.load(Ordering::SeqCst) && running.load(Ordering::SeqCst) == 0;
+            if d >= total || stopped {
                 break;
             }
             std::thread::sleep(std::time::Duration::from_millis(200));
         }
     });
-    results
-        .into_inner()
-        .expect("results")
-        .into_iter()
-        .map(|r| r.expect("every trial ran"))
-        .collect()
+    results.into_inner().expect("results").into_iter().map(|r| r.transpose()).collect()
+}
+
+/// What `study` keeps in `DIR/study.json`: the study's parameters and configuration, and every
+/// finished trial's results, so that `study --resume DIR` runs exactly the trials missing.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct StudyState {
+    pub participants: u32,
+    pub seed: u64,
+    pub record: bool,
+    pub config: Config,
+    /// Per trial of the plan, in plan order: its metrics and the participant's traits, or
+    /// `null` when it has not finished.
+    pub trials: Vec<Option<(holospray::components::TrialMetrics, Option<Traits>)>>,
+}
+
+impl StudyState {
+    /// The state of `rows` (per trial of the plan), interrupted ones as not finished.
+    #[must_use]
+    pub fn of(
+        participants: u32,
+        seed: u64,
+        record: bool,
+        config: &Config,
+        rows: &[Option<TrialRow>],
+    ) -> Self {
+        Self {
+            participants,
+            seed,
+            record,
+            config: config.clone(),
+            trials: rows
+                .iter()
+                .map(|r| {
+                    r.as_ref().filter(|r| !r.interrupted).map(|r| (r.metrics.clone(), r.traits))
+                })
+                .collect(),
+        }
+    }
+
+    /// The finished trials as rows (per trial of the plan).
+    #[must_use]
+    pub fn rows(&self) -> Vec<Option<TrialRow>> {
+        plan(self.participants, self.seed, &MODES)
+            .into_iter()
+            .zip(&self.trials)
+            .map(|(spec, t)| {
+                t.as_ref().map(|(metrics, traits)| TrialRow {
+                    spec,
+                    metrics: metrics.clone(),
+                    traits: *traits,
+                    interrupted: false,
+                })
+            })
+            .collect()
+    }
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -232,6 +340,7 @@ pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
     for r in rows {
         let (sp, m) = (&r.spec, &r.metrics);
         let stop = match m.stop_reason {
+            _ if r.interrupted => "interrupted",
             Some(StopReason::ParticipantDone) => "participant_done",
             Some(StopReason::MaxDuration) => "max_duration",
             Some(StopReason::Operator) => "operator",
@@ -331,6 +440,7 @@ fn metric(r: &TrialRow, name: &str) -> Option<f64> {
 pub fn summarise(rows: &[TrialRow], mode: &str, pattern: Option<&str>, name: &str) -> Stats {
     let v: Vec<f64> = rows
         .iter()
+        .filter(|r| !r.interrupted)
         .filter(|r| r.spec.mode == mode && pattern.is_none_or(|p| r.spec.pattern == p))
         .filter_map(|r| metric(r, name))
         .collect();

@@ -38,7 +38,7 @@ impl TrialClock {
 }
 
 /// Why a trial ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
     /// The participant saw no more reasonable progress to make.
@@ -145,7 +145,7 @@ pub struct TexelIndex {
 pub struct SprayModel(pub spray::SprayModel);
 
 /// The final metrics of a trial (what `metrics.json` holds besides the configuration).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct TrialMetrics {
     pub score: f64,
     pub mse_bbox: f64,

@@ -79,4 +79,26 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert!(figure(&a, "mse_bbox", "MSE", "MSE").starts_with(b"\x89PNG"));
     let other = run_study(&c, 3, 6, 2, None, None, |_, _| {}).unwrap();
     assert_ne!(trials_csv(&other, &none), csv);
+    // The state of a study of which every other trial finished, through its JSON, resumed:
+    // the same rows as the whole run, only the missing ones run again.
+    let partial: Vec<Option<TrialRow>> =
+        a.iter().enumerate().map(|(i, r)| (i % 2 == 0).then(|| r.clone())).collect();
+    let state = StudyState::of(3, 5, false, &c, &partial);
+    let json = serde_json::to_string(&state).unwrap();
+    let back: StudyState = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.trials.iter().filter(|t| t.is_none()).count(), 13);
+    let mut ran = 0;
+    let resumed = resume_study(&back.config, 3, 5, 2, None, None, back.rows(), |d, _| ran = d)
+        .unwrap()
+        .into_iter()
+        .map(|r| r.expect("every trial finished"))
+        .collect::<Vec<_>>();
+    assert_eq!(ran, 27);
+    assert_eq!(trials_csv(&resumed, &none), csv, "resumed equals the whole run");
+    assert_eq!(summary_csv(&resumed), summary_csv(&a));
+    // An interrupted row is marked and left out of the summary.
+    let mut cut = a.clone();
+    cut[0].interrupted = true;
+    assert!(trials_csv(&cut, &none).lines().nth(1).unwrap().contains(",interrupted,"));
+    assert_ne!(summary_csv(&cut), summary_csv(&a));
 }

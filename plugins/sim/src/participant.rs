@@ -72,7 +72,7 @@ pub struct View<'a> {
 }
 
 /// One participant's individual traits, drawn once.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Traits {
     pub speed_m_per_s: f32,
     pub standoff_m: f32,
