@@ -241,9 +241,15 @@ enum Command {
         /// Assistance mode (default from the configuration: manual).
         #[arg(long)]
         mode: Option<String>,
-        /// Index of the simulated participant; each has its own traits.
-        #[arg(long, default_value_t = 0)]
+        /// The simulated participant, numbered from 1 as in a study's trials.csv and file names;
+        /// each has its own traits.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         participant: u32,
+        /// Draw the participant's traits from this study seed, as `holospray study --seed S`
+        /// does (otherwise from --seed): with a trials.csv row's seed, mode, pattern and
+        /// participant, this re-runs that row exactly.
+        #[arg(long, value_name = "S")]
+        study_seed: Option<u64>,
         /// Configuration file (TOML); missing fields keep the defaults of
         /// assets/holospray.toml.
         #[arg(long, value_name = "FILE")]
@@ -270,9 +276,9 @@ enum Command {
     Mirror {
         #[command(flatten)]
         trial: TrialArgs,
-        /// Index of the simulated participant (0-based); with --study, the first participant
-        /// of this session.
-        #[arg(long, default_value_t = 0)]
+        /// The simulated participant, numbered from 1 as in a study's trials.csv; with --study,
+        /// the first participant of this session.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         participant: u32,
         /// Folder of the trials' recordings.
         #[arg(long, value_name = "DIR", default_value = "mirror")]
@@ -580,6 +586,8 @@ fn run(command: Command) -> Result<(), String> {
             hl2ss: hl2ss_args,
         } => {
             let _out = holospray_app::out_dir::claim(&out)?;
+            // The flag counts from 1, the code from 0.
+            let participant = participant - 1;
             use holospray_app::mirror_cmd::*;
             let rerun = rerun_sink(rerun)?;
             let cfg_mode = mode.clone();
@@ -782,12 +790,15 @@ fn run(command: Command) -> Result<(), String> {
             out,
             mode,
             participant,
+            study_seed,
             config,
             no_record,
             headset,
             rerun,
         } => {
             let _out = holospray_app::out_dir::claim(&out)?;
+            // The flag counts from 1, the code from 0.
+            let participant = participant - 1;
             let rerun = rerun_sink(rerun)?;
             let mut cfg = load_config(config.as_deref(), pattern, seed, mode)?;
             if let Some(d) = duration {
@@ -798,7 +809,7 @@ fn run(command: Command) -> Result<(), String> {
             let record = (!no_record).then(|| out.join("trial.mcap"));
             let options = RunOptions {
                 participant,
-                traits_seed: None,
+                traits_seed: study_seed,
                 record: record.clone(),
                 rerun: rerun.clone(),
                 headset,

@@ -44,7 +44,7 @@ pub fn trial_file_name(setup: &TrialSetup) -> String {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| setup.pattern.clone());
     let who = match setup.driver {
-        holospray_mirror::Driver::Participant => format!("p{:02}", setup.participant),
+        holospray_mirror::Driver::Participant => format!("p{:02}", setup.participant + 1),
         holospray_mirror::Driver::Desk => "desk".to_string(),
     };
     format!("trial-{:02}-{who}-{pattern}-{}-seed{}", setup.number + 1, setup.mode, setup.seed)
@@ -264,8 +264,8 @@ impl MirrorStudy {
         use crate::study::{MODES, plan};
         if first >= participants {
             return Err(format!(
-                "--participant {first} is not in a study of {participants} (0 to {})",
-                participants.saturating_sub(1)
+                "--participant {} is not in a study of {participants} (1 to {participants})",
+                first + 1
             ));
         }
         let specs: Vec<_> = plan(participants, seed, &MODES)

@@ -17,6 +17,8 @@ pub struct MetricsFile {
     pub seed: u64,
     pub pattern: String,
     pub mode: String,
+    /// The simulated participant, numbered from 1 (as in a study's `trials.csv`, its file names
+    /// and `--participant`).
     pub participant: u32,
     pub participant_traits: Option<serde_json::Value>,
     /// The target mask's size when it was resampled to the atlas.
@@ -34,7 +36,8 @@ pub struct Series {
     pub mse_bbox: Vec<f64>,
 }
 
-/// Collects the metrics file of the trial in `world`.
+/// Collects the metrics file of the trial in `world`, whose participant has the 0-based index
+/// `participant` (written from 1).
 pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
     let config = world.resource::<RunConfig>().0.clone();
     let pattern = world.resource::<TargetPattern>();
@@ -53,7 +56,7 @@ pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
         seed: config.sim.seed,
         pattern: pattern.name.clone(),
         mode: world.resource::<ActiveAssist>().0.clone(),
-        participant,
+        participant: participant + 1,
         participant_traits: world.get_resource::<ParticipantInfo>().and_then(|p| p.traits.clone()),
         mask_resampled_from: pattern.resampled_from,
         series,

@@ -156,7 +156,9 @@ fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
         crate::runner::TrialSource::Simulated => ui.label(match s.driver {
             crate::Driver::Participant => format!(
                 "showing: simulated participant {} (seed {}), pattern {}",
-                s.participant, s.seed, s.pattern
+                s.participant + 1,
+                s.seed,
+                s.pattern
             ),
             crate::Driver::Desk => {
                 format!("showing: driven from the desk (seed {}), pattern {}", s.seed, s.pattern)
@@ -168,7 +170,7 @@ fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
         crate::runner::TrialSource::Replay(path) => ui.label(format!(
             "showing: replay of {} (participant {}, pattern {}, seed {})",
             path.display(),
-            s.participant,
+            s.participant + 1,
             s.pattern,
             s.seed
         )),
@@ -197,7 +199,17 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
         ui.add_enabled_ui(simulated, |ui| {
             ui.horizontal(|ui| {
                 ui.label("participant");
-                ui.add(egui::DragValue::new(&mut draft.participant).range(0..=999));
+                // Shown from 1, as everywhere else; kept from 0.
+                let index = &mut draft.participant;
+                ui.add(
+                    egui::DragValue::from_get_set(|v| {
+                        if let Some(v) = v {
+                            *index = (v.round().max(1.0) as u32) - 1;
+                        }
+                        f64::from(*index + 1)
+                    })
+                    .range(1..=1000),
+                );
                 ui.label("seed");
                 // Text, not a drag value: seeds are 64-bit and a drag value goes through f64.
                 let r =
