@@ -523,7 +523,7 @@ fn run_and_write(
         eprintln!("holospray: warning: {e} (the trial went on)");
     }
     let metrics = output::metrics_file(app.world(), participant);
-    output::write_outputs(out, &metrics, &output::dose_png(app.world()))?;
+    output::write_outputs(out, &metrics, &output::dose_png(app.world(), participant))?;
     Ok(metrics)
 }
 

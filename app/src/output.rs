@@ -3,7 +3,7 @@
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::config::Config;
-use holospray::domain::dose_image::render_dose_map;
+use holospray::domain::dose_image::{DoseLabels, render_dose_map};
 use serde::Serialize;
 use std::path::Path;
 
@@ -64,16 +64,65 @@ pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
     }
 }
 
-/// The dose map of the trial in `world` as a PNG (3 pixels per texel, with a legend).
-pub fn dose_png(world: &World) -> Vec<u8> {
+/// The dose map of the trial in `world` as a PNG that reads on its own: the trial in a title, the
+/// atlas (3 pixels per texel) with the built-in bust's parts outlined and named, the two legends in
+/// mL/m² with the target dose T marked. `participant` is the 0-based index.
+pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
     let surface = world.resource::<MannequinSurface>().0.clone();
     let pattern = world.resource::<TargetPattern>();
     let index = world.resource::<TexelIndex>();
+    let config = &world.resource::<RunConfig>().0;
     let doses: Vec<f32> =
         index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
     let scale = (768 / surface.atlas.width.max(1)).max(1);
-    render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale).to_png()
+    let m = holospray::systems::trial_metrics(world);
+    let title = vec![
+        format!(
+            "PATTERN {}, MODE {}, SEED {}, PARTICIPANT {}",
+            pattern.name,
+            world.resource::<ActiveAssist>().0,
+            config.sim.seed,
+            participant + 1
+        ),
+        format!(
+            "SCORE {:.3}, MSE IN THE TARGET BOX {:.3}, COVERAGE {:.1} %",
+            m.score,
+            m.mse_bbox,
+            100.0 * m.coverage
+        ),
+    ];
+    // The built-in bust's parts: its atlas is one chart, the front the left half, the back the
+    // right half, the head (with the neck) at the top.
+    let builtin = config.mannequin.mesh == "builtin";
+    let part_of: Vec<u8> = surface
+        .atlas
+        .texels
+        .iter()
+        .map(|t| {
+            if t.position[1] >= NECK_M {
+                2
+            } else if t.ix < surface.atlas.width / 2 {
+                0
+            } else {
+                1
+            }
+        })
+        .collect();
+    let labels = DoseLabels {
+        title,
+        t_ml_per_m2: config.target.dose_ml_per_m2,
+        part_of: builtin.then_some(&part_of[..]),
+        parts: &["FRONT", "BACK", "HEAD"],
+        note: builtin
+            .then(|| "SEAM: THE LEFT AND RIGHT EDGES MEET DOWN THE RIGHT SIDE".to_string()),
+    };
+    render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale, &labels)
+        .to_png()
 }
+
+/// Where the built-in bust's neck begins, metres above its waist: above it, the dose picture's
+/// "HEAD".
+const NECK_M: f32 = 0.53;
 
 /// The fields where two metric sets (as JSON) differ, as `key: a → b`; empty when identical.
 pub fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {

@@ -66,35 +66,71 @@ pub fn atlas_rgb(atlas: &Atlas, is_target: &[bool], doses: &[f32], t_dose: f32) 
     RgbImage { width: atlas.width, height: atlas.height, pixels }
 }
 
+/// What a dose picture says besides the colours: a title, the target dose's value and, where
+/// the mesh's parts are known, their outlines on the atlas.
+#[derive(Debug, Clone, Default)]
+pub struct DoseLabels<'a> {
+    /// Lines above the map (the trial: pattern, mode, seed, participant, score, MSE).
+    pub title: Vec<String>,
+    /// The target dose T, mL/m²: the legends' ticks are labelled in mL/m².
+    pub t_ml_per_m2: f32,
+    /// Per atlas texel, the index of its part in `parts`; `None`: no outlines.
+    pub part_of: Option<&'a [u8]>,
+    /// The parts' names, written at the middle of each.
+    pub parts: &'a [&'a str],
+    /// A note under the map (where the atlas's seam runs).
+    pub note: Option<String>,
+}
+
 /// Renders the atlas (`doses[k]`, `is_target[k]` per atlas texel) at `scale` pixels per texel,
-/// with two legend bars below it: target texels from 0 to 3T, non-target texels from 0 to 2T,
-/// ticks at 0, T, 2T (and 3T).
+/// with `labels`' title above it, the parts outlined and named on it, and two legend bars below
+/// it: target texels from 0 to 3T (blue, green at T, red overdosed), the other texels from 0 to
+/// 2T (white to red), ticks at 0, T, 2T (and 3T) labelled in mL/m².
 pub fn render_dose_map(
     atlas: &Atlas,
     is_target: &[bool],
     doses: &[f32],
     t_dose: f32,
     scale: u32,
+    labels: &DoseLabels<'_>,
 ) -> RgbImage {
     let (w, h) = (atlas.width * scale, atlas.height * scale);
-    let legend_h = 2 * (LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4) + LEGEND_GAP;
-    let mut img = RgbImage::new(w, h + legend_h, [20, 20, 22]);
-    img.fill_rect(0, 0, w, h, BACKGROUND);
-    for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
-        img.fill_rect(t.ix * scale, t.iy * scale, scale, scale, dose_colour(d, target, t_dose));
+    let line_h = GLYPH_H * 2 + 6;
+    let top = labels.title.len() as u32 * line_h + if labels.title.is_empty() { 0 } else { 8 };
+    let note_h = if labels.note.is_some() { line_h } else { 0 };
+    let legend_h = 2 * (line_h + LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4) + LEGEND_GAP;
+    let mut img = RgbImage::new(w.max(200), top + h + note_h + legend_h, [20, 20, 22]);
+    for (i, line) in labels.title.iter().enumerate() {
+        draw_text(&mut img, 6, 6 + i as u32 * line_h, line, 2);
     }
-    let mut y = h + LEGEND_GAP;
-    for (target, span) in [(true, 3.0f32), (false, 2.0f32)] {
-        // A letter mark: "T" for the target bar, "N" for the non-target bar.
-        draw_text(
-            &mut img,
-            4,
-            y + (LEGEND_BAR - GLYPH_H * 2) / 2,
-            if target { "T:" } else { "N:" },
-            2,
+    img.fill_rect(0, top, w, h, BACKGROUND);
+    for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
+        img.fill_rect(
+            t.ix * scale,
+            top + t.iy * scale,
+            scale,
+            scale,
+            dose_colour(d, target, t_dose),
         );
-        let x0 = 40;
-        let bw = w.saturating_sub(x0 + 16).max(2);
+    }
+    if let Some(part_of) = labels.part_of {
+        outline_parts(&mut img, atlas, part_of, scale, top, labels.parts);
+    }
+    let mut y = top + h + 4;
+    if let Some(note) = &labels.note {
+        draw_text(&mut img, 6, y, note, 2);
+        y += line_h;
+    }
+    y += LEGEND_GAP - 4;
+    let t = labels.t_ml_per_m2;
+    for (target, span, name) in [
+        (true, 3.0f32, "TARGET TEXELS: BLUE, GREEN AT THE TARGET DOSE T, RED OVERDOSED"),
+        (false, 2.0f32, "OTHER TEXELS: WHITE (DRY) TO RED"),
+    ] {
+        draw_text(&mut img, 6, y, name, 2);
+        y += line_h;
+        let x0 = 16;
+        let bw = w.saturating_sub(x0 + 40).max(2);
         for x in 0..bw {
             let d = span * t_dose * x as f32 / (bw - 1).max(1) as f32;
             let c = dose_colour(d, target, t_dose);
@@ -103,17 +139,71 @@ pub fn render_dose_map(
         for k in 0..=(span as u32) {
             let x = x0 + ((bw - 1) as f32 * k as f32 / span) as u32;
             img.fill_rect(x.saturating_sub(1), y + LEGEND_BAR, 2, 5, [230, 230, 230]);
+            let value = format!("{}", (k as f32 * t * 10.0).round() / 10.0);
             let label = match k {
-                0 => "0".to_string(),
-                1 => "T".to_string(),
-                k => format!("{k}T"),
+                0 => "0 ML/M²".to_string(),
+                1 => format!("T = {value}"),
+                _ => value,
             };
-            let lw = label.len() as u32 * (GLYPH_W + 1) * 2;
-            draw_text(&mut img, x.saturating_sub(lw / 2), y + LEGEND_BAR + 6, &label, 2);
+            let lw = label.chars().count() as u32 * (GLYPH_W + 1) * 2;
+            let lx = if k == 0 { x } else { x.saturating_sub(lw / 2) };
+            draw_text(&mut img, lx, y + LEGEND_BAR + 6, &label, 2);
         }
         y += LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4;
     }
     img
+}
+
+/// Draws the boundaries between the atlas's parts (a cell whose part differs from its right or
+/// lower neighbour's) and each part's name at its cells' middle.
+fn outline_parts(
+    img: &mut RgbImage,
+    atlas: &Atlas,
+    part_of: &[u8],
+    scale: u32,
+    top: u32,
+    names: &[&str],
+) {
+    const INK: Srgb8 = [40, 40, 40];
+    let part = |ix: u32, iy: u32| atlas.at(ix, iy).and_then(|k| part_of.get(k as usize).copied());
+    for iy in 0..atlas.height {
+        for ix in 0..atlas.width {
+            let here = part(ix, iy);
+            if ix + 1 < atlas.width && part(ix + 1, iy) != here {
+                img.fill_rect((ix + 1) * scale, top + iy * scale, 2, scale, INK);
+            }
+            if iy + 1 < atlas.height && part(ix, iy + 1) != here {
+                img.fill_rect(ix * scale, top + (iy + 1) * scale, scale, 2, INK);
+            }
+        }
+    }
+    for (i, name) in names.iter().enumerate() {
+        let cells: Vec<&super::atlas::AtlasTexel> = atlas
+            .texels
+            .iter()
+            .zip(part_of)
+            .filter(|(_, p)| **p as usize == i)
+            .map(|(t, _)| t)
+            .collect();
+        if cells.is_empty() {
+            continue;
+        }
+        let n = cells.len() as u32;
+        let cx = cells.iter().map(|t| t.ix).sum::<u32>() / n * scale;
+        let cy = cells.iter().map(|t| t.iy).sum::<u32>() / n * scale;
+        let lw = name.chars().count() as u32 * (GLYPH_W + 1) * 2;
+        super::font::draw_text(
+            name,
+            (cx.saturating_sub(lw / 2)) as i64,
+            (top + cy) as i64,
+            2,
+            |px, py| {
+                if px >= 0 && py >= 0 {
+                    img.put(px as u32, py as u32, INK);
+                }
+            },
+        );
+    }
 }
 
 const LEGEND_BAR: u32 = 20;
@@ -145,7 +235,7 @@ mod tests {
         let atlas = crate::domain::atlas::build_atlas(&mesh, 2, 2).unwrap();
         let is_target = vec![true, true, false, false];
         let doses = vec![0.0, 20.0, 0.0, 20.0];
-        let img = render_dose_map(&atlas, &is_target, &doses, 20.0, 4);
+        let img = render_dose_map(&atlas, &is_target, &doses, 20.0, 4, &DoseLabels::default());
         let px = |x: u32, y: u32| {
             let i = ((y * img.width + x) * 3) as usize;
             [img.pixels[i], img.pixels[i + 1], img.pixels[i + 2]]
@@ -155,10 +245,33 @@ mod tests {
         assert_eq!(px(1, 5), WHITE);
         assert_eq!(px(5, 5), RED);
         // The direct painter gives the same atlas as the picture at scale 1, legend aside.
-        let one = render_dose_map(&atlas, &is_target, &doses, 20.0, 1);
+        let one = render_dose_map(&atlas, &is_target, &doses, 20.0, 1, &DoseLabels::default());
         let direct = atlas_rgb(&atlas, &is_target, &doses, 20.0);
         assert_eq!((direct.width, direct.height), (2, 2));
-        assert_eq!(direct.pixels[..], one.pixels[..2 * 2 * 3]);
+        let row = |img: &RgbImage, y: u32| {
+            let i = (y * img.width * 3) as usize;
+            img.pixels[i..i + 6].to_vec()
+        };
+        assert_eq!((row(&direct, 0), row(&direct, 1)), (row(&one, 0), row(&one, 1)));
         assert!(img.to_png().starts_with(b"\x89PNG"));
+        // With labels: the title above the map, the parts' boundary drawn, the map moved down.
+        let labels = DoseLabels {
+            title: vec!["PATTERN TEST".into()],
+            t_ml_per_m2: 20.0,
+            part_of: Some(&[0, 1, 0, 1]),
+            parts: &["LEFT", "RIGHT"],
+            note: Some("A NOTE".into()),
+        };
+        let big = render_dose_map(&atlas, &is_target, &doses, 20.0, 40, &labels);
+        let at = |x: u32, y: u32| {
+            let i = ((y * big.width + x) * 3) as usize;
+            [big.pixels[i], big.pixels[i + 1], big.pixels[i + 2]]
+        };
+        let top = GLYPH_H * 2 + 6 + 8;
+        let title_ink = (0..top).flat_map(|y| (0..big.width).map(move |x| (x, y)));
+        assert!(title_ink.filter(|&(x, y)| at(x, y) == [230, 230, 230]).count() > 50);
+        assert_eq!(at(10, top + 35), BLUE, "the map starts under the title");
+        assert_eq!(at(40, top + 35), [40, 40, 40], "the boundary between the parts");
+        assert_eq!(at(60, top + 35), GREEN);
     }
 }

@@ -20,7 +20,7 @@ fn outputs(config: &Config) -> (String, Vec<u8>) {
     let mut app = headless_app(config, &scene, RunOptions::default()).unwrap();
     run_to_end(&mut app);
     let m = output::metrics_file(app.world(), 0);
-    (serde_json::to_string_pretty(&m).unwrap(), output::dose_png(app.world()))
+    (serde_json::to_string_pretty(&m).unwrap(), output::dose_png(app.world(), 0))
 }
 
 #[test]
