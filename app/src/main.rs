@@ -716,8 +716,6 @@ fn run(command: Command) -> Result<(), String> {
                 "hl2ss" => Some(hl2ss_link(&hl2ss_args)?),
                 _ => None,
             };
-            std::fs::create_dir_all(&out)
-                .map_err(|e| format!("cannot create {}: {e}", out.display()))?;
             let options = RunOptions {
                 participant: 0,
                 traits_seed: None,
@@ -970,7 +968,6 @@ fn run(command: Command) -> Result<(), String> {
             if let Some(n) = coverage {
                 eprintln!("calibrating {n} simulated walks of {} pairs …", cfg.calibration.pairs);
                 let rows = cal::coverage(&cfg, n);
-                std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
                 let (csv, png) = (out.join("coverage.csv"), out.join("coverage.png"));
                 std::fs::write(&csv, cal::coverage_csv(&rows))
                     .map_err(|e| format!("{}: {e}", csv.display()))?;
@@ -1002,7 +999,6 @@ fn run(command: Command) -> Result<(), String> {
                 let reps = 10;
                 eprintln!("sweeping {} pair counts × {reps} simulated walks …", counts.len());
                 let rows = cal::sweep(&cfg, seed, &counts, reps);
-                std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
                 let (csv, png) = (out.join("sweep.csv"), out.join("sweep.png"));
                 std::fs::write(&csv, cal::sweep_csv(&rows))
                     .map_err(|e| format!("{}: {e}", csv.display()))?;
@@ -1139,8 +1135,7 @@ fn run(command: Command) -> Result<(), String> {
             if tty {
                 eprintln!();
             }
-            std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-            // Each file under a temporary name, then renamed: never half written.
+            // The folder is claimed (and made) above; each file under a temporary name, then renamed: never half written.
             let write = |name: &str, bytes: &[u8]| {
                 let (path, tmp) = (out.join(name), out.join(format!(".{name}.tmp")));
                 std::fs::write(&tmp, bytes)

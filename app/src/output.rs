@@ -94,24 +94,26 @@ pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
     // The built-in bust's parts: its atlas is one chart, the front the left half, the back the
     // right half, the head (with the neck) at the top.
     let builtin = config.mannequin.mesh == "builtin";
-    let part_of: Vec<u8> = surface
-        .atlas
-        .texels
-        .iter()
-        .map(|t| {
-            if t.position[1] >= NECK_M {
-                2
-            } else if t.ix < surface.atlas.width / 2 {
-                0
-            } else {
-                1
-            }
-        })
-        .collect();
+    let part_of: Option<Vec<u8>> = builtin.then(|| {
+        surface
+            .atlas
+            .texels
+            .iter()
+            .map(|t| {
+                if t.position[1] >= NECK_M {
+                    2
+                } else if t.ix < surface.atlas.width / 2 {
+                    0
+                } else {
+                    1
+                }
+            })
+            .collect()
+    });
     let labels = DoseLabels {
         title,
         t_ml_per_m2: config.target.dose_ml_per_m2,
-        part_of: builtin.then_some(&part_of[..]),
+        part_of: part_of.as_deref(),
         parts: &["FRONT", "BACK", "HEAD"],
         note: builtin
             .then(|| "SEAM: THE LEFT AND RIGHT EDGES MEET DOWN THE RIGHT SIDE".to_string()),

@@ -93,16 +93,13 @@ pub fn follow_fitted(
     t_ro: &Pose,
     prior: DriftRate,
 ) -> Option<Followed> {
+    let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
     let at = |k: f64| {
-        follow(
-            pairs,
-            t_ho,
-            t_ro,
-            DriftRate {
-                translation_m: k * prior.translation_m,
-                rotation_rad: k * prior.rotation_rad,
-            },
-        )
+        let rate = DriftRate {
+            translation_m: k * prior.translation_m,
+            rotation_rad: k * prior.rotation_rad,
+        };
+        filter_pass(pairs, t_ho, t_ro, rate, &residuals, noise)
     };
     let prior_fit = at(1.0)?;
     let best = RATE_SCALES
@@ -208,13 +205,35 @@ pub fn residual_noise(residuals: &[Vector6<f64>]) -> Option<Matrix6<f64>> {
 /// than 10 pairs or when the noise cannot be estimated.
 #[must_use]
 pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Option<Followed> {
+    let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
+    filter_pass(pairs, t_ho, t_ro, rate, &residuals, noise)
+}
+
+/// The pairs' residuals at the batch's answer and their noise ([`residual_noise`]): what every
+/// rate's pass shares.
+fn linearised(
+    pairs: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+) -> Option<(Vec<Vector6<f64>>, Matrix6<f64>)> {
     let residuals: Vec<Vector6<f64>> =
         pairs.iter().map(|p| residual(t_ho, t_ro, &p.p_h, &p.p_r)).collect();
     let noise = residual_noise(&residuals)?;
+    Some((residuals, noise))
+}
+
+/// One pass of the filter at `rate` (see [`follow`]).
+fn filter_pass(
+    pairs: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    rate: DriftRate,
+    residuals: &[Vector6<f64>],
+    noise: Matrix6<f64>,
+) -> Option<Followed> {
     // A small floor keeps R invertible on noise-free data.
     let r = noise + Matrix6::identity() * 1e-14;
     let q = process_noise(rate);
-    let q_rate = q;
     // A wide prior: 10 cm, 0.1 rad on every increment.
     let mut x = V12::zeros();
     let mut p = M12::identity() * 0.01;
@@ -236,7 +255,7 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
         Some((hp, innovation, chol, d2))
     };
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
-    for (i, (pair, r0)) in pairs.iter().zip(&residuals).enumerate() {
+    for (i, (pair, r0)) in pairs.iter().zip(residuals).enumerate() {
         let dt = (pair.t - last_t).max(0.0);
         last_t = pair.t;
         for k in 0..6 {
@@ -255,12 +274,12 @@ pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Opti
                 let far = next
                     .iter()
                     .zip(&residuals[start..])
-                    .filter(|&(q, r0)| {
+                    .filter(|&(later, r0)| {
                         let mut pq = p;
                         for k in 0..6 {
-                            pq[(k, k)] += q_rate[k] * (q.t - pair.t).max(0.0);
+                            pq[(k, k)] += q[k] * (later.t - pair.t).max(0.0);
                         }
-                        measure(q, r0, &x, &pq).is_none_or(|m| beyond(m.3))
+                        measure(later, r0, &x, &pq).is_none_or(|m| beyond(m.3))
                     })
                     .count();
                 let frame = retract(t_ho, &x.fixed_rows::<6>(0).into_owned());

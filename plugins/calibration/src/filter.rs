@@ -158,14 +158,15 @@ impl DriftFilter {
         let mut f = f.with_jump_detection(JumpDetection::default());
         // The noise scale from the batch's last pairs, as the detector would have measured it.
         let last = &report.pairs[report.pairs.len().saturating_sub(200)..];
-        if let Some(d) = f.detector.as_mut()
-            && !last.is_empty()
-        {
+        let scale = (!last.is_empty()).then(|| {
             let dev = |p: &Pair| {
                 let at = nalgebra::Point3::from(p.p_r.translation.vector);
-                deviation(&(p.p_r * s.t_ro * p.p_h.inverse()), &s.t_ho, &at)
+                deviation(&f.instantaneous(p), &s.t_ho, &at)
             };
-            d.scale = Some(last.iter().map(dev).sum::<f64>() / last.len() as f64);
+            last.iter().map(dev).sum::<f64>() / last.len() as f64
+        });
+        if let Some(d) = f.detector.as_mut() {
+            d.scale = scale;
         }
         f
     }

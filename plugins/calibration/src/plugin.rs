@@ -156,14 +156,7 @@ pub fn calibrate_headset(
                 }
                 let Solving { handle, interim, .. } = state.solving.take().expect("a solve");
                 let result = handle.join().unwrap_or(Err(CalibrationError::NoConvergence));
-                match result {
-                    Ok(r) if interim && !state.options.good_enough(&r) => {
-                        // Not yet: show how good it is and go on collecting.
-                        set_prediction(&mut alignment.quality, &r);
-                    }
-                    Err(_) if interim => {}
-                    result => apply(state, &mut alignment, result),
-                }
+                take(state, &mut alignment, result, interim);
                 return;
             }
             if clock.t() < state.next_count_t {
@@ -204,13 +197,7 @@ pub fn calibrate_headset(
                 Err(_) => {
                     let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
                     let result = calibrate(&state.headset, &mocap, &o);
-                    match result {
-                        Ok(r) if check && !o.good_enough(&r) => {
-                            set_prediction(&mut alignment.quality, &r)
-                        }
-                        Err(_) if check => {}
-                        result => apply(state, &mut alignment, result),
-                    }
+                    take(state, &mut alignment, result, check);
                 }
             }
         }
@@ -239,6 +226,23 @@ pub fn calibrate_headset(
             alignment.t_ho = filter.t_ho.map(|t| iso_from_na(&t));
             alignment.status = CalibrationStatus::Tracking { samples: filter.samples };
         }
+    }
+}
+
+/// Takes a solve's answer; an `interim` one (a try of the pairs so far) only when it is good
+/// enough: otherwise its bound is shown, a refusal is let pass, and collection goes on.
+fn take(
+    state: &mut CalibrationState,
+    alignment: &mut WorldAlignment,
+    result: Result<Report, CalibrationError>,
+    interim: bool,
+) {
+    match result {
+        Ok(r) if interim && !state.options.good_enough(&r) => {
+            set_prediction(&mut alignment.quality, &r)
+        }
+        Err(_) if interim => {}
+        result => apply(state, alignment, result),
     }
 }
 
