@@ -175,3 +175,48 @@ fn random_bytes_a_foreign_mcap_and_a_damaged_chunk_are_refused_or_read_partly_wi
     assert!(matches!(Recording::read(b""), Err(ReadError::NotMcap(_))));
     assert!(Recording::read(b"\x89MCAP0\r\n").is_err());
 }
+
+/// A copy of the recording at `path` with its run message's `format` and `participant` set.
+fn with_run(path: &std::path::Path, format: u64, participant: u64, name: &str) -> Vec<u8> {
+    let bytes = std::fs::read(path).unwrap();
+    let out = temp(name);
+    {
+        let mut w =
+            mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&out).unwrap()))
+                .unwrap();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let mut m = m.unwrap();
+            if m.channel.topic == "/holospray/run" {
+                let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                v["format"] = format.into();
+                v["participant"] = participant.into();
+                m.data = serde_json::to_vec(&v).unwrap().into();
+            }
+            w.write(&m).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    std::fs::read(out).unwrap()
+}
+
+#[test]
+fn the_recording_numbers_participants_from_1_and_still_reads_format_1() {
+    let (_, path) = recorded("area", "manual", 3, "numbering.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    let run = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .find(|m| m.channel.topic == "/holospray/run")
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&run.data).unwrap();
+    assert_eq!((v["format"].as_u64(), v["participant"].as_u64()), (Some(2), Some(1)), "{v}");
+    assert_eq!(Recording::open(&path).unwrap().run.participant, 0, "read back as the index");
+    // Format 1 numbered from 0.
+    let old = Recording::read(&with_run(&path, 1, 4, "format1.mcap")).unwrap();
+    assert_eq!(old.run.participant, 4);
+    assert_eq!(Recording::read(&with_run(&path, 2, 5, "format2.mcap")).unwrap().run.participant, 4);
+    for (format, participant, says) in [(2, 0, "participant 0"), (9, 1, "format 9")] {
+        let e = Recording::read(&with_run(&path, format, participant, "bad.mcap")).unwrap_err();
+        assert!(matches!(e, ReadError::BadRun(_)) && e.to_string().contains(says), "{e}");
+    }
+}

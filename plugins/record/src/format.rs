@@ -41,12 +41,18 @@ pub const LOG: &str = "/log";
 /// The profile written in the MCAP header.
 pub const PROFILE: &str = "holospray";
 
+/// The version of [`Run`] written: 2 numbers participants from 1 (as `trials.csv`, file names and
+/// `metrics.json` do); 1, which the reader still accepts, numbered them from 0.
+pub const FORMAT: u32 = 2;
+
 /// The first message: what the run was.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Run {
     pub format: u32,
     pub holospray_version: String,
     pub config: holospray::config::Config,
+    /// In the file, the participant's number from 1 (from 0 in format 1); read back by
+    /// [`crate::reader`], the index from 0 that the simulation uses.
     pub participant: u32,
     pub traits_seed: Option<u64>,
     /// The simulated participant's traits, if one drove the trial (as `metrics.json` has them).

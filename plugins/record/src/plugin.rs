@@ -183,10 +183,10 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             .collect();
         let who = world.get_resource::<ParticipantInfo>().cloned().unwrap_or_default();
         let run = Run {
-            format: 1,
+            format: FORMAT,
             holospray_version: holospray::VERSION.into(),
             config: config.clone(),
-            participant: who.index,
+            participant: who.index + 1,
             traits_seed: who.traits_seed,
             participant_traits: who.traits,
             bodies,

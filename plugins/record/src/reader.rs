@@ -112,8 +112,26 @@ impl Recording {
                 topics.push(topic.to_string());
             }
             if topic == RUN {
-                let r: Run = serde_json::from_slice(&m.data)
+                let mut r: Run = serde_json::from_slice(&m.data)
                     .map_err(|e| ReadError::BadRun(e.to_string()))?;
+                // In memory the participant is an index from 0, as the simulation uses it.
+                r.participant = match (r.format, r.participant) {
+                    (1, p) => p,
+                    (FORMAT, p) if p >= 1 => p - 1,
+                    (FORMAT, _) => {
+                        return Err(ReadError::BadRun(
+                            "participant 0 in a format-2 recording, whose participants start at 1"
+                                .into(),
+                        ));
+                    }
+                    (f, _) => {
+                        return Err(ReadError::BadRun(format!(
+                            "format {f}, which this holospray {} does not know (it reads 1 and \
+                             {FORMAT}): replay it with the holospray that recorded it",
+                            holospray::VERSION
+                        )));
+                    }
+                };
                 run = Some(r);
                 continue;
             }
