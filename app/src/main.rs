@@ -528,6 +528,15 @@ fn run_and_write(
 }
 
 /// "1 participant", "18 participants".
+/// How the console shows a value that is undefined: the 10→90 % time of a trial whose final
+/// score is not positive, the SEM of one value. Files leave it empty (CSV) or `null` (JSON).
+const NOT_DEFINED: &str = "n/a";
+
+/// `v` to `digits` decimals, or [`NOT_DEFINED`].
+fn shown(v: f64, digits: usize) -> String {
+    if v.is_finite() { format!("{v:.digits$}") } else { NOT_DEFINED.into() }
+}
+
 fn participants_text(n: u32) -> String {
     if n == 1 { "1 participant".into() } else { format!("{n} participants") }
 }
@@ -1180,12 +1189,12 @@ fn run(command: Command) -> Result<(), String> {
                 let t = study::summarise(&rows, mode, None, "time_10_90_s");
                 let s = study::summarise(&rows, mode, None, "final_score");
                 holospray::outln!(
-                    "  {mode:<10}  {:.4} ({:.4} ± {:.4}) {:>+5.0} %   {:>6.1}               {:.3}",
+                    "  {mode:<10}  {:.4} ({:.4} ± {}) {:>+5.0} %   {:>6}               {:.3}",
                     m.median,
                     m.mean,
-                    m.sem,
+                    shown(m.sem, 4),
                     100.0 * (m.mean / manual - 1.0),
-                    t.median,
+                    shown(t.median, 1),
                     s.median
                 );
             }
@@ -1305,7 +1314,7 @@ fn print_summary(command: &str, m: &output::MetricsFile, out: &std::path::Path, 
         x.duration_s,
         x.spray_time_s
     );
-    let t1090 = x.time_10_90_s.map_or("n/a".to_string(), |t| format!("{t:.1} s"));
+    let t1090 = x.time_10_90_s.map_or(NOT_DEFINED.to_string(), |t| format!("{t:.1} s"));
     holospray::outln!(
         "  score {:.3}   MSE in target bbox {:.3}   10→90 % time {t1090}   coverage {:.1} %",
         x.score,

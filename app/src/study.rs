@@ -317,8 +317,14 @@ impl StudyState {
     }
 }
 
+/// A CSV cell: an undefined value (no 10→90 % time, the SEM of one value) is left empty, as
+/// spreadsheets, pandas and R read a missing value.
 fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x}"))
+}
+
+fn cell(v: f64) -> String {
+    opt(Some(v).filter(|x| x.is_finite()))
 }
 
 /// `trials.csv`: one row per trial, tidy. The NASA-TLX columns hold the form the participant
@@ -411,10 +417,11 @@ pub fn stats(values: &[f64]) -> Stats {
     v.sort_by(f64::total_cmp);
     let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
     let mean = v.iter().sum::<f64>() / n as f64;
+    // One value has no spread to speak of: its SEM is undefined, not 0.
     let sd = if n > 1 {
         (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
     } else {
-        0.0
+        f64::NAN
     };
     Stats { n, median, mean, sem: sd / (n as f64).sqrt() }
 }
@@ -458,9 +465,9 @@ pub fn summary_csv(rows: &[TrialRow]) -> String {
                     "{mode},{},{name},{},{},{},{}\n",
                     pattern.unwrap_or("all"),
                     st.n,
-                    st.median,
-                    st.mean,
-                    st.sem
+                    cell(st.median),
+                    cell(st.mean),
+                    cell(st.sem)
                 );
             }
         }

@@ -255,7 +255,7 @@ impl BarChart {
         let ymax = self
             .series
             .iter()
-            .flat_map(|s| s.2.iter().map(|(v, e)| v + e))
+            .flat_map(|s| s.2.iter().map(|(v, e)| v + if e.is_finite() { *e } else { 0.0 }))
             .filter(|v| v.is_finite())
             .fold(0.0f64, f64::max)
             .max(1e-9);
@@ -316,6 +316,9 @@ impl BarChart {
                     for y in py(value)..top + ph {
                         put(&mut img, x, y, *colour);
                     }
+                }
+                if !err.is_finite() {
+                    continue; // one value: no error bar
                 }
                 let cx = x0 + bw / 2;
                 let (ylo, yhi) = (py((value - err).max(0.0)), py(value + err));

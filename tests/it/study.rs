@@ -24,6 +24,12 @@ fn stats_of_a_hand_computed_case() {
     assert_eq!((s.n, s.median, s.mean), (4, 2.5, 4.0));
     // sd = sqrt(((9 + 4 + 1 + 36) / 3)) = sqrt(50/3); sem = sd / 2
     assert!((s.sem - (50.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+    // One value: its median and mean, no SEM; none: nothing.
+    let one = stats(&[7.0]);
+    assert_eq!((one.n, one.median, one.mean), (1, 7.0, 7.0));
+    assert!(one.sem.is_nan());
+    let none = stats(&[f64::NAN]);
+    assert!(none.n == 0 && none.median.is_nan() && none.mean.is_nan());
 }
 
 #[test]
@@ -76,6 +82,7 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
         assert!(mine.windows(2).all(|w| w[0].traits == w[1].traits));
     }
     assert!(summary_csv(&a).lines().count() > 1 + 3 * 4 * 5);
+    assert!(!summary_csv(&a).contains("NaN"), "undefined values are empty cells");
     assert!(figure(&a, "mse_bbox", "MSE", "MSE").starts_with(b"\x89PNG"));
     let other = run_study(&c, 3, 6, 2, None, None, |_, _| {}).unwrap();
     assert_ne!(trials_csv(&other, &none), csv);
