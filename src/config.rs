@@ -107,11 +107,37 @@ impl Default for RobotLinkConfig {
     }
 }
 
+/// The largest seed, 2⁵³ − 1: every seed holospray writes (trials.csv, metrics.json, the
+/// recordings) is below 2⁵³, where a double holds every whole number, so spreadsheets, R, pandas
+/// and JavaScript read it back exact.
+pub const MAX_SEED: u64 = (1 << 53) - 1;
+
+/// A seed from the command line: a whole number from 0 to [`MAX_SEED`].
+///
+/// ```
+/// use holospray::config::parse_seed;
+/// assert_eq!(parse_seed("42"), Ok(42));
+/// assert!(parse_seed("9007199254740992").unwrap_err().contains("2^53"));
+/// ```
+pub fn parse_seed(s: &str) -> Result<u64, String> {
+    let v: u64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a seed: give a whole number from 0 to {MAX_SEED}"))?;
+    if v > MAX_SEED {
+        return Err(format!(
+            "{v} is above the largest seed, {MAX_SEED} (2^53 - 1): seeds stay below 2^53 so \
+             that spreadsheets and R read them back exact"
+        ));
+    }
+    Ok(v)
+}
+
 /// Clock and run length.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
-    /// Seed of every random draw of the run.
+    /// Seed of every random draw of the run, at most [`MAX_SEED`].
     pub seed: u64,
     /// Fixed simulation rate, steps per second.
     pub timestep_hz: f64,
@@ -565,6 +591,13 @@ impl Config {
     /// Checks the values that would make a run meaningless, with what to change.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let mut problems = Vec::new();
+        if self.sim.seed > MAX_SEED {
+            problems.push(format!(
+                "sim.seed must be at most {MAX_SEED} (2^53 - 1) so that the files keep it exact \
+                 (it is {})",
+                self.sim.seed
+            ));
+        }
         let mut positive = |name: &str, v: f64| {
             if !(v.is_finite() && v > 0.0) {
                 problems.push(format!("{name} must be a positive number (it is {v})"));
@@ -768,6 +801,9 @@ mod tests {
         assert!(e.0.contains("sim.timestep_hz"), "{e}");
         let e = Config::from_toml_str("[participant]\nspeed_m_per_s = [0.3, 0.1]\n").unwrap_err();
         assert!(e.0.contains("participant.speed_m_per_s"), "{e}");
+        let e = Config::from_toml_str("[sim]\nseed = 9007199254740992\n").unwrap_err();
+        assert!(e.0.contains("sim.seed") && e.0.contains("2^53"), "{e}");
+        assert!(Config::from_toml_str("[sim]\nseed = 9007199254740991\n").is_ok());
     }
 }
 

@@ -30,7 +30,7 @@ struct TrialArgs {
     #[arg(long)]
     pattern: Option<String>,
     /// Seed (of the first trial; of the study with --study). Default from the configuration: 1.
-    #[arg(long)]
+    #[arg(long, value_parser = holospray::config::parse_seed)]
     seed: Option<u64>,
     /// Assistance mode (switchable in the mirror's window). Default from the configuration.
     #[arg(long)]
@@ -202,6 +202,10 @@ enum Command {
         /// Output directory.
         #[arg(long, value_name = "DIR", default_value = "live")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Do not record the trial.
         #[arg(long)]
         no_record: bool,
@@ -230,7 +234,7 @@ enum Command {
         pattern: Option<String>,
         /// Seed of every random draw (participant, mocap noise, spray). Default from the
         /// configuration: 1.
-        #[arg(long)]
+        #[arg(long, value_parser = holospray::config::parse_seed)]
         seed: Option<u64>,
         /// Longest trial in seconds (the participant usually stops earlier).
         #[arg(long, value_name = "S")]
@@ -238,6 +242,10 @@ enum Command {
         /// Output directory (created if missing).
         #[arg(long, value_name = "DIR", default_value = "out")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Assistance mode (default from the configuration: manual).
         #[arg(long)]
         mode: Option<String>,
@@ -248,7 +256,7 @@ enum Command {
         /// Draw the participant's traits from this study seed, as `holospray study --seed S`
         /// does (otherwise from --seed): with a trials.csv row's seed, mode, pattern and
         /// participant, this re-runs that row exactly.
-        #[arg(long, value_name = "S")]
+        #[arg(long, value_name = "S", value_parser = holospray::config::parse_seed)]
         study_seed: Option<u64>,
         /// Configuration file (TOML); missing fields keep the defaults of
         /// assets/holospray.toml.
@@ -283,6 +291,10 @@ enum Command {
         /// Folder of the trials' recordings.
         #[arg(long, value_name = "DIR", default_value = "mirror")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Do not record the trials.
         #[arg(long)]
         no_record: bool,
@@ -354,6 +366,10 @@ enum Command {
         /// Output directory.
         #[arg(long, value_name = "DIR", default_value = "replay")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Replay under this assistance mode instead of the recorded one(s).
         #[arg(long)]
         mode: Option<String>,
@@ -383,7 +399,7 @@ enum Command {
         #[arg(long)]
         pairs: Option<usize>,
         /// Seed of the simulated walk.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = holospray::config::parse_seed)]
         seed: u64,
         /// Print JSON (t_ho and t_ro as 4×4 row-major arrays, clock_offset_s, pairs,
         /// residual_mm, residual_mrad, and in simulation error_mm, error_mrad).
@@ -399,9 +415,15 @@ enum Command {
         #[arg(long, value_name = "S", requires = "simulate")]
         track: Option<f64>,
         /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
-        /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png.
+        /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png, with each walk's
+        /// outcomes in DIR/sweep.json. Ctrl-C starts no new walk, keeps the finished ones and
+        /// exits 2; --resume DIR then runs the rest.
         #[arg(long)]
         sweep: bool,
+        /// Go on with the interrupted sweep in DIR (its seed and configuration from
+        /// DIR/sweep.json): the folder then equals an uninterrupted sweep's.
+        #[arg(long, value_name = "DIR", requires = "sweep", conflicts_with_all = ["out", "overwrite", "seed", "config"])]
+        resume: Option<PathBuf>,
         /// Calibrate N walks of the second, independent walk generator for each of four clock
         /// offsets (in sync, +10, +37, −60 ms), written to DIR/walks.json with each walk's streams
         /// and its pairs at the true offset (for another tool, such as OpenCV's hand-eye
@@ -417,6 +439,10 @@ enum Command {
         /// Output directory of --sweep, --walks and --coverage.
         #[arg(long, value_name = "DIR", default_value = "out")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Configuration file (TOML).
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
@@ -438,11 +464,15 @@ enum Command {
         #[arg(long, default_value_t = 18, value_parser = clap::value_parser!(u32).range(1..))]
         participants: u32,
         /// Seed of the study (participants' traits, and each trial's randomness).
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = holospray::config::parse_seed)]
         seed: u64,
         /// Output directory.
         #[arg(long, value_name = "DIR", default_value = "study")]
         out: PathBuf,
+        /// Replace the results an earlier run left in the output folder (only the files it
+        /// wrote, as its manifest lists them); without it such a folder is refused.
+        #[arg(long)]
+        overwrite: bool,
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
@@ -459,7 +489,7 @@ enum Command {
         rerun: Option<Vec<String>>,
         /// Go on with the interrupted study in DIR (its participants, seed, configuration and
         /// recording as it was started), running the trials it lacks.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["participants", "seed", "out", "config", "no_record"])]
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["participants", "seed", "out", "overwrite", "config", "no_record"])]
         resume: Option<PathBuf>,
     },
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
@@ -528,6 +558,18 @@ fn run_and_write(
 }
 
 /// "1 participant", "18 participants".
+/// Claims `--out` for `command` (see [`holospray_app::out_dir`]): an earlier run's results are
+/// refused, or removed first with `--overwrite`.
+fn claim_out(
+    out: &std::path::Path,
+    command: &str,
+    overwrite: bool,
+    inputs: &[&std::path::Path],
+) -> Result<holospray_app::out_dir::OutDir, String> {
+    use holospray_app::out_dir::{Earlier, claim};
+    claim(out, command, if overwrite { Earlier::Overwrite } else { Earlier::Refuse }, inputs)
+}
+
 /// How the console shows a value that is undefined: the 10→90 % time of a trial whose final
 /// score is not positive, the SEM of one value. Files leave it empty (CSV) or `null` (JSON).
 const NOT_DEFINED: &str = "n/a";
@@ -557,8 +599,9 @@ fn main() -> ExitCode {
                 *first = Some(std::time::Instant::now());
                 holospray_app::INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
                 eprintln!(
-                    "\nholospray: interrupted: finishing the trial and its recording (Ctrl-C \
-                     again, a second or more later, to quit now)"
+                    "\nholospray: interrupted: stopping as the operator would, keeping what is \
+                     finished and closing the recordings (Ctrl-C again, a second or more later, \
+                     to quit now)"
                 );
             }
         }
@@ -578,6 +621,7 @@ fn run(command: Command) -> Result<(), String> {
             trial: TrialArgs { pattern, seed, mode, config },
             participant,
             out,
+            overwrite,
             no_record,
             no_headset,
             rerun,
@@ -594,7 +638,18 @@ fn run(command: Command) -> Result<(), String> {
             link: link_args,
             hl2ss: hl2ss_args,
         } => {
-            let _out = holospray_app::out_dir::claim(&out)?;
+            let inputs: Vec<&std::path::Path> = replay.iter().map(|p| p.as_path()).collect();
+            // A study at the mirror goes on in its folder session after session (each session
+            // keeps the other participants' rows); a plain session owns its folder.
+            let _out = match study {
+                Some(_) if !overwrite => holospray_app::out_dir::claim(
+                    &out,
+                    "mirror",
+                    holospray_app::out_dir::Earlier::Continue,
+                    &inputs,
+                )?,
+                _ => claim_out(&out, "mirror", overwrite, &inputs)?,
+            };
             // The flag counts from 1, the code from 0.
             let participant = participant - 1;
             use holospray_app::mirror_cmd::*;
@@ -703,13 +758,14 @@ fn run(command: Command) -> Result<(), String> {
         Command::Live {
             trial: TrialArgs { pattern, seed, mode, config },
             out,
+            overwrite,
             no_record,
             headset,
             link: link_args,
             duration,
             hl2ss: hl2ss_args,
         } => {
-            let _out = holospray_app::out_dir::claim(&out)?;
+            let _out = claim_out(&out, "live", overwrite, &[])?;
             if let Some(d) = duration
                 && !(d.is_finite() && d > 0.0)
             {
@@ -795,6 +851,7 @@ fn run(command: Command) -> Result<(), String> {
             seed,
             duration,
             out,
+            overwrite,
             mode,
             participant,
             study_seed,
@@ -803,7 +860,7 @@ fn run(command: Command) -> Result<(), String> {
             headset,
             rerun,
         } => {
-            let _out = holospray_app::out_dir::claim(&out)?;
+            let _out = claim_out(&out, "simulate", overwrite, &[])?;
             // The flag counts from 1, the code from 0.
             let participant = participant - 1;
             let rerun = rerun_sink(rerun)?;
@@ -841,8 +898,8 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Replay { recording, out, mode, rerun } => {
-            let _out = holospray_app::out_dir::claim(&out)?;
+        Command::Replay { recording, out, overwrite, mode, rerun } => {
+            let _out = claim_out(&out, "replay", overwrite, &[&recording])?;
             let rerun = rerun_sink(rerun)?;
             let rec = holospray_record::Recording::open(&recording)
                 .map_err(|e| format!("{}: {e}", recording.display()))?;
@@ -912,8 +969,8 @@ fn run(command: Command) -> Result<(), String> {
                             Some(serde_json::Value::Number(n)) => {
                                 format!("{:.4}", n.as_f64().unwrap_or(f64::NAN))
                             }
+                            Some(serde_json::Value::Null) | None => NOT_DEFINED.into(),
                             Some(other) => other.to_string(),
-                            None => "–".into(),
                         };
                         holospray::outln!(
                             "  {key:<24} {:>16} {:>16}",
@@ -942,16 +999,27 @@ fn run(command: Command) -> Result<(), String> {
             write_csv,
             track,
             sweep,
+            resume,
             walks,
             coverage,
             out,
+            overwrite,
             config,
         } => {
             use holospray_app::calibrate_cmd as cal;
             let cfg = load_config(config.as_deref(), None, None, None)?;
-            let _out = (sweep || walks.is_some() || coverage.is_some())
-                .then(|| holospray_app::out_dir::claim(&out))
-                .transpose()?;
+            let out = resume.clone().unwrap_or(out);
+            let _out = match &resume {
+                Some(_) => Some(holospray_app::out_dir::claim(
+                    &out,
+                    "calibrate",
+                    holospray_app::out_dir::Earlier::Continue,
+                    &[],
+                )?),
+                None => (sweep || walks.is_some() || coverage.is_some())
+                    .then(|| claim_out(&out, "calibrate", overwrite, &[]))
+                    .transpose()?,
+            };
             if let Some(n) = walks {
                 let rows = cal::independent_walks(&cfg, n, &out)?;
                 holospray::outln!(
@@ -1004,15 +1072,61 @@ fn run(command: Command) -> Result<(), String> {
                 return Ok(());
             }
             if sweep {
-                let counts = [50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000];
-                let reps = 10;
-                eprintln!("sweeping {} pair counts × {reps} simulated walks …", counts.len());
-                let rows = cal::sweep(&cfg, seed, &counts, reps);
+                use holospray_app::out_dir::write_file;
+                let mut state = match &resume {
+                    Some(dir) => {
+                        let path = dir.join("sweep.json");
+                        let text = std::fs::read_to_string(&path).map_err(|e| {
+                            format!(
+                                "cannot read {} ({e}): --resume needs the folder of a sweep \
+                                 that was interrupted",
+                                path.display()
+                            )
+                        })?;
+                        serde_json::from_str::<cal::SweepState>(&text).map_err(|e| {
+                            format!("{} is not a sweep's state: {e}", path.display())
+                        })?
+                    }
+                    None => cal::SweepState::new(
+                        &cfg,
+                        seed,
+                        &[50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000],
+                        10,
+                    ),
+                };
+                let reps = state.walks.len();
+                let save = |s: &cal::SweepState| -> Result<(), String> {
+                    let json = serde_json::to_string_pretty(s).map_err(|e| e.to_string())?;
+                    write_file(&out, "sweep.json", json.as_bytes())
+                };
+                save(&state)?;
+                eprintln!(
+                    "sweeping {} pair counts × {reps} simulated walks ({} to run) …",
+                    state.counts.len(),
+                    state.missing()
+                );
+                let mut failed = None;
+                cal::run_sweep(&mut state, &holospray_app::INTERRUPTED, |s| {
+                    if let Err(e) = save(s) {
+                        failed.get_or_insert(e);
+                    }
+                });
+                if let Some(e) = failed {
+                    return Err(e);
+                }
+                if state.missing() > 0 {
+                    return Err(format!(
+                        "the sweep was interrupted: {} of {reps} walks finished, kept in {}; \
+                         `holospray calibrate --sweep --resume {}` runs the rest",
+                        reps - state.missing(),
+                        out.join("sweep.json").display(),
+                        out.display()
+                    ));
+                }
+                let rows = cal::sweep_rows(&state);
                 let (csv, png) = (out.join("sweep.csv"), out.join("sweep.png"));
-                std::fs::write(&csv, cal::sweep_csv(&rows))
-                    .map_err(|e| format!("{}: {e}", csv.display()))?;
-                std::fs::write(&png, cal::sweep_png(&rows, reps))
-                    .map_err(|e| format!("{}: {e}", png.display()))?;
+                write_file(&out, "sweep.csv", cal::sweep_csv(&rows).as_bytes())?;
+                write_file(&out, "sweep.png", &cal::sweep_png(&rows, reps))?;
                 holospray::outln!(
                     "pairs  walk s  hologram error mm (mean ± sd)  predicted mm  mrad (mean ± sd)  refused"
                 );
@@ -1082,9 +1196,27 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Study { participants, seed, out, threads, config, no_record, rerun, resume } => {
+        Command::Study {
+            participants,
+            seed,
+            out,
+            overwrite,
+            threads,
+            config,
+            no_record,
+            rerun,
+            resume,
+        } => {
             let out = resume.clone().unwrap_or(out);
-            let _out = holospray_app::out_dir::claim(&out)?;
+            let _out = match resume {
+                Some(_) => holospray_app::out_dir::claim(
+                    &out,
+                    "study",
+                    holospray_app::out_dir::Earlier::Continue,
+                    &[],
+                )?,
+                None => claim_out(&out, "study", overwrite, &[])?,
+            };
             let rerun = rerun_sink(rerun)?;
             use holospray_app::study;
             use std::io::IsTerminal;
@@ -1144,13 +1276,9 @@ fn run(command: Command) -> Result<(), String> {
             if tty {
                 eprintln!();
             }
-            // The folder is claimed (and made) above; each file under a temporary name, then renamed: never half written.
-            let write = |name: &str, bytes: &[u8]| {
-                let (path, tmp) = (out.join(name), out.join(format!(".{name}.tmp")));
-                std::fs::write(&tmp, bytes)
-                    .and_then(|()| std::fs::rename(&tmp, &path))
-                    .map_err(|e| format!("{}: {e}", path.display()))
-            };
+            // The folder is claimed (and made) above; each file written whole or not at all.
+            let write =
+                |name: &str, bytes: &[u8]| holospray_app::out_dir::write_file(&out, name, bytes);
             let json = serde_json::to_string_pretty(&state).map_err(|e| e.to_string())?;
             write("study.json", json.as_bytes())?;
             write("trials.csv", study::trials_csv(&rows, &Default::default()).as_bytes())?;

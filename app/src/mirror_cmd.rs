@@ -341,11 +341,7 @@ impl MirrorStudy {
             ("tlx.csv", tlx),
             ("summary.csv", crate::study::summary_csv(&rows)),
         ] {
-            let path = self.out.join(name);
-            let tmp = self.out.join(format!(".{name}.tmp"));
-            std::fs::write(&tmp, text)
-                .and_then(|_| std::fs::rename(&tmp, &path))
-                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            crate::out_dir::write_file(&self.out, name, text.as_bytes())?;
         }
         Ok(())
     }

@@ -42,13 +42,15 @@ pub fn mode_order(p: u32, modes: &[&str]) -> Vec<String> {
     (0..n).map(|i| modes[(p as usize + i) % n].to_string()).collect()
 }
 
-/// A trial's own seed from the study's (SplitMix64 of the study seed and the trial's place).
+/// A trial's own seed from the study's: the top 53 bits of SplitMix64 of the study seed and the
+/// trial's place, so that it stays below 2⁵³ ([`holospray::config::MAX_SEED`]) and spreadsheets
+/// read it exact.
 pub fn trial_seed(study: u64, participant: u32, mode: usize, round: u32) -> u64 {
     let mut z = study ^ ((participant as u64) << 24) ^ ((mode as u64) << 12) ^ round as u64;
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    (z ^ (z >> 31)) >> 11
 }
 
 /// Every trial of a study of `participants`, in session order.

@@ -335,6 +335,30 @@ fn the_sweep_falls_with_pairs() {
     assert!(holospray_app::calibrate_cmd::sweep_png(&rows, 10).starts_with(b"\x89PNG"));
 }
 
+/// A sweep stopped after its first walk keeps that walk, and resumed from its saved state (as
+/// JSON, as `--resume` reads it) gives the uninterrupted sweep's rows.
+#[test]
+fn a_stopped_sweep_resumed_from_its_state_equals_an_uninterrupted_one() {
+    use holospray_app::calibrate_cmd::{SweepState, run_sweep, sweep, sweep_csv, sweep_rows};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let c = holospray::config::Config::default();
+    let counts = [50, 120];
+    let whole = sweep(&c, 2, &counts, 4);
+    let mut state = SweepState::new(&c, 2, &counts, 4);
+    let stop = AtomicBool::new(false);
+    let mut saved = Vec::new();
+    run_sweep(&mut state, &stop, |s| {
+        stop.store(true, Ordering::SeqCst);
+        saved.push(serde_json::to_string(s).unwrap());
+    });
+    assert!((1..4).contains(&(4 - state.missing())), "stopped part-way: {}", state.missing());
+    let mut back: SweepState = serde_json::from_str(saved.last().unwrap()).unwrap();
+    assert_eq!(back, state);
+    run_sweep(&mut back, &AtomicBool::new(false), |_| {});
+    assert_eq!(back.missing(), 0);
+    assert_eq!(sweep_csv(&sweep_rows(&back)), sweep_csv(&whole));
+}
+
 /// Ten simulated minutes of tracking after the batch, with the simulated headset's jumps (0.5 a
 /// minute) and drift: every jump detected within 0.5 s, no false detection, each recovery
 /// measured; with the jumps off, no detection in ten minutes.

@@ -211,13 +211,13 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
                     .range(1..=1000),
                 );
                 ui.label("seed");
-                // Text, not a drag value: seeds are 64-bit and a drag value goes through f64.
+                // Text, not a drag value: a drag value rounds through its own float steps.
                 let r =
                     ui.add(egui::TextEdit::singleline(&mut draft.seed_text).desired_width(150.0));
-                match draft.seed_text.trim().parse::<u64>() {
+                match holospray::config::parse_seed(&draft.seed_text) {
                     Ok(s) => draft.seed = s,
-                    Err(_) => {
-                        r.on_hover_text("a seed is a whole number from 0 to 18446744073709551615");
+                    Err(e) => {
+                        r.on_hover_text(e);
                     }
                 }
             });
