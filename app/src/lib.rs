@@ -3,6 +3,7 @@
 //! is what the user runs.
 
 pub mod calibrate_cmd;
+pub mod cli;
 pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;
@@ -367,17 +368,16 @@ pub fn replay_app(
 pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// Steps `app` in real time (one step per `dt` of wall time; a slow step makes the trial run
-/// behind, not skip) until the trial has finished, `wall_s` seconds have passed or Ctrl-C;
-/// the last two stop it as the operator would, and it is then run to its end (particles land).
-pub fn run_in_real_time(app: &mut App, wall_s: Option<f64>) -> u64 {
+/// behind, not skip) until the trial has finished (the participant stopped, or
+/// `sim.max_duration_s` of trial time) or Ctrl-C, which stops it as the operator would; it is
+/// then run to its end (particles land).
+pub fn run_in_real_time(app: &mut App) -> u64 {
     let dt = app.world().resource::<TrialClock>().dt;
     let start = std::time::Instant::now();
     let mut steps = 0u64;
     while app.world().resource::<TrialState>().phase == TrialPhase::Running {
         let elapsed = start.elapsed().as_secs_f64();
-        if wall_s.is_some_and(|w| elapsed >= w)
-            || INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
-        {
+        if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
             let mut state = app.world_mut().resource_mut::<TrialState>();
             if state.stop_request.is_none() {
                 state.stop_request = Some(StopReason::Operator);

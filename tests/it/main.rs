@@ -2,6 +2,7 @@
 
 mod assist;
 mod calibration;
+mod cli;
 mod common;
 mod headset;
 mod hl2ss;

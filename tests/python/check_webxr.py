@@ -70,6 +70,12 @@ def main():
     if tls:
         assert any("SHA-256 fingerprint" in s for s in said), said
         assert any("made a self-signed certificate" in s for s in said), said
+    # The trial waits for the first headset: nothing runs while no page has joined.
+    started = time.monotonic()
+    time.sleep(2.0)
+    with open(os.path.join(work, "live.log")) as f:
+        log = f.read()
+    assert "waiting for the headset" in log and "connected after" not in log, log
     chrome = subprocess.Popen(
         ["chromium", "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
          "--enable-unsafe-swiftshader", "--window-size=800,600", f"--remote-debugging-port={devtools}",
@@ -144,9 +150,25 @@ def main():
         chrome.terminate()
         chrome.wait(timeout=20)
     # holospray finishes its trial and writes what the link saw.
+    stopped = time.monotonic()
     holo.send_signal(signal.SIGINT)
+    rest = holo.stdout.read()
     holo.wait(timeout=120)
     assert holo.returncode == 0, f"holospray exited with {holo.returncode}"
+    # A QR code only for an address a headset can open (off loopback, over HTTPS).
+    qr = any(c in rest for c in "█▀▄")
+    reachable = tls and not host.startswith("127.")
+    assert qr == reachable, f"QR code printed: {qr}, for {host} (tls {tls})"
+    if not reachable:
+        assert "for a headset on the network: --listen 0.0.0.0:" in rest, rest
+    with open(os.path.join(work, "live.log")) as f:
+        log = f.read()
+    waited = float(log.split("the headset connected after ")[1].split(" s")[0])
+    with open(os.path.join(out, "metrics.json")) as f:
+        trial_s = json.load(f)["duration_s"]
+    print(f"holospray waited {waited:.1f} s for the page; the trial ran {trial_s:.1f} s of the "
+          f"{stopped - started:.1f} s after the link started")
+    assert waited >= 2.0 and trial_s <= stopped - started - waited + 1.0, (waited, trial_s)
     with open(os.path.join(out, "headset_link.json")) as f:
         link = json.load(f)
     print("holospray:", {k: link[k] for k in ("poses_from_primary", "bytes_sent", "last_pose")})
