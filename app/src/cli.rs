@@ -402,11 +402,20 @@ pub enum Command {
         #[arg(long, default_value_t = 256)]
         atlas_size: u32,
     },
-    /// Write the built-in mannequin mesh (.obj or .glb, with its UV atlas) to paint your own
-    /// target masks over, or to start your own mesh from.
+    /// Write the built-in mannequin mesh (.obj or .glb, with its UV atlas) and its atlas layout
+    /// as a PNG, to paint your own target masks over, or to start your own mesh from.
+    ///
+    /// The layout (FILE's name with -atlas.png, e.g. mannequin-atlas.png) is the atlas at 4
+    /// pixels per texel: the surface grey, shaded by how much it faces up, with a contour line
+    /// every 5 cm of height, the front, back and head outlined and named in red. Paint the
+    /// target white on it and use the picture as the target pattern (target.pattern in the
+    /// configuration): every colour of the layout itself reads as not target.
     ExportMannequin {
         /// Output file; its extension chooses the format (.obj or .glb).
         file: PathBuf,
+        /// Atlas resolution of the layout (as mannequin.atlas_size).
+        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
+        atlas_size: u32,
     },
 }
 

@@ -1006,22 +1006,39 @@ fn run(command: Command) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::ExportMannequin { file } => {
-            let mesh = holospray::domain::mesh::builtin_mannequin();
+        Command::ExportMannequin { file, atlas_size } => {
+            use holospray::domain::mesh::{BUILTIN_PARTS, builtin_mannequin, builtin_part_of};
+            let mesh = builtin_mannequin();
             let ext = file.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
             let bytes = match ext.as_str() {
                 "obj" => holospray::domain::mesh_io::write_obj(&mesh).into_bytes(),
                 "glb" => holospray::domain::mesh_io::write_glb(&mesh),
                 _ => return Err(format!("{}: use a .obj or .glb file name", file.display())),
             };
+            let atlas = holospray::domain::atlas::build_atlas(&mesh, atlas_size, atlas_size)
+                .map_err(|e| e.to_string())?;
+            let part_of = builtin_part_of(&atlas);
+            let layout = holospray::domain::dose_image::render_atlas_layout(
+                &atlas,
+                Some(&part_of),
+                &BUILTIN_PARTS,
+                4,
+            );
+            let stem = file.file_stem().and_then(|s| s.to_str()).unwrap_or("mannequin");
+            let png = file.with_file_name(format!("{stem}-atlas.png"));
             std::fs::write(&file, bytes).map_err(|e| format!("{}: {e}", file.display()))?;
+            std::fs::write(&png, layout.to_png()).map_err(|e| format!("{}: {e}", png.display()))?;
             holospray::outln!("{}: {} triangles", file.display(), mesh.triangles.len());
+            holospray::outln!(
+                "{}: the atlas layout ({atlas_size} × {atlas_size} texels, 4 px each): paint the \
+                 target white on it and give it as --pattern",
+                png.display()
+            );
             Ok(())
         }
     }
 }
 
-/// Starts the hl2ss link to the HoloLens 2 (its standard ports).
 /// Waits until the first headset has connected (a WebXR page joined, hl2ss head poses came
 /// in), saying so on stderr; head poses from before the trial are dropped. Ctrl-C ends the wait
 /// with no trial run.
@@ -1071,6 +1088,7 @@ fn wait_for_headset(
     }
 }
 
+/// Starts the hl2ss link to the HoloLens 2 (its standard ports).
 fn hl2ss_link(
     args: &Hl2ssArgs,
 ) -> Result<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>, String> {

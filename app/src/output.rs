@@ -91,40 +91,19 @@ pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
             100.0 * m.coverage
         ),
     ];
-    // The built-in bust's parts: its atlas is one chart, the front the left half, the back the
-    // right half, the head (with the neck) at the top.
     let builtin = config.mannequin.mesh == "builtin";
-    let part_of: Option<Vec<u8>> = builtin.then(|| {
-        surface
-            .atlas
-            .texels
-            .iter()
-            .map(|t| {
-                if t.position[1] >= NECK_M {
-                    2
-                } else if t.ix < surface.atlas.width / 2 {
-                    0
-                } else {
-                    1
-                }
-            })
-            .collect()
-    });
+    let part_of = builtin.then(|| holospray::domain::mesh::builtin_part_of(&surface.atlas));
     let labels = DoseLabels {
         title,
         t_ml_per_m2: config.target.dose_ml_per_m2,
         part_of: part_of.as_deref(),
-        parts: &["FRONT", "BACK", "HEAD"],
+        parts: &holospray::domain::mesh::BUILTIN_PARTS,
         note: builtin
             .then(|| "SEAM: THE LEFT AND RIGHT EDGES MEET DOWN THE RIGHT SIDE".to_string()),
     };
     render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale, &labels)
         .to_png()
 }
-
-/// Where the built-in bust's neck begins, metres above its waist: above it, the dose picture's
-/// "HEAD".
-const NECK_M: f32 = 0.53;
 
 /// The fields where two metric sets (as JSON) differ, as `key: a → b`; empty when identical.
 pub fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {

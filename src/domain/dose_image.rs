@@ -154,6 +154,61 @@ pub fn render_dose_map(
     img
 }
 
+/// The atlas's layout, to paint a target mask on: `scale` pixels per texel; the cells that
+/// cover the surface grey, shaded by how much they face up (`g = 40 + 60·(1 + n_y)/2`, so
+/// shoulders, chin and crown stand out), with a contour line every [`LAYOUT_CONTOUR_M`] of
+/// height; the rest black; the parts outlined and named in [`LAYOUT_INK`]. Every colour is below
+/// the 50 % luminance at which a mask pixel counts as target, so the picture read as a mask is
+/// empty, and what is painted white (or any light colour) on it is the target
+/// ([`super::mask::TargetMask::from_png`] resamples it to the atlas).
+#[must_use]
+pub fn render_atlas_layout(
+    atlas: &Atlas,
+    part_of: Option<&[u8]>,
+    names: &[&str],
+    scale: u32,
+) -> RgbImage {
+    let (w, h) = (atlas.width * scale, atlas.height * scale);
+    let mut img = RgbImage::new(w, h, [0, 0, 0]);
+    for t in &atlas.texels {
+        let g = (40.0 + 30.0 * (1.0 + t.normal[1].clamp(-1.0, 1.0))).round() as u8;
+        img.fill_rect(t.ix * scale, t.iy * scale, scale, scale, [g, g, g]);
+    }
+    let band = |ix: u32, iy: u32| {
+        atlas
+            .at(ix, iy)
+            .map(|k| (atlas.texels[k as usize].position[1] / LAYOUT_CONTOUR_M).floor() as i32)
+    };
+    for iy in 0..atlas.height {
+        for ix in 0..atlas.width {
+            let here = band(ix, iy);
+            if here.is_some()
+                && iy + 1 < atlas.height
+                && band(ix, iy + 1).is_some_and(|b| Some(b) != here)
+            {
+                img.fill_rect(ix * scale, (iy + 1) * scale, scale, 1, LAYOUT_CONTOUR);
+            }
+            if here.is_some()
+                && ix + 1 < atlas.width
+                && band(ix + 1, iy).is_some_and(|b| Some(b) != here)
+            {
+                img.fill_rect((ix + 1) * scale, iy * scale, 1, scale, LAYOUT_CONTOUR);
+            }
+        }
+    }
+    if let Some(part_of) = part_of {
+        outline_parts_in(&mut img, atlas, part_of, scale, 0, names, LAYOUT_INK);
+    }
+    img
+}
+
+/// The height between the layout's contour lines, metres.
+pub const LAYOUT_CONTOUR_M: f32 = 0.05;
+/// The contour lines' colour.
+pub const LAYOUT_CONTOUR: Srgb8 = [20, 20, 20];
+/// The layout's outlines and names (luminance 29 %).
+pub const LAYOUT_INK: Srgb8 = [200, 40, 40];
+
 /// Draws the boundaries between the atlas's parts (a cell whose part differs from its right or
 /// lower neighbour's) and each part's name at its cells' middle.
 fn outline_parts(
@@ -164,16 +219,27 @@ fn outline_parts(
     top: u32,
     names: &[&str],
 ) {
-    const INK: Srgb8 = [40, 40, 40];
+    outline_parts_in(img, atlas, part_of, scale, top, names, [40, 40, 40]);
+}
+
+fn outline_parts_in(
+    img: &mut RgbImage,
+    atlas: &Atlas,
+    part_of: &[u8],
+    scale: u32,
+    top: u32,
+    names: &[&str],
+    ink: Srgb8,
+) {
     let part = |ix: u32, iy: u32| atlas.at(ix, iy).and_then(|k| part_of.get(k as usize).copied());
     for iy in 0..atlas.height {
         for ix in 0..atlas.width {
             let here = part(ix, iy);
             if ix + 1 < atlas.width && part(ix + 1, iy) != here {
-                img.fill_rect((ix + 1) * scale, top + iy * scale, 2, scale, INK);
+                img.fill_rect((ix + 1) * scale, top + iy * scale, 2, scale, ink);
             }
             if iy + 1 < atlas.height && part(ix, iy + 1) != here {
-                img.fill_rect(ix * scale, top + (iy + 1) * scale, scale, 2, INK);
+                img.fill_rect(ix * scale, top + (iy + 1) * scale, scale, 2, ink);
             }
         }
     }
@@ -199,7 +265,7 @@ fn outline_parts(
             2,
             |px, py| {
                 if px >= 0 && py >= 0 {
-                    img.put(px as u32, py as u32, INK);
+                    img.put(px as u32, py as u32, ink);
                 }
             },
         );
@@ -223,6 +289,33 @@ mod tests {
     use super::*;
     use crate::domain::colour::{BLUE, GREEN, RED, WHITE};
     use crate::domain::mesh::SurfaceMesh;
+
+    /// The layout read as a mask is empty; the front painted white on it reads back as exactly
+    /// the front's texels.
+    #[test]
+    fn a_mask_painted_on_the_atlas_layout_reads_back_as_what_was_painted() {
+        use crate::domain::mask::{MaskError, TargetMask};
+        use crate::domain::mesh::{BUILTIN_PARTS, builtin_mannequin, builtin_part_of};
+        let atlas = crate::domain::atlas::build_atlas(&builtin_mannequin(), 64, 64).unwrap();
+        let part_of = builtin_part_of(&atlas);
+        let mut img = render_atlas_layout(&atlas, Some(&part_of), &BUILTIN_PARTS, 4);
+        assert_eq!((img.width, img.height), (256, 256));
+        let red = img.pixels.chunks(3).filter(|p| *p == LAYOUT_INK).count();
+        assert!(red > 500, "outlines and names drawn: {red} px");
+        assert_eq!(TargetMask::from_png(&img.to_png(), 64, 64), Err(MaskError::Empty));
+        for (t, &p) in atlas.texels.iter().zip(&part_of) {
+            if p == 0 {
+                img.fill_rect(t.ix * 4, t.iy * 4, 4, 4, [255, 255, 255]);
+            }
+        }
+        let mask = TargetMask::from_png(&img.to_png(), 64, 64).unwrap();
+        assert_eq!(mask.resampled_from, Some((256, 256)));
+        for (t, &p) in atlas.texels.iter().zip(&part_of) {
+            assert_eq!(mask.is_target(t.ix, t.iy), p == 0, "texel {} {}", t.ix, t.iy);
+        }
+        let painted = mask.target.iter().filter(|&&x| x).count();
+        assert_eq!(painted, part_of.iter().filter(|&&p| p == 0).count());
+    }
 
     #[test]
     fn texels_are_painted_in_their_colours() {
