@@ -42,7 +42,10 @@ use holospray::convert::{iso, to_parry};
 use holospray::domain::rng::{Stream, stream};
 use holospray::domain::spray::{NozzleFrame, sample_offset};
 use holospray::systems::IngestSystems;
-use holospray_app::{RunOptions, core_app, finish_headless, headless_app, load_scene, run_to_end};
+use holospray_app::{
+    Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, core_app, finish_headless,
+    load_scene, run_to_end,
+};
 use parry3d::query::Ray;
 use parry3d::shape::CompositeShapeRef;
 use std::hint::black_box;
@@ -238,7 +241,7 @@ fn trial(c: &mut Criterion) {
         config.target.pattern = pattern.into();
         let scene = load_scene(&config).unwrap();
         let t0 = Instant::now();
-        let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
+        let mut app = TrialSetup::new(&config, &scene, Source::default()).build_app().unwrap();
         run_to_end(&mut app);
         let wall = t0.elapsed().as_secs_f64();
         let sim = app.world().resource::<TrialState>().t_stop.unwrap_or(0.0);
@@ -271,13 +274,13 @@ fn outputs(c: &mut Criterion) {
     std::fs::create_dir_all(&dir).unwrap();
     let variants = ["none", "mcap", "mcap_and_rerun"];
     let build = |variant: &str| {
-        let options = RunOptions {
-            record: (variant != "none").then(|| dir.join(format!("{variant}.mcap"))),
-            rerun: (variant == "mcap_and_rerun")
-                .then(|| holospray_rerun::RerunSink::Save(dir.join(format!("{variant}.rrd")))),
-            ..Default::default()
-        };
-        headless_app(&config, &scene, options).unwrap()
+        let rerun = (variant == "mcap_and_rerun")
+            .then(|| holospray_rerun::RerunSink::Save(dir.join(format!("{variant}.rrd"))));
+        TrialSetup::new(&config, &scene, Source::default())
+            .recorded((variant != "none").then(|| dir.join(format!("{variant}.mcap"))))
+            .with_rerun(rerun.as_ref())
+            .and_then(TrialSetup::build_app)
+            .unwrap()
     };
     // Setup excluded; closing the files (the writers' last work) included.
     let mut g = c.benchmark_group("outputs");
@@ -500,8 +503,11 @@ fn headset(_c: &mut Criterion) {
         });
         let addr = link.as_ref().map(|l| l.0.addr);
         let server = link.as_ref().map(|l| l.0.clone());
-        let options = RunOptions { link, ..Default::default() };
-        let mut app = headless_app(&config, &scene, options).unwrap();
+        let headset = link.map_or(SimHeadset::None, |(server, token)| {
+            SimHeadset::Real(RealHeadset::WebXr { server, token })
+        });
+        let source = Source::Simulated { mover: Mover::default(), headset, robot: Actuator::Model };
+        let mut app = TrialSetup::new(&config, &scene, source).build_app().unwrap();
         app.update();
         let handles: Vec<_> =
             (0..clients.unwrap_or(0)).map(|_| link_client(addr.unwrap(), token.clone())).collect();
@@ -661,8 +667,8 @@ fn vrpn(_c: &mut Criterion) {
         ..Default::default()
     });
     let scene = load_scene(&config).unwrap();
-    let options = RunOptions { lab: holospray_app::lab_links(&config), ..Default::default() };
-    let mut app = headless_app(&config, &scene, options).unwrap();
+    let source = holospray_app::lab_links(&config).source(None);
+    let mut app = TrialSetup::new(&config, &scene, source).build_app().unwrap();
     let dt = app.world().resource::<TrialClock>().dt;
     // Every sample: its write → the end of the first step whose body has it; and per step,
     // the age of the newest pose (from its write); the newest's read off the socket.

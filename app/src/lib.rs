@@ -8,16 +8,19 @@ pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;
 pub mod study;
+pub mod trial;
+
+pub use trial::{
+    Actuator, Mover, Outputs, RealHeadset, SimHeadset, Source, TrialPlugins, TrialSetup,
+};
 
 use bevy::app::App;
 use bevy::prelude::*;
-use bevy::time::{TimePlugin, TimeUpdateStrategy};
 use holospray::components::*;
 use holospray::config::Config;
 use holospray::domain::mask::{MaskError, TargetMask, builtin_png};
 use holospray::domain::mesh::{MeshError, builtin_mannequin};
 use holospray::domain::surface::Surface;
-use holospray::systems::HolosprayCorePlugin;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -97,35 +100,6 @@ pub fn load_scene(config: &Config) -> Result<Scene, SetupError> {
     Ok(Scene { surface, pattern })
 }
 
-/// Options of a headless run beyond the configuration.
-#[derive(Debug, Clone, Default)]
-pub struct RunOptions {
-    /// Index of the simulated participant (its own random streams and traits).
-    pub participant: u32,
-    /// Seed of the participant's traits (a study keeps one person across trials); `None`: the
-    /// run's seed.
-    pub traits_seed: Option<u64>,
-    /// Record the trial to this MCAP file.
-    pub record: Option<std::path::PathBuf>,
-    /// Log the trial to Rerun (a file, a spawned viewer, a running viewer).
-    pub rerun: Option<holospray_rerun::RerunSink>,
-    /// Add the simulated headset and its calibration: the wearer does the calibration walk,
-    /// then steps up to the mannequin and watches its chest. The headset changes nothing of the spray or the metrics.
-    pub headset: bool,
-    /// The robot driven from a desk ([`holospray_sim::DeskDrivePlugin`], the mirror's mouse
-    /// and keyboard) instead of the simulated participant.
-    pub desk: bool,
-    /// Stream the trial to headsets over the built-in WebXR page: its server
-    /// ([`holospray_headset::start_server`]) and pairing token. Without `headset`, the headset
-    /// is the WebXR client's (its poses are `P_h`).
-    pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
-    /// Stream the trial to a HoloLens 2 running hl2ss (its head poses are `P_h`).
-    pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
-    /// The lab's hardware ([`lab_links`]): the motion capture over VRPN (it replaces the
-    /// simulated mocap and participant) and the robot over its serial link.
-    pub lab: LabLinks,
-}
-
 /// The lab's hardware links of a run (made outside the trial app, so the mirror's trials
 /// share them).
 #[derive(Clone, Default)]
@@ -140,6 +114,24 @@ impl std::fmt::Debug for LabLinks {
             .field("vrpn", &self.vrpn.as_ref().map(|v| v.config.server.clone()))
             .field("robot", &self.robot.as_ref().map(|r| r.port.clone()))
             .finish()
+    }
+}
+
+impl LabLinks {
+    /// The source of a trial on these links: the lab's motion capture when there is one
+    /// (with `headset`, and the robot's device when there is one), else the simulated
+    /// participant 0 with `headset` and the device.
+    #[must_use]
+    pub fn source(&self, headset: Option<RealHeadset>) -> Source {
+        let robot = self.robot.clone().map_or(Actuator::Model, Actuator::Serial);
+        match &self.vrpn {
+            Some(vrpn) => Source::Lab { vrpn: vrpn.clone(), headset, robot },
+            None => Source::Simulated {
+                mover: Mover::default(),
+                headset: headset.map_or(SimHeadset::None, SimHeadset::Real),
+                robot,
+            },
+        }
     }
 }
 
@@ -193,104 +185,16 @@ pub fn run_name(config: &Config, participant: u32) -> String {
     )
 }
 
-/// Adds the Rerun logger to `app` when `sink` is given; an unusable sink is refused before
-/// the run starts.
-pub fn add_rerun(
-    app: &mut App,
+/// The Rerun logger of a trial named `name`, its log opened, when `sink` is given; an unusable
+/// sink is refused before the run starts.
+pub fn open_rerun(
     sink: Option<&holospray_rerun::RerunSink>,
     name: &str,
-) -> Result<(), SetupError> {
-    if let Some(sink) = sink {
-        let stream = holospray_rerun::open_stream(sink, name).map_err(SetupError::Io)?;
-        let to_file = matches!(sink, holospray_rerun::RerunSink::Save(_));
-        app.add_plugins(holospray_rerun::RerunPlugin::new(stream, to_file));
-    }
-    Ok(())
-}
-
-/// A headless app for one simulated trial: core, deposition, assistance modes, simulated mocap
-/// and participant. It steps one fixed timestep per `update()`, as fast as the machine goes.
-pub fn headless_app(
-    config: &Config,
-    scene: &Scene,
-    options: RunOptions,
-) -> Result<App, SetupError> {
-    let mut app = core_app(config, scene);
-    if let Some(path) = &options.record {
-        app.add_plugins(holospray_record::RecordPlugin { path: path.clone() });
-    }
-    add_rerun(&mut app, options.rerun.as_ref(), &run_name(config, options.participant))?;
-    let live_mocap = options.lab.vrpn.is_some();
-    if let Some(link) = &options.lab.vrpn {
-        if options.headset {
-            return Err(SetupError::Config(
-                "with the live motion capture the headset must be a real one (--headset webxr \
-                 or hl2ss): the simulated headset's marker is not in the lab's mocap"
-                    .into(),
-            ));
-        }
-        let bodies =
-            config.lab.vrpn.as_ref().map(|v| v.bodies.iter().map(|b| b.body.clone()).collect());
-        app.add_plugins(holospray_lab::VrpnPlugin {
-            link: link.clone(),
-            bodies: bodies.unwrap_or_default(),
-        });
-    } else {
-        app.add_plugins(holospray_sim::SimMocapPlugin);
-        if options.desk {
-            app.add_plugins(holospray_sim::DeskDrivePlugin);
-        } else {
-            app.add_plugins(holospray_sim::SimParticipantPlugin {
-                participant: options.participant,
-                traits_seed: options.traits_seed,
-            });
-        }
-    }
-    if let Some(link) = &options.lab.robot {
-        // The handle's trigger is the device's when the person is real (live mocap); with a
-        // simulated participant the device only takes commands.
-        app.add_plugins(holospray_lab::RobotLinkPlugin {
-            link: link.clone(),
-            trigger_from_device: live_mocap,
-        });
-    }
-    if options.headset {
-        app.add_plugins((
-            holospray_sim::SimHeadsetPlugin::default(),
-            holospray_calibration::CalibrationPlugin,
-        ));
-    }
-    if options.headset && (options.link.is_some() || options.hl2ss.is_some()) {
-        return Err(SetupError::Config(
-            "the simulated headset and a real headset's link cannot share one trial: choose \
-             one headset"
-                .into(),
-        ));
-    }
-    let mocap_headset =
-        config.lab.vrpn.as_ref().is_some_and(|v| v.bodies.iter().any(|b| b.body == "headset"));
-    if (options.link.is_some() || options.hl2ss.is_some() || (live_mocap && mocap_headset))
-        && !options.headset
-    {
-        app.add_systems(
-            Startup,
-            holospray::systems::spawn_headset
-                .after(holospray::systems::spawn_scene)
-                .before(holospray_sim::attach_sim_mocap),
-        );
-    }
-    if let Some(config) = &options.hl2ss {
-        app.add_plugins(holospray_headset::Hl2ssPlugin { link: config.clone() });
-    }
-    if let Some((server, token)) = &options.link {
-        app.add_plugins(holospray_headset::HeadsetLinkPlugin {
-            transport: server.clone(),
-            token: token.clone(),
-        });
-    }
-    check_mode(&app, &config.assist.mode)?;
-    finish_headless(&mut app);
-    Ok(app)
+) -> Result<Option<holospray_rerun::RerunPlugin>, SetupError> {
+    let Some(sink) = sink else { return Ok(None) };
+    let stream = holospray_rerun::open_stream(sink, name).map_err(SetupError::Io)?;
+    let to_file = matches!(sink, holospray_rerun::RerunSink::Save(_));
+    Ok(Some(holospray_rerun::RerunPlugin::new(stream, to_file)))
 }
 
 /// Finishes a headless app: plugins' `finish` and `cleanup`, and every schedule on the
@@ -306,22 +210,12 @@ pub fn finish_headless(app: &mut App) {
     }
 }
 
-/// The headless app without sources: core, deposition and the assistance modes, stepping one
-/// fixed timestep per `update()`. Sources (simulated, replayed, live) are added on top; call
-/// [`finish_headless`] before the first `update()`.
+/// The headless app without sources: [`trial::TrialCorePlugins`] (the clock, the resources,
+/// core, deposition and the assistance modes), stepping one fixed timestep per `update()`.
+/// Sources are added on top; call [`finish_headless`] before the first `update()`.
 pub fn core_app(config: &Config, scene: &Scene) -> App {
     let mut app = App::new();
-    app.add_plugins(TimePlugin);
-    let dt = std::time::Duration::from_secs_f64(config.dt());
-    app.insert_resource(TimeUpdateStrategy::ManualDuration(dt))
-        .insert_resource(RunConfig(config.clone()))
-        .insert_resource(MannequinSurface(scene.surface.clone()))
-        .insert_resource(scene.pattern.clone())
-        .add_plugins((
-            HolosprayCorePlugin,
-            holospray_deposition::DepositionPlugin,
-            holospray_assist::AssistModesPlugin,
-        ));
+    app.add_plugins(trial::TrialCorePlugins { config: config.clone(), scene: scene.clone() });
     app
 }
 
@@ -336,31 +230,6 @@ pub fn check_mode(app: &App, mode: &str) -> Result<(), SetupError> {
             known: registry.modes.iter().map(|m| m.name.clone()).collect(),
         })
     }
-}
-
-/// A headless app that replays `recording` (its configuration, seed and inputs); under `mode`
-/// instead of the recorded modes when given.
-pub fn replay_app(
-    recording: std::sync::Arc<holospray_record::Recording>,
-    mode: Option<String>,
-    rerun: Option<&holospray_rerun::RerunSink>,
-) -> Result<App, SetupError> {
-    let config = recording.run.config.clone();
-    let scene = load_scene(&config)?;
-    let mut app = core_app(&config, &scene);
-    let name = format!(
-        "replay-{}{}",
-        run_name(&config, recording.run.participant),
-        mode.as_ref().map(|m| format!("-as-{m}")).unwrap_or_default()
-    );
-    add_rerun(&mut app, rerun, &name)?;
-    if !recording.headset.is_empty() {
-        app.add_plugins(holospray_calibration::CalibrationPlugin);
-    }
-    app.add_plugins(holospray_record::ReplayPlugin { recording, mode: mode.clone() });
-    check_mode(&app, mode.as_deref().unwrap_or(&config.assist.mode))?;
-    finish_headless(&mut app);
-    Ok(app)
 }
 
 /// Set by Ctrl-C: the running trial stops (as if the operator stopped it), finishes cleanly and

@@ -3,7 +3,9 @@
 use clap::Parser;
 use holospray::config::Config;
 use holospray_app::cli::{Cli, Command, Hl2ssArgs, LinkArgs, LiveTrialArgs, TrialArgs};
-use holospray_app::{RunOptions, headless_app, load_scene, output, run_to_end};
+use holospray_app::{
+    Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, load_scene, output, run_to_end,
+};
 use std::process::ExitCode;
 
 /// What the lab's links saw (`DIR/lab_links.json`), and a line each on the terminal.
@@ -292,19 +294,15 @@ fn run(command: Command) -> Result<(), String> {
             if !(at.is_finite() && at >= 0.0) {
                 return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
             }
-            let link = match headset.as_str() {
-                "webxr" => Some(webxr_link(&link_args)?),
-                _ => None,
+            let headset = match real_headset(&headset, &link_args, &hl2ss_args)? {
+                Some(h) => SimHeadset::Real(h),
+                None if no_headset => SimHeadset::None,
+                None => SimHeadset::Simulated,
             };
             let options = MirrorOptions {
                 record_dir: (!no_record).then(|| out.clone()),
                 rerun,
-                headset: !no_headset && headset == "sim",
-                link,
-                hl2ss: match headset.as_str() {
-                    "hl2ss" => Some(hl2ss_link(&hl2ss_args)?),
-                    _ => None,
-                },
+                headset,
                 lab: Default::default(),
             };
             // winit would panic without a display; say what to do instead.
@@ -373,7 +371,7 @@ fn run(command: Command) -> Result<(), String> {
                 && *m != runner.setup.mode
             {
                 let setup =
-                    holospray_mirror::TrialSetup { mode: m.clone(), ..runner.setup.clone() };
+                    holospray_mirror::TrialChoice { mode: m.clone(), ..runner.setup.clone() };
                 runner.restart(setup)?;
             }
             let steps = (at / runner.dt()).round() as u64;
@@ -410,27 +408,29 @@ fn run(command: Command) -> Result<(), String> {
                 cfg.sim.max_duration_s = d;
             }
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
-            let link = match headset.as_str() {
-                "webxr" => Some(webxr_link(&link_args)?),
-                _ => None,
-            };
-            let hl2ss = match headset.as_str() {
-                "hl2ss" => Some(hl2ss_link(&hl2ss_args)?),
-                _ => None,
-            };
-            if !start_now {
-                wait_for_headset(link.as_ref().map(|l| l.0.as_ref()), hl2ss.as_deref())?;
+            if cfg.lab.vrpn.is_some() && headset == "sim" {
+                return Err("with the live motion capture the headset must be a real one \
+                            (--headset webxr or hl2ss, or none): the simulated headset's marker \
+                            is not in the lab's mocap"
+                    .into());
             }
-            let options = RunOptions {
-                participant: 0,
-                traits_seed: None,
-                record: (!no_record).then(|| out.join("trial.mcap")),
-                rerun: None,
-                headset: headset == "sim",
-                desk: false,
-                link,
-                hl2ss,
-                lab: holospray_app::lab_links(&cfg),
+            let real = real_headset(&headset, &link_args, &hl2ss_args)?;
+            if !start_now {
+                wait_for_headset(real.as_ref())?;
+            }
+            let lab = holospray_app::lab_links(&cfg);
+            let robot = lab.robot.clone().map_or(Actuator::Model, Actuator::Serial);
+            let source = match lab.vrpn.clone() {
+                Some(vrpn) => Source::Lab { vrpn, headset: real, robot },
+                None => Source::Simulated {
+                    mover: Mover::default(),
+                    headset: match real {
+                        Some(h) => SimHeadset::Real(h),
+                        None if headset == "sim" => SimHeadset::Simulated,
+                        None => SimHeadset::None,
+                    },
+                    robot,
+                },
             };
             if let Some(v) = &cfg.lab.vrpn {
                 let names: Vec<_> =
@@ -444,7 +444,10 @@ fn run(command: Command) -> Result<(), String> {
             if let Some(r) = &cfg.lab.robot {
                 holospray::outln!("holospray: robot on {} at {} baud", r.port, r.baud);
             }
-            let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
+            let mut app = TrialSetup::new(&cfg, &scene, source)
+                .recorded((!no_record).then(|| out.join("trial.mcap")))
+                .build_app()
+                .map_err(|e| e.to_string())?;
             let started = std::time::Instant::now();
             use std::io::Write as _;
             let _ = std::io::stdout().flush();
@@ -511,18 +514,16 @@ fn run(command: Command) -> Result<(), String> {
             let started = std::time::Instant::now();
             let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
             let record = (!no_record).then(|| out.join("trial.mcap"));
-            let options = RunOptions {
-                participant,
-                traits_seed: study_seed,
-                record: record.clone(),
-                rerun: rerun.clone(),
-                headset,
-                desk: false,
-                link: None,
-                hl2ss: None,
-                lab: Default::default(),
+            let source = Source::Simulated {
+                mover: Mover::Participant { index: participant, traits_seed: study_seed },
+                headset: if headset { SimHeadset::Simulated } else { SimHeadset::None },
+                robot: Actuator::Model,
             };
-            let mut app = headless_app(&cfg, &scene, options).map_err(|e| e.to_string())?;
+            let mut app = TrialSetup::new(&cfg, &scene, source)
+                .recorded(record.clone())
+                .with_rerun(rerun.as_ref())
+                .and_then(TrialSetup::build_app)
+                .map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;
             let wall = started.elapsed().as_secs_f64();
             print_summary("simulate", &metrics, &out, wall);
@@ -561,7 +562,9 @@ fn run(command: Command) -> Result<(), String> {
             let recorded_mode = rec.run.config.assist.mode.clone();
             let rec = std::sync::Arc::new(rec);
             let participant = rec.run.participant;
-            let mut app = holospray_app::replay_app(rec, mode.clone(), rerun.as_ref())
+            let mut app = TrialSetup::replay(rec, mode.clone())
+                .and_then(|t| t.with_rerun(rerun.as_ref()))
+                .and_then(TrialSetup::build_app)
                 .map_err(|e| e.to_string())?;
             let metrics = run_and_write(&mut app, &out, participant)?;
             let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
@@ -1042,15 +1045,14 @@ fn run(command: Command) -> Result<(), String> {
 /// Waits until the first headset has connected (a WebXR page joined, hl2ss head poses came
 /// in), saying so on stderr; head poses from before the trial are dropped. Ctrl-C ends the wait
 /// with no trial run.
-fn wait_for_headset(
-    webxr: Option<&holospray_headset::server::Server>,
-    hl2ss: Option<&holospray_headset::hl2ss::link::Hl2ssLink>,
-) -> Result<(), String> {
+fn wait_for_headset(headset: Option<&RealHeadset>) -> Result<(), String> {
     use holospray_headset::transport::Transport as _;
     use std::io::IsTerminal as _;
-    if webxr.is_none() && hl2ss.is_none() {
-        return Ok(());
-    }
+    let (webxr, hl2ss) = match headset {
+        None => return Ok(()),
+        Some(RealHeadset::WebXr { server, .. }) => (Some(server.as_ref()), None),
+        Some(RealHeadset::Hl2ss(link)) => (None, Some(link.as_ref())),
+    };
     let started = std::time::Instant::now();
     let tty = std::io::stderr().is_terminal();
     eprintln!(
@@ -1086,6 +1088,23 @@ fn wait_for_headset(
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
+}
+
+/// The real headset `--headset` names (`webxr`, `hl2ss`), its link started; `None` for the
+/// others (`sim`, `none`).
+fn real_headset(
+    choice: &str,
+    link: &LinkArgs,
+    hl2ss: &Hl2ssArgs,
+) -> Result<Option<RealHeadset>, String> {
+    Ok(match choice {
+        "webxr" => {
+            let (server, token) = webxr_link(link)?;
+            Some(RealHeadset::WebXr { server, token })
+        }
+        "hl2ss" => Some(RealHeadset::Hl2ss(hl2ss_link(hl2ss)?)),
+        _ => None,
+    })
 }
 
 /// Starts the hl2ss link to the HoloLens 2 (its standard ports).

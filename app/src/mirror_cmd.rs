@@ -1,10 +1,10 @@
 //! `holospray mirror`: the desktop mirror on a simulated trial (the trials are the headless
 //! app's, built here, where every plugin is known).
 
-use crate::{RunOptions, SetupError, headless_app, load_scene};
+use crate::{Actuator, Mover, SetupError, SimHeadset, Source, TrialSetup, load_scene};
 use bevy::prelude::*;
 use holospray::config::Config;
-use holospray_mirror::{Capture, OutputClosers, TrialFactory, TrialRunner, TrialSetup};
+use holospray_mirror::{Capture, OutputClosers, TrialChoice, TrialFactory, TrialRunner};
 use std::path::PathBuf;
 
 /// What the mirror's trials are built with, beyond each trial's setup.
@@ -14,20 +14,17 @@ pub struct MirrorOptions {
     pub record_dir: Option<PathBuf>,
     /// Each trial logged to Rerun (a saved file gets the trial's name as a suffix).
     pub rerun: Option<holospray_rerun::RerunSink>,
-    /// The simulated headset and its calibration (the view through the headset needs them).
-    pub headset: bool,
-    /// Stream each trial to headsets over the built-in WebXR page (one server for the window,
-    /// so a headset stays connected across trials), with the pairing token.
-    pub link: Option<(std::sync::Arc<holospray_headset::server::Server>, String)>,
-    /// Stream each trial to a HoloLens 2 running hl2ss.
-    pub hl2ss: Option<std::sync::Arc<holospray_headset::hl2ss::link::Hl2ssLink>>,
+    /// The headset of the simulated trials: the simulated one and its calibration (the view
+    /// through the headset needs them), or a real one (one link for the window, so a headset
+    /// stays connected across trials), or none. The live source takes a real one only.
+    pub headset: SimHeadset,
     /// The lab's hardware, for the live source (empty for simulated trials).
     pub lab: crate::LabLinks,
 }
 
 /// The first trial's setup from a configuration.
-pub fn first_setup(config: &Config, participant: u32) -> TrialSetup {
-    TrialSetup {
+pub fn first_setup(config: &Config, participant: u32) -> TrialChoice {
+    TrialChoice {
         participant,
         pattern: config.target.pattern.clone(),
         mode: config.assist.mode.clone(),
@@ -38,7 +35,7 @@ pub fn first_setup(config: &Config, participant: u32) -> TrialSetup {
 }
 
 /// The file name of a mirror trial's recording.
-pub fn trial_file_name(setup: &TrialSetup) -> String {
+pub fn trial_file_name(setup: &TrialChoice) -> String {
     let pattern = std::path::Path::new(&setup.pattern)
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -51,8 +48,8 @@ pub fn trial_file_name(setup: &TrialSetup) -> String {
 }
 
 /// The first setup of a replay: the recorded trial's.
-pub fn replay_setup(rec: &holospray_record::Recording) -> TrialSetup {
-    TrialSetup {
+pub fn replay_setup(rec: &holospray_record::Recording) -> TrialChoice {
+    TrialChoice {
         participant: rec.run.participant,
         pattern: rec.run.config.target.pattern.clone(),
         mode: rec.run.config.assist.mode.clone(),
@@ -69,11 +66,13 @@ pub fn replay_factory(
     rec: std::sync::Arc<holospray_record::Recording>,
     rerun: Option<holospray_rerun::RerunSink>,
 ) -> TrialFactory {
-    Box::new(move |setup: &TrialSetup| {
+    Box::new(move |setup: &TrialChoice| {
         let recorded = &rec.run.config.assist.mode;
         let mode = (setup.mode != *recorded).then(|| setup.mode.clone());
         let sink = rerun.as_ref().map(|s| s.for_trial(&trial_file_name(setup)));
-        let mut app = crate::replay_app(rec.clone(), mode, sink.as_ref())
+        let mut app = TrialSetup::replay(rec.clone(), mode)
+            .and_then(|t| t.with_rerun(sink.as_ref()))
+            .and_then(TrialSetup::build_app)
             .map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
         Ok(app)
@@ -92,9 +91,9 @@ pub fn source_switch(
     // The lab's links are made the first time the live source is chosen, and kept (the
     // window's live trials share them).
     let lab = std::sync::Mutex::new(None::<crate::LabLinks>);
-    Box::new(move |source: &TrialSource, current: &TrialSetup| match source {
+    Box::new(move |source: &TrialSource, current: &TrialChoice| match source {
         TrialSource::Simulated => {
-            let setup = TrialSetup { number: current.number, ..current.clone() };
+            let setup = TrialChoice { number: current.number, ..current.clone() };
             let options = MirrorOptions { lab: Default::default(), ..options.clone() };
             Ok((trial_factory(base.clone(), options), setup))
         }
@@ -104,7 +103,7 @@ pub fn source_switch(
                             lab.toml (README, \"Live lab hardware\")"
                     .into());
             }
-            if options.headset && base.lab.vrpn.is_some() {
+            if matches!(options.headset, SimHeadset::Simulated) && base.lab.vrpn.is_some() {
                 return Err("the live motion capture needs a real headset: start the mirror \
                             with --headset webxr or hl2ss, or --no-headset"
                     .into());
@@ -113,7 +112,7 @@ pub fn source_switch(
                 let mut l = lab.lock().map_err(|_| "the lab links are unusable".to_string())?;
                 l.get_or_insert_with(|| crate::lab_links(&base)).clone()
             };
-            let setup = TrialSetup { number: current.number, ..current.clone() };
+            let setup = TrialChoice { number: current.number, ..current.clone() };
             let options = MirrorOptions { lab: links, ..options.clone() };
             Ok((trial_factory(base.clone(), options), setup))
         }
@@ -135,25 +134,40 @@ pub fn source_switch(
 
 /// Builds each trial as `simulate` would (same plugins, same seed → same trial).
 pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
-    Box::new(move |setup: &TrialSetup| {
+    Box::new(move |setup: &TrialChoice| {
         let mut config = base.clone();
         config.target.pattern = setup.pattern.clone();
         config.assist.mode = setup.mode.clone();
         config.sim.seed = setup.seed;
         let scene = load_scene(&config).map_err(|e| e.to_string())?;
         let name = trial_file_name(setup);
-        let run = RunOptions {
-            participant: setup.participant,
-            traits_seed: None,
-            record: options.record_dir.as_ref().map(|d| d.join(format!("{name}.mcap"))),
-            rerun: options.rerun.as_ref().map(|s| s.for_trial(&name)),
-            headset: options.headset,
-            desk: setup.driver == holospray_mirror::Driver::Desk,
-            link: options.link.clone(),
-            hl2ss: options.hl2ss.clone(),
-            lab: options.lab.clone(),
+        let robot = options.lab.robot.clone().map_or(Actuator::Model, Actuator::Serial);
+        let source = match (&options.lab.vrpn, &options.headset) {
+            (Some(vrpn), headset) => Source::Lab {
+                vrpn: vrpn.clone(),
+                headset: match headset {
+                    SimHeadset::Real(h) => Some(h.clone()),
+                    _ => None,
+                },
+                robot,
+            },
+            (None, headset) => Source::Simulated {
+                mover: match setup.driver {
+                    holospray_mirror::Driver::Desk => Mover::Desk { index: setup.participant },
+                    holospray_mirror::Driver::Participant => {
+                        Mover::Participant { index: setup.participant, traits_seed: None }
+                    }
+                },
+                headset: headset.clone(),
+                robot,
+            },
         };
-        let mut app = headless_app(&config, &scene, run).map_err(|e: SetupError| e.to_string())?;
+        let sink = options.rerun.as_ref().map(|s| s.for_trial(&name));
+        let mut app = TrialSetup::new(&config, &scene, source)
+            .recorded(options.record_dir.as_ref().map(|d| d.join(format!("{name}.mcap"))))
+            .with_rerun(sink.as_ref())
+            .and_then(TrialSetup::build_app)
+            .map_err(|e: SetupError| e.to_string())?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
         Ok(app)
     })
@@ -383,7 +397,7 @@ impl holospray_mirror::study::StudyBook for MirrorStudy {
         &self.listed
     }
 
-    fn build(&mut self, index: usize) -> Result<(App, TrialSetup), String> {
+    fn build(&mut self, index: usize) -> Result<(App, TrialChoice), String> {
         let spec = &self.specs[index];
         let scene = &self.scenes[spec.round as usize - 1];
         let dir = self.out.join("trials");
@@ -398,7 +412,7 @@ impl holospray_mirror::study::StudyBook for MirrorStudy {
             self.desk,
         )?;
         app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
-        let setup = TrialSetup {
+        let setup = TrialChoice {
             participant: spec.participant,
             pattern: spec.pattern.clone(),
             mode: spec.mode.clone(),

@@ -5,7 +5,7 @@
 //! Trials run headless on every core; the results are gathered in a fixed order, so the same
 //! seed gives the same files.
 
-use crate::{RunOptions, Scene, headless_app, load_scene, run_to_end};
+use crate::{Actuator, Mover, Scene, SimHeadset, Source, TrialSetup, load_scene, run_to_end};
 use holospray::components::StopReason;
 use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
@@ -127,18 +127,18 @@ pub fn trial_app(
     c.sim.seed = spec.seed;
     c.assist.mode = spec.mode.clone();
     c.target.pattern = spec.pattern.clone();
-    let options = RunOptions {
-        participant: spec.participant,
-        traits_seed: Some(study_seed),
-        record: record_dir.map(|d| d.join(recording_name(spec))),
-        rerun: rerun.map(|s| s.for_trial(recording_name(spec).trim_end_matches(".mcap"))),
-        headset: false,
-        desk,
-        link: None,
-        hl2ss: None,
-        lab: Default::default(),
+    let mover = if desk {
+        Mover::Desk { index: spec.participant }
+    } else {
+        Mover::Participant { index: spec.participant, traits_seed: Some(study_seed) }
     };
-    headless_app(&c, scene, options).map_err(|e| e.to_string())
+    let source = Source::Simulated { mover, headset: SimHeadset::None, robot: Actuator::Model };
+    let sink = rerun.map(|s| s.for_trial(recording_name(spec).trim_end_matches(".mcap")));
+    TrialSetup::new(&c, scene, source)
+        .recorded(record_dir.map(|d| d.join(recording_name(spec))))
+        .with_rerun(sink.as_ref())
+        .and_then(TrialSetup::build_app)
+        .map_err(|e| e.to_string())
 }
 
 /// The results of a finished trial of the study.

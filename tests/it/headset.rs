@@ -4,7 +4,7 @@
 
 use holospray::components::*;
 use holospray::config::Config;
-use holospray_app::{RunOptions, headless_app, load_scene};
+use holospray_app::{Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, load_scene};
 use holospray_headset::HeadsetLink;
 use holospray_headset::protocol::{KIND_MESH, TexelRect};
 use holospray_headset::transport::Transport as _;
@@ -23,8 +23,9 @@ fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::ap
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions { link: Some((server, TOKEN.into())), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let headset = SimHeadset::Real(RealHeadset::WebXr { server, token: TOKEN.into() });
+    let source = Source::Simulated { mover: Mover::default(), headset, robot: Actuator::Model };
+    let mut app = TrialSetup::new(&c, &scene, source).build_app().unwrap();
     app.update();
     app
 }
@@ -298,8 +299,12 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
     let mut c = Config::default();
     c.sim.max_duration_s = 30.0;
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions { headset: true, ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let source = Source::Simulated {
+        mover: Mover::default(),
+        headset: SimHeadset::Simulated,
+        robot: Actuator::Model,
+    };
+    let mut app = TrialSetup::new(&c, &scene, source).build_app().unwrap();
     // In: while the trial runs, every headset report goes through the link (the headset
     // reports at its rate from t = 0); a stopped trial leaves them to the next.
     while app.world().resource::<TrialState>().phase == TrialPhase::Running {

@@ -4,7 +4,7 @@
 use bevy::prelude::With;
 use holospray::components::*;
 use holospray::config::Config;
-use holospray_app::{RunOptions, headless_app, load_scene};
+use holospray_app::{Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, load_scene};
 use holospray_headset::Hl2ssState;
 use holospray_headset::hl2ss::emulator::{EmuOptions, FrameReport, Hl2ssEmu, Obj};
 use holospray_headset::hl2ss::link::{COLOUR_STEP, DEFAULT_TEXTURE_BUDGET, Hl2ssLink};
@@ -21,8 +21,9 @@ const QUAD: u32 = 5;
 
 fn app_with(config: &Config, link: Hl2ssLink) -> bevy::app::App {
     let scene = load_scene(config).unwrap();
-    let options = RunOptions { hl2ss: Some(Arc::new(link)), ..Default::default() };
-    headless_app(config, &scene, options).unwrap()
+    let headset = SimHeadset::Real(RealHeadset::Hl2ss(Arc::new(link)));
+    let source = Source::Simulated { mover: Mover::default(), headset, robot: Actuator::Model };
+    TrialSetup::new(config, &scene, source).build_app().unwrap()
 }
 
 /// Steps `app` paced to `speed` × the wall clock until trial time `until` (or the trial's end),

@@ -4,7 +4,7 @@
 
 use holospray::components::*;
 use holospray::config::{Config, RobotLinkConfig, VrpnBody, VrpnConfig};
-use holospray_app::{RunOptions, headless_app, lab_links, load_scene};
+use holospray_app::{TrialSetup, lab_links, load_scene};
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -37,8 +37,7 @@ fn lab_config(port: u16, max_backoff_s: f64) -> Config {
 /// The headless app on the lab links of `c` (its mocap, no robot).
 fn live_app(c: &Config) -> bevy::app::App {
     let scene = load_scene(c).unwrap();
-    let options = RunOptions { lab: lab_links(c), ..Default::default() };
-    headless_app(c, &scene, options).unwrap()
+    TrialSetup::new(c, &scene, lab_links(c).source(None)).build_app().unwrap()
 }
 
 /// Steps `app` at about real time for `seconds`.
@@ -335,8 +334,8 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("live.mcap");
     let options =
-        RunOptions { lab: lab_links(&c), record: Some(path.clone()), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+        TrialSetup::new(&c, &scene, lab_links(&c).source(None)).recorded(Some(path.clone()));
+    let mut app = options.build_app().unwrap();
     run_for(&mut app, 0.5);
     assert!(emu.events("valve").is_empty(), "no trigger, no spray");
     emu.input.send("trigger 1".into()).unwrap();
@@ -366,7 +365,7 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     drop(app);
     server.join().unwrap();
     let rec = holospray_record::Recording::open(&path).unwrap();
-    let mut replay = holospray_app::replay_app(Arc::new(rec), None, None).unwrap();
+    let mut replay = TrialSetup::replay(Arc::new(rec), None).unwrap().build_app().unwrap();
     holospray_app::run_to_end(&mut replay);
     let again =
         serde_json::to_string(&holospray_app::output::metrics_file(replay.world(), 0)).unwrap();
@@ -385,9 +384,7 @@ fn the_mirror_shows_a_live_trial_from_the_lab_config() {
     let options = MirrorOptions {
         record_dir: None,
         rerun: None,
-        headset: false,
-        link: None,
-        hl2ss: None,
+        headset: holospray_app::SimHeadset::None,
         lab: Default::default(),
     };
     let plain = Config::default();

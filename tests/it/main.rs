@@ -4,6 +4,7 @@ mod assist;
 mod calibration;
 mod cli;
 mod common;
+mod composition;
 mod headset;
 mod hl2ss;
 mod lab;

@@ -4,7 +4,7 @@
 use holospray::components::*;
 use holospray::config::Config;
 use holospray_app::mirror_cmd::{MirrorOptions, first_setup, trial_factory};
-use holospray_app::{RunOptions, headless_app, load_scene, output, run_to_end};
+use holospray_app::{Source, TrialSetup, load_scene, output, run_to_end};
 use holospray_mirror::TrialRunner;
 
 fn config() -> Config {
@@ -18,9 +18,7 @@ fn mirror_options(record_dir: Option<std::path::PathBuf>) -> MirrorOptions {
     MirrorOptions {
         record_dir,
         rerun: None,
-        headset: false,
-        link: None,
-        hl2ss: None,
+        headset: holospray_app::SimHeadset::None,
         lab: Default::default(),
     }
 }
@@ -49,7 +47,7 @@ fn the_mirrors_trial_is_simulates_trial() {
         assert!(k < 100_000);
     }
     let scene = load_scene(&c).unwrap();
-    let mut plain = headless_app(&c, &scene, RunOptions::default()).unwrap();
+    let mut plain = TrialSetup::new(&c, &scene, Source::default()).build_app().unwrap();
     run_to_end(&mut plain);
     let json =
         |w: &bevy::prelude::World| serde_json::to_string(&output::metrics_file(w, 0)).unwrap();
@@ -129,8 +127,8 @@ fn a_replay_in_the_mirror_is_the_recorded_trial_and_another_mode_is_the_counterf
     let dir = std::env::temp_dir().join(format!("holospray-it-mirror-{}", std::process::id()));
     let path = dir.join("trial.mcap");
     let scene = load_scene(&c).unwrap();
-    let options = RunOptions { record: Some(path.clone()), ..Default::default() };
-    let mut recorded = headless_app(&c, &scene, options).unwrap();
+    let setup = TrialSetup::new(&c, &scene, Source::default()).recorded(Some(path.clone()));
+    let mut recorded = setup.build_app().unwrap();
     run_to_end(&mut recorded);
     let rec = std::sync::Arc::new(holospray_record::Recording::open(&path).unwrap());
     let recorded_json = rec.metrics.clone().expect("final metrics recorded");
@@ -152,7 +150,8 @@ fn a_replay_in_the_mirror_is_the_recorded_trial_and_another_mode_is_the_counterf
     let other = replay(Some("auto"));
     assert_ne!(other, recorded_json);
     // As `holospray replay --mode auto` gives it.
-    let mut cli = holospray_app::replay_app(rec.clone(), Some("auto".into()), None).unwrap();
+    let mut cli =
+        TrialSetup::replay(rec.clone(), Some("auto".into())).unwrap().build_app().unwrap();
     run_to_end(&mut cli);
     let cli = serde_json::to_value(&output::metrics_file(cli.world(), 0).metrics).unwrap();
     assert_eq!(other, cli);
@@ -173,7 +172,7 @@ fn the_desk_drives_the_robot_and_its_trial_replays() {
     let mut setup = first_setup(&c, 0);
     setup.driver = holospray_mirror::Driver::Desk;
     let desk = |trigger: bool, number: u32| {
-        let setup = holospray_mirror::TrialSetup { number, ..setup.clone() };
+        let setup = holospray_mirror::TrialChoice { number, ..setup.clone() };
         let mut r = TrialRunner::new(trial_factory(c.clone(), options.clone()), setup).unwrap();
         assert!(holospray_mirror::desk::is_desk_trial(&r));
         // Point at the chest from 1 m in front (the mannequin's frame), 12 cm stand-off.
@@ -230,7 +229,8 @@ fn the_desk_drives_the_robot_and_its_trial_replays() {
     assert_eq!(rec.metrics.clone().unwrap(), metrics);
     let traits = rec.run.participant_traits.clone().unwrap();
     assert_eq!(traits["driver"], "desk");
-    let mut replay = holospray_app::replay_app(std::sync::Arc::new(rec), None, None).unwrap();
+    let mut replay =
+        TrialSetup::replay(std::sync::Arc::new(rec), None).unwrap().build_app().unwrap();
     run_to_end(&mut replay);
     let replayed = serde_json::to_value(&output::metrics_file(replay.world(), 0).metrics).unwrap();
     assert_eq!(replayed, metrics, "the desk trial's replay differs");
@@ -252,8 +252,9 @@ fn the_source_is_chosen_in_the_window() {
     recorded_config.target.pattern = "strips".into();
     recorded_config.sim.seed = 7;
     let scene = load_scene(&recorded_config).unwrap();
-    let options = RunOptions { record: Some(path.clone()), ..Default::default() };
-    let mut recorded = headless_app(&recorded_config, &scene, options).unwrap();
+    let setup =
+        TrialSetup::new(&recorded_config, &scene, Source::default()).recorded(Some(path.clone()));
+    let mut recorded = setup.build_app().unwrap();
     run_to_end(&mut recorded);
     drop(recorded);
 

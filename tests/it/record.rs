@@ -1,7 +1,7 @@
 //! Recording and replay: exact replay, counterfactual replay, and bad files.
 
 use holospray::config::Config;
-use holospray_app::{RunOptions, headless_app, load_scene, output, replay_app, run_to_end};
+use holospray_app::{Source, TrialSetup, load_scene, output, run_to_end};
 use holospray_record::{ReadError, Recording};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,8 +21,8 @@ fn recorded(pattern: &str, mode: &str, seed: u64, name: &str) -> (String, PathBu
     c.sim.max_duration_s = 8.0;
     let scene = load_scene(&c).unwrap();
     let path = temp(name);
-    let options = RunOptions { record: Some(path.clone()), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let setup = TrialSetup::new(&c, &scene, Source::default()).recorded(Some(path.clone()));
+    let mut app = setup.build_app().unwrap();
     run_to_end(&mut app);
     assert_eq!(holospray_app::recording_error(&app), None);
     let m = output::metrics_file(app.world(), 0);
@@ -31,7 +31,8 @@ fn recorded(pattern: &str, mode: &str, seed: u64, name: &str) -> (String, PathBu
 
 fn replayed(rec: Recording, mode: Option<&str>) -> (String, output::MetricsFile) {
     let participant = rec.run.participant;
-    let mut app = replay_app(Arc::new(rec), mode.map(String::from), None).unwrap();
+    let mut app =
+        TrialSetup::replay(Arc::new(rec), mode.map(String::from)).unwrap().build_app().unwrap();
     run_to_end(&mut app);
     let m = output::metrics_file(app.world(), participant);
     (serde_json::to_string_pretty(&m).unwrap(), m)
@@ -62,12 +63,9 @@ fn files_closing_after_the_last_frame_are_whole_when_the_app_goes() {
     c.sim.max_duration_s = 4.0;
     let scene = load_scene(&c).unwrap();
     let (mcap, rrd) = (temp("dropped.mcap"), temp("dropped.rrd"));
-    let options = RunOptions {
-        record: Some(mcap.clone()),
-        rerun: Some(holospray_rerun::RerunSink::Save(rrd.clone())),
-        ..Default::default()
-    };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let sink = holospray_rerun::RerunSink::Save(rrd.clone());
+    let setup = TrialSetup::new(&c, &scene, Source::default()).recorded(Some(mcap.clone()));
+    let mut app = setup.with_rerun(Some(&sink)).unwrap().build_app().unwrap();
     use holospray::components::{TrialPhase, TrialState};
     let mut steps = 0;
     while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < 2000 {

@@ -2,7 +2,7 @@
 
 use holospray::config::Config;
 use holospray::domain::mask::builtin_png;
-use holospray_app::{SetupError, headless_app, load_scene};
+use holospray_app::{SetupError, Source, TrialSetup, load_scene};
 use std::path::PathBuf;
 
 fn temp(name: &str) -> PathBuf {
@@ -96,6 +96,6 @@ fn an_unknown_mode_names_the_ones_there_are() {
     let mut c = Config::default();
     c.assist.mode = "telepathic".into();
     let scene = load_scene(&c).unwrap();
-    let e = headless_app(&c, &scene, Default::default()).err().unwrap().to_string();
+    let e = TrialSetup::new(&c, &scene, Source::default()).build_app().err().unwrap().to_string();
     assert!(e.contains("telepathic") && e.contains("manual"), "{e}");
 }

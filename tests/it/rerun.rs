@@ -4,7 +4,7 @@
 use holospray::components::*;
 use holospray::config::Config;
 use holospray::domain::colour::dose_colour;
-use holospray_app::{RunOptions, headless_app, load_scene, output, run_to_end};
+use holospray_app::{Source, TrialSetup, load_scene, output, run_to_end};
 use holospray_rerun::{RerunSink, RerunState};
 use std::path::PathBuf;
 
@@ -26,8 +26,8 @@ fn logging_changes_nothing_of_the_trial_and_closes_its_file() {
     let c = short();
     let scene = load_scene(&c).unwrap();
     let run = |rerun: Option<RerunSink>| {
-        let options = RunOptions { rerun, ..Default::default() };
-        let mut app = headless_app(&c, &scene, options).unwrap();
+        let setup = TrialSetup::new(&c, &scene, Source::default());
+        let mut app = setup.with_rerun(rerun.as_ref()).unwrap().build_app().unwrap();
         run_to_end(&mut app);
         assert_eq!(holospray_app::rerun_error(&app), None);
         app
@@ -56,9 +56,9 @@ fn the_logged_texture_is_the_dose_colours_of_every_texel() {
     let mut c = short();
     c.target.pattern = "strips".into();
     let scene = load_scene(&c).unwrap();
-    let options =
-        RunOptions { rerun: Some(RerunSink::Save(temp("texture.rrd"))), ..Default::default() };
-    let mut app = headless_app(&c, &scene, options).unwrap();
+    let options = TrialSetup::new(&c, &scene, Source::default())
+        .with_rerun(Some(&RerunSink::Save(temp("texture.rrd"))));
+    let mut app = options.unwrap().build_app().unwrap();
     run_to_end(&mut app);
     let world = app.world();
     let doses = &world.resource::<DoseMirror>().0;
@@ -80,8 +80,8 @@ fn an_unusable_sink_is_refused_before_the_trial_with_what_to_do() {
     let c = short();
     let scene = load_scene(&c).unwrap();
     let refuse = |sink: RerunSink| {
-        let options = RunOptions { rerun: Some(sink), ..Default::default() };
-        match headless_app(&c, &scene, options) {
+        let setup = TrialSetup::new(&c, &scene, Source::default());
+        match setup.with_rerun(Some(&sink)).and_then(TrialSetup::build_app) {
             Ok(_) => panic!("accepted"),
             Err(e) => e.to_string(),
         }

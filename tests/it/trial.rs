@@ -4,7 +4,7 @@ use crate::common::*;
 use holospray::components::*;
 use holospray::config::Config;
 use holospray::domain::metrics::summarise;
-use holospray_app::{RunOptions, headless_app, load_scene, output, run_to_end};
+use holospray_app::{Source, TrialSetup, load_scene, output, run_to_end};
 
 fn short(pattern: &str, seed: u64, max_s: f64) -> Config {
     let mut c = Config::default();
@@ -17,7 +17,7 @@ fn short(pattern: &str, seed: u64, max_s: f64) -> Config {
 /// `metrics.json` and `dose.png` of one trial, as the CLI writes them.
 fn outputs(config: &Config) -> (String, Vec<u8>) {
     let scene = load_scene(config).unwrap();
-    let mut app = headless_app(config, &scene, RunOptions::default()).unwrap();
+    let mut app = TrialSetup::new(config, &scene, Source::default()).build_app().unwrap();
     run_to_end(&mut app);
     let m = output::metrics_file(app.world(), 0);
     (serde_json::to_string_pretty(&m).unwrap(), output::dose_png(app.world(), 0))
@@ -57,7 +57,7 @@ fn same_seed_same_bytes_other_seed_differs() {
 fn a_whole_trial_conserves_volume_and_its_running_score_matches_a_recount() {
     let config = short("strips", 3, 12.0);
     let scene = load_scene(&config).unwrap();
-    let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
+    let mut app = TrialSetup::new(&config, &scene, Source::default()).build_app().unwrap();
     let mut steps = 0;
     while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < 2000 {
         app.update();
@@ -93,7 +93,7 @@ fn the_participant_sprays_the_pattern_not_the_rest() {
     // Manual mode, area pattern: most liquid lands on target texels, and the score is positive.
     let config = short("area", 1, 60.0);
     let scene = load_scene(&config).unwrap();
-    let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
+    let mut app = TrialSetup::new(&config, &scene, Source::default()).build_app().unwrap();
     run_to_end(&mut app);
     let m = holospray::systems::trial_metrics(app.world());
     assert_eq!(m.stop_reason, Some(StopReason::ParticipantDone), "{m:?}");
@@ -106,7 +106,7 @@ fn the_participant_sprays_the_pattern_not_the_rest() {
 fn the_longest_trial_stops_the_participant() {
     let config = short("area", 1, 3.0);
     let scene = load_scene(&config).unwrap();
-    let mut app = headless_app(&config, &scene, RunOptions::default()).unwrap();
+    let mut app = TrialSetup::new(&config, &scene, Source::default()).build_app().unwrap();
     run_to_end(&mut app);
     let m = holospray::systems::trial_metrics(app.world());
     assert_eq!(m.stop_reason, Some(StopReason::MaxDuration));

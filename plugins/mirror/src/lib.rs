@@ -21,7 +21,7 @@ pub mod study;
 pub mod view;
 
 pub use capture::Capture;
-pub use runner::{Driver, OutputClosers, TrialFactory, TrialRunner, TrialSetup};
+pub use runner::{Driver, OutputClosers, TrialChoice, TrialFactory, TrialRunner};
 
 use bevy::prelude::*;
 use bevy::window::WindowResolution;

@@ -9,7 +9,7 @@ use holospray::components::*;
 
 /// What a trial is built from (the panels' "trial" section).
 #[derive(Debug, Clone, PartialEq)]
-pub struct TrialSetup {
+pub struct TrialChoice {
     /// The simulated participant's index.
     pub participant: u32,
     /// `area`, `strips`, `islands` or a mask PNG.
@@ -44,13 +44,13 @@ impl Driver {
 }
 
 /// Builds the trial app for a setup (given by the app crate, which knows every plugin).
-pub type TrialFactory = Box<dyn Fn(&TrialSetup) -> Result<App, String>>;
+pub type TrialFactory = Box<dyn Fn(&TrialChoice) -> Result<App, String>>;
 
 /// Makes the factory and the first setup for a source (given by the app crate): the
 /// panel's source choice. `current` is the setup shown now (a simulated source keeps its mode,
 /// participant, pattern and seed).
 pub type SourceSwitch =
-    Box<dyn Fn(&TrialSource, &TrialSetup) -> Result<(TrialFactory, TrialSetup), String>>;
+    Box<dyn Fn(&TrialSource, &TrialChoice) -> Result<(TrialFactory, TrialChoice), String>>;
 
 /// The most steps one frame runs: a slow frame makes the trial run slower than real time
 /// rather than the window freeze catching up.
@@ -72,7 +72,7 @@ pub enum TrialSource {
 /// The trial being shown, and how it is paced.
 pub struct TrialRunner {
     pub app: App,
-    pub setup: TrialSetup,
+    pub setup: TrialChoice,
     pub source: TrialSource,
     factory: TrialFactory,
     /// Simulated seconds per real second.
@@ -92,21 +92,21 @@ pub struct TrialRunner {
 
 impl TrialRunner {
     /// Builds the first trial.
-    pub fn new(factory: TrialFactory, setup: TrialSetup) -> Result<Self, String> {
+    pub fn new(factory: TrialFactory, setup: TrialChoice) -> Result<Self, String> {
         let app = factory(&setup)?;
         Ok(Self::with(app, setup, factory))
     }
 
     /// A runner on a trial built elsewhere (a study's: its trials come from its order, so a
     /// "new trial" is refused).
-    pub fn from_app(app: App, setup: TrialSetup) -> Self {
-        let factory: TrialFactory = Box::new(|_: &TrialSetup| {
+    pub fn from_app(app: App, setup: TrialChoice) -> Self {
+        let factory: TrialFactory = Box::new(|_: &TrialChoice| {
             Err("a study's trials come in its order: no other trial can be started".to_string())
         });
         Self::with(app, setup, factory)
     }
 
-    fn with(mut app: App, setup: TrialSetup, factory: TrialFactory) -> Self {
+    fn with(mut app: App, setup: TrialChoice, factory: TrialFactory) -> Self {
         prime(&mut app);
         Self {
             app,
@@ -135,7 +135,7 @@ impl TrialRunner {
     pub fn from_source(
         switch: SourceSwitch,
         source: TrialSource,
-        hint: TrialSetup,
+        hint: TrialChoice,
     ) -> Result<Self, String> {
         let (factory, setup) = switch(&source, &hint)?;
         let mut runner = Self::new(factory, setup)?;
@@ -213,7 +213,7 @@ impl TrialRunner {
     /// Replaces the trial with a new one built from `setup` (the old one is stopped and its
     /// recording closed first). On failure the old trial stays. A replay keeps the recording's
     /// participant, pattern and seed.
-    pub fn restart(&mut self, mut setup: TrialSetup) -> Result<(), String> {
+    pub fn restart(&mut self, mut setup: TrialChoice) -> Result<(), String> {
         setup.number = self.setup.number + 1;
         if let TrialSource::Replay(_) = self.source {
             setup.participant = self.setup.participant;
@@ -228,7 +228,7 @@ impl TrialRunner {
 
     /// Shows a trial built elsewhere (a study's next trial): the old one is stopped and its
     /// files closed; the new one's start-up is run.
-    pub fn show(&mut self, mut app: App, setup: TrialSetup) {
+    pub fn show(&mut self, mut app: App, setup: TrialChoice) {
         prime(&mut app);
         let mut old = std::mem::replace(&mut self.app, app);
         close(&mut old);

@@ -7,7 +7,7 @@
 //! crate gives a [`StudyBook`]. Every result is saved as soon as it exists (a trial when it
 //! finishes, a form when it is submitted), so closing the window loses nothing already done.
 
-use crate::runner::{TrialRunner, TrialSetup};
+use crate::runner::{TrialChoice, TrialRunner};
 use bevy::app::App;
 use bevy::prelude::World;
 use holospray::components::TrialPhase;
@@ -29,7 +29,7 @@ pub trait StudyBook {
     /// Every trial, in session order.
     fn trials(&self) -> &[StudyTrial];
     /// Builds trial `index` (not started) and its setup.
-    fn build(&mut self, index: usize) -> Result<(App, TrialSetup), String>;
+    fn build(&mut self, index: usize) -> Result<(App, TrialChoice), String>;
     /// Trial `index` has finished: keep its results (saved before this returns).
     fn finished(&mut self, index: usize, world: &World) -> Result<(), String>;
     /// The TLX form after trial `index` (for its participant and mode): keep it (saved).
