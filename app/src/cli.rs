@@ -93,88 +93,13 @@ pub enum Command {
     /// DIR/trial.mcap (unless --no-record), DIR/headset_link.json (with --headset webxr or
     /// hl2ss: what the link saw) and DIR/lab_links.json (with a [lab] in the configuration:
     /// what the motion capture and robot links saw). Ctrl-C stops the trial.
-    Live {
-        #[command(flatten)]
-        trial: LiveTrialArgs,
-        /// Output directory.
-        #[arg(long, value_name = "DIR", default_value = "live")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Do not record the trial.
-        #[arg(long)]
-        no_record: bool,
-        /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
-        /// running hl2ss at --hl2ss-host), `sim`, or `none` (no headset and no link: the
-        /// motion capture and the robot alone, say to try the hardware out).
-        #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss", "none"])]
-        headset: String,
-        #[command(flatten)]
-        hl2ss: Hl2ssArgs,
-        #[command(flatten)]
-        link: LinkArgs,
-        /// Longest trial in seconds (stop reason `max_duration`; sim.max_duration_s otherwise),
-        /// counted from the trial's start.
-        #[arg(long, value_name = "S")]
-        duration: Option<f64>,
-        /// Start the trial at once instead of waiting for the first headset to connect.
-        #[arg(long)]
-        start_now: bool,
-    },
+    Live(crate::cmd::live::LiveArgs),
     /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.
     ///
     /// A simulated participant sweeps the target pattern with the robot (hand speed, tremor and
     /// reaction time drawn from the seed) until it sees no more reasonable progress or the
     /// longest trial is reached. Same seed and inputs, byte-identical outputs.
-    Simulate {
-        /// Target pattern: area, strips, islands (the seed's fig. 9), or a PNG mask over the
-        /// mannequin's atlas (white = target). Default from the configuration: area.
-        #[arg(long)]
-        pattern: Option<String>,
-        /// Seed of every random draw (participant, mocap noise, spray). Default from the
-        /// configuration: 1.
-        #[arg(long, value_parser = holospray::config::parse_seed)]
-        seed: Option<u64>,
-        /// Longest trial in seconds (the participant usually stops earlier).
-        #[arg(long, value_name = "S")]
-        duration: Option<f64>,
-        /// Output directory (created if missing).
-        #[arg(long, value_name = "DIR", default_value = "out")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Assistance mode (default from the configuration: manual).
-        #[arg(long)]
-        mode: Option<String>,
-        /// The simulated participant, numbered from 1 as in a study's trials.csv and file names;
-        /// each has its own traits.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-        participant: u32,
-        /// Draw the participant's traits from this study seed, as `holospray study --seed S`
-        /// does (otherwise from --seed): with a trials.csv row's seed, mode, pattern and
-        /// participant, this re-runs that row exactly.
-        #[arg(long, value_name = "S", value_parser = holospray::config::parse_seed)]
-        study_seed: Option<u64>,
-        /// Configuration file (TOML); missing fields keep the defaults of
-        /// assets/holospray.toml.
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-        /// Do not record the trial (by default it is recorded to DIR/trial.mcap).
-        #[arg(long)]
-        no_record: bool,
-        /// Add the simulated headset and its calibration (the wearer does the calibration walk,
-        /// then steps up to the mannequin and watches its chest); it changes nothing of the spray or the metrics.
-        #[arg(long)]
-        headset: bool,
-        /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
-        /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
-        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
-        rerun: Option<Vec<String>>,
-    },
+    Simulate(crate::cmd::simulate::SimulateArgs),
     /// Open the desktop mirror: the AR view on a monitor, on a simulated trial in progress.
     ///
     /// The mannequin in its dose colours, the robot with its nozzle on the gantry, the spray,
@@ -182,78 +107,7 @@ pub enum Command {
     /// trial's controls (mode, participant, pattern, seed, stop, new trial), its metrics and
     /// live plots. Each trial is the one `simulate` would run with the same settings, and is
     /// recorded to DIR/trial-NN-….mcap. Needs a display (X11; `xvfb-run` without one).
-    Mirror {
-        #[command(flatten)]
-        trial: TrialArgs,
-        /// The simulated participant, numbered from 1 as in a study's trials.csv; with --study,
-        /// the first participant of this session.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-        participant: u32,
-        /// Folder of the trials' recordings.
-        #[arg(long, value_name = "DIR", default_value = "mirror")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Do not record the trials.
-        #[arg(long)]
-        no_record: bool,
-        /// Leave out the simulated headset and its calibration (no view through the headset).
-        #[arg(long)]
-        no_headset: bool,
-        /// Log each trial to Rerun, as `simulate --rerun` does.
-        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
-        rerun: Option<Vec<String>>,
-        /// Open on this view: orbit, or headset (through the headset, once it is registered).
-        #[arg(long, default_value = "orbit", value_parser = ["orbit", "headset"])]
-        view: String,
-        /// Run the trial to this many seconds before the window opens (for a picture of a
-        /// trial under way).
-        #[arg(long, value_name = "S", default_value_t = 0.0)]
-        at: f64,
-        /// Save a screenshot to FILE.png after --frames frames (each 1/60 s of the trial) and
-        /// exit, once the renderer has compiled everything (documentation, tests).
-        #[arg(long, value_name = "FILE")]
-        screenshot: Option<PathBuf>,
-        /// Frames before the screenshot.
-        #[arg(long, value_name = "N", default_value_t = 60)]
-        frames: u32,
-        /// Show a recorded trial (trial.mcap) replayed from its inputs instead of a simulated
-        /// one; switching the mode in the window replays it under that mode (a counterfactual).
-        /// Replays are not recorded again.
-        #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant", "drive"])]
-        replay: Option<PathBuf>,
-        /// Open on the live source: the lab's hardware in the [lab] of --config lab.toml (the
-        /// motion capture over VRPN, the robot over its serial port; README "Live lab
-        /// hardware"). The window's source section switches between simulated, replay and
-        /// live.
-        #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
-        live: bool,
-        /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
-        /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
-        #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
-        drive: String,
-        /// Run a study of this many participants in the window, as `holospray study` plans it
-        /// (each participant all three modes on all three patterns, the modes in a
-        /// counterbalanced order), one participant at a time from --participant on, with the
-        /// NASA-TLX after each mode. --seed is the study's; results in --out (trials.csv with
-        /// the TLX, tlx.csv, summary.csv, trials/*.mcap), saved after every trial and form.
-        #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"], value_parser = clap::value_parser!(u32).range(1..))]
-        study: Option<u32>,
-        /// In a study, start each trial as soon as the last one (and its form) is done.
-        #[arg(long, requires = "study")]
-        study_auto: bool,
-        /// The headset: `sim` (the simulated one, calibrated against the simulated mocap) or
-        /// `webxr` (a real headset's browser opens the printed URL; its viewer pose is the
-        /// headset's pose, and it sees the mannequin in its dose colours).
-        #[arg(long, default_value = "sim", value_parser = ["sim", "webxr", "hl2ss"], conflicts_with = "no_headset")]
-        headset: String,
-        #[command(flatten)]
-        hl2ss: Hl2ssArgs,
-        #[command(flatten)]
-        link: LinkArgs,
-    },
+    Mirror(crate::cmd::mirror::MirrorArgs),
     /// Re-run a recorded trial from its inputs, and write DIR/metrics.json and DIR/dose.png as
     /// `simulate` does.
     ///
@@ -261,24 +115,7 @@ pub enum Command {
     /// person's motion and trigger under another assistance mode: a counterfactual (what would
     /// semi_auto have done with this motion?), printed beside the recorded metrics. A recording
     /// cut short (a killed process) is replayed as far as it goes.
-    Replay {
-        /// The recording (trial.mcap, as `simulate` or `study` write it).
-        recording: PathBuf,
-        /// Output directory.
-        #[arg(long, value_name = "DIR", default_value = "replay")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Replay under this assistance mode instead of the recorded one(s).
-        #[arg(long)]
-        mode: Option<String>,
-        /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
-        /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
-        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
-        rerun: Option<Vec<String>>,
-    },
+    Replay(crate::cmd::replay::ReplayArgs),
     /// Register the headset's world frame to the motion capture (seed §III): T_ho, T_ro, the
     /// clock offset and the residuals, from a simulated walk or a recorded CSV.
     ///
@@ -287,67 +124,7 @@ pub enum Command {
     /// row, `source` `mocap` (the headset marker) or `headset` (the headset's own pose of its
     /// optical centre), each stamped by its own clock in seconds; pairing, clock offset and
     /// hold-off are done here.
-    Calibrate {
-        /// A recorded CSV of the two pose streams.
-        #[arg(value_name = "POSES.csv", conflicts_with_all = ["simulate", "sweep", "walks"])]
-        poses: Option<PathBuf>,
-        /// Calibrate a simulated walk (simulated mocap and headset, with their noise, drift and
-        /// clocks), and compare with the hidden truth.
-        #[arg(long)]
-        simulate: bool,
-        /// Pairs used for the solve (default: calibration.pairs = 500; a CSV uses all its pairs
-        /// unless this is given).
-        #[arg(long)]
-        pairs: Option<usize>,
-        /// Seed of the simulated walk.
-        #[arg(long, default_value_t = 1, value_parser = holospray::config::parse_seed)]
-        seed: u64,
-        /// Print JSON (t_ho and t_ro as 4×4 row-major arrays, clock_offset_s, pairs,
-        /// residual_mm, residual_mrad, and in simulation error_mm, error_mrad).
-        #[arg(long)]
-        json: bool,
-        /// Write the simulated walk's two streams as a poses CSV.
-        #[arg(long, value_name = "FILE", requires = "simulate")]
-        write_csv: Option<PathBuf>,
-        /// After the batch, track S seconds of the simulated walk with its drift and jumps
-        /// (headset.jumps_per_minute), and report the jumps, how many were detected, false
-        /// detections, each recovery (until the hologram is back within 2 mm) and the error's
-        /// median and 95th percentile.
-        #[arg(long, value_name = "S", requires = "simulate")]
-        track: Option<f64>,
-        /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
-        /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png, with each walk's
-        /// outcomes in DIR/sweep.json. Ctrl-C starts no new walk, keeps the finished ones and
-        /// exits 2; --resume DIR then runs the rest.
-        #[arg(long)]
-        sweep: bool,
-        /// Go on with the interrupted sweep in DIR (its seed and configuration from
-        /// DIR/sweep.json): the folder then equals an uninterrupted sweep's.
-        #[arg(long, value_name = "DIR", requires = "sweep", conflicts_with_all = ["out", "overwrite", "seed", "config"])]
-        resume: Option<PathBuf>,
-        /// Calibrate N walks of the second, independent walk generator for each of four clock
-        /// offsets (in sync, +10, +37, −60 ms), written to DIR/walks.json with each walk's streams
-        /// and its pairs at the true offset (for another tool, such as OpenCV's hand-eye
-        /// calibration, to solve the same walks).
-        #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep"])]
-        walks: Option<u64>,
-        /// Calibrate N simulated walks of calibration.pairs pairs and set each one's predicted
-        /// hologram error and 95 % bound against its true error: DIR/coverage.csv and
-        /// DIR/coverage.png (the bound against the true error), and how many walks lie under
-        /// their bound.
-        #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep", "walks"])]
-        coverage: Option<u64>,
-        /// Output directory of --sweep, --walks and --coverage.
-        #[arg(long, value_name = "DIR", default_value = "out")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Configuration file (TOML).
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-    },
+    Calibrate(crate::cmd::calibrate::CalibrateArgs),
     /// Run the seed's user study headless: every simulated participant does each assistance
     /// mode once on each pattern (9 trials), modes in a counterbalanced (Latin square) order.
     ///
@@ -360,48 +137,9 @@ pub enum Command {
     /// marked `interrupted` in trials.csv and left out of summary.csv and the figures; `study
     /// --resume DIR` then runs exactly the trials missing, and the folder ends as an
     /// uninterrupted run's.
-    Study {
-        /// Number of simulated participants (the seed had 18), at least 1.
-        #[arg(long, default_value_t = 18, value_parser = clap::value_parser!(u32).range(1..))]
-        participants: u32,
-        /// Seed of the study (participants' traits, and each trial's randomness).
-        #[arg(long, default_value_t = 1, value_parser = holospray::config::parse_seed)]
-        seed: u64,
-        /// Output directory.
-        #[arg(long, value_name = "DIR", default_value = "study")]
-        out: PathBuf,
-        /// Replace the results an earlier run left in the output folder (only the files it
-        /// wrote, as its manifest lists them); without it such a folder is refused.
-        #[arg(long)]
-        overwrite: bool,
-        /// Worker threads (default: one per core).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Configuration file (TOML).
-        #[arg(long, value_name = "FILE")]
-        config: Option<PathBuf>,
-        /// Do not record the trials (by default each is recorded to DIR/trials/*.mcap).
-        #[arg(long)]
-        no_record: bool,
-        /// Log every trial to Rerun: `save FILE.rrd` (one file per trial, named after it:
-        /// FILE-p01-t1-manual-area.rrd, …), `spawn` or `connect [URL]` (each trial its own
-        /// recording in the viewer).
-        #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
-        rerun: Option<Vec<String>>,
-        /// Go on with the interrupted study in DIR (its participants, seed, configuration and
-        /// recording as it was started), running the trials it lacks.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["participants", "seed", "out", "overwrite", "config", "no_record"])]
-        resume: Option<PathBuf>,
-    },
+    Study(crate::cmd::study::StudyArgs),
     /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
-    MakeTargets {
-        /// Output directory.
-        #[arg(long, value_name = "DIR", default_value = "assets/targets")]
-        out: PathBuf,
-        /// Atlas resolution of the masks.
-        #[arg(long, default_value_t = 256)]
-        atlas_size: u32,
-    },
+    MakeTargets(crate::cmd::make_targets::MakeTargetsArgs),
     /// Write the built-in mannequin mesh (.obj or .glb, with its UV atlas) and its atlas layout
     /// as a PNG, to paint your own target masks over, or to start your own mesh from.
     ///
@@ -410,13 +148,7 @@ pub enum Command {
     /// every 5 cm of height, the front, back and head outlined and named in red. Paint the
     /// target white on it and use the picture as the target pattern (target.pattern in the
     /// configuration): every colour of the layout itself reads as not target.
-    ExportMannequin {
-        /// Output file; its extension chooses the format (.obj or .glb).
-        file: PathBuf,
-        /// Atlas resolution of the layout (as mannequin.atlas_size).
-        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
-        atlas_size: u32,
-    },
+    ExportMannequin(crate::cmd::export_mannequin::ExportMannequinArgs),
 }
 
 /// Where the HoloLens 2 is and what it may be left holding.

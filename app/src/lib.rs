@@ -4,6 +4,7 @@
 
 pub mod calibrate_cmd;
 pub mod cli;
+pub mod cmd;
 pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;

@@ -1,0 +1,140 @@
+//! `holospray live`.
+
+use super::*;
+
+/// The options of `holospray live`.
+#[derive(clap::Args, Debug)]
+pub struct LiveArgs {
+    #[command(flatten)]
+    pub trial: LiveTrialArgs,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "live")]
+    pub out: PathBuf,
+    /// Replace the results an earlier run left in the output folder (only the files it
+    /// wrote, as its manifest lists them); without it such a folder is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Do not record the trial.
+    #[arg(long)]
+    pub no_record: bool,
+    /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
+    /// running hl2ss at --hl2ss-host), `sim`, or `none` (no headset and no link: the
+    /// motion capture and the robot alone, say to try the hardware out).
+    #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss", "none"])]
+    pub headset: String,
+    #[command(flatten)]
+    pub hl2ss: Hl2ssArgs,
+    #[command(flatten)]
+    pub link: LinkArgs,
+    /// Longest trial in seconds (stop reason `max_duration`; sim.max_duration_s otherwise),
+    /// counted from the trial's start.
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Start the trial at once instead of waiting for the first headset to connect.
+    #[arg(long)]
+    pub start_now: bool,
+}
+
+/// Runs the command.
+pub fn run(args: LiveArgs) -> Result<(), String> {
+    let LiveArgs {
+        trial: LiveTrialArgs { pattern, seed, mode, config },
+        out,
+        overwrite,
+        no_record,
+        headset,
+        link: link_args,
+        duration,
+        start_now,
+        hl2ss: hl2ss_args,
+    } = args;
+    let _out = claim_out(&out, "live", overwrite, &[])?;
+    if let Some(d) = duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(format!("--duration must be a positive number of seconds (it is {d})"));
+    }
+    let mut cfg = load_config(config.as_deref(), pattern, seed, mode)?;
+    if let Some(d) = duration {
+        cfg.sim.max_duration_s = d;
+    }
+    let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
+    if cfg.lab.vrpn.is_some() && headset == "sim" {
+        return Err("with the live motion capture the headset must be a real one \
+                    (--headset webxr or hl2ss, or none): the simulated headset's marker \
+                    is not in the lab's mocap"
+            .into());
+    }
+    let real = real_headset(&headset, &link_args, &hl2ss_args)?;
+    if !start_now {
+        wait_for_headset(real.as_ref())?;
+    }
+    let lab = crate::lab_links(&cfg);
+    let robot = lab.robot.clone().map_or(Actuator::Model, Actuator::Serial);
+    let source = match lab.vrpn.clone() {
+        Some(vrpn) => Source::Lab { vrpn, headset: real, robot },
+        None => Source::Simulated {
+            mover: Mover::default(),
+            headset: match real {
+                Some(h) => SimHeadset::Real(h),
+                None if headset == "sim" => SimHeadset::Simulated,
+                None => SimHeadset::None,
+            },
+            robot,
+        },
+    };
+    if let Some(v) = &cfg.lab.vrpn {
+        let names: Vec<_> =
+            v.bodies.iter().map(|b| format!("{} = {}", b.body, b.tracker)).collect();
+        holospray::outln!(
+            "holospray: motion capture over VRPN from {} ({})",
+            v.server,
+            names.join(", ")
+        );
+    }
+    if let Some(r) = &cfg.lab.robot {
+        holospray::outln!("holospray: robot on {} at {} baud", r.port, r.baud);
+    }
+    let mut app = TrialSetup::new(&cfg, &scene, source)
+        .recorded((!no_record).then(|| out.join("trial.mcap")))
+        .build_app()
+        .map_err(|e| e.to_string())?;
+    let started = std::time::Instant::now();
+    use std::io::Write as _;
+    let _ = std::io::stdout().flush();
+    crate::run_in_real_time(&mut app);
+    let metrics = run_and_write(&mut app, &out, 0)?;
+    if let Some(link) = app.world().get_resource::<holospray_headset::HeadsetLink>() {
+        let path = out.join("headset_link.json");
+        let text = serde_json::to_string_pretty(&link.summary()).unwrap_or_default();
+        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        holospray::outln!(
+            "holospray: headset link: {} poses from the headset, {} bytes sent; {}",
+            link.poses_in,
+            link.transport.bytes_sent(),
+            path.display()
+        );
+    }
+    if let Some(h) = app.world().get_resource::<holospray_headset::Hl2ssState>() {
+        for (t, line) in &h.log {
+            holospray::outln!("  {t:7.2} s  {line}");
+        }
+        let path = out.join("headset_link.json");
+        let text = serde_json::to_string_pretty(&h.summary()).unwrap_or_default();
+        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        let s = h.link.stats();
+        holospray::outln!(
+            "holospray: hl2ss: {} head poses from the headset; {} display lists, {} failed \
+             results, {:.1} of {:.0} MiB of textures; {}",
+            h.heads_in,
+            s.display_lists,
+            s.failures(),
+            s.texture_bytes as f64 / (1u64 << 20) as f64,
+            s.texture_budget_bytes as f64 / (1u64 << 20) as f64,
+            path.display()
+        );
+    }
+    write_lab_summary(&app, &out)?;
+    print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
+    Ok(())
+}

@@ -1,0 +1,209 @@
+//! `holospray mirror`.
+
+use super::*;
+
+/// The options of `holospray mirror`.
+#[derive(clap::Args, Debug)]
+pub struct MirrorArgs {
+    #[command(flatten)]
+    pub trial: TrialArgs,
+    /// The simulated participant, numbered from 1 as in a study's trials.csv; with --study,
+    /// the first participant of this session.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub participant: u32,
+    /// Folder of the trials' recordings.
+    #[arg(long, value_name = "DIR", default_value = "mirror")]
+    pub out: PathBuf,
+    /// Replace the results an earlier run left in the output folder (only the files it
+    /// wrote, as its manifest lists them); without it such a folder is refused.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Do not record the trials.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Leave out the simulated headset and its calibration (no view through the headset).
+    #[arg(long)]
+    pub no_headset: bool,
+    /// Log each trial to Rerun, as `simulate --rerun` does.
+    #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+    pub rerun: Option<Vec<String>>,
+    /// Open on this view: orbit, or headset (through the headset, once it is registered).
+    #[arg(long, default_value = "orbit", value_parser = ["orbit", "headset"])]
+    pub view: String,
+    /// Run the trial to this many seconds before the window opens (for a picture of a
+    /// trial under way).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub at: f64,
+    /// Save a screenshot to FILE.png after --frames frames (each 1/60 s of the trial) and
+    /// exit, once the renderer has compiled everything (documentation, tests).
+    #[arg(long, value_name = "FILE")]
+    pub screenshot: Option<PathBuf>,
+    /// Frames before the screenshot.
+    #[arg(long, value_name = "N", default_value_t = 60)]
+    pub frames: u32,
+    /// Show a recorded trial (trial.mcap) replayed from its inputs instead of a simulated
+    /// one; switching the mode in the window replays it under that mode (a counterfactual).
+    /// Replays are not recorded again.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant", "drive"])]
+    pub replay: Option<PathBuf>,
+    /// Open on the live source: the lab's hardware in the [lab] of --config lab.toml (the
+    /// motion capture over VRPN, the robot over its serial port; README "Live lab
+    /// hardware"). The window's source section switches between simulated, replay and
+    /// live.
+    #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
+    pub live: bool,
+    /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
+    /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
+    #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
+    pub drive: String,
+    /// Run a study of this many participants in the window, as `holospray study` plans it
+    /// (each participant all three modes on all three patterns, the modes in a
+    /// counterbalanced order), one participant at a time from --participant on, with the
+    /// NASA-TLX after each mode. --seed is the study's; results in --out (trials.csv with
+    /// the TLX, tlx.csv, summary.csv, trials/*.mcap), saved after every trial and form.
+    #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"], value_parser = clap::value_parser!(u32).range(1..))]
+    pub study: Option<u32>,
+    /// In a study, start each trial as soon as the last one (and its form) is done.
+    #[arg(long, requires = "study")]
+    pub study_auto: bool,
+    /// The headset: `sim` (the simulated one, calibrated against the simulated mocap) or
+    /// `webxr` (a real headset's browser opens the printed URL; its viewer pose is the
+    /// headset's pose, and it sees the mannequin in its dose colours).
+    #[arg(long, default_value = "sim", value_parser = ["sim", "webxr", "hl2ss"], conflicts_with = "no_headset")]
+    pub headset: String,
+    #[command(flatten)]
+    pub hl2ss: Hl2ssArgs,
+    #[command(flatten)]
+    pub link: LinkArgs,
+}
+
+/// Runs the command.
+pub fn run(args: MirrorArgs) -> Result<(), String> {
+    let MirrorArgs {
+        trial: TrialArgs { pattern, seed, mode, config },
+        participant,
+        out,
+        overwrite,
+        no_record,
+        no_headset,
+        rerun,
+        view,
+        at,
+        screenshot,
+        frames,
+        replay,
+        live,
+        drive,
+        study,
+        study_auto,
+        headset,
+        link: link_args,
+        hl2ss: hl2ss_args,
+    } = args;
+    let inputs: Vec<&std::path::Path> = replay.iter().map(|p| p.as_path()).collect();
+    // A study at the mirror goes on in its folder session after session (each session
+    // keeps the other participants' rows); a plain session owns its folder.
+    let _out = match study {
+        Some(_) if !overwrite => {
+            crate::out_dir::claim(&out, "mirror", crate::out_dir::Earlier::Continue, &inputs)?
+        }
+        _ => claim_out(&out, "mirror", overwrite, &inputs)?,
+    };
+    // The flag counts from 1, the code from 0.
+    let participant = participant - 1;
+    use crate::mirror_cmd::*;
+    let rerun = rerun_sink(rerun)?;
+    let cfg_mode = mode.clone();
+    let cfg = load_config(config.as_deref(), pattern, seed, mode)?;
+    if !(at.is_finite() && at >= 0.0) {
+        return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
+    }
+    let headset = match real_headset(&headset, &link_args, &hl2ss_args)? {
+        Some(h) => SimHeadset::Real(h),
+        None if no_headset => SimHeadset::None,
+        None => SimHeadset::Simulated,
+    };
+    let options = MirrorOptions {
+        record_dir: (!no_record).then(|| out.clone()),
+        rerun,
+        headset,
+        lab: Default::default(),
+    };
+    // winit would panic without a display; say what to do instead.
+    match std::env::var("DISPLAY") {
+        Ok(d) => check_display(&d)?,
+        Err(_) => {
+            return Err("the mirror needs an X11 display, and DISPLAY is not set: run \
+                        it on a desktop, or under a virtual one: `xvfb-run -a -s \
+                        \"-screen 0 1280x720x24\" holospray mirror …`"
+                .into());
+        }
+    }
+    use holospray_mirror::runner::TrialSource;
+    let camera = match view.as_str() {
+        "headset" => holospray_mirror::view::ViewCamera::Headset,
+        _ => holospray_mirror::view::ViewCamera::Orbit,
+    };
+    let capture = screenshot.map(|path| holospray_mirror::Capture {
+        path,
+        frames,
+        sim_s_per_frame: 1.0 / 60.0,
+    });
+    if let Some(participants) = study {
+        let options =
+            MirrorOptions { record_dir: (!no_record).then(|| out.join("trials")), ..options };
+        let book = MirrorStudy::new(
+            &cfg,
+            participants,
+            participant,
+            cfg.sim.seed,
+            out.clone(),
+            &options,
+            drive == "desk",
+        )?;
+        let (session, runner) =
+            holospray_mirror::study::StudySession::open(Box::new(book), study_auto)?;
+        holospray::outln!(
+            "holospray: study of {} (seed {}), from participant {}: results in {}",
+            participants_text(participants),
+            cfg.sim.seed,
+            participant + 1,
+            out.display()
+        );
+        let mut app = crate::mirror_cmd::mirror_app(runner, capture, camera);
+        app.insert_non_send(session);
+        return match app.run() {
+            bevy::app::AppExit::Success => Ok(()),
+            bevy::app::AppExit::Error(_) => Err("the mirror stopped with an error".into()),
+        };
+    }
+    let source = match &replay {
+        Some(path) => TrialSource::Replay(path.clone()),
+        None if live => TrialSource::Live,
+        None => TrialSource::Simulated,
+    };
+    let mut hint = first_setup(&cfg, participant);
+    if drive == "desk" {
+        hint.driver = holospray_mirror::Driver::Desk;
+    }
+    let switch = source_switch(cfg.clone(), options);
+    let mut runner = holospray_mirror::TrialRunner::from_source(switch, source, hint)?;
+    // A replay opens under its recorded mode; --mode asks for the counterfactual.
+    if let (Some(_), Some(m)) = (&replay, &cfg_mode)
+        && *m != runner.setup.mode
+    {
+        let setup = holospray_mirror::TrialChoice { mode: m.clone(), ..runner.setup.clone() };
+        runner.restart(setup)?;
+    }
+    let steps = (at / runner.dt()).round() as u64;
+    for _ in 0..steps {
+        if !runner.step() {
+            break;
+        }
+    }
+    let exit = crate::mirror_cmd::mirror_app(runner, capture, camera).run();
+    match exit {
+        bevy::app::AppExit::Success => Ok(()),
+        bevy::app::AppExit::Error(_) => Err("the mirror stopped with an error".into()),
+    }
+}
