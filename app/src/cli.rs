@@ -19,39 +19,14 @@ pub struct Cli {
     pub command: Command,
 }
 
-/// The mirror's first trial (the window starts the next ones).
+/// The mannequin's target and the configuration, for the commands that run trials as they
+/// come (the mirror, live).
 #[derive(clap::Args, Debug)]
-pub struct TrialArgs {
+pub struct SceneArgs {
     /// Target pattern: area, strips, islands, or a PNG mask over the mannequin's atlas.
     /// Default from the configuration.
     #[arg(long)]
     pub pattern: Option<String>,
-    /// Seed of the first trial (of the study, with --study). Default from the configuration: 1.
-    #[arg(long, value_parser = holospray::config::parse_seed)]
-    pub seed: Option<u64>,
-    /// Assistance mode of the first trial (switchable in the window). Default from the
-    /// configuration.
-    #[arg(long)]
-    pub mode: Option<String>,
-    /// Configuration file (TOML).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-}
-
-/// The live trial.
-#[derive(clap::Args, Debug)]
-pub struct LiveTrialArgs {
-    /// Target pattern: area, strips, islands, or a PNG mask over the mannequin's atlas.
-    /// Default from the configuration.
-    #[arg(long)]
-    pub pattern: Option<String>,
-    /// Seed of the trial's random draws (the simulated parts: participant, mocap noise, spray).
-    /// Default from the configuration: 1.
-    #[arg(long, value_parser = holospray::config::parse_seed)]
-    pub seed: Option<u64>,
-    /// Assistance mode: manual, semi_auto or auto. Default from the configuration.
-    #[arg(long)]
-    pub mode: Option<String>,
     /// Configuration file (TOML); the lab's hardware is its [lab] section.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,

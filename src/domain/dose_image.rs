@@ -114,7 +114,8 @@ pub fn render_dose_map(
         );
     }
     if let Some(part_of) = labels.part_of {
-        outline_parts(&mut img, atlas, part_of, scale, top, labels.parts);
+        let line = Boundary { scale, top, thickness: 2, ink: [40, 40, 40] };
+        outline_parts(&mut img, atlas, part_of, labels.parts, line);
     }
     let mut y = top + h + 4;
     if let Some(note) = &labels.note {
@@ -179,25 +180,19 @@ pub fn render_atlas_layout(
             .at(ix, iy)
             .map(|k| (atlas.texels[k as usize].position[1] / LAYOUT_CONTOUR_M).floor() as i32)
     };
-    for iy in 0..atlas.height {
-        for ix in 0..atlas.width {
-            let here = band(ix, iy);
-            if here.is_some()
-                && iy + 1 < atlas.height
-                && band(ix, iy + 1).is_some_and(|b| Some(b) != here)
-            {
-                img.fill_rect(ix * scale, (iy + 1) * scale, scale, 1, LAYOUT_CONTOUR);
-            }
-            if here.is_some()
-                && ix + 1 < atlas.width
-                && band(ix + 1, iy).is_some_and(|b| Some(b) != here)
-            {
-                img.fill_rect((ix + 1) * scale, iy * scale, 1, scale, LAYOUT_CONTOUR);
-            }
-        }
-    }
+    let lines = Boundary { scale, top: 0, thickness: 1, ink: LAYOUT_CONTOUR };
+    lines.draw(&mut img, atlas, |a, b| {
+        let (a, b) = (band(a.0, a.1), band(b.0, b.1));
+        a.is_some() && b.is_some() && a != b
+    });
     if let Some(part_of) = part_of {
-        outline_parts_in(&mut img, atlas, part_of, scale, 0, names, LAYOUT_INK);
+        outline_parts(
+            &mut img,
+            atlas,
+            part_of,
+            names,
+            Boundary { scale, top: 0, thickness: 2, ink: LAYOUT_INK },
+        );
     }
     img
 }
@@ -209,40 +204,50 @@ pub const LAYOUT_CONTOUR: Srgb8 = [20, 20, 20];
 /// The layout's outlines and names (luminance 29 %).
 pub const LAYOUT_INK: Srgb8 = [200, 40, 40];
 
+/// Lines between neighbouring atlas cells, drawn on a picture of the atlas at `scale` pixels
+/// per cell, `top` pixels down.
+#[derive(Debug, Clone, Copy)]
+struct Boundary {
+    scale: u32,
+    top: u32,
+    thickness: u32,
+    ink: Srgb8,
+}
+
+impl Boundary {
+    /// A line between each cell and its right or lower neighbour where `differ(cell, other)`.
+    fn draw(
+        &self,
+        img: &mut RgbImage,
+        atlas: &Atlas,
+        differ: impl Fn((u32, u32), (u32, u32)) -> bool,
+    ) {
+        let (s, top, t) = (self.scale, self.top, self.thickness);
+        for iy in 0..atlas.height {
+            for ix in 0..atlas.width {
+                if ix + 1 < atlas.width && differ((ix, iy), (ix + 1, iy)) {
+                    img.fill_rect((ix + 1) * s, top + iy * s, t, s, self.ink);
+                }
+                if iy + 1 < atlas.height && differ((ix, iy), (ix, iy + 1)) {
+                    img.fill_rect(ix * s, top + (iy + 1) * s, s, t, self.ink);
+                }
+            }
+        }
+    }
+}
+
 /// Draws the boundaries between the atlas's parts (a cell whose part differs from its right or
 /// lower neighbour's) and each part's name at its cells' middle.
 fn outline_parts(
     img: &mut RgbImage,
     atlas: &Atlas,
     part_of: &[u8],
-    scale: u32,
-    top: u32,
     names: &[&str],
-) {
-    outline_parts_in(img, atlas, part_of, scale, top, names, [40, 40, 40]);
-}
-
-fn outline_parts_in(
-    img: &mut RgbImage,
-    atlas: &Atlas,
-    part_of: &[u8],
-    scale: u32,
-    top: u32,
-    names: &[&str],
-    ink: Srgb8,
+    line: Boundary,
 ) {
     let part = |ix: u32, iy: u32| atlas.at(ix, iy).and_then(|k| part_of.get(k as usize).copied());
-    for iy in 0..atlas.height {
-        for ix in 0..atlas.width {
-            let here = part(ix, iy);
-            if ix + 1 < atlas.width && part(ix + 1, iy) != here {
-                img.fill_rect((ix + 1) * scale, top + iy * scale, 2, scale, ink);
-            }
-            if iy + 1 < atlas.height && part(ix, iy + 1) != here {
-                img.fill_rect(ix * scale, top + (iy + 1) * scale, scale, 2, ink);
-            }
-        }
-    }
+    line.draw(img, atlas, |a, b| part(a.0, a.1) != part(b.0, b.1));
+    let (scale, top, ink) = (line.scale, line.top, line.ink);
     for (i, name) in names.iter().enumerate() {
         let cells: Vec<&super::atlas::AtlasTexel> = atlas
             .texels

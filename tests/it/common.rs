@@ -140,3 +140,15 @@ pub fn assert_conserved(app: &mut App) {
         l.deposited
     );
 }
+
+/// A VRPN body of the lab's configuration: `body` (robot, mannequin, headset) on `tracker`,
+/// sensor 0, no offset.
+pub fn vrpn_body(body: &str, tracker: &str) -> holospray::config::VrpnBody {
+    holospray::config::VrpnBody {
+        body: body.into(),
+        tracker: tracker.into(),
+        sensor: 0,
+        offset_m: [0.0; 3],
+        offset_deg: [0.0; 3],
+    }
+}

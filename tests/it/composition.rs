@@ -3,7 +3,7 @@
 
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::config::{Config, RobotLinkConfig, VrpnBody, VrpnConfig};
+use holospray::config::{Config, RobotLinkConfig, VrpnConfig};
 use holospray_app::{
     Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, lab_links, load_scene, output,
     run_to_end,
@@ -26,13 +26,7 @@ fn links() -> (RealHeadset, RealHeadset, Config) {
     let hl2ss =
         RealHeadset::Hl2ss(Arc::new(holospray_headset::hl2ss::link::Hl2ssLink::start(config)));
     let mut lab = short();
-    let body = |body: &str, tracker: &str| VrpnBody {
-        body: body.into(),
-        tracker: tracker.into(),
-        sensor: 0,
-        offset_m: [0.0; 3],
-        offset_deg: [0.0; 3],
-    };
+    let body = crate::common::vrpn_body;
     lab.lab.vrpn = Some(VrpnConfig {
         server: "127.0.0.1:1".into(),
         bodies: vec![body("robot", "Robot"), body("mannequin", "Bust")],

@@ -3,7 +3,7 @@
 //! and the robot's firmware on a pseudo-terminal pair.
 
 use holospray::components::*;
-use holospray::config::{Config, RobotLinkConfig, VrpnBody, VrpnConfig};
+use holospray::config::{Config, RobotLinkConfig, VrpnConfig};
 use holospray_app::{TrialSetup, lab_links, load_scene};
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
@@ -16,13 +16,7 @@ use super::vrpn_server::{Poses, pos_quat, serve_vrpn, vrpn_message, vrpn_name};
 fn lab_config(port: u16, max_backoff_s: f64) -> Config {
     let mut c = Config::default();
     c.sim.max_duration_s = 60.0;
-    let body = |body: &str, tracker: &str| VrpnBody {
-        body: body.into(),
-        tracker: tracker.into(),
-        sensor: 0,
-        offset_m: [0.0; 3],
-        offset_deg: [0.0; 3],
-    };
+    let body = crate::common::vrpn_body;
     c.lab.vrpn = Some(VrpnConfig {
         server: format!("127.0.0.1:{port}"),
         up: "z".into(),

@@ -6,7 +6,14 @@ use super::*;
 #[derive(clap::Args, Debug)]
 pub struct LiveArgs {
     #[command(flatten)]
-    pub trial: LiveTrialArgs,
+    pub scene: SceneArgs,
+    /// Seed of the trial's random draws (the simulated parts: participant, mocap noise, spray).
+    /// Default from the configuration: 1.
+    #[arg(long, value_parser = holospray::config::parse_seed)]
+    pub seed: Option<u64>,
+    /// Assistance mode: manual, semi_auto or auto. Default from the configuration.
+    #[arg(long)]
+    pub mode: Option<String>,
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "live")]
     pub out: PathBuf,
@@ -38,7 +45,9 @@ pub struct LiveArgs {
 /// Runs the command.
 pub fn run(args: LiveArgs) -> Result<(), String> {
     let LiveArgs {
-        trial: LiveTrialArgs { pattern, seed, mode, config },
+        scene: SceneArgs { pattern, config },
+        seed,
+        mode,
         out,
         overwrite,
         no_record,

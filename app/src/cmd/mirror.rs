@@ -6,7 +6,14 @@ use super::*;
 #[derive(clap::Args, Debug)]
 pub struct MirrorArgs {
     #[command(flatten)]
-    pub trial: TrialArgs,
+    pub scene: SceneArgs,
+    /// Seed of the first trial (of the study, with --study). Default from the configuration: 1.
+    #[arg(long, value_parser = holospray::config::parse_seed)]
+    pub seed: Option<u64>,
+    /// Assistance mode of the first trial (switchable in the window). Default from the
+    /// configuration.
+    #[arg(long)]
+    pub mode: Option<String>,
     /// The simulated participant, numbered from 1 as in a study's trials.csv; with --study,
     /// the first participant of this session.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
@@ -80,7 +87,9 @@ pub struct MirrorArgs {
 /// Runs the command.
 pub fn run(args: MirrorArgs) -> Result<(), String> {
     let MirrorArgs {
-        trial: TrialArgs { pattern, seed, mode, config },
+        scene: SceneArgs { pattern, config },
+        seed,
+        mode,
         participant,
         out,
         overwrite,

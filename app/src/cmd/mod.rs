@@ -11,7 +11,7 @@ pub mod replay;
 pub mod simulate;
 pub mod study;
 
-pub(crate) use crate::cli::{Hl2ssArgs, LinkArgs, LiveTrialArgs, TrialArgs};
+pub(crate) use crate::cli::{Hl2ssArgs, LinkArgs, SceneArgs};
 pub(crate) use crate::{
     Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, load_scene, output, run_to_end,
 };
