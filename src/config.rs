@@ -817,8 +817,11 @@ mod lab_tests {
         assert_eq!((v.up.as_str(), v.bodies.len()), ("z", 3));
         assert_eq!(v.bodies[0].offset_m, [0.0, -0.04, 0.0]);
         assert_eq!(c.lab.robot.as_ref().unwrap().baud, 115_200);
-        let readme = include_str!("../README.md");
-        assert!(readme.contains(text), "README.md must show assets/lab.example.toml verbatim");
+        let readme = include_str!("../plugins/lab/README.md");
+        assert!(
+            readme.contains(text),
+            "plugins/lab/README.md must show assets/lab.example.toml verbatim"
+        );
         // A wrong up axis, an unknown body, a body twice: refused with the field.
         let bad = text
             .replace("up = \"z\"", "up = \"x\"")

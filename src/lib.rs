@@ -1,6 +1,10 @@
+#![doc = include_str!("../docs/architecture.md")]
+//!
+//! ## The crate
+//!
 //! holospray core: the ECS data model, the frame schedule, and the pure domain maths.
 //!
-//! Layout (see `../shared/DESIGN.md` §5 and the README's architecture section):
+//! Layout (see `../shared/DESIGN.md` §5):
 //!
 //! - [`domain`] — plain Rust, no Bevy types: mesh and UV atlas, target masks, the spray cone and
 //!   its deterministic twin, reward, colour, trial metrics, seeded random streams.

@@ -30,7 +30,7 @@ pub fn closed() -> bool {
     CLOSED.load(Ordering::Relaxed)
 }
 
-/// `println!` that never panics: see [`line`].
+/// `println!` that never panics: see [`line`](fn@line).
 #[macro_export]
 macro_rules! outln {
     ($($arg:tt)*) => { $crate::stdout::line(format_args!($($arg)*)) };

@@ -27,7 +27,7 @@ pub struct SceneArgs {
     /// Default from the configuration.
     #[arg(long)]
     pub pattern: Option<String>,
-    /// Configuration file (TOML); the lab's hardware is its [lab] section.
+    /// Configuration file (TOML); the lab's hardware is its `[lab]` section.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
@@ -60,13 +60,13 @@ pub enum Command {
     /// Run a trial in real time with the lab's hardware and real headsets.
     ///
     /// Run a trial in real time for real peers: the lab's hardware (`--config lab.toml`: the
-    /// motion capture over VRPN, the robot over its serial port; README "Live lab hardware"),
+    /// motion capture over VRPN, the robot over its serial port; plugins/lab/README.md),
     /// a headset over the built-in WebXR page (`--headset webxr`), hl2ss, or the simulated
     /// headset. What the configuration leaves out is simulated (the mocap and the participant)
     /// or absent (the robot). With a headset link the trial starts when the first headset has
     /// connected (or at once with --start-now). Writes DIR/metrics.json, DIR/dose.png,
     /// DIR/trial.mcap (unless --no-record), DIR/headset_link.json (with --headset webxr or
-    /// hl2ss: what the link saw) and DIR/lab_links.json (with a [lab] in the configuration:
+    /// hl2ss: what the link saw) and DIR/lab_links.json (with a `[lab]` in the configuration:
     /// what the motion capture and robot links saw). Ctrl-C stops the trial.
     Live(crate::cmd::live::LiveArgs),
     /// Run one simulated trial headless and write DIR/metrics.json and DIR/dose.png.

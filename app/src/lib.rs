@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! The holospray app: assembles the core and the plugins, and runs trials. The CLI
 //! (`src/main.rs`) and the integration tests both build apps here, so what the tests exercise
 //! is what the user runs.

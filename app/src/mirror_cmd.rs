@@ -100,7 +100,7 @@ pub fn source_switch(
         TrialSource::Live => {
             if base.lab.vrpn.is_none() && base.lab.robot.is_none() {
                 return Err("no [lab] in the configuration: start the mirror with --config \
-                            lab.toml (README, \"Live lab hardware\")"
+                            lab.toml (plugins/lab/README.md)"
                     .into());
             }
             if matches!(options.headset, SimHeadset::Simulated) && base.lab.vrpn.is_some() {

@@ -1,4 +1,4 @@
-//! The NASA Task Load Index (Hart & Staveland 1988; the seed's [10]), scored as the instrument
+//! The NASA Task Load Index (Hart & Staveland 1988; the seed's ref. 10), scored as the instrument
 //! defines it: six subscales rated 0–100, then the 15 pairwise comparisons of the subscales
 //! ("which contributed more to the workload of this task?"); a subscale's weight is the number
 //! of comparisons it won (0–5, the six summing to 15), and the overall workload is the weighted

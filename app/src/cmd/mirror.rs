@@ -53,9 +53,8 @@ pub struct MirrorArgs {
     /// Replays are not recorded again.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["pattern", "seed", "participant", "drive"])]
     pub replay: Option<PathBuf>,
-    /// Open on the live source: the lab's hardware in the [lab] of --config lab.toml (the
-    /// motion capture over VRPN, the robot over its serial port; README "Live lab
-    /// hardware"). The window's source section switches between simulated, replay and
+    /// Open on the live source: the lab's hardware in the `[lab]` of --config lab.toml (the
+    /// motion capture over VRPN, the robot over its serial port; plugins/lab/README.md). The window's source section switches between simulated, replay and
     /// live.
     #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
     pub live: bool,

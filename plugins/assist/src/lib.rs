@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! Assistance modes (DESIGN §4 "Assistance modes", seed §V).
 //!
 //! A mode is a plugin: it registers its name with

@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! Headset streaming (DESIGN §5 "headset streaming"): one transport-neutral core and its
 //! transports.
 //!

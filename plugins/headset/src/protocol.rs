@@ -1,6 +1,6 @@
 //! The headset link's messages, version 1 (plain Rust, no Bevy types). The same messages go
 //! over every transport that can carry them; the WebSocket carries them as below (documented
-//! in the README, "Headset streaming").
+//! in the crate README).
 //!
 //! Control messages are JSON text frames with a `"type"`; the bulky ones are binary frames
 //! whose first byte is their kind:

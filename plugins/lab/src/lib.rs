@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! Live lab hardware behind the same boundaries as the simulated sources.
 //!
 //! - [`vrpn`] — the VRPN protocol, client side (pure): cookie, framing, descriptions,

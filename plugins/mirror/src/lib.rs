@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! The desktop mirror: the AR view on a monitor, with what the researcher needs beside it.
 //!
 //! - [`runner`] — the trial being shown: an ordinary headless trial app (built by the app

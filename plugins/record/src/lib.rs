@@ -1,6 +1,10 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! Recording: every trial to an MCAP file the field's tools open, read back, and replayed.
 //!
-//! - [`format`]: the channels and their schemas (Foxglove's where they fit, holospray's own for
+//! - [`format`](mod@format): the channels and their schemas (Foxglove's where they fit, holospray's own for
 //!   the rest);
 //! - [`writer`]: the MCAP writer (zstd chunks);
 //! - [`plugin::RecordPlugin`]: records a trial, in `Present`;

@@ -1,3 +1,7 @@
+#![doc = include_str!("../README.md")]
+//!
+//! ## The crate
+//!
 //! The Rerun logger: a trial on Rerun's timeline.
 //!
 //! [`sink`] is plain Rust (the `--rerun` argument); [`texture`] is the core's dose-colour texture;
