@@ -191,7 +191,7 @@ fn close_rerun(world: &mut World) {
 pub fn mirror_app(
     runner: TrialRunner,
     capture: Option<Capture>,
-    camera: holospray_mirror::view::ViewCamera,
+    camera: holospray_mirror::ViewCamera,
 ) -> App {
     let mut app = App::new();
     app.add_plugins(holospray_mirror::window_plugins("holospray mirror"));

@@ -92,12 +92,12 @@ pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
         ),
     ];
     let builtin = config.mannequin.mesh == "builtin";
-    let part_of = builtin.then(|| holospray::domain::mesh::builtin_part_of(&surface.atlas));
+    let part_of = builtin.then(|| holospray::domain::atlas::builtin_part_of(&surface.atlas));
     let labels = DoseLabels {
         title,
         t_ml_per_m2: config.target.dose_ml_per_m2,
         part_of: part_of.as_deref(),
-        parts: &holospray::domain::mesh::BUILTIN_PARTS,
+        parts: &holospray::domain::atlas::BUILTIN_PARTS,
         note: builtin
             .then(|| "SEAM: THE LEFT AND RIGHT EDGES MEET DOWN THE RIGHT SIDE".to_string()),
     };

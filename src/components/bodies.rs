@@ -110,7 +110,7 @@ pub struct Nozzle {
 
 /// The valve: open while true. Written by the active assistance mode.
 #[derive(Component, Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Trigger(pub bool);
+pub struct Valve(pub bool);
 
 /// The person's trigger button on the robot handle (read in `Ingest`).
 #[derive(Component, Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -269,6 +269,32 @@ fn polygon_area_centroid(poly: &Poly) -> (f64, [f64; 2]) {
     (0.5 * a2.abs(), [cx / (3.0 * a2), cy / (3.0 * a2)])
 }
 
+/// The built-in mannequin's parts, by the index [`builtin_part_of`] gives.
+pub const BUILTIN_PARTS: [&str; 3] = ["FRONT", "BACK", "HEAD"];
+
+/// Where the built-in bust's neck begins, metres above its waist: above it, the "HEAD".
+pub const NECK_M: f32 = 0.53;
+
+/// Per texel of the built-in mannequin's atlas ([`super::mesh::builtin_mannequin`]), its part in [`BUILTIN_PARTS`]: the head (with
+/// the neck) above [`NECK_M`], otherwise the front (the atlas's left half) or the back (its
+/// right half).
+#[must_use]
+pub fn builtin_part_of(atlas: &Atlas) -> Vec<u8> {
+    atlas
+        .texels
+        .iter()
+        .map(|t| {
+            if t.position[1] >= NECK_M {
+                2
+            } else if t.ix < atlas.width / 2 {
+                0
+            } else {
+                1
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -299,8 +299,9 @@ mod tests {
     /// the front's texels.
     #[test]
     fn a_mask_painted_on_the_atlas_layout_reads_back_as_what_was_painted() {
+        use crate::domain::atlas::{BUILTIN_PARTS, builtin_part_of};
         use crate::domain::mask::{MaskError, TargetMask};
-        use crate::domain::mesh::{BUILTIN_PARTS, builtin_mannequin, builtin_part_of};
+        use crate::domain::mesh::builtin_mannequin;
         let atlas = crate::domain::atlas::build_atlas(&builtin_mannequin(), 64, 64).unwrap();
         let part_of = builtin_part_of(&atlas);
         let mut img = render_atlas_layout(&atlas, Some(&part_of), &BUILTIN_PARTS, 4);

@@ -193,32 +193,6 @@ pub fn builtin_mannequin() -> SurfaceMesh {
     mannequin_with_resolution(128, 96)
 }
 
-/// The built-in mannequin's parts, by the index [`builtin_part_of`] gives.
-pub const BUILTIN_PARTS: [&str; 3] = ["FRONT", "BACK", "HEAD"];
-
-/// Where the built-in bust's neck begins, metres above its waist: above it, the "HEAD".
-pub const NECK_M: f32 = 0.53;
-
-/// Per texel of the built-in mannequin's atlas, its part in [`BUILTIN_PARTS`]: the head (with
-/// the neck) above [`NECK_M`], otherwise the front (the atlas's left half) or the back (its
-/// right half).
-#[must_use]
-pub fn builtin_part_of(atlas: &super::atlas::Atlas) -> Vec<u8> {
-    atlas
-        .texels
-        .iter()
-        .map(|t| {
-            if t.position[1] >= NECK_M {
-                2
-            } else if t.ix < atlas.width / 2 {
-                0
-            } else {
-                1
-            }
-        })
-        .collect()
-}
-
 /// The built-in mannequin with `nu` segments around and `nv` rows down.
 pub fn mannequin_with_resolution(nu: usize, nv: usize) -> SurfaceMesh {
     let meridian = sample_meridian(nv);

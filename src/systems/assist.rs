@@ -24,7 +24,7 @@ pub fn apply_limits(
     clock: Res<TrialClock>,
     state: Res<TrialState>,
     robots: Query<&Tracking, With<Robot>>,
-    mut nozzles: Query<(&ChildOf, &mut Nozzle, &GantrySetpoint, &mut Trigger)>,
+    mut nozzles: Query<(&ChildOf, &mut Nozzle, &GantrySetpoint, &mut Valve)>,
 ) {
     let dt = clock.dt as f32;
     for (parent, mut nozzle, setpoint, mut trigger) in &mut nozzles {

@@ -111,7 +111,7 @@ pub fn spawn_scene(world: &mut World) {
             flow_rate: n.flow_rate_ml_per_s,
             mount: vec3(n.mount_offset_m),
         },
-        Trigger(false),
+        Valve(false),
         UserTrigger(false),
         GantrySetpoint(0.0),
         NozzlePose { current: nozzle_pose, previous: nozzle_pose, tracked: false },

@@ -42,7 +42,7 @@ fn valve_open_fraction(app: &mut App, steps: usize) -> f64 {
     for _ in 0..steps {
         app.update();
         let w = app.world_mut();
-        open += w.query::<&Trigger>().single(w).unwrap().0 as usize;
+        open += w.query::<&Valve>().single(w).unwrap().0 as usize;
     }
     open as f64 / steps as f64
 }
@@ -127,7 +127,7 @@ impl Plugin for HalfFlow {
         app.register_assist_mode("half_flow", "test: valve on every other step").add_systems(
             FixedUpdate,
             (|clock: Res<TrialClock>,
-              mut q: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>| {
+              mut q: Query<(&UserTrigger, &mut Valve, &mut GantrySetpoint)>| {
                 for (u, mut t, mut s) in &mut q {
                     t.0 = u.0 && clock.step.is_multiple_of(2);
                     s.0 = 0.0;
@@ -163,7 +163,7 @@ fn a_mode_from_outside_is_added_with_one_line_and_takes_effect_mid_trial() {
         app.update();
         let w = app.world_mut();
         let user = w.query::<&UserTrigger>().single(w).unwrap().0;
-        let valve = w.query::<&Trigger>().single(w).unwrap().0;
+        let valve = w.query::<&Valve>().single(w).unwrap().0;
         let step = w.resource::<TrialClock>().step;
         if switched_at.is_none() && user {
             w.insert_resource(ActiveAssist("half_flow".into()));

@@ -345,7 +345,7 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     let last = v.last().unwrap();
     assert!(last["open"] == false && last["heartbeat"] == false, "{v:?}");
     let world = app.world_mut();
-    let trigger = world.query::<&Trigger>().iter(world).next().unwrap().0;
+    let trigger = world.query::<&Valve>().iter(world).next().unwrap().0;
     assert!(!trigger);
     let stats = app.world().resource::<holospray_lab::RobotLinkState>().link.stats();
     // One command per step is left for the link's thread; it writes the newest it finds.

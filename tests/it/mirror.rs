@@ -30,7 +30,7 @@ fn runner(c: &Config) -> TrialRunner {
 
 fn gantry(r: &mut TrialRunner) -> (f32, bool) {
     let world = r.app.world_mut();
-    let (s, t) = world.query::<(&GantrySetpoint, &Trigger)>().single(world).unwrap();
+    let (s, t) = world.query::<(&GantrySetpoint, &Valve)>().single(world).unwrap();
     (s.0, t.0)
 }
 
@@ -174,7 +174,7 @@ fn the_desk_drives_the_robot_and_its_trial_replays() {
     let desk = |trigger: bool, number: u32| {
         let setup = holospray_mirror::TrialChoice { number, ..setup.clone() };
         let mut r = TrialRunner::new(trial_factory(c.clone(), options.clone()), setup).unwrap();
-        assert!(holospray_mirror::desk::is_desk_trial(&r));
+        assert!(r.is_desk_trial());
         // Point at the chest from 1 m in front (the mannequin's frame), 12 cm stand-off.
         let surface = r.world().resource::<MannequinSurface>().0.clone();
         let from = holospray::convert::to_parry(bevy::prelude::Vec3::new(0.013, 0.3, 1.0));
@@ -402,10 +402,7 @@ fn closing_the_window_mid_study_saves_the_running_trial() {
     let options = mirror_options(None);
     let book = MirrorStudy::new(&c, 1, 0, 3, dir.clone(), &options, true).unwrap();
     let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
-    assert!(
-        holospray_mirror::desk::is_desk_trial(&r),
-        "the study's trials are driven from the desk"
-    );
+    assert!(r.is_desk_trial(), "the study's trials are driven from the desk");
     s.begin(&mut r);
     assert_eq!(s.step, StudyStep::Running(0));
     for _ in 0..50 {

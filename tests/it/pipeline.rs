@@ -173,7 +173,7 @@ fn the_valve_stays_shut_while_the_robot_is_stale() {
         app.update();
         let w = app.world_mut();
         let stale = w.query_filtered::<&Tracking, With<Robot>>().single(w).unwrap().stale;
-        let open = w.query::<&Trigger>().single(w).unwrap().0;
+        let open = w.query::<&Valve>().single(w).unwrap().0;
         stale_steps += stale as u32;
         open_while_stale += (stale && open) as u32;
     }
@@ -196,7 +196,7 @@ impl Plugin for GreedyGantry {
         )
         .add_systems(
             FixedUpdate,
-            (|mut q: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>| {
+            (|mut q: Query<(&UserTrigger, &mut Valve, &mut GantrySetpoint)>| {
                 for (u, mut t, mut s) in &mut q {
                     t.0 = u.0;
                     s.0 = 1.0;

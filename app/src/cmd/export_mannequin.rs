@@ -15,7 +15,8 @@ pub struct ExportMannequinArgs {
 /// Runs the command.
 pub fn run(args: ExportMannequinArgs) -> Result<(), String> {
     let ExportMannequinArgs { file, atlas_size } = args;
-    use holospray::domain::mesh::{BUILTIN_PARTS, builtin_mannequin, builtin_part_of};
+    use holospray::domain::atlas::{BUILTIN_PARTS, builtin_part_of};
+    use holospray::domain::mesh::builtin_mannequin;
     let mesh = builtin_mannequin();
     let ext = file.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let bytes = match ext.as_str() {

@@ -149,8 +149,8 @@ pub fn run(args: MirrorArgs) -> Result<(), String> {
     }
     use holospray_mirror::runner::TrialSource;
     let camera = match view.as_str() {
-        "headset" => holospray_mirror::view::ViewCamera::Headset,
-        _ => holospray_mirror::view::ViewCamera::Orbit,
+        "headset" => holospray_mirror::ViewCamera::Headset,
+        _ => holospray_mirror::ViewCamera::Orbit,
     };
     let capture = screenshot.map(|path| holospray_mirror::Capture {
         path,

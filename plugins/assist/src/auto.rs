@@ -12,8 +12,8 @@
 //! this step (the core then moves the gantry at most its speed toward it), and the valve follows
 //! the semi_auto rule at the nozzle's pose now. Next step, everything is planned again.
 
-use crate::common::local_frame;
-use crate::predict::{Overlay, gain_of, valve_with_hysteresis};
+use crate::common::{ValveRule, local_frame};
+use crate::predict::{Overlay, gain_of};
 use bevy::math::Isometry3d;
 use bevy::prelude::*;
 use holospray::components::*;
@@ -51,15 +51,6 @@ impl Plugin for AutoAssistPlugin {
 #[derive(Resource, Debug, Clone)]
 pub struct PlanModel(pub spray::SprayModel);
 
-/// The last plan, for the mirror and the logger.
-#[derive(Resource, Debug, Clone, Default)]
-pub struct AutoPlan {
-    /// Gantry target of the chosen plan, metres from centre.
-    pub target: f32,
-    /// Predicted gain of each candidate (summed reward), in candidate order.
-    pub gains: Vec<f64>,
-}
-
 #[derive(Default)]
 pub struct PlanScratch {
     deposit: Vec<(u32, f32)>,
@@ -82,7 +73,6 @@ fn velocity(history: &PoseHistory) -> Vec3 {
 
 /// Plans the gantry and decides the valve.
 pub fn auto_assist(
-    mut commands: Commands,
     config: Res<RunConfig>,
     clock: Res<TrialClock>,
     surface: Res<MannequinSurface>,
@@ -92,7 +82,7 @@ pub fn auto_assist(
     pattern: Res<TargetPattern>,
     mannequin: Query<&Pose, With<Mannequin>>,
     robots: Query<(&Pose, &PoseHistory), With<Robot>>,
-    mut nozzles: Query<(&ChildOf, &Nozzle, &UserTrigger, &mut Trigger, &mut GantrySetpoint)>,
+    mut nozzles: Query<(&ChildOf, &Nozzle, &UserTrigger, &mut Valve, &mut GantrySetpoint)>,
     mut scratch: Local<PlanScratch>,
 ) -> Result {
     let c = &config.0;
@@ -105,7 +95,7 @@ pub fn auto_assist(
         let Ok((robot, history)) = robots.get(parent.parent()) else { continue };
         let enabled = user.0 || !a.trigger_enables;
         if !enabled {
-            valve.set_if_neq(Trigger(false));
+            valve.set_if_neq(Valve(false));
             continue;
         }
         let v = velocity(history);
@@ -114,7 +104,6 @@ pub fn auto_assist(
         let steps = (a.horizon_s / a.plan_step_s).round().max(1.0) as usize;
         let volume = nozzle.flow_rate * a.plan_step_s;
         let mut best: Option<(f64, f32, f32)> = None; // (gain, |move|, target)
-        let mut gains = Vec::with_capacity(a.candidates as usize);
         for i in 0..a.candidates {
             let target = -half + 2.0 * half * i as f32 / (a.candidates - 1) as f32;
             let PlanScratch { deposit, plan, step } = &mut *scratch;
@@ -137,7 +126,6 @@ pub fn auto_assist(
                     plan.merge(step);
                 }
             }
-            gains.push(total);
             let shift = (target - g0).abs();
             let better = match best {
                 None => true,
@@ -152,19 +140,18 @@ pub fn auto_assist(
         let target = best.map_or(0.0, |b| if b.0 > 0.0 { b.2 } else { g0 });
         setpoint.set_if_neq(GantrySetpoint(target));
         // The valve now: the semi_auto rule at the nozzle's present pose.
-        let frame = local_frame(&world_to_local, &nozzle_world_pose(&robot.0, nozzle, g0));
+        let rule = ValveRule {
+            world_to_local,
+            model: &model.0,
+            surface: &surface.0,
+            doses: &mirror.0,
+            pattern: &pattern,
+            range_m: c.nozzle.range_m,
+            dt: clock.dt as f32,
+            hysteresis: a.hysteresis as f64,
+        };
         let PlanScratch { deposit, step, .. } = &mut *scratch;
-        deposit.clear();
-        model.0.predict(
-            &surface.0,
-            &frame,
-            nozzle.flow_rate * clock.dt as f32,
-            c.nozzle.range_m,
-            deposit,
-        );
-        let gain = gain_of(deposit, &mirror.0, None, &pattern.is_target, pattern.dose, step);
-        valve.set_if_neq(Trigger(valve_with_hysteresis(valve.0, &gain, a.hysteresis as f64)));
-        commands.insert_resource(AutoPlan { target, gains });
+        valve.set_if_neq(Valve(rule.open(valve.0, &robot.0, nozzle, deposit, step)));
     }
     Ok(())
 }

@@ -7,7 +7,7 @@
 //! A mode is a plugin: it registers its name with
 //! [`AssistAppExt::register_assist_mode`] and adds one system to [`AssistSystems::Mode`] that
 //! runs only while it is the [`ActiveAssist`] mode (`run_if(assist_is(NAME))`). The system writes
-//! the valve ([`Trigger`]) and the gantry set-point ([`GantrySetpoint`]); the core then holds the
+//! the valve ([`Valve`]) and the gantry set-point ([`GantrySetpoint`]); the core then holds the
 //! gantry within its travel and speed. A new mode needs nothing outside its own file and one
 //! `add_plugins` line.
 
@@ -47,9 +47,9 @@ impl Plugin for ManualAssistPlugin {
 }
 
 /// Valve = the person's trigger; gantry set-point = centre.
-pub fn manual_assist(mut nozzles: Query<(&UserTrigger, &mut Trigger, &mut GantrySetpoint)>) {
+pub fn manual_assist(mut nozzles: Query<(&UserTrigger, &mut Valve, &mut GantrySetpoint)>) {
     for (user, mut valve, mut setpoint) in &mut nozzles {
-        valve.set_if_neq(Trigger(user.0));
+        valve.set_if_neq(Valve(user.0));
         setpoint.set_if_neq(GantrySetpoint(0.0));
     }
 }

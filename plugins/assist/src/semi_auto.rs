@@ -6,11 +6,11 @@
 //! and closes when it is below minus that (so a nozzle hovering on a patch edge does not
 //! chatter). With `assist.trigger_enables` the person's trigger must be held too.
 
-use crate::common::local_frame;
-use crate::predict::{Overlay, gain_of, valve_with_hysteresis};
+use crate::common::ValveRule;
+use crate::predict::Overlay;
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::systems::{AssistAppExt, AssistSystems, assist_is, nozzle_world_pose};
+use holospray::systems::{AssistAppExt, AssistSystems, assist_is};
 
 /// The semi-automatic mode.
 pub struct SemiAutoAssistPlugin;
@@ -49,31 +49,32 @@ pub fn semi_auto_assist(
     pattern: Res<TargetPattern>,
     mannequin: Query<&Pose, With<Mannequin>>,
     robots: Query<&Pose, With<Robot>>,
-    mut nozzles: Query<(&ChildOf, &Nozzle, &UserTrigger, &mut Trigger, &mut GantrySetpoint)>,
+    mut nozzles: Query<(&ChildOf, &Nozzle, &UserTrigger, &mut Valve, &mut GantrySetpoint)>,
     mut scratch: Local<Scratch>,
 ) -> Result {
     let a = &config.0.assist;
-    let world_to_local = mannequin.single()?.0.inverse();
+    let rule = ValveRule {
+        world_to_local: mannequin.single()?.0.inverse(),
+        model: &model.0,
+        surface: &surface.0,
+        doses: &mirror.0,
+        pattern: &pattern,
+        range_m: config.0.nozzle.range_m,
+        dt: clock.dt as f32,
+        hysteresis: a.hysteresis as f64,
+    };
     scratch.overlay.reset(mirror.0.len());
     for (parent, nozzle, user, mut valve, mut setpoint) in &mut nozzles {
         setpoint.set_if_neq(GantrySetpoint(0.0));
         let enabled = user.0 || !a.trigger_enables;
         let Ok(robot) = robots.get(parent.parent()) else { continue };
         if !enabled {
-            valve.set_if_neq(Trigger(false));
+            valve.set_if_neq(Valve(false));
             continue;
         }
-        let frame = local_frame(
-            &world_to_local,
-            &nozzle_world_pose(&robot.0, nozzle, nozzle.gantry_offset),
-        );
-        let volume = nozzle.flow_rate * clock.dt as f32;
         let Scratch { deposit, overlay } = &mut *scratch;
-        deposit.clear();
-        model.0.predict(&surface.0, &frame, volume, config.0.nozzle.range_m, deposit);
-        let gain = gain_of(deposit, &mirror.0, None, &pattern.is_target, pattern.dose, overlay);
-        let open = valve_with_hysteresis(valve.0, &gain, a.hysteresis as f64);
-        valve.set_if_neq(Trigger(open));
+        let open = rule.open(valve.0, &robot.0, nozzle, deposit, overlay);
+        valve.set_if_neq(Valve(open));
     }
     Ok(())
 }

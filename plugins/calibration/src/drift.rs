@@ -148,11 +148,11 @@ pub fn process_noise(rate: DriftRate) -> Vector6<f64> {
 }
 
 /// Whether `window`'s one-pair estimates `P_r·T_ro·P_h⁻¹` agree on one frame that is away from
-/// `frame`: their median deviation from it (where the person is, [`crate::filter::deviation`])
-/// over [`crate::filter::JumpDetection`]'s smallest jump, and their median deviation from their
+/// `frame`: their median deviation from it (where the person is, [`crate::jump::deviation`])
+/// over [`crate::jump::JumpDetection`]'s smallest jump, and their median deviation from their
 /// own mean under half of that. A clock error or a glitch scatters them with the motion.
 fn is_a_step(window: &[Pair], frame: &Pose, t_ro: &Pose) -> bool {
-    use crate::filter::deviation;
+    use crate::jump::deviation;
     let estimates: Vec<(Pose, nalgebra::Point3<f64>)> = window
         .iter()
         .map(|p| (p.p_r * t_ro * p.p_h.inverse(), nalgebra::Point3::from(p.p_r.translation.vector)))
@@ -169,7 +169,7 @@ fn is_a_step(window: &[Pair], frame: &Pose, t_ro: &Pose) -> bool {
     };
     let away = median(estimates.iter().map(|(e, at)| deviation(e, frame, at)).collect());
     let spread = median(estimates.iter().map(|(e, at)| deviation(e, &mean, at)).collect());
-    away > crate::filter::JumpDetection::default().min_m && spread < 0.5 * away
+    away > crate::jump::JumpDetection::default().min_m && spread < 0.5 * away
 }
 
 /// `Ad(P⁻¹)` restricted to what the residual needs: `[[Rᵀ, −Rᵀ·[t]ₓ], [0, Rᵀ]]`.

@@ -23,6 +23,7 @@
 //! their mean and then averages the pairs after it (gain `1/n` until that falls to `f`). A
 //! single deviating pair (a glitch) is left out and changes nothing.
 
+pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
 
@@ -59,31 +60,6 @@ impl Gain {
             Gain::Kalman { .. } => None,
         }
     }
-}
-
-/// How jumps of the headset's frame are told from noise.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JumpDetection {
-    /// Pairs in a row that must deviate.
-    pub samples: usize,
-    /// How many noise scales a deviation must pass.
-    pub sigmas: f64,
-    /// The smallest deviation that counts, metres.
-    pub min_m: f64,
-}
-
-impl Default for JumpDetection {
-    fn default() -> Self {
-        Self { samples: 5, sigmas: 4.0, min_m: 0.015 }
-    }
-}
-
-/// The deviation of `new` from `old` where the person is (at mocap point `at`): the point's
-/// displacement under `new · old⁻¹` plus the rotation angle times 1 m, metres.
-#[must_use]
-pub fn deviation(new: &Pose, old: &Pose, at: &nalgebra::Point3<f64>) -> f64 {
-    let d = new * old.inverse();
-    (d * at - at).norm() + d.rotation.angle()
 }
 
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod drift;
 pub mod filter;
+pub mod jump;
 pub mod pairing;
 pub mod predict;
 pub mod se3;

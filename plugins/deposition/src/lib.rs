@@ -147,7 +147,7 @@ pub fn emit_particles(
     mut emission: ResMut<Emission>,
     mut ledger: ResMut<VolumeLedger>,
     mannequin: Query<&Pose, With<Mannequin>>,
-    nozzles: Query<(&Nozzle, &NozzlePose, &Trigger)>,
+    nozzles: Query<(&Nozzle, &NozzlePose, &Valve)>,
 ) -> Result {
     let n_cfg = &config.0.nozzle;
     let (t, dt) = (clock.t(), clock.dt);

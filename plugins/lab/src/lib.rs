@@ -195,7 +195,7 @@ fn robot_in(mut state: ResMut<RobotLinkState>, mut nozzles: Query<(&Nozzle, &mut
 
 fn robot_out(
     mut state: ResMut<RobotLinkState>,
-    nozzles: Query<(&Trigger, &GantrySetpoint), With<Nozzle>>,
+    nozzles: Query<(&Valve, &GantrySetpoint), With<Nozzle>>,
 ) {
     for (trigger, setpoint) in &nozzles {
         let g = if setpoint.0.is_finite() { setpoint.0 } else { 0.0 };

@@ -6,69 +6,17 @@
 //! [`holospray_sim::desk::DeskHand`] moves the robot there at a hand's pace.
 
 use crate::runner::TrialRunner;
-use crate::view::{MirrorCamera, Shown};
+use crate::shared::{DeskControls, MirrorCamera, PointerOverUi, Shown};
 use bevy::prelude::*;
 use holospray::components::MannequinSurface;
 use holospray::convert::to_parry;
 use holospray_sim::DeskInput;
-use holospray_sim::desk::{Aim, DeskCommand, MAX_TILT, STANDOFF_RANGE, aim_at};
-
-/// The desk's controls, kept across frames (and across trials: a new trial starts with the
-/// same stand-off and tilt).
-#[derive(Resource, Debug, Clone, Copy)]
-pub struct DeskControls {
-    pub standoff_m: f32,
-    /// Pitch and yaw off the normal, radians.
-    pub tilt: [f32; 2],
-    /// The panel's trigger button is held down.
-    pub button: bool,
-    /// Space is held down.
-    pub key: bool,
-    /// Where the cursor last pointed on the mannequin (the robot holds it when the cursor
-    /// leaves the mannequin).
-    pub aim: Option<Aim>,
-    /// The cursor is over the mannequin now.
-    pub hovering: bool,
-}
-
-impl Default for DeskControls {
-    fn default() -> Self {
-        Self {
-            standoff_m: 0.15,
-            tilt: [0.0, 0.0],
-            button: false,
-            key: false,
-            aim: None,
-            hovering: false,
-        }
-    }
-}
-
-impl DeskControls {
-    pub fn trigger(&self) -> bool {
-        self.button || self.key
-    }
-
-    pub fn command(&self) -> DeskCommand {
-        DeskCommand {
-            aim: self.aim,
-            standoff_m: self.standoff_m,
-            tilt: self.tilt,
-            trigger: self.trigger(),
-        }
-        .clamped()
-    }
-}
+use holospray_sim::desk::{MAX_TILT, STANDOFF_RANGE, aim_at};
 
 /// Stand-off change per second with Q / E held, metres.
 const STANDOFF_RATE: f32 = 0.1;
 /// Tilt change per second with an arrow key held, radians (45°/s).
 const TILT_RATE: f32 = std::f32::consts::FRAC_PI_4;
-
-/// Whether the trial being shown is driven from the desk.
-pub fn is_desk_trial(runner: &TrialRunner) -> bool {
-    runner.world().contains_resource::<DeskInput>()
-}
 
 /// Reads the mouse and keyboard and writes the desk's command into the trial.
 pub(crate) fn desk_input(
@@ -77,12 +25,12 @@ pub(crate) fn desk_input(
     keys: Res<ButtonInput<KeyCode>>,
     buttons: Res<ButtonInput<MouseButton>>,
     time: Res<Time<Real>>,
-    over_ui: Res<crate::panels::PointerOverUi>,
+    over_ui: Res<PointerOverUi>,
     shown: Res<Shown>,
     camera: Query<(&Camera, &Transform), With<MirrorCamera>>,
     window: Query<&Window, With<bevy::window::PrimaryWindow>>,
 ) {
-    if !is_desk_trial(&runner) {
+    if !runner.is_desk_trial() {
         controls.hovering = false;
         return;
     }
@@ -134,7 +82,7 @@ pub(crate) fn draw_aim(
     controls: Res<DeskControls>,
     shown: Res<Shown>,
 ) {
-    if !is_desk_trial(&runner) {
+    if !runner.is_desk_trial() {
         return;
     }
     let (Some(aim), Some(m)) = (controls.aim, shown.mannequin) else { return };
@@ -153,4 +101,11 @@ pub(crate) fn draw_aim(
     let goal = m * holospray::convert::from_parry(goal);
     let forward = m.rotation * holospray::convert::from_parry(forward);
     gizmos.line(goal, goal + forward * controls.standoff_m, colour.with_alpha(0.6));
+}
+
+/// The desk's systems: the mouse and keyboard read into the trial, the aim drawn over the view.
+pub(crate) fn plugin(app: &mut App) {
+    use crate::shared::MirrorSystems;
+    app.add_systems(Update, desk_input.in_set(MirrorSystems::Input))
+        .add_systems(Update, draw_aim.in_set(MirrorSystems::Overlay));
 }

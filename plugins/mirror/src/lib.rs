@@ -13,7 +13,7 @@
 //! - [`capture`] — `--screenshot FILE --frames N`.
 //!
 //! The window's app owns the trial app as a non-send resource ([`runner::TrialRunner`]); each
-//! frame it steps the trial, gathers what to show ([`view::Shown`]) and draws it.
+//! frame it steps the trial, gathers what to show ([`shared::Shown`]) and draws it.
 
 #![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
@@ -21,20 +21,22 @@ pub mod capture;
 pub mod desk;
 pub mod panels;
 pub mod runner;
+pub mod shared;
 pub mod study;
 pub mod view;
 
 pub use capture::Capture;
 pub use runner::{Driver, OutputClosers, TrialChoice, TrialFactory, TrialRunner};
+pub use shared::{MirrorSystems, ViewCamera};
 
 use bevy::prelude::*;
 use bevy::window::WindowResolution;
-use bevy_egui::{EguiPlugin, EguiPrimaryContextPass};
+use bevy_egui::EguiPlugin;
 
 /// The mirror's systems; needs the [`TrialRunner`] inserted as a non-send resource first.
 pub struct MirrorPlugin {
     pub capture: Option<Capture>,
-    pub camera: view::ViewCamera,
+    pub camera: ViewCamera,
     /// Set from outside to close the window (the terminal's Ctrl-C): the trial is stopped and
     /// its recording closed as when the window is closed.
     pub interrupt: Option<&'static std::sync::atomic::AtomicBool>,
@@ -56,53 +58,35 @@ impl Plugin for MirrorPlugin {
             })
             .insert_resource(ClearColor(Color::srgb(0.08, 0.09, 0.1)))
             .insert_resource(self.camera)
-            .init_resource::<view::Orbit>()
-            .init_resource::<view::Shown>()
-            .init_resource::<view::TextureUpload>()
-            .add_plugins(bevy::render::extract_resource::ExtractResourcePlugin::<
-                view::TextureUpload,
-            >::default())
-            .init_resource::<panels::PointerOverUi>()
-            .init_resource::<desk::DeskControls>()
-            .insert_resource(panels::Draft {
-                participant: setup.participant,
-                pattern: setup.pattern.clone(),
-                seed: setup.seed,
-                seed_text: setup.seed.to_string(),
-                driver: setup.driver,
-                replay_path: String::new(),
-            })
-            .add_systems(Startup, view::setup)
-            .add_systems(
+            .init_resource::<shared::Shown>()
+            .init_resource::<shared::PointerOverUi>()
+            .init_resource::<shared::DeskControls>()
+            .configure_sets(
                 Update,
                 (
-                    desk::desk_input,
-                    view::advance_trial,
-                    study::update,
-                    view::gather,
-                    view::sync_scene,
-                    view::draw_gizmos,
-                    desk::draw_aim,
-                    view::move_camera,
+                    MirrorSystems::Input,
+                    MirrorSystems::Step,
+                    MirrorSystems::Session,
+                    MirrorSystems::Gather,
+                    MirrorSystems::Scene,
+                    MirrorSystems::Draw,
+                    MirrorSystems::Overlay,
+                    MirrorSystems::Camera,
                 )
                     .chain(),
             )
-            .add_systems(EguiPrimaryContextPass, panels::panels)
             .add_systems(Last, close_on_exit);
+        runner::plugin(app);
+        study::plugin(app);
+        view::plugin(app);
+        desk::plugin(app);
+        panels::plugin(app, &setup);
         if let Some(flag) = self.interrupt {
             app.add_systems(Update, move |mut exit: MessageWriter<AppExit>| {
                 if flag.load(std::sync::atomic::Ordering::SeqCst) {
                     exit.write(AppExit::Success);
                 }
             });
-        }
-        if let Some(render) = app.get_sub_app_mut(bevy::render::RenderApp) {
-            render.add_systems(
-                bevy::render::Render,
-                view::write_dose_texels
-                    .after(bevy::render::RenderSystems::PrepareAssets)
-                    .before(bevy::render::RenderSystems::Render),
-            );
         }
         if let Some(c) = &self.capture {
             app.insert_resource(c.clone());

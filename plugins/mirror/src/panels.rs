@@ -2,20 +2,11 @@
 //! pause), its state and metrics, the calibration, live plots of score, coverage and MSE.
 
 use crate::runner::TrialRunner;
-use crate::view::ViewCamera;
+use crate::shared::{DeskControls, PANEL_WIDTH, PLOTS_HEIGHT, PointerOverUi, Shown, ViewCamera};
 use bevy::prelude::*;
 use bevy_egui::{EguiContexts, egui};
 use egui_plot::{Legend, Line, Plot, PlotPoints};
 use holospray::components::*;
-
-/// What the panels take from the 3D view this frame.
-#[derive(Resource, Debug, Default)]
-pub struct PointerOverUi {
-    /// The pointer is over a panel (the orbit camera and the desk leave the mouse to it).
-    pub pointer: bool,
-    /// A panel's text field has the keyboard (the desk's keys are ignored).
-    pub keyboard: bool,
-}
 
 /// The panel's editable trial setup (applied by "new trial").
 #[derive(Resource, Debug, Clone)]
@@ -29,17 +20,14 @@ pub(crate) struct Draft {
     pub replay_path: String,
 }
 
-pub(crate) const PANEL_WIDTH: f32 = 330.0;
-pub(crate) const PLOTS_HEIGHT: f32 = 190.0;
-
 pub(crate) fn panels(
     mut contexts: EguiContexts,
     mut runner: NonSendMut<TrialRunner>,
     mut draft: ResMut<Draft>,
     mut camera: ResMut<ViewCamera>,
     mut over_ui: ResMut<PointerOverUi>,
-    mut desk: ResMut<crate::desk::DeskControls>,
-    shown: Res<crate::view::Shown>,
+    mut desk: ResMut<DeskControls>,
+    shown: Res<Shown>,
     mut study: Option<NonSendMut<crate::study::StudySession>>,
     time: Res<Time<Real>>,
     mut frame_ms: Local<f64>,
@@ -71,7 +59,7 @@ pub(crate) fn panels(
                 ui.separator();
                 trial_controls(ui, &mut runner, &mut draft, in_study);
                 ui.separator();
-                if crate::desk::is_desk_trial(&runner) {
+                if runner.is_desk_trial() {
                     desk_controls(ui, &mut desk);
                     ui.separator();
                 }
@@ -281,7 +269,7 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
     }
 }
 
-fn desk_controls(ui: &mut egui::Ui, desk: &mut crate::desk::DeskControls) {
+fn desk_controls(ui: &mut egui::Ui, desk: &mut DeskControls) {
     use holospray_sim::desk::{MAX_TILT, STANDOFF_RANGE};
     ui.label(egui::RichText::new("Driving the robot").strong());
     ui.small(
@@ -679,4 +667,17 @@ fn tlx_window(
             });
         })
         .map(|r| r.response.rect)
+}
+
+/// The panels' systems, the draft trial seeded from the first trial's choice.
+pub(crate) fn plugin(app: &mut App, first: &crate::runner::TrialChoice) {
+    app.insert_resource(Draft {
+        participant: first.participant,
+        pattern: first.pattern.clone(),
+        seed: first.seed,
+        seed_text: first.seed.to_string(),
+        driver: first.driver,
+        replay_path: String::new(),
+    })
+    .add_systems(bevy_egui::EguiPrimaryContextPass, panels);
 }

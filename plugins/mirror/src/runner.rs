@@ -91,6 +91,12 @@ pub struct TrialRunner {
 }
 
 impl TrialRunner {
+    /// Whether the trial being shown is driven from the desk.
+    #[must_use]
+    pub fn is_desk_trial(&self) -> bool {
+        self.world().contains_resource::<holospray_sim::DeskInput>()
+    }
+
     /// Builds the first trial.
     pub fn new(factory: TrialFactory, setup: TrialChoice) -> Result<Self, String> {
         let app = factory(&setup)?;
@@ -319,3 +325,25 @@ pub fn close(app: &mut App) {
 /// mirror does not know them). Each must be idempotent.
 #[derive(Resource, Clone, Default)]
 pub struct OutputClosers(pub Vec<fn(&mut World)>);
+
+/// Steps the trial by the frame's time.
+pub(crate) fn advance_trial(
+    mut runner: NonSendMut<TrialRunner>,
+    time: Res<Time<Real>>,
+    capture: Option<Res<crate::capture::Capture>>,
+    capture_state: Option<Res<crate::capture::CaptureState>>,
+) {
+    // A capture paces the trial by frames and holds it after its N frames while the renderer
+    // finishes compiling: the picture shows the same moment on any machine.
+    let real = match (capture, capture_state) {
+        (Some(c), Some(s)) if s.frame >= c.frames => 0.0,
+        (Some(c), _) => c.sim_s_per_frame,
+        _ => time.delta_secs_f64().min(0.25),
+    };
+    runner.advance(real);
+}
+
+/// The runner's systems: the trial stepped by the frame's time.
+pub(crate) fn plugin(app: &mut App) {
+    app.add_systems(Update, advance_trial.in_set(crate::shared::MirrorSystems::Step));
+}

@@ -251,6 +251,12 @@ pub(crate) fn update(
     }
 }
 
+/// The study session's systems: the next trial, the form, the files, as the session goes.
+pub(crate) fn plugin(app: &mut bevy::app::App) {
+    use bevy::prelude::*;
+    app.add_systems(Update, update.in_set(crate::shared::MirrorSystems::Session));
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,6 +3,7 @@
 //! camera and a camera at the headset's eye (the AR view as the registration places it).
 
 use crate::runner::TrialRunner;
+use crate::shared::{MirrorCamera, PANEL_WIDTH, PLOTS_HEIGHT, PointerOverUi, Shown, ViewCamera};
 use bevy::asset::RenderAssetUsages;
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::mesh::{Indices, PrimitiveTopology};
@@ -10,16 +11,6 @@ use bevy::prelude::*;
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat};
 use holospray::components::*;
 use holospray::domain::dose_texture::DoseTexture;
-
-/// Which camera the view renders from.
-#[derive(Resource, Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum ViewCamera {
-    /// Orbit about the mannequin (left drag turns, right drag pans, wheel zooms).
-    #[default]
-    Orbit,
-    /// At the headset's eye, as the current registration places it (`T_ho · P_h`).
-    Headset,
-}
 
 /// The orbit camera's state.
 #[derive(Resource, Debug, Clone, Copy)]
@@ -35,10 +26,6 @@ impl Default for Orbit {
         Self { focus: Vec3::new(0.0, 1.15, 0.0), yaw: 0.6, pitch: 0.2, distance: 1.35 }
     }
 }
-
-/// The camera the mirror renders with.
-#[derive(Component)]
-pub struct MirrorCamera;
 
 #[derive(Component)]
 pub(crate) struct MannequinView;
@@ -204,38 +191,6 @@ fn copy_rgba(texture: &DoseTexture, data: &mut [u8]) {
     }
 }
 
-/// Steps the trial by the frame's time.
-pub(crate) fn advance_trial(
-    mut runner: NonSendMut<TrialRunner>,
-    time: Res<Time<Real>>,
-    capture: Option<Res<crate::capture::Capture>>,
-    capture_state: Option<Res<crate::capture::CaptureState>>,
-) {
-    // A capture paces the trial by frames and holds it after its N frames while the renderer
-    // finishes compiling: the picture shows the same moment on any machine.
-    let real = match (capture, capture_state) {
-        (Some(c), Some(s)) if s.frame >= c.frames => 0.0,
-        (Some(c), _) => c.sim_s_per_frame,
-        _ => time.delta_secs_f64().min(0.25),
-    };
-    runner.advance(real);
-}
-
-/// What the view shows of the trial this frame, gathered once from the trial's world.
-#[derive(Resource, Debug, Clone, Default)]
-pub struct Shown {
-    pub mannequin: Option<Isometry3d>,
-    pub robot: Option<Isometry3d>,
-    pub nozzle: Option<Nozzle>,
-    pub valve_open: bool,
-    pub headset_marker: Option<Isometry3d>,
-    /// `T_ho · P_h`, when the headset is registered.
-    pub eye: Option<Isometry3d>,
-    pub t_ho: Option<Isometry3d>,
-    /// Particles in flight: position and unit direction of flight.
-    pub particles: Vec<(Vec3, Vec3)>,
-}
-
 /// Gathers [`Shown`] from the trial.
 pub(crate) fn gather(mut runner: NonSendMut<TrialRunner>, mut shown: ResMut<Shown>) {
     let world = runner.app.world_mut();
@@ -245,7 +200,7 @@ pub(crate) fn gather(mut runner: NonSendMut<TrialRunner>, mut shown: ResMut<Show
         ..default()
     };
     // The nozzle is the robot's child, with the valve.
-    if let Some((nozzle, trigger)) = world.query::<(&Nozzle, &Trigger)>().iter(world).next() {
+    if let Some((nozzle, trigger)) = world.query::<(&Nozzle, &Valve)>().iter(world).next() {
         s.nozzle = Some(*nozzle);
         s.valve_open = trigger.0;
     }
@@ -450,7 +405,7 @@ pub(crate) fn move_camera(
     buttons: Res<ButtonInput<MouseButton>>,
     motion: Res<AccumulatedMouseMotion>,
     scroll: Res<AccumulatedMouseScroll>,
-    over_ui: Res<crate::panels::PointerOverUi>,
+    over_ui: Res<PointerOverUi>,
     fov: Res<HeadsetFov>,
     mut camera: Query<(&mut Transform, &mut Projection, &mut Camera), With<MirrorCamera>>,
     window: Query<&Window, With<bevy::window::PrimaryWindow>>,
@@ -474,8 +429,8 @@ pub(crate) fn move_camera(
     // The 3D view fills the window beside and above the panels.
     if let Ok(w) = window.single() {
         let scale = w.scale_factor();
-        let left = (crate::panels::PANEL_WIDTH * scale) as u32;
-        let bottom = (crate::panels::PLOTS_HEIGHT * scale) as u32;
+        let left = (PANEL_WIDTH * scale) as u32;
+        let bottom = (PLOTS_HEIGHT * scale) as u32;
         let (pw, ph) = (w.physical_width(), w.physical_height());
         if pw > left + 16 && ph > bottom + 16 {
             cam.viewport = Some(bevy::camera::Viewport {
@@ -503,5 +458,29 @@ pub(crate) fn move_camera(
     if let Projection::Perspective(p) = &mut *projection {
         p.fov = vertical_fov;
         p.near = 0.02;
+    }
+}
+
+/// The 3D view's systems: the scene built, what to show gathered from the trial, the scene
+/// synced and drawn, the camera moved; the dose texture written in the render world.
+pub(crate) fn plugin(app: &mut App) {
+    use crate::shared::MirrorSystems;
+    app.init_resource::<Orbit>()
+        .init_resource::<TextureUpload>()
+        .add_plugins(
+            bevy::render::extract_resource::ExtractResourcePlugin::<TextureUpload>::default(),
+        )
+        .add_systems(Startup, setup)
+        .add_systems(Update, gather.in_set(MirrorSystems::Gather))
+        .add_systems(Update, sync_scene.in_set(MirrorSystems::Scene))
+        .add_systems(Update, draw_gizmos.in_set(MirrorSystems::Draw))
+        .add_systems(Update, move_camera.in_set(MirrorSystems::Camera));
+    if let Some(render) = app.get_sub_app_mut(bevy::render::RenderApp) {
+        render.add_systems(
+            bevy::render::Render,
+            write_dose_texels
+                .after(bevy::render::RenderSystems::PrepareAssets)
+                .before(bevy::render::RenderSystems::Render),
+        );
     }
 }

@@ -231,7 +231,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
         let w = &*world;
         Some((
             w.get::<UserTrigger>(e)?.0,
-            w.get::<Trigger>(e)?.0,
+            w.get::<Valve>(e)?.0,
             w.get::<GantrySetpoint>(e)?.0,
             w.get::<Nozzle>(e)?.gantry_offset,
             w.get::<NozzlePose>(e)?.current,

@@ -562,8 +562,7 @@ fn log_scalars(world: &World, scene: &SceneEntities, batch: &mut Batch, step: u6
         batch.scalar("plots/coverage", step, t, s.coverage);
         batch.scalar("plots/mse_bbox", step, t, s.mse_bbox);
     }
-    let nozzle =
-        scene.nozzle.and_then(|e| Some((world.get::<Nozzle>(e)?, world.get::<Trigger>(e)?)));
+    let nozzle = scene.nozzle.and_then(|e| Some((world.get::<Nozzle>(e)?, world.get::<Valve>(e)?)));
     if let Some((n, v)) = nozzle {
         batch.scalar("plots/gantry_offset_mm", step, t, n.gantry_offset as f64 * 1e3);
         batch.scalar("plots/valve_open", step, t, v.0 as u8 as f64);

@@ -1,0 +1,30 @@
+//! What a jump of the headset's frame is: how far a new estimate of the frame deviates from the
+//! old where the person is, and how many noise scales and pairs in a row make a deviation a
+//! jump. Shared by the filter that follows the frame and by the drift model of the walk.
+
+use crate::se3::Pose;
+
+/// How jumps of the headset's frame are told from noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JumpDetection {
+    /// Pairs in a row that must deviate.
+    pub samples: usize,
+    /// How many noise scales a deviation must pass.
+    pub sigmas: f64,
+    /// The smallest deviation that counts, metres.
+    pub min_m: f64,
+}
+
+impl Default for JumpDetection {
+    fn default() -> Self {
+        Self { samples: 5, sigmas: 4.0, min_m: 0.015 }
+    }
+}
+
+/// The deviation of `new` from `old` where the person is (at mocap point `at`): the point's
+/// displacement under `new · old⁻¹` plus the rotation angle times 1 m, metres.
+#[must_use]
+pub fn deviation(new: &Pose, old: &Pose, at: &nalgebra::Point3<f64>) -> f64 {
+    let d = new * old.inverse();
+    (d * at - at).norm() + d.rotation.angle()
+}
