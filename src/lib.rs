@@ -19,8 +19,6 @@
 //! Plugins (deposition, assistance modes, simulated sources, …) live in their own crates under
 //! `plugins/` and depend on this one; nothing here names a plugin.
 
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
-
 pub mod components;
 pub mod config;
 pub mod convert;

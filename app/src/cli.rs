@@ -139,3 +139,34 @@ pub struct Hl2ssArgs {
     #[arg(long, value_name = "MB", default_value_t = 64.0)]
     pub hl2ss_texture_mb: f64,
 }
+
+/// The headset a command's `--headset` names.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeadsetChoice {
+    /// The simulated headset (and its calibration walk).
+    Sim,
+    /// A browser on the built-in WebXR page.
+    Webxr,
+    /// A HoloLens 2 running hl2ss.
+    Hl2ss,
+    /// No headset and no link.
+    None,
+}
+
+/// Who moves the robot in the mirror's trials (`--drive`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveChoice {
+    /// The simulated participant.
+    Participant,
+    /// You, with the mouse and keyboard.
+    Desk,
+}
+
+/// The mirror's camera (`--view`).
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewChoice {
+    /// Orbit about the mannequin.
+    Orbit,
+    /// Through the headset.
+    Headset,
+}

@@ -27,8 +27,8 @@ pub struct LiveArgs {
     /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
     /// running hl2ss at --hl2ss-host), `sim`, or `none` (no headset and no link: the
     /// motion capture and the robot alone, say to try the hardware out).
-    #[arg(long, default_value = "webxr", value_parser = ["sim", "webxr", "hl2ss", "none"])]
-    pub headset: String,
+    #[arg(long, value_enum, default_value_t = HeadsetChoice::Webxr)]
+    pub headset: HeadsetChoice,
     #[command(flatten)]
     pub hl2ss: Hl2ssArgs,
     #[command(flatten)]
@@ -68,13 +68,13 @@ pub fn run(args: LiveArgs) -> Result<(), String> {
         cfg.sim.max_duration_s = d;
     }
     let scene = load_scene(&cfg).map_err(|e| e.to_string())?;
-    if cfg.lab.vrpn.is_some() && headset == "sim" {
+    if cfg.lab.vrpn.is_some() && headset == HeadsetChoice::Sim {
         return Err("with the live motion capture the headset must be a real one \
                     (--headset webxr or hl2ss, or none): the simulated headset's marker \
                     is not in the lab's mocap"
             .into());
     }
-    let real = real_headset(&headset, &link_args, &hl2ss_args)?;
+    let real = real_headset(headset, &link_args, &hl2ss_args)?;
     if !start_now {
         wait_for_headset(real.as_ref())?;
     }
@@ -86,7 +86,7 @@ pub fn run(args: LiveArgs) -> Result<(), String> {
             mover: Mover::default(),
             headset: match real {
                 Some(h) => SimHeadset::Real(h),
-                None if headset == "sim" => SimHeadset::Simulated,
+                None if headset == HeadsetChoice::Sim => SimHeadset::Simulated,
                 None => SimHeadset::None,
             },
             robot,

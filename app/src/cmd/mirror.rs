@@ -35,8 +35,8 @@ pub struct MirrorArgs {
     #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
     pub rerun: Option<Vec<String>>,
     /// Open on this view: orbit, or headset (through the headset, once it is registered).
-    #[arg(long, default_value = "orbit", value_parser = ["orbit", "headset"])]
-    pub view: String,
+    #[arg(long, value_enum, default_value_t = ViewChoice::Orbit)]
+    pub view: ViewChoice,
     /// Run the trial to this many seconds before the window opens (for a picture of a
     /// trial under way).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
@@ -60,8 +60,8 @@ pub struct MirrorArgs {
     pub live: bool,
     /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
     /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
-    #[arg(long, default_value = "participant", value_parser = ["participant", "desk"])]
-    pub drive: String,
+    #[arg(long, value_enum, default_value_t = DriveChoice::Participant)]
+    pub drive: DriveChoice,
     /// Run a study of this many participants in the window, as `holospray study` plans it
     /// (each participant all three modes on all three patterns, the modes in a
     /// counterbalanced order), one participant at a time from --participant on, with the
@@ -72,11 +72,12 @@ pub struct MirrorArgs {
     /// In a study, start each trial as soon as the last one (and its form) is done.
     #[arg(long, requires = "study")]
     pub study_auto: bool,
-    /// The headset: `sim` (the simulated one, calibrated against the simulated mocap) or
+    /// The headset: `sim` (the simulated one, calibrated against the simulated mocap),
     /// `webxr` (a real headset's browser opens the printed URL; its viewer pose is the
-    /// headset's pose, and it sees the mannequin in its dose colours).
-    #[arg(long, default_value = "sim", value_parser = ["sim", "webxr", "hl2ss"], conflicts_with = "no_headset")]
-    pub headset: String,
+    /// headset's pose, and it sees the mannequin in its dose colours), `hl2ss` (a HoloLens 2
+    /// running hl2ss at --hl2ss-host) or `none` (as --no-headset).
+    #[arg(long, value_enum, default_value_t = HeadsetChoice::Sim, conflicts_with = "no_headset")]
+    pub headset: HeadsetChoice,
     #[command(flatten)]
     pub hl2ss: Hl2ssArgs,
     #[command(flatten)]
@@ -126,9 +127,9 @@ pub fn run(args: MirrorArgs) -> Result<(), String> {
     if !(at.is_finite() && at >= 0.0) {
         return Err(format!("--at must be a time in seconds, 0 or more (it is {at})"));
     }
-    let headset = match real_headset(&headset, &link_args, &hl2ss_args)? {
+    let headset = match real_headset(headset, &link_args, &hl2ss_args)? {
         Some(h) => SimHeadset::Real(h),
-        None if no_headset => SimHeadset::None,
+        None if no_headset || headset == HeadsetChoice::None => SimHeadset::None,
         None => SimHeadset::Simulated,
     };
     let options = MirrorOptions {
@@ -148,9 +149,9 @@ pub fn run(args: MirrorArgs) -> Result<(), String> {
         }
     }
     use holospray_mirror::runner::TrialSource;
-    let camera = match view.as_str() {
-        "headset" => holospray_mirror::ViewCamera::Headset,
-        _ => holospray_mirror::ViewCamera::Orbit,
+    let camera = match view {
+        ViewChoice::Headset => holospray_mirror::ViewCamera::Headset,
+        ViewChoice::Orbit => holospray_mirror::ViewCamera::Orbit,
     };
     let capture = screenshot.map(|path| holospray_mirror::Capture {
         path,
@@ -167,7 +168,7 @@ pub fn run(args: MirrorArgs) -> Result<(), String> {
             cfg.sim.seed,
             out.clone(),
             &options,
-            drive == "desk",
+            drive == DriveChoice::Desk,
         )?;
         let (session, runner) =
             holospray_mirror::study::StudySession::open(Box::new(book), study_auto)?;
@@ -191,7 +192,7 @@ pub fn run(args: MirrorArgs) -> Result<(), String> {
         None => TrialSource::Simulated,
     };
     let mut hint = first_setup(&cfg, participant);
-    if drive == "desk" {
+    if drive == DriveChoice::Desk {
         hint.driver = holospray_mirror::Driver::Desk;
     }
     let switch = source_switch(cfg.clone(), options);

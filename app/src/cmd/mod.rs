@@ -11,7 +11,9 @@ pub mod replay;
 pub mod simulate;
 pub mod study;
 
-pub(crate) use crate::cli::{Hl2ssArgs, LinkArgs, SceneArgs};
+pub(crate) use crate::cli::{
+    DriveChoice, HeadsetChoice, Hl2ssArgs, LinkArgs, SceneArgs, ViewChoice,
+};
 pub(crate) use crate::{
     Actuator, Mover, RealHeadset, SimHeadset, Source, TrialSetup, load_scene, output, run_to_end,
 };
@@ -281,17 +283,17 @@ pub(crate) fn wait_for_headset(headset: Option<&RealHeadset>) -> Result<(), Stri
 /// The real headset `--headset` names (`webxr`, `hl2ss`), its link started; `None` for the
 /// others (`sim`, `none`).
 pub(crate) fn real_headset(
-    choice: &str,
+    choice: HeadsetChoice,
     link: &LinkArgs,
     hl2ss: &Hl2ssArgs,
 ) -> Result<Option<RealHeadset>, String> {
     Ok(match choice {
-        "webxr" => {
+        HeadsetChoice::Webxr => {
             let (server, token) = webxr_link(link)?;
             Some(RealHeadset::WebXr { server, token })
         }
-        "hl2ss" => Some(RealHeadset::Hl2ss(hl2ss_link(hl2ss)?)),
-        _ => None,
+        HeadsetChoice::Hl2ss => Some(RealHeadset::Hl2ss(hl2ss_link(hl2ss)?)),
+        HeadsetChoice::Sim | HeadsetChoice::None => None,
     })
 }
 

@@ -11,8 +11,6 @@
 //! gantry within its travel and speed. A new mode needs nothing outside its own file and one
 //! `add_plugins` line.
 
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
-
 pub mod auto;
 mod common;
 pub mod predict;

@@ -1,5 +1,4 @@
 #![doc = include_str!("../README.md")]
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod calibrate;
 pub mod drift;

@@ -1,31 +1,4 @@
-//! Deposition: spray particles and the dose they leave (DESIGN §4 "Spray and deposition").
-//!
-//! In [`FrameSystems::Spray`]: the nozzle's world pose from the robot's and the gantry's
-//! ([`update_nozzle_pose`]); particles emitted while the valve is open ([`emit_particles`]) —
-//! `rate · dt` a step, each carrying `Q / rate` mL, emitted at evenly spread instants of the step
-//! from the nozzle pose interpolated to that instant, directions Gaussian in the cone; their
-//! straight flight ([`advance_particles`]).
-//!
-//! A particle's hit is found once, when it is emitted: a ray cast (parry3d) against the
-//! mannequin's mesh in the mannequin's own frame gives the texel and the instant it lands. When
-//! the mannequin's pose, averaged over 50 ms so that mocap jitter is not taken for motion, has
-//! moved by more than `deposition.recast_tolerance_m` (default 3 mm) at any point of its
-//! bounding sphere, every particle in flight is cast again from where it was at the previous
-//! step, in the mannequin's current frame ([`recast_on_mannequin_motion`]). So a moving mannequin is followed
-//! with a landing error below that tolerance, and the pose noise of a standing one does not cost
-//! a cast per particle per step.
-//!
-//! In [`FrameSystems::Deposit`]: each particle whose landing instant has come adds `volume /
-//! area` to its texel's [`Dose`] (nearest texel, no bilinear spread: the atlas's texels tile the
-//! surface exactly, so this conserves volume), or counts as missed at the end of its range
-//! ([`land_particles`]). The [`VolumeLedger`] keeps emitted = deposited + missed + airborne.
-//!
-//! Particle entities are pooled ([`ParticlePool`]): a landed particle is parked
-//! (`SprayParticle::in_flight == false`) and reused by a later emission, and the particles in
-//! flight are listed by the step they land in; so a step spawns and despawns nothing once the
-//! pool is warm, and visits only the particles that land in it.
-
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
+#![doc = include_str!("../README.md")]
 
 use bevy::math::Isometry3d;
 use bevy::prelude::*;

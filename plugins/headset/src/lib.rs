@@ -20,8 +20,6 @@
 //!   ([`hl2ss::link`]) and its Bevy adapter [`Hl2ssPlugin`]. Its module docs say what Remote
 //!   Unity Scene does that its byte layouts do not show, and what the link does about it.
 
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
-
 pub mod hl2ss;
 pub mod protocol;
 pub mod server;

@@ -8,8 +8,6 @@
 //!   tracker reports; frames converted at the boundary; jumps filtered; the source clock.
 //! - [`robot`] — the robot link's frames (pure) and the firmware's logic (the emulator's).
 
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
-
 #[cfg(unix)]
 pub mod emulator;
 pub mod robot;

@@ -11,11 +11,13 @@
 //!   particles, headset and frustum, frames) and the orbit and through-the-headset cameras.
 //! - [`panels`] — the egui panels and live plots.
 //! - [`capture`] — `--screenshot FILE --frames N`.
+//! - [`desk`] — the robot driven from the mouse and keyboard; [`study`] — the study session.
+//! - [`shared`] — what those share: the state, the layout and the frame's order
+//!   ([`MirrorSystems`]); a leaf, so no module imports one that imports it back. Each module
+//!   adds its own systems (`plugin(app)`).
 //!
 //! The window's app owns the trial app as a non-send resource ([`runner::TrialRunner`]); each
 //! frame it steps the trial, gathers what to show ([`shared::Shown`]) and draws it.
-
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
 
 pub mod capture;
 pub mod desk;

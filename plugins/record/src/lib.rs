@@ -12,8 +12,6 @@
 //! - [`replay::ReplayPlugin`]: feeds a recording's inputs back at the steps they drove, for an
 //!   exact replay or one under another assistance mode.
 
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
-
 pub mod format;
 pub mod plugin;
 pub mod reader;

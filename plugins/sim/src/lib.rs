@@ -1,17 +1,4 @@
-//! Simulated sources (DESIGN §4 "Simulated sources"): the whole system runs without hardware.
-//!
-//! - [`SimMocapPlugin`]: a motion-capture system with its own clock and rate, position and
-//!   rotation noise, latency and drop-outs, sampling each tracked body's [`GroundTruth`] into
-//!   its [`PoseSamples`] inbox (in [`IngestSystems::Sources`]).
-//! - [`SimParticipantPlugin`]: the simulated participant ([`participant`]), which moves the
-//!   robot's ground truth and presses the [`UserTrigger`], and asks the trial to stop when it
-//!   sees no more reasonable progress.
-//! - [`DeskDrivePlugin`]: instead of the participant, a person at a desk drives the robot
-//!   ([`desk`]: point at the mannequin, stand-off, tilt, trigger), through [`DeskInput`].
-//!
-//! Every draw comes from the run's seed, each consumer on its own stream.
-
-#![allow(clippy::type_complexity, clippy::too_many_arguments)] // Bevy queries and systems
+#![doc = include_str!("../README.md")]
 
 pub mod desk;
 pub mod headset;
