@@ -667,7 +667,7 @@ fn vrpn(_c: &mut Criterion) {
         ..Default::default()
     });
     let scene = load_scene(&config).unwrap();
-    let source = holospray_app::lab_links(&config).source(None);
+    let source = holospray_app::lab_links(&config).source(Mover::default(), SimHeadset::None);
     let mut app = TrialSetup::new(&config, &scene, source).build_app().unwrap();
     let dt = app.world().resource::<TrialClock>().dt;
     // Every sample: its write → the end of the first step whose body has it; and per step,

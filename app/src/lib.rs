@@ -123,19 +123,23 @@ impl std::fmt::Debug for LabLinks {
 }
 
 impl LabLinks {
-    /// The source of a trial on these links: the lab's motion capture when there is one
-    /// (with `headset`, and the robot's device when there is one), else the simulated
-    /// participant 0 with `headset` and the device.
+    /// The source of a trial on these links, with the robot's device when there is one: the
+    /// lab's motion capture when there is one (with `headset` if it is a real one: the
+    /// simulated headset's marker is not in a lab's mocap), else the simulated motion capture
+    /// of `mover` with `headset`.
     #[must_use]
-    pub fn source(&self, headset: Option<RealHeadset>) -> Source {
+    pub fn source(&self, mover: Mover, headset: SimHeadset) -> Source {
         let robot = self.robot.clone().map_or(Actuator::Model, Actuator::Serial);
         match &self.vrpn {
-            Some(vrpn) => Source::Lab { vrpn: vrpn.clone(), headset, robot },
-            None => Source::Simulated {
-                mover: Mover::default(),
-                headset: headset.map_or(SimHeadset::None, SimHeadset::Real),
+            Some(vrpn) => Source::Lab {
+                vrpn: vrpn.clone(),
+                headset: match headset {
+                    SimHeadset::Real(h) => Some(h),
+                    SimHeadset::None | SimHeadset::Simulated => None,
+                },
                 robot,
             },
+            None => Source::Simulated { mover, headset, robot },
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `holospray mirror`: the desktop mirror on a simulated trial (the trials are the headless
 //! app's, built here, where every plugin is known).
 
-use crate::{Actuator, Mover, SetupError, SimHeadset, Source, TrialSetup, load_scene};
+use crate::{Mover, SetupError, SimHeadset, TrialSetup, load_scene};
 use bevy::prelude::*;
 use holospray::config::Config;
 use holospray_mirror::{Capture, OutputClosers, TrialChoice, TrialFactory, TrialRunner};
@@ -141,27 +141,13 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
         config.sim.seed = setup.seed;
         let scene = load_scene(&config).map_err(|e| e.to_string())?;
         let name = trial_file_name(setup);
-        let robot = options.lab.robot.clone().map_or(Actuator::Model, Actuator::Serial);
-        let source = match (&options.lab.vrpn, &options.headset) {
-            (Some(vrpn), headset) => Source::Lab {
-                vrpn: vrpn.clone(),
-                headset: match headset {
-                    SimHeadset::Real(h) => Some(h.clone()),
-                    _ => None,
-                },
-                robot,
-            },
-            (None, headset) => Source::Simulated {
-                mover: match setup.driver {
-                    holospray_mirror::Driver::Desk => Mover::Desk { index: setup.participant },
-                    holospray_mirror::Driver::Participant => {
-                        Mover::Participant { index: setup.participant, traits_seed: None }
-                    }
-                },
-                headset: headset.clone(),
-                robot,
-            },
+        let mover = match setup.driver {
+            holospray_mirror::Driver::Desk => Mover::Desk { index: setup.participant },
+            holospray_mirror::Driver::Participant => {
+                Mover::Participant { index: setup.participant, traits_seed: None }
+            }
         };
+        let source = options.lab.source(mover, options.headset.clone());
         let sink = options.rerun.as_ref().map(|s| s.for_trial(&name));
         let mut app = TrialSetup::new(&config, &scene, source)
             .recorded(options.record_dir.as_ref().map(|d| d.join(format!("{name}.mcap"))))

@@ -195,7 +195,6 @@ pub fn run_study(
 /// already run: only the others are run. After Ctrl-C ([`crate::INTERRUPTED`]) no new trial
 /// starts and the running ones stop as the operator would, marked
 /// [`TrialRow::interrupted`]; the trials never started are `None`.
-#[allow(clippy::too_many_arguments)] // the study's parameters, as run_study's
 pub fn resume_study(
     base: &Config,
     participants: u32,

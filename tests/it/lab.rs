@@ -4,7 +4,7 @@
 
 use holospray::components::*;
 use holospray::config::{Config, RobotLinkConfig, VrpnConfig};
-use holospray_app::{TrialSetup, lab_links, load_scene};
+use holospray_app::{Mover, SimHeadset, TrialSetup, lab_links, load_scene};
 use std::io::Write;
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,7 +31,9 @@ fn lab_config(port: u16, max_backoff_s: f64) -> Config {
 /// The headless app on the lab links of `c` (its mocap, no robot).
 fn live_app(c: &Config) -> bevy::app::App {
     let scene = load_scene(c).unwrap();
-    TrialSetup::new(c, &scene, lab_links(c).source(None)).build_app().unwrap()
+    TrialSetup::new(c, &scene, lab_links(c).source(Mover::default(), SimHeadset::None))
+        .build_app()
+        .unwrap()
 }
 
 /// Steps `app` at about real time for `seconds`.
@@ -328,7 +330,8 @@ fn live_lab_the_handles_trigger_opens_the_valve_and_a_stale_robot_shuts_it() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("live.mcap");
     let options =
-        TrialSetup::new(&c, &scene, lab_links(&c).source(None)).recorded(Some(path.clone()));
+        TrialSetup::new(&c, &scene, lab_links(&c).source(Mover::default(), SimHeadset::None))
+            .recorded(Some(path.clone()));
     let mut app = options.build_app().unwrap();
     run_for(&mut app, 0.5);
     assert!(emu.events("valve").is_empty(), "no trigger, no spray");

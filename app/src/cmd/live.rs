@@ -78,20 +78,12 @@ pub fn run(args: LiveArgs) -> Result<(), String> {
     if !start_now {
         wait_for_headset(real.as_ref())?;
     }
-    let lab = crate::lab_links(&cfg);
-    let robot = lab.robot.clone().map_or(Actuator::Model, Actuator::Serial);
-    let source = match lab.vrpn.clone() {
-        Some(vrpn) => Source::Lab { vrpn, headset: real, robot },
-        None => Source::Simulated {
-            mover: Mover::default(),
-            headset: match real {
-                Some(h) => SimHeadset::Real(h),
-                None if headset == HeadsetChoice::Sim => SimHeadset::Simulated,
-                None => SimHeadset::None,
-            },
-            robot,
-        },
+    let headset = match real {
+        Some(h) => SimHeadset::Real(h),
+        None if headset == HeadsetChoice::Sim => SimHeadset::Simulated,
+        None => SimHeadset::None,
     };
+    let source = crate::lab_links(&cfg).source(Mover::default(), headset);
     if let Some(v) = &cfg.lab.vrpn {
         let names: Vec<_> =
             v.bodies.iter().map(|b| format!("{} = {}", b.body, b.tracker)).collect();

@@ -493,7 +493,6 @@ pub fn visible_completion(is_target: &[bool], done_level: f32, doses: &dyn DoseV
 /// given up, 8-connected in the atlas, at least `min_patch` texels): parallel passes along its
 /// longer side, `spacing` metres apart, alternating direction; with the patch's texels. `None` when nothing
 /// is left.
-#[allow(clippy::too_many_arguments)]
 pub fn plan_sweep(
     atlas: &Atlas,
     is_target: &[bool],
