@@ -11,9 +11,9 @@
 use holospray::config::Config;
 use holospray::domain::plot::{LineChart, PALETTE, Point, Series};
 use holospray::domain::rng::{Stream, stream};
-use holospray_placement::Pose;
 use holospray_placement::error::{PlacementError, placement_error};
 use holospray_placement::placer::{Placer, PlacerModel};
+use holospray_placement::report::pose7;
 use holospray_placement::summary::{Spread, Summary, Threshold};
 use holospray_placement::symmetry::Shape;
 use holospray_placement::targets::{TargetVolume, targets};
@@ -38,11 +38,6 @@ pub struct PlacementRow {
     /// Mocap frame, `x, y, z, qx, qy, qz, qw`.
     pub intended: [f64; 7],
     pub placed: [f64; 7],
-}
-
-fn pose7(p: &Pose) -> [f64; 7] {
-    let ([x, y, z], [qx, qy, qz, qw]) = crate::calibration::parts(p);
-    [x, y, z, qx, qy, qz, qw]
 }
 
 /// Runs the simulated check: every count × every repeat × `placement.targets` placements.
@@ -245,4 +240,40 @@ pub fn placement_png(summaries: &[CountSummary]) -> Vec<u8> {
     both.height += bottom.height;
     both.pixels.extend_from_slice(&bottom.pixels);
     both.to_png()
+}
+
+/// After a trial with the placement check (`live --placement`, the mirror's): its lines, its
+/// verdict, and `placement.csv` and `placement_summary.csv` in `out`. Nothing when the trial
+/// had no check.
+pub fn write_check(app: &bevy::app::App, out: &std::path::Path) -> Result<(), String> {
+    use holospray_placement::report::{placements_csv, summary_csv};
+    let Some(check) = app.world().get_resource::<holospray_placement::PlacementCheck>() else {
+        return Ok(());
+    };
+    for (t, line) in &check.log {
+        holospray::outln!("  {t:7.2} s  {line}");
+    }
+    let summary = check.summary();
+    let write = |name: &str, bytes: &[u8]| crate::out_dir::write_file(out, name, bytes);
+    write("placement.csv", placements_csv(&check.routine.placements).as_bytes())?;
+    write("placement_summary.csv", summary_csv(summary.as_ref()).as_bytes())?;
+    let placed = check.routine.placements.len();
+    let of = check.routine.len();
+    match summary {
+        Some(s) => holospray::outln!("holospray: placement check: {}", s.verdict()),
+        None if check.started() => {
+            holospray::outln!("holospray: placement check: no target of {of} placed")
+        }
+        None => holospray::outln!(
+            "holospray: placement check: not started (it starts once the headset is registered)"
+        ),
+    }
+    if placed < of && placed > 0 {
+        holospray::outln!("holospray: placement check: {placed} of {of} targets placed");
+    }
+    holospray::outln!(
+        "holospray: placement check: wrote {}/placement.csv, placement_summary.csv",
+        out.display()
+    );
+    Ok(())
 }

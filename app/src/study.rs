@@ -365,9 +365,7 @@ pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
         let (sp, m) = (&r.spec, &r.metrics);
         let stop = match m.stop_reason {
             _ if r.interrupted => "interrupted",
-            Some(StopReason::ParticipantDone) => "participant_done",
-            Some(StopReason::MaxDuration) => "max_duration",
-            Some(StopReason::Operator) => "operator",
+            Some(r) => r.key(),
             None => "",
         };
         let t = r.traits;

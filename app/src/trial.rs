@@ -155,6 +155,8 @@ pub struct Outputs {
     pub record: Option<PathBuf>,
     /// The Rerun logger, its log opened ([`crate::open_rerun`]).
     pub rerun: Option<holospray_rerun::RerunPlugin>,
+    /// The placement check runs in the trial ([`holospray_placement::PlacementPlugin`]).
+    pub placement: Option<holospray_placement::plugin::Start>,
 }
 
 /// Everything a trial is made of.
@@ -202,6 +204,18 @@ impl TrialSetup {
         Ok(self)
     }
 
+    /// With the placement check ([`holospray_placement::PlacementPlugin`]): refused unless the
+    /// lab's motion capture tracks `placement.object` (the simulated sources and a replay have
+    /// no such object; `holospray placement --simulate` is the check in simulation).
+    pub fn with_placement(
+        mut self,
+        start: holospray_placement::plugin::Start,
+    ) -> Result<Self, SetupError> {
+        check_placement_object(&self.config, matches!(self.source, Source::Lab { .. }))?;
+        self.outputs.placement = Some(start);
+        Ok(self)
+    }
+
     /// The name the trial's Rerun log has in the viewer: pattern, mode, seed and participant
     /// (a replay's prefixed `replay-`, and suffixed `-as-MODE` under another mode).
     #[must_use]
@@ -244,6 +258,31 @@ impl TrialSetup {
         finish_headless(&mut app);
         Ok(app)
     }
+}
+
+/// Whether the placement check can run: its object `placement.object` must be one of the
+/// bodies of the lab's motion capture (`lab` says whether the trial's source is the lab's).
+pub fn check_placement_object(config: &Config, lab: bool) -> Result<(), SetupError> {
+    let object = &config.placement.object;
+    let named =
+        config.lab.vrpn.as_ref().is_some_and(|v| v.bodies.iter().any(|b| &b.body == object));
+    if lab && named {
+        return Ok(());
+    }
+    let why = if lab {
+        format!(
+            "the lab's motion capture does not track it: add it to lab.vrpn.bodies \
+             ({{ body = \"{object}\", tracker = \"…\" }}, with the tracker's name on the VRPN \
+             server), or name the tracked object in placement.object"
+        )
+    } else {
+        "only the lab's motion capture tracks it (a lab.vrpn section naming it); the check in \
+         simulation is `holospray placement --simulate`"
+            .to_string()
+    };
+    Err(SetupError::Config(format!(
+        "the placement check needs its object `{object}` tracked: {why}"
+    )))
 }
 
 /// What every trial has, whatever its source: the clock (one fixed step per `update()`), the
@@ -325,6 +364,9 @@ impl PluginGroup for TrialPlugins {
         }
         if let Some(rerun) = outputs.rerun {
             g = g.add(rerun);
+        }
+        if let Some(start) = outputs.placement {
+            g = g.add(holospray_placement::PlacementPlugin { start });
         }
         let real = |g: PluginGroupBuilder, headset: Option<RealHeadset>| match headset {
             Some(RealHeadset::Hl2ss(link)) => {

@@ -137,3 +137,31 @@ pub struct NozzlePose {
     /// Whether `current` comes from a tracked (not stale) robot.
     pub tracked: bool,
 }
+
+/// The hologram the placement check shows (seed §III-B): the validation object's box at the
+/// target's intended pose, in the mocap frame. The headset links draw it through `T_ho⁻¹`
+/// like the other bodies, so a registration that is off shows it off by as much; the mirror
+/// draws it where it is meant to be.
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlacementHologram {
+    /// The target shown now, if any.
+    pub shown: Option<ShownTarget>,
+    /// The object's box, edge lengths in metres (`placement.object_size_m`).
+    pub size: Vec3,
+}
+
+/// A target of the placement check on show.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShownTarget {
+    /// From 1.
+    pub number: usize,
+    /// Targets in the check.
+    pub of: usize,
+    /// `world_T_object` intended, mocap frame.
+    pub pose: Isometry3d,
+}
+
+/// The person confirms the current placement (a key or button in the mirror; the robot's
+/// trigger is read from [`UserTrigger`]).
+#[derive(Message, Debug, Clone, Copy, Default)]
+pub struct ConfirmPlacement;

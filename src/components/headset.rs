@@ -83,6 +83,8 @@ pub struct AlignmentQuality {
     pub predicted_mm: Option<f64>,
     pub bound_mm: Option<f64>,
     pub bound_mrad: Option<f64>,
+    /// Trial time the registration in force was taken, seconds (`None` until solved).
+    pub solved_at_s: Option<f64>,
 }
 
 /// Ask the calibration to collect and solve again.

@@ -47,6 +47,42 @@ pub enum StopReason {
     MaxDuration,
     /// Stopped from outside (the operator, a test).
     Operator,
+    /// The placement check placed its last target (`--placement`).
+    PlacementDone,
+}
+
+impl StopReason {
+    /// Every reason, in declaration order.
+    pub const ALL: [StopReason; 4] =
+        [Self::ParticipantDone, Self::MaxDuration, Self::Operator, Self::PlacementDone];
+
+    /// Its name in the files (`trials.csv`, the recording's stop message, `metrics.json`).
+    #[must_use]
+    pub fn key(self) -> &'static str {
+        match self {
+            Self::ParticipantDone => "participant_done",
+            Self::MaxDuration => "max_duration",
+            Self::Operator => "operator",
+            Self::PlacementDone => "placement_done",
+        }
+    }
+
+    /// The reason named `key`, if any.
+    #[must_use]
+    pub fn from_key(key: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| r.key() == key)
+    }
+
+    /// What it means, for the terminal and the logs.
+    #[must_use]
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::ParticipantDone => "the participant saw no more progress to make",
+            Self::MaxDuration => "the longest trial was reached",
+            Self::Operator => "stopped by the operator",
+            Self::PlacementDone => "the placement check placed its last target",
+        }
+    }
 }
 
 /// Where the trial is.

@@ -27,6 +27,8 @@ pub enum Stream {
     Placement(u32),
     /// That person's hand at each placement (by repeat).
     PlacementHand(u32),
+    /// The targets of a placement check run in a trial (`live --placement`, the mirror's).
+    PlacementTargets,
 }
 
 impl Stream {
@@ -39,6 +41,7 @@ impl Stream {
             Stream::ParticipantMotion(i) => (5 << 32) | i as u64,
             Stream::Placement(i) => (6 << 32) | i as u64,
             Stream::PlacementHand(i) => (7 << 32) | i as u64,
+            Stream::PlacementTargets => 8 << 32,
         }
     }
 }

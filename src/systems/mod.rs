@@ -110,6 +110,8 @@ impl Plugin for HolosprayCorePlugin {
             .init_resource::<TexelIndex>()
             .add_message::<DosesChanged>()
             .add_message::<Recalibrate>()
+            .add_message::<ConfirmPlacement>()
+            .init_resource::<PlacementHologram>()
             .init_resource::<WorldAlignment>()
             .configure_sets(
                 FixedUpdate,

@@ -147,7 +147,7 @@ fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame(
         seen.apply(f);
     }
     let n = layout.patches.len();
-    let patches = seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 4);
+    let patches = seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 5);
     assert_eq!(
         (seen.visible(CAPSULE), seen.visible(CUBE), seen.visible(CYLINDER), patches.count()),
         (1, 1, 1, n),
@@ -159,15 +159,15 @@ fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame(
     // The patches face out of the mannequin: a Unity quad's front faces −z of its own frame.
     let m = mannequin.unwrap();
     let mut checked = 0;
-    for o in seen.objects.values().filter(|o| o.kind == QUAD && o.serial >= 4) {
-        let p = &layout.patches[(o.serial - 4) as usize];
+    for o in seen.objects.values().filter(|o| o.kind == QUAD && o.serial >= 5) {
+        let p = &layout.patches[(o.serial - 5) as usize];
         let front = rotate(o.rotation, [0.0, 0.0, -1.0]);
         let front = bevy::math::Vec3::new(front[0], front[1], -front[2]);
         let want = m.rotation * bevy::math::Vec3::from_array(p.normal);
         assert!(
             front.dot(want) > 0.999,
             "patch {}: front {front:?}, normal {want:?}",
-            o.serial - 4
+            o.serial - 5
         );
         checked += 1;
     }
@@ -233,7 +233,8 @@ fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
     let mut app = app_with(&c, Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
     paced(&mut app, 1.0, 1.5, |_, _| {});
     let n = app.world().resource::<Hl2ssState>().layout.as_ref().unwrap().patches.len();
-    let one_set = 4 + n;
+    // Body, robot, nozzle, atlas quad, the placement check's box, and the patches.
+    let one_set = 5 + n;
     assert_eq!(emu.objects(), one_set);
     emu.drop_client();
     paced(&mut app, 1.0, 4.0, |_, _| {});
@@ -250,7 +251,11 @@ fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
     assert_eq!(second, [18, 17], "begin display list, remove all");
     assert_eq!(emu.objects(), one_set, "one set of objects after the reconnect");
     let visible = emu.visible();
-    assert_eq!(visible.len(), one_set - 1, "all but the atlas quad (no picture yet) visible");
+    assert_eq!(
+        visible.len(),
+        one_set - 2,
+        "all but the atlas quad (no picture yet) and the box (no check) visible"
+    );
     let stats = app.world().resource::<Hl2ssState>().link.stats();
     assert_eq!((stats.scenes_built, stats.umq_connections), (2, 2), "{stats:?}");
     assert_eq!(stats.failures(), 0, "{:?}", stats.failed);
@@ -358,7 +363,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
             let now = if i == 0 { 0.0 } else { steps[i - 1].1 };
             for (k, o) in &f.changed {
                 if let (Some(o), Some(old)) = (o, seen.objects.get(k))
-                    && o.serial >= 4
+                    && o.serial >= 5
                     && o.colour != old.colour
                 {
                     recoloured[((now / 60.0) as usize).min(9)] += 1;
@@ -377,9 +382,9 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
             // The age of the picture: the largest, over the patches, of how far back in the
             // trial one must go to find the colour shown.
             let mut frame_age: f64 = 0.0;
-            for o in seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 4) {
+            for o in seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 5) {
                 let shown = [0, 1, 2].map(|j| (o.colour[j] * 255.0).round() as i32);
-                let history = &truth[(o.serial - 4) as usize];
+                let history = &truth[(o.serial - 5) as usize];
                 let within = |age: f64| {
                     let from = history.partition_point(|h| h.0 <= now - age).saturating_sub(1);
                     let to = history.partition_point(|h| h.0 <= now);
@@ -396,7 +401,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
                     None => panic!(
                         "at {now:.2} s patch {} shows {shown:?}, a colour it had at no time in the \
                          last {MAX_AGE} s",
-                        o.serial - 4
+                        o.serial - 5
                     ),
                 }
             }
@@ -511,7 +516,7 @@ fn hl2ss_past_the_texture_budget_the_atlas_quad_is_hidden_and_the_patches_go_on(
         for f in emu.frames() {
             for (k, o) in &f.changed {
                 if let (Some(o), Some(old)) = (o, seen.objects.get(k))
-                    && o.serial >= 4
+                    && o.serial >= 5
                     && o.colour != old.colour
                     && hidden_at.is_some()
                 {

@@ -61,3 +61,174 @@ fn the_command_refuses_what_it_cannot_run_and_says_what_to_give() {
     assert!(e.contains("10 pairs") && e.contains("min_pairs"), "{e}");
     assert!(!dir.exists());
 }
+
+/// The check on the live sources, without hardware: the tests' VRPN server plays the person,
+/// putting the tracked cube 7 mm off each target and turned 15 mrad, while an emulated
+/// HoloLens 2 shows the target's box. Held still, each placement is recorded with exactly that
+/// error; the headset had the box at each target; a cube that goes stale mid-placement makes a
+/// confirmation be refused and nothing recorded, and the check goes on; after the last target
+/// the trial stops and the box is gone from the headset.
+#[test]
+fn live_the_check_reports_the_offset_the_object_was_placed_at_and_the_headset_shows_each_box() {
+    use crate::vrpn_server::{Poses, serve_vrpn};
+    use holospray::components::*;
+    use holospray_app::{Mover, RealHeadset, SimHeadset, TrialSetup, lab_links, load_scene};
+    use holospray_headset::hl2ss::emulator::{EmuOptions, Hl2ssEmu};
+    use holospray_headset::hl2ss::link::{DEFAULT_TEXTURE_BUDGET, Hl2ssLink};
+    use holospray_placement::plugin::Start;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    // World (y up) to the server's z up, written here rather than taken from holospray:
+    // (x, y, z) → (x, −z, y), and the quaternion's vector part the same way.
+    let to_z_up = |p: [f64; 3], q: [f64; 4]| ([p[0], -p[2], p[1]], [q[0], -q[2], q[1], q[3]]);
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let poses: Poses = Arc::new(Mutex::new(vec![
+        ("Robot".into(), [0.1, -0.2, 1.3], [0.0, 0.0, 0.0, 1.0]),
+        ("Bust".into(), [0.0, 0.5, 1.0], [0.0, 0.0, 0.0, 1.0]),
+        ("Cube".into(), [0.9, 0.3, 0.775], [0.0, 0.0, 0.0, 1.0]),
+    ]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (p2, s2) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 240.0, &s2, 1_700_000_000.0, None);
+    });
+    let mut c = Config::default();
+    c.sim.max_duration_s = 60.0;
+    c.placement.targets = 5;
+    let body = crate::common::vrpn_body;
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: format!("127.0.0.1:{port}"),
+        up: holospray::config::Up::Z,
+        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust"), body("cube", "Cube")],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
+    let link = Arc::new(Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
+    let scene = load_scene(&c).unwrap();
+    let source = lab_links(&c).source(Mover::default(), SimHeadset::Real(RealHeadset::Hl2ss(link)));
+    let mut app = TrialSetup::new(&c, &scene, source)
+        .with_placement(Start::AtOnce)
+        .unwrap()
+        .build_app()
+        .unwrap();
+
+    let (offset_m, turn_rad) = (0.007, 0.015);
+    let dir = nalgebra::Vector3::new(0.6, 0.0, -0.8);
+    let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(1.0, 2.0, 2.0));
+    let set_cube = |pose: Option<([f64; 3], [f64; 4])>| {
+        let mut list = poses.lock().unwrap();
+        list.retain(|(name, _, _)| name != "Cube");
+        if let Some((p, q)) = pose {
+            list.push(("Cube".into(), p, q));
+        }
+    };
+    let dt = app.world().resource::<TrialClock>().dt;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    let mut shown_at: Vec<(usize, nalgebra::Isometry3<f64>)> = Vec::new();
+    let mut boxes_seen = std::collections::BTreeSet::new();
+    let mut placed_at: Option<([f64; 3], [f64; 4])> = None;
+    let mut lost: Option<f64> = None;
+    let mut confirmed_while_lost = false;
+    while app.world().resource::<TrialState>().phase == TrialPhase::Running {
+        assert!(start.elapsed() < Duration::from_secs(40), "the check did not end");
+        if steps as f64 * dt > start.elapsed().as_secs_f64() {
+            std::thread::sleep(Duration::from_micros(300));
+            continue;
+        }
+        app.update();
+        steps += 1;
+        let t = app.world().resource::<TrialClock>().t();
+        let hologram = *app.world().resource::<PlacementHologram>();
+        let Some(target) = hologram.shown else { continue };
+        if shown_at.last().map(|s| s.0) != Some(target.number) {
+            // A new target: the person puts the cube 7 mm off and turned 15 mrad.
+            let x = holospray::convert::iso_to_na(&target.pose);
+            shown_at.push((target.number, x));
+            let p = x.translation.vector + dir.normalize() * offset_m;
+            let q = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn_rad) * x.rotation;
+            let c = q.coords;
+            placed_at = Some(to_z_up([p.x, p.y, p.z], [c.x, c.y, c.z, c.w]));
+            set_cube(placed_at);
+            if target.number == 3 {
+                // Out of the cameras' view at once: stale until it comes back a second later.
+                set_cube(None);
+                lost = Some(t);
+            }
+        }
+        if let Some(since) = lost {
+            let stale = {
+                let world = app.world_mut();
+                let mut q =
+                    world.query_filtered::<&Tracking, bevy::prelude::With<ValidationObject>>();
+                q.single(world).unwrap().stale
+            };
+            if stale && !confirmed_while_lost {
+                app.world_mut().write_message(ConfirmPlacement);
+                confirmed_while_lost = true;
+            }
+            if t - since > 1.0 {
+                set_cube(placed_at);
+                lost = None;
+            }
+        }
+        // The headset's box: a cube of the object's size at the target, in Unity's frame.
+        let want = holospray::convert::iso_parts(&target.pose).0;
+        let size = c.placement.object_size_m.map(|x| x as f32);
+        if emu.visible().values().any(|o| {
+            o.kind == 3
+                && (0..3).all(|i| (o.scale[i] - size[i]).abs() < 1e-6)
+                && (o.position[0] - want[0]).abs() < 1e-4
+                && (o.position[1] - want[1]).abs() < 1e-4
+                && (o.position[2] + want[2]).abs() < 1e-4
+        }) {
+            boxes_seen.insert(target.number);
+        }
+    }
+    let check = app.world().resource::<holospray_placement::PlacementCheck>().clone();
+    for (t, line) in &check.log {
+        eprintln!("{t:6.2} s  {line}");
+    }
+    assert_eq!(app.world().resource::<TrialState>().stop_reason, Some(StopReason::PlacementDone));
+    let placements = &check.routine.placements;
+    assert_eq!(placements.len(), 5, "{:?}", check.log);
+    for (p, (number, intended)) in placements.iter().zip(&shown_at) {
+        assert_eq!(p.target, *number);
+        assert!(
+            (p.error.position_mm - 7.0).abs() < 0.1 && (p.error.angle_mrad - 15.0).abs() < 0.1,
+            "target {}: {:.4} mm, {:.4} mrad",
+            p.target,
+            p.error.position_mm,
+            p.error.angle_mrad
+        );
+        assert_eq!(p.confirmed_by, holospray_placement::routine::Confirmation::Hold);
+        assert!(p.calibration.is_none(), "no registration: no calibration in force");
+        assert!((p.intended.translation.vector - intended.translation.vector).norm() < 1e-6);
+        assert!(p.seconds >= c.placement.hold_s, "{}", p.seconds);
+    }
+    // The stale cube: the confirmation refused, nothing recorded for it, target 3 placed after.
+    assert!(confirmed_while_lost);
+    assert_eq!(check.refused.len(), 1, "{:?}", check.refused);
+    assert!(check.refused[0].1.contains("not tracked"), "{}", check.refused[0].1);
+    assert!(placements[2].seconds > 1.0 + c.placement.hold_s, "{}", placements[2].seconds);
+    assert_eq!(boxes_seen.into_iter().collect::<Vec<_>>(), vec![1, 2, 3, 4, 5]);
+    // The check is over: a few frames later the headset shows no box.
+    let size = c.placement.object_size_m.map(|x| x as f32);
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let boxed =
+        || emu.visible().values().any(|o| o.kind == 3 && (o.scale[1] - size[1]).abs() < 1e-6);
+    while boxed() && Instant::now() < deadline {
+        app.update();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!boxed(), "the box is hidden once the check is done");
+    stop.store(true, Ordering::Relaxed);
+    holospray_app::finish_headless(&mut app);
+    drop(app);
+    server.join().unwrap();
+}

@@ -40,6 +40,18 @@ pub struct LiveArgs {
     /// Start the trial at once instead of waiting for the first headset to connect.
     #[arg(long)]
     pub start_now: bool,
+    /// Run the placement check (seed §III-B) instead of waiting for the trial to end: once the
+    /// headset is registered, the hologram of `placement.object` is shown at each of
+    /// `placement.targets` poses; the person puts the tracked object into it and confirms by
+    /// holding it still (or the robot's trigger). Writes placement.csv and
+    /// placement_summary.csv; the run ends after the last target.
+    #[arg(long)]
+    pub placement: bool,
+    /// With --placement: show the first target at once instead of after the headset's
+    /// registration (a dry run of the routine and the headset's hologram; unregistered, the
+    /// hologram is drawn in the mocap frame).
+    #[arg(long, requires = "placement")]
+    pub placement_unregistered: bool,
 }
 
 /// Runs the command.
@@ -56,6 +68,8 @@ pub fn run(args: LiveArgs) -> CommandResult {
         duration,
         start_now,
         hl2ss: hl2ss_args,
+        placement,
+        placement_unregistered,
     } = args;
     let _out = claim_out(&out, "live", overwrite, &[])?;
     if let Some(d) = duration
@@ -73,6 +87,10 @@ pub fn run(args: LiveArgs) -> CommandResult {
                     (--headset webxr or hl2ss, or none): the simulated headset's marker \
                     is not in the lab's mocap"
             .into());
+    }
+    if placement {
+        crate::trial::check_placement_object(&cfg, cfg.lab.vrpn.is_some())
+            .map_err(|e| e.to_string())?;
     }
     let real = real_headset(headset, &link_args, &hl2ss_args)?;
     if !start_now {
@@ -96,10 +114,14 @@ pub fn run(args: LiveArgs) -> CommandResult {
     if let Some(r) = &cfg.lab.robot {
         holospray::outln!("holospray: robot on {} at {} baud", r.port, r.baud);
     }
-    let mut app = TrialSetup::new(&cfg, &scene, source)
-        .recorded((!no_record).then(|| out.join("trial.mcap")))
-        .build_app()
-        .map_err(|e| e.to_string())?;
+    let mut setup = TrialSetup::new(&cfg, &scene, source)
+        .recorded((!no_record).then(|| out.join("trial.mcap")));
+    if placement {
+        use holospray_placement::plugin::Start;
+        let start = if placement_unregistered { Start::AtOnce } else { Start::Registered };
+        setup = setup.with_placement(start).map_err(|e| e.to_string())?;
+    }
+    let mut app = setup.build_app().map_err(|e| e.to_string())?;
     let started = std::time::Instant::now();
     use std::io::Write as _;
     let _ = std::io::stdout().flush();
@@ -136,6 +158,7 @@ pub fn run(args: LiveArgs) -> CommandResult {
         );
     }
     write_lab_summary(&app, &out)?;
+    crate::placement::write_check(&app, &out)?;
     print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
     Ok(())
 }

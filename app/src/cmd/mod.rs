@@ -379,14 +379,7 @@ pub(crate) fn print_summary(
     wall_s: f64,
 ) {
     let x = &m.metrics;
-    let reason = match x.stop_reason {
-        Some(holospray::components::StopReason::ParticipantDone) => {
-            "the participant saw no more progress to make"
-        }
-        Some(holospray::components::StopReason::MaxDuration) => "the longest trial was reached",
-        Some(holospray::components::StopReason::Operator) => "stopped by the operator",
-        None => "not stopped",
-    };
+    let reason = x.stop_reason.map_or("not stopped", |r| r.describe());
     holospray::outln!(
         "holospray {command}: pattern {}, mode {}, seed {}, participant {}",
         m.pattern,

@@ -156,7 +156,7 @@ pub fn calibrate_headset(
                 }
                 let Solving { handle, interim, .. } = state.solving.take().expect("a solve");
                 let result = handle.join().unwrap_or(Err(CalibrationError::NoConvergence));
-                take(state, &mut alignment, result, interim);
+                take(state, &mut alignment, result, interim, clock.t());
                 return;
             }
             if clock.t() < state.next_count_t {
@@ -197,7 +197,7 @@ pub fn calibrate_headset(
                 Err(_) => {
                     let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
                     let result = calibrate(&state.headset, &mocap, &o);
-                    take(state, &mut alignment, result, check);
+                    take(state, &mut alignment, result, check, clock.t());
                 }
             }
         }
@@ -236,13 +236,14 @@ fn take(
     alignment: &mut WorldAlignment,
     result: Result<Report, CalibrationError>,
     interim: bool,
+    t: f64,
 ) {
     match result {
         Ok(r) if interim && !state.options.good_enough(&r) => {
             set_prediction(&mut alignment.quality, &r)
         }
         Err(_) if interim => {}
-        result => apply(state, alignment, result),
+        result => apply(state, alignment, result, t),
     }
 }
 
@@ -253,11 +254,13 @@ fn set_prediction(q: &mut AlignmentQuality, r: &Report) {
     q.bound_mrad = r.prediction.map(|p| p.bound_mrad);
 }
 
-/// Takes a batch's answer: tracking from the reports after it, or the refusal.
+/// Takes a batch's answer at trial time `t`: tracking from the reports after it, or the
+/// refusal.
 fn apply(
     state: &mut CalibrationState,
     alignment: &mut WorldAlignment,
     result: Result<Report, CalibrationError>,
+    t: f64,
 ) {
     match result {
         Ok(report) => {
@@ -275,6 +278,7 @@ fn apply(
                 excitation_deg: s.excitation_deg,
                 error_mm: None,
                 error_mrad: None,
+                solved_at_s: Some(t),
                 ..AlignmentQuality::default()
             };
             set_prediction(&mut alignment.quality, &report);

@@ -313,16 +313,19 @@ pub struct Outbound<'w, 's> {
     pub pattern: Res<'w, TargetPattern>,
     pub doses: Res<'w, DoseMirror>,
     pub alignment: Option<Res<'w, WorldAlignment>>,
+    pub hologram: Option<Res<'w, PlacementHologram>>,
     mannequin: Query<'w, 's, &'static Pose, With<Mannequin>>,
     robot: Query<'w, 's, &'static Pose, With<Robot>>,
     nozzle: Query<'w, 's, &'static NozzlePose>,
 }
 
-/// The mannequin's, the robot's and the nozzle's poses.
+/// The mannequin's, the robot's and the nozzle's poses, and the placement check's target.
 pub struct ScenePoses {
     pub mannequin: Option<Isometry3d>,
     pub robot: Option<Isometry3d>,
     pub nozzle: Option<Isometry3d>,
+    /// The target on show and its box's edge lengths (metres).
+    pub target: Option<(ShownTarget, Vec3)>,
 }
 
 impl Outbound<'_, '_> {
@@ -339,6 +342,9 @@ impl Outbound<'_, '_> {
             mannequin: self.mannequin.iter().next().map(|p| to_headset * p.0),
             robot: self.robot.iter().next().map(|p| to_headset * p.0),
             nozzle: self.nozzle.iter().next().map(|p| to_headset * p.current),
+            target: self.hologram.as_ref().and_then(|h| {
+                h.shown.map(|s| (ShownTarget { pose: to_headset * s.pose, ..s }, h.size))
+            }),
         }
     }
 }
@@ -388,6 +394,10 @@ pub fn transmit(
             mannequin: poses.mannequin.as_ref().map(wire),
             robot: poses.robot.as_ref().map(wire),
             nozzle: poses.nozzle.as_ref().map(wire),
+            target: poses.target.map(|(s, size)| {
+                let WirePose { p, q } = wire(&s.pose);
+                protocol::WireTarget { p, q, size: size.to_array(), number: s.number, of: s.of }
+            }),
         };
         link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }
@@ -579,6 +589,7 @@ fn hl2ss_transmit(
         mannequin: state.mannequin.map(parts),
         robot: poses.robot.map(parts),
         nozzle: poses.nozzle.map(parts),
+        target: poses.target.map(|(s, size)| (parts(s.pose), size.to_array())),
         layout: Some(layout),
         colours,
         atlas_png,

@@ -13,7 +13,7 @@
 //! | server | `welcome {version, atlas: [w, h], session}` | text, after a good hello |
 //! | server | mesh | binary: `0x01`, u32 vertex count n, u32 index count m, n×3 f32 positions, n×2 f32 uvs, m u32 indices (mannequin frame, metres) |
 //! | server | texels | binary: `0x02`, u32 seq, u16 x, u16 y, u16 w, u16 h, w·h·3 bytes RGB (sRGB), row-major: the rectangle of the atlas that changed |
-//! | server | `poses {t, registered, mannequin, robot, nozzle}` | text: each `{p, q}` in the headset's frame (through `T_ho⁻¹`), absent until registered |
+//! | server | `poses {t, registered, mannequin, robot, nozzle, target}` | text: each `{p, q}` in the headset's frame (through `T_ho⁻¹`) once `registered`, in the mocap frame before; `target` (the placement check's hologram: `{p, q, size: [x,y,z], number, of}`, the box's edges in metres) only while a target is shown |
 //! | server | `status {t, mode, phase, score, coverage, registered}` | text |
 //!
 //! All binary numbers little-endian. `seq` counts texel messages from 1 per connection; a
@@ -36,6 +36,18 @@ pub const KIND_TEXELS: u8 = 2;
 pub struct WirePose {
     pub p: [f32; 3],
     pub q: [f32; 4],
+}
+
+/// The placement check's target hologram: the object's box at a pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WireTarget {
+    pub p: [f32; 3],
+    pub q: [f32; 4],
+    /// Edge lengths, metres.
+    pub size: [f32; 3],
+    /// The target's number from 1, of how many.
+    pub number: usize,
+    pub of: usize,
 }
 
 /// What a client sends.
@@ -109,6 +121,8 @@ pub enum ServerMessage {
         robot: Option<WirePose>,
         #[serde(skip_serializing_if = "Option::is_none")]
         nozzle: Option<WirePose>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target: Option<WireTarget>,
     },
     Status {
         t: f64,

@@ -298,11 +298,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
     let trial = *world.resource::<TrialState>();
     if state.last.phase != Some(trial.phase) {
         if trial.phase == TrialPhase::Draining {
-            let reason = match trial.stop_reason {
-                Some(StopReason::ParticipantDone) => "participant_done",
-                Some(StopReason::MaxDuration) => "max_duration",
-                Some(StopReason::Operator) | None => "operator",
-            };
+            let reason = trial.stop_reason.unwrap_or(StopReason::Operator).key();
             rec.json(STOP, "holospray.Stop", log_ns, &StopMsg { step, reason: reason.into() })?;
             rec.proto(
                 LOG,

@@ -114,11 +114,8 @@ pub fn feed_replay(
     if state.phase == TrialPhase::Running {
         match &rec.stop {
             Some(s) if s.step == step => {
-                state.stop_request = Some(match s.reason.as_str() {
-                    "participant_done" => StopReason::ParticipantDone,
-                    "max_duration" => StopReason::MaxDuration,
-                    _ => StopReason::Operator,
-                });
+                state.stop_request =
+                    Some(StopReason::from_key(&s.reason).unwrap_or(StopReason::Operator));
             }
             // A recording cut short: stop where its inputs end.
             None if step > rec.last_step => state.stop_request = Some(StopReason::Operator),

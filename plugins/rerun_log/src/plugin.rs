@@ -634,11 +634,7 @@ fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, ste
         state.last.phase = Some(trial.phase);
         match trial.phase {
             TrialPhase::Draining => {
-                let reason = match trial.stop_reason {
-                    Some(StopReason::ParticipantDone) => "the participant is done",
-                    Some(StopReason::MaxDuration) => "the longest trial was reached",
-                    Some(StopReason::Operator) | None => "the operator stopped it",
-                };
+                let reason = trial.stop_reason.unwrap_or(StopReason::Operator).describe();
                 event(state, format!("trial stop at {t:.2} s: {reason}"), false);
             }
             TrialPhase::Finished => {

@@ -89,6 +89,9 @@ pub struct SceneUpdate {
     pub mannequin: Option<Pose>,
     pub robot: Option<Pose>,
     pub nozzle: Option<Pose>,
+    /// The placement check's target hologram: its pose and the box's edge lengths (metres),
+    /// while a target is shown.
+    pub target: Option<(Pose, [f32; 3])>,
     /// The surface patches (the same `Arc` for a trial; another layout builds the scene anew).
     pub layout: Option<Arc<PatchLayout>>,
     /// Each patch's colour now, and the trial time of the doses they show.

@@ -11,10 +11,13 @@ pub(super) struct Scene {
     robot: u32,
     nozzle: u32,
     atlas: u32,
+    /// The placement check's target box.
+    target: u32,
     patches: Vec<u32>,
     mannequin_at: Option<Pose>,
     robot_at: Option<Pose>,
     nozzle_at: Option<Pose>,
+    target_at: Option<(Pose, [f32; 3])>,
     colours: Vec<Srgb8>,
     atlas_visible: bool,
     /// A transform failed: the objects are gone, build again.
@@ -129,6 +132,10 @@ const NOZZLE_SCALE: [f32; 3] = [0.016, 0.015, 0.016];
 const BODY_RGBA: [f32; 4] = [0.35, 0.35, 0.38, 1.0];
 const ROBOT_RGBA: [f32; 4] = [0.55, 0.6, 0.68, 1.0];
 const NOZZLE_RGBA: [f32; 4] = [0.95, 0.75, 0.2, 1.0];
+/// The placement check's target: magenta, half see-through (where the material blends).
+const TARGET_RGBA: [f32; 4] = [1.0, 0.15, 0.85, 0.5];
+/// The scene's objects before the patches: body, robot, nozzle, atlas quad, target box.
+const FIXED_OBJECTS: usize = 5;
 
 /// Builds the scene in one display list (remove all first).
 fn build(
@@ -174,6 +181,7 @@ fn build(
     );
     // The atlas quad shows once it has a picture.
     add(&mut cmds, Primitive::Quad, last(false, Some((atlas.pose, atlas.scale)), [1.0; 4]));
+    add(&mut cmds, Primitive::Cube, last(update.target.is_some(), update.target, TARGET_RGBA));
     for (k, patch) in objects[2..].iter().enumerate() {
         add(
             &mut cmds,
@@ -201,10 +209,12 @@ fn build(
         robot: keys[1],
         nozzle: keys[2],
         atlas: keys[3],
-        patches: keys[4..].to_vec(),
+        target: keys[4],
+        patches: keys[FIXED_OBJECTS..].to_vec(),
         mannequin_at: Some(m),
         robot_at: update.robot,
         nozzle_at: update.nozzle,
+        target_at: update.target,
         colours,
         atlas_visible: false,
         rebuild: false,
@@ -213,7 +223,7 @@ fn build(
     stat(shared, |s| {
         s.scenes_built += 1;
         s.objects = keys.len();
-        s.patches = keys.len() - 4;
+        s.patches = keys.len() - FIXED_OBJECTS;
         if t.is_some() {
             s.picture_t = t;
         }
@@ -244,6 +254,19 @@ fn refresh(
             *was = Some(p);
         }
     }
+    // The target: shown where it changed, hidden when none is.
+    match (update.target, scene.target_at) {
+        (Some(now), was) if was != Some(now) => {
+            if was.is_none() {
+                cmds.push(RusCommand::SetActive { key: scene.target, active: true });
+            }
+            cmds.push(place(scene.target, now.0, now.1));
+            placed.push(cmds.len() - 1);
+        }
+        (None, Some(_)) => cmds.push(RusCommand::SetActive { key: scene.target, active: false }),
+        _ => {}
+    }
+    scene.target_at = update.target;
     let (lo, hi) = layout.bounds;
     let reach = (0..3).map(|i| lo[i].abs().max(hi[i].abs()).powi(2)).sum::<f32>().sqrt();
     if let Some(m) = update.mannequin
