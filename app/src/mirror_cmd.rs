@@ -20,6 +20,15 @@ pub struct MirrorOptions {
     pub headset: SimHeadset,
     /// The lab's hardware, for the live source (empty for simulated trials).
     pub lab: crate::LabLinks,
+    /// The live trials run the placement check, their files in this folder (`DIR/TRIAL-placement.csv`).
+    pub placement: Option<(holospray_placement::plugin::Start, PathBuf)>,
+}
+
+/// Where a mirror trial's placement check writes its files.
+#[derive(Resource, Debug, Clone)]
+struct PlacementFiles {
+    dir: PathBuf,
+    prefix: String,
 }
 
 /// The first trial's setup from a configuration.
@@ -94,7 +103,9 @@ pub fn source_switch(
     Box::new(move |source: &TrialSource, current: &TrialChoice| match source {
         TrialSource::Simulated => {
             let setup = TrialChoice { number: current.number, ..current.clone() };
-            let options = MirrorOptions { lab: Default::default(), ..options.clone() };
+            // The check needs the lab's tracked object: simulated trials have none.
+            let options =
+                MirrorOptions { lab: Default::default(), placement: None, ..options.clone() };
             Ok((trial_factory(base.clone(), options), setup))
         }
         TrialSource::Live => {
@@ -149,12 +160,18 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
         };
         let source = options.lab.source(mover, options.headset.clone());
         let sink = options.rerun.as_ref().map(|s| s.for_trial(&name));
-        let mut app = TrialSetup::new(&config, &scene, source)
+        let mut setup = TrialSetup::new(&config, &scene, source)
             .recorded(options.record_dir.as_ref().map(|d| d.join(format!("{name}.mcap"))))
-            .with_rerun(sink.as_ref())
-            .and_then(TrialSetup::build_app)
-            .map_err(|e: SetupError| e.to_string())?;
-        app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
+            .with_rerun(sink.as_ref());
+        if let Some((start, _)) = &options.placement {
+            setup = setup.and_then(|s| s.with_placement(*start));
+        }
+        let mut app =
+            setup.and_then(TrialSetup::build_app).map_err(|e: SetupError| e.to_string())?;
+        app.insert_resource(OutputClosers(vec![close_record, close_rerun, close_placement]));
+        if let Some((_, dir)) = &options.placement {
+            app.insert_resource(PlacementFiles { dir: dir.clone(), prefix: format!("{name}-") });
+        }
         Ok(app)
     })
 }
@@ -162,6 +179,16 @@ pub fn trial_factory(base: Config, options: MirrorOptions) -> TrialFactory {
 fn close_record(world: &mut World) {
     if let Some(mut r) = world.get_resource_mut::<holospray_record::RecordState>() {
         let _ = r.finish();
+    }
+}
+
+/// The placement check's files, and its lines on the terminal (an error said, the window goes on).
+fn close_placement(world: &mut World) {
+    // Once: a trial is closed when replaced and again when the window goes.
+    let Some(files) = world.remove_resource::<PlacementFiles>() else { return };
+    match crate::placement::write_check(world, &files.dir, &files.prefix) {
+        Ok(lines) => lines.iter().for_each(|l| holospray::outln!("{l}")),
+        Err(e) => eprintln!("holospray: the placement check's results were not saved: {e}"),
     }
 }
 

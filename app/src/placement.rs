@@ -242,38 +242,40 @@ pub fn placement_png(summaries: &[CountSummary]) -> Vec<u8> {
     both.to_png()
 }
 
-/// After a trial with the placement check (`live --placement`, the mirror's): its lines, its
-/// verdict, and `placement.csv` and `placement_summary.csv` in `out`. Nothing when the trial
-/// had no check.
-pub fn write_check(app: &bevy::app::App, out: &std::path::Path) -> Result<(), String> {
+/// After a trial with the placement check (`live --placement`, the mirror's): writes
+/// `PREFIXplacement.csv` and `PREFIXplacement_summary.csv` in `dir` and returns what to tell the
+/// terminal (its log, its verdict). Nothing when the trial had no check.
+pub fn write_check(
+    world: &bevy::ecs::world::World,
+    dir: &std::path::Path,
+    prefix: &str,
+) -> Result<Vec<String>, String> {
     use holospray_placement::report::{placements_csv, summary_csv};
-    let Some(check) = app.world().get_resource::<holospray_placement::PlacementCheck>() else {
-        return Ok(());
+    let Some(check) = world.get_resource::<holospray_placement::PlacementCheck>() else {
+        return Ok(Vec::new());
     };
-    for (t, line) in &check.log {
-        holospray::outln!("  {t:7.2} s  {line}");
-    }
+    let mut lines: Vec<String> =
+        check.log.iter().map(|(t, line)| format!("  {t:7.2} s  {line}")).collect();
     let summary = check.summary();
-    let write = |name: &str, bytes: &[u8]| crate::out_dir::write_file(out, name, bytes);
-    write("placement.csv", placements_csv(&check.routine.placements).as_bytes())?;
-    write("placement_summary.csv", summary_csv(summary.as_ref()).as_bytes())?;
-    let placed = check.routine.placements.len();
-    let of = check.routine.len();
-    match summary {
-        Some(s) => holospray::outln!("holospray: placement check: {}", s.verdict()),
-        None if check.started() => {
-            holospray::outln!("holospray: placement check: no target of {of} placed")
-        }
-        None => holospray::outln!(
-            "holospray: placement check: not started (it starts once the headset is registered)"
-        ),
-    }
+    let (csv, summary_name) =
+        (format!("{prefix}placement.csv"), format!("{prefix}placement_summary.csv"));
+    let write = |name: &str, bytes: &[u8]| crate::out_dir::write_file(dir, name, bytes);
+    write(&csv, placements_csv(&check.routine.placements).as_bytes())?;
+    write(&summary_name, summary_csv(summary.as_ref()).as_bytes())?;
+    let (placed, of) = (check.routine.placements.len(), check.routine.len());
+    lines.push(match summary {
+        Some(s) => format!("holospray: placement check: {}", s.verdict()),
+        None if check.started() => format!("holospray: placement check: no target of {of} placed"),
+        None => "holospray: placement check: not started (it starts once the headset is \
+                 registered)"
+            .to_string(),
+    });
     if placed < of && placed > 0 {
-        holospray::outln!("holospray: placement check: {placed} of {of} targets placed");
+        lines.push(format!("holospray: placement check: {placed} of {of} targets placed"));
     }
-    holospray::outln!(
-        "holospray: placement check: wrote {}/placement.csv, placement_summary.csv",
-        out.display()
-    );
-    Ok(())
+    lines.push(format!(
+        "holospray: placement check: wrote {}, {summary_name}",
+        dir.join(&csv).display()
+    ));
+    Ok(lines)
 }

@@ -379,6 +379,7 @@ fn the_mirror_shows_a_live_trial_from_the_lab_config() {
     use holospray_app::mirror_cmd::{MirrorOptions, first_setup, source_switch};
     use holospray_mirror::runner::{TrialRunner, TrialSource};
     let options = MirrorOptions {
+        placement: None,
         record_dir: None,
         rerun: None,
         headset: holospray_app::SimHeadset::None,

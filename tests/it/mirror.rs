@@ -16,6 +16,7 @@ fn config() -> Config {
 /// The mirror's options for a headless test: no headset, no link.
 fn mirror_options(record_dir: Option<std::path::PathBuf>) -> MirrorOptions {
     MirrorOptions {
+        placement: None,
         record_dir,
         rerun: None,
         headset: holospray_app::SimHeadset::None,

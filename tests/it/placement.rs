@@ -232,3 +232,126 @@ fn live_the_check_reports_the_offset_the_object_was_placed_at_and_the_headset_sh
     drop(app);
     server.join().unwrap();
 }
+
+/// `--placement` with an object no motion capture tracks is refused before anything runs, with
+/// what to do: simulated sources have no such object; a lab's must name it among its bodies.
+#[test]
+fn a_check_whose_object_has_no_mocap_body_is_refused_with_what_to_do() {
+    use holospray_app::trial::check_placement_object;
+    let mut c = Config::default();
+    let e = check_placement_object(&c, false).unwrap_err().to_string();
+    assert!(e.contains("`cube`") && e.contains("placement --simulate"), "{e}");
+    let body = crate::common::vrpn_body;
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: "127.0.0.1:3883".into(),
+        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust")],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    let e = check_placement_object(&c, true).unwrap_err().to_string();
+    assert!(e.contains("lab.vrpn.bodies") && e.contains("body = \"cube\""), "{e}");
+    c.lab.vrpn.as_mut().unwrap().bodies.push(body("cube", "Cube"));
+    c.validate().unwrap();
+    check_placement_object(&c, true).unwrap();
+    // Another object name: the check follows placement.object.
+    c.placement.object = "wand".into();
+    assert!(check_placement_object(&c, true).unwrap_err().to_string().contains("`wand`"));
+}
+
+/// The mirror's live trials run the check: a confirmation from the panel records the
+/// placement at once (by button), the simulated source the window switches to has no check,
+/// and closing the trial writes its files, in the CSV the live command writes.
+#[test]
+fn the_mirror_runs_the_check_on_its_live_trials_and_a_button_confirms() {
+    use crate::vrpn_server::{Poses, serve_vrpn};
+    use holospray::components::*;
+    use holospray_app::mirror_cmd::{MirrorOptions, first_setup, source_switch};
+    use holospray_mirror::runner::{TrialRunner, TrialSource};
+    use holospray_placement::plugin::Start;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let poses: Poses = Arc::new(Mutex::new(vec![
+        ("Robot".into(), [0.1, -0.2, 1.3], [0.0, 0.0, 0.0, 1.0]),
+        ("Cube".into(), [0.9, 0.3, 0.775], [0.0, 0.0, 0.0, 1.0]),
+    ]));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (p2, s2) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        serve_vrpn(c, &p2, 240.0, &s2, 1_700_000_000.0, None);
+    });
+    let mut c = Config::default();
+    c.placement.targets = 2;
+    let body = crate::common::vrpn_body;
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: format!("127.0.0.1:{port}"),
+        up: holospray::config::Up::Z,
+        bodies: vec![body("robot", "Robot"), body("cube", "Cube")],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    let dir = std::env::temp_dir().join(format!("holospray-it-mirror-pl-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let options = MirrorOptions {
+        placement: Some((Start::Registered, dir.clone())),
+        record_dir: None,
+        rerun: None,
+        headset: holospray_app::SimHeadset::None,
+        lab: Default::default(),
+    };
+    let mut r = TrialRunner::from_source(
+        source_switch(c.clone(), options),
+        TrialSource::Simulated,
+        first_setup(&c, 0),
+    )
+    .unwrap();
+    assert!(
+        !r.world().contains_resource::<holospray_placement::PlacementCheck>(),
+        "no check on the simulated source"
+    );
+    r.set_source(TrialSource::Live).unwrap();
+    let run = |r: &mut TrialRunner, seconds: f64| {
+        let (start, mut last) = (Instant::now(), Instant::now());
+        while start.elapsed().as_secs_f64() < seconds {
+            std::thread::sleep(Duration::from_millis(16));
+            r.advance(last.elapsed().as_secs_f64());
+            last = Instant::now();
+        }
+    };
+    let mut names = Vec::new();
+    for number in 1..=2 {
+        run(&mut r, 0.3);
+        let shown = r.world().resource::<PlacementHologram>().shown.expect("a target shown");
+        assert_eq!(shown.number, number, "no headset: the check starts at once");
+        // The cube put 4 mm above the target (z up on the server), then the panel's button.
+        let x = holospray::convert::iso_to_na(&shown.pose);
+        let t = x.translation.vector;
+        let q = x.rotation.quaternion().coords;
+        poses.lock().unwrap()[1] = ("Cube".into(), [t.x, -t.z, t.y + 0.004], [q.x, -q.z, q.y, q.w]);
+        run(&mut r, 0.3);
+        r.app.world_mut().write_message(ConfirmPlacement);
+        run(&mut r, 0.1);
+        names.push(holospray_app::mirror_cmd::trial_file_name(&r.setup));
+    }
+    let check = r.world().resource::<holospray_placement::PlacementCheck>().clone();
+    assert_eq!(check.routine.placements.len(), 2, "{:?}", check.log);
+    for p in &check.routine.placements {
+        assert_eq!(p.confirmed_by, holospray_placement::routine::Confirmation::Button);
+        assert!((p.error.position_mm - 4.0).abs() < 0.1 && p.error.angle_mrad < 0.1, "{p:?}");
+        assert!(p.seconds < c.placement.hold_s, "confirmed before any hold: {}", p.seconds);
+    }
+    // Back to the simulated source: the live trial is closed and its files written.
+    r.set_source(TrialSource::Simulated).unwrap();
+    let csv = std::fs::read_to_string(dir.join(format!("{}-placement.csv", names[1]))).unwrap();
+    assert!(csv.starts_with(holospray_placement::report::PLACEMENTS_HEADER), "{csv}");
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(dir.join(format!("{}-placement_summary.csv", names[1])).exists());
+    stop.store(true, Ordering::Relaxed);
+    drop(r);
+    server.join().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}

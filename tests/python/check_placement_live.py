@@ -15,7 +15,7 @@ hologram is drawn in the mocap frame (what the option is for).
 
 Usage: check_placement_live.py HOLOSPRAY_BIN WORKDIR
 """
-import base64, csv, io, json, math, os, socket, struct, subprocess, sys, threading, time
+import base64, csv, io, json, math, os, re, socket, struct, subprocess, sys, threading, time
 import urllib.request
 import websocket
 from PIL import Image
@@ -186,7 +186,8 @@ targets = {TARGETS}
     holo = subprocess.Popen(
         [binary, "live", "--config", config, "--placement", "--placement-unregistered",
          "--headset", "webxr", "--listen", f"127.0.0.1:{port}", "--token", TOKEN,
-         "--duration", "90", "--no-record", "--out", out],
+         "--duration", "90", "--no-record", "--out", out,
+         "--rerun", "save", os.path.join(work, "placement.rrd")],
         stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True,
         env=env)
     said = []
@@ -292,6 +293,25 @@ targets = {TARGETS}
         summary = list(csv.DictReader(f))
     assert len(summary) == 1 and int(summary[0]["n"]) == TARGETS, summary
     assert summary[0]["meets"] == "true", summary
+    # The Rerun log, read with Rerun's own tool: the object's box, each target's box, cleared
+    # after the last.
+    rrd = os.path.join(work, "placement.rrd")
+    subprocess.run(["rerun", "rrd", "verify", rrd], check=True, capture_output=True)
+    printed = subprocess.run(["rerun", "rrd", "print", rrd], check=True, capture_output=True,
+                             text=True).stdout
+    chunks = {}
+    for line in printed.splitlines():
+        m = re.match(r"^Chunk\([^)]*\) with (\d+) rows \([^)]*\) - (\S+) - data columns: \[(.*)\]$", line)
+        if m:
+            for col in m.group(3).split():
+                key = (m.group(2), col)
+                chunks[key] = chunks.get(key, 0) + int(m.group(1))
+    boxes = {k: n for k, n in chunks.items() if "placement_target" in k[0] or "validation_object" in k[0]}
+    print("rerun:", boxes)
+    half = [n for (e, c), n in chunks.items() if e.endswith("placement_target") and "Boxes3D:half_sizes" in c]
+    clears = [n for (e, c), n in chunks.items() if e.endswith("placement_target") and "Clear" in c]
+    statics = [n for (e, c), n in chunks.items() if e.endswith("validation_object") and "Boxes3D:half_sizes" in c]
+    assert sum(half) == TARGETS and sum(clears) >= 1 and sum(statics) == 1, boxes
     print(f"placement live: {TARGETS} targets shown in Chromium and placed over VRPN, each "
           f"recorded at {OFFSET_M * 1e3:.0f} mm / {TURN_RAD * 1e3:.0f} mrad: "
           + ", ".join(f"{float(r['pos_err_mm']):.3f} mm {float(r['ang_err_mrad']):.3f} mrad"

@@ -24,6 +24,10 @@ pub struct LiveArgs {
     /// Do not record the trial.
     #[arg(long)]
     pub no_record: bool,
+    /// Log the trial to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
+    /// or `connect [URL]` (a running viewer; default rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, num_args = 1..=2, value_names = ["HOW", "WHERE"])]
+    pub rerun: Option<Vec<String>>,
     /// The headset: `webxr` (a browser opens the printed URL), `hl2ss` (a HoloLens 2
     /// running hl2ss at --hl2ss-host), `sim`, or `none` (no headset and no link: the
     /// motion capture and the robot alone, say to try the hardware out).
@@ -63,6 +67,7 @@ pub fn run(args: LiveArgs) -> CommandResult {
         out,
         overwrite,
         no_record,
+        rerun,
         headset,
         link: link_args,
         duration,
@@ -72,6 +77,7 @@ pub fn run(args: LiveArgs) -> CommandResult {
         placement_unregistered,
     } = args;
     let _out = claim_out(&out, "live", overwrite, &[])?;
+    let rerun = rerun_sink(rerun)?;
     if let Some(d) = duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -115,7 +121,9 @@ pub fn run(args: LiveArgs) -> CommandResult {
         holospray::outln!("holospray: robot on {} at {} baud", r.port, r.baud);
     }
     let mut setup = TrialSetup::new(&cfg, &scene, source)
-        .recorded((!no_record).then(|| out.join("trial.mcap")));
+        .recorded((!no_record).then(|| out.join("trial.mcap")))
+        .with_rerun(rerun.as_ref())
+        .map_err(|e| e.to_string())?;
     if placement {
         use holospray_placement::plugin::Start;
         let start = if placement_unregistered { Start::AtOnce } else { Start::Registered };
@@ -158,7 +166,12 @@ pub fn run(args: LiveArgs) -> CommandResult {
         );
     }
     write_lab_summary(&app, &out)?;
-    crate::placement::write_check(&app, &out)?;
+    for line in crate::placement::write_check(app.world(), &out, "")? {
+        holospray::outln!("{line}");
+    }
     print_summary("live", &metrics, &out, started.elapsed().as_secs_f64());
+    if let Some(holospray_rerun::RerunSink::Save(p)) = &rerun {
+        holospray::outln!("  Rerun log {} (open it with `rerun {}`)", p.display(), p.display());
+    }
     Ok(())
 }

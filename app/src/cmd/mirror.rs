@@ -58,6 +58,17 @@ pub struct MirrorArgs {
     /// live.
     #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
     pub live: bool,
+    /// With --live: each trial runs the placement check (seed §III-B) once the headset is
+    /// registered: the hologram of `placement.object` at each target, in the headset and in
+    /// the view; the panel shows each placement's error, the mean ± SD and the verdict, and
+    /// confirms with a button or P (holding the object still confirms too). Files in --out:
+    /// TRIAL-placement.csv and TRIAL-placement_summary.csv.
+    #[arg(long, requires = "live")]
+    pub placement: bool,
+    /// With --placement: show the first target at once instead of after the registration
+    /// (a dry run; unregistered, the headset draws the hologram in the mocap frame).
+    #[arg(long, requires = "placement")]
+    pub placement_unregistered: bool,
     /// Who moves the robot: the simulated participant, or you at the desk (the cursor on
     /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
     #[arg(long, value_enum, default_value_t = DriveChoice::Participant)]
@@ -108,6 +119,8 @@ pub fn run(args: MirrorArgs) -> CommandResult {
         headset,
         link: link_args,
         hl2ss: hl2ss_args,
+        placement,
+        placement_unregistered,
     } = args;
     let inputs: Vec<&std::path::Path> = replay.iter().map(|p| p.as_path()).collect();
     // A study at the mirror goes on in its folder session after session (each session
@@ -117,7 +130,7 @@ pub fn run(args: MirrorArgs) -> CommandResult {
         Some(_) if !overwrite => {
             Some(crate::out_dir::claim(&out, "mirror", crate::out_dir::Earlier::Continue, &inputs)?)
         }
-        None if no_record => None,
+        None if no_record && !placement => None,
         _ => Some(claim_out(&out, "mirror", overwrite, &inputs)?),
     };
     // The flag counts from 1, the code from 0.
@@ -134,11 +147,18 @@ pub fn run(args: MirrorArgs) -> CommandResult {
         None if no_headset || headset == HeadsetChoice::None => SimHeadset::None,
         None => SimHeadset::Simulated,
     };
+    if placement {
+        crate::trial::check_placement_object(&cfg, cfg.lab.vrpn.is_some())
+            .map_err(|e| e.to_string())?;
+    }
+    use holospray_placement::plugin::Start;
+    let start = if placement_unregistered { Start::AtOnce } else { Start::Registered };
     let options = MirrorOptions {
         record_dir: (!no_record).then(|| out.clone()),
         rerun,
         headset,
         lab: Default::default(),
+        placement: placement.then(|| (start, out.clone())),
     };
     // winit would panic without a display; say what to do instead.
     match std::env::var("DISPLAY") {

@@ -63,6 +63,10 @@ pub(crate) fn panels(
                     desk_controls(ui, &mut desk);
                     ui.separator();
                 }
+                // The check, when it runs, is the task at hand: first.
+                if placement(ui, &mut runner, over_ui.keyboard) {
+                    ui.separator();
+                }
                 status(ui, &runner, *frame_ms);
                 ui.separator();
                 calibration(ui, &runner, shown.headset_marker.is_some());
@@ -419,6 +423,81 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
             ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
         }
     }
+}
+
+/// The placement check, when the trial runs it: the target on show, each placement's error,
+/// the running mean ± SD and the verdict; a button (or P) confirms. Whether it was shown.
+fn placement(ui: &mut egui::Ui, runner: &mut TrialRunner, keyboard_taken: bool) -> bool {
+    let Some(check) = runner.world().get_resource::<holospray_placement::PlacementCheck>() else {
+        return false;
+    };
+    let red = egui::Color32::from_rgb(255, 90, 70);
+    let green = egui::Color32::from_rgb(110, 210, 120);
+    ui.label(egui::RichText::new("Placement check").strong());
+    let r = &check.routine;
+    let still = runner.world().resource::<RunConfig>().0.placement.hold_s;
+    match r.shown() {
+        Some((n, _)) => {
+            ui.label(format!(
+                "target {n} of {}: into the magenta box, then {still:.1} s still",
+                r.len()
+            ));
+        }
+        None if r.done() => {
+            ui.label(format!("all {} targets placed", r.len()));
+        }
+        None if !check.started() => {
+            ui.label("starts once the headset is registered");
+        }
+        None => {
+            ui.label("stopped");
+        }
+    }
+    if !r.placements.is_empty() {
+        egui::Grid::new("placements").num_columns(4).striped(true).show(ui, |ui| {
+            for h in ["target", "mm", "mrad", "s"] {
+                ui.label(egui::RichText::new(h).small());
+            }
+            ui.end_row();
+            // The last few: the panel is short.
+            for p in r.placements.iter().rev().take(3).rev() {
+                ui.label(format!("{}", p.target));
+                ui.label(format!("{:.1}", p.error.position_mm));
+                ui.label(format!("{:.1}", p.error.angle_mrad));
+                ui.label(format!("{:.1}", p.seconds));
+                ui.end_row();
+            }
+        });
+    }
+    if let Some(s) = check.summary() {
+        let sd = |x: Option<f64>| x.map_or(String::new(), |v| format!(" ± {v:.1}"));
+        ui.label(format!(
+            "mean {:.1}{} mm, {:.1}{} mrad",
+            s.position_mm.mean,
+            sd(s.position_mm.sd),
+            s.angle_mrad.mean,
+            sd(s.angle_mrad.sd)
+        ));
+        let (text, colour) = if s.meets { ("within", green) } else { ("NOT within", red) };
+        ui.colored_label(
+            colour,
+            format!("{text} the threshold of {} mm / {} mrad", s.threshold.mm, s.threshold.mrad),
+        );
+    }
+    if let Some((_, why)) = check.refused.last() {
+        ui.colored_label(red, why);
+    }
+    let can = r.shown().is_some();
+    let pressed = ui
+        .add_enabled(can, egui::Button::new("Confirm placement (P)"))
+        .on_disabled_hover_text("no target is shown")
+        .clicked();
+    let key = !keyboard_taken && ui.input(|i| i.key_pressed(egui::Key::P));
+    if pressed || key {
+        // A key with no target shown goes through too: the check refuses it and says why.
+        runner.app.world_mut().write_message(ConfirmPlacement);
+    }
+    true
 }
 
 /// The lab's hardware links of a live trial: the motion capture's connection and counts, the

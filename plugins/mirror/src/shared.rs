@@ -50,6 +50,8 @@ pub struct Shown {
     pub particles: Vec<(Vec3, Vec3)>,
     /// The placement check's object, when the trial tracks it: its pose and its box's size.
     pub validation: Option<(Isometry3d, Vec3)>,
+    /// The placement check's target on show: where the object is meant to go, and its box.
+    pub target: Option<(Isometry3d, Vec3)>,
 }
 
 /// What the panels take from the 3D view this frame.

@@ -217,6 +217,8 @@ pub(crate) fn gather(mut runner: NonSendMut<TrialRunner>, mut shown: ResMut<Show
         .iter(world)
         .next()
         .map(|p| (p.0, Vec3::from_array(size)));
+    s.target =
+        world.get_resource::<PlacementHologram>().and_then(|h| h.shown.map(|t| (t.pose, h.size)));
     s.particles = world
         .query::<(&SprayParticle, &Position, &ParticleMotion)>()
         .iter(world)
@@ -383,6 +385,14 @@ pub(crate) fn draw_gizmos(
         // The placement check's box, as the motion capture sees it.
         gizmos.cube(Transform::from_isometry(pose).with_scale(size), Color::srgb(0.3, 0.9, 0.5));
     }
+    if let Some((pose, size)) = shown.target {
+        // The target the headset shows, where it is meant to be (the mocap frame): magenta,
+        // as in the headset, with its axes.
+        let at = Transform::from_isometry(pose);
+        gizmos.cube(at.with_scale(size), Color::srgb(1.0, 0.15, 0.85));
+        gizmos.cube(at.with_scale(size * 1.04), Color::srgb(1.0, 0.15, 0.85));
+        gizmos.axes(at, size.max_element());
+    }
     if let Some(eye) = shown.eye.filter(|_| *which == ViewCamera::Orbit) {
         frustum(&mut gizmos, eye, fov.0, Color::srgb(1.0, 0.8, 0.2));
     }
@@ -475,7 +485,20 @@ pub(crate) fn move_camera(
 /// synced and drawn, the camera moved; the dose texture written in the render world.
 pub(crate) fn plugin(app: &mut App) {
     use crate::shared::MirrorSystems;
-    app.init_resource::<Orbit>()
+    // A trial with the placement check opens on the mannequin and the check's table together.
+    let orbit = app
+        .world()
+        .get_non_send::<crate::runner::TrialRunner>()
+        .filter(|r| r.world().contains_resource::<holospray_placement::PlacementCheck>())
+        .map_or_else(Orbit::default, |r| {
+            let c = &r.world().resource::<RunConfig>().0.placement;
+            let table = Vec3::from_array(
+                [0, 1, 2].map(|i| 0.5 * (c.volume_min_m[i] + c.volume_max_m[i]) as f32),
+            );
+            let focus = 0.5 * (Orbit::default().focus + table);
+            Orbit { focus, yaw: 0.9, pitch: 0.55, distance: 1.9 }
+        });
+    app.insert_resource(orbit)
         .init_resource::<TextureUpload>()
         .add_plugins(
             bevy::render::extract_resource::ExtractResourcePlugin::<TextureUpload>::default(),

@@ -9,7 +9,9 @@
 //! - `world/particles`: the particles in flight;
 //! - `world/headset_marker` (`P_r`), `world/headset_world` (the registered `T_ho`), and under it
 //!   `headset` (`P_h`) with its display frustum `headset/display`;
-//! - `world/validation_object`: the placement check's tracked object, when the trial tracks it;
+//! - `world/validation_object`: the placement check's tracked object, when the trial tracks it
+//!   (its box, green), and `world/placement_target`: the check's target on show (the object's
+//!   box where it is meant to go, magenta, labelled with its number; replaced at each target, cleared after the last);
 //! - `plots/…`: score, coverage, MSE in the target box, gantry offset, valve, calibration
 //!   residuals and error; `events`: trial start and stop, mode switches, calibration.
 //!
@@ -141,6 +143,14 @@ enum Work {
         t_dose: f32,
         fov_deg: [f64; 2],
         text: String,
+        /// The placement check's object's box (edge lengths), when the trial tracks it.
+        validation: Option<[f32; 3]>,
+    },
+    /// The placement check's target now shown (its number, pose and box), or none.
+    Target {
+        step: u64,
+        t: f64,
+        shown: Option<(usize, [f32; 3], [f32; 4], [f32; 3])>,
     },
     /// The doses now: the texture is repainted where they changed, and sent if any did.
     Texture {
@@ -204,8 +214,15 @@ impl Worker for Logger {
 
 fn do_work(rec: &RecordingStream, w: Work, texture: &mut Option<Painted>) -> LogResult {
     match w {
-        Work::Start { surface, doses, is_target, t_dose, fov_deg, text } => {
+        Work::Start { surface, doses, is_target, t_dose, fov_deg, text, validation } => {
             start(rec, &surface, fov_deg, &text)?;
+            if let Some(size) = validation {
+                rec.log_static(
+                    "world/validation_object",
+                    &rerun::Boxes3D::from_half_sizes([size.map(|x| x / 2.0)])
+                        .with_colors([rerun::Color::from_rgb(80, 230, 130)]),
+                )?;
+            }
             let tex = DoseTexture::new(&surface.atlas, &doses, &is_target, t_dose);
             *texture = Some(Painted { texture: tex, is_target, t_dose });
             send_texture(rec, texture, 0, 0.0)?;
@@ -215,6 +232,22 @@ fn do_work(rec: &RecordingStream, w: Work, texture: &mut Option<Painted>) -> Log
                 p.texture.update(&doses, &p.is_target, p.t_dose);
             }
             send_texture(rec, texture, step, t)?;
+        }
+        Work::Target { step, t, shown: Some((number, p, q, size)) } => {
+            let rec = at(rec, step, t);
+            rec.log(
+                "world/placement_target",
+                &rerun::Transform3D::from_translation_rotation(p, rerun::Quaternion::from_xyzw(q)),
+            )?;
+            rec.log(
+                "world/placement_target",
+                &rerun::Boxes3D::from_half_sizes([size.map(|x| x / 2.0)])
+                    .with_colors([rerun::Color::from_rgb(255, 38, 217)])
+                    .with_labels([format!("target {number}")]),
+            )?;
+        }
+        Work::Target { step, t, shown: None } => {
+            at(rec, step, t).log("world/placement_target", &rerun::Clear::flat())?;
         }
         Work::Batch(mut b) => b.send(rec)?,
         Work::Event { step, t, text, warn } => {
@@ -324,6 +357,8 @@ impl SceneEntities {
 #[derive(Default)]
 struct Last {
     mode: Option<String>,
+    /// The placement target last logged (its number).
+    target: Option<usize>,
     phase: Option<TrialPhase>,
     /// The calibration status last logged: its kind, and the refusal's message.
     calibration: Option<(u8, String)>,
@@ -436,6 +471,11 @@ fn gather(world: &mut World, state: &mut RerunState) {
                 config.sim.seed,
                 who.index + 1
             ),
+            validation: state
+                .scene
+                .as_ref()
+                .is_some_and(|s| s.bodies.iter().any(|b| b.1 == "world/validation_object"))
+                .then(|| config.placement.object_size_m.map(|x| x as f32)),
         };
         state.send(work);
     }
@@ -466,6 +506,17 @@ fn gather(world: &mut World, state: &mut RerunState) {
         state.send(Work::Batch(batch));
     }
     log_events(world, state, &trial, step, t);
+    if let Some(h) = world.get_resource::<PlacementHologram>() {
+        let now = h.shown.map(|s| s.number);
+        if now != state.last.target {
+            state.last.target = now;
+            let shown = h.shown.map(|s| {
+                let (p, q) = parts(&s.pose);
+                (s.number, p, q, h.size.to_array())
+            });
+            state.send(Work::Target { step, t, shown });
+        }
+    }
 }
 
 /// The static part of the log: axes, the mesh, the frustum, the series' names, the first event.

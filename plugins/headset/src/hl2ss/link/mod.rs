@@ -11,9 +11,10 @@
 //! 2. builds the scene in one display list: remove all (the ghosts of an earlier connection),
 //!    then, in target mode "last created", each object created, set active, placed and
 //!    coloured: the body (a capsule inside the mannequin), the robot (a cube), the nozzle (a
-//!    cylinder), one quad per surface patch ([`super::patches`]) and the atlas quad;
+//!    cylinder), the atlas quad, the placement check's target (a cube, active while a target
+//!    is shown) and one quad per surface patch ([`super::patches`]);
 //! 3. then for each scene it takes from the slot, one display list: the robot and the nozzle
-//!    placed, the patches whose colour moved by [`COLOUR_STEP`] or more recoloured, and the
+//!    placed, the target placed where it changed (hidden when none is shown), the patches whose colour moved by [`COLOUR_STEP`] or more recoloured, and the
 //!    mannequin's objects placed again when the mannequin moved by [`MOVE_M`] or more;
 //! 4. the atlas picture (a PNG, when the frame loop sends one) in a display list of its own,
 //!    while the textures sent over the link's life stay within the budget
