@@ -63,8 +63,8 @@ fn the_command_refuses_what_it_cannot_run_and_says_what_to_give() {
 }
 
 /// The check on the live sources, without hardware: the tests' VRPN server plays the person,
-/// putting the tracked cube 7 mm off each target and turned 15 mrad, while an emulated
-/// HoloLens 2 shows the target's box. Held still, each placement is recorded with exactly that
+/// putting the tracked cube 7 mm off each target and turned 15 mrad (at target 4 a quarter turn
+/// more, which a cube does not show), while an emulated HoloLens 2 shows the target's box. Held still, each placement is recorded with exactly that
 /// error; the headset had the box at each target; a cube that goes stale mid-placement makes a
 /// confirmation be refused and nothing recorded, and the check goes on; after the last target
 /// the trial stops and the box is gone from the headset.
@@ -151,7 +151,16 @@ fn live_the_check_reports_the_offset_the_object_was_placed_at_and_the_headset_sh
             let x = holospray::convert::iso_to_na(&target.pose);
             shown_at.push((target.number, x));
             let p = x.translation.vector + dir.normalize() * offset_m;
-            let q = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn_rad) * x.rotation;
+            let mut q = nalgebra::UnitQuaternion::from_axis_angle(&axis, turn_rad) * x.rotation;
+            if target.number == 4 {
+                // A quarter turn about the vertical (a face normal of the standing cube) more:
+                // the same cube, so still 15 mrad.
+                let quarter = std::f64::consts::FRAC_PI_2;
+                q = nalgebra::UnitQuaternion::from_axis_angle(
+                    &nalgebra::Vector3::y_axis(),
+                    quarter,
+                ) * q;
+            }
             let c = q.coords;
             placed_at = Some(to_z_up([p.x, p.y, p.z], [c.x, c.y, c.z, c.w]));
             set_cube(placed_at);
@@ -354,4 +363,46 @@ fn the_mirror_runs_the_check_on_its_live_trials_and_a_button_confirms() {
     drop(r);
     server.join().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A confirmation before the check has shown anything (the headset not yet registered) is
+/// refused with why, nothing is recorded, and no hologram is shown.
+#[test]
+fn a_confirmation_before_the_registration_is_refused_and_nothing_recorded() {
+    use holospray::components::*;
+    use holospray_app::{Mover, RealHeadset, SimHeadset, TrialSetup, lab_links, load_scene};
+    use holospray_headset::hl2ss::emulator::{EmuOptions, Hl2ssEmu};
+    use holospray_headset::hl2ss::link::{DEFAULT_TEXTURE_BUDGET, Hl2ssLink};
+    use holospray_placement::plugin::Start;
+    let mut c = Config::default();
+    let body = crate::common::vrpn_body;
+    // No server at this address: the bodies stay unseen, which is all this needs.
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: "127.0.0.1:9".into(),
+        bodies: vec![body("robot", "Robot"), body("cube", "Cube")],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
+    let link = std::sync::Arc::new(Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
+    let scene = load_scene(&c).unwrap();
+    let source = lab_links(&c).source(Mover::default(), SimHeadset::Real(RealHeadset::Hl2ss(link)));
+    let mut app = TrialSetup::new(&c, &scene, source)
+        .with_placement(Start::Registered)
+        .unwrap()
+        .build_app()
+        .unwrap();
+    for _ in 0..30 {
+        app.update();
+    }
+    app.world_mut().write_message(ConfirmPlacement);
+    for _ in 0..5 {
+        app.update();
+    }
+    let check = app.world().resource::<holospray_placement::PlacementCheck>();
+    assert!(!check.started() && check.routine.placements.is_empty());
+    assert_eq!(check.refused.len(), 1, "{:?}", check.refused);
+    assert!(check.refused[0].1.contains("once the headset is registered"), "{:?}", check.refused);
+    assert!(app.world().resource::<PlacementHologram>().shown.is_none());
+    holospray_app::finish_headless(&mut app);
 }

@@ -158,6 +158,13 @@ pub fn run_check(
             }
         }
         Event::Refused(why) => {
+            let why = if check.started {
+                why
+            } else {
+                "no target is shown yet: the check starts once the headset is registered \
+                 (the calibration walk first); nothing recorded"
+                    .into()
+            };
             check.log.push((t, format!("confirmation refused: {why}")));
             check.refused.push((t, why));
         }
