@@ -14,6 +14,7 @@ pub mod plot;
 pub mod metrics;
 pub mod reward;
 pub mod rng;
+pub mod session;
 pub mod spray;
 pub mod surface;
 pub mod tlx;
