@@ -279,11 +279,15 @@ pub fn run_in_real_time(app: &mut App) -> u64 {
 /// would. Returns the number of steps.
 pub fn run_to_end(app: &mut App) -> u64 {
     let config = app.world().resource::<RunConfig>().0.clone();
-    // Longest trial plus the flight time of the last particles, with a margin.
+    // Longest trial plus the flight time of the last particles, with a margin; the steps paused
+    // are not the trial's time (a replay of a paused trial), within a hundred times that.
     let flight = (config.nozzle.range_m / config.nozzle.particle_speed_m_per_s) as f64;
     let limit = ((config.sim.max_duration_s + flight + 1.0) * config.sim.timestep_hz).ceil() as u64;
-    let mut steps = 0;
-    while app.world().resource::<TrialState>().phase != TrialPhase::Finished && steps < limit {
+    let (mut steps, mut running) = (0, 0);
+    while app.world().resource::<TrialState>().phase != TrialPhase::Finished
+        && running < limit
+        && steps < 100 * limit
+    {
         if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
             let mut state = app.world_mut().resource_mut::<TrialState>();
             if state.phase == TrialPhase::Running && state.stop_request.is_none() {
@@ -292,6 +296,7 @@ pub fn run_to_end(app: &mut App) -> u64 {
         }
         app.update();
         steps += 1;
+        running += u64::from(!app.world().resource::<TrialState>().paused);
     }
     // A recording still open (the step limit was hit) is closed.
     if let Some(mut r) = app.world_mut().get_resource_mut::<holospray_record::RecordState>() {

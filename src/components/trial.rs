@@ -97,7 +97,8 @@ pub enum TrialPhase {
     Finished,
 }
 
-/// The trial's state. Anyone may set `stop_request`; the core acts on it in `Score`.
+/// The trial's state. Anyone may set `stop_request` and `paused`; the core acts on them in
+/// `Score`.
 #[derive(Resource, Debug, Clone, Copy, PartialEq)]
 pub struct TrialState {
     pub phase: TrialPhase,
@@ -105,6 +106,26 @@ pub struct TrialState {
     pub stop_reason: Option<StopReason>,
     /// Simulation time at which spraying stopped.
     pub t_stop: Option<f64>,
+    /// Paused by the researcher: the valve is shut and the trial's scored time stands still
+    /// (the steps, the sources and the recording go on; the recording marks it).
+    pub paused: bool,
+    /// Steps spent paused while running.
+    pub paused_steps: u64,
+}
+
+impl TrialState {
+    /// The trial's own time at the end of `clock`'s current step: the steps not paused. The
+    /// score series, the 10→90 % time, the longest trial and the duration count this time.
+    #[must_use]
+    pub fn scored_t(&self, clock: &TrialClock) -> f64 {
+        clock.step.saturating_sub(self.paused_steps) as f64 * clock.dt
+    }
+
+    /// Time spent paused, seconds.
+    #[must_use]
+    pub fn paused_s(&self, clock: &TrialClock) -> f64 {
+        self.paused_steps as f64 * clock.dt
+    }
 }
 
 /// Where the liquid went, mL. Always `emitted = deposited + missed + airborne` (to rounding).
@@ -209,6 +230,13 @@ pub struct TrialMetrics {
     pub particles_missed: u64,
     pub particles_unmapped: u64,
     pub mocap_dropouts: u32,
+    /// Time paused by the researcher, seconds (not in `duration_s`; absent when none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub paused_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// One number of [`TrialMetrics`], by name: the one list of them that the study's tables, its
@@ -327,6 +355,7 @@ mod tests {
             particles_missed: 0,
             particles_unmapped: 0,
             mocap_dropouts: 0,
+            paused_s: 0.0,
         };
         let json = serde_json::to_value(&m).unwrap();
         for metric in Metric::ALL {

@@ -34,7 +34,7 @@ pub fn apply_limits(
         let moved = nozzle.gantry_offset + (goal - nozzle.gantry_offset).clamp(-step, step);
         nozzle.gantry_offset = moved.clamp(-half, half);
         let stale = robots.get(parent.parent()).is_ok_and(|t| t.stale);
-        if trigger.0 && (stale || state.phase != TrialPhase::Running) {
+        if trigger.0 && (stale || state.phase != TrialPhase::Running || state.paused) {
             trigger.0 = false;
         }
     }

@@ -28,7 +28,9 @@ pub use scene::{
     HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, VALIDATION_ID, spawn_headset, spawn_scene,
     spawn_validation_object,
 };
-pub use score::{trial_metrics, update_dose_mirror, update_task_score, update_trial_phase};
+pub use score::{
+    count_paused_time, trial_metrics, update_dose_mirror, update_task_score, update_trial_phase,
+};
 
 /// Whether step `step` (of length `dt`) is one of the steps of something done `hz` times a
 /// second (every `round(1 / (hz · dt))`-th step from step 0; never when `hz` is 0).
@@ -71,7 +73,7 @@ pub enum IngestSystems {
 pub enum AssistSystems {
     /// The active mode's system (each mode's system runs only while it is [`ActiveAssist`]).
     Mode,
-    /// The core's limits: gantry travel and speed, valve shut when stale or stopped.
+    /// The core's limits: gantry travel and speed, valve shut when stale, stopped or paused.
     Limits,
 }
 
@@ -97,6 +99,8 @@ impl Plugin for HolosprayCorePlugin {
                 stop_request: None,
                 stop_reason: None,
                 t_stop: None,
+                paused: false,
+                paused_steps: 0,
             })
             .insert_resource(ActiveAssist(config.assist.mode.clone()))
             .insert_resource(SprayModel(crate::domain::spray::SprayModel::new(
@@ -143,7 +147,7 @@ impl Plugin for HolosprayCorePlugin {
                     advance_clock.in_set(IngestSystems::Clock),
                     (note_arrivals, apply_pose_samples).chain().in_set(IngestSystems::Poses),
                     apply_limits.in_set(AssistSystems::Limits),
-                    (update_dose_mirror, update_task_score, update_trial_phase)
+                    (count_paused_time, update_dose_mirror, update_task_score, update_trial_phase)
                         .chain()
                         .in_set(FrameSystems::Score),
                     update_texel_colours.in_set(FrameSystems::Present),

@@ -21,11 +21,20 @@ pub fn update_dose_mirror(
     }
 }
 
+/// A paused running trial's step is not the trial's time: counted, first in `Score` (after
+/// every source has had its say this step).
+pub fn count_paused_time(mut state: ResMut<TrialState>) {
+    if state.paused && state.phase == TrialPhase::Running {
+        state.paused_steps += 1;
+    }
+}
+
 /// Updates each changed texel's reward, error and coverage, and the sums by the difference
 /// (a texel reported twice in a step is simply updated twice: the second difference is zero);
 /// appends this step's point to the score series.
 pub fn update_task_score(
     clock: Res<TrialClock>,
+    state: Res<TrialState>,
     pattern: Res<TargetPattern>,
     mut score: ResMut<TaskScore>,
     mut changed: MessageReader<DosesChanged>,
@@ -52,7 +61,7 @@ pub fn update_task_score(
     score.squared_error_sum += dse;
     score.n_covered = (score.n_covered as i64 + dcov) as usize;
     let sample = ScoreSample {
-        t: clock.t(),
+        t: state.scored_t(&clock),
         score: task_score(score.reward_sum, score.n_target),
         coverage: if score.n_target == 0 {
             0.0
@@ -77,10 +86,11 @@ pub fn update_trial_phase(
     mut state: ResMut<TrialState>,
 ) {
     let t = clock.t();
+    let scored = state.scored_t(&clock);
     match state.phase {
         TrialPhase::Running => {
             let reason = state.stop_request.take().or_else(|| {
-                (t + 0.5 * clock.dt >= config.0.sim.max_duration_s)
+                (scored + 0.5 * clock.dt >= config.0.sim.max_duration_s)
                     .then_some(StopReason::MaxDuration)
             });
             if let Some(reason) = reason {
@@ -139,7 +149,7 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
         volume_missed_ml: ledger.missed,
         volume_airborne_ml: ledger.airborne,
         volume_on_target_ml: on_target,
-        duration_s: state.t_stop.unwrap_or(clock.t()),
+        duration_s: state.t_stop.unwrap_or(clock.t()) - state.paused_s(clock),
         spray_time_s: ledger.valve_open_s,
         stop_reason: state.stop_reason,
         n_target_texels: summary.n_target,
@@ -152,5 +162,6 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
         particles_missed: ledger.particles_missed,
         particles_unmapped: ledger.particles_unmapped,
         mocap_dropouts: dropouts,
+        paused_s: state.paused_s(clock),
     }
 }

@@ -218,3 +218,60 @@ fn the_recording_numbers_participants_from_1_and_still_reads_format_1() {
         assert!(matches!(e, ReadError::BadRun(_)) && e.to_string().contains(says), "{e}");
     }
 }
+
+/// The researcher's pause: while paused the valve stays shut and the trial's own time stands
+/// still (the score series, the longest trial and the duration count only the time running);
+/// the recording marks it and its replay gives the same metrics to the bit.
+#[test]
+fn a_paused_trial_sprays_nothing_meanwhile_its_time_stops_and_its_replay_matches() {
+    use holospray::components::*;
+    let mut c = Config::default();
+    c.sim.seed = 3;
+    c.sim.max_duration_s = 6.0;
+    // A slow participant, far from done at 6 s: the trial ends at its longest.
+    c.participant.speed_m_per_s = [0.02, 0.02];
+    c.participant.start_delay_s = [0.2, 0.2];
+    let scene = load_scene(&c).unwrap();
+    let path = temp("paused.mcap");
+    let setup = TrialSetup::new(&c, &scene, Source::default()).recorded(Some(path.clone()));
+    let mut app = setup.build_app().unwrap();
+    let dt = app.world().resource::<TrialClock>().dt;
+    let steps = |s: f64| (s / dt).round() as u64;
+    let (mut emitted_at_pause, mut series_at_pause) = (0, 0.0);
+    while app.world().resource::<TrialState>().phase != TrialPhase::Finished {
+        let step = app.world().resource::<TrialClock>().step;
+        if step == steps(2.0) {
+            app.world_mut().resource_mut::<TrialState>().paused = true;
+        }
+        if step == steps(4.5) {
+            app.world_mut().resource_mut::<TrialState>().paused = false;
+        }
+        app.update();
+        let w = app.world();
+        let paused = w.resource::<TrialState>().paused;
+        let ledger = w.resource::<VolumeLedger>();
+        let last_t = w.resource::<TaskScore>().series.last().map_or(0.0, |s| s.t);
+        if step == steps(2.0) {
+            (emitted_at_pause, series_at_pause) = (ledger.particles_emitted, last_t);
+        } else if paused {
+            assert_eq!(ledger.particles_emitted, emitted_at_pause, "sprayed while paused");
+            assert_eq!(last_t, series_at_pause, "the trial's time moved while paused");
+        }
+        assert!(step < steps(30.0), "the trial did not end");
+    }
+    let m = holospray::systems::trial_metrics(app.world());
+    let state = *app.world().resource::<TrialState>();
+    assert_eq!(m.stop_reason, Some(StopReason::MaxDuration));
+    assert!((m.paused_s - 2.5).abs() < 1.5 * dt, "{}", m.paused_s);
+    assert!((m.duration_s - 6.0).abs() < 1.5 * dt, "{}", m.duration_s);
+    assert!((state.t_stop.unwrap() - 8.5).abs() < 1.5 * dt, "{:?}", state.t_stop);
+    assert!(m.particles_emitted > emitted_at_pause, "sprayed again after the pause");
+    drop(app);
+    let rec = Recording::open(&path).unwrap();
+    assert_eq!(
+        rec.pauses.iter().map(|p| (p.step, p.paused)).collect::<Vec<_>>(),
+        vec![(steps(2.0) + 1, true), (steps(4.5) + 1, false)]
+    );
+    let (_, again) = replayed(rec, None);
+    assert_eq!(again.metrics, m, "the replay of a paused trial");
+}

@@ -12,6 +12,7 @@
 //! | `/input/trigger` | `holospray.Trigger` (JSON) | the person's trigger, at the start and at each change |
 //! | `/input/mode` | `holospray.Mode` (JSON) | the assistance mode, at the start and at each switch |
 //! | `/input/stop` | `holospray.Stop` (JSON) | when and why the trial was stopped |
+//! | `/input/pause` | `holospray.Pause` (JSON) | the researcher paused or resumed the trial (only when it happened) |
 //! | `/tf` | `foxglove.FrameTransforms` | mocap → mannequin, robot, headset marker; robot → nozzle; mocap → headset_world (`T_ho`, once solved) |
 //! | `/output/valve` | `holospray.Valve` (JSON) | the valve, the gantry set-point and position, at each change |
 //! | `/output/score` | `holospray.Score` (JSON) | score, coverage, MSE in the target box |
@@ -29,6 +30,7 @@ pub const HEADSET: &str = "/headset/pose";
 pub const TRIGGER: &str = "/input/trigger";
 pub const MODE: &str = "/input/mode";
 pub const STOP: &str = "/input/stop";
+pub const PAUSE: &str = "/input/pause";
 pub const TF: &str = "/tf";
 pub const VALVE: &str = "/output/valve";
 pub const SCORE: &str = "/output/score";
@@ -71,6 +73,13 @@ pub struct Body {
     pub topic: String,
     /// Its source clock minus simulation time, seconds.
     pub clock_offset: f64,
+}
+
+/// The trial paused (`true`) or resumed at `step`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PauseMsg {
+    pub step: u64,
+    pub paused: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -142,6 +151,7 @@ pub fn json_schema(name: &str) -> String {
         "holospray.Trigger" => &[("step", "integer"), ("pressed", "boolean")],
         "holospray.Mode" => &[("step", "integer"), ("mode", "string")],
         "holospray.Stop" => &[("step", "integer"), ("reason", "string")],
+        "holospray.Pause" => &[("step", "integer"), ("paused", "boolean")],
         "holospray.Valve" => &[
             ("step", "integer"),
             ("open", "boolean"),

@@ -83,6 +83,8 @@ struct Last {
     valve: Option<ValveState>,
     calibration: Option<String>,
     phase: Option<TrialPhase>,
+    /// Written only when it changes from running unpaused.
+    paused: bool,
 }
 
 impl RecordState {
@@ -294,8 +296,19 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
         state.last.mode = Some(mode.clone());
         rec.json(MODE, "holospray.Mode", log_ns, &ModeMsg { step, mode })?;
     }
-    // Stop.
     let trial = *world.resource::<TrialState>();
+    if trial.paused != state.last.paused && trial.phase == TrialPhase::Running {
+        state.last.paused = trial.paused;
+        rec.json(PAUSE, "holospray.Pause", log_ns, &PauseMsg { step, paused: trial.paused })?;
+        let what = if trial.paused { "paused" } else { "resumed" };
+        let text = format!(
+            "trial {what} at {:.2} s ({:.2} s of the trial's time)",
+            clock.t(),
+            trial.scored_t(&clock)
+        );
+        rec.proto(LOG, log_ns, log_ns, &log(Level::Info, log_ns as i64, text))?;
+    }
+    // Stop.
     if state.last.phase != Some(trial.phase) {
         if trial.phase == TrialPhase::Draining {
             let reason = trial.stop_reason.unwrap_or(StopReason::Operator).key();

@@ -54,6 +54,8 @@ pub struct Recording {
     pub headset: Vec<Arrival>,
     pub triggers: Vec<TriggerMsg>,
     pub modes: Vec<ModeMsg>,
+    /// The researcher's pauses and resumes, in order.
+    pub pauses: Vec<PauseMsg>,
     pub stop: Option<StopMsg>,
     /// The final metrics as recorded (`None` if the file was cut short before them).
     pub metrics: Option<serde_json::Value>,
@@ -96,6 +98,7 @@ impl Recording {
         let mut topics: Vec<String> = Vec::new();
         let mut by_topic: BTreeMap<String, Vec<Arrival>> = BTreeMap::new();
         let (mut triggers, mut modes, mut stop, mut metrics) = (Vec::new(), Vec::new(), None, None);
+        let mut pauses = Vec::new();
         let (mut messages, mut last_step, mut cut_short) = (0usize, 0u64, None);
         let mut headset = Vec::new();
         for item in stream {
@@ -151,6 +154,12 @@ impl Recording {
                         modes.push(x);
                     }
                 }
+                PAUSE => {
+                    if let Ok(x) = serde_json::from_slice::<PauseMsg>(&m.data) {
+                        last_step = last_step.max(x.step);
+                        pauses.push(x);
+                    }
+                }
                 STOP => stop = serde_json::from_slice::<StopMsg>(&m.data).ok(),
                 METRICS => metrics = json(&m.data),
                 t if t == HEADSET || t.starts_with(MOCAP_PREFIX) => {
@@ -184,6 +193,7 @@ impl Recording {
             headset,
             triggers,
             modes,
+            pauses,
             stop,
             metrics,
             messages,

@@ -111,6 +111,10 @@ pub fn feed_replay(
     {
         active.0 = m.mode.clone();
     }
+    let paused = rec.pauses.iter().rev().find(|p| p.step <= step).is_some_and(|p| p.paused);
+    if state.paused != paused {
+        state.paused = paused;
+    }
     if state.phase == TrialPhase::Running {
         match &rec.stop {
             Some(s) if s.step == step => {
