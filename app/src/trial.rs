@@ -419,6 +419,10 @@ impl PluginGroup for TrialPlugins {
                 }
                 match headset {
                     None if marker => g.add(RealHeadsetPlugin),
+                    // The headset's own poses and its marker's: calibrated, and registered.
+                    Some(h) if marker => {
+                        real(g, Some(h)).add(holospray_calibration::CalibrationPlugin)
+                    }
                     h => real(g, h),
                 }
             }

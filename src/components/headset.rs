@@ -12,7 +12,8 @@ pub struct Headset;
 /// One pose the headset reported of itself: its optical centre in its own world frame, `P_h`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeadsetSample {
-    /// Seconds on the headset's clock.
+    /// Seconds on the headset's clock: the simulated headset's own, or for a real headset the
+    /// device's moved onto the trial's clock by arrival (by its link, as the mocap's are).
     pub t_source: f64,
     pub pose: Isometry3d,
 }

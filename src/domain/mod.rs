@@ -1,6 +1,7 @@
 //! Pure domain maths: no Bevy types, unit-tested on their own.
 
 pub mod atlas;
+pub mod clock_sync;
 pub mod colour;
 pub mod dose_image;
 pub mod dose_texture;

@@ -135,7 +135,8 @@ fn a_client_pairs_receives_the_scene_and_its_poses_reach_the_headset() {
         |m| matches!(m, Message::Text(t) if t.as_str().contains("\"poses\"")),
     );
 
-    // The client's viewer pose reaches the headset's inbox, as `P_h` with the client's time.
+    // The client's viewer pose reaches the headset's inbox, as `P_h`, its time moved from the
+    // client's clock onto the trial's by its arrival (no later than the step that took it).
     let pose = r#"{"type":"pose","t":12.5,"p":[0.1,1.6,0.4],"q":[0,0.7071068,0,0.7071068]}"#;
     ws.send(Message::Text(pose.into())).unwrap();
     let mut seen = None;
@@ -143,7 +144,9 @@ fn a_client_pairs_receives_the_scene_and_its_poses_reach_the_headset() {
         app.update();
         let world = app.world_mut();
         let h = world.query::<&HeadsetPose>().single(world).unwrap();
-        if let Some(s) = h.samples.iter().chain(h.latest.iter()).find(|s| s.t_source == 12.5) {
+        if let Some(s) =
+            h.samples.iter().chain(h.latest.iter()).find(|s| s.pose.translation.x > 0.0)
+        {
             seen = Some(*s);
             break;
         }
@@ -151,6 +154,9 @@ fn a_client_pairs_receives_the_scene_and_its_poses_reach_the_headset() {
     }
     let s = seen.expect("the pose never reached the headset");
     assert_eq!(Vec3::from(s.pose.translation), bevy::prelude::Vec3::new(0.1, 1.6, 0.4));
+    let t_trial = app.world().resource::<TrialClock>().t();
+    assert!((0.0..=t_trial + 1e-9).contains(&s.t_source), "{} against {t_trial}", s.t_source);
+    assert_eq!(app.world().resource::<HeadsetLink>().last_pose.map(|p| p.0), Some(12.5));
     assert!((s.pose.rotation.y - std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6);
     assert_eq!(app.world().resource::<HeadsetLink>().poses_in, 1);
 }

@@ -208,14 +208,17 @@ fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame(
     });
     assert!(near, "the robot's cube at {p:?} is at no pose of the robot (z flipped)");
 
-    // Head poses: the 20th of the second SI connection, after the first sent garbage.
+    // Head poses: the 20th of the second SI connection, after the first sent garbage, its
+    // time moved from the device's clock onto the trial's by arrival (never after the step).
+    let t_trial = app.world().resource::<TrialClock>().t();
     let world = app.world_mut();
     let h = world.query::<&HeadsetPose>().single(world).unwrap();
     let got: Vec<_> =
         h.samples.iter().chain(h.latest.iter()).map(|s| (s.t_source, s.pose)).collect();
-    let last = got.iter().find(|(t, _)| (*t - (1_000_000.0 + 19.0 * 333_333.0) / 1e7).abs() < 1e-9);
-    let (_, pose) = last.unwrap_or_else(|| panic!("the 20th head pose never came: {got:?}"));
-    assert!((pose.translation.x - 1.9).abs() < 1e-5 && (pose.translation.y - 1.6).abs() < 1e-6);
+    let last = got.iter().find(|(_, p)| (p.translation.x - 1.9).abs() < 1e-5);
+    let (t, pose) = last.unwrap_or_else(|| panic!("the 20th head pose never came: {got:?}"));
+    assert!((pose.translation.y - 1.6).abs() < 1e-6);
+    assert!((0.0..=t_trial + 1e-9).contains(t), "at {t} s, the trial at {t_trial} s");
     assert!((pose.rotation.w - 1.0).abs() < 1e-6, "looking along −z: identity");
     let state = app.world().resource::<Hl2ssState>();
     assert!(

@@ -406,3 +406,213 @@ fn a_confirmation_before_the_registration_is_refused_and_nothing_recorded() {
     assert!(app.world().resource::<PlacementHologram>().shown.is_none());
     holospray_app::finish_headless(&mut app);
 }
+
+/// The whole chain with a person's headset, without hardware: the tests' VRPN server moves the
+/// headset's marker along a scripted head motion (its own generator, not holospray's), a
+/// WebSocket client of the WebXR link reports the same head in the headset's own frame and on
+/// its own clock, the live trial calibrates the headset against its marker, and the placement
+/// check starts once registered. The client shows each target where the registration puts it;
+/// the "person" places the cube where that hologram truly is (through the true `T_ho`), so each
+/// recorded error is the calibration's alone, and each placement records the calibration in
+/// force.
+#[test]
+fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_registered() {
+    use crate::vrpn_server::serve_vrpn_at;
+    use holospray::components::*;
+    use holospray_app::{Mover, RealHeadset, SimHeadset, TrialSetup, lab_links, load_scene};
+    use holospray_placement::plugin::Start;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+    type Iso = Isometry3<f64>;
+
+    const TOKEN: &str = "placement-calibration";
+    // The truth: the headset's world frame in the mocap frame, and its optical centre in the
+    // marker's frame.
+    let t_ho = Iso::from_parts(
+        Translation3::new(0.4, 0.1, -0.3),
+        UnitQuaternion::from_euler_angles(0.05, 0.7, -0.03),
+    );
+    let t_ro = Iso::from_parts(
+        Translation3::new(0.0, -0.05, 0.08),
+        UnitQuaternion::from_euler_angles(0.1, 0.0, 0.02),
+    );
+    // The head (its optical centre, mocap frame): turning about three axes at three rates
+    // while stepping about, as a person walking and looking around.
+    let head = |t: f64| {
+        let p = Vector3::new(
+            0.5 + 0.3 * (1.1 * t).sin(),
+            1.6 + 0.05 * (1.7 * t).sin(),
+            0.8 + 0.25 * (0.9 * t).sin(),
+        );
+        let r = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.6 * (1.5 * t).sin())
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.35 * (2.1 * t + 0.4).sin())
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.25 * (2.6 * t + 1.0).sin());
+        Iso::from_parts(Translation3::from(p), r)
+    };
+    let z_up = |x: &Iso| {
+        let (p, q) = (x.translation.vector, x.rotation.quaternion().coords);
+        ([p.x, -p.z, p.y], [q.x, -q.z, q.y, q.w])
+    };
+    let cube: Arc<Mutex<Option<Iso>>> = Arc::new(Mutex::new(None));
+
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (s2, c2) = (stop.clone(), cube.clone());
+    let t0 = Instant::now();
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        let names: Vec<String> = ["Robot", "Bust", "Head", "Cube"].map(String::from).to_vec();
+        let since = t0.elapsed().as_secs_f64();
+        let at = |t: f64| {
+            let marker = head(since + t) * t_ro.inverse();
+            vec![
+                Some(([0.1, -0.2, 1.3], [0.0, 0.0, 0.0, 1.0])),
+                Some(([0.0, 0.5, 1.0], [0.0, 0.0, 0.0, 1.0])),
+                Some(z_up(&marker)),
+                c2.lock().unwrap().as_ref().map(z_up),
+            ]
+        };
+        serve_vrpn_at(c, &names, &at, 240.0, &s2, 1_700_000_000.0, None);
+    });
+    let mut c = Config::default();
+    c.sim.max_duration_s = 90.0;
+    c.calibration.pairs = 200;
+    c.placement.targets = 3;
+    let body = crate::common::vrpn_body;
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server: format!("127.0.0.1:{port}"),
+        up: holospray::config::Up::Z,
+        bodies: vec![
+            body("robot", "Robot"),
+            body("mannequin", "Bust"),
+            body("headset", "Head"),
+            body("cube", "Cube"),
+        ],
+        ..Default::default()
+    });
+    c.validate().unwrap();
+    let server_link =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
+    let url = holospray_headset::transport::Transport::url(&*server_link, TOKEN).unwrap();
+    let addr = url.split("://").nth(1).unwrap().split('/').next().unwrap().to_string();
+    // The headset: its poses in its own frame (P_h = T_ho⁻¹ · head) on its own clock, 60 Hz;
+    // the last `poses` message it was sent kept.
+    let last_poses: Arc<Mutex<Option<serde_json::Value>>> = Arc::new(Mutex::new(None));
+    let (s3, l3) = (stop.clone(), last_poses.clone());
+    let client = std::thread::spawn(move || {
+        let (mut ws, _) = tungstenite::connect(format!("ws://{addr}/link")).unwrap();
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
+            s.set_read_timeout(Some(Duration::from_millis(2))).unwrap();
+        }
+        let hello = serde_json::json!({"type": "hello", "version": 1, "token": TOKEN});
+        ws.send(tungstenite::Message::text(hello.to_string())).unwrap();
+        let mut k = 0u64;
+        while !s3.load(Ordering::Relaxed) {
+            let t = k as f64 / 60.0;
+            if t0.elapsed().as_secs_f64() >= t {
+                let p_h = t_ho.inverse() * head(t);
+                let (p, q) = (p_h.translation.vector, p_h.rotation.quaternion().coords);
+                let msg = serde_json::json!({"type": "pose", "t": 5000.0 + t,
+                    "p": [p.x, p.y, p.z], "q": [q.x, q.y, q.z, q.w]});
+                if ws.send(tungstenite::Message::text(msg.to_string())).is_err() {
+                    return;
+                }
+                k += 1;
+            }
+            match ws.read() {
+                Ok(tungstenite::Message::Text(m)) => {
+                    let v: serde_json::Value = serde_json::from_str(&m).unwrap();
+                    if v["type"] == "poses" {
+                        *l3.lock().unwrap() = Some(v);
+                    }
+                }
+                Ok(_) => {}
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(_) => return,
+            }
+        }
+    });
+
+    let scene = load_scene(&c).unwrap();
+    let headset = SimHeadset::Real(RealHeadset::WebXr { server: server_link, token: TOKEN.into() });
+    let source = lab_links(&c).source(Mover::default(), headset);
+    let mut app = TrialSetup::new(&c, &scene, source)
+        .with_placement(Start::Registered)
+        .unwrap()
+        .build_app()
+        .unwrap();
+    let dt = app.world().resource::<TrialClock>().dt;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    let mut shown = 0;
+    let mut registered_at = None;
+    while app.world().resource::<TrialState>().phase == TrialPhase::Running {
+        assert!(start.elapsed() < Duration::from_secs(60), "the check did not end");
+        if steps as f64 * dt > start.elapsed().as_secs_f64() {
+            std::thread::sleep(Duration::from_micros(300));
+            continue;
+        }
+        app.update();
+        steps += 1;
+        let a = app.world().resource::<WorldAlignment>().clone();
+        if steps.is_multiple_of(240) {
+            eprintln!("{:.1} s: {:?}", start.elapsed().as_secs_f64(), a.status);
+        }
+        if registered_at.is_none() && a.t_ho.is_some() {
+            registered_at = Some(start.elapsed().as_secs_f64());
+        }
+        // The person sees the target where the headset draws it, and puts the cube there.
+        let Some(msg) = last_poses.lock().unwrap().clone() else { continue };
+        let Some(target) = msg.get("target").filter(|v| !v.is_null()) else { continue };
+        let number = target["number"].as_u64().unwrap() as usize;
+        if number != shown {
+            assert_eq!(msg["registered"], true, "a target only once registered");
+            let f = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap();
+            let (p, q) = (&target["p"], &target["q"]);
+            let in_headset = Iso::from_parts(
+                Translation3::new(f(p, 0), f(p, 1), f(p, 2)),
+                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    f(q, 3),
+                    f(q, 0),
+                    f(q, 1),
+                    f(q, 2),
+                )),
+            );
+            *cube.lock().unwrap() = Some(t_ho * in_headset);
+            shown = number;
+        }
+    }
+    let check = app.world().resource::<holospray_placement::PlacementCheck>().clone();
+    let a = app.world().resource::<WorldAlignment>().clone();
+    stop.store(true, Ordering::Relaxed);
+    for (t, line) in &check.log {
+        eprintln!("{t:6.2} s  {line}");
+    }
+    // Registered within the walk's time, to within a few millimetres of the truth.
+    let registered_at = registered_at.expect("the headset was never registered");
+    assert!(registered_at < 15.0, "registered after {registered_at:.1} s");
+    let est = holospray::convert::iso_to_na(&a.t_ho.unwrap());
+    let off_mm = (est.translation.vector - t_ho.translation.vector).norm() * 1e3;
+    let off_mrad = est.rotation.angle_to(&t_ho.rotation) * 1e3;
+    eprintln!("T_ho off by {off_mm:.2} mm, {off_mrad:.2} mrad; {:?}", a.quality);
+    assert!(off_mm < 3.0 && off_mrad < 3.0, "{off_mm} mm, {off_mrad} mrad");
+    assert_eq!(check.routine.placements.len(), 3, "{:?}", check.log);
+    assert!(check.log[0].1.contains("the headset is registered"), "{:?}", check.log[0]);
+    for p in &check.routine.placements {
+        // The error is the calibration's alone: the cube was put exactly where it was shown.
+        assert!(p.error.position_mm < 3.0 && p.error.angle_mrad < 3.0, "{p:?}");
+        let k = p.calibration.expect("the calibration in force recorded");
+        assert!(k.pairs == c.calibration.pairs && k.residual_mm < 1.0 && k.age_s > 0.0, "{k:?}");
+    }
+    holospray_app::finish_headless(&mut app);
+    drop(app);
+    client.join().unwrap();
+    server.join().unwrap();
+}

@@ -46,8 +46,33 @@ pub type Poses = Arc<Mutex<Vec<(String, [f64; 3], [f64; 4])>>>;
 /// description, its senders and types (ids of its own, not in the order the client knows),
 /// then `Pos_Quat` reports at `hz` per device until `stop` or the client goes.
 pub fn serve_vrpn(
-    mut s: TcpStream,
+    s: TcpStream,
     poses: &Poses,
+    hz: f64,
+    stop: &AtomicBool,
+    clock: f64,
+    sent: Option<&Mutex<Vec<(f64, Instant)>>>,
+) {
+    let devices: Vec<String> = poses.lock().unwrap().iter().map(|p| p.0.clone()).collect();
+    let at = |_: f64| {
+        let list = poses.lock().unwrap();
+        devices
+            .iter()
+            .map(|d| list.iter().find(|p| &p.0 == d).map(|p| (p.1, p.2)))
+            .collect::<Vec<_>>()
+    };
+    serve_vrpn_at(s, &devices, &at, hz, stop, clock, sent);
+}
+
+/// What a device reports at a time: its pose (Z-up), or nothing (out of view).
+pub type PoseAt<'a> = dyn Fn(f64) -> Vec<Option<([f64; 3], [f64; 4])>> + 'a;
+
+/// As [`serve_vrpn`], each report's poses from `at(t)`, `t` its time from the first report's
+/// (seconds): a scripted motion, exact at the instant each report is stamped with.
+pub fn serve_vrpn_at(
+    mut s: TcpStream,
+    devices: &[String],
+    at: &PoseAt<'_>,
     hz: f64,
     stop: &AtomicBool,
     clock: f64,
@@ -65,7 +90,6 @@ pub fn serve_vrpn(
         return;
     }
     let _ = s.set_nonblocking(true);
-    let devices: Vec<String> = poses.lock().unwrap().iter().map(|p| p.0.clone()).collect();
     let mut hello = vrpn_message(clock, 4000, -3, b"127.0.0.1\0");
     for (i, d) in devices.iter().enumerate() {
         hello.extend(vrpn_message(clock, 10 + i as i32, -1, &vrpn_name(d)));
@@ -80,8 +104,9 @@ pub fn serve_vrpn(
     while !stop.load(Ordering::Relaxed) {
         let t = clock + k as f64 / hz;
         let mut batch = Vec::new();
-        for (i, (_, p, q)) in poses.lock().unwrap().iter().enumerate() {
-            batch.extend(vrpn_message(t, 10 + i as i32, 7, &pos_quat(0, *p, *q)));
+        for (i, pose) in at(k as f64 / hz).into_iter().enumerate() {
+            let Some((p, q)) = pose else { continue };
+            batch.extend(vrpn_message(t, 10 + i as i32, 7, &pos_quat(0, p, q)));
             // A velocity report too (a type the client skips).
             batch.extend(vrpn_message(t, 10 + i as i32, 3, &[0u8; 40]));
         }

@@ -96,7 +96,12 @@ pub struct HeadsetLink {
     last_status_t: f64,
     /// What happened, for the log: `(time, text)`.
     pub log: Vec<(f64, String)>,
+    /// The primary's clock against the trial's, by its poses' arrivals (a remote transport).
+    sync: holospray::domain::clock_sync::ClockSync,
 }
+
+/// The window over which a headset's clock offset is taken (the fastest arrival in it), s.
+pub const HEADSET_CLOCK_WINDOW_S: f64 = 5.0;
 
 impl HeadsetLink {
     /// What the link saw, for `headset_link.json`.
@@ -175,6 +180,7 @@ impl Plugin for HeadsetLinkPlugin {
             last_texel_t: f64::NEG_INFINITY,
             last_status_t: f64::NEG_INFINITY,
             log: Vec::new(),
+            sync: holospray::domain::clock_sync::ClockSync::new(HEADSET_CLOCK_WINDOW_S),
         });
         app.add_systems(
             FixedUpdate,
@@ -236,6 +242,19 @@ pub fn receive(
         .map(|client| Event::Joined { client, peer: already.clone() })
         .chain(link.transport.events())
         .collect();
+    // A device's clock onto the trial's, by arrival: the newest pose of this step's arrived by
+    // now, the ones before it earlier (a batch keeps its spacing).
+    if link.transport.remote() {
+        let primary = link.primary;
+        for e in &events {
+            if let Event::Pose { client, t: t_client, .. } = e
+                && (primary.is_none() || primary == Some(*client))
+            {
+                link.sync.observe(*t_client, t);
+            }
+        }
+    }
+    let offset = if link.transport.remote() { link.sync.offset().unwrap_or(0.0) } else { 0.0 };
     for e in events {
         match e {
             Event::Joined { client, peer } => {
@@ -273,11 +292,12 @@ pub fn receive(
                     translation: Vec3::from_array(pose.p).into(),
                     rotation: Quat::from_array(pose.q).normalize(),
                 };
+                let t_source = t_client - offset;
                 for mut inbox in &mut headsets {
-                    if inbox.samples.back().is_some_and(|s| s.t_source >= t_client) {
+                    if inbox.samples.back().is_some_and(|s| s.t_source >= t_source) {
                         continue; // out of order: dropped
                     }
-                    inbox.samples.push_back(HeadsetSample { t_source: t_client, pose });
+                    inbox.samples.push_back(HeadsetSample { t_source, pose });
                 }
             }
             Event::Left { client, reason } => {
@@ -464,6 +484,8 @@ pub struct Hl2ssState {
     /// The mannequin's pose smoothed over [`RUS_MANNEQUIN_TAU_S`]: the patches are placed from
     /// it, so the motion capture's noise on a still mannequin does not move 700 objects.
     mannequin: Option<Isometry3d>,
+    /// The device's clock against the trial's, by its head poses' arrivals.
+    sync: holospray::domain::clock_sync::ClockSync,
 }
 
 impl Hl2ssState {
@@ -505,6 +527,7 @@ impl Plugin for Hl2ssPlugin {
             last_atlas_t: f64::NEG_INFINITY,
             atlas_stale: true,
             mannequin: None,
+            sync: holospray::domain::clock_sync::ClockSync::new(HEADSET_CLOCK_WINDOW_S),
         })
         .add_systems(
             FixedUpdate,
@@ -525,8 +548,16 @@ fn hl2ss_receive(
     for line in state.link.log() {
         state.log.push((t, line));
     }
-    for (t_source, p, q) in state.link.heads() {
+    // The device's clock onto the trial's, by arrival: the newest pose of this step's arrived
+    // by now, the ones before it earlier (a batch keeps its spacing).
+    let heads = state.link.heads();
+    for (t_device, _, _) in &heads {
+        state.sync.observe(*t_device, t);
+    }
+    let offset = state.sync.offset().unwrap_or(0.0);
+    for (t_device, p, q) in heads {
         state.heads_in += 1;
+        let t_source = t_device - offset;
         let pose = Isometry3d {
             translation: Vec3::from_array(p).into(),
             rotation: Quat::from_array(q).normalize(),

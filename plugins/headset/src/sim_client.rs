@@ -52,6 +52,10 @@ impl SimClient {
 }
 
 impl Transport for SimClient {
+    fn remote(&self) -> bool {
+        false
+    }
+
     fn events(&self) -> Vec<Event> {
         self.inner.lock().map(|mut i| i.pending.drain(..).collect()).unwrap_or_default()
     }

@@ -64,4 +64,11 @@ pub trait Transport: Send + Sync {
     fn url(&self, token: &str) -> Option<String>;
     /// What it is, for the log and the panel.
     fn describe(&self) -> String;
+    /// Whether its clients are devices with clocks of their own (a browser on a headset):
+    /// their poses' times are then moved onto the trial's clock by their arrivals, as the
+    /// motion capture's are, so that the calibration pairs streams on one clock. An
+    /// in-process headset reports on a clock of the simulation's own.
+    fn remote(&self) -> bool {
+        true
+    }
 }
