@@ -157,6 +157,9 @@ pub struct Outputs {
     pub rerun: Option<holospray_rerun::RerunPlugin>,
     /// The placement check runs in the trial ([`holospray_placement::PlacementPlugin`]).
     pub placement: Option<holospray_placement::plugin::Start>,
+    /// The registration a real headset's calibration starts from (the last trial's, in a
+    /// session): see [`TrialSetup::with_registration`].
+    pub registration: Option<holospray_calibration::Registration>,
 }
 
 /// Everything a trial is made of.
@@ -214,6 +217,18 @@ impl TrialSetup {
         check_placement_object(&self.config, matches!(self.source, Source::Lab { .. }))?;
         self.outputs.placement = Some(start);
         Ok(self)
+    }
+
+    /// A real headset on the lab's sources starts registered as `registration` left it (the
+    /// last trial's on the same headset): no new walk; a `Recalibrate` asks for one. Ignored
+    /// by the simulated headset, whose world frame is each trial's own.
+    #[must_use]
+    pub fn with_registration(
+        mut self,
+        registration: Option<holospray_calibration::Registration>,
+    ) -> Self {
+        self.outputs.registration = registration;
+        self
     }
 
     /// The name the trial's Rerun log has in the viewer: pattern, mode, seed and participant
@@ -356,7 +371,8 @@ pub struct TrialPlugins(pub TrialSetup);
 
 impl PluginGroup for TrialPlugins {
     fn build(self) -> PluginGroupBuilder {
-        let TrialSetup { config, scene, source, outputs } = self.0;
+        let TrialSetup { config, scene, source, mut outputs } = self.0;
+        let outputs_registration = outputs.registration.take();
         let mut g = PluginGroupBuilder::start::<Self>()
             .add_group(TrialCorePlugins { config: config.clone(), scene });
         if let Some(path) = outputs.record {
@@ -397,7 +413,7 @@ impl PluginGroup for TrialPlugins {
                     SimHeadset::None => g,
                     SimHeadset::Simulated => g
                         .add(holospray_sim::SimHeadsetPlugin::default())
-                        .add(holospray_calibration::CalibrationPlugin),
+                        .add(holospray_calibration::CalibrationPlugin::default()),
                     SimHeadset::Real(h) => real(g, Some(h)),
                 }
             }
@@ -421,14 +437,16 @@ impl PluginGroup for TrialPlugins {
                     None if marker => g.add(RealHeadsetPlugin),
                     // The headset's own poses and its marker's: calibrated, and registered.
                     Some(h) if marker => {
-                        real(g, Some(h)).add(holospray_calibration::CalibrationPlugin)
+                        real(g, Some(h)).add(holospray_calibration::CalibrationPlugin {
+                            from: outputs_registration,
+                        })
                     }
                     h => real(g, h),
                 }
             }
             Source::Replay { recording, mode } => {
                 if !recording.headset.is_empty() {
-                    g = g.add(holospray_calibration::CalibrationPlugin);
+                    g = g.add(holospray_calibration::CalibrationPlugin::default());
                 }
                 g.add(holospray_record::ReplayPlugin { recording, mode })
             }

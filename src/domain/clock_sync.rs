@@ -1,6 +1,14 @@
 //! A source clock mapped onto the trial's by the arrivals of its reports (the motion capture's
 //! over VRPN, a real headset's poses over its link).
 
+/// The window both use, seconds: long, so that within a calibration walk a mapping moves only
+/// when a faster arrival is seen (a late frame or a loaded machine moves no sample), yet a clock
+/// drifting at 50 ppm is 3 ms off at most before the next window takes it up.
+pub const WINDOW_S: f64 = 60.0;
+
+/// A change of offset larger than this is a clock that jumped, not latency, seconds.
+pub const JUMP_S: f64 = 1.0;
+
 /// The source clock's offset from simulation time: the largest `t_source − t_sim(arrival)`
 /// seen over the last window. A report made at simulation time τ arrives at τ + latency, so
 /// `t_source − t_arrival = offset_true − latency`: its largest value is the fastest report's,
@@ -26,6 +34,12 @@ impl ClockSync {
         if self.window_start.is_nan() {
             self.window_start = t_sim;
         }
+        // A clock that jumped (a source restarted on another clock) is taken at once, either way.
+        if self.current.is_some_and(|c| (d - c).abs() > JUMP_S) {
+            self.current = None;
+            self.window_max = f64::NEG_INFINITY;
+            self.window_start = t_sim;
+        }
         self.window_max = self.window_max.max(d);
         let current = match self.current {
             None => d,
@@ -43,5 +57,21 @@ impl ClockSync {
 
     pub fn offset(&self) -> Option<f64> {
         self.current
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fastest_arrival_holds_a_late_one_moves_nothing_and_a_jump_is_taken() {
+        let mut c = ClockSync::new(WINDOW_S);
+        // Stamped 100 s ahead, arriving 5 ms late, then one 1 ms late, then a slow one.
+        assert!((c.observe(100.0, 0.005) - 99.995).abs() < 1e-9);
+        assert!((c.observe(100.1, 0.101) - 99.999).abs() < 1e-9);
+        assert!((c.observe(100.2, 0.25) - 99.999).abs() < 1e-9, "a late one moves nothing");
+        // The source restarts on a clock 50 s behind: taken at once.
+        assert!((c.observe(50.3, 0.302) - 49.998).abs() < 1e-9);
     }
 }

@@ -142,7 +142,7 @@ fn calibration_app(config: &holospray::config::Config, jump_at: Option<f64>) -> 
     app.add_plugins((
         holospray_sim::SimMocapPlugin,
         holospray_sim::SimHeadsetPlugin { walk_s: 15.0, jump_at },
-        holospray_calibration::CalibrationPlugin,
+        holospray_calibration::CalibrationPlugin::default(),
     ));
     holospray_app::finish_headless(&mut app);
     app

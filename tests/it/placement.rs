@@ -414,7 +414,7 @@ fn a_confirmation_before_the_registration_is_refused_and_nothing_recorded() {
 /// check starts once registered. The client shows each target where the registration puts it;
 /// the "person" places the cube where that hologram truly is (through the true `T_ho`), so each
 /// recorded error is the calibration's alone, and each placement records the calibration in
-/// force.
+/// force. The next trial on the same headset starts from that registration.
 #[test]
 fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_registered() {
     use crate::vrpn_server::serve_vrpn_at;
@@ -542,7 +542,8 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
 
     let scene = load_scene(&c).unwrap();
     let headset = SimHeadset::Real(RealHeadset::WebXr { server: server_link, token: TOKEN.into() });
-    let source = lab_links(&c).source(Mover::default(), headset);
+    let links = lab_links(&c);
+    let source = links.source(Mover::default(), headset.clone());
     let mut app = TrialSetup::new(&c, &scene, source)
         .with_placement(Start::Registered)
         .unwrap()
@@ -591,7 +592,6 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
     }
     let check = app.world().resource::<holospray_placement::PlacementCheck>().clone();
     let a = app.world().resource::<WorldAlignment>().clone();
-    stop.store(true, Ordering::Relaxed);
     for (t, line) in &check.log {
         eprintln!("{t:6.2} s  {line}");
     }
@@ -609,8 +609,54 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
         // The error is the calibration's alone: the cube was put exactly where it was shown.
         assert!(p.error.position_mm < 3.0 && p.error.angle_mrad < 3.0, "{p:?}");
         let k = p.calibration.expect("the calibration in force recorded");
-        assert!(k.pairs == c.calibration.pairs && k.residual_mm < 1.0 && k.age_s > 0.0, "{k:?}");
+        // The registration in force is the one recorded (its pairs are those the solve kept
+        // after pairing with the clock offset it found, about the configured 200).
+        assert!(k.pairs == a.quality.pairs && k.pairs >= c.calibration.min_pairs, "{k:?}");
+        assert!(k.residual_mm < 1.0 && k.age_s > 0.0, "{k:?}");
     }
+
+    // The next trial on the same headset starts from this registration: tracking from its
+    // first step, no walk; the clocks, mapped afresh by this trial, found again on its first
+    // second of reports; the filter goes on with the new trial's pairs; a Recalibrate asks for
+    // a walk again.
+    let carried = holospray_calibration::Registration::of(app.world()).expect("tracking");
+    drop(app);
+    let source = links.source(Mover::default(), headset);
+    let mut app =
+        TrialSetup::new(&c, &scene, source).with_registration(Some(carried)).build_app().unwrap();
+    app.update();
+    let a = app.world().resource::<WorldAlignment>().clone();
+    let CalibrationStatus::Tracking { samples: before } = a.status else {
+        panic!("not tracking from the start: {:?}", a.status)
+    };
+    assert!(a.t_ho.is_some() && a.quality.solved_at_s.is_some_and(|t| t < 0.0), "{a:?}");
+    let (start, mut steps) = (Instant::now(), 0u64);
+    while start.elapsed() < Duration::from_secs(3) {
+        if steps as f64 * dt > start.elapsed().as_secs_f64() {
+            std::thread::sleep(Duration::from_micros(300));
+            continue;
+        }
+        app.update();
+        steps += 1;
+    }
+    let a = app.world().resource::<WorldAlignment>().clone();
+    let CalibrationStatus::Tracking { samples: after } = a.status else { panic!("{:?}", a.status) };
+    let est = holospray::convert::iso_to_na(&a.t_ho.unwrap());
+    let off_mm = (est.translation.vector - t_ho.translation.vector).norm() * 1e3;
+    eprintln!(
+        "the carried registration: {before} → {after} pairs in 3 s, {off_mm:.3} mm off, clocks \
+         {:.2} ms apart",
+        a.quality.clock_offset_s * 1e3
+    );
+    // Within the bound the first trial's registration is held to: both mappings follow the
+    // fastest arrivals, and on a loaded machine a later, faster one moves them by a few ms
+    // (measured 0.01 mm alone, up to 1.0 mm beside the whole test suite).
+    assert!(after > before + 60 && off_mm < 3.0, "{before} → {after}, {off_mm} mm");
+    app.world_mut().write_message(Recalibrate);
+    app.update();
+    let status = app.world().resource::<WorldAlignment>().status.clone();
+    assert!(matches!(status, CalibrationStatus::Collecting { .. }), "{status:?}");
+    stop.store(true, Ordering::Relaxed);
     holospray_app::finish_headless(&mut app);
     drop(app);
     client.join().unwrap();

@@ -161,6 +161,19 @@ impl DriftFilter {
         self
     }
 
+    /// Carried across `gap_s` seconds with no pairs (into another trial, whose clock starts
+    /// again): the time base is forgotten, the next pair starts it anew, and with the Kalman
+    /// gain the frame's uncertainty grows by the drift over the gap.
+    pub fn resume_after(&mut self, gap_s: f64) {
+        self.last_t = None;
+        if let (Gain::Kalman { rate, .. }, Some(p)) = (self.gain, self.covariance.as_mut()) {
+            let q = crate::drift::process_noise(rate);
+            for k in 0..6 {
+                p[(k, k)] += q[k] * gap_s.max(0.0);
+            }
+        }
+    }
+
     /// The one-pair estimate, `P_r · T_ro · P_h⁻¹`.
     pub fn instantaneous(&self, pair: &Pair) -> Pose {
         pair.p_r * self.t_ro * pair.p_h.inverse()

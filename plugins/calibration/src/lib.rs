@@ -13,4 +13,4 @@ pub mod walks;
 pub mod plugin;
 pub mod poses_csv;
 
-pub use plugin::CalibrationPlugin;
+pub use plugin::{CalibrationPlugin, Registration};

@@ -277,3 +277,96 @@ mod tests {
         assert!((c.offset_s - 1000.040).abs() < 0.002, "{c:?}");
     }
 }
+
+/// The clock offset (mocap time − headset time) that best fits known transforms: the offset
+/// within `around ± span` seconds minimising the mean of `|T̂ − P_r(t + δ)·T_ro·P_h(t)⁻¹|` (the
+/// translation plus the rotation's angle at a half-metre reach) over the headset's reports. For
+/// a registration carried into a trial whose clocks were mapped afresh: the transforms hold,
+/// the few milliseconds between the two mappings do not. A 1 ms grid, then golden-section
+/// search to 0.01 ms. `None` when no report pairs.
+#[must_use]
+pub fn realign_clock(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    around: f64,
+    span: f64,
+    max_gap: f64,
+) -> Option<f64> {
+    let cost = |d: f64| {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for h in headset {
+            if let Some(p_r) = sample_at(mocap, h.t + d, max_gap) {
+                let e = t_ho.inverse() * (p_r * t_ro * h.pose.inverse());
+                sum += e.translation.vector.norm() + 0.5 * e.rotation.angle();
+                n += 1;
+            }
+        }
+        (n > 0).then(|| sum / n as f64)
+    };
+    let steps = (span / 1e-3).round() as i64;
+    let (mut best, mut best_cost) = (None, f64::INFINITY);
+    for k in -steps..=steps {
+        let d = around + k as f64 * 1e-3;
+        if let Some(c) = cost(d).filter(|c| *c < best_cost) {
+            (best, best_cost) = (Some(d), c);
+        }
+    }
+    let mid = best?;
+    let (mut a, mut b) = (mid - 1e-3, mid + 1e-3);
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    while b - a > 1e-5 {
+        let (x1, x2) = (b - g * (b - a), a + g * (b - a));
+        if cost(x1).unwrap_or(f64::INFINITY) < cost(x2).unwrap_or(f64::INFINITY) {
+            b = x2;
+        } else {
+            a = x1;
+        }
+    }
+    Some(0.5 * (a + b))
+}
+
+#[cfg(test)]
+mod realign_tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn a_carried_registration_finds_the_clocks_again() {
+        let t_ho = Pose::from_parts(
+            Translation3::new(0.3, 0.0, -0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.6, 0.0),
+        );
+        let t_ro = Pose::from_parts(
+            Translation3::new(0.0, -0.05, 0.08),
+            UnitQuaternion::from_euler_angles(0.1, 0.0, 0.0),
+        );
+        let head = |t: f64| {
+            Pose::from_parts(
+                Translation3::new(0.5 + 0.3 * (1.1 * t).sin(), 1.6, 0.8 + 0.2 * (0.9 * t).sin()),
+                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.6 * (1.5 * t).sin())
+                    * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3 * (2.1 * t).sin()),
+            )
+        };
+        // The mocap's clock 7.3 ms ahead of the headset's: its sample at mocap time τ is the
+        // head at headset time τ − 0.0073.
+        let offset = 0.0073;
+        let mocap: Vec<Stamped> = (0..480)
+            .map(|k| {
+                let t = k as f64 / 240.0;
+                Stamped { t, pose: head(t - offset) * t_ro.inverse() }
+            })
+            .collect();
+        let headset: Vec<Stamped> = (6..100)
+            .map(|k| {
+                let t = k as f64 / 60.0;
+                Stamped { t, pose: t_ho.inverse() * head(t) }
+            })
+            .collect();
+        let found = realign_clock(&headset, &mocap, &t_ho, &t_ro, 0.0, 0.05, 0.1).unwrap();
+        assert!((found - offset).abs() < 2e-4, "{found}");
+        // Nothing to pair: no answer.
+        assert_eq!(realign_clock(&[], &mocap, &t_ho, &t_ro, 0.0, 0.05, 0.1), None);
+    }
+}

@@ -19,7 +19,10 @@
 //!    headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
 //!    ([`CalibrationStatus::Tracking`]).
 //!
-//! A [`Recalibrate`] message starts again from 1.
+//! A [`Recalibrate`] message starts again from 1. A trial given a [`Registration`] (the last
+//! trial's on the same headset) starts at 3: its clocks, mapped afresh by this trial's links,
+//! are found again on its first [`REALIGN_S`] of reports against the carried transforms
+//! ([`crate::pairing::realign_clock`]), then those reports and the rest are tracked.
 
 use crate::calibrate::{CalibrateOptions, Report, STOP_CHECK_S, calibrate};
 use crate::filter::DriftFilter;
@@ -31,13 +34,50 @@ use holospray::convert::{iso_from_na, iso_to_na};
 use holospray::systems::FrameSystems;
 use std::collections::VecDeque;
 
-/// Registers the headset to the mocap and keeps it registered.
-pub struct CalibrationPlugin;
+/// Registers the headset to the mocap and keeps it registered: from a walk, or from the
+/// registration another trial on the same headset left (`from`: a study session's trials keep
+/// their participant's calibration; a [`Recalibrate`] starts a walk again).
+#[derive(Debug, Clone, Default)]
+pub struct CalibrationPlugin {
+    pub from: Option<Registration>,
+}
+
+/// A registration to carry into the next trial on the same headset: the tracking filter as a
+/// trial left it, and when.
+#[derive(Debug, Clone)]
+pub struct Registration {
+    pub filter: DriftFilter,
+    pub clock_offset_s: f64,
+    pub t_ro: Isometry3d,
+    pub quality: AlignmentQuality,
+    /// Seconds since it was solved, when it was taken.
+    pub age_s: f64,
+    /// When it was taken (the gap to the next trial widens the filter's uncertainty).
+    pub taken: std::time::Instant,
+}
+
+impl Registration {
+    /// What a trial's calibration holds now, if it is tracking (solved).
+    #[must_use]
+    pub fn of(world: &World) -> Option<Self> {
+        let state = world.get_resource::<CalibrationState>()?;
+        let alignment = world.get_resource::<WorldAlignment>()?;
+        let t = world.resource::<TrialClock>().t();
+        Some(Self {
+            filter: state.filter.clone()?,
+            clock_offset_s: state.clock_offset_s,
+            t_ro: alignment.t_ro?,
+            quality: alignment.quality,
+            age_s: alignment.quality.solved_at_s.map_or(0.0, |at| t - at),
+            taken: std::time::Instant::now(),
+        })
+    }
+}
 
 impl Plugin for CalibrationPlugin {
     fn build(&self, app: &mut App) {
         let c = app.world().resource::<RunConfig>().0.calibration.clone();
-        app.insert_resource(CalibrationState {
+        let mut state = CalibrationState {
             options: CalibrateOptions::from_config(&c),
             target: c.pairs,
             config: c.clone(),
@@ -49,8 +89,24 @@ impl Plugin for CalibrationPlugin {
             next_count_t: 0.0,
             next_check_t: 0.0,
             solving: None,
-        })
-        .add_systems(FixedUpdate, calibrate_headset.in_set(FrameSystems::Calibrate));
+            realign: false,
+        };
+        if let Some(r) = &self.from {
+            let gap = r.taken.elapsed().as_secs_f64();
+            let mut filter = r.filter.clone();
+            filter.resume_after(gap);
+            let mut a = app.world_mut().resource_mut::<WorldAlignment>();
+            a.t_ho = filter.t_ho.map(|t| iso_from_na(&t));
+            a.t_ro = Some(r.t_ro);
+            // Its age counts from its solve, before this trial began.
+            a.quality = AlignmentQuality { solved_at_s: Some(-(r.age_s + gap)), ..r.quality };
+            a.status = CalibrationStatus::Tracking { samples: filter.samples };
+            state.filter = Some(filter);
+            state.clock_offset_s = r.clock_offset_s;
+            state.realign = true;
+        }
+        app.insert_resource(state)
+            .add_systems(FixedUpdate, calibrate_headset.in_set(FrameSystems::Calibrate));
     }
 }
 
@@ -74,7 +130,15 @@ pub struct CalibrationState {
     next_check_t: f64,
     /// The batch being solved.
     solving: Option<Solving>,
+    /// Tracking from a carried registration waits for [`REALIGN_S`] of reports to find the
+    /// clocks again.
+    realign: bool,
 }
+
+/// Reports a carried registration takes to find the clocks again, seconds.
+pub const REALIGN_S: f64 = 1.0;
+/// How far from the carried clock offset it looks, seconds.
+pub const REALIGN_SPAN_S: f64 = 0.05;
 
 /// A batch solve under way on its own thread.
 struct Solving {
@@ -115,6 +179,7 @@ pub fn calibrate_headset(
     let state = &mut *state;
     if recalibrate.read().count() > 0 {
         state.filter = None;
+        state.realign = false;
         state.solving = None;
         alignment.quality.bound_mm = None;
         alignment.quality.bound_mrad = None;
@@ -128,13 +193,56 @@ pub fn calibrate_headset(
         state.mocap.push_back(Stamped { t: s.t_source, pose: iso_to_na(&s.pose) });
     }
     // New headset reports.
-    let reports: Vec<Stamped> = inbox
+    let mut reports: Vec<Stamped> = inbox
         .samples
         .drain(..)
         .map(|s| Stamped { t: s.t_source, pose: iso_to_na(&s.pose) })
         .collect();
     if let Some(last) = reports.last() {
         inbox.latest = Some(HeadsetSample { t_source: last.t, pose: iso_from_na(&last.pose) });
+    }
+    // A carried registration: the clocks found again on the first second of reports (this
+    // trial mapped them afresh), then tracking goes on from them.
+    if state.realign
+        && let Some(f) = &state.filter
+    {
+        state.headset.append(&mut reports);
+        let span = match (state.headset.first(), state.headset.last()) {
+            (Some(a), Some(b)) => b.t - a.t,
+            _ => 0.0,
+        };
+        if span >= REALIGN_S {
+            // The reports the mocap covers at every offset tried.
+            let (from, to) = match (state.mocap.front(), state.mocap.back()) {
+                (Some(a), Some(b)) => (a.t, b.t),
+                _ => (f64::INFINITY, f64::NEG_INFINITY),
+            };
+            let o = state.clock_offset_s;
+            let covered: Vec<Stamped> = state
+                .headset
+                .iter()
+                .filter(|h| h.t + o - REALIGN_SPAN_S >= from && h.t + o + REALIGN_SPAN_S <= to)
+                .copied()
+                .collect();
+            let mocap: Vec<Stamped> = state.mocap.iter().copied().collect();
+            if let Some(t_ho) = f.t_ho
+                && covered.len() >= 10
+                && let Some(d) = crate::pairing::realign_clock(
+                    &covered,
+                    &mocap,
+                    &t_ho,
+                    &f.t_ro,
+                    o,
+                    REALIGN_SPAN_S,
+                    state.options.max_gap_s,
+                )
+            {
+                state.clock_offset_s = d;
+                alignment.quality.clock_offset_s = d;
+            }
+            state.realign = false;
+            reports = std::mem::take(&mut state.headset);
+        }
     }
 
     match state.filter.as_mut() {

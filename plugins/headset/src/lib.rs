@@ -100,8 +100,9 @@ pub struct HeadsetLink {
     sync: holospray::domain::clock_sync::ClockSync,
 }
 
-/// The window over which a headset's clock offset is taken (the fastest arrival in it), s.
-pub const HEADSET_CLOCK_WINDOW_S: f64 = 5.0;
+/// The window over which a headset's clock offset is taken (the fastest arrival in it), s:
+/// the mocap's ([`holospray::domain::clock_sync::WINDOW_S`]).
+pub const HEADSET_CLOCK_WINDOW_S: f64 = holospray::domain::clock_sync::WINDOW_S;
 
 impl HeadsetLink {
     /// What the link saw, for `headset_link.json`.
@@ -242,15 +243,15 @@ pub fn receive(
         .map(|client| Event::Joined { client, peer: already.clone() })
         .chain(link.transport.events())
         .collect();
-    // A device's clock onto the trial's, by arrival: the newest pose of this step's arrived by
-    // now, the ones before it earlier (a batch keeps its spacing).
+    // A device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
+    // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
     if link.transport.remote() {
         let primary = link.primary;
         for e in &events {
-            if let Event::Pose { client, t: t_client, .. } = e
+            if let Event::Pose { client, t: t_client, arrived, .. } = e
                 && (primary.is_none() || primary == Some(*client))
             {
-                link.sync.observe(*t_client, t);
+                link.sync.observe(*t_client, t - arrived.elapsed().as_secs_f64());
             }
         }
     }
@@ -281,7 +282,7 @@ pub fn receive(
                 link.prepare(&surface, &pattern, &doses);
                 send_texture(&link, Some(client));
             }
-            Event::Pose { client, t: t_client, pose } => {
+            Event::Pose { client, t: t_client, pose, .. } => {
                 if link.primary != Some(client) {
                     link.observer_poses += 1;
                     continue;
@@ -548,14 +549,14 @@ fn hl2ss_receive(
     for line in state.link.log() {
         state.log.push((t, line));
     }
-    // The device's clock onto the trial's, by arrival: the newest pose of this step's arrived
-    // by now, the ones before it earlier (a batch keeps its spacing).
+    // The device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
+    // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
     let heads = state.link.heads();
-    for (t_device, _, _) in &heads {
-        state.sync.observe(*t_device, t);
+    for (t_device, _, _, arrived) in &heads {
+        state.sync.observe(*t_device, t - arrived.elapsed().as_secs_f64());
     }
     let offset = state.sync.offset().unwrap_or(0.0);
-    for (t_device, p, q) in heads {
+    for (t_device, p, q, _) in heads {
         state.heads_in += 1;
         let t_source = t_device - offset;
         let pose = Isometry3d {

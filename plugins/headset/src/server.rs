@@ -473,9 +473,12 @@ fn serve<S: Conn>(
         }
         match ws.read() {
             Ok(Message::Text(t)) => match protocol::parse_client(t.as_str()) {
-                Ok(ClientMessage::Pose { t, p, q }) => {
-                    shared.event(Event::Pose { client: id, t, pose: protocol::WirePose { p, q } })
-                }
+                Ok(ClientMessage::Pose { t, p, q }) => shared.event(Event::Pose {
+                    client: id,
+                    t,
+                    pose: protocol::WirePose { p, q },
+                    arrived: std::time::Instant::now(),
+                }),
                 Ok(ClientMessage::Refresh {}) => shared.event(Event::Refresh { client: id }),
                 Ok(ClientMessage::Hello { .. }) => {
                     close(ws, CloseCode::Policy, "hello twice");

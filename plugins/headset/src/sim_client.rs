@@ -36,7 +36,12 @@ impl SimClient {
     /// The headset reports its pose (`t` on its own clock, s).
     pub fn report(&self, t: f64, pose: WirePose) {
         if let Ok(mut i) = self.inner.lock() {
-            i.pending.push_back(Event::Pose { client: SIM_CLIENT, t, pose });
+            i.pending.push_back(Event::Pose {
+                client: SIM_CLIENT,
+                t,
+                pose,
+                arrived: std::time::Instant::now(),
+            });
         }
     }
 

@@ -21,24 +21,19 @@ pub enum Outgoing {
 pub enum Event {
     /// A client said a good hello (send it the mesh and the whole texture). `peer`: where it
     /// is, for the log.
-    Joined {
-        client: u32,
-        peer: String,
-    },
+    Joined { client: u32, peer: String },
     Pose {
         client: u32,
         t: f64,
         pose: protocol::WirePose,
+        /// When it was read off the connection (a device's clock is put onto the trial's by
+        /// its arrivals).
+        arrived: std::time::Instant,
     },
     /// The client asks for the whole texture (it saw a gap).
-    Refresh {
-        client: u32,
-    },
+    Refresh { client: u32 },
     /// A connection ended (`reason`: why, for the log).
-    Left {
-        client: u32,
-        reason: String,
-    },
+    Left { client: u32, reason: String },
 }
 
 /// A transport of the headset link.

@@ -59,7 +59,7 @@ impl Plugin for VrpnPlugin {
             link: self.link.clone(),
             bodies: self.bodies.clone(),
             targets: vec![None; n],
-            sync: vrpn::ClockSync::new(5.0),
+            sync: vrpn::ClockSync::new(holospray::domain::clock_sync::WINDOW_S),
             last_t: vec![f64::NEG_INFINITY; n],
             samples_in: 0,
             out_of_order: 0,

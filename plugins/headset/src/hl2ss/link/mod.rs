@@ -101,8 +101,9 @@ pub struct SceneUpdate {
     pub atlas_png: Option<Vec<u8>>,
 }
 
-/// A head pose from SI: the device's seconds and the pose (right-handed, y up).
-pub type HeadSample = (f64, [f32; 3], [f32; 4]);
+/// A head pose from SI: the device's seconds, the pose (right-handed, y up), and when it was
+/// read off the connection.
+pub type HeadSample = (f64, [f32; 3], [f32; 4], std::time::Instant);
 
 /// What the link did, for `headset_link.json` and the mirror.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -334,7 +335,7 @@ fn si_loop(stream: &mut TcpStream, shared: &Shared) -> Result<(), End> {
                 if heads.len() > 10_000 {
                     heads.remove(0);
                 }
-                heads.push((frame.seconds(), h.position, h.rotation()));
+                heads.push((frame.seconds(), h.position, h.rotation(), std::time::Instant::now()));
                 drop(heads);
                 stat(shared, |s| s.head_poses += 1);
             }
