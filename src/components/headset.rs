@@ -91,3 +91,9 @@ pub struct AlignmentQuality {
 /// Ask the calibration to collect and solve again.
 #[derive(Message, Debug, Clone, Copy, Default)]
 pub struct Recalibrate;
+
+/// What the person wearing the headset is asked to do now, in a short sentence shown in view
+/// (the placement check's target; a study session's step). Set by whoever runs the step;
+/// the headset links send it with their status.
+#[derive(Resource, Debug, Clone, Default, PartialEq, Eq)]
+pub struct HeadsetPrompt(pub Option<String>);

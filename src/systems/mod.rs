@@ -116,6 +116,7 @@ impl Plugin for HolosprayCorePlugin {
             .add_message::<Recalibrate>()
             .add_message::<ConfirmPlacement>()
             .init_resource::<PlacementHologram>()
+            .init_resource::<HeadsetPrompt>()
             .init_resource::<WorldAlignment>()
             .configure_sets(
                 FixedUpdate,

@@ -248,6 +248,13 @@ targets = {TARGETS}
             vrpn.set("Cube", None)  # picked up: out of view until placed (no hold meanwhile)
             assert target["of"] == TARGETS and target["size"] == [0.05, 0.05, 0.05], target
             assert state["registered"] is False, "no walk was made: unregistered"
+            # What the wearer is asked to do, in view (it comes with the 2 Hz status).
+            for _ in range(40):
+                if f"target {number} of {TARGETS}" in page_state().get("prompt", ""):
+                    break
+                time.sleep(0.05)
+            else:
+                raise AssertionError(f"the page's prompt never named target {number}: {page_state().get('status')}")
             time.sleep(0.3)  # a few frames drawn with it
             shot = base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
             with open(os.path.join(work, f"target{number}.png"), "wb") as f:

@@ -378,6 +378,7 @@ pub fn transmit(
     state: Res<TrialState>,
     active: Res<ActiveAssist>,
     score: Res<TaskScore>,
+    prompt: Option<Res<HeadsetPrompt>>,
 ) {
     let (surface, pattern, doses) = (&scene.surface, &scene.pattern, &scene.doses);
     let t = clock.t();
@@ -432,6 +433,7 @@ pub fn transmit(
             score: last.map_or(0.0, |s| s.score),
             coverage: last.map_or(0.0, |s| s.coverage),
             registered: t_ho.is_some(),
+            prompt: prompt.and_then(|p| p.0.clone()),
         };
         link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }

@@ -14,7 +14,7 @@
 //! | server | mesh | binary: `0x01`, u32 vertex count n, u32 index count m, n×3 f32 positions, n×2 f32 uvs, m u32 indices (mannequin frame, metres) |
 //! | server | texels | binary: `0x02`, u32 seq, u16 x, u16 y, u16 w, u16 h, w·h·3 bytes RGB (sRGB), row-major: the rectangle of the atlas that changed |
 //! | server | `poses {t, registered, mannequin, robot, nozzle, target}` | text: each `{p, q}` in the headset's frame (through `T_ho⁻¹`) once `registered`, in the mocap frame before; `target` (the placement check's hologram: `{p, q, size: [x,y,z], number, of}`, the box's edges in metres) only while a target is shown |
-//! | server | `status {t, mode, phase, score, coverage, registered}` | text |
+//! | server | `status {t, mode, phase, score, coverage, registered, prompt}` | text; `prompt`: what the wearer is asked to do now, when anything |
 //!
 //! All binary numbers little-endian. `seq` counts texel messages from 1 per connection; a
 //! full refresh is a texel message covering the whole atlas.
@@ -131,6 +131,9 @@ pub enum ServerMessage {
         score: f64,
         coverage: f64,
         registered: bool,
+        /// What the wearer is asked to do now (`HeadsetPrompt`), when anything.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        prompt: Option<String>,
     },
 }
 

@@ -107,6 +107,7 @@ pub fn run_check(
     clock: Res<TrialClock>,
     mut check: ResMut<PlacementCheck>,
     mut hologram: ResMut<PlacementHologram>,
+    mut prompt: ResMut<HeadsetPrompt>,
     mut trial: ResMut<TrialState>,
     mut confirms: MessageReader<ConfirmPlacement>,
     alignment: Res<WorldAlignment>,
@@ -121,6 +122,7 @@ pub fn run_check(
     check.trigger_was = pressed;
     if trial.phase != TrialPhase::Running {
         hologram.shown = None;
+        prompt.set_if_neq(HeadsetPrompt(None));
         return;
     }
     let registered = alignment.t_ho.is_some();
@@ -175,6 +177,17 @@ pub fn run_check(
         of,
         pose: iso_from_na(&pose),
     });
+    let text = match hologram.shown {
+        Some(s) => Some(format!(
+            "Put the cube into the magenta box and hold it still (target {} of {of})",
+            s.number
+        )),
+        None if !check.started => {
+            Some("Placement check: it starts once the headset is calibrated".to_string())
+        }
+        None => None,
+    };
+    prompt.set_if_neq(HeadsetPrompt(text));
 }
 
 fn describe(p: &Placement, of: usize) -> String {
