@@ -69,7 +69,10 @@ pub(crate) fn panels(
                 }
                 status(ui, &runner, *frame_ms);
                 ui.separator();
-                calibration(ui, &runner, shown.headset_marker.is_some());
+                if calibration(ui, &runner, shown.headset_marker.is_some(), over_ui.keyboard) {
+                    // A new walk, at once: the registration in force is dropped.
+                    runner.app.world_mut().write_message(Recalibrate);
+                }
                 ui.separator();
                 headset_link(ui, &runner);
                 lab_links(ui, &runner);
@@ -374,12 +377,18 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64) {
     });
 }
 
-fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
+/// The calibration's state; whether the researcher asked for a new walk (the button, or C).
+fn calibration(
+    ui: &mut egui::Ui,
+    runner: &TrialRunner,
+    has_headset: bool,
+    keyboard_taken: bool,
+) -> bool {
     ui.label(egui::RichText::new("Calibration").strong());
     let alignment = runner.world().get_resource::<WorldAlignment>();
     let Some(a) = alignment.filter(|_| has_headset) else {
         ui.label("no headset in this trial");
-        return;
+        return false;
     };
     let q = &a.quality;
     let stop_mm =
@@ -423,6 +432,13 @@ fn calibration(ui: &mut egui::Ui, runner: &TrialRunner, has_headset: bool) {
             ui.label(format!("hologram error against the simulation's truth: {e:.1} mm"));
         }
     }
+    let button = ui
+        .button("Recalibrate (C)")
+        .on_hover_text(
+            "drop the registration and walk again (the headset was refitted, or drifted)",
+        )
+        .clicked();
+    button || (!keyboard_taken && ui.input(|i| i.key_pressed(egui::Key::C)))
 }
 
 /// The placement check, when the trial runs it: the target on show, each placement's error,
