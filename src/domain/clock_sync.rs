@@ -58,6 +58,20 @@ impl ClockSync {
     pub fn offset(&self) -> Option<f64> {
         self.current
     }
+
+    /// The reports one step took, each stamped `t_source` and read off its connection at
+    /// `arrived`, at simulation time `t_sim`: observed, and the one offset to map them all by
+    /// (so a batch keeps its spacing); 0 before any report.
+    pub fn observe_batch(
+        &mut self,
+        reports: impl IntoIterator<Item = (f64, std::time::Instant)>,
+        t_sim: f64,
+    ) -> f64 {
+        for (t_source, arrived) in reports {
+            self.observe(t_source, t_sim - arrived.elapsed().as_secs_f64());
+        }
+        self.current.unwrap_or(0.0)
+    }
 }
 
 #[cfg(test)]

@@ -70,7 +70,7 @@ fn the_command_refuses_what_it_cannot_run_and_says_what_to_give() {
 /// the trial stops and the box is gone from the headset.
 #[test]
 fn live_the_check_reports_the_offset_the_object_was_placed_at_and_the_headset_shows_each_box() {
-    use crate::vrpn_server::{Poses, serve_vrpn};
+    use crate::vrpn_server::Poses;
     use holospray::components::*;
     use holospray_app::{Mover, RealHeadset, SimHeadset, TrialSetup, lab_links, load_scene};
     use holospray_headset::hl2ss::emulator::{EmuOptions, Hl2ssEmu};
@@ -83,30 +83,21 @@ fn live_the_check_reports_the_offset_the_object_was_placed_at_and_the_headset_sh
     // World (y up) to the server's z up, written here rather than taken from holospray:
     // (x, y, z) → (x, −z, y), and the quaternion's vector part the same way.
     let to_z_up = |p: [f64; 3], q: [f64; 4]| ([p[0], -p[2], p[1]], [q[0], -q[2], q[1], q[3]]);
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
     let poses: Poses = Arc::new(Mutex::new(vec![
         ("Robot".into(), [0.1, -0.2, 1.3], [0.0, 0.0, 0.0, 1.0]),
         ("Bust".into(), [0.0, 0.5, 1.0], [0.0, 0.0, 0.0, 1.0]),
         ("Cube".into(), [0.9, 0.3, 0.775], [0.0, 0.0, 0.0, 1.0]),
     ]));
     let stop = Arc::new(AtomicBool::new(false));
-    let (p2, s2) = (poses.clone(), stop.clone());
-    let server = std::thread::spawn(move || {
-        let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 240.0, &s2, 1_700_000_000.0, None);
-    });
+    let (port, server) = vrpn_server(&poses, &stop);
     let mut c = Config::default();
     c.sim.max_duration_s = 60.0;
     c.placement.targets = 5;
-    let body = crate::common::vrpn_body;
-    c.lab.vrpn = Some(holospray::config::VrpnConfig {
-        server: format!("127.0.0.1:{port}"),
-        up: holospray::config::Up::Z,
-        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust"), body("cube", "Cube")],
-        ..Default::default()
-    });
-    c.validate().unwrap();
+    with_lab(
+        &mut c,
+        format!("127.0.0.1:{port}"),
+        &[("robot", "Robot"), ("mannequin", "Bust"), ("cube", "Cube")],
+    );
     let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
     let link = Arc::new(Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
     let scene = load_scene(&c).unwrap();
@@ -250,13 +241,8 @@ fn a_check_whose_object_has_no_mocap_body_is_refused_with_what_to_do() {
     let mut c = Config::default();
     let e = check_placement_object(&c, false).unwrap_err().to_string();
     assert!(e.contains("`cube`") && e.contains("placement --simulate"), "{e}");
+    with_lab(&mut c, "127.0.0.1:3883".to_string(), &[("robot", "Robot"), ("mannequin", "Bust")]);
     let body = crate::common::vrpn_body;
-    c.lab.vrpn = Some(holospray::config::VrpnConfig {
-        server: "127.0.0.1:3883".into(),
-        bodies: vec![body("robot", "Robot"), body("mannequin", "Bust")],
-        ..Default::default()
-    });
-    c.validate().unwrap();
     let e = check_placement_object(&c, true).unwrap_err().to_string();
     assert!(e.contains("lab.vrpn.bodies") && e.contains("body = \"cube\""), "{e}");
     c.lab.vrpn.as_mut().unwrap().bodies.push(body("cube", "Cube"));
@@ -272,7 +258,7 @@ fn a_check_whose_object_has_no_mocap_body_is_refused_with_what_to_do() {
 /// and closing the trial writes its files, in the CSV the live command writes.
 #[test]
 fn the_mirror_runs_the_check_on_its_live_trials_and_a_button_confirms() {
-    use crate::vrpn_server::{Poses, serve_vrpn};
+    use crate::vrpn_server::Poses;
     use holospray::components::*;
     use holospray_app::mirror_cmd::{MirrorOptions, first_setup, source_switch};
     use holospray_mirror::runner::{TrialRunner, TrialSource};
@@ -281,28 +267,15 @@ fn the_mirror_runs_the_check_on_its_live_trials_and_a_button_confirms() {
     use std::sync::{Arc, Mutex};
     use std::time::{Duration, Instant};
 
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
     let poses: Poses = Arc::new(Mutex::new(vec![
         ("Robot".into(), [0.1, -0.2, 1.3], [0.0, 0.0, 0.0, 1.0]),
         ("Cube".into(), [0.9, 0.3, 0.775], [0.0, 0.0, 0.0, 1.0]),
     ]));
     let stop = Arc::new(AtomicBool::new(false));
-    let (p2, s2) = (poses.clone(), stop.clone());
-    let server = std::thread::spawn(move || {
-        let (c, _) = listener.accept().unwrap();
-        serve_vrpn(c, &p2, 240.0, &s2, 1_700_000_000.0, None);
-    });
+    let (port, server) = vrpn_server(&poses, &stop);
     let mut c = Config::default();
     c.placement.targets = 2;
-    let body = crate::common::vrpn_body;
-    c.lab.vrpn = Some(holospray::config::VrpnConfig {
-        server: format!("127.0.0.1:{port}"),
-        up: holospray::config::Up::Z,
-        bodies: vec![body("robot", "Robot"), body("cube", "Cube")],
-        ..Default::default()
-    });
-    c.validate().unwrap();
+    with_lab(&mut c, format!("127.0.0.1:{port}"), &[("robot", "Robot"), ("cube", "Cube")]);
     let dir = std::env::temp_dir().join(format!("holospray-it-mirror-pl-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let options = MirrorOptions {
@@ -375,14 +348,8 @@ fn a_confirmation_before_the_registration_is_refused_and_nothing_recorded() {
     use holospray_headset::hl2ss::link::{DEFAULT_TEXTURE_BUDGET, Hl2ssLink};
     use holospray_placement::plugin::Start;
     let mut c = Config::default();
-    let body = crate::common::vrpn_body;
     // No server at this address: the bodies stay unseen, which is all this needs.
-    c.lab.vrpn = Some(holospray::config::VrpnConfig {
-        server: "127.0.0.1:9".into(),
-        bodies: vec![body("robot", "Robot"), body("cube", "Cube")],
-        ..Default::default()
-    });
-    c.validate().unwrap();
+    with_lab(&mut c, "127.0.0.1:9".to_string(), &[("robot", "Robot"), ("cube", "Cube")]);
     let emu = Hl2ssEmu::start(EmuOptions::default()).unwrap();
     let link = std::sync::Arc::new(Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
     let scene = load_scene(&c).unwrap();
@@ -481,19 +448,11 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
     c.sim.max_duration_s = 90.0;
     c.calibration.pairs = 200;
     c.placement.targets = 3;
-    let body = crate::common::vrpn_body;
-    c.lab.vrpn = Some(holospray::config::VrpnConfig {
-        server: format!("127.0.0.1:{port}"),
-        up: holospray::config::Up::Z,
-        bodies: vec![
-            body("robot", "Robot"),
-            body("mannequin", "Bust"),
-            body("headset", "Head"),
-            body("cube", "Cube"),
-        ],
-        ..Default::default()
-    });
-    c.validate().unwrap();
+    with_lab(
+        &mut c,
+        format!("127.0.0.1:{port}"),
+        &[("robot", "Robot"), ("mannequin", "Bust"), ("headset", "Head"), ("cube", "Cube")],
+    );
     let server_link =
         holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
     let url = holospray_headset::transport::Transport::url(&*server_link, TOKEN).unwrap();
@@ -661,4 +620,31 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
     drop(app);
     client.join().unwrap();
     server.join().unwrap();
+}
+
+/// The tests' VRPN server on a free port of loopback, serving `poses` (Z up) at 240 Hz to one
+/// client until `stop`.
+fn vrpn_server(
+    poses: &crate::vrpn_server::Poses,
+    stop: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> (u16, std::thread::JoinHandle<()>) {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (poses, stop) = (poses.clone(), stop.clone());
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        crate::vrpn_server::serve_vrpn(c, &poses, 240.0, &stop, 1_700_000_000.0, None);
+    });
+    (port, server)
+}
+
+/// `c` on the lab's motion capture at `server` (Z up), tracking `bodies` (body, tracker).
+fn with_lab(c: &mut Config, server: String, bodies: &[(&str, &str)]) {
+    c.lab.vrpn = Some(holospray::config::VrpnConfig {
+        server,
+        up: holospray::config::Up::Z,
+        bodies: bodies.iter().map(|(b, t)| crate::common::vrpn_body(b, t)).collect(),
+        ..Default::default()
+    });
+    c.validate().unwrap();
 }

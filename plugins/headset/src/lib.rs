@@ -245,17 +245,20 @@ pub fn receive(
         .collect();
     // A device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
     // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
-    if link.transport.remote() {
+    let offset = if link.transport.remote() {
         let primary = link.primary;
-        for e in &events {
-            if let Event::Pose { client, t: t_client, arrived, .. } = e
-                && (primary.is_none() || primary == Some(*client))
+        let poses = events.iter().filter_map(|e| match e {
+            Event::Pose { client, t, arrived, .. }
+                if primary.is_none() || primary == Some(*client) =>
             {
-                link.sync.observe(*t_client, t - arrived.elapsed().as_secs_f64());
+                Some((*t, *arrived))
             }
-        }
-    }
-    let offset = if link.transport.remote() { link.sync.offset().unwrap_or(0.0) } else { 0.0 };
+            _ => None,
+        });
+        link.sync.observe_batch(poses, t)
+    } else {
+        0.0
+    };
     for e in events {
         match e {
             Event::Joined { client, peer } => {
@@ -554,10 +557,7 @@ fn hl2ss_receive(
     // The device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
     // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
     let heads = state.link.heads();
-    for (t_device, _, _, arrived) in &heads {
-        state.sync.observe(*t_device, t - arrived.elapsed().as_secs_f64());
-    }
-    let offset = state.sync.offset().unwrap_or(0.0);
+    let offset = state.sync.observe_batch(heads.iter().map(|h| (h.0, h.3)), t);
     for (t_device, p, q, _) in heads {
         state.heads_in += 1;
         let t_source = t_device - offset;
