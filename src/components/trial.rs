@@ -37,6 +37,26 @@ impl TrialClock {
     }
 }
 
+/// Where simulation time is on the wall clock, for live sources that stamp their reports'
+/// arrivals with [`std::time::Instant`]s: updated by every step (in `IngestSystems::Clock`);
+/// see [`WallAnchor`](crate::domain::clock_sync::WallAnchor).
+#[derive(Resource, Debug, Clone)]
+pub struct WallClock(pub crate::domain::clock_sync::WallAnchor);
+
+impl Default for WallClock {
+    fn default() -> Self {
+        Self(crate::domain::clock_sync::WallAnchor::new(crate::domain::clock_sync::WALL_WINDOW_S))
+    }
+}
+
+impl WallClock {
+    /// The instant `at` on the simulation clock, seconds (none before the first step).
+    #[must_use]
+    pub fn sim_time(&self, at: std::time::Instant) -> Option<f64> {
+        self.0.sim_time(at)
+    }
+}
+
 /// Why a trial ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]

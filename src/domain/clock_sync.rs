@@ -6,6 +6,8 @@
 /// drifting at 50 ppm is 3 ms off at most before the next window takes it up.
 pub const WINDOW_S: f64 = 60.0;
 
+use std::time::{Duration, Instant};
+
 /// A change of offset larger than this is a clock that jumped, not latency, seconds.
 pub const JUMP_S: f64 = 1.0;
 
@@ -60,17 +62,101 @@ impl ClockSync {
     }
 
     /// The reports one step took, each stamped `t_source` and read off its connection at
-    /// `arrived`, at simulation time `t_sim`: observed, and the one offset to map them all by
-    /// (so a batch keeps its spacing); 0 before any report.
+    /// `arrived`, put on the simulation clock by `wall`: observed, and the one offset to map
+    /// them all by (so a batch keeps its spacing); 0 before any report.
     pub fn observe_batch(
         &mut self,
-        reports: impl IntoIterator<Item = (f64, std::time::Instant)>,
-        t_sim: f64,
+        reports: impl IntoIterator<Item = (f64, Instant)>,
+        wall: &WallAnchor,
     ) -> f64 {
         for (t_source, arrived) in reports {
-            self.observe(t_source, t_sim - arrived.elapsed().as_secs_f64());
+            if let Some(t) = wall.sim_time(arrived) {
+                self.observe(t_source, t);
+            }
         }
         self.current.unwrap_or(0.0)
+    }
+}
+
+/// The window of [`WallAnchor`], seconds: a step that ran late never moves the anchor, and a
+/// simulation left behind for good (a step held longer than the runner catches up) is followed
+/// within two windows.
+pub const WALL_WINDOW_S: f64 = 5.0;
+
+/// The wall-clock instant of simulation time 0, for putting arrivals on the simulation clock.
+///
+/// A step due at wall time `W₀ + t` runs at `W₀ + t + lag`, `lag ≥ 0` (a real-time runner
+/// never runs a step early, and catches up after a slow one), so `now − t` over the steps is
+/// `W₀ + lag` and its smallest value is `W₀` itself: an arrival at instant `a` is at simulation
+/// time `a − W₀` however late the step that reads it runs; and never later than the last step
+/// (a simulation slower than real time, stepped by a test, maps each arrival to its step, as
+/// taking `t − (now − a)` does). (Taking `t − (now − a)` instead puts
+/// every arrival a step reads `lag` early, and a clock mapping that keeps the fastest arrival
+/// then keeps the most delayed step; two such mappings, the mocap's and a headset's, keep
+/// different steps and disagree by as much as a loaded machine delays one.)
+///
+/// ```
+/// use holospray::domain::clock_sync::WallAnchor;
+/// use std::time::{Duration, Instant};
+/// let w0 = Instant::now();
+/// let mut anchor = WallAnchor::new(5.0);
+/// anchor.observe(w0 + Duration::from_millis(12), 0.010); // 2 ms late
+/// anchor.observe(w0 + Duration::from_millis(20), 0.020); // on time
+/// anchor.observe(w0 + Duration::from_millis(70), 0.030); // 40 ms late: moves nothing
+/// let t = anchor.sim_time(w0 + Duration::from_millis(25)).unwrap();
+/// assert!((t - 0.025).abs() < 1e-9);
+/// ```
+#[derive(Debug, Clone)]
+pub struct WallAnchor {
+    pub window_s: f64,
+    current: Option<Instant>,
+    window_min: Option<Instant>,
+    window_start: f64,
+    last_t: f64,
+}
+
+impl WallAnchor {
+    #[must_use]
+    pub fn new(window_s: f64) -> Self {
+        Self {
+            window_s,
+            current: None,
+            window_min: None,
+            window_start: f64::NAN,
+            last_t: f64::NEG_INFINITY,
+        }
+    }
+
+    /// A step of simulation time `t_sim` ran at `now`.
+    pub fn observe(&mut self, now: Instant, t_sim: f64) {
+        let Some(zero) = Duration::try_from_secs_f64(t_sim).ok().and_then(|d| now.checked_sub(d))
+        else {
+            return;
+        };
+        if self.window_start.is_nan() {
+            self.window_start = t_sim;
+        }
+        self.last_t = self.last_t.max(t_sim);
+        self.window_min = Some(self.window_min.map_or(zero, |m| m.min(zero)));
+        self.current = Some(self.current.map_or(zero, |c| c.min(zero)));
+        if t_sim - self.window_start >= self.window_s {
+            // A new window: forget the minima older than one window.
+            self.current = self.window_min;
+            self.window_min = None;
+            self.window_start = t_sim;
+        }
+    }
+
+    /// The instant `at` on the simulation clock, no later than the last step, seconds (before
+    /// any step, none).
+    #[must_use]
+    pub fn sim_time(&self, at: Instant) -> Option<f64> {
+        let zero = self.current?;
+        let t = match at.checked_duration_since(zero) {
+            Some(d) => d.as_secs_f64(),
+            None => -zero.duration_since(at).as_secs_f64(),
+        };
+        Some(t.min(self.last_t))
     }
 }
 
@@ -87,5 +173,31 @@ mod tests {
         assert!((c.observe(100.2, 0.25) - 99.999).abs() < 1e-9, "a late one moves nothing");
         // The source restarts on a clock 50 s behind: taken at once.
         assert!((c.observe(50.3, 0.302) - 49.998).abs() < 1e-9);
+    }
+
+    #[test]
+    fn late_steps_move_no_arrival_and_a_simulation_left_behind_is_followed() {
+        let w0 = Instant::now();
+        let ms = |m: u64| w0 + Duration::from_millis(m);
+        let mut a = WallAnchor::new(1.0);
+        assert_eq!(a.sim_time(w0), None, "no step yet");
+        // Steps every 10 ms, every third one 30 ms late.
+        for k in 0..90u64 {
+            a.observe(ms(10 * k + if k % 3 == 0 { 30 } else { 0 }), k as f64 * 0.01);
+        }
+        // An arrival 0.5 s in, and one at the first step, keep their wall-clock spacing.
+        assert!((a.sim_time(ms(500)).unwrap() - 0.5).abs() < 1e-9);
+        assert!(a.sim_time(w0).unwrap().abs() < 1e-9);
+        // A hold of 200 ms the runner does not catch up: from then on each step is 200 ms
+        // later than its time. Within two windows the anchor is the new one.
+        for k in 90..400u64 {
+            a.observe(ms(10 * k + 200), k as f64 * 0.01);
+        }
+        assert!((a.sim_time(ms(3000)).unwrap() - 2.8).abs() < 1e-9);
+        // Nothing is put after the last step.
+        assert!((a.sim_time(ms(9000)).unwrap() - 3.99).abs() < 1e-9);
+        let mut c = ClockSync::new(WINDOW_S);
+        let off = c.observe_batch([(10.0, ms(3000))], &a);
+        assert!((off - 7.2).abs() < 1e-9, "{off}");
     }
 }

@@ -5,8 +5,11 @@ use bevy::math::Isometry3d;
 use bevy::prelude::*;
 
 /// Advances the step counter: everything after this in the frame sees the new step's time.
-pub fn advance_clock(mut clock: ResMut<TrialClock>) {
+/// The step's wall-clock instant goes to [`WallClock`] (live sources put their arrivals on the
+/// trial's clock by it; nothing simulated reads it).
+pub fn advance_clock(mut clock: ResMut<TrialClock>, mut wall: ResMut<WallClock>) {
     clock.step += 1;
+    wall.0.observe(std::time::Instant::now(), clock.t());
 }
 
 /// Notes what arrived this step in each body's inboxes (before they are consumed).

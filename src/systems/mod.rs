@@ -94,6 +94,7 @@ impl Plugin for HolosprayCorePlugin {
         let dt = config.dt();
         app.insert_resource(Time::<Fixed>::from_duration(std::time::Duration::from_secs_f64(dt)))
             .insert_resource(TrialClock { step: 0, dt })
+            .init_resource::<WallClock>()
             .insert_resource(TrialState {
                 phase: TrialPhase::Running,
                 stop_request: None,

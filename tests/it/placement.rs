@@ -607,9 +607,9 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
          {:.2} ms apart",
         a.quality.clock_offset_s * 1e3
     );
-    // Within the bound the first trial's registration is held to: both mappings follow the
-    // fastest arrivals, and on a loaded machine a later, faster one moves them by a few ms
-    // (measured 0.01 mm alone, up to 1.0 mm beside the whole test suite).
+    // Within the bound the first trial's registration is held to: both mappings take the
+    // arrivals on the wall clock, however late a loaded machine runs the step that reads them
+    // (measured 0.01–0.05 mm alone or beside busy processes, 0.03 mm beside the whole suite).
     assert!(after > before + 60 && off_mm < 3.0, "{before} → {after}, {off_mm} mm");
     app.world_mut().write_message(Recalibrate);
     app.update();

@@ -223,6 +223,7 @@ impl HeadsetLink {
 /// headset joining meanwhile is the new trial's to greet).
 pub fn receive(
     clock: Res<TrialClock>,
+    wall: Res<WallClock>,
     trial: Res<TrialState>,
     config: Res<RunConfig>,
     surface: Res<MannequinSurface>,
@@ -255,7 +256,7 @@ pub fn receive(
             }
             _ => None,
         });
-        link.sync.observe_batch(poses, t)
+        link.sync.observe_batch(poses, &wall.0)
     } else {
         0.0
     };
@@ -547,6 +548,7 @@ impl Plugin for Hl2ssPlugin {
 
 fn hl2ss_receive(
     clock: Res<TrialClock>,
+    wall: Res<WallClock>,
     mut state: ResMut<Hl2ssState>,
     mut headsets: Query<&mut HeadsetPose, With<Headset>>,
 ) {
@@ -557,7 +559,7 @@ fn hl2ss_receive(
     // The device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
     // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
     let heads = state.link.heads();
-    let offset = state.sync.observe_batch(heads.iter().map(|h| (h.0, h.3)), t);
+    let offset = state.sync.observe_batch(heads.iter().map(|h| (h.0, h.3)), &wall.0);
     for (t_device, p, q, _) in heads {
         state.heads_in += 1;
         let t_source = t_device - offset;

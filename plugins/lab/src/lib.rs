@@ -91,16 +91,15 @@ fn find_vrpn_bodies(
 
 /// The reports since the last step into their bodies' inboxes.
 pub fn vrpn_ingest(
-    clock: Res<TrialClock>,
+    wall: Res<WallClock>,
     mut state: ResMut<VrpnState>,
     mut inboxes: Query<&mut PoseSamples>,
 ) {
-    let t_now = clock.t();
     let state = &mut *state;
     for r in state.link.take() {
         state.reports_taken += 1;
-        // When it arrived, on the trial's clock (the step runs at about real time).
-        let t_arrival = t_now - r.arrived.elapsed().as_secs_f64();
+        // When it arrived, on the trial's clock (however late this step runs).
+        let Some(t_arrival) = wall.sim_time(r.arrived) else { continue };
         let offset = state.sync.observe(r.t_source, t_arrival);
         state.clock_offset = Some(offset);
         let t = seconds_from_ns(((r.t_source - offset) * 1e9).round() as i64);
