@@ -23,7 +23,8 @@ pub struct Cli {
 /// come (the mirror, live).
 #[derive(clap::Args, Debug)]
 pub struct SceneArgs {
-    /// Target pattern: area, strips, islands, or a PNG mask over the mannequin's atlas.
+    /// Target pattern: area, strips, islands, practice (a study's practice trials), or a PNG
+    /// mask over the mannequin's atlas.
     /// Default from the configuration.
     #[arg(long)]
     pub pattern: Option<String>,
@@ -121,7 +122,7 @@ pub enum Command {
     /// (per walk length: mean, SD and 95 % interval, the verdict against placement.threshold_mm
     /// and threshold_mrad) and DIR/placement.png (the seed's fig. 3).
     Placement(crate::cmd::placement::PlacementArgs),
-    /// Write the built-in target patterns (area, strips, islands) as PNG masks into DIR.
+    /// Write the built-in target patterns (area, strips, islands, practice) as PNG masks into DIR.
     MakeTargets(crate::cmd::make_targets::MakeTargetsArgs),
     /// Write the built-in mannequin mesh (.obj or .glb, with its UV atlas) and its atlas layout
     /// as a PNG, to paint your own target masks over, or to start your own mesh from.

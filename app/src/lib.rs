@@ -13,6 +13,7 @@ pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;
 pub mod placement;
+pub mod session;
 pub mod study;
 pub mod trial;
 

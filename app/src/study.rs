@@ -84,6 +84,43 @@ pub struct TrialRow {
     /// Stopped by Ctrl-C: written to `trials.csv` as `interrupted`, left out of `summary.csv`
     /// and the figures, and run again by `study --resume`.
     pub interrupted: bool,
+    /// An unscored practice trial of a session with people (its `round` and `trial` 0).
+    pub practice: bool,
+    /// Run again by the researcher (a redo): kept, and left out like a practice trial.
+    pub superseded: bool,
+    /// The researcher's note on the trial (one line).
+    pub note: String,
+    /// The calibration in force when the trial began (`session.json`'s calibrations; none for
+    /// a simulated study's trials, which calibrate per trial or have no headset).
+    pub calibration_id: Option<u32>,
+}
+
+impl TrialRow {
+    /// A trial's results as they came, nothing of a session's said of them.
+    #[must_use]
+    pub fn new(
+        spec: TrialSpec,
+        metrics: holospray::components::TrialMetrics,
+        traits: Option<Traits>,
+    ) -> Self {
+        Self {
+            spec,
+            metrics,
+            traits,
+            interrupted: false,
+            practice: false,
+            superseded: false,
+            note: String::new(),
+            calibration_id: None,
+        }
+    }
+
+    /// Whether the trial counts in the summaries and figures: scored, run to its end or
+    /// stopped by the researcher, not run again.
+    #[must_use]
+    pub fn counts(&self) -> bool {
+        !(self.interrupted || self.practice || self.superseded)
+    }
 }
 
 /// The file a trial is recorded to, in a study's `trials/` directory.
@@ -143,12 +180,11 @@ pub fn trial_app(
 
 /// The results of a finished trial of the study.
 pub fn trial_row(spec: &TrialSpec, world: &bevy::prelude::World) -> TrialRow {
-    TrialRow {
-        spec: spec.clone(),
-        metrics: holospray::systems::trial_metrics(world),
-        traits: world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits),
-        interrupted: false,
-    }
+    TrialRow::new(
+        spec.clone(),
+        holospray::systems::trial_metrics(world),
+        world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits),
+    )
 }
 
 /// The NASA-TLX forms of a study: per (participant, mode), the scored form and the 15 choices.
@@ -307,12 +343,7 @@ impl StudyState {
             .into_iter()
             .zip(&self.trials)
             .map(|(spec, t)| {
-                t.as_ref().map(|(metrics, traits)| TrialRow {
-                    spec,
-                    metrics: metrics.clone(),
-                    traits: *traits,
-                    interrupted: false,
-                })
+                t.as_ref().map(|(metrics, traits)| TrialRow::new(spec, metrics.clone(), *traits))
             })
             .collect()
     }
@@ -344,7 +375,10 @@ const TRIAL_COUNTS: [Metric; 2] = [Metric::OverdosedTarget, Metric::OverdosedNon
 
 /// `trials.csv`: one row per trial, tidy. The NASA-TLX columns hold the form the participant
 /// filled in after the trial's mode (the same on the mode's three trials; empty without one):
-/// the six ratings, their weights (comparisons won), the weighted and the raw score.
+/// the six ratings, their weights (comparisons won), the weighted and the raw score. Then what a
+/// session with people says of the trial: `practice` and `superseded` (`true`/`false`: either
+/// leaves the row out of `summary.csv`; a practice row has no TLX), the researcher's `note` and
+/// the `calibration_id` in force (`session.json`).
 pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
     let columns =
         |metrics: &[Metric]| metrics.iter().map(|m| format!(",{}", m.column())).collect::<String>();
@@ -360,7 +394,7 @@ pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
     for sub in Subscale::ALL {
         s += &format!(",tlx_weight_{}", sub.key());
     }
-    s += ",tlx_weighted,tlx_raw\n";
+    s += ",tlx_weighted,tlx_raw,practice,superseded,note,calibration_id\n";
     for r in rows {
         let (sp, m) = (&r.spec, &r.metrics);
         let stop = match m.stop_reason {
@@ -389,7 +423,7 @@ pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
             opt(t.map(|t| t.done_fraction as f64)),
         );
         s.pop(); // the newline: the TLX columns follow
-        match tlx.get(&(sp.participant, sp.mode.clone())) {
+        match tlx.get(&(sp.participant, sp.mode.clone())).filter(|_| !r.practice) {
             Some((score, _)) => {
                 for v in score.ratings {
                     s += &format!(",{v}");
@@ -397,13 +431,17 @@ pub fn trials_csv(rows: &[TrialRow], tlx: &TlxAnswers) -> String {
                 for w in score.weights {
                     s += &format!(",{w}");
                 }
-                s += &format!(",{},{}\n", score.weighted, score.raw);
+                s += &format!(",{},{}", score.weighted, score.raw);
             }
-            None => {
-                s += &",".repeat(14);
-                s.push('\n');
-            }
+            None => s += &",".repeat(14),
         }
+        s += &format!(
+            ",{},{},{},{}\n",
+            r.practice,
+            r.superseded,
+            holospray::domain::session::csv_field(&r.note),
+            r.calibration_id.map_or(String::new(), |c| c.to_string())
+        );
     }
     s
 }
@@ -449,7 +487,7 @@ pub const METRICS: [Metric; 6] = [
 pub fn summarise(rows: &[TrialRow], mode: &str, pattern: Option<&str>, metric: Metric) -> Stats {
     let v: Vec<f64> = rows
         .iter()
-        .filter(|r| !r.interrupted)
+        .filter(|r| r.counts())
         .filter(|r| r.spec.mode == mode && pattern.is_none_or(|p| r.spec.pattern == p))
         .filter_map(|r| metric.of(&r.metrics))
         .collect();

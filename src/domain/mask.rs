@@ -14,6 +14,13 @@ use super::atlas::Atlas;
 /// Names of the built-in patterns, in the order of the seed's rounds.
 pub const BUILTIN_PATTERNS: [&str; 3] = ["area", "strips", "islands"];
 
+/// The pattern of a study's practice trials: none of the scored ones, so that practising a mode
+/// rehearses no round (a rounded panel on the back, 16 cm × 12 cm).
+pub const PRACTICE_PATTERN: &str = "practice";
+
+/// Every pattern shipped in `assets/targets/`: the rounds', then the practice's.
+pub const SHIPPED_PATTERNS: [&str; 4] = ["area", "strips", "islands", PRACTICE_PATTERN];
+
 /// A target mask at atlas resolution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetMask {
@@ -57,7 +64,8 @@ impl std::fmt::Display for MaskError {
             ),
             MaskError::UnknownPattern(name) => write!(
                 f,
-                "unknown pattern `{name}`: use area, strips, islands, or a path to a .png mask"
+                "unknown pattern `{name}`: use area, strips, islands, practice, or a path to a \
+                 .png mask"
             ),
         }
     }
@@ -71,6 +79,7 @@ pub fn builtin_png(name: &str) -> Option<&'static [u8]> {
         "area" => Some(include_bytes!("../../assets/targets/area.png")),
         "strips" => Some(include_bytes!("../../assets/targets/strips.png")),
         "islands" => Some(include_bytes!("../../assets/targets/islands.png")),
+        "practice" => Some(include_bytes!("../../assets/targets/practice.png")),
         _ => None,
     }
 }
@@ -207,6 +216,11 @@ pub fn generate_pattern(name: &str, atlas: &Atlas) -> Result<TargetMask, MaskErr
                 })
             })
         }
+        // The practice panel: on the back, where no round has a large target.
+        "practice" => Box::new(move |t| {
+            let [x, y, _] = t.position;
+            back(t) && (x / 0.08).powi(4) + ((y - 0.26) / 0.06).powi(4) <= 1.0
+        }),
         other => return Err(MaskError::UnknownPattern(other.to_string())),
     };
     for t in &atlas.texels {
@@ -230,7 +244,7 @@ mod tests {
     #[test]
     fn shipped_pngs_are_what_the_generator_makes() {
         let atlas = atlas();
-        for name in BUILTIN_PATTERNS {
+        for name in SHIPPED_PATTERNS {
             let generated = generate_pattern(name, &atlas).unwrap();
             let shipped = TargetMask::from_png(builtin_png(name).unwrap(), 256, 256).unwrap();
             assert_eq!(
@@ -320,7 +334,7 @@ mod regenerate {
         let atlas =
             crate::domain::atlas::build_atlas(&crate::domain::mesh::builtin_mannequin(), 256, 256)
                 .unwrap();
-        for name in super::BUILTIN_PATTERNS {
+        for name in super::SHIPPED_PATTERNS {
             let m = super::generate_pattern(name, &atlas).unwrap();
             let path = format!("{}/assets/targets/{name}.png", env!("CARGO_MANIFEST_DIR"));
             std::fs::write(path, m.to_png()).unwrap();

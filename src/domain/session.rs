@@ -133,6 +133,23 @@ pub struct Attempt {
     pub paused_since: Option<f64>,
     /// Times paused.
     pub pauses: u32,
+    /// What the caller keeps of the run's results (holospray: its metrics and the simulated
+    /// participant's traits), kept as given so that a resumed session writes them unchanged.
+    #[serde(default)]
+    pub results: Option<serde_json::Value>,
+}
+
+/// A NASA-TLX form as submitted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Form {
+    pub participant: u32,
+    pub mode: String,
+    /// Per subscale, in [`crate::domain::tlx::Subscale::ALL`] order, 0–100.
+    pub ratings: [f64; 6],
+    /// The subscale chosen of each of the 15 pairs, by key, in [`crate::domain::tlx::pairs`]
+    /// order.
+    pub choices: Vec<String>,
+    pub at: f64,
 }
 
 /// A calibration accepted during the session.
@@ -175,6 +192,80 @@ pub struct SessionOptions {
     pub practice_pattern: String,
     /// Offer the placement check after each calibration.
     pub placement: bool,
+    /// The share of the target area the instruction says counts as done (the seed's §V-B
+    /// puts both the nervous manual users and the perfectionist assisted ones down to
+    /// nobody saying it).
+    #[serde(default = "default_done_coverage")]
+    pub done_coverage: f64,
+}
+
+fn default_done_coverage() -> f64 {
+    DONE_COVERAGE
+}
+
+/// The share of the target area a trial is done at, as the instruction says by default.
+pub const DONE_COVERAGE: f64 = 0.9;
+
+/// The instruction screen of `mode`: what it does, and when a trial counts as done.
+#[must_use]
+pub fn instruction(mode: &str, done_coverage: f64) -> String {
+    let what = match mode {
+        "manual" => {
+            "Manual: the valve opens while you hold the trigger, and only then. Where the \
+             liquid goes, and how much, is up to you."
+        }
+        "semi_auto" => {
+            "Semi-automatic: hold the trigger while you sweep. The robot opens the valve only \
+             where the spray would land on a target that still needs liquid, and shuts it \
+             elsewhere."
+        }
+        "auto" => {
+            "Automatic: hold the trigger and bring the robot near the targets. The robot opens \
+             the valve and moves the nozzle along its rail toward the targets that still need \
+             liquid."
+        }
+        _ => "Hold the trigger while you spray; this mode decides with you when the valve opens.",
+    };
+    format!(
+        "{what}\n\nThe targets turn from blue to green as they fill, and red when they get too \
+         much. A trial is done when about {:.0} % of the target area is green: there is no need \
+         to make every spot perfect, and more liquid on green does not help. Say \"done\" when \
+         you get there. The first trial of each mode is practice and is not scored.",
+        done_coverage * 100.0
+    )
+}
+
+/// What the person wearing the headset is asked to do at `step`, in a line.
+#[must_use]
+pub fn prompt(step: &Step, plan: &[PlannedTrial]) -> String {
+    let mode = |m: &str| match m {
+        "manual" => "manual".to_string(),
+        "semi_auto" => "semi-automatic".to_string(),
+        "auto" => "automatic".to_string(),
+        other => other.to_string(),
+    };
+    match step {
+        Step::Participant { .. } => "Welcome: the researcher is setting up.".into(),
+        Step::Calibration { .. } => {
+            "Calibrating: walk about and turn your head slowly, up, down and sideways.".into()
+        }
+        Step::Placement { .. } => {
+            "Place the cube where its hologram is, then hold it still.".into()
+        }
+        Step::Instruction { mode: m, .. } => {
+            format!("Next: {}. Listen to the researcher.", mode(m))
+        }
+        Step::Practice { mode: m, .. } => format!("Practice, {}: not scored.", mode(m)),
+        Step::Trial { participant, plan: k } => {
+            let mine: Vec<usize> =
+                (0..plan.len()).filter(|&i| plan[i].participant == *participant).collect();
+            let n = mine.iter().position(|&i| i == *k).map_or(0, |p| p + 1);
+            let m = plan.get(*k).map_or(String::new(), |t| mode(&t.mode));
+            format!("Trial {n} of {}, {m}.", mine.len())
+        }
+        Step::Tlx { .. } => "Answer the questions about the mode you just used.".into(),
+        Step::Break { .. } => "Break: rest for a moment.".into(),
+    }
 }
 
 /// What went wrong: a step that is not the current one, a bad file.
@@ -207,6 +298,9 @@ pub struct Session {
     pub attempts: Vec<Attempt>,
     pub participants: Vec<ParticipantRecord>,
     pub calibrations: Vec<Calibration>,
+    /// The NASA-TLX forms submitted, in order.
+    #[serde(default)]
+    pub forms: Vec<Form>,
 }
 
 /// The steps of `plan`: per participant, their details, calibration, the placement check when
@@ -259,6 +353,7 @@ impl Session {
             attempts: Vec::new(),
             participants: Vec::new(),
             calibrations: Vec::new(),
+            forms: Vec::new(),
         }
     }
 
@@ -371,10 +466,12 @@ impl Session {
         id
     }
 
-    /// Goes on from a screen (instruction, break) or the placement check (done or skipped).
+    /// Goes on from a screen (instruction, break) or the placement check (done or skipped),
+    /// or skips the calibration (a session with no headset to calibrate).
     pub fn next(&mut self, skipped: bool, now: f64) -> Result<(), SessionError> {
         self.current_is("a screen to go on from", |s| {
             matches!(s, Step::Instruction { .. } | Step::Break { .. } | Step::Placement { .. })
+                || (skipped && matches!(s, Step::Calibration { .. }))
         })?;
         if skipped {
             self.states[self.cursor] = StepState::Skipped { at: now };
@@ -410,6 +507,7 @@ impl Session {
             paused_s: 0.0,
             paused_since: None,
             pauses: 0,
+            results: None,
         });
         Ok(self.attempts.len() - 1)
     }
@@ -514,10 +612,34 @@ impl Session {
         Ok(())
     }
 
-    /// The TLX for the mode just done was submitted.
-    pub fn tlx_submitted(&mut self, now: f64) -> Result<(), SessionError> {
-        self.current_is("the NASA-TLX", |s| matches!(s, Step::Tlx { .. }))?;
+    /// The TLX for the mode just done was submitted (`ratings` and `choices` as [`Form`] has
+    /// them; the caller has scored them).
+    pub fn tlx_submitted(
+        &mut self,
+        ratings: [f64; 6],
+        choices: Vec<String>,
+        now: f64,
+    ) -> Result<(), SessionError> {
+        let i = self.current_is("the NASA-TLX", |s| matches!(s, Step::Tlx { .. }))?;
+        let Step::Tlx { participant, mode } = self.steps[i].clone() else {
+            return err("the session is not at a NASA-TLX");
+        };
+        self.forms.retain(|f| !(f.participant == participant && f.mode == mode));
+        self.forms.push(Form { participant, mode, ratings, choices, at: now });
         self.finish_step(now);
+        Ok(())
+    }
+
+    /// Keeps `results` with attempt `attempt` (see [`Attempt::results`]).
+    pub fn set_results(
+        &mut self,
+        attempt: usize,
+        results: serde_json::Value,
+    ) -> Result<(), SessionError> {
+        let Some(a) = self.attempts.get_mut(attempt) else {
+            return err(format!("there is no attempt {attempt}"));
+        };
+        a.results = Some(results);
         Ok(())
     }
 
@@ -686,7 +808,11 @@ mod tests {
     }
 
     fn session(participants: u32) -> Session {
-        let options = SessionOptions { practice_pattern: "practice".into(), placement: true };
+        let options = SessionOptions {
+            practice_pattern: "practice".into(),
+            placement: true,
+            done_coverage: DONE_COVERAGE,
+        };
         Session::new(study(participants), plan(participants), options)
     }
 
@@ -700,6 +826,17 @@ mod tests {
         s.begin_trial(&name, *now).unwrap();
         *now += 60.0;
         s.trial_finished(*now).unwrap();
+    }
+
+    #[test]
+    fn the_wearer_is_told_the_trial_and_the_instruction_says_when_it_is_done() {
+        let p = plan(2);
+        // Participant 2's fourth trial (0-based plan index 9 + 3).
+        let step = Step::Trial { participant: 1, plan: 12 };
+        assert_eq!(prompt(&step, &p), format!("Trial 4 of 9, {}.", "automatic"));
+        let text = instruction("semi_auto", 0.8);
+        assert!(text.starts_with("Semi-automatic") && text.contains("about 80 % of the"), "{text}");
+        assert!(instruction("my_mode", 0.9).contains("90 %"));
     }
 
     #[test]
@@ -717,7 +854,11 @@ mod tests {
         assert_eq!(scored, 9);
         let no_check = steps_of(
             &plan(1),
-            &SessionOptions { practice_pattern: "practice".into(), placement: false },
+            &SessionOptions {
+                practice_pattern: "practice".into(),
+                placement: false,
+                done_coverage: DONE_COVERAGE,
+            },
         );
         assert_eq!(no_check.len(), s.steps.len() - 1);
     }
@@ -757,7 +898,7 @@ mod tests {
                 }
                 run_trial(&mut s, &mut now);
             }
-            s.tlx_submitted(now).unwrap();
+            s.tlx_submitted([50.0; 6], Vec::new(), now).unwrap();
             s.next(false, now).unwrap(); // break
         }
         assert_eq!(s.current(), Some(&Step::Participant { participant: 1 }));
@@ -793,7 +934,7 @@ mod tests {
         for _ in 0..3 {
             run_trial(&mut s, &mut now);
         }
-        s.tlx_submitted(now).unwrap();
+        s.tlx_submitted([50.0; 6], Vec::new(), now).unwrap();
         let e = s.redo(now).unwrap_err();
         assert!(e.0.contains("gone on past it"), "{e}");
     }
@@ -836,6 +977,6 @@ mod tests {
         first.gender = Some("non-binary, prefers not to say".into());
         s.participant(first, 0.0).unwrap();
         assert!(s.participants_csv().contains("\"non-binary, prefers not to say\""));
-        assert!(s.tlx_submitted(0.0).unwrap_err().0.contains("calibration"));
+        assert!(s.tlx_submitted([50.0; 6], Vec::new(), 0.0).unwrap_err().0.contains("calibration"));
     }
 }

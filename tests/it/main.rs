@@ -14,6 +14,7 @@ mod placement;
 mod record;
 mod refusals;
 mod rerun;
+mod session;
 mod spray_model;
 mod study;
 mod trial;

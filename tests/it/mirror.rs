@@ -349,7 +349,10 @@ fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
                 forms += 1;
                 // Saved at once: the mode's three rows carry it.
                 let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
-                let filled = csv.lines().filter(|l| l.ends_with(",59,46.666666666666664")).count();
+                let filled = csv
+                    .lines()
+                    .filter(|l| l.ends_with(",59,46.666666666666664,false,false,,"))
+                    .count();
                 assert_eq!(filled, 3 * forms);
             }
             StudyStep::Done => {}
@@ -376,7 +379,8 @@ fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
         .map(|sp| study::run_trial(&c, &scenes[sp.round as usize - 1], sp, 5, None, None).unwrap())
         .collect();
     let headless = study::trials_csv(&rows, &Default::default());
-    let cut = |l: &str| l.rsplitn(15, ',').last().unwrap().to_string();
+    // Without the TLX and the session's columns (14 and 4).
+    let cut = |l: &str| l.rsplitn(19, ',').last().unwrap().to_string();
     let mirrored: Vec<_> = lines[2..].iter().map(|l| cut(l)).collect();
     let expected: Vec<_> = headless.lines().skip(1).map(cut).collect();
     assert_eq!(mirrored, expected);

@@ -68,9 +68,11 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     }
     // Every row has the header's columns (the TLX ones empty without a form).
     let n = header.split(',').count();
-    assert_eq!(n, 37);
+    assert_eq!(n, 41);
     assert!(csv.lines().all(|l| l.split(',').count() == n));
-    assert!(csv.lines().nth(1).unwrap().ends_with(",,,,,,,,,,,,,,"));
+    // The TLX empty without a form; a simulated study's trials are scored, run once, with
+    // no note and no session's calibration.
+    assert!(csv.lines().nth(1).unwrap().ends_with(",,,,,,,,,,,,,,,false,false,,"));
     // Each participant: 9 trials, each mode once per pattern.
     for p in 0..3 {
         let mine: Vec<_> = a.iter().filter(|r| r.spec.participant == p).collect();

@@ -23,7 +23,7 @@ pub fn run(args: MakeTargetsArgs) -> CommandResult {
     )
     .map_err(|e| e.to_string())?;
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-    for name in holospray::domain::mask::BUILTIN_PATTERNS {
+    for name in holospray::domain::mask::SHIPPED_PATTERNS {
         let mask =
             holospray::domain::mask::generate_pattern(name, &atlas).map_err(|e| e.to_string())?;
         let path = out.join(format!("{name}.png"));

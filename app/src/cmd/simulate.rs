@@ -5,7 +5,7 @@ use super::*;
 /// The options of `holospray simulate`.
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
-    /// Target pattern: area, strips, islands (the seed's fig. 9), or a PNG mask over the
+    /// Target pattern: area, strips, islands (the seed's fig. 9), practice, or a PNG mask over the
     /// mannequin's atlas (white = target). Default from the configuration: area.
     #[arg(long)]
     pub pattern: Option<String>,

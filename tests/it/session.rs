@@ -1,0 +1,265 @@
+//! A study session with people, driven through the session's API (`holospray_app::session`):
+//! every step of two participants, the researcher's controls on the way, the files it leaves,
+//! and a session resumed after it was left in the middle of a trial.
+
+use holospray::components::{
+    HeadsetPrompt, Recalibrate, StopReason, TrialPhase, TrialState, WorldAlignment,
+};
+use holospray::domain::session::{AttemptStatus, ParticipantInfo, Step};
+use holospray::domain::tlx;
+use holospray_app::session::{LabSession, SessionConfig, SessionSources};
+use holospray_app::{SimHeadset, run_to_end};
+
+/// A light configuration: a coarse atlas, a tenth of the particles, 4 s trials, a short walk.
+fn light() -> holospray::config::Config {
+    let mut c = holospray::config::Config::default();
+    c.sim.max_duration_s = 4.0;
+    c.mannequin.atlas_size = 64;
+    c.nozzle.particle_rate_hz = 2000.0;
+    c.calibration.pairs = 60;
+    c
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("holospray-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Steps `app` until its calibration has solved (a fresh walk after a Recalibrate).
+fn walk(app: &mut bevy::app::App) {
+    for _ in 0..20_000 {
+        app.update();
+        if app.world().resource::<WorldAlignment>().t_ho.is_some() {
+            return;
+        }
+    }
+    panic!("the walk never solved: {:?}", app.world().resource::<WorldAlignment>().status);
+}
+
+/// Every pair answered with its first subscale; ratings 10, 20, … 60.
+fn form() -> ([f64; 6], Vec<tlx::Subscale>) {
+    ([10.0, 20.0, 30.0, 40.0, 50.0, 60.0], tlx::pairs().iter().map(|p| p.0).collect())
+}
+
+/// The type of a CSV cell, for comparing rows: empty, a number, or text.
+fn kind(cell: &str) -> &'static str {
+    if cell.is_empty() {
+        "empty"
+    } else if cell.parse::<f64>().is_ok() {
+        "number"
+    } else {
+        "text"
+    }
+}
+
+#[test]
+fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was_left() {
+    let out = tmp("session");
+    let config = SessionConfig {
+        base: light(),
+        participants: 2,
+        seed: 5,
+        out: out.clone(),
+        record: true,
+        rerun: None,
+        sources: SessionSources { headset: SimHeadset::Simulated, ..Default::default() },
+        placement: false,
+    };
+    let (mut s, interrupted) = LabSession::open(config.clone(), false).unwrap();
+    assert!(interrupted.is_empty());
+    // A second session in the same folder is refused; resuming it is what to do.
+    let e = LabSession::open(config.clone(), false).err().unwrap();
+    assert!(e.contains("--resume"), "{e}");
+
+    let (mut scored, mut left_midway) = (0, false);
+    while let Some(step) = s.current() {
+        match step {
+            Step::Participant { participant } => {
+                let info = ParticipantInfo {
+                    id: format!("LAB-{}", participant + 1),
+                    age: Some(30 + participant),
+                    handedness: Some("right".into()),
+                    consent: true,
+                    ..Default::default()
+                };
+                s.participant(info).unwrap();
+            }
+            Step::Calibration { .. } => {
+                let mut app = s.calibration_app().unwrap();
+                // Not yet: refused, and the session stays at the calibration.
+                app.update();
+                assert!(s.calibrated(app.world()).unwrap_err().contains("not solved"));
+                walk(&mut app);
+                s.calibrated(app.world()).unwrap();
+            }
+            Step::Instruction { .. } => {
+                let text = s.instruction().unwrap();
+                assert!(text.contains("90 % of the target area"), "{text}");
+                s.next(false).unwrap();
+            }
+            Step::Break { .. } => s.next(false).unwrap(),
+            Step::Placement { .. } => s.next(true).unwrap(),
+            Step::Tlx { .. } => {
+                let (ratings, choices) = form();
+                s.tlx(ratings, &choices).unwrap();
+            }
+            Step::Practice { .. } | Step::Trial { .. } => {
+                let is_scored = matches!(step, Step::Trial { .. });
+                let (mut app, name) = s.trial_app().unwrap();
+                let redo = is_scored && scored == 2 && !name.ends_with("run2");
+                // The wearer is told which trial this is, in the headset's view.
+                let prompt = app.world().resource::<HeadsetPrompt>().0.clone().unwrap();
+                if is_scored {
+                    assert!(prompt.starts_with("Trial ") && prompt.contains(" of 9, "), "{prompt}");
+                } else {
+                    assert!(prompt.starts_with("Practice, "), "{prompt}");
+                }
+                if is_scored && scored == 1 {
+                    // A pause of 0.5 s a second into the trial: the valve shuts, the trial's
+                    // time stops.
+                    for _ in 0..240 {
+                        app.update();
+                    }
+                    s.pause(app.world_mut()).unwrap();
+                    for _ in 0..120 {
+                        app.update();
+                    }
+                    s.resume(app.world_mut()).unwrap();
+                    s.note("paused: the participant asked about the trigger").unwrap();
+                }
+                if is_scored && scored == 3 {
+                    // The researcher asks for a new walk during the trial, and accepts it.
+                    app.world_mut().write_message(Recalibrate);
+                    app.update();
+                    walk(&mut app);
+                    s.calibrated(app.world()).unwrap();
+                }
+                if is_scored && scored == 5 && !left_midway {
+                    // The window goes (a crash) half-way through: nothing more is said.
+                    for _ in 0..300 {
+                        app.update();
+                    }
+                    drop(app);
+                    left_midway = true;
+                    let (again, interrupted) = LabSession::open(config.clone(), true).unwrap();
+                    assert_eq!(interrupted, vec![name.clone()]);
+                    s = again;
+                    continue;
+                }
+                if redo || (is_scored && scored == 4) {
+                    // Stopped half-way by the researcher: a redo, then an abort.
+                    for _ in 0..300 {
+                        app.update();
+                    }
+                    app.world_mut().resource_mut::<TrialState>().stop_request =
+                        Some(StopReason::Operator);
+                }
+                run_to_end(&mut app);
+                assert_eq!(app.world().resource::<TrialState>().phase, TrialPhase::Finished);
+                if redo {
+                    s.redo(Some(app.world())).unwrap();
+                } else {
+                    s.trial_ended(app.world(), is_scored && scored == 4).unwrap();
+                    scored += usize::from(is_scored);
+                }
+            }
+        }
+    }
+    let session = &s.session;
+    assert!(session.is_done());
+    assert_eq!(scored, 18);
+    assert_eq!(session.forms.len(), 6);
+    assert_eq!(session.calibrations.len(), 3, "one per participant and the recalibration");
+    let status = |st: AttemptStatus| session.attempts.iter().filter(|a| a.status == st).count();
+    assert_eq!(status(AttemptStatus::Superseded), 1);
+    assert_eq!(status(AttemptStatus::Aborted), 1);
+    assert_eq!(status(AttemptStatus::Interrupted), 1);
+    assert_eq!(status(AttemptStatus::Finished), 6 + 17, "all but the aborted one");
+    let paused = session.attempts.iter().find(|a| a.pauses == 1).expect("the paused trial");
+    assert!(paused.paused_s > 0.0 && paused.note.contains("trigger"), "{paused:?}");
+
+    // trials.csv: the simulated study's columns, a row for every run with results.
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut lines = trials.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let study = holospray_app::study::run_study(&light(), 1, 5, 2, None, None, |_, _| {}).unwrap();
+    let study_csv = holospray_app::study::trials_csv(&study, &Default::default());
+    let study_header: Vec<&str> = study_csv.lines().next().unwrap().split(',').collect();
+    assert_eq!(header, study_header, "the same columns as `holospray study`");
+    assert_eq!(rows.len(), 6 + 18 + 1, "practice, scored and the superseded run");
+    let flag = |r: &Vec<&str>, c: &str| r[col(c)] == "true";
+    assert_eq!(rows.iter().filter(|r| flag(r, "practice")).count(), 6);
+    assert_eq!(rows.iter().filter(|r| flag(r, "superseded")).count(), 1);
+    // A scored row has the simulated study's cell types, column by column; the session's
+    // columns and the TLX are filled.
+    let first_study: Vec<&str> = study_csv.lines().nth(1).unwrap().split(',').collect();
+    let scored_row = rows.iter().find(|r| !flag(r, "practice") && r[col("note")].is_empty());
+    let scored_row = scored_row.unwrap();
+    for (k, h) in header.iter().enumerate() {
+        let (a, b) = (kind(scored_row[k]), kind(first_study[k]));
+        let filled_here = h.starts_with("tlx_") || *h == "calibration_id";
+        if !filled_here && a != "empty" && b != "empty" {
+            assert_eq!(a, b, "column {h}: {} against {}", scored_row[k], first_study[k]);
+        }
+    }
+    assert_eq!(kind(scored_row[col("tlx_weighted")]), "number");
+    assert_eq!(kind(scored_row[col("calibration_id")]), "number");
+    assert!(rows.iter().filter(|r| flag(r, "practice")).all(|r| r[col("tlx_weighted")].is_empty()));
+    // The trial recalibrated in began under the first calibration; the next ones ran under
+    // the new one (2), the second participant's under theirs (3).
+    let ids: Vec<&str> = rows.iter().map(|r| r[col("calibration_id")]).collect();
+    let first_2 = ids.iter().position(|c| *c == "2").expect("the recalibration in force");
+    assert!(ids[..first_2].iter().all(|c| *c == "1") && ids.contains(&"3"), "{ids:?}");
+
+    // summary.csv counts the scored runs only: 6 per mode over the patterns.
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    for mode in ["manual", "semi_auto", "auto"] {
+        let line = summary
+            .lines()
+            .find(|l| l.starts_with(&format!("{mode},all,duration_s,")))
+            .unwrap_or_else(|| panic!("{summary}"));
+        assert_eq!(line.split(',').nth(3), Some("6"), "{line}");
+    }
+    let participants = std::fs::read_to_string(out.join("participants.csv")).unwrap();
+    assert_eq!(participants.lines().count(), 3, "{participants}");
+    assert!(participants.contains("2,LAB-2,31,,right,,yes,"), "{participants}");
+
+    // Every run's recording replays to the metrics it has in the session.
+    for a in &session.attempts {
+        let path = out.join("trials").join(format!("{}.mcap", a.name));
+        let rec = holospray_record::Recording::open(&path).unwrap();
+        let mut app = holospray_app::TrialSetup::replay(std::sync::Arc::new(rec), None)
+            .and_then(holospray_app::TrialSetup::build_app)
+            .unwrap();
+        run_to_end(&mut app);
+        let replayed = holospray::systems::trial_metrics(app.world());
+        match &a.results {
+            Some(kept) => {
+                let (metrics, _): (holospray::components::TrialMetrics, serde_json::Value) =
+                    serde_json::from_value(kept.clone()).unwrap();
+                assert_eq!(replayed, metrics, "{}", a.name);
+            }
+            // The run left half-way was recorded as far as it went.
+            None => assert_eq!(a.status, AttemptStatus::Interrupted),
+        }
+    }
+
+    // Resumed when done: nothing to do, and every file as it was.
+    let before: Vec<_> = ["trials.csv", "tlx.csv", "summary.csv", "participants.csv"]
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    let (again, interrupted) = LabSession::open(config.clone(), true).unwrap();
+    assert!(interrupted.is_empty() && again.session.is_done());
+    for (f, b) in ["trials.csv", "tlx.csv", "summary.csv", "participants.csv"].iter().zip(&before) {
+        assert_eq!(&std::fs::read(out.join(f)).unwrap(), b, "{f} rewritten differently");
+    }
+    // Another study's folder is refused with what to do.
+    let other = SessionConfig { seed: 6, ..config };
+    let e = LabSession::open(other, true).err().unwrap();
+    assert!(e.contains("another study") && e.contains("--out"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}
