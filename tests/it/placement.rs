@@ -609,7 +609,8 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
     );
     // Within the bound the first trial's registration is held to: both mappings take the
     // arrivals on the wall clock, however late a loaded machine runs the step that reads them
-    // (measured 0.01–0.05 mm alone or beside busy processes, 0.03 mm beside the whole suite).
+    // (measured 0.01–0.14 mm alone or beside busy processes; beside the whole suite up to
+    // 1.6 mm, where the walk's clock offset traded with T_ro: the live_ tests run alone).
     assert!(after > before + 60 && off_mm < 3.0, "{before} → {after}, {off_mm} mm");
     app.world_mut().write_message(Recalibrate);
     app.update();
