@@ -17,7 +17,7 @@ use crate::study::{MODES, TlxAnswers, TrialRow, TrialSpec, plan, recording_name,
 use crate::{LabLinks, Mover, Scene, SimHeadset, TrialSetup, load_scene};
 use bevy::app::App;
 use bevy::prelude::World;
-use holospray::components::{Recalibrate, TrialState, WorldAlignment};
+use holospray::components::{TrialState, WorldAlignment};
 use holospray::config::Config;
 use holospray::domain::mask::PRACTICE_PATTERN;
 use holospray::domain::session::{
@@ -170,16 +170,21 @@ impl LabSession {
         !matches!(self.config.sources.headset, SimHeadset::None)
     }
 
-    /// The app of the calibration walk (not recorded): the practice pattern under manual,
-    /// whose calibration the caller runs until [`Self::calibrated`] accepts it. A Recalibrate
-    /// asked of it starts a fresh walk.
+    /// The app of a calibration walk (not recorded): the practice pattern under manual,
+    /// whose calibration the caller runs until [`Self::calibrated`] accepts it, from no
+    /// registration (a fresh walk). At the calibration step it is the step's; between trials, a recalibration.
     pub fn calibration_app(&mut self) -> Result<App, String> {
-        let Some(Step::Calibration { participant }) = self.current() else {
-            return Err("the session is not at a calibration".into());
-        };
+        if let Some(r) = self.session.running() {
+            return Err(format!(
+                "{} is running: recalibrate within it (send Recalibrate to its app), or end it \
+                 first",
+                self.session.attempts[r].name
+            ));
+        }
+        let Some(step) = self.current() else { return Err("the session is over".into()) };
+        let participant = step.participant();
         let spec = self.practice_spec(participant, "manual");
         let mut app = self.build(&spec, None, true)?;
-        app.world_mut().write_message(Recalibrate);
         self.show_prompt(&mut app, &Step::Calibration { participant });
         Ok(app)
     }
@@ -284,8 +289,10 @@ impl LabSession {
         let record =
             name.filter(|_| c.record).map(|n| c.out.join("trials").join(format!("{n}.mcap")));
         let sink = name.and_then(|n| c.rerun.as_ref().map(|s| s.for_trial(n)));
+        // A walk starts afresh; a trial from the registration in force.
+        let carried = if walk { None } else { self.registration.clone() };
         TrialSetup::new(&base, scene, source)
-            .with_registration(self.registration.clone())
+            .with_registration(carried)
             .recorded(record)
             .with_rerun(sink.as_ref())
             .and_then(TrialSetup::build_app)

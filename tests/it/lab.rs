@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use super::scripted_lab::Emulator;
 use super::vrpn_server::{Poses, pos_quat, serve_vrpn, vrpn_message, vrpn_name};
 
 fn lab_config(port: u16, max_backoff_s: f64) -> Config {
@@ -205,45 +206,6 @@ fn garbage_and_truncated_vrpn_streams_do_not_stop_the_run_and_jumps_are_dropped(
     stop.store(true, Ordering::Relaxed);
     drop(app);
     server.join().unwrap();
-}
-
-/// The firmware on a pty in this process (what `holospray-robot-emu` runs).
-struct Emulator {
-    input: std::sync::mpsc::Sender<String>,
-    events: Arc<Mutex<Vec<serde_json::Value>>>,
-    stop: Arc<AtomicBool>,
-    port: String,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Emulator {
-    fn start() -> Self {
-        let pty = holospray_lab::emulator::open_pty().unwrap();
-        let port = pty.name.clone();
-        let (tx, rx) = std::sync::mpsc::channel();
-        let events = Arc::new(Mutex::new(Vec::new()));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (e, s) = (events.clone(), stop.clone());
-        let thread = std::thread::spawn(move || {
-            holospray_lab::emulator::serve(&pty, 0.025, 0.1, &rx, &s, &mut |v| {
-                e.lock().unwrap().push(v)
-            });
-        });
-        Self { input: tx, events, stop, port, thread: Some(thread) }
-    }
-
-    fn events(&self, kind: &str) -> Vec<serde_json::Value> {
-        self.events.lock().unwrap().iter().filter(|v| v["event"] == kind).cloned().collect()
-    }
-}
-
-impl Drop for Emulator {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
 }
 
 fn wait_for(what: &str, mut done: impl FnMut() -> bool) {

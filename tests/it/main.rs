@@ -14,6 +14,7 @@ mod placement;
 mod record;
 mod refusals;
 mod rerun;
+mod scripted_lab;
 mod session;
 mod spray_model;
 mod study;

@@ -388,40 +388,15 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
     use holospray::components::*;
     use holospray_app::{Mover, RealHeadset, SimHeadset, TrialSetup, lab_links, load_scene};
     use holospray_placement::plugin::Start;
-    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{Arc, Mutex};
     use std::time::{Duration, Instant};
     type Iso = Isometry3<f64>;
 
     const TOKEN: &str = "placement-calibration";
-    // The truth: the headset's world frame in the mocap frame, and its optical centre in the
-    // marker's frame.
-    let t_ho = Iso::from_parts(
-        Translation3::new(0.4, 0.1, -0.3),
-        UnitQuaternion::from_euler_angles(0.05, 0.7, -0.03),
-    );
-    let t_ro = Iso::from_parts(
-        Translation3::new(0.0, -0.05, 0.08),
-        UnitQuaternion::from_euler_angles(0.1, 0.0, 0.02),
-    );
-    // The head (its optical centre, mocap frame): turning about three axes at three rates
-    // while stepping about, as a person walking and looking around.
-    let head = |t: f64| {
-        let p = Vector3::new(
-            0.5 + 0.3 * (1.1 * t).sin(),
-            1.6 + 0.05 * (1.7 * t).sin(),
-            0.8 + 0.25 * (0.9 * t).sin(),
-        );
-        let r = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.6 * (1.5 * t).sin())
-            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.35 * (2.1 * t + 0.4).sin())
-            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.25 * (2.6 * t + 1.0).sin());
-        Iso::from_parts(Translation3::from(p), r)
-    };
-    let z_up = |x: &Iso| {
-        let (p, q) = (x.translation.vector, x.rotation.quaternion().coords);
-        ([p.x, -p.z, p.y], [q.x, -q.z, q.y, q.w])
-    };
+    use crate::scripted_lab::{head, truth, webxr_headset, z_up};
+    let (t_ho, t_ro) = truth();
     let cube: Arc<Mutex<Option<Iso>>> = Arc::new(Mutex::new(None));
 
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -457,47 +432,10 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
         holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
     let url = holospray_headset::transport::Transport::url(&*server_link, TOKEN).unwrap();
     let addr = url.split("://").nth(1).unwrap().split('/').next().unwrap().to_string();
-    // The headset: its poses in its own frame (P_h = T_ho⁻¹ · head) on its own clock, 60 Hz;
-    // the last `poses` message it was sent kept.
+    // The headset: its poses in its own frame on its own clock; the last `poses` message it
+    // was sent kept.
     let last_poses: Arc<Mutex<Option<serde_json::Value>>> = Arc::new(Mutex::new(None));
-    let (s3, l3) = (stop.clone(), last_poses.clone());
-    let client = std::thread::spawn(move || {
-        let (mut ws, _) = tungstenite::connect(format!("ws://{addr}/link")).unwrap();
-        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_ref() {
-            s.set_read_timeout(Some(Duration::from_millis(2))).unwrap();
-        }
-        let hello = serde_json::json!({"type": "hello", "version": 1, "token": TOKEN});
-        ws.send(tungstenite::Message::text(hello.to_string())).unwrap();
-        let mut k = 0u64;
-        while !s3.load(Ordering::Relaxed) {
-            let t = k as f64 / 60.0;
-            if t0.elapsed().as_secs_f64() >= t {
-                let p_h = t_ho.inverse() * head(t);
-                let (p, q) = (p_h.translation.vector, p_h.rotation.quaternion().coords);
-                let msg = serde_json::json!({"type": "pose", "t": 5000.0 + t,
-                    "p": [p.x, p.y, p.z], "q": [q.x, q.y, q.z, q.w]});
-                if ws.send(tungstenite::Message::text(msg.to_string())).is_err() {
-                    return;
-                }
-                k += 1;
-            }
-            match ws.read() {
-                Ok(tungstenite::Message::Text(m)) => {
-                    let v: serde_json::Value = serde_json::from_str(&m).unwrap();
-                    if v["type"] == "poses" {
-                        *l3.lock().unwrap() = Some(v);
-                    }
-                }
-                Ok(_) => {}
-                Err(tungstenite::Error::Io(e))
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) => {}
-                Err(_) => return,
-            }
-        }
-    });
+    let client = webxr_headset(addr, TOKEN, t0, stop.clone(), last_poses.clone());
 
     let scene = load_scene(&c).unwrap();
     let headset = SimHeadset::Real(RealHeadset::WebXr { server: server_link, token: TOKEN.into() });
@@ -625,7 +563,7 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
 
 /// The tests' VRPN server on a free port of loopback, serving `poses` (Z up) at 240 Hz to one
 /// client until `stop`.
-fn vrpn_server(
+pub(crate) fn vrpn_server(
     poses: &crate::vrpn_server::Poses,
     stop: &std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> (u16, std::thread::JoinHandle<()>) {
@@ -640,7 +578,7 @@ fn vrpn_server(
 }
 
 /// `c` on the lab's motion capture at `server` (Z up), tracking `bodies` (body, tracker).
-fn with_lab(c: &mut Config, server: String, bodies: &[(&str, &str)]) {
+pub(crate) fn with_lab(c: &mut Config, server: String, bodies: &[(&str, &str)]) {
     c.lab.vrpn = Some(holospray::config::VrpnConfig {
         server,
         up: holospray::config::Up::Z,

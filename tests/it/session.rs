@@ -263,3 +263,213 @@ fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was
     assert!(e.contains("another study") && e.contains("--out"), "{e}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Steps `app` at about real time for `seconds`, or until `done`.
+fn real_time(
+    app: &mut bevy::app::App,
+    seconds: f64,
+    mut done: impl FnMut(&bevy::app::App) -> bool,
+) {
+    let dt = app.world().resource::<holospray::components::TrialClock>().dt;
+    let start = std::time::Instant::now();
+    let mut steps = 0u64;
+    while start.elapsed().as_secs_f64() < seconds && !done(app) {
+        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
+            app.update();
+            steps += 1;
+        } else {
+            std::thread::sleep(std::time::Duration::from_micros(300));
+        }
+    }
+}
+
+/// The same session on the lab's sources, in real time: the tests' VRPN server moving the
+/// robot across the chest and the headset's marker along a walk of the tests' own, the robot's
+/// firmware on a pty holding the trigger, and the headset's browser over WebXR on its own clock.
+/// Calibrated from the walk (and again between trials), a practice trial per mode and 9 scored
+/// each, 6 forms, a pause, a redo; every recording replays to its metrics.
+#[test]
+fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_step() {
+    use crate::scripted_lab::{Emulator, head, truth, webxr_headset, z_up};
+    use crate::vrpn_server::serve_vrpn_at;
+    use holospray_app::RealHeadset;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    const TOKEN: &str = "session-live";
+    let (t_ho, t_ro) = truth();
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let stop = Arc::new(AtomicBool::new(false));
+    let t0 = std::time::Instant::now();
+    let s2 = stop.clone();
+    let server = std::thread::spawn(move || {
+        let (c, _) = listener.accept().unwrap();
+        let names: Vec<String> = ["Robot", "Head"].map(String::from).to_vec();
+        let since = t0.elapsed().as_secs_f64();
+        let at = |t: f64| {
+            let t = since + t;
+            // 30 cm in front of the chest (Z-up: y toward the back), sweeping across it.
+            let robot = [0.08 * (2.0 * t).sin(), -0.3, 1.2 + 0.06 * (1.3 * t).sin()];
+            vec![Some((robot, [0.0, 0.0, 0.0, 1.0])), Some(z_up(&(head(t) * t_ro.inverse())))]
+        };
+        serve_vrpn_at(c, &names, &at, 240.0, &s2, 1_700_000_000.0, None);
+    });
+    let emu = Emulator::start();
+    let mut c = light();
+    c.sim.max_duration_s = 1.5;
+    c.calibration.pairs = 200;
+    crate::placement::with_lab(
+        &mut c,
+        format!("127.0.0.1:{port}"),
+        &[("robot", "Robot"), ("headset", "Head")],
+    );
+    c.lab.robot =
+        Some(holospray::config::RobotLinkConfig { port: emu.port.clone(), baud: 115_200 });
+    c.validate().unwrap();
+    let link =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
+    let url = holospray_headset::transport::Transport::url(&*link, TOKEN).unwrap();
+    let addr = url.split("://").nth(1).unwrap().split('/').next().unwrap().to_string();
+    let last_poses = Arc::new(Mutex::new(None));
+    let client = webxr_headset(addr, TOKEN, t0, stop.clone(), last_poses.clone());
+    emu.input.send("trigger 1".into()).unwrap();
+
+    let out = tmp("session-live");
+    let sources = SessionSources {
+        links: holospray_app::lab_links(&c),
+        headset: SimHeadset::Real(RealHeadset::WebXr { server: link, token: TOKEN.into() }),
+        desk: false,
+    };
+    let config = SessionConfig {
+        base: c,
+        participants: 2,
+        seed: 5,
+        out: out.clone(),
+        record: true,
+        rerun: None,
+        sources,
+        placement: false,
+    };
+    let (mut s, _) = LabSession::open(config, false).unwrap();
+    let solved = |app: &bevy::app::App| app.world().resource::<WorldAlignment>().t_ho.is_some();
+    let (mut scored, mut walks, mut qualities, mut offsets) =
+        (0, Vec::new(), Vec::new(), Vec::new());
+    while let Some(step) = s.current() {
+        match step {
+            Step::Participant { participant } => {
+                let id = format!("LAB-{}", participant + 1);
+                s.participant(ParticipantInfo { id, consent: true, ..Default::default() }).unwrap();
+            }
+            Step::Calibration { .. } => {
+                let mut app = s.calibration_app().unwrap();
+                let started = std::time::Instant::now();
+                real_time(&mut app, 30.0, solved);
+                walks.push(started.elapsed().as_secs_f64());
+                let q = app.world().resource::<WorldAlignment>().quality;
+                s.calibrated(app.world()).unwrap();
+                qualities.push(q);
+            }
+            Step::Instruction { .. } | Step::Break { .. } | Step::Placement { .. } => {
+                if scored == 3 && matches!(step, Step::Break { .. }) {
+                    // The researcher asks for a new walk between two modes.
+                    let mut app = s.calibration_app().unwrap();
+                    let started = std::time::Instant::now();
+                    real_time(&mut app, 30.0, solved);
+                    walks.push(started.elapsed().as_secs_f64());
+                    assert_eq!(s.calibrated(app.world()).unwrap(), 2);
+                    qualities.push(app.world().resource::<WorldAlignment>().quality);
+                }
+                s.next(matches!(step, Step::Placement { .. })).unwrap();
+            }
+            Step::Tlx { .. } => {
+                let (ratings, choices) = form();
+                s.tlx(ratings, &choices).unwrap();
+            }
+            Step::Practice { .. } | Step::Trial { .. } => {
+                let is_scored = matches!(step, Step::Trial { .. });
+                let (mut app, name) = s.trial_app().unwrap();
+                // Tracking from the first step on the carried registration: no walk.
+                app.update();
+                assert!(solved(&app), "{name} starts unregistered");
+                let a = app.world().resource::<WorldAlignment>();
+                let est = holospray::convert::iso_to_na(&a.t_ho.unwrap());
+                let off = (est.translation.vector - t_ho.translation.vector).norm() * 1e3;
+                offsets.push(off);
+                let redo = is_scored && scored == 2 && !name.ends_with("run2");
+                if is_scored && scored == 1 {
+                    real_time(&mut app, 0.5, |_| false);
+                    s.pause(app.world_mut()).unwrap();
+                    real_time(&mut app, 0.3, |_| false);
+                    s.resume(app.world_mut()).unwrap();
+                }
+                if redo {
+                    real_time(&mut app, 0.5, |_| false);
+                    app.world_mut().resource_mut::<TrialState>().stop_request =
+                        Some(StopReason::Operator);
+                }
+                holospray_app::run_in_real_time(&mut app);
+                if redo {
+                    s.redo(Some(app.world())).unwrap();
+                } else {
+                    s.trial_ended(app.world(), false).unwrap();
+                    scored += usize::from(is_scored);
+                }
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let session = &s.session;
+    assert_eq!((scored, session.forms.len(), session.calibrations.len()), (18, 6, 3));
+    eprintln!("walks: {walks:.1?} s");
+    // Each walk from nothing: 200 pairs at the headset's 60 Hz take over 3 s.
+    assert!(walks.len() == 3 && walks.iter().all(|w| *w > 3.0), "{walks:?}");
+    // Each calibration as its walk solved it.
+    for (k, q) in session.calibrations.iter().zip(&qualities) {
+        assert_eq!(
+            (k.pairs, k.residual_mm, k.residual_mrad),
+            (q.pairs, q.residual_mm, q.residual_mrad)
+        );
+    }
+    // How far each trial's registration was from the truth when it began. Not held to a bound
+    // here: the walk's clock offset trades with T_ro when the links' latencies move, and a
+    // carried registration can walk off over a session (the crate docs have the figures).
+    let worst = offsets.iter().copied().fold(0f64, f64::max);
+    eprintln!(
+        "registration at each trial's start: first {:.3} mm, last {:.3} mm, worst {worst:.3} mm; \
+         walks' residuals {:?} mm",
+        offsets[0],
+        offsets[offsets.len() - 1],
+        qualities.iter().map(|q| (q.residual_mm * 1e3).round() / 1e3).collect::<Vec<_>>()
+    );
+    let paused = session.attempts.iter().find(|a| a.pauses == 1).expect("the paused trial");
+    assert!(paused.paused_s > 0.25, "{paused:?}");
+    // The files: 6 practice, 18 scored and the superseded run. The robot sweeps the chest:
+    // manual sprays wherever the trigger is held, the assisted modes on the chest's area.
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut lines = trials.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 25);
+    for r in rows.iter().filter(|r| r[col("mode")] == "manual" || r[col("pattern")] == "area") {
+        let emitted: f64 = r[col("volume_emitted_ml")].parse().unwrap();
+        assert!(emitted > 0.0, "nothing sprayed: {r:?}");
+    }
+    let ids: Vec<&str> = rows.iter().map(|r| r[col("calibration_id")]).collect();
+    assert!(ids.contains(&"1") && ids.contains(&"2") && ids.contains(&"3"), "{ids:?}");
+    // Every run's recording replays to its metrics: what came from the hardware is in it.
+    for a in &session.attempts {
+        let rec =
+            holospray_record::Recording::open(&out.join("trials").join(format!("{}.mcap", a.name)));
+        let mut app = holospray_app::TrialSetup::replay(std::sync::Arc::new(rec.unwrap()), None)
+            .and_then(holospray_app::TrialSetup::build_app)
+            .unwrap();
+        run_to_end(&mut app);
+        let (kept, _): (holospray::components::TrialMetrics, serde_json::Value) =
+            serde_json::from_value(a.results.clone().unwrap()).unwrap();
+        assert_eq!(holospray::systems::trial_metrics(app.world()), kept, "{}", a.name);
+    }
+    client.join().unwrap();
+    server.join().unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+}
