@@ -37,9 +37,10 @@ fn walk(app: &mut bevy::app::App) {
     panic!("the walk never solved: {:?}", app.world().resource::<WorldAlignment>().status);
 }
 
-/// Every pair answered with its first subscale; ratings 10, 20, … 60.
-fn form() -> ([f64; 6], Vec<tlx::Subscale>) {
-    ([10.0, 20.0, 30.0, 40.0, 50.0, 60.0], tlx::pairs().iter().map(|p| p.0).collect())
+/// The participant's form: every pair answered with its first subscale; ratings 10, 20, … 60.
+fn submit_form(s: &mut LabSession) {
+    let choices: Vec<tlx::Subscale> = tlx::pairs().iter().map(|p| p.0).collect();
+    s.tlx([10.0, 20.0, 30.0, 40.0, 50.0, 60.0], &choices).unwrap();
 }
 
 /// The type of a CSV cell, for comparing rows: empty, a number, or text.
@@ -100,10 +101,7 @@ fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was
             }
             Step::Break { .. } => s.next(false).unwrap(),
             Step::Placement { .. } => s.next(true).unwrap(),
-            Step::Tlx { .. } => {
-                let (ratings, choices) = form();
-                s.tlx(ratings, &choices).unwrap();
-            }
+            Step::Tlx { .. } => submit_form(&mut s),
             Step::Practice { .. } | Step::Trial { .. } => {
                 let is_scored = matches!(step, Step::Trial { .. });
                 let (mut app, name) = s.trial_app().unwrap();
@@ -381,10 +379,7 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
                 }
                 s.next(matches!(step, Step::Placement { .. })).unwrap();
             }
-            Step::Tlx { .. } => {
-                let (ratings, choices) = form();
-                s.tlx(ratings, &choices).unwrap();
-            }
+            Step::Tlx { .. } => submit_form(&mut s),
             Step::Practice { .. } | Step::Trial { .. } => {
                 let is_scored = matches!(step, Step::Trial { .. });
                 let (mut app, name) = s.trial_app().unwrap();
