@@ -6,7 +6,22 @@
 /// drifting at 50 ppm is 3 ms off at most before the next window takes it up.
 pub const WINDOW_S: f64 = 60.0;
 
+use std::sync::LazyLock;
 use std::time::{Duration, Instant};
+
+/// The process's epoch for wall-clock seconds ([`wall_seconds`]).
+static EPOCH: LazyLock<Instant> = LazyLock::new(Instant::now);
+
+/// `at` in seconds of the process's wall clock (from an epoch taken once per process): the
+/// clock a link's [`ClockSync`] maps its source onto, so that the mapping outlives a trial.
+#[must_use]
+pub fn wall_seconds(at: Instant) -> f64 {
+    let epoch = *EPOCH;
+    match at.checked_duration_since(epoch) {
+        Some(d) => d.as_secs_f64(),
+        None => -epoch.duration_since(at).as_secs_f64(),
+    }
+}
 
 /// A change of offset larger than this is a clock that jumped, not latency, seconds.
 pub const JUMP_S: f64 = 1.0;
@@ -62,17 +77,11 @@ impl ClockSync {
     }
 
     /// The reports one step took, each stamped `t_source` and read off its connection at
-    /// `arrived`, put on the simulation clock by `wall`: observed, and the one offset to map
-    /// them all by (so a batch keeps its spacing); 0 before any report.
-    pub fn observe_batch(
-        &mut self,
-        reports: impl IntoIterator<Item = (f64, Instant)>,
-        wall: &WallAnchor,
-    ) -> f64 {
+    /// `arrived`, on the process's wall clock ([`wall_seconds`]): observed, and the one offset
+    /// to map them all by (so a batch keeps its spacing); 0 before any report.
+    pub fn observe_batch(&mut self, reports: impl IntoIterator<Item = (f64, Instant)>) -> f64 {
         for (t_source, arrived) in reports {
-            if let Some(t) = wall.sim_time(arrived) {
-                self.observe(t_source, t);
-            }
+            self.observe(t_source, wall_seconds(arrived));
         }
         self.current.unwrap_or(0.0)
     }
@@ -151,12 +160,15 @@ impl WallAnchor {
     /// any step, none).
     #[must_use]
     pub fn sim_time(&self, at: Instant) -> Option<f64> {
-        let zero = self.current?;
-        let t = match at.checked_duration_since(zero) {
-            Some(d) => d.as_secs_f64(),
-            None => -zero.duration_since(at).as_secs_f64(),
-        };
-        Some(t.min(self.last_t))
+        self.sim_time_of_wall(wall_seconds(at))
+    }
+
+    /// A time on the process's wall clock ([`wall_seconds`]) on the simulation clock, no
+    /// later than the last step (before any step, none).
+    #[must_use]
+    pub fn sim_time_of_wall(&self, wall_s: f64) -> Option<f64> {
+        let zero = wall_seconds(self.current?);
+        Some((wall_s - zero).min(self.last_t))
     }
 }
 
@@ -196,8 +208,9 @@ mod tests {
         assert!((a.sim_time(ms(3000)).unwrap() - 2.8).abs() < 1e-9);
         // Nothing is put after the last step.
         assert!((a.sim_time(ms(9000)).unwrap() - 3.99).abs() < 1e-9);
+        // A link's mapping is onto the wall clock; the anchor takes it to the trial's.
         let mut c = ClockSync::new(WINDOW_S);
-        let off = c.observe_batch([(10.0, ms(3000))], &a);
-        assert!((off - 7.2).abs() < 1e-9, "{off}");
+        let off = c.observe_batch([(10.0, ms(3000))]);
+        assert!((a.sim_time_of_wall(10.0 - off).unwrap() - 2.8).abs() < 1e-9, "{off}");
     }
 }

@@ -425,9 +425,11 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
             (q.pairs, q.residual_mm, q.residual_mrad)
         );
     }
-    // How far each trial's registration was from the truth when it began. Not held to a bound
-    // here: the walk's clock offset trades with T_ro when the links' latencies move, and a
-    // carried registration can walk off over a session (the crate docs have the figures).
+    // How far each trial's registration was from the truth when it began. The first walk's is
+    // not held to a bound here: the links' clock mappings are seconds old then, and the walk's
+    // clock offset trades with T_ro (measured up to 2.7 mm; the app crate's docs). A minute in,
+    // the mappings have settled: the last trial's, carried over 9 trials from the third walk,
+    // measured 0.02–0.07 mm.
     let worst = offsets.iter().copied().fold(0f64, f64::max);
     eprintln!(
         "registration at each trial's start: first {:.3} mm, last {:.3} mm, worst {worst:.3} mm; \
@@ -436,6 +438,7 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
         offsets[offsets.len() - 1],
         qualities.iter().map(|q| (q.residual_mm * 1e3).round() / 1e3).collect::<Vec<_>>()
     );
+    assert!(offsets[offsets.len() - 1] < 0.5, "{offsets:?}");
     let paused = session.attempts.iter().find(|a| a.pauses == 1).expect("the paused trial");
     assert!(paused.paused_s > 0.25, "{paused:?}");
     // The files: 6 practice, 18 scored and the superseded run. The robot sweeps the chest:

@@ -96,8 +96,6 @@ pub struct HeadsetLink {
     last_status_t: f64,
     /// What happened, for the log: `(time, text)`.
     pub log: Vec<(f64, String)>,
-    /// The primary's clock against the trial's, by its poses' arrivals (a remote transport).
-    sync: holospray::domain::clock_sync::ClockSync,
 }
 
 /// The window over which a headset's clock offset is taken (the fastest arrival in it), s:
@@ -181,7 +179,6 @@ impl Plugin for HeadsetLinkPlugin {
             last_texel_t: f64::NEG_INFINITY,
             last_status_t: f64::NEG_INFINITY,
             log: Vec::new(),
-            sync: holospray::domain::clock_sync::ClockSync::new(HEADSET_CLOCK_WINDOW_S),
         });
         app.add_systems(
             FixedUpdate,
@@ -244,11 +241,13 @@ pub fn receive(
         .map(|client| Event::Joined { client, peer: already.clone() })
         .chain(link.transport.events())
         .collect();
-    // A device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
-    // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
-    let offset = if link.transport.remote() {
+    // A device's clock onto the wall clock by arrival (as the mocap's), by the transport (its
+    // mapping outlives the trial); one offset for the step's poses, so a batch keeps its
+    // spacing; then onto the trial's clock.
+    let remote = link.transport.remote();
+    let offset = if remote {
         let primary = link.primary;
-        let poses = events.iter().filter_map(|e| match e {
+        let mut poses = events.iter().filter_map(|e| match e {
             Event::Pose { client, t, arrived, .. }
                 if primary.is_none() || primary == Some(*client) =>
             {
@@ -256,7 +255,7 @@ pub fn receive(
             }
             _ => None,
         });
-        link.sync.observe_batch(poses, &wall.0)
+        link.transport.map_clock(&mut poses)
     } else {
         0.0
     };
@@ -297,7 +296,12 @@ pub fn receive(
                     translation: Vec3::from_array(pose.p).into(),
                     rotation: Quat::from_array(pose.q).normalize(),
                 };
-                let t_source = t_client - offset;
+                let t_source = if remote {
+                    let Some(t) = wall.0.sim_time_of_wall(t_client - offset) else { continue };
+                    t
+                } else {
+                    t_client
+                };
                 for mut inbox in &mut headsets {
                     if inbox.samples.back().is_some_and(|s| s.t_source >= t_source) {
                         continue; // out of order: dropped
@@ -491,8 +495,6 @@ pub struct Hl2ssState {
     /// The mannequin's pose smoothed over [`RUS_MANNEQUIN_TAU_S`]: the patches are placed from
     /// it, so the motion capture's noise on a still mannequin does not move 700 objects.
     mannequin: Option<Isometry3d>,
-    /// The device's clock against the trial's, by its head poses' arrivals.
-    sync: holospray::domain::clock_sync::ClockSync,
 }
 
 impl Hl2ssState {
@@ -534,7 +536,6 @@ impl Plugin for Hl2ssPlugin {
             last_atlas_t: f64::NEG_INFINITY,
             atlas_stale: true,
             mannequin: None,
-            sync: holospray::domain::clock_sync::ClockSync::new(HEADSET_CLOCK_WINDOW_S),
         })
         .add_systems(
             FixedUpdate,
@@ -559,10 +560,10 @@ fn hl2ss_receive(
     // The device's clock onto the trial's, by arrival (as the mocap's): each pose's arrival on
     // the trial's clock; one offset for the step's poses, so a batch keeps its spacing.
     let heads = state.link.heads();
-    let offset = state.sync.observe_batch(heads.iter().map(|h| (h.0, h.3)), &wall.0);
+    let offset = state.link.map_clock(&heads);
     for (t_device, p, q, _) in heads {
         state.heads_in += 1;
-        let t_source = t_device - offset;
+        let Some(t_source) = wall.0.sim_time_of_wall(t_device - offset) else { continue };
         let pose = Isometry3d {
             translation: Vec3::from_array(p).into(),
             rotation: Quat::from_array(q).normalize(),

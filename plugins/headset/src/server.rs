@@ -86,6 +86,8 @@ pub struct Server {
     pub tls: bool,
     shared: Arc<Shared>,
     accept: Option<std::thread::JoinHandle<()>>,
+    /// The primary client's clock on the process's wall clock ([`Transport::map_clock`]).
+    clock: Mutex<holospray::domain::clock_sync::ClockSync>,
 }
 
 impl Server {
@@ -114,7 +116,10 @@ impl Server {
                     }
                 }
             })?;
-        Ok(Self { addr, tls, shared, accept: Some(accept) })
+        let clock = Mutex::new(holospray::domain::clock_sync::ClockSync::new(
+            holospray::domain::clock_sync::WINDOW_S,
+        ));
+        Ok(Self { addr, tls, shared, accept: Some(accept), clock })
     }
 
     /// Texel broadcasts so far (a client that joined before them has its `seq` = 1 + this).
@@ -124,6 +129,13 @@ impl Server {
 }
 
 impl Transport for Server {
+    fn map_clock(&self, poses: &mut dyn Iterator<Item = (f64, std::time::Instant)>) -> f64 {
+        match self.clock.lock() {
+            Ok(mut c) => c.observe_batch(poses),
+            Err(_) => 0.0,
+        }
+    }
+
     fn events(&self) -> Vec<Event> {
         self.shared.events.lock().map(|mut q| q.drain(..).collect()).unwrap_or_default()
     }

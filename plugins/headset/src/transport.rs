@@ -66,4 +66,12 @@ pub trait Transport: Send + Sync {
     fn remote(&self) -> bool {
         true
     }
+    /// The primary client's clock on the process's wall clock, by its poses' arrivals (a
+    /// remote transport's): kept by the transport, so that every trial on it maps the clock
+    /// the same way. The offset after observing `poses` (`(t_client, arrived)`).
+    fn map_clock(&self, poses: &mut dyn Iterator<Item = (f64, std::time::Instant)>) -> f64 {
+        let mut c =
+            holospray::domain::clock_sync::ClockSync::new(holospray::domain::clock_sync::WINDOW_S);
+        c.observe_batch(poses)
+    }
 }

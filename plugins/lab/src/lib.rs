@@ -35,7 +35,6 @@ pub struct VrpnState {
     pub link: Arc<vrpn_link::VrpnLink>,
     pub bodies: Vec<String>,
     targets: Vec<Option<Entity>>,
-    sync: vrpn::ClockSync,
     last_t: Vec<f64>,
     /// Samples handed to the bodies, and those dropped as out of order after the clock move.
     pub samples_in: u64,
@@ -45,7 +44,8 @@ pub struct VrpnState {
     pub reports_taken: u64,
     /// Reports of a tracker whose body is not in the trial.
     pub without_body: u64,
-    /// The source clock's offset now (source time − trial time), s.
+    /// The source clock's offset now onto the process's wall clock (source time − wall
+    /// seconds, `clock_sync::wall_seconds`), s.
     pub clock_offset: Option<f64>,
     /// Per tracker, the newest sample handed to its body: its time on the server's clock and
     /// when it was read off the socket (for the latency figures).
@@ -59,7 +59,6 @@ impl Plugin for VrpnPlugin {
             link: self.link.clone(),
             bodies: self.bodies.clone(),
             targets: vec![None; n],
-            sync: vrpn::ClockSync::new(holospray::domain::clock_sync::WINDOW_S),
             last_t: vec![f64::NEG_INFINITY; n],
             samples_in: 0,
             out_of_order: 0,
@@ -98,11 +97,12 @@ pub fn vrpn_ingest(
     let state = &mut *state;
     for r in state.link.take() {
         state.reports_taken += 1;
-        // When it arrived, on the trial's clock (however late this step runs).
-        let Some(t_arrival) = wall.sim_time(r.arrived) else { continue };
-        let offset = state.sync.observe(r.t_source, t_arrival);
+        // The server's clock onto the wall clock by the link (its mapping outlives the trial),
+        // then onto the trial's (however late this step runs).
+        let offset = state.link.map_clock(r.t_source, r.arrived);
+        let Some(t) = wall.0.sim_time_of_wall(r.t_source - offset) else { continue };
         state.clock_offset = Some(offset);
-        let t = seconds_from_ns(((r.t_source - offset) * 1e9).round() as i64);
+        let t = seconds_from_ns((t * 1e9).round() as i64);
         let Some(Some(e)) = state.targets.get(r.index) else {
             state.without_body += 1;
             continue;

@@ -85,6 +85,9 @@ pub struct VrpnLink {
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<()>>,
     pub config: VrpnLinkConfig,
+    /// The server's clock on the process's wall clock, by the reports' arrivals: kept by the
+    /// link, so that every trial on it maps the clock the same way.
+    clock: Mutex<holospray::domain::clock_sync::ClockSync>,
 }
 
 impl VrpnLink {
@@ -99,7 +102,21 @@ impl VrpnLink {
         let (s, c) = (shared.clone(), config.clone());
         let thread =
             std::thread::Builder::new().name("vrpn".into()).spawn(move || run(&s, &c)).ok();
-        Self { shared, thread, config }
+        let clock = Mutex::new(holospray::domain::clock_sync::ClockSync::new(
+            holospray::domain::clock_sync::WINDOW_S,
+        ));
+        Self { shared, thread, config, clock }
+    }
+
+    /// A report stamped `t_source` (the server's clock) read off the socket at `arrived`:
+    /// observed, and the offset that takes the server's clock onto the process's wall clock
+    /// now ([`holospray::domain::clock_sync::wall_seconds`]).
+    pub fn map_clock(&self, t_source: f64, arrived: Instant) -> f64 {
+        let wall = holospray::domain::clock_sync::wall_seconds(arrived);
+        match self.clock.lock() {
+            Ok(mut c) => c.observe(t_source, wall),
+            Err(_) => t_source - wall,
+        }
     }
 
     /// Reports since the last call, in arrival order.

@@ -162,6 +162,9 @@ struct Shared {
 /// The running link (its threads stop when dropped).
 pub struct Hl2ssLink {
     shared: Arc<Shared>,
+    /// The device's clock on the process's wall clock, by its head poses' arrivals: kept by
+    /// the link, so that every trial on it maps the clock the same way.
+    clock: std::sync::Mutex<holospray::domain::clock_sync::ClockSync>,
 }
 
 impl Hl2ssLink {
@@ -179,7 +182,19 @@ impl Hl2ssLink {
         let _ = std::thread::Builder::new()
             .name("hl2ss-rus".into())
             .spawn(move || scene_thread(&s, &config));
-        Self { shared }
+        let clock = std::sync::Mutex::new(holospray::domain::clock_sync::ClockSync::new(
+            holospray::domain::clock_sync::WINDOW_S,
+        ));
+        Self { shared, clock }
+    }
+
+    /// The offset that takes the device's clock onto the process's wall clock, after
+    /// observing `heads` (their times and arrivals).
+    pub fn map_clock(&self, heads: &[HeadSample]) -> f64 {
+        match self.clock.lock() {
+            Ok(mut c) => c.observe_batch(heads.iter().map(|h| (h.0, h.3))),
+            Err(_) => 0.0,
+        }
     }
 
     /// Head samples since the last call.
