@@ -72,6 +72,14 @@ pub fn now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
+/// What a run's `Attempt::results` keeps: its metrics and the simulated participant's traits.
+fn results_of(world: &World) -> Result<serde_json::Value, String> {
+    let metrics = holospray::systems::trial_metrics(world);
+    let traits = world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits);
+    serde_json::to_value((metrics, traits))
+        .map_err(|e| format!("the trial's results cannot be kept: {e}"))
+}
+
 /// The study a session of `participants` with `seed` belongs to.
 #[must_use]
 pub fn study_id(participants: u32, seed: u64) -> StudyId {
@@ -134,9 +142,45 @@ impl LabSession {
         }
         std::fs::create_dir_all(config.out.join("trials"))
             .map_err(|e| format!("cannot create {}: {e}", config.out.display()))?;
-        let s = Self { session, config, specs, scenes, registration: None };
+        let mut s = Self { session, config, specs, scenes, registration: None };
+        s.replay_interrupted();
         s.save()?;
         Ok((s, interrupted))
+    }
+
+    /// The runs a crash or a closed window cut off, their results taken from their recordings
+    /// replayed as far as they went (so `trials.csv` has their rows, marked `interrupted`). A
+    /// recording that cannot be read leaves its run without a row, said on the terminal.
+    fn replay_interrupted(&mut self) {
+        let cut: Vec<usize> = (0..self.session.attempts.len())
+            .filter(|&i| {
+                let a = &self.session.attempts[i];
+                a.status == AttemptStatus::Interrupted && a.results.is_none()
+            })
+            .collect();
+        for i in cut {
+            let name = self.session.attempts[i].name.clone();
+            let path = self.config.out.join("trials").join(format!("{name}.mcap"));
+            let replayed = holospray_record::Recording::open(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|rec| {
+                    let mut app = TrialSetup::replay(std::sync::Arc::new(rec), None)
+                        .and_then(TrialSetup::build_app)
+                        .map_err(|e| e.to_string())?;
+                    crate::run_to_end(&mut app);
+                    results_of(app.world())
+                });
+            match replayed {
+                Ok(value) => {
+                    let _ = self.session.set_results(i, value);
+                }
+                Err(e) => eprintln!(
+                    "holospray: the interrupted run {name} has no row in trials.csv: its \
+                     recording {} could not be replayed ({e})",
+                    path.display()
+                ),
+            }
+        }
     }
 
     /// The step the session is at (`None`: the end).
@@ -312,10 +356,7 @@ impl LabSession {
 
     fn keep_results(&mut self, world: &World) -> Result<(), String> {
         let Some(r) = self.session.running() else { return Err("no trial is running".into()) };
-        let metrics = holospray::systems::trial_metrics(world);
-        let traits = world.get_resource::<holospray_sim::SimParticipant>().map(|p| p.0.traits);
-        let value = serde_json::to_value((metrics, traits))
-            .map_err(|e| format!("the trial's results cannot be kept: {e}"))?;
+        let value = results_of(world)?;
         self.session.set_results(r, value).map_err(|e| e.to_string())?;
         if let Some(reg) = Registration::of(world) {
             self.registration = Some(reg);
@@ -341,10 +382,31 @@ impl LabSession {
         self.save()
     }
 
-    /// Resumes the paused trial in `world`.
+    /// Resumes the paused trial in `world` (and the wearer's prompt is the trial's again).
     pub fn resume(&mut self, world: &mut World) -> Result<(), String> {
         self.session.resume(now()).map_err(|e| e.to_string())?;
         world.resource_mut::<TrialState>().paused = false;
+        if let Some(step) = self.current() {
+            let text = holospray::domain::session::prompt(&step, &self.session.plan);
+            world.insert_resource(holospray::components::HeadsetPrompt(Some(text)));
+        }
+        self.save()
+    }
+
+    /// Follows the running trial's app after its frame: a pause it made itself (tracking
+    /// lost, `mocap.stale_pause_s`) becomes the session's, with a note, and the wearer is told.
+    pub fn follow(&mut self, world: &mut World) -> Result<(), String> {
+        let lost = world.get_resource::<holospray::components::TrackingWatch>();
+        if !lost.is_some_and(|w| w.paused_trial) || self.session.paused() {
+            return Ok(());
+        }
+        if self.session.running().is_none() {
+            return Ok(());
+        }
+        self.session.pause(now()).map_err(|e| e.to_string())?;
+        self.session.note("paused: tracking lost").map_err(|e| e.to_string())?;
+        let text = "Tracking lost: the trial is paused. Stay where you are.".to_string();
+        world.insert_resource(holospray::components::HeadsetPrompt(Some(text)));
         self.save()
     }
 

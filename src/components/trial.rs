@@ -57,6 +57,18 @@ impl WallClock {
     }
 }
 
+/// Tracking lost: since when the robot or the mannequin has been stale, and whether the trial
+/// was paused for it (until the researcher resumes it).
+#[derive(Resource, Debug, Clone, Default, PartialEq)]
+pub struct TrackingWatch {
+    /// Simulation time the current stale spell began (none while tracked).
+    pub stale_since: Option<f64>,
+    /// The trial is paused because tracking was lost.
+    pub paused_trial: bool,
+    /// Times the trial was paused for it.
+    pub pauses: u32,
+}
+
 /// Why a trial ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -217,6 +217,9 @@ pub struct MocapConfig {
     pub dropout_mean_s: f64,
     /// A body with no sample newer than this is stale (its valve closes), seconds.
     pub max_gap_s: f64,
+    /// A running trial whose robot or mannequin has been stale this long is paused, for the
+    /// researcher to resume once tracking is back, seconds (0: never).
+    pub stale_pause_s: f64,
 }
 
 /// The simulated headset: its own drifting world frame, noise, clock and rate, and the hidden
@@ -466,6 +469,7 @@ impl Default for MocapConfig {
             dropout_probability: 0.002,
             dropout_mean_s: 0.03,
             max_gap_s: 0.1,
+            stale_pause_s: 2.0,
         }
     }
 }

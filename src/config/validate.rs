@@ -45,6 +45,12 @@ impl Config {
         for k in 0..3 {
             positive("placement.object_size_m", pl.object_size_m[k]);
         }
+        if !(self.mocap.stale_pause_s.is_finite() && self.mocap.stale_pause_s >= 0.0) {
+            problems.push(format!(
+                "mocap.stale_pause_s must be 0 (never) or a time in seconds (it is {})",
+                self.mocap.stale_pause_s
+            ));
+        }
         if pl.object.is_empty() || ["robot", "mannequin", "headset"].contains(&pl.object.as_str()) {
             problems.push(format!(
                 "placement.object must name a body of its own, not empty nor robot, mannequin or \

@@ -12,6 +12,36 @@ pub fn advance_clock(mut clock: ResMut<TrialClock>, mut wall: ResMut<WallClock>)
     wall.0.observe(std::time::Instant::now(), clock.t());
 }
 
+/// Pauses a running trial whose robot or mannequin has been lost (tracked, then stale) for
+/// `mocap.stale_pause_s`
+/// (after the poses, so the pause holds this step's valve shut, live and replayed alike); the
+/// researcher resumes it. A resume while still stale pauses again one such spell later.
+pub fn pause_when_tracking_lost(
+    clock: Res<TrialClock>,
+    config: Res<RunConfig>,
+    mut state: ResMut<TrialState>,
+    mut watch: ResMut<TrackingWatch>,
+    bodies: Query<&Tracking, Or<(With<Robot>, With<Mannequin>)>>,
+) {
+    let after = config.0.mocap.stale_pause_s;
+    let t = clock.t();
+    if !state.paused {
+        watch.paused_trial = false;
+    }
+    // Lost: tracked once, stale now (a body never tracked, a static mannequin, is not lost).
+    if !bodies.iter().any(|b| b.stale && b.last_sample_t.is_some()) {
+        watch.stale_since = None;
+        return;
+    }
+    let since = *watch.stale_since.get_or_insert(t);
+    if after > 0.0 && state.phase == TrialPhase::Running && !state.paused && t - since >= after {
+        state.paused = true;
+        watch.paused_trial = true;
+        watch.pauses += 1;
+        watch.stale_since = Some(t);
+    }
+}
+
 /// Notes what arrived this step in each body's inboxes (before they are consumed).
 pub fn note_arrivals(mut bodies: Query<(&PoseSamples, Option<&HeadsetPose>, &mut Arrivals)>) {
     for (inbox, headset, mut arrivals) in &mut bodies {

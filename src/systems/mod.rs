@@ -4,7 +4,8 @@
 //!
 //! 1. [`FrameSystems::Ingest`] — advance the clock ([`IngestSystems::Clock`]), let the sources
 //!    deliver samples ([`IngestSystems::Sources`]: simulated, replayed or live), interpolate them
-//!    to the step time ([`IngestSystems::Poses`]).
+//!    to the step time and pause a trial whose tracking has been lost for
+//!    `mocap.stale_pause_s` ([`IngestSystems::Poses`]).
 //! 2. [`FrameSystems::Calibrate`] — keep the headset registered (calibration plugin).
 //! 3. [`FrameSystems::Assist`] — the active assistance mode sets the valve and the gantry
 //!    set-point ([`AssistSystems::Mode`]); the core then enforces the gantry's travel and speed
@@ -22,7 +23,9 @@ mod scene;
 mod score;
 
 pub use assist::{AssistAppExt, apply_limits, assist_is, nozzle_world_pose};
-pub use ingest::{advance_clock, apply_pose_samples, interpolate_pose, note_arrivals};
+pub use ingest::{
+    advance_clock, apply_pose_samples, interpolate_pose, note_arrivals, pause_when_tracking_lost,
+};
 pub use present::update_texel_colours;
 pub use scene::{
     HEADSET_ID, MANNEQUIN_ID, ROBOT_ID, VALIDATION_ID, spawn_headset, spawn_scene,
@@ -95,6 +98,7 @@ impl Plugin for HolosprayCorePlugin {
         app.insert_resource(Time::<Fixed>::from_duration(std::time::Duration::from_secs_f64(dt)))
             .insert_resource(TrialClock { step: 0, dt })
             .init_resource::<WallClock>()
+            .init_resource::<TrackingWatch>()
             .insert_resource(TrialState {
                 phase: TrialPhase::Running,
                 stop_request: None,
@@ -147,7 +151,9 @@ impl Plugin for HolosprayCorePlugin {
                 FixedUpdate,
                 (
                     advance_clock.in_set(IngestSystems::Clock),
-                    (note_arrivals, apply_pose_samples).chain().in_set(IngestSystems::Poses),
+                    (note_arrivals, apply_pose_samples, pause_when_tracking_lost)
+                        .chain()
+                        .in_set(IngestSystems::Poses),
                     apply_limits.in_set(AssistSystems::Limits),
                     (count_paused_time, update_dose_mirror, update_task_score, update_trial_phase)
                         .chain()
