@@ -39,17 +39,7 @@ fn live_app(c: &Config) -> bevy::app::App {
 
 /// Steps `app` at about real time for `seconds`.
 fn run_for(app: &mut bevy::app::App, seconds: f64) {
-    let dt = app.world().resource::<TrialClock>().dt;
-    let start = Instant::now();
-    let mut steps = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
-        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
-            app.update();
-            steps += 1;
-        } else {
-            std::thread::sleep(Duration::from_micros(300));
-        }
-    }
+    crate::scripted_lab::real_time(app, seconds, |_| false);
 }
 
 fn body_pose(app: &mut bevy::app::App, name: &str) -> (Pose, Tracking) {

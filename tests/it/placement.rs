@@ -527,15 +527,7 @@ fn live_a_webxr_headset_is_calibrated_against_its_marker_and_the_check_runs_regi
         panic!("not tracking from the start: {:?}", a.status)
     };
     assert!(a.t_ho.is_some() && a.quality.solved_at_s.is_some_and(|t| t < 0.0), "{a:?}");
-    let (start, mut steps) = (Instant::now(), 0u64);
-    while start.elapsed() < Duration::from_secs(3) {
-        if steps as f64 * dt > start.elapsed().as_secs_f64() {
-            std::thread::sleep(Duration::from_micros(300));
-            continue;
-        }
-        app.update();
-        steps += 1;
-    }
+    crate::scripted_lab::real_time(&mut app, 3.0, |_| false);
     let a = app.world().resource::<WorldAlignment>().clone();
     let CalibrationStatus::Tracking { samples: after } = a.status else { panic!("{:?}", a.status) };
     let est = holospray::convert::iso_to_na(&a.t_ho.unwrap());

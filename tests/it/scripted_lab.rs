@@ -93,6 +93,25 @@ pub fn webxr_headset(
     })
 }
 
+/// Steps `app` at about real time for `seconds`, or until `done`.
+pub fn real_time(
+    app: &mut bevy::app::App,
+    seconds: f64,
+    mut done: impl FnMut(&bevy::app::App) -> bool,
+) {
+    let dt = app.world().resource::<holospray::components::TrialClock>().dt;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    while start.elapsed().as_secs_f64() < seconds && !done(app) {
+        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
+            app.update();
+            steps += 1;
+        } else {
+            std::thread::sleep(Duration::from_micros(300));
+        }
+    }
+}
+
 /// The firmware on a pty in this process (what `holospray-robot-emu` runs).
 pub struct Emulator {
     pub input: std::sync::mpsc::Sender<String>,

@@ -267,25 +267,6 @@ fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Steps `app` at about real time for `seconds`, or until `done`.
-fn real_time(
-    app: &mut bevy::app::App,
-    seconds: f64,
-    mut done: impl FnMut(&bevy::app::App) -> bool,
-) {
-    let dt = app.world().resource::<holospray::components::TrialClock>().dt;
-    let start = std::time::Instant::now();
-    let mut steps = 0u64;
-    while start.elapsed().as_secs_f64() < seconds && !done(app) {
-        if steps as f64 * dt <= start.elapsed().as_secs_f64() {
-            app.update();
-            steps += 1;
-        } else {
-            std::thread::sleep(std::time::Duration::from_micros(300));
-        }
-    }
-}
-
 /// The same session on the lab's sources, in real time: the tests' VRPN server moving the
 /// robot across the chest and the headset's marker along a walk of the tests' own, the robot's
 /// firmware on a pty holding the trigger, and the headset's browser over WebXR on its own clock.
@@ -293,7 +274,7 @@ fn real_time(
 /// each, 6 forms, a pause, a redo; every recording replays to its metrics.
 #[test]
 fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_step() {
-    use crate::scripted_lab::{Emulator, head, truth, webxr_headset, z_up};
+    use crate::scripted_lab::{Emulator, head, real_time, truth, webxr_headset, z_up};
     use crate::vrpn_server::serve_vrpn_at;
     use holospray_app::RealHeadset;
     use std::sync::atomic::{AtomicBool, Ordering};

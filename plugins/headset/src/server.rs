@@ -117,7 +117,7 @@ impl Server {
                 }
             })?;
         let clock = Mutex::new(holospray::domain::clock_sync::ClockSync::new(
-            holospray::domain::clock_sync::WINDOW_S,
+            crate::HEADSET_CLOCK_WINDOW_S,
         ));
         Ok(Self { addr, tls, shared, accept: Some(accept), clock })
     }

@@ -68,10 +68,9 @@ pub trait Transport: Send + Sync {
     }
     /// The primary client's clock on the process's wall clock, by its poses' arrivals (a
     /// remote transport's): kept by the transport, so that every trial on it maps the clock
-    /// the same way. The offset after observing `poses` (`(t_client, arrived)`).
-    fn map_clock(&self, poses: &mut dyn Iterator<Item = (f64, std::time::Instant)>) -> f64 {
-        let mut c =
-            holospray::domain::clock_sync::ClockSync::new(holospray::domain::clock_sync::WINDOW_S);
-        c.observe_batch(poses)
+    /// the same way. The offset after observing `poses` (`(t_client, arrived)`); an
+    /// in-process transport, whose clients report on the simulation's clock, has none (0).
+    fn map_clock(&self, _poses: &mut dyn Iterator<Item = (f64, std::time::Instant)>) -> f64 {
+        0.0
     }
 }

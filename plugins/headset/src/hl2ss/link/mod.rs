@@ -183,7 +183,7 @@ impl Hl2ssLink {
             .name("hl2ss-rus".into())
             .spawn(move || scene_thread(&s, &config));
         let clock = std::sync::Mutex::new(holospray::domain::clock_sync::ClockSync::new(
-            holospray::domain::clock_sync::WINDOW_S,
+            crate::HEADSET_CLOCK_WINDOW_S,
         ));
         Self { shared, clock }
     }
