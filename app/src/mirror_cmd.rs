@@ -109,16 +109,7 @@ pub fn source_switch(
             Ok((trial_factory(base.clone(), options), setup))
         }
         TrialSource::Live => {
-            if base.lab.vrpn.is_none() && base.lab.robot.is_none() {
-                return Err("no [lab] in the configuration: start the mirror with --config \
-                            lab.toml (plugins/lab/README.md)"
-                    .into());
-            }
-            if matches!(options.headset, SimHeadset::Simulated) && base.lab.vrpn.is_some() {
-                return Err("the live motion capture needs a real headset: start the mirror \
-                            with --headset webxr or hl2ss, or --no-headset"
-                    .into());
-            }
+            live_sources(&base, &options.headset)?;
             let links = {
                 let mut l = lab.lock().map_err(|_| "the lab links are unusable".to_string())?;
                 l.get_or_insert_with(|| crate::lab_links(&base)).clone()
@@ -141,6 +132,22 @@ pub fn source_switch(
             Ok((replay_factory(std::sync::Arc::new(rec), options.rerun.clone()), setup))
         }
     })
+}
+
+/// Whether the lab's sources can be used with `headset`: a `[lab]` in the configuration, and
+/// a real headset (or none) beside a real motion capture.
+pub fn live_sources(base: &Config, headset: &SimHeadset) -> Result<(), String> {
+    if base.lab.vrpn.is_none() && base.lab.robot.is_none() {
+        return Err("no [lab] in the configuration: start the mirror with --config lab.toml \
+                    (plugins/lab/README.md)"
+            .into());
+    }
+    if matches!(headset, SimHeadset::Simulated) && base.lab.vrpn.is_some() {
+        return Err("the live motion capture needs a real headset: start the mirror with \
+                    --headset webxr or hl2ss, or --no-headset"
+            .into());
+    }
+    Ok(())
 }
 
 /// Builds each trial as `simulate` would (same plugins, same seed → same trial).
@@ -254,209 +261,97 @@ pub fn check_display(display: &str) -> Result<(), String> {
     }
 }
 
-/// A study run in the mirror ([`holospray_mirror::study`]): the study runner's plan, trials
-/// built as `holospray study` builds them (recorded to `DIR/trials/`, the same file names),
-/// results in `DIR/trials.csv` (the study runner's columns, with the NASA-TLX filled in),
-/// `DIR/tlx.csv` (every pairwise choice) and `DIR/summary.csv`, rewritten after every trial and
-/// every form. Rows of participants not run in this session (an earlier session's, in the same
-/// folder) are kept.
-pub struct MirrorStudy {
-    base: Config,
-    scenes: Vec<crate::Scene>,
-    specs: Vec<crate::study::TrialSpec>,
-    listed: Vec<holospray_mirror::study::StudyTrial>,
-    seed: u64,
-    out: PathBuf,
-    record: bool,
-    rerun: Option<holospray_rerun::RerunSink>,
-    desk: bool,
-    rows: Vec<Option<crate::study::TrialRow>>,
-    tlx: crate::study::TlxAnswers,
-    /// Earlier sessions' lines of trials.csv and tlx.csv (other participants).
-    kept_trials: Vec<String>,
-    kept_tlx: Vec<String>,
-}
-
-impl MirrorStudy {
-    /// Participants `first..participants` of a study of `participants` with `seed`.
-    pub fn new(
-        base: &Config,
-        participants: u32,
-        first: u32,
-        seed: u64,
-        out: PathBuf,
-        options: &MirrorOptions,
-        desk: bool,
-    ) -> Result<Self, String> {
-        use crate::study::{MODES, plan};
-        if first >= participants {
-            return Err(format!(
-                "--participant {} is not in a study of {participants} (1 to {participants})",
-                first + 1
-            ));
-        }
-        let specs: Vec<_> = plan(participants, seed, &MODES)
-            .into_iter()
-            .filter(|s| s.participant >= first)
-            .collect();
-        let mut scenes = Vec::new();
-        for pattern in holospray::domain::mask::BUILTIN_PATTERNS {
-            let mut c = base.clone();
-            c.target.pattern = pattern.into();
-            scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
-        }
-        let listed = specs
-            .iter()
-            .enumerate()
-            .map(|(i, s)| holospray_mirror::study::StudyTrial {
-                participant: s.participant,
-                mode: s.mode.clone(),
-                pattern: s.pattern.clone(),
-                tlx_after: specs
-                    .get(i + 1)
-                    .is_none_or(|n| n.participant != s.participant || n.mode != s.mode),
-            })
-            .collect();
-        std::fs::create_dir_all(&out)
-            .map_err(|e| format!("cannot create the study folder {}: {e}", out.display()))?;
-        let running: Vec<u32> = (first..participants).collect();
-        let empty = crate::study::trials_csv(&[], &Default::default());
-        let kept_trials = kept_lines(&out.join("trials.csv"), empty.trim_end(), &running)?;
-        let tlx_header = crate::study::tlx_csv(&Default::default());
-        let kept_tlx = kept_lines(&out.join("tlx.csv"), tlx_header.trim_end(), &running)?;
-        let n = specs.len();
-        Ok(Self {
-            base: base.clone(),
-            scenes,
-            specs,
-            listed,
-            seed,
-            out,
-            record: options.record_dir.is_some(),
-            rerun: options.rerun.clone(),
-            desk,
-            rows: vec![None; n],
-            tlx: Default::default(),
-            kept_trials,
-            kept_tlx,
-        })
-    }
-
-    /// Writes trials.csv, tlx.csv and summary.csv (each to a temporary name, then renamed, so
-    /// a crash never leaves half a file).
-    fn save(&self) -> Result<(), String> {
-        let rows: Vec<_> = self.rows.iter().flatten().cloned().collect();
-        let merge = |fresh: String, kept: &[String]| -> String {
-            let mut lines = fresh.lines();
-            let header = lines.next().unwrap_or_default().to_string();
-            let mut body: Vec<String> =
-                kept.iter().cloned().chain(lines.map(str::to_string)).collect();
-            // By participant (first column), stably: each participant's rows in their order.
-            body.sort_by_key(|l| l.split(',').next().and_then(|p| p.parse::<u32>().ok()));
-            let mut s = header;
-            s.push('\n');
-            for l in body {
-                s += &l;
-                s.push('\n');
-            }
-            s
-        };
-        let trials = merge(crate::study::trials_csv(&rows, &self.tlx), &self.kept_trials);
-        let tlx = merge(crate::study::tlx_csv(&self.tlx), &self.kept_tlx);
-        for (name, text) in [
-            ("trials.csv", trials),
-            ("tlx.csv", tlx),
-            ("summary.csv", crate::study::summary_csv(&rows)),
-        ] {
-            crate::out_dir::write_file(&self.out, name, text.as_bytes())?;
-        }
-        Ok(())
-    }
-}
-
-/// The lines of an earlier session's CSV at `path` whose participant (first column, 1-based)
-/// is not among `running` (0-based); none if the file does not exist. A file with another
-/// header is refused: it is not this kind of study's.
-fn kept_lines(
-    path: &std::path::Path,
-    header: &str,
-    running: &[u32],
-) -> Result<Vec<String>, String> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(format!("cannot read {}: {e}", path.display())),
-    };
-    let mut lines = text.lines();
-    if lines.next() != Some(header) {
-        return Err(format!(
-            "{} is not a holospray study's file of this version (its header differs): choose \
-             another --out, or move it away",
-            path.display()
-        ));
-    }
-    Ok(lines
-        .filter(|l| !l.trim().is_empty())
-        .filter(|l| {
-            let p = l.split(',').next().and_then(|p| p.parse::<u32>().ok());
-            !p.is_some_and(|p| p >= 1 && running.contains(&(p - 1)))
-        })
-        .map(str::to_string)
-        .collect())
-}
-
-impl holospray_mirror::study::StudyBook for MirrorStudy {
-    fn trials(&self) -> &[holospray_mirror::study::StudyTrial] {
-        &self.listed
-    }
-
-    fn build(&mut self, index: usize) -> Result<(App, TrialChoice), String> {
-        let spec = &self.specs[index];
-        let scene = &self.scenes[spec.round as usize - 1];
-        let dir = self.out.join("trials");
-        let record = self.record.then_some(dir.as_path());
-        let mut app = crate::study::trial_app(
-            &self.base,
-            scene,
-            spec,
-            self.seed,
-            record,
-            self.rerun.as_ref(),
-            self.desk,
-        )?;
-        app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
-        let setup = TrialChoice {
-            participant: spec.participant,
-            pattern: spec.pattern.clone(),
-            mode: spec.mode.clone(),
-            seed: spec.seed,
-            number: index as u32,
-            driver: if self.desk {
-                holospray_mirror::Driver::Desk
-            } else {
-                holospray_mirror::Driver::Participant
-            },
-        };
-        Ok((app, setup))
-    }
-
-    fn finished(&mut self, index: usize, world: &World) -> Result<(), String> {
-        self.rows[index] = Some(crate::study::trial_row(&self.specs[index], world));
-        self.save()
-    }
-
-    fn questionnaire(
-        &mut self,
-        index: usize,
-        score: &holospray::domain::tlx::TlxScore,
-        choices: &[holospray::domain::tlx::Subscale],
-    ) -> Result<(), String> {
-        let s = &self.specs[index];
-        self.tlx.insert((s.participant, s.mode.clone()), (score.clone(), choices.to_vec()));
-        self.save()
+/// The mirror's study mode runs a [`crate::session::LabSession`]: each app it builds closes
+/// its recording and its Rerun log when the window replaces or closes it.
+impl holospray_mirror::study::SessionBook for crate::session::LabSession {
+    fn session(&self) -> &holospray::domain::session::Session {
+        &self.session
     }
 
     fn destination(&self) -> String {
-        self.out.display().to_string()
+        self.out().display().to_string()
     }
+
+    fn has_headset(&self) -> bool {
+        crate::session::LabSession::has_headset(self)
+    }
+
+    fn instruction(&self) -> Option<String> {
+        crate::session::LabSession::instruction(self)
+    }
+
+    fn idle_app(&mut self) -> Result<App, String> {
+        crate::session::LabSession::idle_app(self).map(closed)
+    }
+
+    fn participant(
+        &mut self,
+        info: holospray::domain::session::ParticipantInfo,
+    ) -> Result<(), String> {
+        crate::session::LabSession::participant(self, info)
+    }
+
+    fn next(&mut self, skipped: bool) -> Result<(), String> {
+        crate::session::LabSession::next(self, skipped)
+    }
+
+    fn calibration_app(&mut self) -> Result<App, String> {
+        crate::session::LabSession::calibration_app(self).map(closed)
+    }
+
+    fn calibrated(&mut self, world: &World) -> Result<u32, String> {
+        crate::session::LabSession::calibrated(self, world)
+    }
+
+    fn placement_app(&mut self) -> Result<App, String> {
+        crate::session::LabSession::placement_app(self).map(closed)
+    }
+
+    fn placement_done(&mut self, world: &mut World) -> Result<Vec<String>, String> {
+        let lines = crate::session::LabSession::placement_done(self, world)?;
+        lines.iter().for_each(|l| holospray::outln!("{l}"));
+        Ok(lines)
+    }
+
+    fn trial_app(&mut self) -> Result<(App, String), String> {
+        crate::session::LabSession::trial_app(self).map(|(app, name)| (closed(app), name))
+    }
+
+    fn trial_ended(&mut self, world: &World, aborted: bool) -> Result<(), String> {
+        crate::session::LabSession::trial_ended(self, world, aborted)
+    }
+
+    fn redo(&mut self, world: Option<&World>) -> Result<(), String> {
+        crate::session::LabSession::redo(self, world)
+    }
+
+    fn pause(&mut self, world: &mut World) -> Result<(), String> {
+        crate::session::LabSession::pause(self, world)
+    }
+
+    fn resume(&mut self, world: &mut World) -> Result<(), String> {
+        crate::session::LabSession::resume(self, world)
+    }
+
+    fn follow(&mut self, world: &mut World) -> Result<(), String> {
+        crate::session::LabSession::follow(self, world)
+    }
+
+    fn note(&mut self, text: &str) -> Result<(), String> {
+        crate::session::LabSession::note(self, text)
+    }
+
+    fn tlx(
+        &mut self,
+        ratings: [f64; 6],
+        choices: &[holospray::domain::tlx::Subscale],
+    ) -> Result<holospray::domain::tlx::TlxScore, String> {
+        crate::session::LabSession::tlx(self, ratings, choices)
+    }
+}
+
+/// A session app whose recording and Rerun log close when the window replaces it.
+fn closed(mut app: App) -> App {
+    app.insert_resource(OutputClosers(vec![close_record, close_rerun]));
+    app
 }

@@ -54,6 +54,17 @@ pub struct SessionConfig {
     pub placement: bool,
 }
 
+/// What a session's app is built for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// A calibration walk, from no registration.
+    Walk,
+    /// The placement check.
+    Check,
+    /// A run of a trial step.
+    Trial,
+}
+
 /// A session being run: the session's state and what its trials are built from.
 pub struct LabSession {
     pub session: Session,
@@ -228,7 +239,7 @@ impl LabSession {
         let Some(step) = self.current() else { return Err("the session is over".into()) };
         let participant = step.participant();
         let spec = self.practice_spec(participant, "manual");
-        let mut app = self.build(&spec, None, true)?;
+        let mut app = self.build(&spec, None, Kind::Walk)?;
         self.show_prompt(&mut app, &Step::Calibration { participant });
         Ok(app)
     }
@@ -270,7 +281,7 @@ impl LabSession {
         let runs = self.session.attempts.iter().filter(|a| a.step == cursor).count();
         let stem = recording_name(&spec).trim_end_matches(".mcap").to_string();
         let name = if runs == 0 { stem } else { format!("{stem}-run{}", runs + 1) };
-        let mut app = self.build(&spec, Some(&name), false)?;
+        let mut app = self.build(&spec, Some(&name), Kind::Trial)?;
         self.show_prompt(&mut app, &step);
         self.session.begin_trial(&name, now()).map_err(|e| e.to_string())?;
         self.save()?;
@@ -310,11 +321,12 @@ impl LabSession {
         }
     }
 
-    /// A trial's app; `walk`: the calibration's, as long as the walk takes (an hour at most).
-    fn build(&self, spec: &TrialSpec, name: Option<&str>, walk: bool) -> Result<App, String> {
+    /// A trial's app of `kind`; the walk's and the check's last as long as they take (an hour
+    /// at most).
+    fn build(&self, spec: &TrialSpec, name: Option<&str>, kind: Kind) -> Result<App, String> {
         let c = &self.config;
         let mut base = c.base.clone();
-        if walk {
+        if kind != Kind::Trial {
             base.sim.max_duration_s = 3600.0;
         }
         base.sim.seed = spec.seed;
@@ -333,14 +345,60 @@ impl LabSession {
         let record =
             name.filter(|_| c.record).map(|n| c.out.join("trials").join(format!("{n}.mcap")));
         let sink = name.and_then(|n| c.rerun.as_ref().map(|s| s.for_trial(n)));
-        // A walk starts afresh; a trial from the registration in force.
-        let carried = if walk { None } else { self.registration.clone() };
-        TrialSetup::new(&base, scene, source)
+        // A walk starts afresh; a trial and the check from the registration in force.
+        let carried = if kind == Kind::Walk { None } else { self.registration.clone() };
+        let mut setup = TrialSetup::new(&base, scene, source)
             .with_registration(carried)
             .recorded(record)
-            .with_rerun(sink.as_ref())
-            .and_then(TrialSetup::build_app)
-            .map_err(|e| e.to_string())
+            .with_rerun(sink.as_ref());
+        if kind == Kind::Check {
+            use holospray_placement::plugin::Start;
+            setup = setup.and_then(|s| s.with_placement(Start::Registered));
+        }
+        setup.and_then(TrialSetup::build_app).map_err(|e| e.to_string())
+    }
+
+    /// An app that shows the scene and scores nothing: the practice pattern under manual for
+    /// the current participant (the first once the session is over), not recorded, its walk
+    /// not accepted by anyone. What a window shows between steps.
+    pub fn idle_app(&mut self) -> Result<App, String> {
+        let participant = self.current().map_or(0, |s| s.participant());
+        let spec = self.practice_spec(participant, "manual");
+        let mut app = self.build(&spec, None, Kind::Walk)?;
+        if let Some(step) = self.current() {
+            self.show_prompt(&mut app, &step);
+        }
+        Ok(app)
+    }
+
+    /// The placement check's app (seed §III-B) at the placement step: the practice pattern
+    /// under manual, from the registration in force, not recorded; the check's object must be
+    /// tracked by the lab's motion capture.
+    pub fn placement_app(&mut self) -> Result<App, String> {
+        let Some(step @ Step::Placement { participant }) = self.current() else {
+            return Err("the session is not at a placement check".into());
+        };
+        let spec = self.practice_spec(participant, "manual");
+        let mut app = self.build(&spec, None, Kind::Check)?;
+        self.show_prompt(&mut app, &step);
+        Ok(app)
+    }
+
+    /// The placement check in `world` is over: its files in `out/placement/` (named by the
+    /// participant and the calibration in force), the session moved on. The lines that say
+    /// how it went.
+    pub fn placement_done(&mut self, world: &World) -> Result<Vec<String>, String> {
+        let Some(Step::Placement { participant }) = self.current() else {
+            return Err("the session is not at a placement check".into());
+        };
+        let calibration = self.session.calibration().map_or(0, |c| c.id);
+        let prefix = format!("p{:02}-cal{calibration}-", participant + 1);
+        let dir = self.config.out.join("placement");
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        let lines = crate::placement::write_check(world, &dir, &prefix)?;
+        self.next(false)?;
+        Ok(lines)
     }
 
     /// The running trial's app `world` has finished (run to its end, or stopped as the

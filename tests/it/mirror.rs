@@ -289,139 +289,229 @@ fn the_source_is_chosen_in_the_window() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Study mode: the study runner's trials for one participant, in its order, the TLX form after
-/// each mode's last trial (a form with a pair unanswered is refused), every result saved as it
-/// comes in the study's tidy CSV, with the trials equal to `holospray study`'s and an earlier
-/// session's rows kept.
-#[test]
-fn a_study_in_the_mirror_runs_the_order_and_saves_the_tlx_with_the_trials() {
-    use holospray::domain::tlx::{Subscale, pairs};
-    use holospray_app::mirror_cmd::MirrorStudy;
-    use holospray_app::study;
-    use holospray_mirror::study::{StudySession, StudyStep};
-    let mut c = holospray::config::Config::default();
-    c.sim.max_duration_s = 3.0;
+/// A light study configuration: a coarse atlas, a tenth of the particles, 2 s trials, a
+/// short walk.
+fn study_config() -> Config {
+    let mut c = Config::default();
+    c.sim.max_duration_s = 2.0;
     c.mannequin.atlas_size = 64;
     c.nozzle.particle_rate_hz = 2000.0;
-    let dir = std::env::temp_dir().join(format!("holospray-it-mstudy-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    // An earlier session did participant 1 (one row kept as it was).
-    let header = study::trials_csv(&[], &Default::default());
-    let earlier = format!("1,manual,area,1,1,1,99{}", ",0".repeat(35));
-    std::fs::write(dir.join("trials.csv"), format!("{header}{earlier}\n")).unwrap();
-
-    let options = mirror_options(Some(dir.clone()));
-    let book = MirrorStudy::new(&c, 2, 1, 5, dir.clone(), &options, false).unwrap();
-    let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
-    assert_eq!(s.trials().len(), 9, "participant 2's nine trials");
-    assert_eq!(s.step, StudyStep::Ready(0));
-    // Participant 2 (index 1) takes row 1 of the square: semi_auto, auto, manual.
-    let modes: Vec<_> = s.trials().iter().map(|t| t.mode.as_str()).collect();
-    assert_eq!(modes[0], "semi_auto");
-    assert_eq!(modes[3], "auto");
-    assert_eq!(modes[6], "manual");
-    let rank = |x: Subscale| Subscale::ALL.iter().position(|y| *y == x).unwrap();
-    let mut forms = 0;
-    while s.step != StudyStep::Done {
-        match s.step {
-            StudyStep::Ready(_) => s.begin(&mut r),
-            StudyStep::Running(_) => {
-                r.advance(1.0 / 15.0);
-                s.update(&mut r);
-            }
-            StudyStep::Questionnaire(i) => {
-                assert_eq!(i % 3, 2, "the form comes after a mode's third trial");
-                // The worked example of holospray::domain::tlx: weighted 59.0.
-                s.form.ratings = [70.0, 20.0, 55.0, 30.0, 65.0, 40.0];
-                let order = [5, 0, 3, 1, 4, 2];
-                for (k, (a, b)) in pairs().iter().enumerate().take(14) {
-                    s.form.choices[k] =
-                        Some(if order[rank(*a)] > order[rank(*b)] { *a } else { *b });
-                }
-                let e = s.submit(&mut r).unwrap_err();
-                assert!(e.contains("1 of the 15"), "{e}");
-                assert_eq!(s.step, StudyStep::Questionnaire(i));
-                let (a, b) = pairs()[14];
-                s.form.choices[14] = Some(if order[rank(a)] > order[rank(b)] { a } else { b });
-                let score = s.submit(&mut r).unwrap();
-                assert!((score.weighted - 59.0).abs() < 1e-12);
-                forms += 1;
-                // Saved at once: the mode's three rows carry it.
-                let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
-                let filled = csv
-                    .lines()
-                    .filter(|l| l.ends_with(",59,46.666666666666664,false,false,,"))
-                    .count();
-                assert_eq!(filled, 3 * forms);
-            }
-            StudyStep::Done => {}
-        }
-    }
-    assert_eq!(forms, 3);
-    let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
-    let lines: Vec<_> = csv.lines().collect();
-    assert_eq!(lines.len(), 1 + 1 + 9, "header, the earlier row, nine trials");
-    assert_eq!(lines[1], earlier);
-    // The trials are `holospray study`'s trials (the columns before the TLX ones).
-    let specs: Vec<_> =
-        study::plan(2, 5, &study::MODES).into_iter().filter(|s| s.participant == 1).collect();
-    let scenes: Vec<_> = holospray::domain::mask::BUILTIN_PATTERNS
-        .iter()
-        .map(|p| {
-            let mut c = c.clone();
-            c.target.pattern = p.to_string();
-            load_scene(&c).unwrap()
-        })
-        .collect();
-    let rows: Vec<_> = specs
-        .iter()
-        .map(|sp| study::run_trial(&c, &scenes[sp.round as usize - 1], sp, 5, None, None).unwrap())
-        .collect();
-    let headless = study::trials_csv(&rows, &Default::default());
-    // Without the TLX and the session's columns (14 and 4).
-    let cut = |l: &str| l.rsplitn(19, ',').last().unwrap().to_string();
-    let mirrored: Vec<_> = lines[2..].iter().map(|l| cut(l)).collect();
-    let expected: Vec<_> = headless.lines().skip(1).map(cut).collect();
-    assert_eq!(mirrored, expected);
-    let tlx = std::fs::read_to_string(dir.join("tlx.csv")).unwrap();
-    assert_eq!(tlx.lines().count(), 1 + 3 * 15);
-    assert!(tlx.lines().nth(1).unwrap().starts_with("2,auto,1,mental_demand,physical_demand,"));
-    for name in ["p02-t1-semi_auto-area.mcap", "p02-t9-manual-islands.mcap"] {
-        assert!(dir.join("trials").join(name).exists(), "{name} not recorded");
-    }
-    let _ = std::fs::remove_dir_all(&dir);
+    c.calibration.pairs = 60;
+    c
 }
 
-/// Closing the window in the middle of a study's trial saves that trial as it stands (stopped
-/// by the operator): nothing already done is lost.
-#[test]
-fn closing_the_window_mid_study_saves_the_running_trial() {
-    use holospray_app::mirror_cmd::MirrorStudy;
-    use holospray_mirror::study::{StudySession, StudyStep};
-    let mut c = holospray::config::Config::default();
-    c.mannequin.atlas_size = 64;
-    c.nozzle.particle_rate_hz = 2000.0;
-    let dir = std::env::temp_dir().join(format!("holospray-it-mclose-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let options = mirror_options(None);
-    let book = MirrorStudy::new(&c, 1, 0, 3, dir.clone(), &options, true).unwrap();
-    let (mut s, mut r) = StudySession::open(Box::new(book), false).unwrap();
-    assert!(r.is_desk_trial(), "the study's trials are driven from the desk");
-    s.begin(&mut r);
-    assert_eq!(s.step, StudyStep::Running(0));
-    for _ in 0..50 {
-        r.advance(1.0 / 60.0);
-        s.update(&mut r);
+fn study_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("holospray-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A study session of one participant in the mirror, on the simulated sources and headset.
+fn study_session(
+    out: &std::path::Path,
+    resume: bool,
+    auto: bool,
+) -> (holospray_mirror::study::StudySession, TrialRunner) {
+    use holospray_app::session::{LabSession, SessionConfig, SessionSources};
+    let config = SessionConfig {
+        base: study_config(),
+        participants: 1,
+        seed: 5,
+        out: out.to_path_buf(),
+        record: true,
+        rerun: None,
+        sources: SessionSources {
+            headset: holospray_app::SimHeadset::Simulated,
+            ..Default::default()
+        },
+        placement: false,
+    };
+    let (lab, _) = LabSession::open(config, resume).unwrap();
+    holospray_mirror::study::StudySession::open(Box::new(lab), auto).unwrap()
+}
+
+/// `n` frames of the window: the trial stepped by a 15th of a second, then the session.
+fn frames(s: &mut holospray_mirror::study::StudySession, r: &mut TrialRunner, n: usize) {
+    for _ in 0..n {
+        r.advance(1.0 / 15.0);
+        s.update(r);
     }
-    assert!(!dir.join("trials.csv").exists(), "nothing finished yet");
+}
+
+/// Study mode runs the session as the panel's buttons do: the participant's form (refused
+/// without consent, with a bad age), the walk accepted once solved, per mode the instruction,
+/// the practice and three scored trials, the TLX (refused with a pair unanswered), the break;
+/// on the way a pause, a redo, an abort, a note and a recalibration. The files are the
+/// session's: rows for every run, marked, the forms' scores on the scored rows.
+#[test]
+fn a_study_session_in_the_mirror_runs_every_step_with_the_researchers_controls() {
+    use holospray::domain::session::{AttemptStatus, Step};
+    use holospray::domain::tlx::{Subscale, pairs};
+    use holospray_mirror::study::Shown;
+    let out = study_dir("mstudy");
+    let (mut s, mut r) = study_session(&out, false, false);
+    assert!(r.paused, "the scene waits, paused, until a step runs something");
+    let rank = |x: Subscale| Subscale::ALL.iter().position(|y| *y == x).unwrap();
+    let (mut scored, mut forms) = (0, 0);
+    let mut guard = 0;
+    while let Some(step) = s.current() {
+        guard += 1;
+        assert!(guard < 5_000, "the session did not move on at {step:?}: {:?}", s.message);
+        match step {
+            Step::Participant { .. } => {
+                s.person.id = "LAB-7".into();
+                s.person.age = "thirty".into();
+                assert!(s.submit_person().unwrap_err().contains("thirty"));
+                s.person.age = "30".into();
+                assert!(s.submit_person().unwrap_err().contains("consent"));
+                s.person.consent = Some(true);
+                s.person.handedness = "left".into();
+                s.submit_person().unwrap();
+            }
+            Step::Calibration { .. } => {
+                frames(&mut s, &mut r, 1);
+                assert_eq!(s.shown, Shown::Walk);
+                // The wearer is asked to walk.
+                let prompt = r.world().resource::<HeadsetPrompt>().0.clone().unwrap();
+                assert!(prompt.starts_with("Calibrating"), "{prompt}");
+                while !s.solved(&r) {
+                    frames(&mut s, &mut r, 1);
+                }
+                s.accept(&r).unwrap();
+            }
+            Step::Instruction { .. } => {
+                assert!(s.instruction().unwrap().contains("90 % of the target area"));
+                frames(&mut s, &mut r, 1);
+                let prompt = r.world().resource::<HeadsetPrompt>().0.clone().unwrap();
+                assert!(prompt.starts_with("Next: "), "{prompt}");
+                s.go_on(false).unwrap();
+            }
+            Step::Break { .. } => s.go_on(false).unwrap(),
+            Step::Placement { .. } => unreachable!("not offered"),
+            Step::Tlx { .. } => {
+                s.form.ratings = [70.0, 20.0, 55.0, 30.0, 65.0, 40.0];
+                let order = [5, 0, 3, 1, 4, 2];
+                let pick = |(a, b): (Subscale, Subscale)| {
+                    if order[rank(a)] > order[rank(b)] { a } else { b }
+                };
+                for (k, p) in pairs().iter().enumerate().take(14) {
+                    s.form.choices[k] = Some(pick(*p));
+                }
+                assert!(s.submit().unwrap_err().contains("1 of the 15"));
+                assert!(matches!(s.current(), Some(Step::Tlx { .. })));
+                s.form.choices[14] = Some(pick(pairs()[14]));
+                // The worked example of holospray::domain::tlx.
+                assert!((s.submit().unwrap().weighted - 59.0).abs() < 1e-12);
+                forms += 1;
+            }
+            Step::Practice { .. } | Step::Trial { .. } => {
+                let is_scored = matches!(step, Step::Trial { .. });
+                s.begin(&mut r);
+                let Shown::Run(name) = s.shown.clone() else { panic!("{:?}", s.message) };
+                frames(&mut s, &mut r, 6);
+                // The second scored trial is stopped and run again once.
+                let redone = is_scored && scored == 1 && !name.ends_with("-run2");
+                match (is_scored, scored) {
+                    (true, 0) => {
+                        s.pause_or_resume(&mut r);
+                        assert!(r.world().resource::<TrialState>().paused);
+                        frames(&mut s, &mut r, 3);
+                        s.pause_or_resume(&mut r);
+                        assert!(!r.world().resource::<TrialState>().paused);
+                        s.note = "asked about the trigger".into();
+                        s.save_note().unwrap();
+                    }
+                    (true, 1) if redone => s.redo(&mut r),
+                    (true, 2) => s.abort(&mut r),
+                    (true, 3) => {
+                        s.recalibrate(&mut r);
+                        frames(&mut s, &mut r, 1);
+                        assert!(s.recalibrating());
+                        while s.recalibrating() && s.running() {
+                            frames(&mut s, &mut r, 1);
+                        }
+                    }
+                    _ => {}
+                }
+                while s.running() {
+                    frames(&mut s, &mut r, 1);
+                }
+                if is_scored && !redone {
+                    scored += 1;
+                }
+            }
+        }
+    }
+    assert_eq!((scored, forms), (9, 3));
+    let session = s.session();
+    assert_eq!(session.calibrations.len(), 2, "the walk and the recalibration");
+    let status = |st: AttemptStatus| session.attempts.iter().filter(|a| a.status == st).count();
+    assert_eq!(status(AttemptStatus::Superseded), 1);
+    assert_eq!(status(AttemptStatus::Aborted), 1);
+    assert_eq!(status(AttemptStatus::Finished), 3 + 8);
+    let paused = session.attempts.iter().find(|a| a.pauses == 1).expect("the paused trial");
+    assert!(paused.note.contains("trigger"), "{paused:?}");
+
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut lines = trials.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    assert_eq!(rows.len(), 3 + 9 + 1, "practice, scored and the superseded run");
+    let flag = |r: &Vec<&str>, c: &str| r[col(c)] == "true";
+    assert_eq!(rows.iter().filter(|r| flag(r, "practice")).count(), 3);
+    assert_eq!(rows.iter().filter(|r| flag(r, "superseded")).count(), 1);
+    assert_eq!(rows.iter().filter(|r| r[col("stop_reason")] == "operator").count(), 2);
+    // The forms' score on each mode's scored rows, none on practice.
+    let scored_rows = rows.iter().filter(|r| !flag(r, "practice"));
+    assert!(scored_rows.clone().all(|r| r[col("tlx_weighted")] == "59"), "{trials}");
+    assert!(rows.iter().filter(|r| flag(r, "practice")).all(|r| r[col("tlx_weighted")].is_empty()));
+    let ids: Vec<&str> = rows.iter().map(|r| r[col("calibration_id")]).collect();
+    assert!(ids.contains(&"1") && ids.contains(&"2"), "{ids:?}");
+    let tlx = std::fs::read_to_string(out.join("tlx.csv")).unwrap();
+    assert_eq!(tlx.lines().count(), 1 + 3 * 15);
+    let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
+    assert!(people.contains("1,LAB-7,30,,left,,yes,"), "{people}");
+    assert_eq!(std::fs::read_dir(out.join("trials")).unwrap().count(), 13, "one recording a run");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Closing the window in the middle of a trial loses nothing: the session as saved says the
+/// run was under way; resumed, it is kept as interrupted (its row replayed from its
+/// recording, as far as it went) and its step runs again.
+#[test]
+fn closing_the_window_mid_trial_then_resuming_keeps_the_cut_run_as_interrupted() {
+    use holospray::domain::session::{AttemptStatus, Step};
+    let out = study_dir("mclose");
+    let (mut s, mut r) = study_session(&out, false, true);
+    s.person.id = "LAB-1".into();
+    s.person.consent = Some(true);
+    s.submit_person().unwrap();
+    // By itself: the walk accepted, the instruction passed, the practice run, a scored trial
+    // begun.
+    let mut guard = 0;
+    while !matches!(s.current(), Some(Step::Trial { .. })) || !s.running() {
+        frames(&mut s, &mut r, 1);
+        guard += 1;
+        assert!(guard < 3_000, "{:?}: {:?}", s.current(), s.message);
+    }
+    frames(&mut s, &mut r, 8);
     holospray_mirror::runner::close(&mut r.app);
-    s.closing(&r).unwrap();
-    let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
+    let line = s.closing().expect("the trial under way is named");
+    assert!(line.contains("--resume"), "{line}");
+    drop((s, r));
+    let saved = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    assert_eq!(saved.lines().count(), 2, "only the practice has a row: {saved}");
+
+    let (s, _r) = study_session(&out, true, false);
+    let session = s.session();
+    let cut = session.attempts.iter().find(|a| a.status == AttemptStatus::Interrupted).unwrap();
+    assert!(cut.results.is_some(), "replayed from its recording");
+    assert!(matches!(s.current(), Some(Step::Trial { .. })), "its step is next");
+    let csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
     let lines: Vec<_> = csv.lines().collect();
-    assert_eq!(lines.len(), 2, "{csv}");
-    assert!(lines[1].starts_with("1,manual,area,1,1,1,"), "{}", lines[1]);
-    assert!(lines[1].contains(",operator,"), "{}", lines[1]);
-    assert_eq!(s.step, StudyStep::Done);
-    let _ = std::fs::remove_dir_all(&dir);
+    assert!(lines[0].starts_with(&saved.lines().next().unwrap()[..40]));
+    assert_eq!(lines[1], saved.lines().nth(1).unwrap(), "the practice's row is untouched");
+    assert!(lines[2].contains(",interrupted,"), "{}", lines[2]);
+    let _ = std::fs::remove_dir_all(&out);
 }

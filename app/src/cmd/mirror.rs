@@ -14,9 +14,8 @@ pub struct MirrorArgs {
     /// configuration.
     #[arg(long)]
     pub mode: Option<String>,
-    /// The simulated participant, numbered from 1 as in a study's trials.csv; with --study,
-    /// the first participant of this session.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    /// The simulated participant, numbered from 1 as in a study's trials.csv.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..), conflicts_with = "study")]
     pub participant: u32,
     /// Folder of the trials' recordings.
     #[arg(long, value_name = "DIR", default_value = "mirror")]
@@ -55,14 +54,15 @@ pub struct MirrorArgs {
     pub replay: Option<PathBuf>,
     /// Open on the live source: the lab's hardware in the `[lab]` of --config lab.toml (the
     /// motion capture over VRPN, the robot over its serial port; plugins/lab/README.md). The window's source section switches between simulated, replay and
-    /// live.
-    #[arg(long, conflicts_with_all = ["replay", "study", "drive"])]
+    /// live. With --study, every trial of the session runs on them.
+    #[arg(long, conflicts_with_all = ["replay", "drive"])]
     pub live: bool,
     /// With --live: each trial runs the placement check (seed §III-B) once the headset is
     /// registered: the hologram of `placement.object` at each target, in the headset and in
     /// the view; the panel shows each placement's error, the mean ± SD and the verdict, and
     /// confirms with a button or P (holding the object still confirms too). Files in --out:
-    /// TRIAL-placement.csv and TRIAL-placement_summary.csv.
+    /// TRIAL-placement.csv and TRIAL-placement_summary.csv. With --study, the check is offered
+    /// after each calibration instead (files in --out/placement/).
     #[arg(long, requires = "live")]
     pub placement: bool,
     /// With --placement: show the first target at once instead of after the registration
@@ -73,14 +73,22 @@ pub struct MirrorArgs {
     /// the mannequin aims, Space sprays, Q/E stand-off, arrow keys tilt). Also in the window.
     #[arg(long, value_enum, default_value_t = DriveChoice::Participant)]
     pub drive: DriveChoice,
-    /// Run a study of this many participants in the window, as `holospray study` plans it
-    /// (each participant all three modes on all three patterns, the modes in a
-    /// counterbalanced order), one participant at a time from --participant on, with the
-    /// NASA-TLX after each mode. --seed is the study's; results in --out (trials.csv with
-    /// the TLX, tlx.csv, summary.csv, trials/*.mcap), saved after every trial and form.
+    /// Run a study session of this many participants in the window, as `holospray study`
+    /// plans it (each participant all three modes on all three patterns, the modes in a
+    /// counterbalanced order), step by step: the participant's details and consent, the
+    /// calibration walk, per mode an instruction, a practice trial, the scored trials, the
+    /// NASA-TLX and a break. --seed is the study's. On the simulated sources, or with --live
+    /// the lab's. Files in --out (session.json, participants.csv, trials.csv, tlx.csv,
+    /// summary.csv, trials/*.mcap), saved after every step.
     #[arg(long, value_name = "N", conflicts_with_all = ["replay", "pattern", "mode", "at"], value_parser = clap::value_parser!(u32).range(1..))]
     pub study: Option<u32>,
-    /// In a study, start each trial as soon as the last one (and its form) is done.
+    /// Continue the study session in --out where it was left (a closed window, a crash): a
+    /// trial cut off is kept as interrupted and run again.
+    #[arg(long, requires = "study")]
+    pub resume: bool,
+    /// In a study, go on by itself wherever no one needs to answer (start each trial, accept
+    /// a solved calibration, pass the instruction and break screens, skip the placement
+    /// check); the participant's form and the NASA-TLX still wait.
     #[arg(long, requires = "study")]
     pub study_auto: bool,
     /// The headset: `sim` (the simulated one, calibrated against the simulated mocap),
@@ -115,6 +123,7 @@ pub fn run(args: MirrorArgs) -> CommandResult {
         live,
         drive,
         study,
+        resume,
         study_auto,
         headset,
         link: link_args,
@@ -181,24 +190,41 @@ pub fn run(args: MirrorArgs) -> CommandResult {
         sim_s_per_frame: 1.0 / 60.0,
     });
     if let Some(participants) = study {
-        let options =
-            MirrorOptions { record_dir: (!no_record).then(|| out.join("trials")), ..options };
-        let book = MirrorStudy::new(
-            &cfg,
+        use crate::session::{LabSession, SessionConfig, SessionSources};
+        let sources = if live {
+            live_sources(&cfg, &options.headset)?;
+            SessionSources { links: crate::lab_links(&cfg), headset: options.headset, desk: false }
+        } else {
+            SessionSources {
+                links: Default::default(),
+                headset: options.headset,
+                desk: drive == DriveChoice::Desk,
+            }
+        };
+        let config = SessionConfig {
+            base: cfg.clone(),
             participants,
-            participant,
-            cfg.sim.seed,
-            out.clone(),
-            &options,
-            drive == DriveChoice::Desk,
-        )?;
+            seed: cfg.sim.seed,
+            out: out.clone(),
+            record: !no_record,
+            rerun: options.rerun,
+            sources,
+            placement,
+        };
+        let (lab, interrupted) = LabSession::open(config, resume)?;
+        for name in interrupted {
+            holospray::outln!(
+                "holospray: {name} was cut off: kept as interrupted (its row replayed from its \
+                 recording), and run again"
+            );
+        }
         let (session, runner) =
-            holospray_mirror::study::StudySession::open(Box::new(book), study_auto)?;
+            holospray_mirror::study::StudySession::open(Box::new(lab), study_auto)?;
         holospray::outln!(
-            "holospray: study of {} (seed {}), from participant {}: results in {}",
+            "holospray: study session of {} (seed {}){}: files in {}",
             participants_text(participants),
             cfg.sim.seed,
-            participant + 1,
+            if live { " on the lab's sources" } else { "" },
             out.display()
         );
         let mut app = crate::mirror_cmd::mirror_app(runner, capture, camera);

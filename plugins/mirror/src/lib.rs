@@ -11,7 +11,8 @@
 //!   particles, headset and frustum, frames) and the orbit and through-the-headset cameras.
 //! - [`panels`] — the egui panels and live plots.
 //! - [`capture`] — `--screenshot FILE --frames N`.
-//! - [`desk`] — the robot driven from the mouse and keyboard; [`study`] — the study session.
+//! - [`desk`] — the robot driven from the mouse and keyboard; [`study`] — a study session
+//!   with people, step by step (the app crate's session behind [`study::SessionBook`]).
 //! - [`shared`] — what those share: the state, the layout and the frame's order
 //!   ([`MirrorSystems`]); a leaf, so no module imports one that imports it back. Each module
 //!   adds its own systems (`plugin(app)`).
@@ -113,14 +114,12 @@ pub fn window_plugins(title: &str) -> bevy::app::PluginGroupBuilder {
 fn close_on_exit(
     mut exit: MessageReader<AppExit>,
     mut runner: NonSendMut<TrialRunner>,
-    study: Option<NonSendMut<study::StudySession>>,
+    study: Option<NonSend<study::StudySession>>,
 ) {
     if exit.read().next().is_some() {
         runner::close(&mut runner.app);
-        if let Some(mut s) = study
-            && let Err(e) = s.closing(&runner)
-        {
-            eprintln!("holospray: the last trial's results were not saved: {e}");
+        if let Some(line) = study.and_then(|s| s.closing()) {
+            eprintln!("holospray: {line}");
         }
     }
 }

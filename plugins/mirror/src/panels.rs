@@ -50,14 +50,14 @@ pub(crate) fn panels(
         .show(&mut root, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
                 ui.heading("holospray mirror");
-                let in_study = study.is_some();
+                let keys = !over_ui.keyboard;
                 if let Some(s) = study.as_deref_mut() {
-                    form = study_panel(ui, s, &mut runner);
+                    form = study_panel(ui, s, &mut runner, keys);
                 } else {
                     source(ui, &mut runner, &mut draft);
+                    ui.separator();
+                    trial_controls(ui, &mut runner, &mut draft);
                 }
-                ui.separator();
-                trial_controls(ui, &mut runner, &mut draft, in_study);
                 ui.separator();
                 if runner.is_desk_trial() {
                     desk_controls(ui, &mut desk);
@@ -70,8 +70,14 @@ pub(crate) fn panels(
                 status(ui, &runner, *frame_ms);
                 ui.separator();
                 if calibration(ui, &runner, shown.headset_marker.is_some(), over_ui.keyboard) {
-                    // A new walk, at once: the registration in force is dropped.
-                    runner.app.world_mut().write_message(Recalibrate);
+                    // A new walk, at once: the registration in force is dropped (in a study,
+                    // the session accepts the new one and records it with the trials after).
+                    match study.as_deref_mut() {
+                        Some(s) => s.recalibrate(&mut runner),
+                        None => {
+                            runner.app.world_mut().write_message(Recalibrate);
+                        }
+                    }
                 }
                 ui.separator();
                 headset_link(ui, &runner);
@@ -172,82 +178,75 @@ fn source(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
     };
 }
 
-fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft, study: bool) {
+fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft) {
     ui.label(egui::RichText::new("Trial").strong());
-    // The mode: switched in the running trial, from the next step (a study's order fixes it).
+    // The mode: switched in the running trial, from the next step.
     let current = runner.mode();
     let mut chosen = current.clone();
-    ui.add_enabled_ui(!study, |ui| {
-        egui::ComboBox::from_label("assistance mode").selected_text(&chosen).show_ui(ui, |ui| {
-            for m in runner.modes() {
-                ui.selectable_value(&mut chosen, m.name.clone(), &m.name)
-                    .on_hover_text(&m.description);
-            }
-        });
+    egui::ComboBox::from_label("assistance mode").selected_text(&chosen).show_ui(ui, |ui| {
+        for m in runner.modes() {
+            ui.selectable_value(&mut chosen, m.name.clone(), &m.name).on_hover_text(&m.description);
+        }
     });
     if chosen != current {
         let _ = runner.set_mode(&chosen);
     }
     let simulated = runner.source == crate::runner::TrialSource::Simulated;
-    // A study's trials are its own: no setup to edit.
-    if !study {
-        ui.add_enabled_ui(simulated, |ui| {
-            ui.horizontal(|ui| {
-                ui.label("participant");
-                // Shown from 1, as everywhere else; kept from 0.
-                let index = &mut draft.participant;
-                ui.add(
-                    egui::DragValue::from_get_set(|v| {
-                        if let Some(v) = v {
-                            *index = (v.round().max(1.0) as u32) - 1;
-                        }
-                        f64::from(*index + 1)
-                    })
-                    .range(1..=1000),
-                );
-                ui.label("seed");
-                // Text, not a drag value: a drag value rounds through its own float steps.
-                let r =
-                    ui.add(egui::TextEdit::singleline(&mut draft.seed_text).desired_width(150.0));
-                match holospray::config::parse_seed(&draft.seed_text) {
-                    Ok(s) => draft.seed = s,
-                    Err(e) => {
-                        r.on_hover_text(e);
+    ui.add_enabled_ui(simulated, |ui| {
+        ui.horizontal(|ui| {
+            ui.label("participant");
+            // Shown from 1, as everywhere else; kept from 0.
+            let index = &mut draft.participant;
+            ui.add(
+                egui::DragValue::from_get_set(|v| {
+                    if let Some(v) = v {
+                        *index = (v.round().max(1.0) as u32) - 1;
                     }
+                    f64::from(*index + 1)
+                })
+                .range(1..=1000),
+            );
+            ui.label("seed");
+            // Text, not a drag value: a drag value rounds through its own float steps.
+            let r = ui.add(egui::TextEdit::singleline(&mut draft.seed_text).desired_width(150.0));
+            match holospray::config::parse_seed(&draft.seed_text) {
+                Ok(s) => draft.seed = s,
+                Err(e) => {
+                    r.on_hover_text(e);
                 }
-            });
-            egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
-                for p in ["area", "strips", "islands"] {
-                    ui.selectable_value(&mut draft.pattern, p.to_string(), p);
-                }
-            });
-            ui.horizontal(|ui| {
-                ui.label("robot driven by");
-                match &runner.source {
-                    crate::runner::TrialSource::Simulated => {
-                        ui.selectable_value(
-                            &mut draft.driver,
-                            crate::Driver::Participant,
-                            "participant",
-                        )
-                        .on_hover_text("the simulated participant");
-                        ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
-                            .on_hover_text("the mouse and keyboard, from the next trial");
-                    }
-                    // Not a choice here: say who it is.
-                    crate::runner::TrialSource::Live => {
-                        ui.label("the person holding it (live motion capture)");
-                    }
-                    crate::runner::TrialSource::Replay(_) => {
-                        ui.label("the recorded motion");
-                    }
-                }
-            });
+            }
         });
-    }
+        egui::ComboBox::from_label("pattern").selected_text(&draft.pattern).show_ui(ui, |ui| {
+            for p in ["area", "strips", "islands"] {
+                ui.selectable_value(&mut draft.pattern, p.to_string(), p);
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("robot driven by");
+            match &runner.source {
+                crate::runner::TrialSource::Simulated => {
+                    ui.selectable_value(
+                        &mut draft.driver,
+                        crate::Driver::Participant,
+                        "participant",
+                    )
+                    .on_hover_text("the simulated participant");
+                    ui.selectable_value(&mut draft.driver, crate::Driver::Desk, "you")
+                        .on_hover_text("the mouse and keyboard, from the next trial");
+                }
+                // Not a choice here: say who it is.
+                crate::runner::TrialSource::Live => {
+                    ui.label("the person holding it (live motion capture)");
+                }
+                crate::runner::TrialSource::Replay(_) => {
+                    ui.label("the recorded motion");
+                }
+            }
+        });
+    });
     ui.horizontal(|ui| {
         if ui
-            .add_enabled(!study, egui::Button::new("new trial"))
+            .button("new trial")
             .on_hover_text("stop this trial and start one from the settings above")
             .clicked()
         {
@@ -654,54 +653,204 @@ fn plots(ui: &mut egui::Ui, runner: &TrialRunner) {
         });
 }
 
-/// The study's progress and its next step; the TLX form in a window of its own.
+/// The study session's panel: where it is, what the wearer is told, the step's controls and
+/// the researcher's (pause, resume, abort, redo, note); the step's screen (participant form,
+/// instruction, break, NASA-TLX) in a window of its own, whose rectangle is returned. With
+/// `keys` (no text field has the keyboard): Enter does the step's main action (submit, accept,
+/// go on, start), Y / N answer consent, 1 / 2 the TLX's next unanswered pair.
 fn study_panel(
     ui: &mut egui::Ui,
     s: &mut crate::study::StudySession,
     runner: &mut TrialRunner,
+    keys: bool,
 ) -> Option<egui::Rect> {
-    use crate::study::StudyStep;
-    ui.label(egui::RichText::new("Study").strong());
-    let n = s.trials().len();
+    use holospray::domain::session::{AttemptStatus, Step, describe};
+    let red = egui::Color32::from_rgb(255, 90, 70);
+    let key = |ui: &egui::Ui, k: egui::Key| keys && ui.input(|i| i.key_pressed(k));
+    ui.label(egui::RichText::new("Study session").strong());
+    let (cursor, steps, scored, planned) = {
+        let session = s.session();
+        let scored = session
+            .attempts
+            .iter()
+            .filter(|a| {
+                matches!(session.steps[a.step], Step::Trial { .. })
+                    && matches!(a.status, AttemptStatus::Finished | AttemptStatus::Aborted)
+            })
+            .count();
+        (session.cursor, session.steps.len(), scored, session.plan.len())
+    };
     ui.add(
-        egui::ProgressBar::new(s.finished() as f32 / n.max(1) as f32)
-            .text(format!("{} of {n} trials done", s.finished())),
+        egui::ProgressBar::new(cursor as f32 / steps.max(1) as f32)
+            .text(format!("step {} of {steps} · {scored} of {planned} scored trials", cursor + 1)),
     );
-    if let Some(i) = s.current() {
-        let t = s.trials()[i].clone();
-        let first_of_participant = i == 0 || s.trials()[i - 1].participant != t.participant;
-        ui.label(format!(
-            "trial {} of {n}: participant {}, {}, {}",
-            i + 1,
-            t.participant + 1,
-            t.mode,
-            t.pattern
-        ));
-        match s.step {
-            StudyStep::Ready(_) => {
-                if first_of_participant {
-                    ui.label(format!("participant {} is next", t.participant + 1));
-                }
-                if ui.button("start the trial").clicked() {
-                    s.begin(runner);
-                }
-            }
-            StudyStep::Running(_) => {
-                ui.label("running");
-            }
-            StudyStep::Questionnaire(_) => {
-                ui.colored_label(
-                    egui::Color32::YELLOW,
-                    format!("the NASA-TLX for {} is open", t.mode),
-                );
-            }
-            StudyStep::Done => {}
-        }
-    } else {
-        ui.label("the study is done");
+    let step = s.current();
+    match &step {
+        Some(st) => ui.label(egui::RichText::new(format!("now: {}", describe(st))).strong()),
+        None => ui.label(egui::RichText::new("the session is over").strong()),
+    };
+    if let Some(p) = runner.world().get_resource::<HeadsetPrompt>().and_then(|p| p.0.clone()) {
+        ui.label(format!("in the headset: \u{201c}{p}\u{201d}"));
     }
-    ui.checkbox(&mut s.auto_next, "start the next trial by itself");
-    ui.small(format!("results: {}/trials.csv", s.destination()));
+    let tracking_lost =
+        runner.world().get_resource::<TrackingWatch>().is_some_and(|w| w.paused_trial);
+    if tracking_lost && s.running() {
+        ui.colored_label(red, "TRACKING LOST: the trial is paused");
+    }
+    let mut screen = None;
+    match &step {
+        Some(Step::Participant { participant }) => {
+            screen = person_window(ui.ctx(), s, *participant, keys);
+        }
+        Some(Step::Calibration { .. }) if !s.has_headset() => {
+            ui.label("no headset in this session's trials: nothing to calibrate");
+            if ui.button("go on (Enter)").clicked() || key(ui, egui::Key::Enter) {
+                let _ = s.go_on(true);
+            }
+        }
+        Some(Step::Calibration { .. }) => {
+            ui.label("fit the headset; the wearer walks and turns the head (below: the pairs)");
+            let solved = s.solved(runner);
+            ui.horizontal(|ui| {
+                let accept = ui
+                    .add_enabled(solved, egui::Button::new("accept the calibration (Enter)"))
+                    .on_disabled_hover_text("the walk has not solved yet");
+                if accept.clicked() || (solved && key(ui, egui::Key::Enter)) {
+                    let _ = s.accept(runner);
+                }
+            });
+        }
+        Some(Step::Placement { .. }) => {
+            if s.shown == crate::study::Shown::Check {
+                ui.label("the placement check is under way (below)");
+                if ui.button("done: save the check and go on (Enter)").clicked()
+                    || key(ui, egui::Key::Enter)
+                {
+                    let _ = s.check_done(runner);
+                }
+            } else {
+                ui.label("the calibration is accepted: check the hologram's placement?");
+                ui.horizontal(|ui| {
+                    if ui.button("run the placement check").clicked() {
+                        s.check(runner);
+                    }
+                    if ui.button("skip it (Enter)").clicked() || key(ui, egui::Key::Enter) {
+                        let _ = s.go_on(true);
+                    }
+                });
+            }
+        }
+        Some(Step::Instruction { mode, .. }) => {
+            let text = s.instruction().unwrap_or_default();
+            screen = screen_window(
+                ui.ctx(),
+                &format!("Instructions: {mode}"),
+                &text,
+                || {
+                    let _ = s.go_on(false);
+                },
+                keys,
+            );
+        }
+        Some(Step::Break { participant }) => {
+            let last =
+                s.session().steps.get(cursor + 1).is_none_or(|n| n.participant() != *participant);
+            let text = if last {
+                "That was the last mode: thank the participant, take the headset off."
+            } else {
+                "A break before the next mode: the participant rests, the headset may come off."
+            };
+            screen = screen_window(
+                ui.ctx(),
+                "Break",
+                text,
+                || {
+                    let _ = s.go_on(false);
+                },
+                keys,
+            );
+        }
+        Some(Step::Tlx { participant, mode }) => {
+            ui.colored_label(egui::Color32::YELLOW, format!("the NASA-TLX for {mode} is open"));
+            screen = tlx_window(ui.ctx(), s, *participant, mode, keys);
+        }
+        Some(st) if st.is_trial() => {
+            if let crate::study::Shown::Run(name) = &s.shown {
+                let name = name.clone();
+                let paused = s.session().paused();
+                let what = match s.ending() {
+                    Some(crate::study::Ending::Abort) => "stopping: to be kept as aborted",
+                    Some(crate::study::Ending::Redo) => "stopping: to be run again",
+                    None if paused => "PAUSED: the valve is shut, the trial's time stands",
+                    None => "running",
+                };
+                ui.label(format!("{name}: {what}"));
+                if s.recalibrating() {
+                    ui.colored_label(
+                        egui::Color32::YELLOW,
+                        "recalibrating: the wearer walks; accepted once it solves",
+                    );
+                }
+                ui.horizontal(|ui| {
+                    let stopping = s.ending().is_some();
+                    ui.add_enabled_ui(!stopping, |ui| {
+                        if ui.button(if paused { "resume" } else { "pause" }).clicked() {
+                            s.pause_or_resume(runner);
+                        }
+                        if ui
+                            .button("abort")
+                            .on_hover_text("stop it; it is kept with its stop reason")
+                            .clicked()
+                        {
+                            s.abort(runner);
+                        }
+                        if ui
+                            .button("redo")
+                            .on_hover_text("stop it and run it again; it is kept as superseded")
+                            .clicked()
+                        {
+                            s.redo(runner);
+                        }
+                    });
+                });
+            } else {
+                ui.horizontal(|ui| {
+                    if ui.button("start the trial (Enter)").clicked() || key(ui, egui::Key::Enter) {
+                        s.begin(runner);
+                    }
+                    let any = !s.session().attempts.is_empty();
+                    if ui
+                        .add_enabled(any, egui::Button::new("redo the last"))
+                        .on_hover_text("run the last trial again; it is kept as superseded")
+                        .clicked()
+                    {
+                        s.redo(runner);
+                    }
+                });
+            }
+        }
+        _ => {}
+    }
+    if !s.session().attempts.is_empty() {
+        ui.horizontal(|ui| {
+            ui.add(
+                egui::TextEdit::singleline(&mut s.note)
+                    .hint_text("a note on this trial")
+                    .desired_width(210.0),
+            );
+            if ui.button("save note").clicked() {
+                let _ = s.save_note();
+            }
+        });
+    }
+    if !runner.world().contains_resource::<holospray_lab::VrpnState>() {
+        ui.horizontal(|ui| {
+            ui.label("speed");
+            ui.add(egui::Slider::new(&mut runner.speed, 0.1..=4.0).logarithmic(true).suffix("×"));
+        });
+    }
+    ui.checkbox(&mut s.auto_next, "go on by itself where no one needs to answer");
+    ui.small(format!("files: {}", s.destination()));
     for tlx in &s.submitted {
         ui.small(format!(
             "TLX participant {} {}: {:.1}",
@@ -713,63 +862,158 @@ fn study_panel(
     if let Some(m) = &s.message {
         ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
     }
-    if let StudyStep::Questionnaire(i) = s.step {
-        let t = s.trials()[i].clone();
-        return tlx_window(ui.ctx(), s, runner, &t);
+    screen
+}
+
+/// Where the step's screen goes: the middle of the 3D view.
+fn centred(title: impl Into<egui::WidgetText>) -> egui::Window<'static> {
+    egui::Window::new(title)
+        .collapsible(false)
+        .resizable(false)
+        .default_width(560.0)
+        .anchor(egui::Align2::CENTER_CENTER, [PANEL_WIDTH / 2.0, -PLOTS_HEIGHT / 2.0])
+}
+
+/// A screen read to the participant, and a button (or Enter) that goes on.
+fn screen_window(
+    ctx: &egui::Context,
+    title: &str,
+    text: &str,
+    go_on: impl FnOnce(),
+    keys: bool,
+) -> Option<egui::Rect> {
+    let mut pressed = false;
+    let r = centred(title.to_string()).show(ctx, |ui| {
+        ui.label(egui::RichText::new(text).size(16.0));
+        ui.separator();
+        pressed = ui.button("go on (Enter)").clicked()
+            || (keys && ui.input(|i| i.key_pressed(egui::Key::Enter)));
+    });
+    if pressed {
+        go_on();
     }
-    None
+    r.map(|r| r.response.rect)
+}
+
+/// The participant's details and consent.
+fn person_window(
+    ctx: &egui::Context,
+    s: &mut crate::study::StudySession,
+    participant: u32,
+    keys: bool,
+) -> Option<egui::Rect> {
+    let title = format!("Participant {}", participant + 1);
+    let mut submit = false;
+    let r = centred(title).show(ctx, |ui| {
+        let f = &mut s.person;
+        egui::Grid::new("person").num_columns(2).show(ui, |ui| {
+            ui.label("id (the lab's, not a name)");
+            let id = ui.add(egui::TextEdit::singleline(&mut f.id).desired_width(200.0));
+            // Typing starts in the id.
+            if f.id.is_empty() && f.consent.is_none() && !ui.ctx().memory(|m| m.has_focus(id.id)) {
+                let anything = ui.ctx().memory(|m| m.focused().is_some());
+                if !anything {
+                    id.request_focus();
+                }
+            }
+            ui.end_row();
+            for (name, value, hint) in [
+                ("age", &mut f.age, "years (optional)"),
+                ("gender", &mut f.gender, "as they put it (optional)"),
+                ("handedness", &mut f.handedness, "left / right / both (optional)"),
+                ("prior AR/VR use", &mut f.prior_ar_vr, "e.g. never, a few times, weekly"),
+            ] {
+                ui.label(name);
+                ui.add(egui::TextEdit::singleline(value).hint_text(hint).desired_width(200.0));
+                ui.end_row();
+            }
+            ui.label("consent (Y / N)");
+            ui.horizontal(|ui| {
+                ui.selectable_value(&mut f.consent, Some(true), "yes, given");
+                ui.selectable_value(&mut f.consent, Some(false), "no");
+            });
+            ui.end_row();
+        });
+        if keys {
+            if ui.input(|i| i.key_pressed(egui::Key::Y)) {
+                f.consent = Some(true);
+            }
+            if ui.input(|i| i.key_pressed(egui::Key::N)) {
+                f.consent = Some(false);
+            }
+        }
+        ui.small("without consent the participant's steps are skipped");
+        submit = ui.button("save and go on (Enter)").clicked()
+            || (keys && ui.input(|i| i.key_pressed(egui::Key::Enter)));
+    });
+    if submit {
+        let _ = s.submit_person();
+    }
+    r.map(|r| r.response.rect)
 }
 
 /// The NASA-TLX form: the six ratings, then the 15 pairs.
 fn tlx_window(
     ctx: &egui::Context,
     s: &mut crate::study::StudySession,
-    runner: &mut TrialRunner,
-    t: &crate::study::StudyTrial,
+    participant: u32,
+    mode: &str,
+    keys: bool,
 ) -> Option<egui::Rect> {
     use holospray::domain::tlx::{Subscale, pairs};
-    let title = format!("NASA-TLX: participant {}, {}", t.participant + 1, t.mode);
-    egui::Window::new(title)
-        .collapsible(false)
-        .resizable(false)
-        .default_width(560.0)
-        .anchor(egui::Align2::CENTER_CENTER, [PANEL_WIDTH / 2.0, -PLOTS_HEIGHT / 2.0])
-        .show(ctx, |ui| {
-            egui::ScrollArea::vertical().max_height(560.0).show(ui, |ui| {
-                ui.label("Rate the task you just did in this mode, from low to high.");
-                for sub in Subscale::ALL {
-                    let (name, question) = sub.question();
-                    ui.label(egui::RichText::new(name).strong());
-                    ui.small(question);
-                    let r = &mut s.form.ratings[sub.index()];
-                    ui.add(egui::Slider::new(r, 0.0..=100.0).step_by(5.0));
+    let title = format!("NASA-TLX: participant {}, {mode}", participant + 1);
+    let mut submit = false;
+    let r = centred(title).show(ctx, |ui| {
+        egui::ScrollArea::vertical().max_height(560.0).show(ui, |ui| {
+            ui.label("Rate the task you just did in this mode, from low to high.");
+            for sub in Subscale::ALL {
+                let (name, question) = sub.question();
+                ui.label(egui::RichText::new(name).strong());
+                ui.small(question);
+                let r = &mut s.form.ratings[sub.index()];
+                ui.add(egui::Slider::new(r, 0.0..=100.0).step_by(5.0));
+            }
+            ui.separator();
+            ui.label("For each pair: which contributed more to the workload of this task? (1 / 2)");
+            if keys {
+                let pick = ui.input(|i| {
+                    [(egui::Key::Num1, 0), (egui::Key::Num2, 1)]
+                        .into_iter()
+                        .find(|(k, _)| i.key_pressed(*k))
+                        .map(|(_, n)| n)
+                });
+                if let (Some(n), Some(k)) = (pick, s.form.choices.iter().position(Option::is_none))
+                {
+                    let (a, b) = pairs()[k];
+                    s.form.choices[k] = Some(if n == 0 { a } else { b });
                 }
-                ui.separator();
-                ui.label("For each pair: which contributed more to the workload of this task?");
-                for (k, (a, b)) in pairs().iter().enumerate() {
-                    ui.horizontal(|ui| {
-                        ui.label(format!("{:>2}.", k + 1));
-                        for x in [*a, *b] {
-                            let on = s.form.choices[k] == Some(x);
-                            if ui.selectable_label(on, x.question().0).clicked() {
-                                s.form.choices[k] = Some(x);
-                            }
-                        }
-                    });
-                }
-                ui.separator();
+            }
+            for (k, (a, b)) in pairs().iter().enumerate() {
                 ui.horizontal(|ui| {
-                    let missing = s.form.missing();
-                    if ui.button("submit").clicked() {
-                        let _ = s.submit(runner);
-                    }
-                    if missing > 0 {
-                        ui.label(format!("{missing} pairs to go"));
+                    ui.label(format!("{:>2}.", k + 1));
+                    for x in [*a, *b] {
+                        let on = s.form.choices[k] == Some(x);
+                        if ui.selectable_label(on, x.question().0).clicked() {
+                            s.form.choices[k] = Some(x);
+                        }
                     }
                 });
+            }
+            ui.separator();
+            ui.horizontal(|ui| {
+                let missing = s.form.missing();
+                submit = ui.button("submit (Enter)").clicked()
+                    || (keys && ui.input(|i| i.key_pressed(egui::Key::Enter)));
+                if missing > 0 {
+                    ui.label(format!("{missing} pairs to go"));
+                }
             });
-        })
-        .map(|r| r.response.rect)
+        });
+    });
+    if submit {
+        let _ = s.submit();
+    }
+    r.map(|r| r.response.rect)
 }
 
 /// The panels' systems, the draft trial seeded from the first trial's choice.
