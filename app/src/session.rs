@@ -322,7 +322,7 @@ impl LabSession {
     }
 
     /// A trial's app of `kind`; the walk's and the check's last as long as they take (an hour
-    /// at most).
+    /// at most), held paused: the valve stays shut.
     fn build(&self, spec: &TrialSpec, name: Option<&str>, kind: Kind) -> Result<App, String> {
         let c = &self.config;
         let mut base = c.base.clone();
@@ -355,12 +355,19 @@ impl LabSession {
             use holospray_placement::plugin::Start;
             setup = setup.and_then(|s| s.with_placement(Start::Registered));
         }
-        setup.and_then(TrialSetup::build_app).map_err(|e| e.to_string())
+        let mut app = setup.and_then(TrialSetup::build_app).map_err(|e| e.to_string())?;
+        if kind != Kind::Trial {
+            // Nothing is sprayed outside a trial: held paused (the valve shut), while the
+            // sources, the calibration and the headset's link run.
+            app.world_mut().resource_mut::<TrialState>().paused = true;
+        }
+        Ok(app)
     }
 
     /// An app that shows the scene and scores nothing: the practice pattern under manual for
-    /// the current participant (the first once the session is over), not recorded, its walk
-    /// not accepted by anyone. What a window shows between steps.
+    /// the current participant (the first once the session is over), not recorded, held
+    /// paused (the valve shut), its walk accepted by no one. What a window runs between steps,
+    /// so that the headset shows the step's line.
     pub fn idle_app(&mut self) -> Result<App, String> {
         let participant = self.current().map_or(0, |s| s.participant());
         let spec = self.practice_spec(participant, "manual");

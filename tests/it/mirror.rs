@@ -350,7 +350,10 @@ fn a_study_session_in_the_mirror_runs_every_step_with_the_researchers_controls()
     use holospray_mirror::study::Shown;
     let out = study_dir("mstudy");
     let (mut s, mut r) = study_session(&out, false, false);
-    assert!(r.paused, "the scene waits, paused, until a step runs something");
+    // Between steps the scene runs (the headset's line reaches it), its valve shut.
+    frames(&mut s, &mut r, 2);
+    assert!(!r.paused && r.world().resource::<TrialState>().paused);
+    assert!(r.world().resource::<HeadsetPrompt>().0.as_deref().unwrap().starts_with("Welcome"));
     let rank = |x: Subscale| Subscale::ALL.iter().position(|y| *y == x).unwrap();
     let (mut scored, mut forms) = (0, 0);
     let mut guard = 0;

@@ -67,7 +67,9 @@ pub(crate) fn panels(
                 if placement(ui, &mut runner, over_ui.keyboard) {
                     ui.separator();
                 }
-                status(ui, &runner, *frame_ms);
+                // A study between its trials shows an app nobody scores: its metrics say nothing.
+                let scored = study.as_deref().is_none_or(|s| s.running());
+                status(ui, &runner, *frame_ms, scored);
                 ui.separator();
                 if calibration(ui, &runner, shown.headset_marker.is_some(), over_ui.keyboard) {
                     // A new walk, at once: the registration in force is dropped (in a study,
@@ -306,42 +308,55 @@ fn desk_controls(ui: &mut egui::Ui, desk: &mut DeskControls) {
     });
 }
 
-fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64) {
+/// The trial's state; `scored`: its time and metrics (not for a study's app between trials,
+/// where only the tracking and the frame are shown).
+fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64, scored: bool) {
     let world = runner.world();
     let score = world.resource::<TaskScore>();
     let last = score.series.last().copied();
     let ledger = world.resource::<VolumeLedger>();
     let state = world.resource::<TrialState>();
     let phase = match state.phase {
+        TrialPhase::Running if state.paused => "running, paused: scored time stands",
         TrialPhase::Running => "running",
         TrialPhase::Draining => "stopped, particles landing",
         TrialPhase::Finished => "finished",
     };
     ui.label(egui::RichText::new("State").strong());
     egui::Grid::new("status").num_columns(2).show(ui, |ui| {
-        ui.label("time");
-        ui.label(format!("{:.1} s ({phase})", runner.t()));
-        ui.end_row();
-        if runner.behind {
-            ui.label("");
-            ui.colored_label(egui::Color32::YELLOW, "slower than real time");
+        if !scored {
+            ui.label("trial");
+            ui.label("none running (between steps)");
             ui.end_row();
         }
-        ui.label("score");
-        ui.label(last.map(|s| format!("{:.3}", s.score)).unwrap_or_default());
-        ui.end_row();
-        ui.label("coverage");
-        ui.label(last.map(|s| format!("{:.1} %", s.coverage * 100.0)).unwrap_or_default());
-        ui.end_row();
-        ui.label("MSE (bbox)");
-        ui.label(last.map(|s| format!("{:.3}", s.mse_bbox)).unwrap_or_default());
-        ui.end_row();
-        ui.label("liquid");
-        ui.label(format!("{:.3} mL emitted, {:.3} mL landed", ledger.emitted, ledger.deposited));
-        ui.end_row();
-        ui.label("valve open");
-        ui.label(format!("{:.1} s", ledger.valve_open_s));
-        ui.end_row();
+        if scored {
+            ui.label("time");
+            ui.label(format!("{:.1} s ({phase})", runner.t()));
+            ui.end_row();
+            if runner.behind {
+                ui.label("");
+                ui.colored_label(egui::Color32::YELLOW, "slower than real time");
+                ui.end_row();
+            }
+            ui.label("score");
+            ui.label(last.map(|s| format!("{:.3}", s.score)).unwrap_or_default());
+            ui.end_row();
+            ui.label("coverage");
+            ui.label(last.map(|s| format!("{:.1} %", s.coverage * 100.0)).unwrap_or_default());
+            ui.end_row();
+            ui.label("MSE (bbox)");
+            ui.label(last.map(|s| format!("{:.3}", s.mse_bbox)).unwrap_or_default());
+            ui.end_row();
+            ui.label("liquid");
+            ui.label(format!(
+                "{:.3} mL emitted, {:.3} mL landed",
+                ledger.emitted, ledger.deposited
+            ));
+            ui.end_row();
+            ui.label("valve open");
+            ui.label(format!("{:.1} s", ledger.valve_open_s));
+            ui.end_row();
+        }
         // The motion capture: a stale body is held where it was last seen (a stale robot's
         // valve is shut).
         if let Some(mut q) = world.try_query::<(&TrackedBody, &Tracking)>() {
@@ -689,14 +704,6 @@ fn study_panel(
         Some(st) => ui.label(egui::RichText::new(format!("now: {}", describe(st))).strong()),
         None => ui.label(egui::RichText::new("the session is over").strong()),
     };
-    if let Some(p) = runner.world().get_resource::<HeadsetPrompt>().and_then(|p| p.0.clone()) {
-        ui.label(format!("in the headset: \u{201c}{p}\u{201d}"));
-    }
-    let tracking_lost =
-        runner.world().get_resource::<TrackingWatch>().is_some_and(|w| w.paused_trial);
-    if tracking_lost && s.running() {
-        ui.colored_label(red, "TRACKING LOST: the trial is paused");
-    }
     let mut screen = None;
     match &step {
         Some(Step::Participant { participant }) => {
@@ -781,16 +788,10 @@ fn study_panel(
                 let what = match s.ending() {
                     Some(crate::study::Ending::Abort) => "stopping: to be kept as aborted",
                     Some(crate::study::Ending::Redo) => "stopping: to be run again",
-                    None if paused => "PAUSED: the valve is shut, the trial's time stands",
+                    None if paused => "PAUSED (valve shut)",
                     None => "running",
                 };
-                ui.label(format!("{name}: {what}"));
-                if s.recalibrating() {
-                    ui.colored_label(
-                        egui::Color32::YELLOW,
-                        "recalibrating: the wearer walks; accepted once it solves",
-                    );
-                }
+                // The buttons first: they stay where they are as the lines below change.
                 ui.horizontal(|ui| {
                     let stopping = s.ending().is_some();
                     ui.add_enabled_ui(!stopping, |ui| {
@@ -813,6 +814,13 @@ fn study_panel(
                         }
                     });
                 });
+                ui.label(format!("{name}: {what}"));
+                if s.recalibrating() {
+                    ui.colored_label(
+                        egui::Color32::YELLOW,
+                        "recalibrating: the wearer walks; accepted once it solves",
+                    );
+                }
             } else {
                 ui.horizontal(|ui| {
                     if ui.button("start the trial (Enter)").clicked() || key(ui, egui::Key::Enter) {
@@ -830,6 +838,14 @@ fn study_panel(
             }
         }
         _ => {}
+    }
+    let tracking_lost =
+        runner.world().get_resource::<TrackingWatch>().is_some_and(|w| w.paused_trial);
+    if tracking_lost && s.running() {
+        ui.colored_label(red, "TRACKING LOST: the trial is paused");
+    }
+    if let Some(p) = runner.world().get_resource::<HeadsetPrompt>().and_then(|p| p.0.clone()) {
+        ui.label(format!("in the headset: \u{201c}{p}\u{201d}"));
     }
     if !s.session().attempts.is_empty() {
         ui.horizontal(|ui| {
@@ -861,6 +877,8 @@ fn study_panel(
     }
     if let Some(m) = &s.message {
         ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
+    } else if let Some(n) = &s.notice {
+        ui.colored_label(egui::Color32::from_rgb(110, 210, 120), n);
     }
     screen
 }

@@ -193,9 +193,10 @@ pub struct StudySession {
     /// calibration, pass the instruction and break screens, skip the placement check. The
     /// participant's details and the TLX still wait for the form.
     pub auto_next: bool,
-    /// The last problem (a trial that could not be built, a file that could not be saved), or
-    /// what just happened.
+    /// The last problem (a trial that could not be built, a file that could not be saved).
     pub message: Option<String>,
+    /// What just happened (a calibration accepted, a note saved).
+    pub notice: Option<String>,
     /// TLX weighted scores submitted in this window.
     pub submitted: Vec<SubmittedTlx>,
     ending: Option<Ending>,
@@ -205,7 +206,8 @@ pub struct StudySession {
 }
 
 impl StudySession {
-    /// A session on `book`, and the runner showing the scene (paused) until its first step.
+    /// A session on `book`, and the runner showing the book's idle app (it runs, so that the
+    /// headset shows the step's line; its valve stays shut) until a step builds another.
     pub fn open(
         mut book: Box<dyn SessionBook>,
         auto_next: bool,
@@ -219,15 +221,14 @@ impl StudySession {
             note: String::new(),
             auto_next,
             message: None,
+            notice: None,
             submitted: Vec::new(),
             ending: None,
             recalibration: None,
             prompted: None,
         };
         let choice = s.choice();
-        let mut runner = TrialRunner::from_app(app, choice);
-        runner.paused = true;
-        Ok((s, runner))
+        Ok((s, TrialRunner::from_app(app, choice)))
     }
 
     pub fn session(&self) -> &Session {
@@ -289,11 +290,12 @@ impl StudySession {
         c
     }
 
-    /// Keeps a failure's message (the panel shows it), and returns the result.
+    /// Keeps a failure's message (the panel shows it; a success clears both lines), and
+    /// returns the result.
     fn said<T>(&mut self, result: Result<T, String>) -> Result<T, String> {
         match &result {
             Err(e) => self.message = Some(e.clone()),
-            Ok(_) => self.message = None,
+            Ok(_) => (self.message, self.notice) = (None, None),
         }
         result
     }
@@ -397,7 +399,7 @@ impl StudySession {
     pub fn accept(&mut self, runner: &TrialRunner) -> Result<u32, String> {
         let id = self.book.calibrated(runner.world());
         let id = self.said(id)?;
-        self.message = Some(format!("calibration {id} accepted"));
+        self.notice = Some(format!("calibration {id} accepted"));
         Ok(id)
     }
 
@@ -444,7 +446,7 @@ impl StudySession {
     pub fn check_done(&mut self, runner: &mut TrialRunner) -> Result<(), String> {
         let done = self.book.placement_done(runner.app.world_mut());
         let lines = self.said(done)?;
-        self.message = Some(lines.join("; "));
+        self.notice = Some(lines.join("; "));
         self.shown = Shown::Idle;
         Ok(())
     }
@@ -511,7 +513,7 @@ impl StudySession {
         } else {
             let r = self.book.redo(None);
             if self.said(r).is_ok() {
-                self.message = Some("the last trial will be run again".into());
+                self.notice = Some("the last trial will be run again".into());
             }
         }
     }
@@ -530,7 +532,7 @@ impl StudySession {
         let r = self.book.note(&text);
         self.said(r)?;
         self.note.clear();
-        self.message = Some(format!("note saved: {text}"));
+        self.notice = Some(format!("note saved: {text}"));
         Ok(())
     }
 

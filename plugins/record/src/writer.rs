@@ -342,11 +342,23 @@ impl Worker for WriterThread {
     }
 }
 
+/// How often, in recorded time, the writer finishes its chunk and hands the file to the
+/// operating system: a process killed mid-trial (SIGKILL, a power cut of the process) leaves
+/// a file readable up to the last mark, not only to the last full chunk of
+/// [`CHUNK_BYTES`] (several seconds of a trial). By recorded time, not wall time, so that
+/// the same trial makes the same bytes.
+pub const FLUSH_EVERY_NS: u64 = 500_000_000;
+
+/// The most uncompressed bytes in one chunk.
+pub const CHUNK_BYTES: u64 = 1 << 20;
+
 /// The MCAP file itself (on the writer thread).
 pub struct Sink {
     writer: mcap::Writer<BufWriter<File>>,
     channels: BTreeMap<String, u16>,
     sequence: u32,
+    /// The recorded time at which the chunk is next finished ([`FLUSH_EVERY_NS`]).
+    next_flush_ns: u64,
     path: PathBuf,
     buf: Vec<u8>,
 }
@@ -366,13 +378,14 @@ impl Sink {
             // zstd on this thread (its worker threads would compete with the frame loop).
             .compression_threads(0)
             .compression_level(1)
-            .chunk_size(Some(1 << 20))
+            .chunk_size(Some(CHUNK_BYTES))
             .create(BufWriter::new(file))
             .map_err(|e| RecordError(format!("{}: {e}", path.display())))?;
         Ok(Self {
             writer,
             channels: BTreeMap::new(),
             sequence: 0,
+            next_flush_ns: FLUSH_EVERY_NS,
             path: path.to_path_buf(),
             buf: Vec::new(),
         })
@@ -405,6 +418,12 @@ impl Sink {
         publish_ns: u64,
         data: &[u8],
     ) -> Result<(), RecordError> {
+        if log_ns >= self.next_flush_ns {
+            self.writer
+                .flush()
+                .map_err(|e| RecordError(format!("{}: {e}", self.path.display())))?;
+            self.next_flush_ns = (log_ns / FLUSH_EVERY_NS + 1) * FLUSH_EVERY_NS;
+        }
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id,
@@ -477,5 +496,43 @@ impl Sink {
     fn finish(mut self) -> Result<PathBuf, RecordError> {
         self.writer.finish().map_err(|e| RecordError(format!("{}: {e}", self.path.display())))?;
         Ok(self.path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A writer that is never closed (its process killed: no summary, no drop, the chunk
+    /// being filled never finished) leaves a file readable up to its last flush mark.
+    #[test]
+    fn a_writer_killed_mid_trial_leaves_every_message_before_its_last_mark() {
+        let path = std::env::temp_dir()
+            .join(format!("holospray-killed-writer-{}.mcap", std::process::id()));
+        let mut sink = Sink::create(&path).unwrap();
+        let schema =
+            Schema { name: "x".into(), encoding: "jsonschema".into(), data: b"{}".to_vec() };
+        let id = sink.channel("/x", &schema, "json").unwrap();
+        // 2.2 s of 240 Hz messages: marks at 0.5, 1.0, 1.5 and 2.0 s.
+        let dt_ns = 1_000_000_000 / 240;
+        for k in 0..(2.2 * 240.0) as u64 {
+            sink.write(id, k * dt_ns, k * dt_ns, br#"{"a":1}"#).unwrap();
+        }
+        // Killed: nothing more runs, not even the drop.
+        std::mem::forget(sink);
+        let bytes = std::fs::read(&path).unwrap();
+        let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
+        let mut read = Vec::new();
+        for m in mcap::MessageStream::new_with_options(&bytes, options).unwrap() {
+            match m {
+                Ok(m) => read.push(m.log_time),
+                Err(_) => break,
+            }
+        }
+        // Every message before the 2.0 s mark (the chunk after it was being filled).
+        let before = (0..(2.2 * 240.0) as u64).filter(|k| k * dt_ns < 2_000_000_000).count();
+        assert_eq!(read.len(), before, "{} of {before} readable", read.len());
+        assert_eq!(read.last().copied(), Some((before as u64 - 1) * dt_ns));
+        let _ = std::fs::remove_file(&path);
     }
 }

@@ -1,0 +1,158 @@
+#!/usr/bin/env python3
+"""The participant's view of a study session: the headset's WebXR page, in headless Chromium,
+shows the step's line that the session in the mirror gives it.
+
+The mirror runs a one-participant session (`mirror --study 1 --headset webxr`, the simulated
+motion capture) under the virtual display; Chromium opens the page with a fixed viewer pose.
+Checked, each from the page's DOM (`#prompt`, the line drawn over the view):
+- at the participant's step, the welcome line, before anything is typed in the mirror;
+- once the mirror's form is filled in (xdotool: the id, Y, Enter), the calibration's line;
+- the head does not move (the pose is the URL's), so the walk cannot solve: the page then
+  shows the refusal (which motion is missing) in place of the calibration's line, and the
+  session stays at the calibration.
+
+Run under a virtual display (the mirror needs one):
+    xvfb-run -a -s "-screen 0 1280x720x24" python3 check_session_page.py HOLOSPRAY_BIN WORKDIR
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+
+import websocket
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check_webxr import free_port  # noqa: E402
+
+TOKEN = "ci-session-token"
+POSE = [0.0, 1.2, 1.1, 0.0, 0.0, 0.0, 1.0]
+WELCOME = "Welcome: the researcher is setting up."
+CALIBRATING = "Calibrating: walk about and turn your head slowly, up, down and sideways."
+
+
+def main():
+    binary, work = sys.argv[1], sys.argv[2]
+    os.makedirs(work, exist_ok=True)
+    port, devtools = free_port(), free_port()
+    out = os.path.join(work, "session")
+    config = os.path.join(work, "short.toml")
+    with open(config, "w") as f:
+        f.write("[sim]\nmax_duration_s = 3.0\n[calibration]\npairs = 60\n")
+    log = open(os.path.join(work, "mirror.log"), "w")
+    mirror = subprocess.Popen(
+        [binary, "mirror", "--study", "1", "--headset", "webxr", "--listen", f"127.0.0.1:{port}",
+         "--token", TOKEN, "--config", config, "--out", out],
+        stdout=log, stderr=subprocess.STDOUT)
+    chrome = None
+
+    def fail(why):
+        print(f"check_session_page: {why}", file=sys.stderr)
+        if os.environ.get("SHOT_ON_FAIL"):
+            from PIL import ImageGrab
+            ImageGrab.grab(xdisplay=os.environ["DISPLAY"]).save(os.path.join(work, "fail.png"))
+        for p in (mirror, chrome):
+            if p is not None and p.poll() is None:
+                p.kill()
+        log.flush()
+        with open(os.path.join(work, "mirror.log")) as f:
+            sys.stderr.write(f.read()[-3000:])
+        sys.exit(1)
+
+    found = subprocess.run(
+        ["timeout", "180", "xdotool", "search", "--sync", "--name", "holospray mirror"],
+        capture_output=True, text=True)
+    if not found.stdout.strip():
+        fail("the mirror's window never appeared")
+    window = found.stdout.split()[0]
+    chrome = subprocess.Popen(
+        ["chromium", "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+         "--enable-unsafe-swiftshader", "--window-size=800,600",
+         f"--remote-debugging-port={devtools}",
+         f"--user-data-dir={os.path.join(work, 'chromium-profile')}", "about:blank"],
+        stdout=subprocess.DEVNULL, stderr=open(os.path.join(work, "chromium.log"), "w"))
+    target = None
+    for _ in range(100):
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{devtools}/json") as r:
+                pages = [t for t in json.load(r) if t.get("type") == "page"]
+            if pages:
+                target = pages[0]["webSocketDebuggerUrl"]
+                break
+        except OSError:
+            pass
+        time.sleep(0.2)
+    if not target:
+        fail("Chromium's DevTools never answered")
+    cdp = websocket.create_connection(target, timeout=30, suppress_origin=True)
+    ids = iter(range(1, 10**6))
+
+    def call(method, **params):
+        i = next(ids)
+        cdp.send(json.dumps({"id": i, "method": method, "params": params}))
+        while True:
+            m = json.loads(cdp.recv())
+            if m.get("id") == i:
+                if "error" in m:
+                    fail(f"{method}: {m['error']}")
+                return m["result"]
+
+    def prompt():
+        r = call("Runtime.evaluate", returnByValue=True,
+                 expression="(document.getElementById('prompt') || {}).textContent || ''")
+        return r["result"].get("value") or ""
+
+    def wait_for(what, test, seconds):
+        seen = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if mirror.poll() is not None:
+                fail(f"the mirror exited ({mirror.returncode}) waiting for {what}")
+            p = prompt()
+            if not seen or seen[-1] != p:
+                seen.append(p)
+            if test(p):
+                return p
+            time.sleep(0.2)
+        fail(f"the page never showed {what}; it showed {seen}")
+
+    call("Page.enable")
+    call("Page.navigate",
+         url=f"http://127.0.0.1:{port}/#token={TOKEN}&pose=" + ",".join(map(str, POSE)))
+    p = wait_for("the welcome line", lambda p: p == WELCOME, 90)
+    print(f"check_session_page: at the participant's step the page shows \u201c{p}\u201d")
+
+    def key(*args):
+        subprocess.run(["xdotool", *args], check=True)
+        time.sleep(0.4)
+
+    key("windowfocus", "--sync", window)
+    time.sleep(4)
+    key("type", "--window", window, "--delay", "120", "LAB-1")
+    key("key", "--window", window, "Return")
+    key("key", "--window", window, "y")
+    key("key", "--window", window, "Return")
+    p = wait_for("the calibration's line", lambda p: p == CALIBRATING, 60)
+    print(f"check_session_page: at the calibration the page shows \u201c{p}\u201d")
+    p = wait_for("a refusal of the walk", lambda p: p not in ("", WELCOME, CALIBRATING), 120)
+    print(f"check_session_page: the walk of a head that does not move is refused, and the page "
+          f"shows \u201c{p}\u201d")
+    with open(os.path.join(out, "session.json")) as f:
+        s = json.load(f)
+    step = s["steps"][s["cursor"]]
+    if step["kind"] != "calibration" or s["calibrations"]:
+        fail(f"the session moved on from the refused walk: {step}, {s['calibrations']}")
+    with open(os.path.join(out, "participants.csv")) as f:
+        if "LAB-1" not in f.read():
+            fail("participants.csv has not the id typed in the mirror")
+    mirror.send_signal(2)
+    try:
+        mirror.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        fail("the mirror did not close within 60 s of Ctrl-C")
+    chrome.kill()
+
+
+if __name__ == "__main__":
+    main()
