@@ -2,28 +2,34 @@
 """The participant's view of a study session: the headset's WebXR page, in headless Chromium,
 shows the step's line that the session in the mirror gives it.
 
-The mirror runs a one-participant session (`mirror --study 1 --headset webxr`, the simulated
-motion capture) under the virtual display; Chromium opens the page with a fixed viewer pose.
+The mirror runs a one-participant session on the live sources (`mirror --study 1 --live
+--headset webxr`): the motion capture is the VRPN server of check_placement_live.py (robot,
+bust and the headset's marker at 240 Hz), and Chromium opens the page with a fixed viewer pose.
 Checked, each from the page's DOM (`#prompt`, the line drawn over the view):
 - at the participant's step, the welcome line, before anything is typed in the mirror;
 - once the mirror's form is filled in (xdotool: the id, Y, Enter), the calibration's line;
-- the head does not move (the pose is the URL's), so the walk cannot solve: the page then
-  shows the refusal (which motion is missing) in place of the calibration's line, and the
-  session stays at the calibration.
+- the headset's marker and the page's viewer then slide back and forth together without
+  turning: the walk is refused, and the page shows the refusal (what the head must do) in
+  place of the calibration's line, while the session stays at the calibration. (Which refusal is
+  the calibration's to say: headless Chromium draws about 12 frames a second here, and the
+  walk has been refused for too few pairs.)
 
 Run under a virtual display (the mirror needs one):
     xvfb-run -a -s "-screen 0 1280x720x24" python3 check_session_page.py HOLOSPRAY_BIN WORKDIR
 """
 import json
+import math
 import os
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 
 import websocket
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from check_placement_live import VrpnServer, to_z_up  # noqa: E402
 from check_webxr import free_port  # noqa: E402
 
 TOKEN = "ci-session-token"
@@ -37,21 +43,45 @@ def main():
     os.makedirs(work, exist_ok=True)
     port, devtools = free_port(), free_port()
     out = os.path.join(work, "session")
-    config = os.path.join(work, "short.toml")
+    head = ((0.0, 1.6, 1.2), (0.0, 0.0, 0.0, 1.0))
+    vrpn = VrpnServer({
+        "Robot": to_z_up((0.1, 1.2, 0.4), (0.0, 0.0, 0.0, 1.0)),
+        "Bust": to_z_up((0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        "Head": to_z_up(*head),
+    })
+    config = os.path.join(work, "lab.toml")
     with open(config, "w") as f:
-        f.write("[sim]\nmax_duration_s = 3.0\n[calibration]\npairs = 60\n")
+        f.write(f"""[calibration]
+pairs = 60
+
+[lab.vrpn]
+server = "127.0.0.1:{vrpn.port}"
+up = "z"
+
+[[lab.vrpn.bodies]]
+body = "robot"
+tracker = "Robot"
+
+[[lab.vrpn.bodies]]
+body = "mannequin"
+tracker = "Bust"
+
+[[lab.vrpn.bodies]]
+body = "headset"
+tracker = "Head"
+""")
     log = open(os.path.join(work, "mirror.log"), "w")
     mirror = subprocess.Popen(
-        [binary, "mirror", "--study", "1", "--headset", "webxr", "--listen", f"127.0.0.1:{port}",
-         "--token", TOKEN, "--config", config, "--out", out],
+        [binary, "mirror", "--study", "1", "--live", "--headset", "webxr",
+         "--listen", f"127.0.0.1:{port}", "--token", TOKEN, "--config", config, "--out", out],
         stdout=log, stderr=subprocess.STDOUT)
     chrome = None
 
     def fail(why):
         print(f"check_session_page: {why}", file=sys.stderr)
-        if os.environ.get("SHOT_ON_FAIL"):
-            from PIL import ImageGrab
-            ImageGrab.grab(xdisplay=os.environ["DISPLAY"]).save(os.path.join(work, "fail.png"))
+        # What the mirror's window showed, for the log's reader.
+        from PIL import ImageGrab
+        ImageGrab.grab(xdisplay=os.environ["DISPLAY"]).save(os.path.join(work, "failed.png"))
         for p in (mirror, chrome):
             if p is not None and p.poll() is None:
                 p.kill()
@@ -123,6 +153,16 @@ def main():
     p = wait_for("the welcome line", lambda p: p == WELCOME, 90)
     print(f"check_session_page: at the participant's step the page shows \u201c{p}\u201d")
 
+    def sent():
+        r = call("Runtime.evaluate", returnByValue=True,
+                 expression="(window.holospray || {}).posesSent || 0")
+        return r["result"].get("value") or 0
+
+    n0, t0 = sent(), time.monotonic()
+    time.sleep(3)
+    rate = (sent() - n0) / (time.monotonic() - t0)
+    print(f"check_session_page: the page sends {rate:.1f} poses a second (its frame rate)")
+
     def key(*args):
         subprocess.run(["xdotool", *args], check=True)
         time.sleep(0.4)
@@ -135,8 +175,26 @@ def main():
     key("key", "--window", window, "Return")
     p = wait_for("the calibration's line", lambda p: p == CALIBRATING, 60)
     print(f"check_session_page: at the calibration the page shows \u201c{p}\u201d")
+
+    # The head slides 20 cm left and right without turning (a pair each 5 mm of it).
+    def slide():
+        start = time.monotonic()
+        while not vrpn.stop:
+            x = 0.2 * math.sin(1.5 * (time.monotonic() - start))
+            vrpn.set("Head", to_z_up((x, *head[0][1:]), head[1]))
+            time.sleep(1 / 120)
+
+    threading.Thread(target=slide, daemon=True).start()
+    # The page's viewer slides with it (its inline pose is the URL's, changed in place).
+    call("Runtime.evaluate", expression=f"""
+        const x0 = urlPose[0], t0 = performance.now();
+        setInterval(() => {{ urlPose[0] = x0 + 0.2 * Math.sin(1.5 * (performance.now() - t0) / 1000); }}, 8);
+    """)
     p = wait_for("a refusal of the walk", lambda p: p not in ("", WELCOME, CALIBRATING), 120)
-    print(f"check_session_page: the walk of a head that does not move is refused, and the page "
+    # Every refusal of a walk says what the head must do.
+    if "head" not in p:
+        fail(f"the page shows \u201c{p}\u201d, not a refusal of the walk")
+    print(f"check_session_page: the walk of a head that does not turn is refused, and the page "
           f"shows \u201c{p}\u201d")
     with open(os.path.join(out, "session.json")) as f:
         s = json.load(f)
@@ -152,6 +210,7 @@ def main():
     except subprocess.TimeoutExpired:
         fail("the mirror did not close within 60 s of Ctrl-C")
     chrome.kill()
+    vrpn.stop = True
 
 
 if __name__ == "__main__":
