@@ -54,6 +54,44 @@ fn kind(cell: &str) -> &'static str {
     }
 }
 
+/// `out/trials.csv` has `holospray study`'s columns, and a scored row (one with no note) the
+/// simulated study's cell types column by column, the TLX and the calibration filled, no TLX
+/// on practice rows; `out/summary.csv` counts each mode's `scored_per_mode` scored runs only
+/// (practice, superseded and cut-off runs left out).
+fn the_files_are_the_studys(out: &std::path::Path, scored_per_mode: usize) {
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut lines = trials.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let study = holospray_app::study::run_study(&light(), 1, 5, 2, None, None, |_, _| {}).unwrap();
+    let study_csv = holospray_app::study::trials_csv(&study, &Default::default());
+    let study_header: Vec<&str> = study_csv.lines().next().unwrap().split(',').collect();
+    assert_eq!(header, study_header, "the same columns as `holospray study`");
+    let flag = |r: &Vec<&str>, c: &str| r[col(c)] == "true";
+    let first_study: Vec<&str> = study_csv.lines().nth(1).unwrap().split(',').collect();
+    let scored_row = rows.iter().find(|r| !flag(r, "practice") && r[col("note")].is_empty());
+    let scored_row = scored_row.unwrap();
+    for (k, h) in header.iter().enumerate() {
+        let (a, b) = (kind(scored_row[k]), kind(first_study[k]));
+        let filled_here = h.starts_with("tlx_") || *h == "calibration_id";
+        if !filled_here && a != "empty" && b != "empty" {
+            assert_eq!(a, b, "column {h}: {} against {}", scored_row[k], first_study[k]);
+        }
+    }
+    assert_eq!(kind(scored_row[col("tlx_weighted")]), "number");
+    assert_eq!(kind(scored_row[col("calibration_id")]), "number");
+    assert!(rows.iter().filter(|r| flag(r, "practice")).all(|r| r[col("tlx_weighted")].is_empty()));
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    for mode in ["manual", "semi_auto", "auto"] {
+        let line = summary
+            .lines()
+            .find(|l| l.starts_with(&format!("{mode},all,duration_s,")))
+            .unwrap_or_else(|| panic!("{summary}"));
+        assert_eq!(line.split(',').nth(3), Some(scored_per_mode.to_string().as_str()), "{line}");
+    }
+}
+
 #[test]
 fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was_left() {
     let out = tmp("session");
@@ -178,15 +216,12 @@ fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was
     assert!(paused.paused_s > 0.0 && paused.note.contains("trigger"), "{paused:?}");
 
     // trials.csv: the simulated study's columns, a row for every run with results.
+    the_files_are_the_studys(&out, 6);
     let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
     let mut lines = trials.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let study = holospray_app::study::run_study(&light(), 1, 5, 2, None, None, |_, _| {}).unwrap();
-    let study_csv = holospray_app::study::trials_csv(&study, &Default::default());
-    let study_header: Vec<&str> = study_csv.lines().next().unwrap().split(',').collect();
-    assert_eq!(header, study_header, "the same columns as `holospray study`");
     assert_eq!(rows.len(), 6 + 18 + 2, "practice, scored, the superseded and the cut-off run");
     let stop = |r: &Vec<&str>| r[col("stop_reason")] == "interrupted";
     let cut = rows.iter().find(|r| stop(r)).expect("the interrupted run's row");
@@ -197,36 +232,11 @@ fn a_whole_session_of_two_participants_keeps_every_step_and_resumes_where_it_was
     let flag = |r: &Vec<&str>, c: &str| r[col(c)] == "true";
     assert_eq!(rows.iter().filter(|r| flag(r, "practice")).count(), 6);
     assert_eq!(rows.iter().filter(|r| flag(r, "superseded")).count(), 1);
-    // A scored row has the simulated study's cell types, column by column; the session's
-    // columns and the TLX are filled.
-    let first_study: Vec<&str> = study_csv.lines().nth(1).unwrap().split(',').collect();
-    let scored_row = rows.iter().find(|r| !flag(r, "practice") && r[col("note")].is_empty());
-    let scored_row = scored_row.unwrap();
-    for (k, h) in header.iter().enumerate() {
-        let (a, b) = (kind(scored_row[k]), kind(first_study[k]));
-        let filled_here = h.starts_with("tlx_") || *h == "calibration_id";
-        if !filled_here && a != "empty" && b != "empty" {
-            assert_eq!(a, b, "column {h}: {} against {}", scored_row[k], first_study[k]);
-        }
-    }
-    assert_eq!(kind(scored_row[col("tlx_weighted")]), "number");
-    assert_eq!(kind(scored_row[col("calibration_id")]), "number");
-    assert!(rows.iter().filter(|r| flag(r, "practice")).all(|r| r[col("tlx_weighted")].is_empty()));
     // The trial recalibrated in began under the first calibration; the next ones ran under
     // the new one (2), the second participant's under theirs (3).
     let ids: Vec<&str> = rows.iter().map(|r| r[col("calibration_id")]).collect();
     let first_2 = ids.iter().position(|c| *c == "2").expect("the recalibration in force");
     assert!(ids[..first_2].iter().all(|c| *c == "1") && ids.contains(&"3"), "{ids:?}");
-
-    // summary.csv counts the scored runs only: 6 per mode over the patterns.
-    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    for mode in ["manual", "semi_auto", "auto"] {
-        let line = summary
-            .lines()
-            .find(|l| l.starts_with(&format!("{mode},all,duration_s,")))
-            .unwrap_or_else(|| panic!("{summary}"));
-        assert_eq!(line.split(',').nth(3), Some("6"), "{line}");
-    }
     let participants = std::fs::read_to_string(out.join("participants.csv")).unwrap();
     assert_eq!(participants.lines().count(), 3, "{participants}");
     assert!(participants.contains("2,LAB-2,31,,right,,yes,"), "{participants}");
@@ -465,6 +475,8 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
     }
     let ids: Vec<&str> = rows.iter().map(|r| r[col("calibration_id")]).collect();
     assert!(ids.contains(&"1") && ids.contains(&"2") && ids.contains(&"3"), "{ids:?}");
+    assert_eq!(rows.iter().filter(|r| r[col("superseded")] == "true").count(), 1);
+    the_files_are_the_studys(&out, 6);
     // Every run's recording replays to its metrics: what came from the hardware is in it.
     for a in &session.attempts {
         let rec =
