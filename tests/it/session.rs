@@ -493,3 +493,34 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
     server.join().unwrap();
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The placement check offered after a calibration: on the simulated sources, which track no
+/// object, building it is refused with what to do instead, and the step is skipped.
+#[test]
+fn the_placement_check_is_offered_after_the_calibration_and_can_be_skipped() {
+    let out = tmp("session-placement");
+    let config = SessionConfig {
+        base: light(),
+        participants: 1,
+        seed: 5,
+        out: out.clone(),
+        record: false,
+        rerun: None,
+        sources: SessionSources { headset: SimHeadset::Simulated, ..Default::default() },
+        placement: true,
+    };
+    let (mut s, _) = LabSession::open(config, false).unwrap();
+    let info = ParticipantInfo { id: "LAB-9".into(), consent: true, ..Default::default() };
+    s.participant(info).unwrap();
+    let e = s.placement_app().err().unwrap();
+    assert!(e.contains("not at a placement check"), "{e}");
+    let mut app = s.calibration_app().unwrap();
+    walk(&mut app);
+    s.calibrated(app.world()).unwrap();
+    assert!(matches!(s.current(), Some(Step::Placement { .. })), "{:?}", s.current());
+    let e = s.placement_app().err().unwrap();
+    assert!(e.contains("holospray placement --simulate"), "{e}");
+    s.next(true).unwrap();
+    assert!(matches!(s.current(), Some(Step::Instruction { .. })), "{:?}", s.current());
+    let _ = std::fs::remove_dir_all(&out);
+}
