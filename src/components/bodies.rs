@@ -81,7 +81,8 @@ pub struct Tracking {
     pub stale: bool,
     /// Samples consumed so far.
     pub samples_used: u64,
-    /// Times the body went stale.
+    /// Times the body went stale after it had been tracked (a body no source has sampled yet
+    /// is stale, but not dropped out).
     pub dropouts: u32,
 }
 

@@ -122,6 +122,8 @@ pub struct WallAnchor {
     window_min: Option<Instant>,
     window_start: f64,
     last_t: f64,
+    /// The runner keeps the wall clock's pace ([`Self::wall_paced`]).
+    paced: bool,
 }
 
 impl WallAnchor {
@@ -133,11 +135,31 @@ impl WallAnchor {
             window_min: None,
             window_start: f64::NAN,
             last_t: f64::NEG_INFINITY,
+            paced: false,
         }
+    }
+
+    /// The runner keeps the simulation at the wall clock's pace from `zero` on, never dropping
+    /// time it owes (a window whose frame is slower than a step catches up in a burst of
+    /// steps): simulation time `t` is due at `zero + t`, and an arrival at instant `a` is at
+    /// `a − zero`, even past the last step (the burst's later steps use it). (Put at the last
+    /// step, everything that came in while a frame was drawn would share one time, all but one
+    /// of each body's samples be dropped as out of order, and the burst's later steps find their
+    /// bodies stale; and the smallest `now − t` over a burst's steps is its last step's, so
+    /// the zero [`Self::observe`] finds moves by a frame at the first burst, leaving a frame's
+    /// gap in every body's samples.) Without it, as for a test stepping slower than real time,
+    /// an arrival is put no later than the last step.
+    pub fn wall_paced(&mut self, zero: Instant) {
+        self.paced = true;
+        self.current = Some(zero);
     }
 
     /// A step of simulation time `t_sim` ran at `now`.
     pub fn observe(&mut self, now: Instant, t_sim: f64) {
+        self.last_t = self.last_t.max(t_sim);
+        if self.paced {
+            return;
+        }
         let Some(zero) = Duration::try_from_secs_f64(t_sim).ok().and_then(|d| now.checked_sub(d))
         else {
             return;
@@ -145,7 +167,6 @@ impl WallAnchor {
         if self.window_start.is_nan() {
             self.window_start = t_sim;
         }
-        self.last_t = self.last_t.max(t_sim);
         self.window_min = Some(self.window_min.map_or(zero, |m| m.min(zero)));
         self.current = Some(self.current.map_or(zero, |c| c.min(zero)));
         if t_sim - self.window_start >= self.window_s {
@@ -156,25 +177,48 @@ impl WallAnchor {
         }
     }
 
-    /// The instant `at` on the simulation clock, no later than the last step, seconds (before
-    /// any step, none).
+    /// The instant `at` on the simulation clock, no later than the last step (unless
+    /// [`Self::wall_paced`]), seconds (before any step, none).
     #[must_use]
     pub fn sim_time(&self, at: Instant) -> Option<f64> {
         self.sim_time_of_wall(wall_seconds(at))
     }
 
     /// A time on the process's wall clock ([`wall_seconds`]) on the simulation clock, no
-    /// later than the last step (before any step, none).
+    /// later than the last step unless [`Self::wall_paced`] (before any step, none).
     #[must_use]
     pub fn sim_time_of_wall(&self, wall_s: f64) -> Option<f64> {
         let zero = wall_seconds(self.current?);
-        Some((wall_s - zero).min(self.last_t))
+        let t = wall_s - zero;
+        Some(if self.paced { t } else { t.min(self.last_t) })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wall_paced_burst_keeps_the_arrivals_of_the_frame_at_their_own_times() {
+        let w0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut a = WallAnchor::new(5.0);
+        // Steps on time to 0.1 s; then the window draws a frame for 0.2 s.
+        for k in 0..=10 {
+            a.observe(w0 + ms(10 * k), 0.01 * k as f64);
+        }
+        let arrived = wall_seconds(w0 + ms(250));
+        // Read by the burst's first step: put at that step, unless the runner keeps pace.
+        a.observe(w0 + ms(300), 0.11);
+        assert!((a.sim_time_of_wall(arrived).unwrap() - 0.11).abs() < 1e-9);
+        a.wall_paced(w0);
+        assert!((a.sim_time_of_wall(arrived).unwrap() - 0.25).abs() < 1e-6);
+        // The burst's steps, all at one instant, move nothing.
+        for k in 12..=30 {
+            a.observe(w0 + ms(300), 0.01 * k as f64);
+        }
+        assert!((a.sim_time_of_wall(arrived).unwrap() - 0.25).abs() < 1e-6);
+    }
 
     #[test]
     fn the_fastest_arrival_holds_a_late_one_moves_nothing_and_a_jump_is_taken() {

@@ -116,7 +116,8 @@ pub fn apply_pose_samples(
             pose.0 = new_pose;
         }
         let stale = tracking.last_sample_t.is_none_or(|s| t - s > max_gap);
-        if stale && !tracking.stale {
+        // A body never sampled (no source follows it, or none has yet) was never lost.
+        if stale && !tracking.stale && tracking.last_sample_t.is_some() {
             tracking.dropouts += 1;
         }
         tracking.stale = stale;

@@ -479,9 +479,11 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
         "{large} of {} updates placed the mannequin again",
         updates.len()
     );
-    // The picture was checked all through the trial, never more than half a second apart.
+    // The picture was checked all through the trial, never more than a second apart (at 10×
+    // real time a second of the trial is 100 ms of wall: the emulator's frames, 16 ms apart,
+    // came as much as 54 ms apart when the test binary's other tests loaded both cores).
     assert!(
-        checked > 1000 && longest_gap <= 0.5,
+        checked > 1000 && longest_gap <= 1.0,
         "{checked} checks, {longest_gap:.2} s apart at most"
     );
     assert!(last_check.is_some_and(|l| l > 599.0), "checked up to {last_check:?} s");

@@ -2,7 +2,7 @@
 first participant, and takes screenshots of the screen (Pillow's ImageGrab of the X display).
 
 Run under a virtual display:
-    xvfb-run -a -s "-screen 0 1280x720x24" python3 drive_mirror_study.py HOLOSPRAY_BIN OUT_DIR [SHOTS_DIR] [--kill]
+    xvfb-run -a -s "-screen 0 1280x720x24" python3 drive_mirror_study.py HOLOSPRAY_BIN OUT_DIR [SHOTS_DIR] [--kill] [--live]
 
 The script reads where the session is from OUT_DIR/session.json (the session saves it after
 every step) and does what the researcher would at each step, with the window's keys: the
@@ -19,6 +19,12 @@ lines: in tlx.csv wherever the mode's name sorts them, in trials.csv without the
 that the mode's form fills later; the recordings byte for byte), the killed run kept as
 interrupted with its row replayed from its cut recording, and its trial run again.
 
+With --live, the session runs on the lab's sources (`mirror --study 1 --live --headset
+webxr`): the motion capture from a VRPN server, the robot's firmware emulated on a
+pseudo-terminal with its trigger held, and a headset's browser on the page's WebSocket, all
+from lab_peers.py (holospray-robot-emu beside HOLOSPRAY_BIN); the walk is the wearer's real
+motion, 200 pairs.
+
 Exits non-zero, saying why, when a step does not move on in time, the window
 dies, or the files do not hold what the session did.
 """
@@ -32,14 +38,26 @@ import time
 
 from PIL import ImageGrab, ImageStat
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
 BIN, OUT = sys.argv[1], sys.argv[2]
 ARGS = [a for a in sys.argv[3:] if not a.startswith("--")]
 SHOTS = ARGS[0] if ARGS else os.path.join(OUT, "shots")
 os.makedirs(SHOTS, exist_ok=True)
+LIVE = "--live" in sys.argv
 CONFIG = os.path.join(OUT + "-short.toml")
 with open(CONFIG, "w") as f:
     # 3 s trials and a short walk: the session of one participant in a few minutes.
-    f.write("[sim]\nmax_duration_s = 3.0\n[calibration]\npairs = 60\n")
+    f.write("[sim]\nmax_duration_s = 3.0\n[calibration]\npairs = %d\n" % (200 if LIVE else 60))
+LINK = []
+if LIVE:
+    import lab_peers
+
+    lab = lab_peers.Lab(os.path.join(os.path.dirname(BIN), "holospray-robot-emu"))
+    with open(CONFIG, "a") as f:
+        f.write(lab.config())
+    LINK = ["--live", "--headset", "webxr", "--listen", f"127.0.0.1:{lab.link_port}",
+            "--token", lab_peers.TOKEN]
 
 LOG = open(OUT + "-mirror.log", "w")
 mirror = None
@@ -49,7 +67,7 @@ WINDOW = None
 def start(resume):
     """The mirror on the session (resumed: `--resume`), and its window once it is drawn."""
     global mirror, WINDOW
-    args = [BIN, "mirror", "--study", "1", "--seed", "3", "--config", CONFIG, "--out", OUT]
+    args = [BIN, "mirror", "--study", "1", "--seed", "3", "--config", CONFIG, "--out", OUT] + LINK
     mirror = subprocess.Popen(args + (["--resume"] if resume else []), stdout=LOG, stderr=subprocess.STDOUT)
     found = subprocess.run(
         ["timeout", "180", "xdotool", "search", "--sync", "--name", "holospray mirror"],
@@ -60,12 +78,21 @@ def start(resume):
         fail("the mirror's window never appeared")
     WINDOW = found.stdout.split()[0]
     xdo("windowfocus", "--sync", WINDOW)
+    if LIVE:
+        lab.headset()
     # The renderer compiles its pipelines in the first seconds.
     time.sleep(8)
 
 
 def fail(why):
     print(f"drive_mirror_study: {why}", file=sys.stderr)
+    try:
+        # What the window showed, for the log's reader.
+        ImageGrab.grab(xdisplay=os.environ["DISPLAY"]).save(OUT + "-failed.png")
+    except OSError:
+        pass
+    if LIVE:
+        lab.close()
     if mirror is not None and mirror.poll() is None:
         mirror.kill()
     LOG.flush()
@@ -155,7 +182,7 @@ while True:
         continue
     if cursor != last:
         last, since = cursor, time.time()
-    elif time.time() - since > 120:
+    elif time.time() - since > 120 / (3 if os.environ.get("QUICK_FAIL") else 1):
         fail(f"step {cursor} ({st}) did not move on in 2 minutes")
     kind = st["kind"]
     if kind == "end" or st["participant"] != 0:
@@ -241,6 +268,8 @@ try:
 except subprocess.TimeoutExpired:
     fail("the mirror did not close within 60 s of Ctrl-C")
 
+if LIVE:
+    lab.close()
 s = session()
 people = s["participants"]
 if [p["info"]["id"] for p in people] != ["LAB-1"] or not people[0]["info"]["consent"]:
@@ -264,6 +293,17 @@ if any(r["tlx_weighted"] == "" for r in scored):
     fail("a scored row has no TLX score")
 if any(r["calibration_id"] != "1" for r in rows):
     fail("a row does not say it ran under calibration 1")
+drops = None
+if LIVE:
+    # The walk solved from the wearer's motion, and the trials' bodies tracked throughout: a
+    # drop-out is a body without a sample for mocap.max_gap_s (0.1 s) though the VRPN server
+    # sends 240 per second (a frame's inputs put at one time and dropped as out of order).
+    cal = s["calibrations"]
+    if len(cal) != 1 or cal[0]["pairs"] < 180 or cal[0]["residual_mm"] > 1.0:
+        fail(f"the walk's calibration: {cal}")
+    drops = sum((r or {}).get("mocap_dropouts", 0) for a in s["attempts"] for r in a["results"][:1])
+    if drops > 3:
+        fail(f"{drops} drop-outs of the tracked bodies over the 12 trials")
 recordings = os.listdir(os.path.join(OUT, "trials"))
 if len(recordings) != 12 + (1 if killed else 0):
     fail(f"{len(recordings)} recordings")
@@ -296,3 +336,8 @@ print(
     f"drive_mirror_study: participant 1 done in the window: {len(practice)} practice and "
     f"{len(scored)} scored trials, 3 TLX forms, one pause of {paused[0]['paused_s']:.1f} s"
 )
+if LIVE:
+    print(
+        f"drive_mirror_study: on the lab's sources: the walk solved from {cal[0]['pairs']} pairs "
+        f"(residual {cal[0]['residual_mm']:.2f} mm), {drops} drop-outs of the bodies in the trials"
+    )

@@ -263,15 +263,30 @@ fn trial_controls(ui: &mut egui::Ui, runner: &mut TrialRunner, draft: &mut Draft
         if ui.add_enabled(running, egui::Button::new("stop")).clicked() {
             runner.stop();
         }
-        let label = if runner.paused { "resume" } else { "pause" };
-        if ui.button(label).clicked() {
-            runner.paused = !runner.paused;
+        if runner.is_real_time() {
+            // The world goes on: the trial keeps stepping and recording its inputs, its valve
+            // shut and its scored time standing, as the study's pause.
+            let paused = runner.world().get_resource::<TrialState>().is_some_and(|s| s.paused);
+            let label = if paused { "resume" } else { "pause (valve shut)" };
+            if ui.add_enabled(running, egui::Button::new(label)).clicked()
+                && let Some(mut s) = runner.app.world_mut().get_resource_mut::<TrialState>()
+            {
+                s.paused = !paused;
+            }
+        } else {
+            let label = if runner.paused { "resume" } else { "pause" };
+            if ui.button(label).clicked() {
+                runner.paused = !runner.paused;
+            }
         }
     });
-    ui.horizontal(|ui| {
-        ui.label("speed");
-        ui.add(egui::Slider::new(&mut runner.speed, 0.1..=4.0).logarithmic(true).suffix("×"));
-    });
+    // Real inputs come at the wall clock's pace: no speed to choose.
+    if !runner.is_real_time() {
+        ui.horizontal(|ui| {
+            ui.label("speed");
+            ui.add(egui::Slider::new(&mut runner.speed, 0.1..=4.0).logarithmic(true).suffix("×"));
+        });
+    }
     if let Some(m) = &runner.message {
         ui.colored_label(egui::Color32::from_rgb(230, 120, 90), m);
     }
@@ -363,14 +378,22 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64, scored: bool) 
             let mut bodies: Vec<_> =
                 q.iter(world).map(|(b, t)| (b.id, b.name.clone(), *t)).collect();
             bodies.sort_by_key(|b| b.0);
+            // On the motion capture, the bodies none of its trackers follow (a mannequin on a
+            // stand) stay where the configuration puts them.
+            let followed = world.get_resource::<holospray_lab::VrpnState>().map(|v| &v.bodies);
             for (_, name, t) in bodies {
-                ui.label(name);
+                let unfollowed = followed.is_some_and(|f| !f.contains(&name));
+                ui.label(&name);
                 let drops = if t.dropouts > 0 {
                     format!(" ({} drop-outs)", t.dropouts)
                 } else {
                     String::new()
                 };
-                if t.stale {
+                if unfollowed && t.last_sample_t.is_none() {
+                    ui.label("fixed: no tracker follows it (the configured pose)");
+                } else if t.stale && t.last_sample_t.is_none() {
+                    ui.colored_label(egui::Color32::from_rgb(255, 90, 70), "STALE: no sample yet");
+                } else if t.stale {
                     ui.colored_label(
                         egui::Color32::from_rgb(255, 90, 70),
                         format!("STALE: not tracked{drops}"),
@@ -859,7 +882,7 @@ fn study_panel(
             }
         });
     }
-    if !runner.world().contains_resource::<holospray_lab::VrpnState>() {
+    if !runner.is_real_time() {
         ui.horizontal(|ui| {
             ui.label("speed");
             ui.add(egui::Slider::new(&mut runner.speed, 0.1..=4.0).logarithmic(true).suffix("×"));

@@ -56,6 +56,12 @@ pub type SourceSwitch =
 /// rather than the window freeze catching up.
 pub const MAX_STEPS_PER_FRAME: u32 = 16;
 
+/// The most a frame steps of a trial on real sources (the lab's hardware, a real headset),
+/// seconds: such a trial keeps the wall clock's pace (its inputs arrive in real time, and are
+/// put on the trial's clock by it), so a slow frame (the software renderer's 4–6 fps) runs
+/// every step owed, up to this, and what is left is owed to the next frames, never dropped.
+pub const MAX_CATCH_UP_S: f64 = 0.5;
+
 /// Where the trials come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TrialSource {
@@ -80,6 +86,8 @@ pub struct TrialRunner {
     pub paused: bool,
     /// Real time not yet stepped, seconds of simulation.
     owed: f64,
+    /// Where a real-time trial's owed time was last counted to, on the wall clock.
+    last_wall: Option<std::time::Instant>,
     /// Steps the last frame ran.
     pub last_steps: u32,
     /// Simulation fell behind real time (a slow frame hit [`MAX_STEPS_PER_FRAME`]).
@@ -91,6 +99,19 @@ pub struct TrialRunner {
 }
 
 impl TrialRunner {
+    /// Whether the trial being shown takes real inputs (the lab's motion capture or robot, a
+    /// real headset), which arrive in real time: it is then stepped at the wall clock's pace,
+    /// not capped at [`MAX_STEPS_PER_FRAME`].
+    #[must_use]
+    pub fn is_real_time(&self) -> bool {
+        let w = self.world();
+        w.contains_resource::<holospray_lab::VrpnState>()
+            || w.contains_resource::<holospray_lab::RobotLinkState>()
+            || w.get_resource::<holospray_headset::HeadsetLink>()
+                .is_some_and(|l| l.transport.remote())
+            || w.contains_resource::<holospray_headset::Hl2ssState>()
+    }
+
     /// Whether the trial being shown is driven from the desk.
     #[must_use]
     pub fn is_desk_trial(&self) -> bool {
@@ -122,6 +143,7 @@ impl TrialRunner {
             speed: 1.0,
             paused: false,
             owed: 0.0,
+            last_wall: None,
             last_steps: 0,
             behind: false,
             message: None,
@@ -240,20 +262,53 @@ impl TrialRunner {
         close(&mut old);
         self.setup = setup;
         self.owed = 0.0;
+        self.last_wall = None;
         self.message = None;
     }
 
-    /// Steps the trial by `real_dt` seconds of real time (× [`TrialRunner::speed`]); returns
-    /// the steps run. Stops stepping once the trial has finished.
+    /// Steps the trial by `real_dt` seconds of real time (× [`TrialRunner::speed`], which a
+    /// real-time trial ignores); returns the steps run. Stops stepping once the trial has
+    /// finished.
     pub fn advance(&mut self, real_dt: f64) -> u32 {
         if self.paused {
             self.last_steps = 0;
+            self.last_wall = None;
             return 0;
         }
         let dt = self.dt();
-        self.owed += real_dt.max(0.0) * self.speed;
+        let real_time = self.is_real_time();
+        let (owed, cap) = if real_time {
+            // By the wall clock itself, none of it dropped: the frame's own time is clamped
+            // for the simulated trials' sake, and a trial that fell behind its inputs would
+            // see them as from its future.
+            let now = std::time::Instant::now();
+            let since = match self.last_wall {
+                Some(w) => (now - w).as_secs_f64(),
+                None => {
+                    // Paced from the frame the trial is first shown (none of the time before
+                    // it is owed: the inputs that came in while its app was built are from
+                    // before its start), so the simulation time due at a wall instant is
+                    // known, and the inputs are put on it (see WallAnchor::wall_paced).
+                    let due = self.t() + self.owed;
+                    let zero = std::time::Duration::try_from_secs_f64(due)
+                        .ok()
+                        .and_then(|d| now.checked_sub(d));
+                    if let (Some(zero), Some(mut w)) =
+                        (zero, self.app.world_mut().get_resource_mut::<WallClock>())
+                    {
+                        w.0.wall_paced(zero);
+                    }
+                    0.0
+                }
+            };
+            self.last_wall = Some(now);
+            (since, (MAX_CATCH_UP_S / dt).ceil() as u32)
+        } else {
+            (real_dt.max(0.0) * self.speed, MAX_STEPS_PER_FRAME)
+        };
+        self.owed += owed;
         let mut steps = 0;
-        while self.owed >= dt && steps < MAX_STEPS_PER_FRAME {
+        while self.owed >= dt && steps < cap {
             if !self.step() {
                 self.owed = 0.0;
                 break;
@@ -262,8 +317,9 @@ impl TrialRunner {
             steps += 1;
         }
         self.behind = self.owed >= dt;
-        if self.behind {
-            // Not owed forever: the trial runs slower than real time instead.
+        if self.behind && !real_time {
+            // Not owed forever: the trial runs slower than real time instead (a real-time
+            // trial catches up over the next frames).
             self.owed = 0.0;
         }
         self.last_steps = steps;
