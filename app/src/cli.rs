@@ -114,6 +114,13 @@ pub enum Command {
     /// --resume DIR` then runs exactly the trials missing, and the folder ends as an
     /// uninterrupted run's.
     Study(crate::cmd::study::StudyArgs),
+    /// The statistics of a study folder (`study`'s, or a session's of the mirror): per metric
+    /// of DIR/trials.csv, the modes compared within participants (a participant's value for a
+    /// mode: the mean of its defined, scored trials; a participant without every mode left out
+    /// and counted) by the Friedman test with Kendall's W and pairwise Wilcoxon signed-rank
+    /// tests (Holm-corrected, effect size r), over all patterns and per pattern, computed as
+    /// SciPy computes them. Writes DIR/analysis/stats.json.
+    Analyse(crate::cmd::analyse::AnalyseArgs),
     /// Check a calibration the way the seed does (§III-B, fig. 3): a tracked box placed where
     /// its hologram is shown. `--simulate` runs it with simulated walks of each length in
     /// --counts and simulated people (their depth, lateral and rotation errors from

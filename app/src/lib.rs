@@ -6,6 +6,7 @@
 //! (`src/main.rs`) and the integration tests both build apps here, so what the tests exercise
 //! is what the user runs.
 
+pub mod analysis;
 pub mod calibration;
 pub mod cli;
 pub mod cmd;

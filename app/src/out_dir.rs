@@ -259,6 +259,25 @@ pub fn claim(
     Ok(OutDir { dir: dir.to_path_buf(), lock, manifest })
 }
 
+/// Adds `names` (relative paths) to the files the finished run in `dir` wrote, for a command
+/// that writes beside another's results (`analyse` into a study's folder): a later
+/// `--overwrite` then removes them with the results they were made from. Refused while a run
+/// writes the folder; a folder without a finished run's manifest is left as it is.
+pub fn add_to_results(dir: &Path, names: &[&str]) -> Result<(), String> {
+    let lock = take_lock(dir)?;
+    let done = (|| {
+        let Ok(text) = std::fs::read_to_string(dir.join(MANIFEST)) else { return Ok(()) };
+        let Ok(mut m) = serde_json::from_str::<Manifest>(&text) else { return Ok(()) };
+        if let Some(wrote) = m.wrote.as_mut() {
+            wrote.extend(names.iter().map(|n| (*n).to_string()));
+            write_manifest(dir, &m)?;
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_file(&lock);
+    done
+}
+
 fn take_lock(dir: &Path) -> Result<PathBuf, String> {
     let shown = dir.display();
     let lock = dir.join(LOCK);
@@ -394,6 +413,27 @@ mod tests {
         let e = claim(&theirs, "simulate", Earlier::Overwrite, &[]).unwrap_err();
         assert!(e.contains("thesis.tex") && e.contains("no holospray run"), "{e}");
         assert!(theirs.join("thesis.tex").exists() && !theirs.join(MANIFEST).exists());
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
+    fn an_analysis_added_to_a_studys_results_goes_with_them() {
+        let base = base("added");
+        let dir = base.join("study");
+        {
+            let _c = claim(&dir, "study", Earlier::Refuse, &[]).unwrap();
+            std::fs::write(dir.join("trials.csv"), "a").unwrap();
+        }
+        std::fs::create_dir_all(dir.join("analysis")).unwrap();
+        std::fs::write(dir.join("analysis/stats.json"), "{}").unwrap();
+        add_to_results(&dir, &["analysis/stats.json"]).unwrap();
+        assert!(!dir.join(LOCK).exists());
+        // Refused while a run writes the folder.
+        std::fs::write(dir.join(LOCK), "1\n").unwrap();
+        assert!(add_to_results(&dir, &["x"]).unwrap_err().contains("pid 1"));
+        std::fs::remove_file(dir.join(LOCK)).unwrap();
+        drop(claim(&dir, "study", Earlier::Overwrite, &[]).unwrap());
+        assert!(files(&dir).unwrap().is_empty(), "{:?}", files(&dir));
         let _ = std::fs::remove_dir_all(&base);
     }
 }

@@ -17,5 +17,6 @@ pub mod reward;
 pub mod rng;
 pub mod session;
 pub mod spray;
+pub mod stats;
 pub mod surface;
 pub mod tlx;

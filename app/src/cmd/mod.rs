@@ -2,6 +2,7 @@
 //! commands share — the links' set-up, the trial's summary, the output folder's claim — is
 //! written once, here.
 
+pub mod analyse;
 pub mod calibrate;
 pub mod export_mannequin;
 pub mod live;

@@ -56,6 +56,11 @@ pub enum Event {
     Refused(String),
 }
 
+/// How far the object must leave the place of the last placement, mm (or be out of view),
+/// before a hold at the next target counts: a person who has not yet picked it up, left still
+/// where the last target was, is not taken to have placed it at the new one.
+pub const PICK_UP_MM: f64 = 10.0;
+
 /// The check's sequence of targets and what has been placed.
 #[derive(Debug, Clone)]
 pub struct Routine {
@@ -64,6 +69,8 @@ pub struct Routine {
     hold: Hold,
     /// The target shown now (index), and since when.
     current: Option<(usize, f64)>,
+    /// Where the last placement left the object, until it has been picked up from there.
+    left_at: Option<Pose>,
     pub placements: Vec<Placement>,
 }
 
@@ -72,7 +79,14 @@ impl Routine {
     /// still as `still` says (or by a button). Nothing is shown until [`Routine::start`].
     #[must_use]
     pub fn new(targets: Vec<Pose>, symmetries: Vec<UnitQuaternion<f64>>, still: Stillness) -> Self {
-        Self { targets, symmetries, hold: Hold::new(still), current: None, placements: Vec::new() }
+        Self {
+            targets,
+            symmetries,
+            hold: Hold::new(still),
+            current: None,
+            left_at: None,
+            placements: Vec::new(),
+        }
     }
 
     /// Shows the first target not yet placed, at time `t`.
@@ -117,6 +131,8 @@ impl Routine {
             };
         };
         let Some(pose) = object else {
+            // Out of view: picked up.
+            self.left_at = None;
             self.hold.reset();
             return if button {
                 Event::Refused(
@@ -128,6 +144,14 @@ impl Routine {
                 Event::None
             };
         };
+        if let Some(left) = self.left_at {
+            let moved_mm = (pose.translation.vector - left.translation.vector).norm() * 1e3;
+            if moved_mm < PICK_UP_MM && !button {
+                self.hold.reset();
+                return Event::None;
+            }
+            self.left_at = None;
+        }
         let (placed, by) = match (button, self.hold.observe(t, pose)) {
             (true, _) => (*pose, Confirmation::Button),
             (false, Some(held)) => (held, Confirmation::Hold),
@@ -144,6 +168,7 @@ impl Routine {
             confirmed_by: by,
         };
         self.placements.push(placement.clone());
+        self.left_at = Some(placed);
         self.start(t);
         Event::Recorded(Box::new(placement))
     }
@@ -196,6 +221,17 @@ mod tests {
         );
         assert!((p.seconds - 1.5).abs() < 0.011, "{}", p.seconds);
         assert_eq!(r.shown().map(|s| s.0), Some(2), "the next target");
+        // Left where it was placed, the object places nothing at the next target, however
+        // long it stays; moved 5 mm it is still not picked up.
+        let nudged = Pose::from_parts(
+            Translation3::from(placed.translation.vector + Vector3::new(0.0, 0.005, 0.0)),
+            placed.rotation,
+        );
+        for i in 0..230 {
+            let t = 2.6 + i as f64 / 100.0;
+            let at = if i < 115 { &placed } else { &nudged };
+            assert_eq!(r.step(t, Some(at), false, None), Event::None, "at {t}");
+        }
         // A stale body: a confirm is refused and nothing recorded; the routine goes on.
         match r.step(5.0, None, true, None) {
             Event::Refused(why) => assert!(why.contains("not tracked"), "{why}"),
