@@ -6,8 +6,8 @@ use crate::analysis::{METRICS, modes, read_trials, study_stats};
 /// The options of `holospray analyse`.
 #[derive(clap::Args, Debug)]
 pub struct AnalyseArgs {
-    /// The study folder: `holospray study`'s, or a session's of the mirror (`mirror --study`);
-    /// its `trials.csv` is read, and the analysis written to DIR/analysis/.
+    /// The study folder: `holospray study`'s, or a session's of the mirror's study mode; its
+    /// `trials.csv` is read, and the analysis written to DIR/analysis/.
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
 }
