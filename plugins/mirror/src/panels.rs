@@ -390,7 +390,7 @@ fn status(ui: &mut egui::Ui, runner: &TrialRunner, frame_ms: f64, scored: bool) 
                     String::new()
                 };
                 if unfollowed && t.last_sample_t.is_none() {
-                    ui.label("fixed: no tracker follows it (the configured pose)");
+                    ui.label("fixed (no tracker)");
                 } else if t.stale && t.last_sample_t.is_none() {
                     ui.colored_label(egui::Color32::from_rgb(255, 90, 70), "STALE: no sample yet");
                 } else if t.stale {
