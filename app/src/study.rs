@@ -461,8 +461,9 @@ pub fn stats(values: &[f64]) -> Stats {
     if n == 0 {
         return Stats { n, median: f64::NAN, mean: f64::NAN, sem: f64::NAN };
     }
+    // Sorted: the mean is summed in ascending order, as it always was.
     v.sort_by(f64::total_cmp);
-    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+    let median = holospray::domain::stats::median(&v);
     let mean = v.iter().sum::<f64>() / n as f64;
     // One value has no spread to speak of: its SEM is undefined, not 0.
     let sd = if n > 1 {

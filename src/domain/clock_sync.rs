@@ -149,9 +149,14 @@ impl WallAnchor {
     /// the zero [`Self::observe`] finds moves by a frame at the first burst, leaving a frame's
     /// gap in every body's samples.) Without it, as for a test stepping slower than real time,
     /// an arrival is put no later than the last step.
-    pub fn wall_paced(&mut self, zero: Instant) {
-        self.paced = true;
-        self.current = Some(zero);
+    ///
+    /// `zero` is the instant `now` less `t_due`, the simulation time due at `now` (nothing
+    /// changes if that is before the process's clock began).
+    pub fn wall_paced(&mut self, now: Instant, t_due: f64) {
+        if let Some(zero) = zero_of(now, t_due) {
+            self.paced = true;
+            self.current = Some(zero);
+        }
     }
 
     /// A step of simulation time `t_sim` ran at `now`.
@@ -160,8 +165,7 @@ impl WallAnchor {
         if self.paced {
             return;
         }
-        let Some(zero) = Duration::try_from_secs_f64(t_sim).ok().and_then(|d| now.checked_sub(d))
-        else {
+        let Some(zero) = zero_of(now, t_sim) else {
             return;
         };
         if self.window_start.is_nan() {
@@ -194,6 +198,11 @@ impl WallAnchor {
     }
 }
 
+/// The instant of simulation time 0, if simulation time `t` is at `now`.
+fn zero_of(now: Instant, t: f64) -> Option<Instant> {
+    Duration::try_from_secs_f64(t).ok().and_then(|d| now.checked_sub(d))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -211,7 +220,7 @@ mod tests {
         // Read by the burst's first step: put at that step, unless the runner keeps pace.
         a.observe(w0 + ms(300), 0.11);
         assert!((a.sim_time_of_wall(arrived).unwrap() - 0.11).abs() < 1e-9);
-        a.wall_paced(w0);
+        a.wall_paced(w0 + ms(300), 0.30);
         assert!((a.sim_time_of_wall(arrived).unwrap() - 0.25).abs() < 1e-6);
         // The burst's steps, all at one instant, move nothing.
         for k in 12..=30 {

@@ -9,31 +9,18 @@ file's own, written apart from holospray's simulator.
 """
 import json
 import math
-import socket
 import subprocess
 import threading
 import time
 
 import websocket
 
-from check_placement_live import VrpnServer
+from check_placement_live import VrpnServer, free_port, qmul, rotate, to_z_up
 
 TOKEN = "ci-lab-token"
 
 
-# --- rigid motions as (position, quaternion xyzw), Y up -----------------------------------
-def qmul(a, b):
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
-
-
-def rotate(q, v):
-    x, y, z, _ = qmul(qmul(q, (*v, 0.0)), (-q[0], -q[1], -q[2], q[3]))
-    return (x, y, z)
-
-
+# --- rigid motions as (position, quaternion xyzw), Y up (qmul, rotate, to_z_up: check_placement_live's)
 def axis_angle(axis, angle):
     s = math.sin(angle / 2)
     return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2))
@@ -48,12 +35,6 @@ def inverse(a):
     qi = (-a[1][0], -a[1][1], -a[1][2], a[1][3])
     p = rotate(qi, a[0])
     return ((-p[0], -p[1], -p[2]), qi)
-
-
-def z_up(a):
-    """A Y-up pose as a Z-up motion capture reports it: (x, y, z) → (x, −z, y)."""
-    (x, y, z), (qx, qy, qz, qw) = a
-    return (x, -z, y), (qx, -qz, qy, qw)
 
 
 # The headset's world frame in the motion capture's, and the marker on the headset.
@@ -91,7 +72,7 @@ class Lab:
             # Z up, as the server reports: 30 cm in front of the chest, sweeping across it.
             "Robot": lambda t: ((0.08 * math.sin(2.0 * t), -0.3, 1.2 + 0.06 * math.sin(1.3 * t)),
                                 (0.0, 0.0, 0.0, 1.0)),
-            "Head": lambda t: z_up(compose(head(t), inverse(T_RO))),
+            "Head": lambda t: to_z_up(*compose(head(t), inverse(T_RO))),
         })
         self.emu = subprocess.Popen([emulator_bin], stdin=subprocess.PIPE,
                                     stdout=subprocess.PIPE, text=True)
@@ -101,10 +82,7 @@ class Lab:
         threading.Thread(target=lambda: [None for _ in self.emu.stdout], daemon=True).start()
         self.emu.stdin.write("trigger 1\n")
         self.emu.stdin.flush()
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        self.link_port = s.getsockname()[1]
-        s.close()
+        self.link_port = free_port()
         self.client = None
         self.stop = False
 

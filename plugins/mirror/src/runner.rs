@@ -278,9 +278,8 @@ impl TrialRunner {
         let dt = self.dt();
         let real_time = self.is_real_time();
         let (owed, cap) = if real_time {
-            // By the wall clock itself, none of it dropped: the frame's own time is clamped
-            // for the simulated trials' sake, and a trial that fell behind its inputs would
-            // see them as from its future.
+            // By the wall clock itself, none of it dropped (the frame's own time is clamped
+            // for the simulated trials' sake).
             let now = std::time::Instant::now();
             let since = match self.last_wall {
                 Some(w) => (now - w).as_secs_f64(),
@@ -290,13 +289,8 @@ impl TrialRunner {
                     // before its start), so the simulation time due at a wall instant is
                     // known, and the inputs are put on it (see WallAnchor::wall_paced).
                     let due = self.t() + self.owed;
-                    let zero = std::time::Duration::try_from_secs_f64(due)
-                        .ok()
-                        .and_then(|d| now.checked_sub(d));
-                    if let (Some(zero), Some(mut w)) =
-                        (zero, self.app.world_mut().get_resource_mut::<WallClock>())
-                    {
-                        w.0.wall_paced(zero);
+                    if let Some(mut w) = self.app.world_mut().get_resource_mut::<WallClock>() {
+                        w.0.wall_paced(now, due);
                     }
                     0.0
                 }
