@@ -15,9 +15,11 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 /// The metrics compared: `trials.csv`'s columns.
-pub const METRICS: [&str; 11] = [
+pub const METRICS: [&str; 13] = [
     "mse_bbox",
-    "time_10_90_s",
+    "time_10_90_final_score_s",
+    "time_10_90_max_score_s",
+    "time_10_90_final_coverage_s",
     "final_score",
     "coverage",
     "volume_emitted_ml",
@@ -39,8 +41,22 @@ pub struct Trial {
     pub participant: String,
     pub mode: String,
     pub pattern: String,
+    /// The trial's place in the participant's session (`trials.csv`'s `trial`: with the
+    /// participant, mode and pattern, it names the trial's recording).
+    pub trial: String,
     /// Per metric of [`METRICS`], its value (`None`: the cell is empty, the metric undefined).
     pub values: BTreeMap<&'static str, Option<f64>>,
+    /// The NASA-TLX weights (comparisons won) per subscale, in `Subscale::ALL`'s order.
+    pub tlx_weights: Vec<Option<f64>>,
+}
+
+impl Trial {
+    /// The recording's file name, as the study and the session name it.
+    #[must_use]
+    pub fn recording_name(&self) -> Option<String> {
+        let p: u32 = self.participant.parse().ok()?;
+        Some(format!("p{p:02}-t{}-{}-{}.mcap", self.trial, self.mode, self.pattern))
+    }
 }
 
 /// What the table held besides the scored trials.
@@ -79,7 +95,15 @@ pub fn read_trials(text: &str) -> Result<(Vec<Trial>, Skipped), String> {
     let col = |name: &str| expected.iter().position(|c| *c == name).expect("a known column");
     let (participant, mode, pattern, stop) =
         (col("participant"), col("mode"), col("pattern"), col("stop_reason"));
-    let (practice, superseded) = (col("practice"), col("superseded"));
+    let (practice, superseded, trial) = (col("practice"), col("superseded"), col("trial"));
+    let weight_cols: Vec<(String, usize)> = holospray::domain::tlx::Subscale::ALL
+        .iter()
+        .map(|s| {
+            let name = format!("tlx_weight_{}", s.key());
+            let c = col(&name);
+            (name, c)
+        })
+        .collect();
     let metric_cols: Vec<(&'static str, usize)> = METRICS.iter().map(|m| (*m, col(m))).collect();
     let mut trials = Vec::new();
     let mut skipped = Skipped::default();
@@ -107,25 +131,30 @@ pub fn read_trials(text: &str) -> Result<(Vec<Trial>, Skipped), String> {
             skipped.interrupted += 1;
             continue;
         }
+        let number = |name: &str, c: usize| -> Result<Option<f64>, String> {
+            let cell = r.get(c).unwrap_or("");
+            if cell.is_empty() {
+                return Ok(None);
+            }
+            let v: f64 = cell
+                .parse()
+                .map_err(|_| format!("line {line}: `{name}` is {cell:?}, not a number or empty"))?;
+            Ok(Some(v).filter(|v| v.is_finite()))
+        };
         let mut values = BTreeMap::new();
         for &(name, c) in &metric_cols {
-            let cell = r.get(c).unwrap_or("");
-            let v = if cell.is_empty() {
-                None
-            } else {
-                let v: f64 = cell.parse().map_err(|_| {
-                    format!("line {line}: `{name}` is {cell:?}, not a number or empty")
-                })?;
-                Some(v).filter(|v| v.is_finite())
-            };
-            values.insert(name, v);
+            values.insert(name, number(name, c)?);
         }
+        let tlx_weights =
+            weight_cols.iter().map(|(name, c)| number(name, *c)).collect::<Result<_, _>>()?;
         let text = |c: usize| r.get(c).unwrap_or("").to_string();
         trials.push(Trial {
             participant: text(participant),
             mode: text(mode),
             pattern: text(pattern),
+            trial: text(trial),
             values,
+            tlx_weights,
         });
     }
     Ok((trials, skipped))
@@ -189,11 +218,11 @@ pub struct StudyStats {
 }
 
 /// Per participant (in the order first seen), per mode, the mean of the defined values of
-/// `metric` over `trials`: summed in the table's order, then divided by their count.
-fn participant_means(
+/// `value` over `trials`: summed in the table's order, then divided by their count.
+pub fn participant_means(
     trials: &[&Trial],
-    metric: &str,
     modes: &[String],
+    value: impl Fn(&Trial) -> Option<f64>,
 ) -> Vec<(String, Vec<Option<f64>>)> {
     let mut out: Vec<(String, Vec<(f64, usize)>)> = Vec::new();
     for t in trials {
@@ -205,7 +234,7 @@ fn participant_means(
                 out.len() - 1
             }
         };
-        if let Some(Some(v)) = t.values.get(metric) {
+        if let Some(v) = value(t) {
             let cell = &mut out[i].1[m];
             cell.0 += v;
             cell.1 += 1;
@@ -222,7 +251,7 @@ fn participant_means(
 /// The comparison of `modes` on `metric` over `trials`.
 #[must_use]
 pub fn compare(trials: &[&Trial], metric: &str, modes: &[String]) -> Comparison {
-    let means = participant_means(trials, metric, modes);
+    let means = participant_means(trials, modes, |t| t.values.get(metric).copied().flatten());
     let mut complete: Vec<Vec<f64>> = Vec::new();
     let mut excluded = Vec::new();
     for (p, m) in means {
@@ -359,7 +388,7 @@ mod tests {
         assert!(mse.pairwise.iter().all(|w| w.p_holm >= w.p));
         assert_eq!(mse.median["manual"], 0.8);
         // An undefined metric everywhere: no comparison, nobody with a value.
-        assert!(s.metrics["time_10_90_s"].all.friedman.is_none());
+        assert!(s.metrics["time_10_90_final_score_s"].all.friedman.is_none());
         assert!(s.metrics["tlx_weighted"].by_pattern.is_empty());
     }
 

@@ -113,13 +113,21 @@ pub enum Command {
     /// marked `interrupted` in trials.csv and left out of summary.csv and the figures; `study
     /// --resume DIR` then runs exactly the trials missing, and the folder ends as an
     /// uninterrupted run's.
+    ///
+    /// On many machines: `--shard K/N` runs every N-th participant (from the K-th) into its
+    /// own folder, and `study merge DIR… --out DIR` joins the N folders into the one the
+    /// unsharded run writes, byte for byte.
     Study(crate::cmd::study::StudyArgs),
     /// The statistics of a study folder (`study`'s, or a session's of the mirror): per metric
     /// of DIR/trials.csv, the modes compared within participants (a participant's value for a
     /// mode: the mean of its defined, scored trials; a participant without every mode left out
     /// and counted) by the Friedman test with Kendall's W and pairwise Wilcoxon signed-rank
     /// tests (Holm-corrected, effect size r), over all patterns and per pattern, computed as
-    /// SciPy computes them. Writes DIR/analysis/stats.json.
+    /// SciPy computes them. Writes DIR/analysis/stats.json, the seed's figures as PNG (figs. 5a
+    /// and 5b, the NASA-TLX, when the folder has forms; fig. 6, the 10 to 90 % time, on each of
+    /// the three bases; fig. 7, the MSE; fig. 8, a typical dose map per mode and pattern, when
+    /// the folder has the recordings) and DIR/analysis/report.html: one page with the figures,
+    /// the tests, what was left out and why, and the command and version that made it.
     Analyse(crate::cmd::analyse::AnalyseArgs),
     /// Check a calibration the way the seed does (§III-B, fig. 3): a tracked box placed where
     /// its hologram is shown. `--simulate` runs it with simulated walks of each length in

@@ -14,7 +14,9 @@ pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;
 pub mod placement;
+pub mod report;
 pub mod session;
+pub mod shard;
 pub mod study;
 pub mod trial;
 

@@ -78,14 +78,14 @@ pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
     let m = holospray::systems::trial_metrics(world);
     let title = vec![
         format!(
-            "PATTERN {}, MODE {}, SEED {}, PARTICIPANT {}",
+            "Pattern {}, mode {}, seed {}, participant {}",
             pattern.name,
             world.resource::<ActiveAssist>().0,
             config.sim.seed,
             participant + 1
         ),
         format!(
-            "SCORE {:.3}, MSE IN THE TARGET BOX {:.3}, COVERAGE {:.1} %",
+            "Score {:.3}, MSE in the target box {:.3}, coverage {:.1} %",
             m.score,
             m.mse_bbox,
             100.0 * m.coverage
@@ -99,7 +99,8 @@ pub fn dose_png(world: &World, participant: u32) -> Vec<u8> {
         part_of: part_of.as_deref(),
         parts: &holospray::domain::atlas::BUILTIN_PARTS,
         note: builtin
-            .then(|| "SEAM: THE LEFT AND RIGHT EDGES MEET DOWN THE RIGHT SIDE".to_string()),
+            .then(|| "Seam: the left and right edges meet down the right side".to_string()),
+        legend: true,
     };
     render_dose_map(&surface.atlas, &pattern.is_target, &doses, pattern.dose, scale, &labels)
         .to_png()

@@ -9,7 +9,7 @@
 //! every walk length): the walk length is the only thing that changes along the curve.
 
 use holospray::config::Config;
-use holospray::domain::plot::{LineChart, PALETTE, Point, Series};
+use holospray::domain::figure::{LineChart, PALETTE, Point, Series};
 use holospray::domain::rng::{Stream, stream};
 use holospray_placement::error::{PlacementError, placement_error};
 use holospray_placement::placer::{Placer, PlacerModel};
@@ -186,15 +186,14 @@ pub fn summary_csv(summaries: &[CountSummary]) -> String {
 
 /// `placement.png`: the seed's fig. 3, position (top) and angle (bottom) against the walk's
 /// length, the placement error's mean ± SD beside the calibration's own mean error.
-#[must_use]
-pub fn placement_png(summaries: &[CountSummary]) -> Vec<u8> {
+pub fn placement_png(summaries: &[CountSummary]) -> Result<Vec<u8>, String> {
     let chart = |title: &str,
                  y: &str,
                  placed: fn(&CountSummary) -> (f64, f64),
                  calib: fn(&CountSummary) -> f64| {
         LineChart {
             title: title.into(),
-            x_label: "PAIRS IN THE CALIBRATION WALK".into(),
+            x_label: "pairs in the calibration walk".into(),
             y_label: y.into(),
             series: vec![
                 Series {
@@ -225,21 +224,21 @@ pub fn placement_png(summaries: &[CountSummary]) -> Vec<u8> {
         .render()
     };
     let top = chart(
-        "PLACEMENT ERROR, POSITION",
-        "MM",
+        "Placement error, position",
+        "error (mm)",
         |c| (c.summary.position_mm.mean, c.summary.position_mm.sd.unwrap_or(f64::NAN)),
         |c| c.calib_mm,
-    );
+    )?;
     let bottom = chart(
-        "PLACEMENT ERROR, ANGLE",
-        "MRAD",
+        "Placement error, angle",
+        "error (mrad)",
         |c| (c.summary.angle_mrad.mean, c.summary.angle_mrad.sd.unwrap_or(f64::NAN)),
         |c| c.calib_mrad,
-    );
+    )?;
     let mut both = top;
     both.height += bottom.height;
     both.pixels.extend_from_slice(&bottom.pixels);
-    both.to_png()
+    Ok(both.to_png())
 }
 
 /// After a trial with the placement check (`live --placement`, the mirror's): writes

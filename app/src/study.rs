@@ -5,11 +5,12 @@
 //! Trials run headless on every core; the results are gathered in a fixed order, so the same
 //! seed gives the same files.
 
+pub use crate::shard::Shard;
 use crate::{Actuator, Mover, Scene, SimHeadset, Source, TrialSetup, load_scene, run_to_end};
 use holospray::components::{Metric, StopReason};
 use holospray::config::Config;
+use holospray::domain::figure::{BoxChart, Boxes, PALETTE};
 use holospray::domain::mask::BUILTIN_PATTERNS;
-use holospray::domain::plot::{BarChart, Bars, PALETTE};
 use holospray::domain::tlx::{self, Subscale, TlxScore};
 use holospray_rerun::RerunSink;
 use holospray_sim::participant::Traits;
@@ -222,6 +223,7 @@ pub fn run_study(
         record_dir,
         rerun,
         vec![None; n],
+        None,
         progress,
     )?;
     Ok(rows.into_iter().flatten().collect())
@@ -230,7 +232,8 @@ pub fn run_study(
 /// [`run_study`] with the trials of `done` (one entry per trial of the plan, in plan order)
 /// already run: only the others are run. After Ctrl-C ([`crate::INTERRUPTED`]) no new trial
 /// starts and the running ones stop as the operator would, marked
-/// [`TrialRow::interrupted`]; the trials never started are `None`.
+/// [`TrialRow::interrupted`]; the trials never started are `None`. With a `share`, only the
+/// trials of the participants it owns are run (a shard of the study, see [`Shard`]).
 pub fn resume_study(
     base: &Config,
     participants: u32,
@@ -239,6 +242,7 @@ pub fn resume_study(
     record_dir: Option<&std::path::Path>,
     rerun: Option<&RerunSink>,
     done: Vec<Option<TrialRow>>,
+    share: Option<Shard>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<Option<TrialRow>>, String> {
     let specs = plan(participants, seed, &MODES);
@@ -255,13 +259,15 @@ pub fn resume_study(
         c.target.pattern = pattern.into();
         scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
     }
-    let todo: Vec<usize> = (0..specs.len()).filter(|&i| done[i].is_none()).collect();
+    let mine = |i: usize| share.is_none_or(|s| s.owns(specs[i].participant));
+    let todo: Vec<usize> = (0..specs.len()).filter(|&i| done[i].is_none() && mine(i)).collect();
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let running = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<TrialRow, String>>>> =
         Mutex::new(done.into_iter().map(|d| d.map(Ok)).collect());
-    let already = specs.len() - todo.len();
+    let total = (0..specs.len()).filter(|&i| mine(i)).count();
+    let already = total - todo.len();
     std::thread::scope(|s| {
         for _ in 0..threads.max(1) {
             s.spawn(|| {
@@ -284,7 +290,6 @@ pub fn resume_study(
                 }
             });
         }
-        let total = specs.len();
         loop {
             let d = already + finished.load(Ordering::SeqCst);
             progress(d, total);
@@ -306,6 +311,10 @@ pub struct StudyState {
     pub participants: u32,
     pub seed: u64,
     pub record: bool,
+    /// The share of the plan this folder runs (`study --shard K/N`); absent for a whole study
+    /// (a merged one included), so the file is the same as an unsharded run's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
     pub config: Config,
     /// Per trial of the plan, in plan order: its metrics and the participant's traits, or
     /// `null` when it has not finished.
@@ -326,6 +335,7 @@ impl StudyState {
             participants,
             seed,
             record,
+            shard: None,
             config: config.clone(),
             trials: rows
                 .iter()
@@ -360,9 +370,11 @@ fn cell(v: f64) -> String {
 }
 
 /// The metrics of `trials.csv` before its `stop_reason` column, and the counts after it.
-const TRIAL_METRICS: [Metric; 9] = [
+const TRIAL_METRICS: [Metric; 11] = [
     Metric::MseBbox,
-    Metric::Time10To90,
+    Metric::Time10To90FinalScore,
+    Metric::Time10To90MaxScore,
+    Metric::Time10To90FinalCoverage,
     Metric::Score,
     Metric::Coverage,
     Metric::VolumeEmitted,
@@ -475,9 +487,11 @@ pub fn stats(values: &[f64]) -> Stats {
 }
 
 /// The metrics summarised.
-pub const METRICS: [Metric; 6] = [
+pub const METRICS: [Metric; 8] = [
     Metric::MseBbox,
-    Metric::Time10To90,
+    Metric::Time10To90FinalScore,
+    Metric::Time10To90MaxScore,
+    Metric::Time10To90FinalCoverage,
     Metric::Score,
     Metric::Coverage,
     Metric::Duration,
@@ -517,15 +531,21 @@ pub fn summary_csv(rows: &[TrialRow]) -> String {
     s
 }
 
-/// A bar chart of `metric` by round and mode (mean ± SEM), in the style of the seed's figs. 6–7.
-pub fn figure(rows: &[TrialRow], metric: Metric, title: &str, y_label: &str) -> Vec<u8> {
-    BarChart {
+/// Box plots of `metric` by round and mode with every counted trial a dot on top, in the style
+/// of the seed's figs. 6–7.
+pub fn figure(
+    rows: &[TrialRow],
+    metric: Metric,
+    title: &str,
+    y_label: &str,
+) -> Result<Vec<u8>, String> {
+    BoxChart {
         title: title.into(),
         y_label: y_label.into(),
         groups: BUILTIN_PATTERNS
             .iter()
             .enumerate()
-            .map(|(i, p)| format!("ROUND {} ({})", i + 1, p.to_uppercase()))
+            .map(|(i, p)| format!("round {} ({p})", i + 1))
             .collect(),
         series: MODES
             .iter()
@@ -534,16 +554,20 @@ pub fn figure(rows: &[TrialRow], metric: Metric, title: &str, y_label: &str) -> 
                 let values = BUILTIN_PATTERNS
                     .iter()
                     .map(|p| {
-                        let st = summarise(rows, mode, Some(p), metric);
-                        (st.mean, st.sem)
+                        rows.iter()
+                            .filter(|r| r.counts() && r.spec.mode == *mode && r.spec.pattern == *p)
+                            .filter_map(|r| metric.of(&r.metrics))
+                            .collect()
                     })
                     .collect();
-                Bars { name: mode.to_uppercase(), colour: PALETTE[i], values }
+                Boxes { name: mode.to_string(), colour: PALETTE[i], values }
             })
             .collect(),
+        y_range: None,
         width: 900,
         height: 520,
     }
     .render()
-    .to_png()
+    .map(|img| img.to_png())
+    .map_err(String::from)
 }

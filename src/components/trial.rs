@@ -238,8 +238,17 @@ pub struct SprayModel(pub spray::SprayModel);
 pub struct TrialMetrics {
     pub score: f64,
     pub mse_bbox: f64,
-    /// `null` when the final score is not positive.
-    pub time_10_90_s: Option<f64>,
+    /// 10→90 % of the final score, s; `null` when the final score is not positive.
+    #[serde(alias = "time_10_90_s")]
+    pub time_10_90_final_score_s: Option<f64>,
+    /// 10→90 % of the maximum score, s (the seed's fig. 6 caption); `null` when the score
+    /// never rose above zero.
+    #[serde(default)]
+    pub time_10_90_max_score_s: Option<f64>,
+    /// 10→90 % of the final coverage, s (the seed's text, §V-C); `null` when nothing ended
+    /// covered.
+    #[serde(default)]
+    pub time_10_90_final_coverage_s: Option<f64>,
     pub coverage: f64,
     pub volume_emitted_ml: f64,
     pub volume_deposited_ml: f64,
@@ -283,7 +292,9 @@ fn is_zero(x: &f64) -> bool {
 pub enum Metric {
     Score,
     MseBbox,
-    Time10To90,
+    Time10To90FinalScore,
+    Time10To90MaxScore,
+    Time10To90FinalCoverage,
     Coverage,
     VolumeEmitted,
     VolumeDeposited,
@@ -296,10 +307,12 @@ pub enum Metric {
 
 impl Metric {
     /// Every metric, in the order `metrics.json` holds them.
-    pub const ALL: [Metric; 11] = [
+    pub const ALL: [Metric; 13] = [
         Metric::Score,
         Metric::MseBbox,
-        Metric::Time10To90,
+        Metric::Time10To90FinalScore,
+        Metric::Time10To90MaxScore,
+        Metric::Time10To90FinalCoverage,
         Metric::Coverage,
         Metric::VolumeEmitted,
         Metric::VolumeDeposited,
@@ -316,7 +329,9 @@ impl Metric {
         match self {
             Metric::Score => "score",
             Metric::MseBbox => "mse_bbox",
-            Metric::Time10To90 => "time_10_90_s",
+            Metric::Time10To90FinalScore => "time_10_90_final_score_s",
+            Metric::Time10To90MaxScore => "time_10_90_max_score_s",
+            Metric::Time10To90FinalCoverage => "time_10_90_final_coverage_s",
             Metric::Coverage => "coverage",
             Metric::VolumeEmitted => "volume_emitted_ml",
             Metric::VolumeDeposited => "volume_deposited_ml",
@@ -338,14 +353,16 @@ impl Metric {
         }
     }
 
-    /// Its value in `m`; `None` where the trial does not define it (no 10→90 % time without
-    /// a positive final score).
+    /// Its value in `m`; `None` where the trial does not define it (no 10→90 % time of the
+    /// final score without a positive final score).
     #[must_use]
     pub fn of(self, m: &TrialMetrics) -> Option<f64> {
         match self {
             Metric::Score => Some(m.score),
             Metric::MseBbox => Some(m.mse_bbox),
-            Metric::Time10To90 => m.time_10_90_s,
+            Metric::Time10To90FinalScore => m.time_10_90_final_score_s,
+            Metric::Time10To90MaxScore => m.time_10_90_max_score_s,
+            Metric::Time10To90FinalCoverage => m.time_10_90_final_coverage_s,
             Metric::Coverage => Some(m.coverage),
             Metric::VolumeEmitted => Some(m.volume_emitted_ml),
             Metric::VolumeDeposited => Some(m.volume_deposited_ml),
@@ -367,7 +384,9 @@ mod tests {
         let m = TrialMetrics {
             score: 0.5,
             mse_bbox: 0.25,
-            time_10_90_s: Some(12.5),
+            time_10_90_final_score_s: Some(12.5),
+            time_10_90_max_score_s: Some(11.5),
+            time_10_90_final_coverage_s: Some(10.5),
             coverage: 0.75,
             volume_emitted_ml: 3.0,
             volume_deposited_ml: 2.0,
@@ -394,7 +413,18 @@ mod tests {
             let field = json.get(metric.key()).and_then(|v| v.as_f64());
             assert_eq!(field, metric.of(&m), "{metric:?}");
         }
-        let no_time = TrialMetrics { time_10_90_s: None, ..m };
-        assert_eq!(Metric::Time10To90.of(&no_time), None);
+        let no_time = TrialMetrics { time_10_90_final_score_s: None, ..m };
+        assert_eq!(Metric::Time10To90FinalScore.of(&no_time), None);
+        // A metrics.json written before the three bases reads with its one time on the final
+        // score and the other two undefined.
+        let mut old = json.clone();
+        let obj = old.as_object_mut().unwrap();
+        let t = obj.remove("time_10_90_final_score_s").unwrap();
+        obj.remove("time_10_90_max_score_s");
+        obj.remove("time_10_90_final_coverage_s");
+        obj.insert("time_10_90_s".into(), t);
+        let read: TrialMetrics = serde_json::from_value(old).unwrap();
+        assert_eq!(read.time_10_90_final_score_s, Some(12.5));
+        assert_eq!(read.time_10_90_max_score_s, None);
     }
 }

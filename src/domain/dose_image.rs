@@ -80,6 +80,8 @@ pub struct DoseLabels<'a> {
     pub parts: &'a [&'a str],
     /// A note under the map (where the atlas's seam runs).
     pub note: Option<String>,
+    /// Whether the two legend bars are drawn under the map (a grid of maps draws them once).
+    pub legend: bool,
 }
 
 /// Renders the atlas (`doses[k]`, `is_target[k]` per atlas texel) at `scale` pixels per texel,
@@ -95,13 +97,17 @@ pub fn render_dose_map(
     labels: &DoseLabels<'_>,
 ) -> RgbImage {
     let (w, h) = (atlas.width * scale, atlas.height * scale);
-    let line_h = GLYPH_H * 2 + 6;
+    let line_h = LABEL_PX + 8;
     let top = labels.title.len() as u32 * line_h + if labels.title.is_empty() { 0 } else { 8 };
     let note_h = if labels.note.is_some() { line_h } else { 0 };
-    let legend_h = 2 * (line_h + LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4) + LEGEND_GAP;
+    let legend_h = if labels.legend {
+        2 * (line_h + LEGEND_BAR + LEGEND_GAP + LABEL_PX + 4) + LEGEND_GAP
+    } else {
+        4
+    };
     let mut img = RgbImage::new(w.max(200), top + h + note_h + legend_h, [20, 20, 22]);
     for (i, line) in labels.title.iter().enumerate() {
-        draw_text(&mut img, 6, 6 + i as u32 * line_h, line, 2);
+        draw_text(&mut img, 6, 6 + i as u32 * line_h, line);
     }
     img.fill_rect(0, top, w, h, BACKGROUND);
     for ((t, &target), &d) in atlas.texels.iter().zip(is_target).zip(doses) {
@@ -119,16 +125,19 @@ pub fn render_dose_map(
     }
     let mut y = top + h + 4;
     if let Some(note) = &labels.note {
-        draw_text(&mut img, 6, y, note, 2);
+        draw_text(&mut img, 6, y, note);
         y += line_h;
+    }
+    if !labels.legend {
+        return img;
     }
     y += LEGEND_GAP - 4;
     let t = labels.t_ml_per_m2;
     for (target, span, name) in [
-        (true, 3.0f32, "TARGET TEXELS: BLUE, GREEN AT THE TARGET DOSE T, RED OVERDOSED"),
-        (false, 2.0f32, "OTHER TEXELS: WHITE (DRY) TO RED"),
+        (true, 3.0f32, "Target texels: blue, green at the target dose T, red overdosed"),
+        (false, 2.0f32, "Other texels: white (dry) to red"),
     ] {
-        draw_text(&mut img, 6, y, name, 2);
+        draw_text(&mut img, 6, y, name);
         y += line_h;
         let x0 = 16;
         let bw = w.saturating_sub(x0 + 40).max(2);
@@ -142,15 +151,15 @@ pub fn render_dose_map(
             img.fill_rect(x.saturating_sub(1), y + LEGEND_BAR, 2, 5, [230, 230, 230]);
             let value = format!("{}", (k as f32 * t * 10.0).round() / 10.0);
             let label = match k {
-                0 => "0 ML/M²".to_string(),
+                0 => "0 mL/m²".to_string(),
                 1 => format!("T = {value}"),
                 _ => value,
             };
-            let lw = label.chars().count() as u32 * (GLYPH_W + 1) * 2;
+            let lw = text_width(&label, LABEL_PX);
             let lx = if k == 0 { x } else { x.saturating_sub(lw / 2) };
-            draw_text(&mut img, lx, y + LEGEND_BAR + 6, &label, 2);
+            draw_text(&mut img, lx, y + LEGEND_BAR + 6, &label);
         }
-        y += LEGEND_BAR + LEGEND_GAP + GLYPH_H * 2 + 4;
+        y += LEGEND_BAR + LEGEND_GAP + LABEL_PX + 4;
     }
     img
 }
@@ -262,31 +271,23 @@ fn outline_parts(
         let n = cells.len() as u32;
         let cx = cells.iter().map(|t| t.ix).sum::<u32>() / n * scale;
         let cy = cells.iter().map(|t| t.iy).sum::<u32>() / n * scale;
-        let lw = name.chars().count() as u32 * (GLYPH_W + 1) * 2;
-        super::font::draw_text(
-            name,
-            (cx.saturating_sub(lw / 2)) as i64,
-            (top + cy) as i64,
-            2,
-            |px, py| {
-                if px >= 0 && py >= 0 {
-                    img.put(px as u32, py as u32, ink);
-                }
-            },
-        );
+        let lw = text_width(name, LABEL_PX);
+        let (x, y) = (cx.saturating_sub(lw / 2) as i32, (top + cy) as i32);
+        // The typeface is embedded: a label it could not draw is left out, the map kept.
+        let _ = super::figure::draw_text(img, x, y, LABEL_PX, ink, name);
     }
 }
 
 const LEGEND_BAR: u32 = 20;
 const LEGEND_GAP: u32 = 10;
-use super::font::{GLYPH_H, GLYPH_W};
+/// The labels' height in pixels.
+const LABEL_PX: u32 = 16;
+use super::figure::text_width;
 
-fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, size: u32) {
-    super::font::draw_text(text, x as i64, y as i64, size, |px, py| {
-        if px >= 0 && py >= 0 {
-            img.put(px as u32, py as u32, [230, 230, 230]);
-        }
-    });
+/// A light label on the dark page (the typeface is embedded: a label it could not draw is left
+/// out, the map kept).
+fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str) {
+    let _ = super::figure::draw_text(img, x as i32, y as i32, LABEL_PX, [230, 230, 230], text);
 }
 
 #[cfg(test)]
@@ -360,15 +361,18 @@ mod tests {
             part_of: Some(&[0, 1, 0, 1]),
             parts: &["LEFT", "RIGHT"],
             note: Some("A NOTE".into()),
+            legend: true,
         };
         let big = render_dose_map(&atlas, &is_target, &doses, 20.0, 40, &labels);
         let at = |x: u32, y: u32| {
             let i = ((y * big.width + x) * 3) as usize;
             [big.pixels[i], big.pixels[i + 1], big.pixels[i + 2]]
         };
-        let top = GLYPH_H * 2 + 6 + 8;
+        let top = LABEL_PX + 8 + 8;
         let title_ink = (0..top).flat_map(|y| (0..big.width).map(move |x| (x, y)));
-        assert!(title_ink.filter(|&(x, y)| at(x, y) == [230, 230, 230]).count() > 50);
+        // The title's letters, anti-aliased: light pixels on the dark page.
+        let light = title_ink.filter(|&(x, y)| at(x, y).iter().all(|c| *c > 128)).count();
+        assert!(light > 50, "{light} light pixels in the title");
         assert_eq!(at(10, top + 35), BLUE, "the map starts under the title");
         assert_eq!(at(40, top + 35), [40, 40, 40], "the boundary between the parts");
         assert_eq!(at(60, top + 35), GREEN);

@@ -4,7 +4,8 @@
 //! - MSE per texel in the bounding box of the target patch: the atlas-space box around the
 //!   pattern's target texels, surface texels only, `mean(((d − t)/T)²)` with `t = T` on target
 //!   texels and 0 elsewhere;
-//! - time from 10 % to 90 % of the trial's final score;
+//! - time from 10 % to 90 %, on one of three bases ([`TimeBasis`]): of the final score, of
+//!   the maximum score, of the final coverage;
 //! - coverage: the fraction of target texels within ±50 % of the target dose.
 
 use super::atlas::Atlas;
@@ -72,13 +73,93 @@ pub fn summarise(
     }
 }
 
+/// What the 10 % and 90 % of a trial's 10→90 % time are fractions of. The seed's text (§V-C)
+/// says the final coverage, its fig. 6 caption the maximum score; holospray also keeps the final
+/// score, on which a trial that ends below zero has no time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TimeBasis {
+    FinalScore,
+    MaxScore,
+    FinalCoverage,
+}
+
+impl TimeBasis {
+    /// The three, in the order the tables show them.
+    pub const ALL: [TimeBasis; 3] =
+        [TimeBasis::FinalScore, TimeBasis::MaxScore, TimeBasis::FinalCoverage];
+
+    /// Its name on the command line (`--time-basis`).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            TimeBasis::FinalScore => "final-score",
+            TimeBasis::MaxScore => "max-score",
+            TimeBasis::FinalCoverage => "final-coverage",
+        }
+    }
+
+    /// What it measures, in words (for captions).
+    #[must_use]
+    pub const fn describe(self) -> &'static str {
+        match self {
+            TimeBasis::FinalScore => "10 % to 90 % of the final score",
+            TimeBasis::MaxScore => "10 % to 90 % of the maximum score",
+            TimeBasis::FinalCoverage => "10 % to 90 % of the final coverage",
+        }
+    }
+
+    /// The basis named `name`.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|b| b.name() == name).ok_or_else(|| {
+            format!(
+                "no time basis `{name}`: use final-score, max-score or final-coverage (the \
+                 seed's text)"
+            )
+        })
+    }
+
+    /// The 10→90 % time of a trial on this basis, from its `(t, score, coverage)` samples in
+    /// time order.
+    #[must_use]
+    pub fn time(self, series: &[(f64, f64, f64)]) -> Option<f64> {
+        let score: Vec<(f64, f64)> = series.iter().map(|&(t, s, _)| (t, s)).collect();
+        match self {
+            TimeBasis::FinalScore => time_10_90(&score),
+            TimeBasis::MaxScore => {
+                let max = score.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+                time_10_90_of(&score, max)
+            }
+            TimeBasis::FinalCoverage => {
+                let cov: Vec<(f64, f64)> = series.iter().map(|&(t, _, c)| (t, c)).collect();
+                time_10_90(&cov)
+            }
+        }
+    }
+}
+
 /// Time from the first moment the score reaches 10 % of its final value to the first moment it
 /// reaches 90 % of it, crossings interpolated linearly between samples. `series` is
 /// `(time, score)` in time order; the final score is its last value. `None` when the final score
 /// is not positive (there is no progress to time).
+///
+/// ```
+/// use holospray::domain::metrics::time_10_90;
+/// // 10 % of 1.0 is crossed at 0.5 s, 90 % at 2.8 s.
+/// let t = time_10_90(&[(0.0, 0.0), (1.0, 0.2), (2.0, 0.5), (3.0, 1.0)]).unwrap();
+/// assert!((t - 2.3).abs() < 1e-12);
+/// ```
+#[must_use]
 pub fn time_10_90(series: &[(f64, f64)]) -> Option<f64> {
-    let &(_, last) = series.last()?;
-    if last.is_nan() || last <= 0.0 {
+    time_10_90_of(series, series.last()?.1)
+}
+
+/// Time from the first moment `series` reaches 10 % of `reference` to the first moment it
+/// reaches 90 % of it, crossings interpolated linearly between samples; `None` when `reference`
+/// is not positive or a level is never reached.
+#[must_use]
+pub fn time_10_90_of(series: &[(f64, f64)], reference: f64) -> Option<f64> {
+    let last = reference;
+    if series.is_empty() || last.is_nan() || last <= 0.0 {
         return None;
     }
     let crossing = |level: f64| -> Option<f64> {
@@ -112,6 +193,27 @@ mod tests {
         assert!((time_10_90(&s).unwrap() - (1.0 + 0.25 / 0.3 - 0.25)).abs() < 1e-12);
         assert_eq!(time_10_90(&[(0.0, 0.0), (1.0, -0.1)]), None);
         assert_eq!(time_10_90(&[]), None);
+    }
+
+    #[test]
+    fn the_three_time_bases_hand_computed() {
+        // Score rises to 1.0 at 2 s and falls to 0.5 by 3 s; coverage rises to 0.8 at 3 s.
+        let s = [(0.0, 0.0, 0.0), (1.0, 0.5, 0.2), (2.0, 1.0, 0.4), (3.0, 0.5, 0.8)];
+        // Final score 0.5: 0.05 at 0.1 s, 0.45 at 0.9 s.
+        let fs = TimeBasis::FinalScore.time(&s).unwrap();
+        assert!((fs - 0.8).abs() < 1e-12, "{fs}");
+        // Max score 1.0: 0.1 at 0.2 s, 0.9 at 1.8 s.
+        let ms = TimeBasis::MaxScore.time(&s).unwrap();
+        assert!((ms - 1.6).abs() < 1e-12, "{ms}");
+        // Final coverage 0.8: 0.08 at 0.4 s, 0.72 at 2.8 s.
+        let fc = TimeBasis::FinalCoverage.time(&s).unwrap();
+        assert!((fc - 2.4).abs() < 1e-12, "{fc}");
+        // A trial that ends below zero has a time on its maximum, none on its final score.
+        let neg = [(0.0, 0.0, 0.0), (1.0, 0.4, 0.5), (2.0, -0.2, 0.5)];
+        assert_eq!(TimeBasis::FinalScore.time(&neg), None);
+        assert!(TimeBasis::MaxScore.time(&neg).is_some());
+        assert_eq!(TimeBasis::parse("max-score"), Ok(TimeBasis::MaxScore));
+        assert!(TimeBasis::parse("coverage").unwrap_err().contains("final-coverage"));
     }
 
     #[test]

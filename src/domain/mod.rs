@@ -5,12 +5,11 @@ pub mod clock_sync;
 pub mod colour;
 pub mod dose_image;
 pub mod dose_texture;
-pub mod font;
+pub mod figure;
 pub mod mask;
 pub mod mesh;
 pub mod mesh_io;
 pub mod outline;
-pub mod plot;
 
 pub mod metrics;
 pub mod reward;

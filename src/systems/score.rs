@@ -2,7 +2,7 @@
 //! metrics of a trial computed from scratch.
 
 use crate::components::*;
-use crate::domain::metrics::{summarise, time_10_90};
+use crate::domain::metrics::{TimeBasis, summarise};
 use crate::domain::reward::{is_covered, reward, squared_error, task_score};
 use bevy::prelude::*;
 
@@ -124,7 +124,8 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
     let doses: Vec<f32> =
         index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
     let summary = summarise(&surface.atlas, &pattern.is_target, &doses, t_dose, score.bbox);
-    let series: Vec<(f64, f64)> = score.series.iter().map(|s| (s.t, s.score)).collect();
+    let series: Vec<(f64, f64, f64)> =
+        score.series.iter().map(|s| (s.t, s.score, s.coverage)).collect();
     let mut on_target = 0.0f64;
     let (mut over_non, mut over_target) = (0usize, 0usize);
     for ((t, &is_target), &d) in surface.atlas.texels.iter().zip(&pattern.is_target).zip(&doses) {
@@ -142,7 +143,9 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
     TrialMetrics {
         score: summary.score,
         mse_bbox: summary.mse_bbox,
-        time_10_90_s: time_10_90(&series),
+        time_10_90_final_score_s: TimeBasis::FinalScore.time(&series),
+        time_10_90_max_score_s: TimeBasis::MaxScore.time(&series),
+        time_10_90_final_coverage_s: TimeBasis::FinalCoverage.time(&series),
         coverage: summary.coverage,
         volume_emitted_ml: ledger.emitted,
         volume_deposited_ml: ledger.deposited,

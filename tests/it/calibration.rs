@@ -332,7 +332,7 @@ fn the_sweep_falls_with_pairs() {
     assert!(rows[1].error_mm_mean <= 1.0 && rows[1].error_mrad_mean <= 1.0, "{:?}", rows[1]);
     let csv = holospray_app::calibration::sweep_csv(&rows);
     assert!(csv.starts_with("pairs,repetitions,error_mm_mean"));
-    assert!(holospray_app::calibration::sweep_png(&rows, 10).starts_with(b"\x89PNG"));
+    assert!(holospray_app::calibration::sweep_png(&rows, 10).unwrap().starts_with(b"\x89PNG"));
 }
 
 /// A sweep stopped after its first walk keeps that walk, and resumed from its saved state (as

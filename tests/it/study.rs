@@ -58,7 +58,9 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
         "round",
         "order",
         "mse_bbox",
-        "time_10_90_s",
+        "time_10_90_final_score_s",
+        "time_10_90_max_score_s",
+        "time_10_90_final_coverage_s",
         "final_score",
         "coverage",
         "volume_emitted_ml",
@@ -68,7 +70,7 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     }
     // Every row has the header's columns (the TLX ones empty without a form).
     let n = header.split(',').count();
-    assert_eq!(n, 41);
+    assert_eq!(n, 43);
     assert!(csv.lines().all(|l| l.split(',').count() == n));
     // The TLX empty without a form; a simulated study's trials are scored, run once, with
     // no note and no session's calibration.
@@ -86,7 +88,9 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert!(summary_csv(&a).lines().count() > 1 + 3 * 4 * 5);
     assert!(!summary_csv(&a).contains("NaN"), "undefined values are empty cells");
     assert!(
-        figure(&a, holospray::components::Metric::MseBbox, "MSE", "MSE").starts_with(b"\x89PNG")
+        figure(&a, holospray::components::Metric::MseBbox, "MSE", "MSE")
+            .unwrap()
+            .starts_with(b"\x89PNG")
     );
     let other = run_study(&c, 3, 6, 2, None, None, |_, _| {}).unwrap();
     assert_ne!(trials_csv(&other, &none), csv);
@@ -99,11 +103,12 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     let back: StudyState = serde_json::from_str(&json).unwrap();
     assert_eq!(back.trials.iter().filter(|t| t.is_none()).count(), 13);
     let mut ran = 0;
-    let resumed = resume_study(&back.config, 3, 5, 2, None, None, back.rows(), |d, _| ran = d)
-        .unwrap()
-        .into_iter()
-        .map(|r| r.expect("every trial finished"))
-        .collect::<Vec<_>>();
+    let resumed =
+        resume_study(&back.config, 3, 5, 2, None, None, back.rows(), None, |d, _| ran = d)
+            .unwrap()
+            .into_iter()
+            .map(|r| r.expect("every trial finished"))
+            .collect::<Vec<_>>();
     assert_eq!(ran, 27);
     assert_eq!(trials_csv(&resumed, &none), csv, "resumed equals the whole run");
     assert_eq!(summary_csv(&resumed), summary_csv(&a));

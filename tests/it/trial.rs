@@ -37,7 +37,9 @@ fn same_seed_same_bytes_other_seed_differs() {
     for key in [
         "score",
         "mse_bbox",
-        "time_10_90_s",
+        "time_10_90_final_score_s",
+        "time_10_90_max_score_s",
+        "time_10_90_final_coverage_s",
         "coverage",
         "volume_emitted_ml",
         "volume_deposited_ml",
@@ -99,7 +101,9 @@ fn the_participant_sprays_the_pattern_not_the_rest() {
     assert_eq!(m.stop_reason, Some(StopReason::ParticipantDone), "{m:?}");
     assert!(m.volume_on_target_ml > 0.7 * m.volume_deposited_ml, "{m:?}");
     assert!(m.score > 0.3 && m.coverage > 0.4, "{m:?}");
-    assert!(m.time_10_90_s.is_some_and(|t| t > 1.0 && t < m.duration_s));
+    for t in [m.time_10_90_final_score_s, m.time_10_90_max_score_s, m.time_10_90_final_coverage_s] {
+        assert!(t.is_some_and(|t| t > 1.0 && t < m.duration_s), "{t:?}");
+    }
 }
 
 #[test]

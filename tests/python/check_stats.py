@@ -154,7 +154,7 @@ def hand_made(name, participants, seed):
     with open(os.path.join(STUDY, "trials.csv")) as f:
         header = next(csv.reader(f))
     rng = random.Random(seed)
-    metrics = ["mse_bbox", "time_10_90_s", "final_score", "coverage", "tlx_weighted"]
+    metrics = ["mse_bbox", "time_10_90_final_coverage_s", "final_score", "coverage", "tlx_weighted"]
     with open(os.path.join(folder, "trials.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=header, lineterminator="\n")
         w.writeheader()
@@ -171,7 +171,7 @@ def hand_made(name, participants, seed):
                         row[m] = f"{base[m] + rng.choice([0.0, 0.0, 0.1, -0.1, 0.2]):.1f}"
                     # A metric undefined now and then, as the 10→90 % time is.
                     if rng.random() < 0.05:
-                        row["time_10_90_s"] = ""
+                        row["time_10_90_final_coverage_s"] = ""
                     w.writerow(row)
     return folder
 

@@ -246,7 +246,7 @@ pub fn coverage_csv(rows: &[CoverageRow]) -> String {
 
 /// The coverage as a scatter: the 95 % bound (y) against the true error (x), one point a walk,
 /// for mm and mrad, and the line y = x (a walk below it lies outside its bound).
-pub fn coverage_png(rows: &[CoverageRow]) -> Vec<u8> {
+pub fn coverage_png(rows: &[CoverageRow]) -> Result<Vec<u8>, String> {
     let (mm, mrad) = covered(rows);
     let top = rows.iter().fold(0.0f64, |a, r| a.max(r.error_mm).max(r.error_mrad)).max(0.1);
     let dots = |name: String, colour, f: fn(&CoverageRow) -> (f64, f64)| Series {
@@ -256,18 +256,18 @@ pub fn coverage_png(rows: &[CoverageRow]) -> Vec<u8> {
         joined: false,
     };
     LineChart {
-        title: format!("PREDICTED 95 % BOUND AGAINST TRUE ERROR ({} WALKS)", rows.len()),
-        x_label: "TRUE HOLOGRAM ERROR (MM, MRAD)".into(),
-        y_label: "95 % BOUND".into(),
+        title: format!("Predicted 95 % bound against true error ({} walks)", rows.len()),
+        x_label: "true hologram error (mm, mrad)".into(),
+        y_label: "95 % bound (mm, mrad)".into(),
         series: vec![
-            dots(format!("POSITION MM ({mm} UNDER THE BOUND)"), PALETTE[0], |r| {
+            dots(format!("position, mm ({mm} under the bound)"), PALETTE[0], |r| {
                 (r.error_mm, r.bound_mm)
             }),
-            dots(format!("ANGLE MRAD ({mrad} UNDER THE BOUND)"), PALETTE[1], |r| {
+            dots(format!("angle, mrad ({mrad} under the bound)"), PALETTE[1], |r| {
                 (r.error_mrad, r.bound_mrad)
             }),
             Series {
-                name: "BOUND = TRUE ERROR".into(),
+                name: "bound = true error".into(),
                 colour: [120, 120, 120],
                 points: vec![
                     Point { x: 0.0, y: 0.0, err: 0.0 },
@@ -280,5 +280,6 @@ pub fn coverage_png(rows: &[CoverageRow]) -> Vec<u8> {
         height: 640,
     }
     .render()
-    .to_png()
+    .map(|img| img.to_png())
+    .map_err(String::from)
 }

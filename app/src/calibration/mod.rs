@@ -11,7 +11,7 @@ pub use checks::*;
 pub use sweep::*;
 
 use holospray::config::Config;
-use holospray::domain::plot::{LineChart, PALETTE, Point, Series};
+use holospray::domain::figure::{LineChart, PALETTE, Point, Series};
 use holospray::domain::rng::{Stream, stream};
 use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate, calibrate_until};
 use holospray_calibration::se3::{Pose, distance};

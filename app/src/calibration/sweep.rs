@@ -201,7 +201,7 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
 }
 
 /// The sweep as a chart.
-pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
+pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Result<Vec<u8>, String> {
     let series = |name: &str, colour, f: fn(&SweepRow) -> (f64, f64)| Series {
         name: name.into(),
         colour,
@@ -209,17 +209,18 @@ pub fn sweep_png(rows: &[SweepRow], repetitions: usize) -> Vec<u8> {
         joined: true,
     };
     LineChart {
-        title: format!("REGISTRATION ERROR AGAINST PAIRS ({repetitions} WALKS EACH, MEAN ± SD)"),
-        x_label: "POSE PAIRS".into(),
-        y_label: "ERROR".into(),
+        title: format!("Registration error against pairs ({repetitions} walks each, mean ± SD)"),
+        x_label: "pose pairs".into(),
+        y_label: "error (mm, mrad)".into(),
         series: vec![
-            series("POSITION (MM)", PALETTE[0], |r| (r.error_mm_mean, r.error_mm_sd)),
-            series("ANGLE (MRAD)", PALETTE[1], |r| (r.error_mrad_mean, r.error_mrad_sd)),
-            series("PREDICTED POSITION (MM)", PALETTE[2], |r| (r.predicted_mm_mean, 0.0)),
+            series("position (mm)", PALETTE[0], |r| (r.error_mm_mean, r.error_mm_sd)),
+            series("angle (mrad)", PALETTE[1], |r| (r.error_mrad_mean, r.error_mrad_sd)),
+            series("predicted position (mm)", PALETTE[2], |r| (r.predicted_mm_mean, 0.0)),
         ],
         width: 900,
         height: 540,
     }
     .render()
-    .to_png()
+    .map(|img| img.to_png())
+    .map_err(String::from)
 }

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::analysis::{METRICS, modes, read_trials, study_stats};
+use holospray::domain::metrics::TimeBasis;
 
 /// The options of `holospray analyse`.
 #[derive(clap::Args, Debug)]
@@ -10,11 +11,16 @@ pub struct AnalyseArgs {
     /// `trials.csv` is read, and the analysis written to DIR/analysis/.
     #[arg(value_name = "DIR")]
     pub dir: PathBuf,
+    /// What the 10 to 90 % time of fig. 6 is a fraction of: final-coverage (the seed's text),
+    /// max-score (its fig. 6 caption) or final-score. All three are in trials.csv and the
+    /// statistics; the report shows the chosen one first and the three side by side.
+    #[arg(long, value_name = "BASIS", default_value = "final-coverage", value_parser = TimeBasis::parse)]
+    pub time_basis: TimeBasis,
 }
 
 /// Runs the command.
 pub fn run(args: AnalyseArgs) -> CommandResult {
-    let AnalyseArgs { dir } = args;
+    let AnalyseArgs { dir, time_basis } = args;
     let path = dir.join("trials.csv");
     let text = std::fs::read_to_string(&path).map_err(|e| {
         format!(
@@ -39,16 +45,9 @@ pub fn run(args: AnalyseArgs) -> CommandResult {
     }
     let modes = modes(&trials);
     let stats = study_stats(&trials);
-    // Listed with the study's results first (refused while a run writes the folder), so that
-    // the study's --overwrite removes the analysis with what it was made from.
-    crate::out_dir::add_to_results(&dir, &["analysis/stats.json"])?;
-    let out = dir.join("analysis");
-    std::fs::create_dir_all(&out)
-        .map_err(|e| format!("cannot create {} ({e}): is the folder writable?", out.display()))?;
-    let json = serde_json::to_string_pretty(&stats).expect("the statistics serialise") + "\n";
-    crate::out_dir::write_file(&out, "stats.json", json.as_bytes())?;
     let people: std::collections::BTreeSet<&str> =
         trials.iter().map(|t| t.participant.as_str()).collect();
+    let mut notes = Vec::new();
     holospray::outln!(
         "holospray: {} scored trials of {} participant{}, modes {} ({} practice, {} superseded, \
          {} interrupted rows left out)",
@@ -61,26 +60,27 @@ pub fn run(args: AnalyseArgs) -> CommandResult {
         skipped.interrupted
     );
     if modes.len() < 2 {
-        holospray::outln!(
-            "holospray: only one mode ({}): no comparison to test; the medians only",
+        notes.push(format!(
+            "only one mode ({}): no comparison to test; the medians only",
             modes.join("")
-        );
+        ));
     } else if modes.len() < 3 {
-        holospray::outln!(
-            "holospray: two modes: the Wilcoxon signed-rank test only (Friedman's needs three)"
+        notes.push(
+            "two modes: the Wilcoxon signed-rank test only (Friedman's needs three)".to_string(),
         );
     }
     if (2..6).contains(&people.len()) {
-        holospray::outln!(
-            "holospray: {} participants: no two-sided Wilcoxon p-value can be below {:.3} (the \
-             exact test's smallest, 2 / 2^n); at least 6 are needed for p < 0.05",
+        notes.push(format!(
+            "{} participants: no two-sided Wilcoxon p-value can be below {:.3} (the exact \
+             test's smallest, 2 / 2^n); at least 6 are needed for p < 0.05",
             people.len(),
             2.0 / f64::from(1u32 << people.len())
-        );
+        ));
     } else if people.len() == 1 {
-        holospray::outln!(
-            "holospray: one participant: the tests below describe one person, not a population"
-        );
+        notes.push("one participant: the tests describe one person, not a population".to_string());
+    }
+    for n in &notes {
+        holospray::outln!("holospray: {n}");
     }
     for metric in METRICS {
         let all = &stats.metrics[metric].all;
@@ -110,8 +110,46 @@ pub fn run(args: AnalyseArgs) -> CommandResult {
         } else {
             format!(" ({} excluded: no value for some mode)", all.excluded.len())
         };
-        holospray::outln!("  {metric:<20} {test}{excluded}");
+        holospray::outln!("  {metric:<28} {test}{excluded}");
     }
-    holospray::outln!("holospray: wrote {}", out.join("stats.json").display());
+    let command = std::iter::once("holospray".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let input = crate::report::Input {
+        dir: &dir,
+        trials: &trials,
+        skipped: &skipped,
+        stats: &stats,
+        modes: &modes,
+        basis: time_basis,
+        command,
+        notes: &notes,
+    };
+    let (figures, missing) = crate::report::figures(&input)?;
+    for m in &missing {
+        holospray::outln!("holospray: not drawn: {m}");
+    }
+    let page = crate::report::html(&input, &figures, &missing);
+    let mut names: Vec<String> = vec!["analysis/stats.json".into(), "analysis/report.html".into()];
+    names.extend(figures.iter().map(|f| format!("analysis/{}", f.file)));
+    // Listed with the study's results first (refused while a run writes the folder), so that
+    // the study's --overwrite removes the analysis with what it was made from.
+    crate::out_dir::add_to_results(&dir, &names.iter().map(String::as_str).collect::<Vec<_>>())?;
+    let out = dir.join("analysis");
+    std::fs::create_dir_all(&out)
+        .map_err(|e| format!("cannot create {} ({e}): is the folder writable?", out.display()))?;
+    let json = serde_json::to_string_pretty(&stats).expect("the statistics serialise") + "\n";
+    crate::out_dir::write_file(&out, "stats.json", json.as_bytes())?;
+    for f in &figures {
+        crate::out_dir::write_file(&out, &f.file, &f.png)?;
+    }
+    crate::out_dir::write_file(&out, "report.html", page.as_bytes())?;
+    holospray::outln!(
+        "holospray: wrote {} (stats.json, report.html, {} figures; the 10 to 90 % time on {})",
+        out.display(),
+        figures.len(),
+        time_basis.name()
+    );
     Ok(())
 }

@@ -123,7 +123,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         let (csv, png) = (out.join("coverage.csv"), out.join("coverage.png"));
         std::fs::write(&csv, cal::coverage_csv(&rows))
             .map_err(|e| format!("{}: {e}", csv.display()))?;
-        std::fs::write(&png, cal::coverage_png(&rows))
+        std::fs::write(&png, cal::coverage_png(&rows)?)
             .map_err(|e| format!("{}: {e}", png.display()))?;
         let (mm, mrad) = cal::covered(&rows);
         let median = |f: fn(&cal::CoverageRow) -> f64| {
@@ -200,7 +200,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         let rows = cal::sweep_rows(&state);
         let (csv, png) = (out.join("sweep.csv"), out.join("sweep.png"));
         write_file(&out, "sweep.csv", cal::sweep_csv(&rows).as_bytes())?;
-        write_file(&out, "sweep.png", &cal::sweep_png(&rows, reps))?;
+        write_file(&out, "sweep.png", &cal::sweep_png(&rows, reps)?)?;
         holospray::outln!(
             "pairs  walk s  hologram error mm (mean ± sd)  predicted mm  mrad (mean ± sd)  refused"
         );

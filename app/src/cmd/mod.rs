@@ -393,12 +393,18 @@ pub(crate) fn print_summary(
         x.duration_s,
         x.spray_time_s
     );
-    let t1090 = x.time_10_90_s.map_or(NOT_DEFINED.to_string(), |t| format!("{t:.1} s"));
+    let time = |t: Option<f64>| t.map_or(NOT_DEFINED.to_string(), |t| format!("{t:.1} s"));
     holospray::outln!(
-        "  score {:.3}   MSE in target bbox {:.3}   10→90 % time {t1090}   coverage {:.1} %",
+        "  score {:.3}   MSE in target bbox {:.3}   coverage {:.1} %",
         x.score,
         x.mse_bbox,
         100.0 * x.coverage
+    );
+    holospray::outln!(
+        "  10→90 % time: of the final coverage {}, of the maximum score {}, of the final score {}",
+        time(x.time_10_90_final_coverage_s),
+        time(x.time_10_90_max_score_s),
+        time(x.time_10_90_final_score_s)
     );
     holospray::outln!(
         "  liquid: emitted {:.3} mL = deposited {:.3} + missed {:.3}; {:.3} mL on target",

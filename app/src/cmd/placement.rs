@@ -58,7 +58,7 @@ pub fn run(args: PlacementArgs) -> CommandResult {
     let write = |name: &str, bytes: &[u8]| crate::out_dir::write_file(&out, name, bytes);
     write("placement.csv", crate::placement::placement_csv(&rows).as_bytes())?;
     write("summary.csv", crate::placement::summary_csv(&summaries).as_bytes())?;
-    write("placement.png", &crate::placement::placement_png(&summaries))?;
+    write("placement.png", &crate::placement::placement_png(&summaries)?)?;
     holospray::outln!(
         "  pairs   position mm (mean ± SD)   angle mrad (mean ± SD)   calibration alone"
     );

@@ -75,7 +75,7 @@ pub fn run(args: ReplayArgs) -> CommandResult {
         }
         (Some(m), Some(rm)) => {
             holospray::outln!(
-                "  {:<24} {:>16} {:>16}",
+                "  {:<28} {:>17} {:>20}",
                 "metric",
                 format!("recorded ({recorded_mode})"),
                 format!("replayed ({m})")
@@ -90,7 +90,7 @@ pub fn run(args: ReplayArgs) -> CommandResult {
                     Some(other) => other.to_string(),
                 };
                 holospray::outln!(
-                    "  {key:<24} {:>16} {:>16}",
+                    "  {key:<28} {:>17} {:>20}",
                     show(rm.get(key)),
                     show(replayed.get(key))
                 );

@@ -59,6 +59,8 @@ pub struct Recording {
     pub stop: Option<StopMsg>,
     /// The final metrics as recorded (`None` if the file was cut short before them).
     pub metrics: Option<serde_json::Value>,
+    /// The last dose snapshot (at the trial's end when the file is complete), undecoded.
+    pub last_doses: Option<DosesMsg>,
     /// Messages read.
     pub messages: usize,
     /// The last step any input was recorded at.
@@ -99,6 +101,7 @@ impl Recording {
         let mut by_topic: BTreeMap<String, Vec<Arrival>> = BTreeMap::new();
         let (mut triggers, mut modes, mut stop, mut metrics) = (Vec::new(), Vec::new(), None, None);
         let mut pauses = Vec::new();
+        let mut last_doses = None;
         let (mut messages, mut last_step, mut cut_short) = (0usize, 0u64, None);
         let mut headset = Vec::new();
         for item in stream {
@@ -162,6 +165,11 @@ impl Recording {
                 }
                 STOP => stop = serde_json::from_slice::<StopMsg>(&m.data).ok(),
                 METRICS => metrics = json(&m.data),
+                DOSE => {
+                    if let Ok(d) = serde_json::from_slice::<DosesMsg>(&m.data) {
+                        last_doses = Some(d);
+                    }
+                }
                 t if t == HEADSET || t.starts_with(MOCAP_PREFIX) => {
                     if let Ok(p) = PoseInFrame::decode(&m.data[..])
                         && let (Some(pose), Some(ns)) = (pose_of(&p), stamp_ns(&p))
@@ -196,6 +204,7 @@ impl Recording {
             pauses,
             stop,
             metrics,
+            last_doses,
             messages,
             last_step,
             cut_short,
@@ -207,6 +216,31 @@ impl Recording {
         let bytes = std::fs::read(path)
             .map_err(|e| ReadError::Io(format!("cannot read {}: {e}", path.display())))?;
         Self::read(&bytes)
+    }
+
+    /// The doses of the last snapshot, per texel in atlas order, with the atlas's width and
+    /// height; `None` when the recording has none, an error when it cannot be decoded.
+    pub fn final_doses(&self) -> Option<Result<(u32, u32, Vec<f32>), String>> {
+        use base64::Engine as _;
+        let d = self.last_doses.as_ref()?;
+        let decoded = base64::engine::general_purpose::STANDARD
+            .decode(&d.doses_f32le_base64)
+            .map_err(|e| format!("its dose snapshot is not base64 ({e})"))
+            .and_then(|raw| {
+                if raw.len() != d.texels * 4 {
+                    return Err(format!(
+                        "its dose snapshot has {} bytes for {} texels",
+                        raw.len(),
+                        d.texels
+                    ));
+                }
+                let doses = raw
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                Ok((d.width, d.height, doses))
+            });
+        Some(decoded)
     }
 
     /// Whether the file holds the whole trial (its final metrics were written).
