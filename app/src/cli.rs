@@ -106,8 +106,10 @@ pub enum Command {
     ///
     /// Writes DIR/trials.csv (one row per trial), DIR/summary.csv (per mode × pattern: median,
     /// mean, SEM of each metric), DIR/time_10_90.png and DIR/mse_bbox.png (the seed's figs. 6
-    /// and 7: mean ± SEM by mode and round), and DIR/study.json (the study's state). Trials run
-    /// on every core; the same seed gives the same files.
+    /// and 7: box plots by mode and round, every trial a dot; the time of 10 to 90 % of the
+    /// final coverage), and DIR/study.json (the study's state). Trials run on every core; the
+    /// same seed gives the same files. `holospray analyse DIR` then tests the differences and
+    /// writes the report.
     ///
     /// Ctrl-C starts no new trial and stops the running ones as the operator would: they are
     /// marked `interrupted` in trials.csv and left out of summary.csv and the figures; `study

@@ -271,7 +271,15 @@ fn typical(input: &Input<'_>) -> Result<(Vec<u8>, String), String> {
                     d(a).total_cmp(&d(b))
                 })
                 .expect("one trial at least");
-            let name = best.recording_name().ok_or("a participant that is not a number")?;
+            let first = best.recording_name().ok_or("a participant that is not a number")?;
+            // A trial run again in a session with people is recorded as `…-run2`, `…-run3`:
+            // the row scored is the last run's.
+            let stem = first.trim_end_matches(".mcap");
+            let name = (2..)
+                .map(|k| format!("{stem}-run{k}.mcap"))
+                .take_while(|n| dir.join(n).is_file())
+                .last()
+                .unwrap_or(first.clone());
             let path = dir.join(&name);
             let rec = holospray_record::reader::Recording::open(&path)
                 .map_err(|e| format!("{}: {e}", path.display()))?;

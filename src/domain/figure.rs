@@ -287,6 +287,13 @@ pub struct LineChart {
     pub height: u32,
 }
 
+/// A tick's label: the value with at most 4 decimals, trailing zeros dropped (`100`, `0.25`).
+fn tick(v: &f64) -> String {
+    let s = format!("{v:.4}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" { "0".into() } else { s.into() }
+}
+
 /// `[lo, hi]` padded by 5 % (a span of zero opened to ±1), with `zero` kept inside when asked.
 fn padded(lo: f64, hi: f64, zero: bool) -> (f64, f64) {
     let (mut lo, mut hi) = if lo.is_finite() && hi.is_finite() { (lo, hi) } else { (0.0, 1.0) };
@@ -336,6 +343,8 @@ impl LineChart {
                 .configure_mesh()
                 .x_desc(&self.x_label)
                 .y_desc(&self.y_label)
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
                 .label_style(font(14))
                 .axis_desc_style(font(15))
                 .bold_line_style(GRID)
@@ -498,6 +507,7 @@ impl BoxChart {
                 .disable_x_mesh()
                 .disable_x_axis()
                 .y_desc(&self.y_label)
+                .y_label_formatter(&tick)
                 .label_style(font(14))
                 .axis_desc_style(font(15))
                 .bold_line_style(GRID)
@@ -655,6 +665,12 @@ mod tests {
             let n = img.pixels.chunks(3).filter(|p| *p == c).count();
             assert!(n > 50, "{n} pixels of {c:?}");
         }
+    }
+
+    #[test]
+    fn ticks_drop_trailing_zeros() {
+        let labels: Vec<String> = [100.0, 0.25, -0.0, 12.5, 1e-5].iter().map(tick).collect();
+        assert_eq!(labels, ["100", "0.25", "0", "12.5", "0"]);
     }
 
     #[test]

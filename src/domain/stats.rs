@@ -189,6 +189,7 @@ const PERMUTATION_MAX_PAIRS: usize = 13;
 /// // Six pairs, the first sample higher in all: the exact p is 2 / 2⁶.
 /// let w = wilcoxon(&[2.0, 3.0, 5.0, 8.0, 9.0, 12.0], &[1.0; 6]).unwrap();
 /// assert_eq!((w.statistic, w.method), (0.0, WilcoxonMethod::Exact));
+/// assert!(w.statistic.is_sign_positive(), "0, not −0 (as JSON writes it)");
 /// assert!((w.p - 2.0 / 64.0).abs() < 1e-15);
 /// ```
 pub fn wilcoxon(x: &[f64], y: &[f64]) -> Result<Wilcoxon, StatsError> {
@@ -207,8 +208,10 @@ pub fn wilcoxon(x: &[f64], y: &[f64]) -> Result<Wilcoxon, StatsError> {
     let n = d.len();
     let abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
     let (ranks, groups) = rank_average(&abs);
-    let w_plus: f64 = d.iter().zip(&ranks).filter(|(v, _)| **v > 0.0).map(|(_, r)| r).sum();
-    let w_minus: f64 = d.iter().zip(&ranks).filter(|(v, _)| **v < 0.0).map(|(_, r)| r).sum();
+    // `+ 0.0`: the empty sum of f64 is −0.0, which stats.json would write as `-0.0`.
+    let w_plus = d.iter().zip(&ranks).filter(|(v, _)| **v > 0.0).map(|(_, r)| r).sum::<f64>() + 0.0;
+    let w_minus =
+        d.iter().zip(&ranks).filter(|(v, _)| **v < 0.0).map(|(_, r)| r).sum::<f64>() + 0.0;
     let has_ties = groups.iter().any(|&t| t > 1);
     let nf = n as f64;
     let mean = nf * (nf + 1.0) * 0.25;

@@ -154,10 +154,10 @@ def check_full(binary, study, browser, shots):
     print("  " + said.strip().splitlines()[-1])
     if shots:
         os.makedirs(shots, exist_ok=True)
-        browser.shot(os.path.join(shots, "report_top.png"), "h1", 900)
-        browser.shot(os.path.join(shots, "report_time_bases.png"), "h3", 760)
+        browser.shot(os.path.join(shots, "report-top.png"), "h1", 900)
+        browser.shot(os.path.join(shots, "report-time-bases.png"), "h3", 760)
         if "fig8_typical" in wanted:
-            browser.shot(os.path.join(shots, "report_fig8.png"), "#fig8_typical", 1100)
+            browser.shot(os.path.join(shots, "report-fig8.png"), "#fig8_typical", 1100)
         print(f"  screenshots in {shots}")
 
 
