@@ -93,6 +93,13 @@ pub fn merge(shards: &[ShardDir]) -> Result<StudyState, String> {
     for s in shards {
         let st = &s.state;
         let shard = st.shard.ok_or("a shard without its K/N")?;
+        if shard.k == 0 || shard.k > shard.n {
+            return Err(format!(
+                "{}: its study.json says shard {shard}, which is no shard (K/N with 1 ≤ K ≤ N): \
+                 run the shard again with `holospray study --shard K/N`",
+                s.dir.display()
+            ));
+        }
         let same = st.participants == first.state.participants
             && st.seed == first.state.seed
             && st.record == first.state.record
@@ -129,10 +136,18 @@ pub fn merge(shards: &[ShardDir]) -> Result<StudyState, String> {
             .zip(&s.state.trials)
             .filter(|(spec, t)| shard.owns(spec.participant) && t.is_none())
             .count();
-        if unfinished > 0 || s.state.trials.len() != specs.len() {
+        if s.state.trials.len() != specs.len() {
             return Err(format!(
-                "shard {shard} in {} has {unfinished} trials not finished: `holospray study \
-                 --resume {}` runs them",
+                "{}: its state has {} trials, its plan {}: it is not this study's",
+                s.dir.display(),
+                s.state.trials.len(),
+                specs.len()
+            ));
+        }
+        if unfinished > 0 {
+            return Err(format!(
+                "shard {shard} in {} has {unfinished} of its trials unfinished: `holospray \
+                 study --resume {}` runs them",
                 s.dir.display(),
                 s.dir.display()
             ));

@@ -112,6 +112,52 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert_eq!(ran, 27);
     assert_eq!(trials_csv(&resumed, &none), csv, "resumed equals the whole run");
     assert_eq!(summary_csv(&resumed), summary_csv(&a));
+    // Shard 2 of 3 runs participant 2's nine trials only, the same as in the whole run.
+    let share = Some(Shard { k: 2, n: 3 });
+    let mut ran = 0;
+    let shard_rows =
+        resume_study(&c, 3, 5, 2, None, None, vec![None; 27], share, |d, _| ran = d).unwrap();
+    assert_eq!(ran, 9);
+    let mine: Vec<TrialRow> = shard_rows.iter().flatten().cloned().collect();
+    assert!(mine.iter().all(|r| r.spec.participant == 1), "only participant 2 ran");
+    let whole: Vec<TrialRow> = a.iter().filter(|r| r.spec.participant == 1).cloned().collect();
+    assert_eq!(trials_csv(&mine, &none), trials_csv(&whole, &none));
+    // The three shards' states merge into the whole study's; a shard missing, given twice,
+    // of another study or unfinished is refused.
+    let shard = |k: u32, of: &[TrialRow]| holospray_app::shard::ShardDir {
+        dir: format!("shard{k}").into(),
+        state: StudyState {
+            shard: Some(Shard { k, n: 3 }),
+            ..StudyState::of(
+                3,
+                5,
+                false,
+                &c,
+                &of.iter()
+                    .map(|r| Shard { k, n: 3 }.owns(r.spec.participant).then(|| r.clone()))
+                    .collect::<Vec<_>>(),
+            )
+        },
+    };
+    let dirs: Vec<_> = [3, 1, 2].iter().map(|&k| shard(k, &a)).collect();
+    let merged = holospray_app::shard::merge(&dirs).unwrap();
+    let whole = StudyState::of(3, 5, false, &c, &a.iter().cloned().map(Some).collect::<Vec<_>>());
+    assert_eq!(serde_json::to_string(&merged).unwrap(), serde_json::to_string(&whole).unwrap());
+    let err = |d: Vec<holospray_app::shard::ShardDir>| holospray_app::shard::merge(&d).unwrap_err();
+    assert!(err(vec![shard(1, &a), shard(2, &a)]).contains("shard 3/3 missing"));
+    assert!(err(vec![shard(1, &a), shard(1, &a), shard(2, &a)]).contains("both shard 1/3"));
+    let mut other = shard(3, &a);
+    other.state.seed = 6;
+    assert!(err(vec![shard(1, &a), shard(2, &a), other]).contains("not shards of one study"));
+    let mut no_shard = shard(3, &a);
+    no_shard.state.shard = Some(Shard { k: 4, n: 3 });
+    assert!(err(vec![shard(1, &a), shard(2, &a), no_shard]).contains("which is no shard"));
+    let mut unfinished = shard(2, &a);
+    let i = unfinished.state.trials.iter().position(Option::is_some).unwrap();
+    unfinished.state.trials[i] = None;
+    assert!(
+        err(vec![shard(1, &a), unfinished, shard(3, &a)]).contains("1 of its trials unfinished")
+    );
     // An interrupted row is marked and left out of the summary.
     let mut cut = a.clone();
     cut[0].interrupted = true;
