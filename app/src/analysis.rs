@@ -164,15 +164,20 @@ pub fn read_trials(text: &str) -> Result<(Vec<Trial>, Skipped), String> {
 /// (a plugin's) by name.
 #[must_use]
 pub fn modes(trials: &[Trial]) -> Vec<String> {
-    let mut found: Vec<String> = Vec::new();
-    for t in trials {
-        if !found.contains(&t.mode) {
-            found.push(t.mode.clone());
+    in_order(trials.iter().map(|t| &t.mode), &MODES)
+}
+
+/// The distinct values of `found`, those of `known` first in its order, then the others by name.
+pub(crate) fn in_order<'a>(found: impl Iterator<Item = &'a String>, known: &[&str]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for v in found {
+        if !out.contains(v) {
+            out.push(v.clone());
         }
     }
-    let rank = |m: &String| MODES.iter().position(|x| x == m).unwrap_or(MODES.len());
-    found.sort_by(|a, b| rank(a).cmp(&rank(b)).then_with(|| a.cmp(b)));
-    found
+    let rank = |v: &String| known.iter().position(|x| x == v).unwrap_or(known.len());
+    out.sort_by(|a, b| rank(a).cmp(&rank(b)).then_with(|| a.cmp(b)));
+    out
 }
 
 /// One pair of modes compared.

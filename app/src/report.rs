@@ -3,7 +3,10 @@
 //! [`crate::analysis`], the rows and participants left out and why, and the command and version
 //! that made it. The page is one file: its figures are in it as PNG data, and written beside it.
 
-use crate::analysis::{Comparison, METRICS, Skipped, StudyStats, Trial, participant_means};
+use crate::analysis::{
+    Comparison, METRICS, Skipped, StudyStats, Trial, in_order, participant_means,
+};
+use holospray::components::Metric;
 use holospray::domain::figure::{BoxChart, Boxes, PALETTE, grid};
 use holospray::domain::metrics::TimeBasis;
 use holospray::domain::tlx::Subscale;
@@ -35,27 +38,12 @@ pub struct Figure {
 
 /// The patterns of `trials`, in the study's round order, then any other by name.
 fn patterns(trials: &[Trial]) -> Vec<String> {
-    let mut found: Vec<String> = Vec::new();
-    for t in trials {
-        if !found.contains(&t.pattern) {
-            found.push(t.pattern.clone());
-        }
-    }
-    let rank = |p: &String| {
-        holospray::domain::mask::BUILTIN_PATTERNS.iter().position(|x| x == p).unwrap_or(usize::MAX)
-    };
-    found.sort_by(|a, b| rank(a).cmp(&rank(b)).then_with(|| a.cmp(b)));
-    found
+    in_order(trials.iter().map(|t| &t.pattern), &holospray::domain::mask::BUILTIN_PATTERNS)
 }
 
-/// The metric's column for a time basis.
-#[must_use]
-pub fn time_column(basis: TimeBasis) -> &'static str {
-    match basis {
-        TimeBasis::FinalScore => "time_10_90_final_score_s",
-        TimeBasis::MaxScore => "time_10_90_max_score_s",
-        TimeBasis::FinalCoverage => "time_10_90_final_coverage_s",
-    }
+/// The `trials.csv` column of the 10→90 % time on `basis`.
+fn time_column(basis: TimeBasis) -> &'static str {
+    Metric::time_10_90(basis).column()
 }
 
 /// Box plots of `metric` per trial, by pattern (round) and mode.
@@ -143,6 +131,9 @@ pub fn figures(input: &Input<'_>) -> Result<(Vec<Figure>, Vec<String>), String> 
                 .into(),
             png,
         });
+        let weights: Vec<Vec<Vec<f64>>> = (0..Subscale::ALL.len())
+            .map(|k| per_participant(input, |t| t.tlx_weights[k]))
+            .collect();
         let png = BoxChart {
             title: "NASA-TLX weights by subscale and mode".into(),
             y_label: "weight (comparisons won, 0 to 5)".into(),
@@ -154,12 +145,7 @@ pub fn figures(input: &Input<'_>) -> Result<(Vec<Figure>, Vec<String>), String> 
                 .map(|(i, m)| Boxes {
                     name: m.clone(),
                     colour: PALETTE[i % PALETTE.len()],
-                    values: (0..Subscale::ALL.len())
-                        .map(|k| {
-                            let v = per_participant(input, |t| t.tlx_weights[k]);
-                            v[i].clone()
-                        })
-                        .collect(),
+                    values: weights.iter().map(|per_mode| per_mode[i].clone()).collect(),
                 })
                 .collect(),
             y_range: Some((0.0, 5.0)),

@@ -323,6 +323,17 @@ impl Metric {
         Metric::OverdosedNontarget,
     ];
 
+    /// The 10→90 % time on `basis`.
+    #[must_use]
+    pub const fn time_10_90(basis: crate::domain::metrics::TimeBasis) -> Self {
+        use crate::domain::metrics::TimeBasis;
+        match basis {
+            TimeBasis::FinalScore => Metric::Time10To90FinalScore,
+            TimeBasis::MaxScore => Metric::Time10To90MaxScore,
+            TimeBasis::FinalCoverage => Metric::Time10To90FinalCoverage,
+        }
+    }
+
     /// Its key in `metrics.json` (the field of [`TrialMetrics`]).
     #[must_use]
     pub const fn key(self) -> &'static str {

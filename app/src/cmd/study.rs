@@ -214,15 +214,15 @@ fn write_study(
     started: std::time::Instant,
 ) -> Result<(), CommandError> {
     use crate::study;
-    let (participants, rows) = (state.participants, rows.to_vec());
+    let participants = state.participants;
     let missing = state.trials.iter().filter(|t| t.is_none()).count();
-    write_state(out, state, &rows)?;
+    write_state(out, state, rows)?;
     let write = |name: &str, bytes: &[u8]| crate::out_dir::write_file(out, name, bytes);
-    write("summary.csv", study::summary_csv(&rows).as_bytes())?;
+    write("summary.csv", study::summary_csv(rows).as_bytes())?;
     write(
         "time_10_90.png",
         &study::figure(
-            &rows,
+            rows,
             Metric::Time10To90FinalCoverage,
             "Time from 10 % to 90 % of the final coverage",
             "time (s)",
@@ -231,7 +231,7 @@ fn write_study(
     write(
         "mse_bbox.png",
         &study::figure(
-            &rows,
+            rows,
             Metric::MseBbox,
             "MSE per texel in the target's bounding box",
             "MSE ((d − t)/T)², no unit",
@@ -247,11 +247,11 @@ fn write_study(
     holospray::outln!(
         "  mode        MSE bbox median (mean ± SEM)    10→90 % s median     final score median"
     );
-    let manual = study::summarise(&rows, "manual", None, Metric::MseBbox).mean;
+    let manual = study::summarise(rows, "manual", None, Metric::MseBbox).mean;
     for mode in study::MODES {
-        let m = study::summarise(&rows, mode, None, Metric::MseBbox);
-        let t = study::summarise(&rows, mode, None, Metric::Time10To90FinalCoverage);
-        let s = study::summarise(&rows, mode, None, Metric::Score);
+        let m = study::summarise(rows, mode, None, Metric::MseBbox);
+        let t = study::summarise(rows, mode, None, Metric::Time10To90FinalCoverage);
+        let s = study::summarise(rows, mode, None, Metric::Score);
         holospray::outln!(
             "  {mode:<10}  {:.4} ({:.4} ± {}) {:>+5.0} %   {:>6}               {:.3}",
             m.median,
