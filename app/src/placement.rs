@@ -58,10 +58,12 @@ pub fn simulate(
         let goals = targets(&TargetVolume::from_config(c), c.targets, &mut draws);
         let walk_seed = draws.random::<u64>() & holospray::config::MAX_SEED;
         for &count in counts {
-            let (report, streams) =
-                crate::calibration::calibrate_simulated(config, walk_seed, count).map_err(|e| {
-                    format!("the walk of {count} pairs (repeat {repeat}) was not calibrated: {e}")
-                })?;
+            let (report, streams) = crate::calibration::calibrate_simulated(
+                config, walk_seed, count, None,
+            )
+            .map_err(|e| {
+                format!("the walk of {count} pairs (repeat {repeat}) was not calibrated: {e}")
+            })?;
             let end = report.pairs.last().map_or(0.0, |p| p.t) - streams.headset[0].t;
             let (estimate, truth) = (report.solution.t_ho, streams.truth.t_ho_at(end));
             let shown = truth * estimate.inverse();

@@ -291,7 +291,7 @@ fn a_jump_of_the_frame_during_the_walk_is_found_and_solved_around() {
 fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
     use holospray_app::calibration::{calibrate_csv, calibrate_simulated};
     let c = holospray::config::Config::default();
-    let (direct, streams) = calibrate_simulated(&c, 7, 500).unwrap();
+    let (direct, streams) = calibrate_simulated(&c, 7, 500, None).unwrap();
     let dir = std::env::temp_dir().join(format!("holospray-it-cal-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("poses.csv");
@@ -300,7 +300,7 @@ fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
         holospray_calibration::poses_csv::write(&streams.headset, &streams.mocap),
     )
     .unwrap();
-    let from_file = calibrate_csv(&c, &path, Some(500)).unwrap();
+    let from_file = calibrate_csv(&c, &path, Some(500), None).unwrap();
     assert_eq!(from_file.solution.pairs, 500);
     // The same to rounding (the file's quaternions are normalised again when read).
     assert!((from_file.clock_offset_s - direct.clock_offset_s).abs() < 1e-9);
@@ -313,7 +313,7 @@ fn a_recorded_csv_calibrates_like_the_streams_it_was_written_from() {
         "t,source,px,py,pz,qx,qy,qz,qw\n0.1,mocap,1,2,3,0,0,0,1\n0.2,mocap,1,2\n",
     )
     .unwrap();
-    let e = calibrate_csv(&c, &path, None).err().unwrap();
+    let e = calibrate_csv(&c, &path, None, None).err().unwrap();
     assert!(e.contains("line 3") && e.contains("fields"), "{e}");
 }
 
@@ -396,7 +396,7 @@ fn the_predicted_bound_covers_most_walks() {
     let (mut under_mm, mut under_mrad) = (0, 0);
     let (mut pred, mut truth) = (Vec::new(), Vec::new());
     for seed in 1..=100 {
-        let (r, s) = calibrate_simulated(&c, seed, 500).unwrap();
+        let (r, s) = calibrate_simulated(&c, seed, 500, None).unwrap();
         let j = to_json(&r, Some(&s));
         let (e, b) = (j.error_mm.unwrap(), j.bound_error_mm.unwrap());
         under_mm += (e <= b) as u32;
@@ -418,4 +418,109 @@ fn the_predicted_bound_covers_most_walks() {
         (90..=99).contains(&under_mm) && (90..=99).contains(&under_mrad),
         "{under_mm} {under_mrad}"
     );
+}
+
+/// The marker's offset measured once, on a long walk (2 000 pairs at 60 Hz, `calibrate --json`),
+/// as the prior of later walks at 30 Hz with `stop_at_mm = 2`: each stops within 6 s of walking,
+/// and at least 18 of 20 are within 2 mm. A marker moved by 5 mm or turned by 2° since is not
+/// used, and the walk says so and goes on to its own answer.
+#[test]
+fn a_marker_known_from_an_earlier_walk_shortens_the_walk_and_a_moved_one_is_not_used() {
+    use holospray_app::calibration::{calibrate_simulated, read_marker, to_json};
+    use holospray_calibration::se3::Pose;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    let c = Config::default();
+    let (long, s) = calibrate_simulated(&c, 99, 2000, None).unwrap();
+    // Through the file, as a lab would keep it.
+    let dir = std::env::temp_dir().join(format!("holospray-it-marker-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("marker.json");
+    std::fs::write(&path, serde_json::to_string(&to_json(&long, Some(&s))).unwrap()).unwrap();
+    let marker = read_marker(&path).unwrap();
+    let (dt, dr) = holospray_calibration::se3::distance(&marker.t_ro, &long.solution.t_ro);
+    assert!(dt < 1e-9 && dr < 1e-9, "{dt} {dr}");
+    let mut c30 = c.clone();
+    c30.headset.rate_hz = 30.0;
+    c30.calibration.stop_at_mm = 2.0;
+    let (mut within, mut longest) = (0, 0.0f64);
+    for seed in 1..=20 {
+        let (r, s) = calibrate_simulated(&c30, seed, 500, Some(marker)).unwrap();
+        let j = to_json(&r, Some(&s));
+        assert!(j.marker_used, "seed {seed}: {:?}", j.marker_note);
+        longest = longest.max(j.collection_s);
+        within += (j.error_mm.unwrap() <= 2.0) as u32;
+    }
+    eprintln!("with the marker known: the longest walk {longest:.1} s, {within} of 20 within 2 mm");
+    assert!(longest <= 6.0 && within >= 18, "{longest} s, {within} of 20");
+    let moved = [
+        Pose::from_parts(Translation3::new(0.005, 0.0, 0.0), UnitQuaternion::identity()),
+        Pose::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_scaled_axis(Vector3::z() * 2f64.to_radians()),
+        ),
+    ];
+    for (k, m) in moved.iter().enumerate() {
+        let wrong = holospray_calibration::drift::MarkerPrior { t_ro: marker.t_ro * m, ..marker };
+        for seed in 1..=3 {
+            let (r, s) = calibrate_simulated(&c30, seed, 500, Some(wrong)).unwrap();
+            let j = to_json(&r, Some(&s));
+            let note = j.marker_note.unwrap_or_default();
+            assert!(!j.marker_used && note.contains("moved"), "move {k}, seed {seed}: {note}");
+            assert!(j.error_mm.unwrap() < 2.5, "move {k}, seed {seed}: {:?}", j.error_mm);
+        }
+    }
+    // A file that is not a calibration's JSON says what it should be.
+    std::fs::write(&path, r#"{"t_ro": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#).unwrap();
+    let e = read_marker(&path).unwrap_err();
+    assert!(e.contains("no t_ro_covariance") && e.contains("--json"), "{e}");
+}
+
+/// Why a 30 Hz walk needs 8 s for a 2 mm bound without a known marker: after 6 s (180 pairs) the
+/// solve's bound is what the same filter gives when it is handed the true `T_ro`, `T_ho` and
+/// clock offset to linearise about (the data's own limit, not the solve's), and knowing `T_ro`
+/// outright is what lowers it.
+#[test]
+fn at_30_hz_the_bound_after_6_s_is_the_data_s_own_limit() {
+    use holospray_app::calibration::simulated_walk;
+    use holospray_calibration::drift::{DriftRate, follow, process_noise, update_frame};
+    use holospray_calibration::pairing::pair_streams;
+    use holospray_calibration::predict::{Volume, predict};
+    let mut c = Config::default();
+    c.headset.rate_hz = 30.0;
+    let h = &c.headset;
+    let rate = DriftRate { translation_m: h.drift_position_m, rotation_rad: h.drift_rotation_rad };
+    let (mut solved, mut oracle, mut known) = (Vec::new(), Vec::new(), Vec::new());
+    for seed in 1..=10 {
+        let s = simulated_walk(&c, seed, 180);
+        let mut o = CalibrateOptions::from_config(&c.calibration);
+        o.pairs = Some(180);
+        let r = calibrate(&s.headset, &s.mocap, &o).unwrap();
+        solved.push(r.prediction.unwrap().bound_mm);
+        let pairs: Vec<_> = pair_streams(&s.headset, &s.mocap, s.clock_offset_s, 0.005, 0.02)
+            .into_iter()
+            .take(r.pairs.len())
+            .collect();
+        let t0 = s.truth.t_ho[0].1;
+        let f = follow(&pairs, &t0, &s.truth.t_ro, rate, None).unwrap();
+        oracle.push(predict(&Volume::ROOM, &f.t_ho, &f.covariance, 400).bound_mm);
+        // T_ro known exactly: the frame alone, pair by pair.
+        let (mut t, mut p, mut last) = (t0, nalgebra::Matrix6::identity() * 0.01, pairs[0].t);
+        let q = process_noise(rate);
+        for pair in &pairs {
+            for k in 0..6 {
+                p[(k, k)] += q[k] * (pair.t - last);
+            }
+            last = pair.t;
+            update_frame(&mut t, &mut p, &s.truth.t_ro, pair, &f.noise);
+        }
+        known.push(predict(&Volume::ROOM, &t, &p, 400).bound_mm);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, b, k) = (median(&mut solved), median(&mut oracle), median(&mut known));
+    eprintln!("bound after 6 s at 30 Hz: solved {a:.2} mm, oracle {b:.2} mm, T_ro known {k:.2} mm");
+    assert!((a / b - 1.0).abs() < 0.05, "solved {a} against the oracle's {b}");
+    assert!(a > 2.0 && k < 0.8 * a, "solved {a}, T_ro known {k}");
 }

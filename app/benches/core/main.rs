@@ -277,7 +277,7 @@ fn calibration(c: &mut Criterion) {
     use holospray_calibration::solve::{initial_guess, solve};
     let config = Config::default();
     let (report, streams) =
-        holospray_app::calibration::calibrate_simulated(&config, 1, 500).unwrap();
+        holospray_app::calibration::calibrate_simulated(&config, 1, 500, None).unwrap();
     let pairs = report.pairs;
     assert_eq!(pairs.len(), 500);
     let o = CalibrateOptions::from_config(&config.calibration);
@@ -296,7 +296,7 @@ fn calibration(c: &mut Criterion) {
     g.bench_function("follow_drift_500_pairs", |b| {
         b.iter(|| {
             black_box(
-                holospray_calibration::drift::follow_fitted(&pairs, &s.t_ho, &s.t_ro, prior)
+                holospray_calibration::drift::follow_fitted(&pairs, &s.t_ho, &s.t_ro, prior, None)
                     .unwrap(),
             )
         })

@@ -184,9 +184,13 @@ pub struct CoverageRow {
 
 /// `--coverage N`: N simulated walks (seeds 1…N) of `calibration.pairs` pairs, each calibrated,
 /// its predicted error and bound set against the truth. Walks that are refused are left out.
-pub fn coverage(config: &Config, n: u64) -> Vec<CoverageRow> {
+pub fn coverage(
+    config: &Config,
+    n: u64,
+    marker: Option<holospray_calibration::drift::MarkerPrior>,
+) -> Vec<CoverageRow> {
     let run = |seed: u64| -> Option<CoverageRow> {
-        let (r, s) = calibrate_simulated(config, seed, config.calibration.pairs).ok()?;
+        let (r, s) = calibrate_simulated(config, seed, config.calibration.pairs, marker).ok()?;
         let j = to_json(&r, Some(&s));
         Some(CoverageRow {
             seed,

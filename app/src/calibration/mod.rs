@@ -14,6 +14,7 @@ use holospray::config::Config;
 use holospray::domain::figure::{LineChart, PALETTE, Point, Series};
 use holospray::domain::rng::{Stream, stream};
 use holospray_calibration::calibrate::{CalibrateOptions, Report, calibrate, calibrate_until};
+use holospray_calibration::drift::MarkerPrior;
 use holospray_calibration::se3::{Pose, distance};
 use holospray_sim::headset::{Streams, Walk, hologram_error, simulate};
 use serde::{Deserialize, Serialize};
@@ -45,6 +46,14 @@ pub struct CalibrationJson {
     pub frame_jump_s: Option<f64>,
     /// Set when the drift was not followed: why.
     pub drift_note: Option<String>,
+    /// The covariance of `T_ro`'s error, 6 × 6 (a right-multiplied increment: translation m,
+    /// rotation rad), when the drift was followed: with `t_ro`, what `calibrate --marker` takes
+    /// from this file.
+    pub t_ro_covariance: Option<[[f64; 6]; 6]>,
+    /// Whether `--marker`'s `T_ro` was the prior of this walk's, and when it was given and not
+    /// used, why.
+    pub marker_used: bool,
+    pub marker_note: Option<String>,
     /// The hologram error the solve predicts over the working volume (2 m × 1 m × 2 m, the
     /// same as `error_mm`), and its 95 % bound: mm, mrad.
     pub predicted_error_mm: Option<f64>,
@@ -106,6 +115,12 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         drift_followed: r.followed.is_some(),
         frame_jump_s: r.frame_jump_s,
         drift_note: r.drift_note.clone(),
+        t_ro_covariance: r
+            .followed
+            .as_ref()
+            .map(|f| std::array::from_fn(|i| std::array::from_fn(|j| f.t_ro_covariance[(i, j)]))),
+        marker_used: r.marker_used,
+        marker_note: r.marker_note.clone(),
         predicted_error_mm: r.prediction.map(|p| p.error_mm),
         predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
         bound_error_mm: r.prediction.map(|p| p.bound_mm),
@@ -152,6 +167,15 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
     }
     if j.drift_followed {
         let _ = writeln!(s, "  T_ho is the headset's frame at the walk's end (its drift followed)");
+    }
+    if j.marker_used {
+        let _ = writeln!(
+            s,
+            "  T_ro from --marker was the prior of this walk's (the walk agrees with it)"
+        );
+    }
+    if let Some(note) = &j.marker_note {
+        let _ = writeln!(s, "  --marker {note}");
     }
     for (name, m, t, q) in [
         ("T_ho (headset world → mocap)", &j.t_ho, &j.t_ho_translation_m, &j.t_ho_quaternion_xyzw),
@@ -232,6 +256,48 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
     s
 }
 
+/// The marker offset of an earlier `calibrate --json` (its `t_ro` and `t_ro_covariance`), as the
+/// prior of a later walk's `T_ro` (`calibrate --marker FILE`).
+pub fn read_marker(path: &Path) -> Result<MarkerPrior, String> {
+    use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion};
+    let what = |e: &str| {
+        format!(
+            "{}: {e}; the file should be what `holospray calibrate … --json` printed for a walk              that followed the drift (it holds t_ro and t_ro_covariance)",
+            path.display()
+        )
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| what(&format!("cannot read it ({e})")))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| what(&format!("not JSON ({e})")))?;
+    let rows = |key: &str, n: usize| -> Result<Vec<Vec<f64>>, String> {
+        let m = v.get(key).and_then(|m| m.as_array()).ok_or_else(|| what(&format!("no {key}")))?;
+        let rows: Option<Vec<Vec<f64>>> = m
+            .iter()
+            .map(|r| {
+                let r = r.as_array()?;
+                let r: Option<Vec<f64>> = r.iter().map(|x| x.as_f64()).collect();
+                r.filter(|r| r.len() == n && r.iter().all(|x| x.is_finite()))
+            })
+            .collect();
+        rows.filter(|r| r.len() == n)
+            .ok_or_else(|| what(&format!("{key} is not a {n} × {n} array of finite numbers")))
+    };
+    let m = rows("t_ro", 4)?;
+    let r = Matrix3::from_fn(|i, j| m[i][j]);
+    if (r.transpose() * r - Matrix3::identity()).abs().max() > 1e-6 || r.determinant() < 0.0 {
+        return Err(what("t_ro's rotation is not a rotation"));
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let t_ro = Pose::from_parts(Translation3::new(m[0][3], m[1][3], m[2][3]), rotation);
+    let c = rows("t_ro_covariance", 6)?;
+    let covariance = Matrix6::from_fn(|i, j| c[i][j]);
+    if (covariance - covariance.transpose()).abs().max() > 1e-12 || covariance.cholesky().is_none()
+    {
+        return Err(what("t_ro_covariance is not a covariance (symmetric, positive definite)"));
+    }
+    Ok(MarkerPrior { t_ro, covariance })
+}
+
 /// A simulated calibration walk long enough for `pairs` pairs (at the headset's rate, every
 /// report makes a pair at a walking pace), without relocalisations: the sweep measures the
 /// solve, the filter handles jumps.
@@ -247,21 +313,29 @@ pub fn calibrate_simulated(
     config: &Config,
     seed: u64,
     pairs: usize,
+    marker: Option<MarkerPrior>,
 ) -> Result<(Report, Streams), String> {
     let streams = simulated_walk(config, seed, pairs);
     let mut o = CalibrateOptions::from_config(&config.calibration);
     o.pairs = Some(pairs);
+    o.marker = marker;
     let r = calibrate_until(&streams.headset, &streams.mocap, &o).map_err(|e| e.to_string())?;
     Ok((r, streams))
 }
 
-/// Calibrates a recorded CSV.
-pub fn calibrate_csv(config: &Config, path: &Path, pairs: Option<usize>) -> Result<Report, String> {
+/// Calibrates a recorded CSV (with `marker` as the prior of its `T_ro`, when given).
+pub fn calibrate_csv(
+    config: &Config,
+    path: &Path,
+    pairs: Option<usize>,
+    marker: Option<MarkerPrior>,
+) -> Result<Report, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let (headset, mocap) = holospray_calibration::poses_csv::read(&text)
         .map_err(|e| format!("{}: {e}", path.display()))?;
     let mut o = CalibrateOptions::from_config(&config.calibration);
     o.pairs = pairs;
+    o.marker = marker;
     calibrate_until(&headset, &mocap, &o).map_err(|e| format!("{}: {e}", path.display()))
 }

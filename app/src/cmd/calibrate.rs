@@ -61,6 +61,13 @@ pub struct CalibrateArgs {
     /// wrote, as its manifest lists them); without it such a folder is refused.
     #[arg(long)]
     pub overwrite: bool,
+    /// The marker's offset on the headset (T_ro) from an earlier calibration of the same
+    /// headset and marker: the file `calibrate --json` wrote for it (its t_ro and
+    /// t_ro_covariance). The walk then has only the headset's frame to find, and stops sooner
+    /// with calibration.stop_at_mm; a walk that disagrees with it (a moved marker) does not use
+    /// it and says so (marker_note).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["sweep", "walks", "track"])]
+    pub marker: Option<PathBuf>,
     /// Configuration file (TOML).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -82,10 +89,12 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         coverage,
         out,
         overwrite,
+        marker,
         config,
     } = args;
     use crate::calibration as cal;
     let cfg = load_config(config.as_deref(), None, None, None)?;
+    let marker = marker.as_deref().map(cal::read_marker).transpose()?;
     let out = resume.clone().unwrap_or(out);
     let _out = match &resume {
         Some(_) => {
@@ -119,7 +128,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
     }
     if let Some(n) = coverage {
         eprintln!("calibrating {n} simulated walks of {} pairs …", cfg.calibration.pairs);
-        let rows = cal::coverage(&cfg, n);
+        let rows = cal::coverage(&cfg, n, marker);
         let (csv, png) = (out.join("coverage.csv"), out.join("coverage.png"));
         std::fs::write(&csv, cal::coverage_csv(&rows))
             .map_err(|e| format!("{}: {e}", csv.display()))?;
@@ -223,7 +232,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
     let mut tracking = None;
     let (report, sim, source) = match (&poses, simulate) {
         (Some(path), _) => {
-            (cal::calibrate_csv(&cfg, path, pairs)?, None, path.display().to_string())
+            (cal::calibrate_csv(&cfg, path, pairs, marker)?, None, path.display().to_string())
         }
         (None, true) if track.is_some() => {
             let n = pairs.unwrap_or(cfg.calibration.pairs);
@@ -239,7 +248,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         }
         (None, true) => {
             let n = pairs.unwrap_or(cfg.calibration.pairs);
-            let (r, s) = cal::calibrate_simulated(&cfg, seed, n)?;
+            let (r, s) = cal::calibrate_simulated(&cfg, seed, n, marker)?;
             if let Some(path) = &write_csv {
                 let text = holospray_calibration::poses_csv::write(&s.headset, &s.mocap);
                 std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;

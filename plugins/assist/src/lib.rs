@@ -13,6 +13,7 @@
 
 pub mod auto;
 mod common;
+pub mod hindsight;
 pub mod predict;
 pub mod semi_auto;
 

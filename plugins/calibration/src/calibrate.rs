@@ -31,6 +31,9 @@ pub struct CalibrateOptions {
     /// Collection stops once the predicted 95 % bound is under this: mm and mrad (0: no
     /// condition; both 0: collect `pairs`).
     pub stop_at: (f64, f64),
+    /// `T_ro` from an earlier calibration of the same marker on the same headset: used as the
+    /// prior of the walk's `T_ro` when the walk agrees with it ([`crate::drift::MARKER_GATE`]).
+    pub marker: Option<crate::drift::MarkerPrior>,
 }
 
 /// How the headset frame's drift during the walk is met.
@@ -61,6 +64,7 @@ impl CalibrateOptions {
             }),
             volume: crate::predict::Volume::ROOM,
             stop_at: (c.stop_at_mm, c.stop_at_mrad),
+            marker: None,
             solve: SolveOptions {
                 min_pairs: c.min_pairs,
                 min_rotation_rad: c.min_rotation_deg.to_radians(),
@@ -140,6 +144,10 @@ pub struct Report {
     pub frame_jump_s: Option<f64>,
     /// Set when the drift was to be followed and was not: why.
     pub drift_note: Option<String>,
+    /// Whether [`CalibrateOptions::marker`] was the prior of `T_ro`.
+    pub marker_used: bool,
+    /// Set when a marker prior was given and not used: why.
+    pub marker_note: Option<String>,
     /// The predicted hologram error over [`CalibrateOptions::volume`] and its 95 % bound.
     pub prediction: Option<crate::predict::Prediction>,
     /// The pairs solved on.
@@ -226,15 +234,41 @@ fn calibrate_once(
         p
     };
     let report = |offset: f64, pairs: Vec<Pair>, mut solution: Solution, se, note| {
-        let followed = match o.drift {
+        let run = |marker| match o.drift {
             Drift::Ignore => None,
             Drift::Follow(rate) => {
-                crate::drift::follow(&pairs, &solution.t_ho, &solution.t_ro, rate)
+                crate::drift::follow(&pairs, &solution.t_ho, &solution.t_ro, rate, marker)
             }
             Drift::Fitted(prior) => {
-                crate::drift::follow_fitted(&pairs, &solution.t_ho, &solution.t_ro, prior)
+                crate::drift::follow_fitted(&pairs, &solution.t_ho, &solution.t_ro, prior, marker)
             }
         };
+        let mut followed = run(None);
+        // The marker's prior, if the walk's own T_ro agrees with it.
+        let (mut marker_used, mut marker_note) = (false, None);
+        match (&o.marker, &followed) {
+            (None, _) => {}
+            (Some(_), None) => {
+                marker_note = Some("not used: the drift was not followed".to_string());
+            }
+            (Some(m), Some(free)) => {
+                let d2 = m.distance2(&free.t_ro, &free.t_ro_covariance);
+                if d2 <= crate::drift::MARKER_GATE {
+                    if let Some(f) = run(Some(m)) {
+                        followed = Some(f);
+                        marker_used = true;
+                    }
+                } else {
+                    let (mm, mrad) = crate::se3::distance(&m.t_ro, &free.t_ro);
+                    marker_note = Some(format!(
+                        "not used: this walk puts the marker {:.1} mm and {:.1} mrad from it                          (squared Mahalanobis distance {d2:.0}, over {}): if the marker was                          moved on the headset, calibrate it again with a long walk",
+                        mm * 1e3,
+                        mrad * 1e3,
+                        crate::drift::MARKER_GATE
+                    ));
+                }
+            }
+        }
         // A drift model the pairs do not fit (many beyond its gate, without a jump: a wrong
         // clock, a bent marker) is not followed; the batch's answer stands.
         let fits = |f: &crate::drift::Followed| {
@@ -263,6 +297,8 @@ fn calibrate_once(
             followed,
             frame_jump_s: None,
             drift_note,
+            marker_used,
+            marker_note,
             prediction,
             pairs,
             collection_s,

@@ -36,6 +36,51 @@ pub struct DriftRate {
     pub rotation_rad: f64,
 }
 
+/// `T_ro` known from an earlier calibration of the same marker on the same headset (its
+/// [`Followed::t_ro`] and [`Followed::t_ro_covariance`]): the prior of `γ` instead of a wide one.
+/// The marker is screwed to the headset, so what a long walk once measured holds for every
+/// session until the marker is moved; a walk then only has `T_ho` to find.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkerPrior {
+    pub t_ro: Pose,
+    /// Covariance of its error as a right-multiplied increment `[ρ; φ]` (m, rad).
+    pub covariance: Matrix6<f64>,
+}
+
+/// The squared Mahalanobis distance beyond which a walk's own `T_ro` and a [`MarkerPrior`]
+/// disagree (χ² with 6 degrees of freedom: 1 in 1000 when the marker has not moved).
+pub const MARKER_GATE: f64 = 22.46;
+
+impl MarkerPrior {
+    /// The squared Mahalanobis distance between this prior and a walk's own `T_ro` with its
+    /// covariance: `γᵀ (P_prior + P_walk)⁻¹ γ`, `γ` the increment from the walk's to the prior's.
+    #[must_use]
+    pub fn distance2(&self, t_ro: &Pose, covariance: &Matrix6<f64>) -> f64 {
+        let g = local(t_ro, &self.t_ro);
+        let s = self.covariance + covariance;
+        s.cholesky().map_or(f64::INFINITY, |c| g.dot(&c.solve(&g)))
+    }
+}
+
+/// The increment `δ` with `retract(from, δ) = to`: `δ = [t; log R]` of `from⁻¹ · to`.
+///
+/// ```
+/// use holospray_calibration::drift::local;
+/// use holospray_calibration::se3::{Pose, retract};
+/// use nalgebra::{Translation3, UnitQuaternion};
+/// let a = Pose::from_parts(Translation3::new(0.1, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
+/// let b = Pose::from_parts(Translation3::new(0.105, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.33));
+/// let back = retract(&a, &local(&a, &b));
+/// assert!((back.translation.vector - b.translation.vector).norm() < 1e-12);
+/// assert!(back.rotation.angle_to(&b.rotation) < 1e-12);
+/// ```
+#[must_use]
+pub fn local(from: &Pose, to: &Pose) -> Vector6<f64> {
+    let d = from.inverse() * to;
+    let (t, r) = (d.translation.vector, d.rotation.scaled_axis());
+    Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z)
+}
+
 /// Innovations whose squared Mahalanobis distance is beyond this are outliers (χ² with 6 degrees
 /// of freedom: 1 in 10⁶ of honest pairs).
 pub const GATE: f64 = 35.9;
@@ -50,6 +95,9 @@ pub struct Followed {
     /// Covariance of `T_ho`'s error at the last pair, as a right-multiplied increment `[ρ; φ]`
     /// (m, rad).
     pub covariance: Matrix6<f64>,
+    /// Covariance of `T_ro`'s error the same way (what a later walk takes as its
+    /// [`MarkerPrior`]).
+    pub t_ro_covariance: Matrix6<f64>,
     /// The noise covariance of a pair's residual that was used.
     pub noise: Matrix6<f64>,
     /// Pairs left out by the gate.
@@ -92,6 +140,7 @@ pub fn follow_fitted(
     t_ho: &Pose,
     t_ro: &Pose,
     prior: DriftRate,
+    marker: Option<&MarkerPrior>,
 ) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
     let at = |k: f64| {
@@ -99,7 +148,7 @@ pub fn follow_fitted(
             translation_m: k * prior.translation_m,
             rotation_rad: k * prior.rotation_rad,
         };
-        filter_pass(pairs, t_ho, t_ro, rate, &residuals, noise)
+        filter_pass(pairs, t_ho, t_ro, rate, marker, &residuals, noise)
     };
     let prior_fit = at(1.0)?;
     let best = RATE_SCALES
@@ -201,12 +250,19 @@ pub fn residual_noise(residuals: &[Vector6<f64>]) -> Option<Matrix6<f64>> {
     (n >= 5.0).then(|| c / (2.0 * n))
 }
 
-/// Follows the frame over `pairs` (time order) from the batch's `t_ho`, `t_ro`. `None` with fewer
-/// than 10 pairs or when the noise cannot be estimated.
+/// Follows the frame over `pairs` (time order) from the batch's `t_ho`, `t_ro`, with `T_ro`'s
+/// prior from `marker` when given (else wide). `None` with fewer than 10 pairs or when the noise
+/// cannot be estimated.
 #[must_use]
-pub fn follow(pairs: &[Pair], t_ho: &Pose, t_ro: &Pose, rate: DriftRate) -> Option<Followed> {
+pub fn follow(
+    pairs: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    rate: DriftRate,
+    marker: Option<&MarkerPrior>,
+) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
-    filter_pass(pairs, t_ho, t_ro, rate, &residuals, noise)
+    filter_pass(pairs, t_ho, t_ro, rate, marker, &residuals, noise)
 }
 
 /// The pairs' residuals at the batch's answer and their noise ([`residual_noise`]): what every
@@ -228,6 +284,7 @@ fn filter_pass(
     t_ho: &Pose,
     t_ro: &Pose,
     rate: DriftRate,
+    marker: Option<&MarkerPrior>,
     residuals: &[Vector6<f64>],
     noise: Matrix6<f64>,
 ) -> Option<Followed> {
@@ -237,6 +294,10 @@ fn filter_pass(
     // A wide prior: 10 cm, 0.1 rad on every increment.
     let mut x = V12::zeros();
     let mut p = M12::identity() * 0.01;
+    if let Some(m) = marker {
+        x.fixed_rows_mut::<6>(6).copy_from(&local(t_ro, &m.t_ro));
+        p.fixed_view_mut::<6, 6>(6, 6).copy_from(&m.covariance);
+    }
     let mut last_t = pairs.first()?.t;
     let mut gated = 0;
     let mut log_likelihood = 0.0;
@@ -309,6 +370,7 @@ fn filter_pass(
         t_ho: retract(t_ho, &delta),
         t_ro: retract(t_ro, &gamma),
         covariance: p.fixed_view::<6, 6>(0, 0).into_owned(),
+        t_ro_covariance: p.fixed_view::<6, 6>(6, 6).into_owned(),
         noise,
         gated,
         rate,
@@ -379,7 +441,7 @@ mod tests {
         for seed in 0..trials {
             let (pairs, truth, _) = drifting_walk(600, rate, seed);
             let s = crate::solve::solve(&pairs, &Default::default()).expect("solves");
-            let f = follow(&pairs, &s.t_ho, &s.t_ro, rate).expect("follows");
+            let f = follow(&pairs, &s.t_ho, &s.t_ro, rate, None).expect("follows");
             let end = truth.last().unwrap();
             // The error as an increment of the estimate: est · Exp(e) = truth.
             let e = f.t_ho.inverse() * end;
@@ -410,7 +472,7 @@ mod tests {
         let rate = DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
         let (pairs, truth, t_ro) = drifting_walk(400, rate, 7);
         let s = crate::solve::solve(&pairs, &Default::default()).unwrap();
-        let f = follow(&pairs, &s.t_ho, &s.t_ro, rate).unwrap();
+        let f = follow(&pairs, &s.t_ho, &s.t_ro, rate, None).unwrap();
         let (dt, dr) = crate::se3::distance(&f.t_ho, &s.t_ho);
         assert!(dt < 2e-4 && dr < 2e-4, "{dt} {dr}");
         let (et, _) = crate::se3::distance(&f.t_ro, &t_ro);
