@@ -10,6 +10,7 @@ pub mod analysis;
 pub mod calibration;
 pub mod cli;
 pub mod cmd;
+pub mod hindsight;
 pub mod mirror_cmd;
 pub mod out_dir;
 pub mod output;

@@ -275,3 +275,31 @@ fn a_paused_trial_sprays_nothing_meanwhile_its_time_stops_and_its_replay_matches
     let (_, again) = replayed(rec, None);
     assert_eq!(again.metrics, m, "the replay of a paused trial");
 }
+
+/// `replay --mode hindsight-valve` on a manual trial's motion: the schedule's search says its
+/// predicted MSE is below manual's and above its own bound, and in the particle simulation the
+/// replay under it ends with a lower MSE in the target box than manual and semi_auto on the same
+/// motion.
+#[test]
+fn the_hindsight_valve_is_not_beaten_by_a_causal_mode_on_the_same_motion() {
+    use holospray_assist::hindsight_mode::HindsightValvePlugin;
+    let (_, path) = recorded("area", "manual", 5, "hindsight-area.mcap");
+    let rec = Arc::new(Recording::open(&path).unwrap());
+    let (schedule, found) = holospray_app::hindsight::valve_schedule(&rec).unwrap();
+    assert!(found.bound <= found.objective && found.objective < found.manual, "{found:?}");
+    assert!(!schedule.0.is_empty() && schedule.0.len() < found.steps, "{found:?}");
+    let mse = |mode: &str| {
+        let setup = TrialSetup::replay(rec.clone(), Some(mode.into())).unwrap();
+        let mut app = setup.build_app_with(|g| g.add(HindsightValvePlugin)).unwrap();
+        app.insert_resource(schedule.clone());
+        run_to_end(&mut app);
+        output::metrics_file(app.world(), 1).metrics.mse_bbox
+    };
+    let (manual, semi, hindsight) = (mse("manual"), mse("semi_auto"), mse("hindsight-valve"));
+    eprintln!(
+        "area, seed 5: MSE manual {manual:.4}, semi_auto {semi:.4}, hindsight-valve {hindsight:.4} \
+         (predicted {:.4}, bound {:.4})",
+        found.objective, found.bound
+    );
+    assert!(hindsight < manual && hindsight < semi, "{hindsight} {manual} {semi}");
+}

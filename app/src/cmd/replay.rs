@@ -15,7 +15,9 @@ pub struct ReplayArgs {
     /// wrote, as its manifest lists them); without it such a folder is refused.
     #[arg(long)]
     pub overwrite: bool,
-    /// Replay under this assistance mode instead of the recorded one(s).
+    /// Replay under this assistance mode instead of the recorded one(s). `hindsight-valve` is
+    /// not a causal mode: the valve schedule with the least final MSE in the target box on
+    /// this very motion, found from a first replay (the ceiling of a valve-only mode).
     #[arg(long)]
     pub mode: Option<String>,
     /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
@@ -49,10 +51,32 @@ pub fn run(args: ReplayArgs) -> CommandResult {
     let recorded_mode = rec.run.config.assist.mode.clone();
     let rec = std::sync::Arc::new(rec);
     let participant = rec.run.participant;
+    use holospray_assist::hindsight_mode::HindsightValvePlugin;
+    let hindsight = mode.as_deref() == Some(HindsightValvePlugin::NAME);
+    let schedule = if hindsight {
+        let (schedule, s) = crate::hindsight::valve_schedule(&rec)?;
+        holospray::outln!(
+            "hindsight-valve: the valve could open on {} steps and is scheduled open on {}; \
+             predicted MSE {:.4} (manual's {:.4}); no schedule below {:.4} ({:.1} % above that \
+             bound)",
+            s.steps,
+            schedule.0.len(),
+            s.objective,
+            s.manual,
+            s.bound,
+            100.0 * s.gap
+        );
+        Some(schedule)
+    } else {
+        None
+    };
     let mut app = TrialSetup::replay(rec, mode.clone())
         .and_then(|t| t.with_rerun(rerun.as_ref()))
-        .and_then(TrialSetup::build_app)
+        .and_then(|t| t.build_app_with(|g| if hindsight { g.add(HindsightValvePlugin) } else { g }))
         .map_err(|e| e.to_string())?;
+    if let Some(s) = schedule {
+        app.insert_resource(s);
+    }
     let metrics = run_and_write(&mut app, &out, participant)?;
     let replayed = serde_json::to_value(&metrics.metrics).map_err(|e| e.to_string())?;
     holospray::outln!(

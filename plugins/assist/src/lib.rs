@@ -14,6 +14,7 @@
 pub mod auto;
 mod common;
 pub mod hindsight;
+pub mod hindsight_mode;
 pub mod predict;
 pub mod semi_auto;
 
