@@ -466,13 +466,14 @@ fn a_marker_known_from_an_earlier_walk_shortens_the_walk_and_a_moved_one_is_not_
             let j = to_json(&r, Some(&s));
             let note = j.marker_note.unwrap_or_default();
             assert!(!j.marker_used && note.contains("moved"), "move {k}, seed {seed}: {note}");
+            assert!(!note.contains("  "), "{note}");
             assert!(j.error_mm.unwrap() < 2.5, "move {k}, seed {seed}: {:?}", j.error_mm);
         }
     }
     // A file that is not a calibration's JSON says what it should be.
     std::fs::write(&path, r#"{"t_ro": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}"#).unwrap();
     let e = read_marker(&path).unwrap_err();
-    assert!(e.contains("no t_ro_covariance") && e.contains("--json"), "{e}");
+    assert!(e.contains("no t_ro_covariance") && e.contains("--json") && !e.contains("  "), "{e}");
 }
 
 /// Why a 30 Hz walk needs 8 s for a 2 mm bound without a known marker: after 6 s (180 pairs) the

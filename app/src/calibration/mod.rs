@@ -262,7 +262,8 @@ pub fn read_marker(path: &Path) -> Result<MarkerPrior, String> {
     use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion};
     let what = |e: &str| {
         format!(
-            "{}: {e}; the file should be what `holospray calibrate … --json` printed for a walk              that followed the drift (it holds t_ro and t_ro_covariance)",
+            "{}: {e}; the file should be what `holospray calibrate … --json` printed for a walk \
+             that followed the drift (it holds t_ro and t_ro_covariance)",
             path.display()
         )
     };

@@ -261,7 +261,9 @@ fn calibrate_once(
                 } else {
                     let (mm, mrad) = crate::se3::distance(&m.t_ro, &free.t_ro);
                     marker_note = Some(format!(
-                        "not used: this walk puts the marker {:.1} mm and {:.1} mrad from it                          (squared Mahalanobis distance {d2:.0}, over {}): if the marker was                          moved on the headset, calibrate it again with a long walk",
+                        "not used: this walk puts the marker {:.1} mm and {:.1} mrad from it \
+                         (squared Mahalanobis distance {d2:.0}, over {}): if the marker was \
+                         moved on the headset, calibrate it again with a long walk",
                         mm * 1e3,
                         mrad * 1e3,
                         crate::drift::MARKER_GATE
