@@ -483,7 +483,8 @@ fn a_marker_known_from_an_earlier_walk_shortens_the_walk_and_a_moved_one_is_not_
 #[test]
 fn at_30_hz_the_bound_after_6_s_is_the_data_s_own_limit() {
     use holospray_app::calibration::simulated_walk;
-    use holospray_calibration::drift::{DriftRate, follow, process_noise, update_frame};
+    use holospray_calibration::drift::{DriftRate, follow};
+    use holospray_calibration::filter::{DriftFilter, Gain};
     use holospray_calibration::pairing::pair_streams;
     use holospray_calibration::predict::{Volume, predict};
     let mut c = Config::default();
@@ -504,16 +505,14 @@ fn at_30_hz_the_bound_after_6_s_is_the_data_s_own_limit() {
         let t0 = s.truth.t_ho[0].1;
         let f = follow(&pairs, &t0, &s.truth.t_ro, rate, None).unwrap();
         oracle.push(predict(&Volume::ROOM, &f.t_ho, &f.covariance, 400).bound_mm);
-        // T_ro known exactly: the frame alone, pair by pair.
-        let (mut t, mut p, mut last) = (t0, nalgebra::Matrix6::identity() * 0.01, pairs[0].t);
-        let q = process_noise(rate);
+        // T_ro known exactly: the frame alone, pair by pair, from a wide start (the tracking
+        // filter with the drift's model).
+        let gain = Gain::Kalman { rate, noise: f.noise };
+        let mut tracked = DriftFilter::new(s.truth.t_ro, Some(t0), gain);
         for pair in &pairs {
-            for k in 0..6 {
-                p[(k, k)] += q[k] * (pair.t - last);
-            }
-            last = pair.t;
-            update_frame(&mut t, &mut p, &s.truth.t_ro, pair, &f.noise);
+            tracked.update(pair);
         }
+        let (t, p) = (tracked.t_ho.unwrap(), tracked.covariance.unwrap());
         known.push(predict(&Volume::ROOM, &t, &p, 400).bound_mm);
     }
     let median = |v: &mut Vec<f64>| {

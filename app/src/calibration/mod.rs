@@ -267,30 +267,22 @@ pub fn read_marker(path: &Path) -> Result<MarkerPrior, String> {
             path.display()
         )
     };
+    /// What `--marker` reads of a `--json`.
+    #[derive(Deserialize)]
+    struct MarkerFile {
+        t_ro: [[f64; 4]; 4],
+        t_ro_covariance: Option<[[f64; 6]; 6]>,
+    }
     let text = std::fs::read_to_string(path).map_err(|e| what(&format!("cannot read it ({e})")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| what(&format!("not JSON ({e})")))?;
-    let rows = |key: &str, n: usize| -> Result<Vec<Vec<f64>>, String> {
-        let m = v.get(key).and_then(|m| m.as_array()).ok_or_else(|| what(&format!("no {key}")))?;
-        let rows: Option<Vec<Vec<f64>>> = m
-            .iter()
-            .map(|r| {
-                let r = r.as_array()?;
-                let r: Option<Vec<f64>> = r.iter().map(|x| x.as_f64()).collect();
-                r.filter(|r| r.len() == n && r.iter().all(|x| x.is_finite()))
-            })
-            .collect();
-        rows.filter(|r| r.len() == n)
-            .ok_or_else(|| what(&format!("{key} is not a {n} × {n} array of finite numbers")))
-    };
-    let m = rows("t_ro", 4)?;
+    let MarkerFile { t_ro: m, t_ro_covariance } =
+        serde_json::from_str(&text).map_err(|e| what(&format!("not a calibration ({e})")))?;
     let r = Matrix3::from_fn(|i, j| m[i][j]);
     if (r.transpose() * r - Matrix3::identity()).abs().max() > 1e-6 || r.determinant() < 0.0 {
         return Err(what("t_ro's rotation is not a rotation"));
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let t_ro = Pose::from_parts(Translation3::new(m[0][3], m[1][3], m[2][3]), rotation);
-    let c = rows("t_ro_covariance", 6)?;
+    let c = t_ro_covariance.ok_or_else(|| what("no t_ro_covariance"))?;
     let covariance = Matrix6::from_fn(|i, j| c[i][j]);
     if (covariance - covariance.transpose()).abs().max() > 1e-12 || covariance.cholesky().is_none()
     {

@@ -190,14 +190,12 @@ impl ValveProblem {
     /// `init` is a schedule to start the search from as well (the recorded one, say).
     #[must_use]
     pub fn solve(&self, init: &[bool]) -> Schedule {
-        let n = self.steps();
-        let mut u: Vec<f64> =
-            (0..n).map(|k| if init.get(k).copied().unwrap_or(false) { 1.0 } else { 0.0 }).collect();
+        let mut from_init: Vec<bool> =
+            (0..self.steps()).map(|k| init.get(k).copied().unwrap_or(false)).collect();
+        let mut u: Vec<f64> = from_init.iter().map(|&o| if o { 1.0 } else { 0.0 }).collect();
         let bound = self.relaxed(&mut u, 500);
         let mut rounded: Vec<bool> = u.iter().map(|&x| x >= 0.5).collect();
         let f_rounded = self.flips(&mut rounded);
-        let mut from_init: Vec<bool> =
-            (0..n).map(|k| init.get(k).copied().unwrap_or(false)).collect();
         let f_init = self.flips(&mut from_init);
         let (open, objective) =
             if f_init < f_rounded { (from_init, f_init) } else { (rounded, f_rounded) };

@@ -20,7 +20,7 @@
 //! innovation is beyond [`GATE`] (its Mahalanobis distance squared) is left out as an outlier.
 
 use crate::pairing::Pair;
-use crate::se3::{Pose, residual, retract, skew};
+use crate::se3::{Pose, local, residual, retract, skew};
 use nalgebra::{Matrix6, SMatrix, SVector, Vector6};
 
 type M12 = SMatrix<f64, 12, 12>;
@@ -60,25 +60,6 @@ impl MarkerPrior {
         let s = self.covariance + covariance;
         s.cholesky().map_or(f64::INFINITY, |c| g.dot(&c.solve(&g)))
     }
-}
-
-/// The increment `δ` with `retract(from, δ) = to`: `δ = [t; log R]` of `from⁻¹ · to`.
-///
-/// ```
-/// use holospray_calibration::drift::local;
-/// use holospray_calibration::se3::{Pose, retract};
-/// use nalgebra::{Translation3, UnitQuaternion};
-/// let a = Pose::from_parts(Translation3::new(0.1, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
-/// let b = Pose::from_parts(Translation3::new(0.105, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.33));
-/// let back = retract(&a, &local(&a, &b));
-/// assert!((back.translation.vector - b.translation.vector).norm() < 1e-12);
-/// assert!(back.rotation.angle_to(&b.rotation) < 1e-12);
-/// ```
-#[must_use]
-pub fn local(from: &Pose, to: &Pose) -> Vector6<f64> {
-    let d = from.inverse() * to;
-    let (t, r) = (d.translation.vector, d.rotation.scaled_axis());
-    Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z)
 }
 
 /// Innovations whose squared Mahalanobis distance is beyond this are outliers (χ² with 6 degrees
@@ -444,15 +425,7 @@ mod tests {
             let f = follow(&pairs, &s.t_ho, &s.t_ro, rate, None).expect("follows");
             let end = truth.last().unwrap();
             // The error as an increment of the estimate: est · Exp(e) = truth.
-            let e = f.t_ho.inverse() * end;
-            let ev = Vector6::new(
-                e.translation.vector.x,
-                e.translation.vector.y,
-                e.translation.vector.z,
-                e.rotation.scaled_axis().x,
-                e.rotation.scaled_axis().y,
-                e.rotation.scaled_axis().z,
-            );
+            let ev = local(&f.t_ho, end);
             let m2 = ev.dot(&(f.covariance.try_inverse().unwrap() * ev));
             // χ² with 6 dof: 95 % below 12.59.
             if m2 < 12.59 {

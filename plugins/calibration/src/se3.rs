@@ -31,10 +31,7 @@ pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 /// assert!(residual(&t_ho, &t_ro, &p_h, &p_r).norm() < 1e-12);
 /// ```
 pub fn residual(t_ho: &Pose, t_ro: &Pose, p_h: &Pose, p_r: &Pose) -> Vector6<f64> {
-    let e = (p_r * t_ro).inverse() * t_ho * p_h;
-    let t = e.translation.vector;
-    let r = e.rotation.scaled_axis();
-    Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z)
+    local(&(p_r * t_ro), &(t_ho * p_h))
 }
 
 /// `T · (Exp(φ), ρ)`: right-multiplies by the increment `δ = [ρ; φ]`.
@@ -42,6 +39,24 @@ pub fn retract(t: &Pose, delta: &Vector6<f64>) -> Pose {
     let rho = Vector3::new(delta[0], delta[1], delta[2]);
     let phi = Vector3::new(delta[3], delta[4], delta[5]);
     t * Isometry3::from_parts(rho.into(), UnitQuaternion::from_scaled_axis(phi))
+}
+
+/// The increment `δ` with `retract(from, δ) = to`: `δ = [t; log R]` of `from⁻¹ · to`.
+///
+/// ```
+/// use holospray_calibration::se3::{Pose, local, retract};
+/// use nalgebra::{Translation3, UnitQuaternion};
+/// let a = Pose::from_parts(Translation3::new(0.1, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
+/// let b = Pose::from_parts(Translation3::new(0.105, -0.08, 0.03), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.33));
+/// let back = retract(&a, &local(&a, &b));
+/// assert!((back.translation.vector - b.translation.vector).norm() < 1e-12);
+/// assert!(back.rotation.angle_to(&b.rotation) < 1e-12);
+/// ```
+#[must_use]
+pub fn local(from: &Pose, to: &Pose) -> Vector6<f64> {
+    let d = from.inverse() * to;
+    let (t, r) = (d.translation.vector, d.rotation.scaled_axis());
+    Vector6::new(t.x, t.y, t.z, r.x, r.y, r.z)
 }
 
 /// Normalised lerp/slerp between two poses (`s` in [0, 1]).
