@@ -368,11 +368,14 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     let mut c = holospray::config::Config::default();
     let mut recoveries = Vec::new();
     let mut jumps = 0;
+    let (mut half, mut oracle) = (Vec::new(), Vec::new());
     for seed in 1..=3 {
         let (_, _, t) = track_simulated(&c, seed, 500, 600.0).unwrap();
         eprintln!("seed {seed}: {t:?}");
         assert_eq!((t.detected, t.false_detections), (t.jumps, 0), "seed {seed}: {t:?}");
         jumps += t.jumps;
+        half.extend(t.error_mm_at_0_5_s.iter().map(|e| e.expect("tracked 0.5 s after")));
+        oracle.extend(t.oracle_error_mm_at_0_5_s.iter().map(|e| e.expect("reports after")));
         for r in &t.recovery_s {
             recoveries
                 .push(r.unwrap_or_else(|| panic!("seed {seed}: a jump never recovered: {t:?}")));
@@ -382,6 +385,12 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     recoveries.sort_by(f64::total_cmp);
     eprintln!("{jumps} jumps, back within 2 mm after {recoveries:.2?} s");
     assert!(*recoveries.last().unwrap() < 1.0, "{recoveries:?}");
+    // Half a second after a jump the filter is about as good as the reports after the jump can
+    // make any estimate: their plain mean with the true T_ro and clock offset.
+    let (m, om) =
+        (holospray::domain::stats::median(&half), holospray::domain::stats::median(&oracle));
+    eprintln!("0.5 s after a jump: median {m:.2} mm, the reports' own limit {om:.2} mm");
+    assert!(m < 1.25 * om, "{half:.2?} against {oracle:.2?}");
     c.headset.jumps_per_minute = 0.0;
     let (_, _, t) = track_simulated(&c, 1, 500, 600.0).unwrap();
     assert_eq!((t.jumps, t.detected, t.false_detections), (0, 0, 0), "{t:?}");

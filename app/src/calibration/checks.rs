@@ -103,6 +103,12 @@ pub struct TrackingReport {
     pub false_detections: usize,
     /// Per jump: seconds until the hologram was back within 2 mm (`None`: never).
     pub recovery_s: Vec<Option<f64>>,
+    /// Per jump: the hologram's error 0.5 s after it, mm.
+    pub error_mm_at_0_5_s: Vec<Option<f64>>,
+    /// Per jump: the same for the best the reports after the jump allow, the mean of their
+    /// one-pair estimates `P_r · T_ro · P_h⁻¹` with the true `T_ro` and clock offset (what no
+    /// filter of this data can beat by much: the limit of 0.5 s of reports).
+    pub oracle_error_mm_at_0_5_s: Vec<Option<f64>>,
     /// The registered hologram's error over the tracked samples, mm.
     pub error_mm_p50: f64,
     pub error_mm_p95: f64,
@@ -117,6 +123,7 @@ pub fn track_simulated(
 ) -> Result<(Report, Streams, TrackingReport), String> {
     use holospray_calibration::filter::DriftFilter;
     use holospray_calibration::pairing::{Pair, sample_at};
+    use holospray_calibration::se3::{Pose, interpolate};
     let duration = pairs as f64 / config.headset.rate_hz * 1.3 + 3.0 + seconds;
     let s = simulate(config, &mut stream(seed, Stream::Headset), Walk::Calibration, duration, None);
     let mut o = CalibrateOptions::from_config(&config.calibration);
@@ -149,6 +156,34 @@ pub fn track_simulated(
         .iter()
         .map(|&j| errors.iter().find(|(t, e)| *t > j && *e < 2.0).map(|(t, _)| t - j))
         .collect();
+    let half_a_second = |e: &[(f64, f64)], j: f64| {
+        e.iter().find(|(t, _)| *t >= j + 0.5 - 1e-9).filter(|(t, _)| *t < j + 0.6).map(|x| x.1)
+    };
+    let error_mm_at_0_5_s = jumps.iter().map(|&j| half_a_second(&errors, j)).collect();
+    let oracle_error_mm_at_0_5_s = jumps
+        .iter()
+        .map(|&j| {
+            // Incremental mean on SE(3) of the one-pair estimates from the jump on.
+            let mut mean: Option<(Pose, f64)> = None;
+            let mut out = Vec::new();
+            for (i, h) in s.headset.iter().enumerate() {
+                if h.t <= j || h.t > j + 0.6 {
+                    continue;
+                }
+                let Some(p_r) = sample_at(&s.mocap, h.t + s.clock_offset_s, c.max_gap_s) else {
+                    continue;
+                };
+                let one = p_r * s.truth.t_ro * h.pose.inverse();
+                let (m, n) = match mean {
+                    None => (one, 1.0),
+                    Some((m, n)) => (interpolate(&m, &one, 1.0 / (n + 1.0)), n + 1.0),
+                };
+                mean = Some((m, n));
+                out.push((h.t, hologram_error(&m, &s.truth.t_ho[i].1).0));
+            }
+            half_a_second(&out, j)
+        })
+        .collect();
     let mut e: Vec<f64> = errors.iter().map(|x| x.1).collect();
     e.sort_by(f64::total_cmp);
     let pct =
@@ -159,6 +194,8 @@ pub fn track_simulated(
         detected,
         false_detections,
         recovery_s,
+        error_mm_at_0_5_s,
+        oracle_error_mm_at_0_5_s,
         error_mm_p50: pct(0.5),
         error_mm_p95: pct(0.95),
     };

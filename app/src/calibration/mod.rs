@@ -252,6 +252,20 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
             t.error_mm_p50,
             t.error_mm_p95
         );
+        let half = |v: &[Option<f64>]| {
+            let x: Vec<f64> = v.iter().flatten().copied().collect();
+            (holospray::domain::stats::median(&x), x.iter().filter(|&&e| e > 2.0).count())
+        };
+        if !t.error_mm_at_0_5_s.is_empty() {
+            let ((m, k), (om, ok)) =
+                (half(&t.error_mm_at_0_5_s), half(&t.oracle_error_mm_at_0_5_s));
+            let _ = writeln!(
+                s,
+                "  0.5 s after a jump: hologram error median {m:.2} mm ({k} over 2 mm); with the \
+                 true T_ro and clock offset, the mean of the reports after the jump {om:.2} mm \
+                 ({ok} over 2 mm)"
+            );
+        }
     }
     s
 }

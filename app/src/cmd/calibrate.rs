@@ -28,8 +28,9 @@ pub struct CalibrateArgs {
     pub write_csv: Option<PathBuf>,
     /// After the batch, track S seconds of the simulated walk with its drift and jumps
     /// (headset.jumps_per_minute), and report the jumps, how many were detected, false
-    /// detections, each recovery (until the hologram is back within 2 mm) and the error's
-    /// median and 95th percentile.
+    /// detections, each recovery (until the hologram is back within 2 mm), the error 0.5 s
+    /// after each jump beside the best the reports after it allow (their mean with the true
+    /// T_ro and clock offset), and the error's median and 95th percentile.
     #[arg(long, value_name = "S", requires = "simulate")]
     pub track: Option<f64>,
     /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
