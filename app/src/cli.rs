@@ -131,6 +131,18 @@ pub enum Command {
     /// the folder has the recordings) and DIR/analysis/report.html: one page with the figures,
     /// the tests, what was left out and why, and the command and version that made it.
     Analyse(crate::cmd::analyse::AnalyseArgs),
+    /// Benchmark the assistance modes: for each study seed, each simulated participant's
+    /// manual trial of each pattern (the study's own) is replayed under every other registered
+    /// mode and under the ceiling that knows the motion in advance (hindsight-valve), so every
+    /// mode meets the same motions.
+    ///
+    /// Writes DIR/modes.csv (one row per mode and motion: MSE in the target box, 10→90 % time
+    /// of the final score, liquid used), DIR/summary.csv and DIR/summary.md (per pattern and
+    /// over all: the mean over seeds with its 95 % confidence interval, and each mode's
+    /// efficiency (MSE_manual − MSE_mode) / (MSE_manual − MSE_ceiling) against the ceiling of
+    /// its freedom), DIR/modes.png (each mode's MSE per motion, by pattern) and DIR/bench.json.
+    /// Motions run on every core; `--shard K/N` and `modes merge` split it over machines.
+    Modes(crate::cmd::modes::ModesArgs),
     /// Check a calibration the way the seed does (§III-B, fig. 3): a tracked box placed where
     /// its hologram is shown. `--simulate` runs it with simulated walks of each length in
     /// --counts and simulated people (their depth, lateral and rotation errors from

@@ -12,6 +12,7 @@ pub mod cli;
 pub mod cmd;
 pub mod hindsight;
 pub mod mirror_cmd;
+pub mod modes;
 pub mod out_dir;
 pub mod output;
 pub mod placement;
@@ -39,10 +40,23 @@ use std::sync::Arc;
 #[derive(Debug)]
 pub enum SetupError {
     Config(String),
-    Mesh { source: String, error: MeshError },
-    Mask { source: String, error: MaskError },
+    Mesh {
+        source: String,
+        error: MeshError,
+    },
+    Mask {
+        source: String,
+        error: MaskError,
+    },
     Io(String),
-    UnknownMode { mode: String, known: Vec<String> },
+    UnknownMode {
+        mode: String,
+        known: Vec<String>,
+    },
+    /// A mode that knows the trial's motion in advance, asked for where there is no recording.
+    NotCausal {
+        mode: String,
+    },
 }
 
 impl std::fmt::Display for SetupError {
@@ -55,6 +69,11 @@ impl std::fmt::Display for SetupError {
             SetupError::UnknownMode { mode, known } => {
                 write!(f, "unknown assistance mode `{mode}`: this build has {}", known.join(", "))
             }
+            SetupError::NotCausal { mode } => write!(
+                f,
+                "`{mode}` is not causal (it needs the trial's whole motion in advance): it runs \
+                 only in a replay, `holospray replay trial.mcap --mode {mode}`"
+            ),
         }
     }
 }

@@ -47,6 +47,7 @@ fn run(command: Command) -> cmd::CommandResult {
         Command::Calibrate(args) => cmd::calibrate::run(args),
         Command::Study(args) => cmd::study::run(args),
         Command::Analyse(args) => cmd::analyse::run(args),
+        Command::Modes(args) => cmd::modes::run(args),
         Command::Placement(args) => cmd::placement::run(args),
         Command::MakeTargets(args) => cmd::make_targets::run(args),
         Command::ExportMannequin(args) => cmd::export_mannequin::run(args),

@@ -267,9 +267,14 @@ impl TrialSetup {
         edit: impl FnOnce(PluginGroupBuilder) -> PluginGroupBuilder,
     ) -> Result<App, SetupError> {
         let mode = self.mode().to_string();
+        let replay = matches!(self.source, Source::Replay { .. });
         let mut app = App::new();
         app.add_plugins(edit(TrialPlugins(self).build()));
         check_mode(&app, &mode)?;
+        let registry = app.world().resource::<holospray::components::AssistRegistry>();
+        if !replay && registry.modes.iter().any(|m| m.name == mode && !m.causal) {
+            return Err(SetupError::NotCausal { mode });
+        }
         finish_headless(&mut app);
         Ok(app)
     }

@@ -402,6 +402,11 @@ pub struct AssistConfig {
     /// semi_auto and auto: the valve opens when the predicted net gain of the next step is more
     /// than this fraction of its total change (Σ Δr / Σ |Δr| > h) and closes when it is below −h.
     pub hysteresis: f32,
+    /// semi_auto and auto: in the predicted gain, what a target texel loses by going past the
+    /// target dose counts this many times over (1: the plain ΔS). Liquid on the surface cannot
+    /// be taken back, while a texel left short can still be filled on a later pass, so the
+    /// robot waits for a pass that does not overlap what is done.
+    pub overdose_weight: f32,
     /// auto: how far ahead the gantry is planned, seconds.
     pub horizon_s: f32,
     /// auto: length of one step of a plan, seconds.
@@ -538,6 +543,7 @@ impl Default for AssistConfig {
             mode: "manual".into(),
             trigger_enables: true,
             hysteresis: 0.1,
+            overdose_weight: 32.0,
             horizon_s: 1.0,
             plan_step_s: 0.2,
             candidates: 5,

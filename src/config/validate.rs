@@ -189,6 +189,13 @@ impl Config {
         if !(0.0..1.0).contains(&self.assist.hysteresis) {
             problems.push("assist.hysteresis must be in [0, 1)".into());
         }
+        if !(self.assist.overdose_weight >= 1.0 && self.assist.overdose_weight.is_finite()) {
+            problems.push(
+                "assist.overdose_weight must be a number of at least 1 (1: the plain predicted \
+                 gain)"
+                    .into(),
+            );
+        }
         if self.spray_model.rings == 0 || self.spray_model.per_ring == 0 {
             problems.push("spray_model.rings and spray_model.per_ring must be at least 1".into());
         }

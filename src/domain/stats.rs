@@ -9,7 +9,7 @@
 //! or zeros are written here, as SciPy writes them (a recursion over the ranks; all `2ⁿ`
 //! flips), since no maintained crate offers them.
 
-use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
+use statrs::distribution::{ChiSquared, ContinuousCDF, Normal, StudentsT};
 
 /// Why a test cannot be computed on the numbers given.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -353,6 +353,31 @@ pub fn median(x: &[f64]) -> f64 {
         n if n % 2 == 1 => v[n / 2],
         n => (v[n / 2 - 1] + v[n / 2]) / 2.0,
     }
+}
+
+/// The mean of `x` and the half-width of its 95 % confidence interval, Student's t:
+/// `x̄ ± t₀.₉₇₅,ₙ₋₁ · s / √n` with `s` the sample standard deviation (as
+/// `scipy.stats.t.interval(0.95, n − 1, loc=x̄, scale=sem)`). The half-width is `None` for fewer
+/// than two values; the mean is NaN for none.
+///
+/// ```
+/// use holospray::domain::stats::mean_ci95;
+/// let (m, h) = mean_ci95(&[1.0, 2.0, 3.0]);
+/// assert_eq!(m, 2.0);
+/// // t(0.975, 2) = 4.3027, s = 1, n = 3.
+/// assert!((h.unwrap() - 4.302_652_7 / 3f64.sqrt()).abs() < 1e-6);
+/// assert_eq!(mean_ci95(&[5.0]), (5.0, None));
+/// ```
+#[must_use]
+pub fn mean_ci95(x: &[f64]) -> (f64, Option<f64>) {
+    let n = x.len();
+    let mean = if n == 0 { f64::NAN } else { x.iter().sum::<f64>() / n as f64 };
+    if n < 2 {
+        return (mean, None);
+    }
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let t = StudentsT::new(0.0, 1.0, (n - 1) as f64).map(|d| d.inverse_cdf(0.975));
+    (mean, t.ok().map(|t| t * (var / n as f64).sqrt()))
 }
 
 #[cfg(test)]

@@ -42,18 +42,23 @@ pub fn apply_limits(
 
 /// Registering an assistance mode on an [`App`].
 pub trait AssistAppExt {
-    /// Adds `name` to the [`AssistRegistry`] (once). A mode plugin calls this in its `build`
-    /// and adds its system to [`crate::systems::AssistSystems::Mode`] with `run_if(assist_is(name))`.
-    fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self;
+    /// Adds `name` to the [`AssistRegistry`] (once), as a causal mode that may command the valve
+    /// and the gantry. A mode plugin calls this in its `build` and adds its system to
+    /// [`crate::systems::AssistSystems::Mode`] with `run_if(assist_is(name))`.
+    fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self {
+        self.register_assist_mode_info(AssistModeInfo::new(name, description))
+    }
+
+    /// The same with the mode's freedom and causality said ([`AssistModeInfo::valve_only`],
+    /// [`AssistModeInfo::with_hindsight`]).
+    fn register_assist_mode_info(&mut self, info: AssistModeInfo) -> &mut Self;
 }
 
 impl AssistAppExt for App {
-    fn register_assist_mode(&mut self, name: &str, description: &str) -> &mut Self {
+    fn register_assist_mode_info(&mut self, info: AssistModeInfo) -> &mut Self {
         let mut registry = self.world_mut().get_resource_or_insert_with(AssistRegistry::default);
-        if !registry.modes.iter().any(|m| m.name == name) {
-            registry
-                .modes
-                .push(AssistModeInfo { name: name.into(), description: description.into() });
+        if !registry.modes.iter().any(|m| m.name == info.name) {
+            registry.modes.push(info);
         }
         self
     }

@@ -9,6 +9,7 @@ mod headset;
 mod hl2ss;
 mod lab;
 mod mirror;
+mod modes;
 mod pipeline;
 mod placement;
 mod record;

@@ -8,6 +8,7 @@ pub mod export_mannequin;
 pub mod live;
 pub mod make_targets;
 pub mod mirror;
+pub mod modes;
 pub mod placement;
 pub mod replay;
 pub mod simulate;

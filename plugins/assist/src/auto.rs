@@ -128,8 +128,15 @@ pub fn auto_assist(
                 let frame = local_frame(&world_to_local, &nozzle_world_pose(&moved, nozzle, g));
                 deposit.clear();
                 plan_model.0.predict(&surface.0, &frame, volume, c.nozzle.range_m, deposit);
-                let gain =
-                    gain_of(deposit, &mirror.0, Some(plan), &pattern.is_target, pattern.dose, step);
+                let gain = gain_of(
+                    deposit,
+                    &mirror.0,
+                    Some(plan),
+                    &pattern.is_target,
+                    pattern.dose,
+                    a.overdose_weight as f64,
+                    step,
+                );
                 if gain.net > 0.0 {
                     total += gain.net;
                     plan.merge(step);
@@ -158,6 +165,7 @@ pub fn auto_assist(
             range_m: c.nozzle.range_m,
             dt: clock.dt as f32,
             hysteresis: a.hysteresis as f64,
+            overdose_weight: a.overdose_weight as f64,
         };
         let PlanScratch { deposit, step, .. } = &mut *scratch;
         valve.set_if_neq(Valve(rule.open(valve.0, &robot.0, nozzle, deposit, step)));

@@ -32,6 +32,8 @@ pub struct ValveRule<'a> {
     /// The step, seconds.
     pub dt: f32,
     pub hysteresis: f64,
+    /// `assist.overdose_weight` ([`crate::predict::gain_of`]).
+    pub overdose_weight: f64,
 }
 
 impl ValveRule<'_> {
@@ -50,8 +52,15 @@ impl ValveRule<'_> {
         deposit.clear();
         self.model.predict(self.surface, &frame, nozzle.flow_rate * self.dt, self.range_m, deposit);
         let p = self.pattern;
-        let gain =
-            crate::predict::gain_of(deposit, self.doses, None, &p.is_target, p.dose, overlay);
+        let gain = crate::predict::gain_of(
+            deposit,
+            self.doses,
+            None,
+            &p.is_target,
+            p.dose,
+            self.overdose_weight,
+            overlay,
+        );
         crate::predict::valve_with_hysteresis(open, &gain, self.hysteresis)
     }
 }

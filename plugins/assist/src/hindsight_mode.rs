@@ -129,10 +129,14 @@ impl HindsightValvePlugin {
 impl Plugin for HindsightValvePlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<HindsightSchedule>()
-            .register_assist_mode(
-                Self::NAME,
-                "not causal: the valve schedule with the least final MSE on this very motion, found \
-                 with hindsight from a first replay of the recording",
+            .register_assist_mode_info(
+                AssistModeInfo::new(
+                    Self::NAME,
+                    "not causal: the valve schedule with the least final MSE on this very motion, \
+                     found with hindsight from a first replay of the recording",
+                )
+                .valve_only()
+                .with_hindsight(),
             )
             .add_systems(
                 FixedUpdate,

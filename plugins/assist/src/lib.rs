@@ -35,9 +35,12 @@ impl ManualAssistPlugin {
 
 impl Plugin for ManualAssistPlugin {
     fn build(&self, app: &mut App) {
-        app.register_assist_mode(
-            Self::NAME,
-            "the person's trigger opens the valve; the nozzle stays at gantry centre",
+        app.register_assist_mode_info(
+            AssistModeInfo::new(
+                Self::NAME,
+                "the person's trigger opens the valve; the nozzle stays at gantry centre",
+            )
+            .valve_only(),
         )
         .add_systems(
             FixedUpdate,

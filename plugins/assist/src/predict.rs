@@ -74,12 +74,17 @@ impl Gain {
 /// The gain of `deposit` (`(texel, dose increase)` entries, as the spray model gives them) on
 /// top of `doses` plus `base`; the deposit is left in `scratch` (cleared first) so the caller can
 /// keep it. Entries on the same texel compound in order.
+///
+/// Each entry changes its texel's reward by `Δr = r(d + Δd) − r(d)`; a target texel's loss
+/// (`Δr < 0`: dose past the target) counts `overdose_weight` times, `w·Δr` (1: the plain sum of
+/// the reward's changes). `net` sums the weighted changes, `total` their sizes.
 pub fn gain_of(
     deposit: &[(u32, f32)],
     doses: &[f32],
     base: Option<&Overlay>,
     is_target: &[bool],
     t_dose: f32,
+    overdose_weight: f64,
     scratch: &mut Overlay,
 ) -> Gain {
     scratch.clear();
@@ -88,6 +93,7 @@ pub fn gain_of(
         let d = doses[k as usize] + base.map_or(0.0, |b| b.get(k)) + scratch.get(k);
         let target = is_target[k as usize];
         let dr = (reward(d + dd, target, t_dose) - reward(d, target, t_dose)) as f64;
+        let dr = if target && dr < 0.0 { overdose_weight * dr } else { dr };
         g.net += dr;
         g.total += dr.abs();
         scratch.add(k, dd);
@@ -115,20 +121,20 @@ mod tests {
     fn spraying_a_dry_target_gains_a_full_one_loses_skin_loses() {
         let is_target = [true, true, false];
         let mut s = Overlay::new(3);
-        let dry = gain_of(&[(0, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, &mut s);
+        let dry = gain_of(&[(0, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, 1.0, &mut s);
         assert!(dry.net > 0.0 && dry.quality() == 1.0);
-        let full = gain_of(&[(1, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, &mut s);
+        let full = gain_of(&[(1, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, 1.0, &mut s);
         assert!(full.net < 0.0);
-        let skin = gain_of(&[(2, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, &mut s);
+        let skin = gain_of(&[(2, 5.0)], &[0.0, 20.0, 0.0], None, &is_target, T, 1.0, &mut s);
         assert!(skin.net < 0.0 && skin.quality() == -1.0);
         // Entries compound: two halves on a dry target are one whole.
-        let halves = gain_of(&[(0, 10.0), (0, 10.0)], &[0.0; 3], None, &is_target, T, &mut s);
-        let whole = gain_of(&[(0, 20.0)], &[0.0; 3], None, &is_target, T, &mut s);
+        let halves = gain_of(&[(0, 10.0), (0, 10.0)], &[0.0; 3], None, &is_target, T, 1.0, &mut s);
+        let whole = gain_of(&[(0, 20.0)], &[0.0; 3], None, &is_target, T, 1.0, &mut s);
         assert!((halves.net - whole.net).abs() < 1e-6);
         // A base overlay counts as dose already there.
         let mut base = Overlay::new(3);
         base.add(0, 20.0);
-        let on_base = gain_of(&[(0, 5.0)], &[0.0; 3], Some(&base), &is_target, T, &mut s);
+        let on_base = gain_of(&[(0, 5.0)], &[0.0; 3], Some(&base), &is_target, T, 1.0, &mut s);
         assert!((on_base.net - full.net).abs() < 1e-6);
     }
 

@@ -21,9 +21,13 @@ impl SemiAutoAssistPlugin {
 
 impl Plugin for SemiAutoAssistPlugin {
     fn build(&self, app: &mut App) {
-        app.register_assist_mode(
-            Self::NAME,
-            "the robot opens the valve when spraying the next step is predicted to raise the score",
+        app.register_assist_mode_info(
+            AssistModeInfo::new(
+                Self::NAME,
+                "the robot opens the valve when spraying the next step is predicted to raise the \
+                 score",
+            )
+            .valve_only(),
         )
         .add_systems(
             FixedUpdate,
@@ -62,6 +66,7 @@ pub fn semi_auto_assist(
         range_m: config.0.nozzle.range_m,
         dt: clock.dt as f32,
         hysteresis: a.hysteresis as f64,
+        overdose_weight: a.overdose_weight as f64,
     };
     scratch.overlay.reset(mirror.0.len());
     for (parent, nozzle, user, mut valve, mut setpoint) in &mut nozzles {

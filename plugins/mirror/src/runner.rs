@@ -207,9 +207,10 @@ impl TrialRunner {
         self.world().resource::<TrialState>().phase
     }
 
-    /// The registered assistance modes.
+    /// The registered assistance modes a live trial can run (the causal ones).
     pub fn modes(&self) -> Vec<AssistModeInfo> {
-        self.world().resource::<AssistRegistry>().modes.clone()
+        let registry = self.world().resource::<AssistRegistry>();
+        registry.modes.iter().filter(|m| m.causal).cloned().collect()
     }
 
     pub fn mode(&self) -> String {
