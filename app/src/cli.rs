@@ -140,8 +140,9 @@ pub enum Command {
     /// of the final score, liquid used), DIR/summary.csv and DIR/summary.md (per pattern and
     /// over all: the mean over seeds with its 95 % confidence interval, and each mode's
     /// efficiency (MSE_manual − MSE_mode) / (MSE_manual − MSE_ceiling) against the ceiling of
-    /// its freedom), DIR/modes.png (each mode's MSE per motion, by pattern) and DIR/bench.json.
-    /// Motions run on every core; `--shard K/N` and `modes merge` split it over machines.
+    /// its freedom), DIR/modes.png (each mode's MSE on a motion as a fraction of manual's, by
+    /// pattern) and DIR/bench.json. Motions run on every core; `--shard K/N` and `modes merge`
+    /// split it over machines.
     Modes(crate::cmd::modes::ModesArgs),
     /// Check a calibration the way the seed does (§III-B, fig. 3): a tracked box placed where
     /// its hologram is shown. `--simulate` runs it with simulated walks of each length in

@@ -5,7 +5,9 @@
 //! benchmark's manual rows are the study's), recorded, and replayed under every other mode the
 //! app is built with (counterfactual replay: the same motion, trigger and stop, another mode
 //! deciding the valve and the gantry). The ceilings that know the motion in advance are
-//! replayed too (`hindsight-valve`). Each mode's MSE in the target box, 10→90 % time of the
+//! replayed too (`hindsight-valve`: the search's schedule, or the schedule a causal valve-only
+//! mode ran on the same motion when that scores better in the particles, as
+//! [`BenchRow::schedule_from`] says). Each mode's MSE in the target box, 10→90 % time of the
 //! final score and liquid used are averaged per seed, then over seeds with a 95 % confidence
 //! interval (Student's t over the seeds' means); a mode's efficiency is
 //! `(MSE_manual − MSE_mode) / (MSE_manual − MSE_ceiling)` per seed, the ceiling being the
@@ -22,7 +24,9 @@ use holospray::components::{AssistModeInfo, AssistRegistry, Freedom, TrialMetric
 use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
 use holospray::domain::stats::mean_ci95;
-use holospray_assist::hindsight_mode::HindsightValvePlugin;
+use holospray_assist::hindsight_mode::{
+    HindsightSchedule, HindsightValvePlugin, ValveLog, ValveLogPlugin,
+};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -85,6 +89,9 @@ pub struct BenchRow {
     /// Liquid the valve let out, mL.
     pub liquid_ml: f64,
     pub duration_s: f64,
+    /// A ceiling's row: whose valve schedule it is, `search` (the hindsight optimiser's) or the
+    /// causal mode whose own schedule scored better in the particles; empty for other modes.
+    pub schedule_from: String,
 }
 
 impl BenchRow {
@@ -98,6 +105,7 @@ impl BenchRow {
             time_10_90_s: m.time_10_90_final_score_s,
             liquid_ml: m.volume_emitted_ml,
             duration_s: m.duration_s,
+            schedule_from: String::new(),
         }
     }
 }
@@ -155,40 +163,71 @@ fn run_item(
     };
     let mut app = TrialSetup::new(&c, scene, source)
         .recorded(Some(path.clone()))
-        .build_app_with(edit)
+        .build_app_with(|g| edit(g).add(ValveLogPlugin))
         .map_err(|e| e.to_string())?;
     run_to_end(&mut app);
     if let Some(e) = crate::recording_error(&app) {
         return Err(format!("{}: {e}", path.display()));
     }
     let manual = holospray::systems::trial_metrics(app.world());
+    let manual_log = app.world().resource::<ValveLog>().0.clone();
     drop(app);
     let rec = holospray_record::Recording::open(&path);
     let _ = std::fs::remove_file(&path);
     let rec = Arc::new(rec.map_err(|e| format!("{}: {e}", path.display()))?);
-    let mut rows = Vec::with_capacity(modes.len());
-    for m in modes {
-        let metrics = if m.name == "manual" {
-            manual.clone()
-        } else if m.name == HindsightValvePlugin::NAME {
-            let (schedule, _) = crate::hindsight::valve_schedule(&rec)?;
-            let mut app = TrialSetup::replay(rec.clone(), Some(m.name.clone()))
-                .and_then(|t| t.build_app_with(|g| edit(g).add(HindsightValvePlugin)))
-                .map_err(|e| e.to_string())?;
-            app.insert_resource(schedule);
-            run_to_end(&mut app);
-            holospray::systems::trial_metrics(app.world())
-        } else if m.causal {
-            let mut app = TrialSetup::replay(rec.clone(), Some(m.name.clone()))
-                .and_then(|t| t.build_app_with(edit))
-                .map_err(|e| e.to_string())?;
-            run_to_end(&mut app);
-            holospray::systems::trial_metrics(app.world())
+    // One replay of the recording under `mode`, the valve following `schedule` when given:
+    // its metrics and the steps its valve was open.
+    let replay = |mode: &str, schedule: Option<HindsightSchedule>| {
+        let hindsight = schedule.is_some();
+        let mut app = TrialSetup::replay(rec.clone(), Some(mode.to_string()))
+            .and_then(|t| {
+                t.build_app_with(|g| {
+                    let g = edit(g).add(ValveLogPlugin);
+                    if hindsight { g.add(HindsightValvePlugin) } else { g }
+                })
+            })
+            .map_err(|e| e.to_string())?;
+        if let Some(s) = schedule {
+            app.insert_resource(s);
+        }
+        run_to_end(&mut app);
+        let log = app.world().resource::<ValveLog>().0.clone();
+        Ok::<_, String>((holospray::systems::trial_metrics(app.world()), log))
+    };
+    let mut ran: Vec<Option<BenchRow>> = vec![None; modes.len()];
+    // The causal valve-only modes' schedules as they ran, and their MSE: the ceiling's further
+    // candidates.
+    let mut candidates: Vec<(String, f64, Vec<u64>)> = Vec::new();
+    for (i, m) in modes.iter().enumerate().filter(|(_, m)| m.causal) {
+        let (metrics, log) = if m.name == "manual" {
+            (manual.clone(), manual_log.clone())
         } else {
-            continue; // a ceiling this benchmark does not know how to prepare
+            replay(&m.name, None)?
         };
-        rows.push(BenchRow::of(item, &m.name, &metrics));
+        if m.freedom == Freedom::Valve {
+            candidates.push((m.name.clone(), metrics.mse_bbox, log));
+        }
+        ran[i] = Some(BenchRow::of(item, &m.name, &metrics));
     }
+    for (i, m) in modes.iter().enumerate().filter(|(_, m)| !m.causal) {
+        if m.name != HindsightValvePlugin::NAME {
+            continue; // a ceiling this benchmark does not know how to prepare
+        }
+        let (schedule, _) = crate::hindsight::valve_schedule(&rec)?;
+        let (mut best, _) = replay(&m.name, Some(schedule))?;
+        let mut from = "search".to_string();
+        for (name, mse, log) in &candidates {
+            if *mse < best.mse_bbox {
+                let (metrics, _) = replay(&m.name, Some(HindsightSchedule(log.clone())))?;
+                if metrics.mse_bbox < best.mse_bbox {
+                    best = metrics;
+                    from.clone_from(name);
+                }
+            }
+        }
+        ran[i] = Some(BenchRow { schedule_from: from, ..BenchRow::of(item, &m.name, &best) });
+    }
+    let rows = ran.into_iter().flatten().collect();
     Ok(rows)
 }
 
@@ -378,11 +417,12 @@ pub fn summarise(modes: &[AssistModeInfo], rows: &[BenchRow]) -> Vec<ModeSummary
 #[must_use]
 pub fn rows_csv(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "seed,participant,pattern,mode,mse_bbox,time_10_90_final_score_s,liquid_ml,duration_s\n",
+        "seed,participant,pattern,mode,mse_bbox,time_10_90_final_score_s,liquid_ml,duration_s,\
+         schedule_from\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}\n",
             r.seed,
             r.participant,
             r.pattern,
@@ -390,7 +430,8 @@ pub fn rows_csv(rows: &[BenchRow]) -> String {
             r.mse_bbox,
             r.time_10_90_s.map_or(String::new(), |t| t.to_string()),
             r.liquid_ml,
-            r.duration_s
+            r.duration_s,
+            r.schedule_from
         );
     }
     s
@@ -453,7 +494,9 @@ pub fn summary_table(summary: &[ModeSummary]) -> String {
     s
 }
 
-/// The figure: each mode's MSE per trial, by pattern (box plots).
+/// The figure: each mode's MSE on a motion as a fraction of manual's on the same motion, by
+/// pattern (box plots; manual's own MSE spreads over two orders of magnitude, the ratio does
+/// not).
 pub fn figure(modes: &[AssistModeInfo], rows: &[BenchRow]) -> Result<Vec<u8>, String> {
     use holospray::domain::figure::{BoxChart, Boxes, PALETTE};
     let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
@@ -463,23 +506,36 @@ pub fn figure(modes: &[AssistModeInfo], rows: &[BenchRow]) -> Result<Vec<u8>, St
         [one] => format!("seed {one}"),
         many => format!("seeds {}–{}", many[0], many[many.len() - 1]),
     };
+    let manual = |r: &BenchRow| {
+        rows.iter()
+            .find(|m| {
+                m.mode == "manual"
+                    && m.seed == r.seed
+                    && m.participant == r.participant
+                    && m.pattern == r.pattern
+            })
+            .map(|m| m.mse_bbox)
+            .filter(|m| *m > 0.0)
+    };
     BoxChart {
-        title: format!("Final MSE in the target box on the same manual motions ({seeds_text})"),
-        y_label: "MSE".into(),
+        title: format!(
+            "MSE in the target box as a fraction of manual's on the same motion ({seeds_text})"
+        ),
+        y_label: "MSE / manual's MSE".into(),
         groups: BUILTIN_PATTERNS.iter().map(|p| p.to_string()).collect(),
         series: modes
             .iter()
-            .filter(|m| rows.iter().any(|r| r.mode == m.name))
+            .filter(|m| m.name != "manual" && rows.iter().any(|r| r.mode == m.name))
             .enumerate()
             .map(|(i, m)| Boxes {
                 name: m.name.clone(),
-                colour: PALETTE[i % PALETTE.len()],
+                colour: PALETTE[(i + 1) % PALETTE.len()],
                 values: BUILTIN_PATTERNS
                     .iter()
                     .map(|p| {
                         rows.iter()
                             .filter(|r| r.mode == m.name && r.pattern == *p)
-                            .map(|r| r.mse_bbox)
+                            .filter_map(|r| manual(r).map(|d| r.mse_bbox / d))
                             .collect()
                     })
                     .collect(),

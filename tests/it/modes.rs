@@ -53,6 +53,15 @@ fn a_mode_from_outside_is_benchmarked_and_no_causal_mode_beats_its_ceiling() {
             .any(|l| l.starts_with("| all | half_flow |") && l.contains("of hindsight-valve")),
         "{table}"
     );
+    // A ceiling's row says whose schedule it is; the others say nothing.
+    for r in &rows {
+        let expected: &[&str] = if r.mode == "hindsight-valve" {
+            &["search", "manual", "semi_auto", "half_flow"]
+        } else {
+            &[""]
+        };
+        assert!(expected.contains(&r.schedule_from.as_str()), "{r:?}");
+    }
     // On every motion the ceiling is at or below every causal mode of its freedom.
     for pattern in ["area", "strips", "islands"] {
         let mse = |mode: &str| {

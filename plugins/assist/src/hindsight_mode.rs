@@ -105,6 +105,27 @@ pub fn valve_problem(world: &World) -> Option<(ValveProblem, Vec<u64>)> {
     (!steps.is_empty()).then_some((problem, steps))
 }
 
+/// The steps at which the first nozzle's valve was open, after the core's limits: a mode's
+/// valve schedule as it ran ([`ValveLogPlugin`]), which [`HindsightValvePlugin`] can replay.
+#[derive(Resource, Debug, Clone, Default, PartialEq)]
+pub struct ValveLog(pub Vec<u64>);
+
+/// Notes the steps the valve was open at ([`ValveLog`]).
+pub struct ValveLogPlugin;
+
+impl Plugin for ValveLogPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<ValveLog>()
+            .add_systems(FixedUpdate, log_valve.after(AssistSystems::Limits));
+    }
+}
+
+fn log_valve(clock: Res<TrialClock>, nozzles: Query<&Valve>, mut log: ResMut<ValveLog>) {
+    if nozzles.iter().next().is_some_and(|v| v.0) {
+        log.0.push(clock.step);
+    }
+}
+
 /// The valve of each step of the replay [`HindsightValvePlugin`] drives: open at these step
 /// numbers (sorted), shut at all others.
 #[derive(Resource, Debug, Clone, Default, PartialEq)]
