@@ -133,8 +133,8 @@ pub enum Command {
     Analyse(crate::cmd::analyse::AnalyseArgs),
     /// Benchmark the assistance modes: for each study seed, each simulated participant's
     /// manual trial of each pattern (the study's own) is replayed under every other registered
-    /// mode and under the ceiling that knows the motion in advance (hindsight-valve), so every
-    /// mode meets the same motions.
+    /// mode and under the ceilings that know the motion in advance (hindsight-valve,
+    /// hindsight-gantry), so every mode meets the same motions.
     ///
     /// Writes DIR/modes.csv (one row per mode and motion: MSE in the target box, 10→90 % time
     /// of the final score, liquid used), DIR/summary.csv and DIR/summary.md (per pattern and

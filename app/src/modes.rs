@@ -7,7 +7,8 @@
 //! deciding the valve and the gantry). The ceilings that know the motion in advance are
 //! replayed too (`hindsight-valve`: the search's schedule, or the schedule a causal valve-only
 //! mode ran on the same motion when that scores better in the particles, as
-//! [`BenchRow::schedule_from`] says). Each mode's MSE in the target box, 10→90 % time of the
+//! [`BenchRow::schedule_from`] says; `hindsight-gantry`: the best of that, the search on each
+//! causal gantry mode's path, and any causal mode's own schedule). Each mode's MSE in the target box, 10→90 % time of the
 //! final score and liquid used are averaged per seed, then over seeds with a 95 % confidence
 //! interval (Student's t over the seeds' means); a mode's efficiency is
 //! `(MSE_manual − MSE_mode) / (MSE_manual − MSE_ceiling)` per seed, the ceiling being the
@@ -25,7 +26,8 @@ use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
 use holospray::domain::stats::mean_ci95;
 use holospray_assist::hindsight_mode::{
-    HindsightSchedule, HindsightValvePlugin, ValveLog, ValveLogPlugin,
+    HindsightGantryPlugin, HindsightSchedule, HindsightValvePlugin, MotionProbePlugin, ValveLog,
+    ValveLogPlugin, valve_problem,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -115,7 +117,7 @@ impl BenchRow {
 pub fn bench_modes(config: &Config, edit: &Edit) -> Result<Vec<AssistModeInfo>, String> {
     let scene = load_scene(config).map_err(|e| e.to_string())?;
     let app = TrialSetup::new(config, &scene, crate::Source::participant(0))
-        .build_app_with(|g| edit(g).add(HindsightValvePlugin))
+        .build_app_with(|g| edit(g).add(HindsightValvePlugin).add(HindsightGantryPlugin))
         .map_err(|e| e.to_string())?;
     let modes = app.world().resource::<AssistRegistry>().modes.clone();
     if !modes.iter().any(|m| m.name == "manual") {
@@ -161,9 +163,16 @@ fn run_item(
         headset: crate::SimHeadset::None,
         robot: crate::Actuator::Model,
     };
+    // The search for the best valve schedule on a replay's motion and gantry path (the world
+    // after a run with the motion probe).
+    let search = |world: &bevy::prelude::World| -> Result<Option<HindsightSchedule>, String> {
+        let Some((problem, steps)) = valve_problem(world) else { return Ok(None) };
+        Ok(Some(crate::hindsight::schedule_of(world, problem, &steps)?.0))
+    };
+    let probes = |g: PluginGroupBuilder| edit(g).add(ValveLogPlugin).add(MotionProbePlugin);
     let mut app = TrialSetup::new(&c, scene, source)
         .recorded(Some(path.clone()))
-        .build_app_with(|g| edit(g).add(ValveLogPlugin))
+        .build_app_with(probes)
         .map_err(|e| e.to_string())?;
     run_to_end(&mut app);
     if let Some(e) = crate::recording_error(&app) {
@@ -171,20 +180,18 @@ fn run_item(
     }
     let manual = holospray::systems::trial_metrics(app.world());
     let manual_log = app.world().resource::<ValveLog>().0.clone();
+    let manual_search = search(app.world())?;
     drop(app);
     let rec = holospray_record::Recording::open(&path);
     let _ = std::fs::remove_file(&path);
     let rec = Arc::new(rec.map_err(|e| format!("{}: {e}", path.display()))?);
-    // One replay of the recording under `mode`, the valve following `schedule` when given:
-    // its metrics and the steps its valve was open.
-    let replay = |mode: &str, schedule: Option<HindsightSchedule>| {
-        let hindsight = schedule.is_some();
+    // One replay of the recording under `mode` (a ceiling following `schedule`): its metrics,
+    // its valve and gantry as they ran, and, when `path_search`, the search's schedule on its
+    // gantry path.
+    let replay = |mode: &str, schedule: Option<HindsightSchedule>, path_search: bool| {
         let mut app = TrialSetup::replay(rec.clone(), Some(mode.to_string()))
             .and_then(|t| {
-                t.build_app_with(|g| {
-                    let g = edit(g).add(ValveLogPlugin);
-                    if hindsight { g.add(HindsightValvePlugin) } else { g }
-                })
+                t.build_app_with(|g| probes(g).add(HindsightValvePlugin).add(HindsightGantryPlugin))
             })
             .map_err(|e| e.to_string())?;
         if let Some(s) = schedule {
@@ -192,40 +199,75 @@ fn run_item(
         }
         run_to_end(&mut app);
         let log = app.world().resource::<ValveLog>().0.clone();
-        Ok::<_, String>((holospray::systems::trial_metrics(app.world()), log))
+        let found = if path_search { search(app.world())? } else { None };
+        Ok::<_, String>((holospray::systems::trial_metrics(app.world()), log, found))
     };
     let mut ran: Vec<Option<BenchRow>> = vec![None; modes.len()];
-    // The causal valve-only modes' schedules as they ran, and their MSE: the ceiling's further
-    // candidates.
-    let mut candidates: Vec<(String, f64, Vec<u64>)> = Vec::new();
+    // What each causal mode ran (its MSE and schedule), and the search on each gantry mode's
+    // path: the ceilings' further candidates.
+    let mut own: Vec<(String, Freedom, f64, HindsightSchedule)> = Vec::new();
+    let mut on_paths: Vec<(String, HindsightSchedule)> = Vec::new();
     for (i, m) in modes.iter().enumerate().filter(|(_, m)| m.causal) {
-        let (metrics, log) = if m.name == "manual" {
-            (manual.clone(), manual_log.clone())
+        let gantry = m.freedom == Freedom::ValveAndGantry;
+        let (metrics, log, found) = if m.name == "manual" {
+            (manual.clone(), manual_log.clone(), None)
         } else {
-            replay(&m.name, None)?
+            replay(&m.name, None, gantry)?
         };
-        if m.freedom == Freedom::Valve {
-            candidates.push((m.name.clone(), metrics.mse_bbox, log));
+        own.push((m.name.clone(), m.freedom, metrics.mse_bbox, log));
+        if let Some(f) = found {
+            on_paths.push((m.name.clone(), f));
         }
         ran[i] = Some(BenchRow::of(item, &m.name, &metrics));
     }
-    for (i, m) in modes.iter().enumerate().filter(|(_, m)| !m.causal) {
-        if m.name != HindsightValvePlugin::NAME {
-            continue; // a ceiling this benchmark does not know how to prepare
-        }
-        let (schedule, _) = crate::hindsight::valve_schedule(&rec)?;
-        let (mut best, _) = replay(&m.name, Some(schedule))?;
+    // The valve-only ceiling: the search on the centre path, or a valve-only mode's own
+    // schedule when it scores better.
+    let mut valve_best: Option<(TrialMetrics, String)> = None;
+    if let Some(i) = modes.iter().position(|m| m.name == HindsightValvePlugin::NAME) {
+        let name = HindsightValvePlugin::NAME;
+        let Some(found) = manual_search.clone() else {
+            return Err("hindsight-valve: this motion has nothing to schedule (no target, or the \
+                        trigger never held)"
+                .into());
+        };
+        let (mut best, _, _) = replay(name, Some(found), false)?;
         let mut from = "search".to_string();
-        for (name, mse, log) in &candidates {
+        for (who, _, mse, log) in own.iter().filter(|o| o.1 == Freedom::Valve) {
             if *mse < best.mse_bbox {
-                let (metrics, _) = replay(&m.name, Some(HindsightSchedule(log.clone())))?;
+                let (metrics, _, _) = replay(name, Some(log.clone()), false)?;
                 if metrics.mse_bbox < best.mse_bbox {
                     best = metrics;
-                    from.clone_from(name);
+                    from.clone_from(who);
                 }
             }
         }
-        ran[i] = Some(BenchRow { schedule_from: from, ..BenchRow::of(item, &m.name, &best) });
+        ran[i] = Some(BenchRow { schedule_from: from.clone(), ..BenchRow::of(item, name, &best) });
+        valve_best = Some((best, from));
+    }
+    // The ceiling of the valve and the gantry: the search on each gantry mode's path, the
+    // valve-only ceiling (the centre path), or any causal mode's own schedule when it scores
+    // better.
+    if let Some(i) = modes.iter().position(|m| m.name == HindsightGantryPlugin::NAME) {
+        let name = HindsightGantryPlugin::NAME;
+        let mut best: Option<(TrialMetrics, String)> =
+            valve_best.map(|(m, from)| (m, format!("hindsight-valve ({from})")));
+        for (who, found) in &on_paths {
+            let (metrics, _, _) = replay(name, Some(found.clone()), false)?;
+            if best.as_ref().is_none_or(|b| metrics.mse_bbox < b.0.mse_bbox) {
+                best = Some((metrics, format!("search on {who}'s path")));
+            }
+        }
+        for (who, _, mse, log) in &own {
+            if best.as_ref().is_none_or(|b| *mse < b.0.mse_bbox) {
+                let (metrics, _, _) = replay(name, Some(log.clone()), false)?;
+                if best.as_ref().is_none_or(|b| metrics.mse_bbox < b.0.mse_bbox) {
+                    best = Some((metrics, who.clone()));
+                }
+            }
+        }
+        if let Some((m, from)) = best {
+            ran[i] = Some(BenchRow { schedule_from: from, ..BenchRow::of(item, name, &m) });
+        }
     }
     let rows = ran.into_iter().flatten().collect();
     Ok(rows)

@@ -42,7 +42,10 @@ fn a_mode_from_outside_is_benchmarked_and_no_causal_mode_beats_its_ceiling() {
     let _ = std::fs::remove_dir_all(&work);
     assert!(complete);
     let names: Vec<&str> = modes.iter().map(|m| m.name.as_str()).collect();
-    assert_eq!(names, ["manual", "semi_auto", "auto", "half_flow", "hindsight-valve"]);
+    assert_eq!(
+        names,
+        ["manual", "semi_auto", "auto", "half_flow", "hindsight-valve", "hindsight-gantry"]
+    );
     assert_eq!(rows.len(), 3 * names.len(), "one row per mode and motion");
     // The mode from outside is in the table, measured against the valve-only ceiling.
     let table = summary_table(&summarise(&modes, &rows));
@@ -55,22 +58,32 @@ fn a_mode_from_outside_is_benchmarked_and_no_causal_mode_beats_its_ceiling() {
     );
     // A ceiling's row says whose schedule it is; the others say nothing.
     for r in &rows {
-        let expected: &[&str] = if r.mode == "hindsight-valve" {
-            &["search", "manual", "semi_auto", "half_flow"]
-        } else {
-            &[""]
-        };
-        assert!(expected.contains(&r.schedule_from.as_str()), "{r:?}");
+        let from = r.schedule_from.as_str();
+        match r.mode.as_str() {
+            "hindsight-valve" => {
+                assert!(["search", "manual", "semi_auto", "half_flow"].contains(&from), "{r:?}")
+            }
+            "hindsight-gantry" => assert!(
+                from.starts_with("hindsight-valve (")
+                    || from == "search on auto's path"
+                    || names.contains(&from),
+                "{r:?}"
+            ),
+            _ => assert_eq!(from, "", "{r:?}"),
+        }
     }
-    // On every motion the ceiling is at or below every causal mode of its freedom.
+    // On every motion each causal mode is at or above the ceiling of its freedom, and the
+    // gantry's ceiling at or below the valve's.
     for pattern in ["area", "strips", "islands"] {
         let mse = |mode: &str| {
             rows.iter().find(|r| r.pattern == pattern && r.mode == mode).unwrap().mse_bbox
         };
-        let ceiling = mse("hindsight-valve");
-        for m in modes.iter().filter(|m| m.causal && m.freedom == Freedom::Valve) {
-            eprintln!("{pattern}: {} {:.4}, ceiling {ceiling:.4}", m.name, mse(&m.name));
-            assert!(ceiling <= mse(&m.name), "{pattern}: {} beat the ceiling", m.name);
+        let (valve, gantry) = (mse("hindsight-valve"), mse("hindsight-gantry"));
+        assert!(gantry <= valve, "{pattern}: the gantry's ceiling above the valve's");
+        for m in modes.iter().filter(|m| m.causal) {
+            let ceiling = if m.freedom == Freedom::Valve { valve } else { gantry };
+            eprintln!("{pattern}: {} {:.4}, its ceiling {ceiling:.4}", m.name, mse(&m.name));
+            assert!(ceiling <= mse(&m.name), "{pattern}: {} beat its ceiling", m.name);
         }
     }
     // Manual's rows are the study's manual trials of the same seed, to the bit.

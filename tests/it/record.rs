@@ -287,7 +287,7 @@ fn the_hindsight_valve_is_not_beaten_by_a_causal_mode_on_the_same_motion() {
     let rec = Arc::new(Recording::open(&path).unwrap());
     let (schedule, found) = holospray_app::hindsight::valve_schedule(&rec).unwrap();
     assert!(found.bound <= found.objective && found.objective < found.manual, "{found:?}");
-    assert!(!schedule.0.is_empty() && schedule.0.len() < found.steps, "{found:?}");
+    assert!(!schedule.open.is_empty() && schedule.open.len() < found.steps, "{found:?}");
     let mse = |mode: &str| {
         let setup = TrialSetup::replay(rec.clone(), Some(mode.into())).unwrap();
         let mut app = setup.build_app_with(|g| g.add(HindsightValvePlugin)).unwrap();

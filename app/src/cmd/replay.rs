@@ -17,7 +17,9 @@ pub struct ReplayArgs {
     pub overwrite: bool,
     /// Replay under this assistance mode instead of the recorded one(s). `hindsight-valve` is
     /// not a causal mode: the valve schedule with the least final MSE in the target box on
-    /// this very motion, found from a first replay (the ceiling of a valve-only mode).
+    /// this very motion, found from a first replay (the ceiling of a valve-only mode);
+    /// `hindsight-gantry` the same for the valve and the gantry (the better of the gantry at
+    /// centre and on auto's path).
     #[arg(long)]
     pub mode: Option<String>,
     /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
@@ -51,16 +53,26 @@ pub fn run(args: ReplayArgs) -> CommandResult {
     let recorded_mode = rec.run.config.assist.mode.clone();
     let rec = std::sync::Arc::new(rec);
     let participant = rec.run.participant;
-    use holospray_assist::hindsight_mode::HindsightValvePlugin;
+    use holospray_assist::hindsight_mode::{HindsightGantryPlugin, HindsightValvePlugin};
     let hindsight = mode.as_deref() == Some(HindsightValvePlugin::NAME);
-    let schedule = if hindsight {
+    let gantry = mode.as_deref() == Some(HindsightGantryPlugin::NAME);
+    let schedule = if gantry {
+        let (schedule, from, mse) = crate::hindsight::gantry_schedule(&rec)?;
+        holospray::outln!(
+            "hindsight-gantry: the valve scheduled open on {} steps, the gantry {} (MSE {mse:.4}, \
+             the better of the gantry at centre and on auto's path)",
+            schedule.open.len(),
+            from
+        );
+        Some(schedule)
+    } else if hindsight {
         let (schedule, s) = crate::hindsight::valve_schedule(&rec)?;
         holospray::outln!(
             "hindsight-valve: the valve could open on {} steps and is scheduled open on {}; \
              predicted MSE {:.4} (manual's {:.4}); no schedule below {:.4} ({:.1} % above that \
              bound)",
             s.steps,
-            schedule.0.len(),
+            schedule.open.len(),
             s.objective,
             s.manual,
             s.bound,
@@ -72,7 +84,13 @@ pub fn run(args: ReplayArgs) -> CommandResult {
     };
     let mut app = TrialSetup::replay(rec, mode.clone())
         .and_then(|t| t.with_rerun(rerun.as_ref()))
-        .and_then(|t| t.build_app_with(|g| if hindsight { g.add(HindsightValvePlugin) } else { g }))
+        .and_then(|t| {
+            t.build_app_with(|g| match (hindsight, gantry) {
+                (true, _) => g.add(HindsightValvePlugin),
+                (_, true) => g.add(HindsightGantryPlugin),
+                _ => g,
+            })
+        })
         .map_err(|e| e.to_string())?;
     if let Some(s) = schedule {
         app.insert_resource(s);

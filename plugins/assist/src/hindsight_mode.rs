@@ -24,7 +24,9 @@ pub struct ProbedStep {
     /// The valve may open (the trigger held, unless `assist.trigger_enables` is off; the robot
     /// tracked; the trial running and not paused).
     pub allowed: bool,
-    /// The spray frame at gantry centre, in the mannequin's frame.
+    /// The nozzle's gantry offset after the core's limits, metres (0 under a valve-only mode).
+    pub offset: f32,
+    /// The spray frame at that offset, in the mannequin's frame.
     pub frame: NozzleFrame,
     /// `Q·dt`, mL.
     pub volume: f32,
@@ -34,13 +36,14 @@ pub struct ProbedStep {
 #[derive(Resource, Debug, Clone, Default)]
 pub struct MotionProbe(pub Vec<ProbedStep>);
 
-/// Notes every step's nozzle frame and whether the valve may open ([`MotionProbe`]).
+/// Notes every step's nozzle frame and gantry offset (after the core's limits, where the step
+/// sprays from) and whether the valve may open ([`MotionProbe`]).
 pub struct MotionProbePlugin;
 
 impl Plugin for MotionProbePlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<MotionProbe>()
-            .add_systems(FixedUpdate, probe_motion.in_set(AssistSystems::Mode));
+            .add_systems(FixedUpdate, probe_motion.after(AssistSystems::Limits));
     }
 }
 
@@ -57,10 +60,11 @@ fn probe_motion(
     let Some((parent, nozzle, user)) = nozzles.iter().next() else { return };
     let Ok((robot, tracking)) = robots.get(parent.parent()) else { return };
     let running = state.phase == TrialPhase::Running && !state.paused;
-    let pose = nozzle_world_pose(&robot.0, nozzle, 0.0);
+    let pose = nozzle_world_pose(&robot.0, nozzle, nozzle.gantry_offset);
     probe.0.push(ProbedStep {
         step: clock.step,
         allowed: (user.0 || !config.0.assist.trigger_enables) && !tracking.stale && running,
+        offset: nozzle.gantry_offset,
         frame: local_frame(&m.0.inverse(), &pose),
         volume: nozzle.flow_rate * clock.dt as f32,
     });
@@ -105,10 +109,10 @@ pub fn valve_problem(world: &World) -> Option<(ValveProblem, Vec<u64>)> {
     (!steps.is_empty()).then_some((problem, steps))
 }
 
-/// The steps at which the first nozzle's valve was open, after the core's limits: a mode's
-/// valve schedule as it ran ([`ValveLogPlugin`]), which [`HindsightValvePlugin`] can replay.
+/// A mode's valve and gantry as they ran, after the core's limits ([`ValveLogPlugin`]), as a
+/// [`HindsightSchedule`] that [`HindsightValvePlugin`] or [`HindsightGantryPlugin`] replays.
 #[derive(Resource, Debug, Clone, Default, PartialEq)]
-pub struct ValveLog(pub Vec<u64>);
+pub struct ValveLog(pub HindsightSchedule);
 
 /// Notes the steps the valve was open at ([`ValveLog`]).
 pub struct ValveLogPlugin;
@@ -120,22 +124,37 @@ impl Plugin for ValveLogPlugin {
     }
 }
 
-fn log_valve(clock: Res<TrialClock>, nozzles: Query<&Valve>, mut log: ResMut<ValveLog>) {
-    if nozzles.iter().next().is_some_and(|v| v.0) {
-        log.0.push(clock.step);
+fn log_valve(clock: Res<TrialClock>, nozzles: Query<(&Valve, &Nozzle)>, mut log: ResMut<ValveLog>) {
+    if let Some((valve, nozzle)) = nozzles.iter().next() {
+        if valve.0 {
+            log.0.open.push(clock.step);
+        }
+        log.0.gantry.push((clock.step, nozzle.gantry_offset));
     }
 }
 
-/// The valve of each step of the replay [`HindsightValvePlugin`] drives: open at these step
-/// numbers (sorted), shut at all others.
+/// The valve and the gantry of each step of the replay [`HindsightValvePlugin`] or
+/// [`HindsightGantryPlugin`] drives: the valve open at the step numbers of `open` (sorted), shut
+/// at all others; the gantry's set-point at a step of `gantry` (sorted by step) its offset
+/// there, else centre. A path the core's limits allowed once (a mode's, as it ran) is followed
+/// exactly.
 #[derive(Resource, Debug, Clone, Default, PartialEq)]
-pub struct HindsightSchedule(pub Vec<u64>);
+pub struct HindsightSchedule {
+    pub open: Vec<u64>,
+    pub gantry: Vec<(u64, f32)>,
+}
 
 impl HindsightSchedule {
     /// Whether the valve is open at `step`.
     #[must_use]
-    pub fn open(&self, step: u64) -> bool {
-        self.0.binary_search(&step).is_ok()
+    pub fn is_open(&self, step: u64) -> bool {
+        self.open.binary_search(&step).is_ok()
+    }
+
+    /// The gantry's set-point at `step`, metres from centre.
+    #[must_use]
+    pub fn setpoint(&self, step: u64) -> f32 {
+        self.gantry.binary_search_by_key(&step, |g| g.0).map_or(0.0, |i| self.gantry[i].1)
     }
 }
 
@@ -172,7 +191,33 @@ fn hindsight_valve(
     mut nozzles: Query<(&mut Valve, &mut GantrySetpoint)>,
 ) {
     for (mut valve, mut setpoint) in &mut nozzles {
-        valve.set_if_neq(Valve(schedule.open(clock.step)));
-        setpoint.set_if_neq(GantrySetpoint(0.0));
+        valve.set_if_neq(Valve(schedule.is_open(clock.step)));
+        setpoint.set_if_neq(GantrySetpoint(schedule.setpoint(clock.step)));
+    }
+}
+
+/// The **hindsight-gantry** mode (not causal): the valve and the gantry follow a
+/// [`HindsightSchedule`] (the best known for auto's freedom on this motion).
+pub struct HindsightGantryPlugin;
+
+impl HindsightGantryPlugin {
+    pub const NAME: &'static str = "hindsight-gantry";
+}
+
+impl Plugin for HindsightGantryPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<HindsightSchedule>()
+            .register_assist_mode_info(
+                AssistModeInfo::new(
+                    Self::NAME,
+                    "not causal: the valve and gantry schedule with the least final MSE known on \
+                     this very motion, found with hindsight from replays of the recording",
+                )
+                .with_hindsight(),
+            )
+            .add_systems(
+                FixedUpdate,
+                hindsight_valve.in_set(AssistSystems::Mode).run_if(assist_is(Self::NAME)),
+            );
     }
 }
