@@ -1,13 +1,18 @@
-//! **hindsight-valve**: not a causal mode. The valve schedule that minimises the final MSE in the
-//! target box on exactly this trial's motion, found before the trial from a first replay of it
-//! ([`crate::hindsight`]); the nozzle stays at gantry centre, as semi_auto's does. It is the
-//! ceiling a valve-only mode is measured against: no mode that sees only the present can do
-//! better on the same motion, except by the spray model's error.
+//! The ceilings, not causal modes. **hindsight-valve**: the valve schedule that minimises the
+//! final MSE in the target box on exactly this trial's motion, found before the trial from a
+//! first replay of it ([`crate::hindsight`]); the nozzle stays at gantry centre, as semi_auto's
+//! does. It is the ceiling a valve-only mode is measured against: no mode that sees only the
+//! present can do better on the same motion, except by the spray model's error.
+//! **hindsight-gantry** ([`HindsightGantryPlugin`]): the valve and a gantry path, the path one a
+//! mode ran (auto's, or the centre) and the valve found for it the same way: the best known for
+//! auto's freedom, not a search over paths.
 //!
-//! Two replays of one recording: the first with [`MotionProbePlugin`] notes each step's nozzle
-//! frame at gantry centre and whether the valve may open then (trigger held, robot tracked,
-//! trial running); [`valve_problem`] turns that into a [`ValveProblem`] with the spray model's
-//! predicted deposits; its solution, as a [`HindsightSchedule`], drives the valve of the second.
+//! Two replays of one recording: the first with [`MotionProbePlugin`] notes each step's gantry
+//! offset, the nozzle's frame there and whether the valve may open then (trigger held, robot
+//! tracked, trial running); [`valve_problem`] turns that into a [`ValveProblem`] with the spray
+//! model's predicted deposits; its solution, as a [`HindsightSchedule`] (with the probed gantry
+//! path), drives the second. [`ValveLogPlugin`] notes what a mode ran, as a schedule the
+//! ceilings can replay.
 
 use crate::common::local_frame;
 use crate::hindsight::ValveProblem;
