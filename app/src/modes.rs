@@ -7,8 +7,9 @@
 //! deciding the valve and the gantry). The ceilings that know the motion in advance are
 //! replayed too (`hindsight-valve`: the search's schedule, or the schedule a causal valve-only
 //! mode ran on the same motion when that scores better in the particles, as
-//! [`BenchRow::schedule_from`] says; `hindsight-gantry`: the best of that, the search on each
-//! causal gantry mode's path, and any causal mode's own schedule). Each mode's MSE in the target box, 10→90 % time of the
+//! [`BenchRow::schedule_from`] says; `hindsight-gantry`: the best of that, the gantry search
+//! (started from it and from the gantry modes' own schedules), and any causal mode's own
+//! schedule). Each mode's MSE in the target box, 10→90 % time of the
 //! final score and liquid used are averaged per seed, then over seeds with a 95 % confidence
 //! interval (Student's t over the seeds' means); a mode's efficiency is
 //! `(MSE_manual − MSE_mode) / (MSE_manual − MSE_ceiling)` per seed, the ceiling being the
@@ -26,8 +27,8 @@ use holospray::config::Config;
 use holospray::domain::mask::BUILTIN_PATTERNS;
 use holospray::domain::stats::mean_ci95;
 use holospray_assist::hindsight_mode::{
-    HindsightGantryPlugin, HindsightSchedule, HindsightValvePlugin, MotionProbePlugin, ValveLog,
-    ValveLogPlugin, valve_problem,
+    GANTRY_CELL_M, HindsightGantryPlugin, HindsightSchedule, HindsightValvePlugin,
+    MotionProbePlugin, ValveLog, ValveLogPlugin, gantry_problem,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -163,12 +164,6 @@ fn run_item(
         headset: crate::SimHeadset::None,
         robot: crate::Actuator::Model,
     };
-    // The search for the best valve schedule on a replay's motion and gantry path (the world
-    // after a run with the motion probe).
-    let search = |world: &bevy::prelude::World| -> Result<Option<HindsightSchedule>, String> {
-        let Some((problem, steps)) = valve_problem(world) else { return Ok(None) };
-        Ok(Some(crate::hindsight::schedule_of(world, problem, &steps)?.0))
-    };
     let probes = |g: PluginGroupBuilder| edit(g).add(ValveLogPlugin).add(MotionProbePlugin);
     let mut app = TrialSetup::new(&c, scene, source)
         .recorded(Some(path.clone()))
@@ -180,15 +175,22 @@ fn run_item(
     }
     let manual = holospray::systems::trial_metrics(app.world());
     let manual_log = app.world().resource::<ValveLog>().0.clone();
-    let manual_search = search(app.world())?;
+    // The valve search on manual's path, and the gantry search's problem (the same spray
+    // model's columns where the gantry stays at centre).
+    let gantry_search = gantry_problem(app.world(), GANTRY_CELL_M);
+    let manual_search = match &gantry_search {
+        Some(gs) => {
+            Some(crate::hindsight::schedule_of(app.world(), gs.valve.clone(), &gs.steps)?.0)
+        }
+        None => None,
+    };
     drop(app);
     let rec = holospray_record::Recording::open(&path);
     let _ = std::fs::remove_file(&path);
     let rec = Arc::new(rec.map_err(|e| format!("{}: {e}", path.display()))?);
     // One replay of the recording under `mode` (a ceiling following `schedule`): its metrics,
-    // its valve and gantry as they ran, and, when `path_search`, the search's schedule on its
-    // gantry path.
-    let replay = |mode: &str, schedule: Option<HindsightSchedule>, path_search: bool| {
+    // and its valve and gantry as they ran.
+    let replay = |mode: &str, schedule: Option<HindsightSchedule>| {
         let mut app = TrialSetup::replay(rec.clone(), Some(mode.to_string()))
             .and_then(|t| {
                 t.build_app_with(|g| probes(g).add(HindsightValvePlugin).add(HindsightGantryPlugin))
@@ -199,25 +201,18 @@ fn run_item(
         }
         run_to_end(&mut app);
         let log = app.world().resource::<ValveLog>().0.clone();
-        let found = if path_search { search(app.world())? } else { None };
-        Ok::<_, String>((holospray::systems::trial_metrics(app.world()), log, found))
+        Ok::<_, String>((holospray::systems::trial_metrics(app.world()), log))
     };
     let mut ran: Vec<Option<BenchRow>> = vec![None; modes.len()];
-    // What each causal mode ran (its MSE and schedule), and the search on each gantry mode's
-    // path: the ceilings' further candidates.
+    // What each causal mode ran (its MSE and schedule): the ceilings' further candidates.
     let mut own: Vec<(String, Freedom, f64, HindsightSchedule)> = Vec::new();
-    let mut on_paths: Vec<(String, HindsightSchedule)> = Vec::new();
     for (i, m) in modes.iter().enumerate().filter(|(_, m)| m.causal) {
-        let gantry = m.freedom == Freedom::ValveAndGantry;
-        let (metrics, log, found) = if m.name == "manual" {
-            (manual.clone(), manual_log.clone(), None)
+        let (metrics, log) = if m.name == "manual" {
+            (manual.clone(), manual_log.clone())
         } else {
-            replay(&m.name, None, gantry)?
+            replay(&m.name, None)?
         };
         own.push((m.name.clone(), m.freedom, metrics.mse_bbox, log));
-        if let Some(f) = found {
-            on_paths.push((m.name.clone(), f));
-        }
         ran[i] = Some(BenchRow::of(item, &m.name, &metrics));
     }
     // The valve-only ceiling: the search on the centre path, or a valve-only mode's own
@@ -230,11 +225,11 @@ fn run_item(
                         trigger never held)"
                 .into());
         };
-        let (mut best, _, _) = replay(name, Some(found), false)?;
+        let (mut best, _) = replay(name, Some(found))?;
         let mut from = "search".to_string();
         for (who, _, mse, log) in own.iter().filter(|o| o.1 == Freedom::Valve) {
             if *mse < best.mse_bbox {
-                let (metrics, _, _) = replay(name, Some(log.clone()), false)?;
+                let (metrics, _) = replay(name, Some(log.clone()))?;
                 if metrics.mse_bbox < best.mse_bbox {
                     best = metrics;
                     from.clone_from(who);
@@ -244,22 +239,27 @@ fn run_item(
         ran[i] = Some(BenchRow { schedule_from: from.clone(), ..BenchRow::of(item, name, &best) });
         valve_best = Some((best, from));
     }
-    // The ceiling of the valve and the gantry: the search on each gantry mode's path, the
-    // valve-only ceiling (the centre path), or any causal mode's own schedule when it scores
-    // better.
+    // The ceiling of the valve and the gantry: the gantry search, the valve-only ceiling (the
+    // centre path), or any causal mode's own schedule when it scores better.
     if let Some(i) = modes.iter().position(|m| m.name == HindsightGantryPlugin::NAME) {
         let name = HindsightGantryPlugin::NAME;
         let mut best: Option<(TrialMetrics, String)> =
             valve_best.map(|(m, from)| (m, format!("hindsight-valve ({from})")));
-        for (who, found) in &on_paths {
-            let (metrics, _, _) = replay(name, Some(found.clone()), false)?;
+        // The gantry search, from the valve search's schedule and the gantry modes' own, its
+        // valve searched again on the path its set-points make.
+        if let Some(gs) = &gantry_search {
+            let mut starts: Vec<HindsightSchedule> = manual_search.iter().cloned().collect();
+            starts
+                .extend(own.iter().filter(|o| o.1 == Freedom::ValveAndGantry).map(|o| o.3.clone()));
+            let (planned, _) = crate::hindsight::gantry_search(gs, &starts, false);
+            let (metrics, _) = replay(name, Some(planned))?;
             if best.as_ref().is_none_or(|b| metrics.mse_bbox < b.0.mse_bbox) {
-                best = Some((metrics, format!("search on {who}'s path")));
+                best = Some((metrics, "gantry search".into()));
             }
         }
         for (who, _, mse, log) in &own {
             if best.as_ref().is_none_or(|b| *mse < b.0.mse_bbox) {
-                let (metrics, _, _) = replay(name, Some(log.clone()), false)?;
+                let (metrics, _) = replay(name, Some(log.clone()))?;
                 if best.as_ref().is_none_or(|b| metrics.mse_bbox < b.0.mse_bbox) {
                     best = Some((metrics, who.clone()));
                 }

@@ -65,7 +65,7 @@ fn a_mode_from_outside_is_benchmarked_and_no_causal_mode_beats_its_ceiling() {
             }
             "hindsight-gantry" => assert!(
                 from.starts_with("hindsight-valve (")
-                    || from == "search on auto's path"
+                    || from == "gantry search"
                     || names.contains(&from),
                 "{r:?}"
             ),

@@ -303,3 +303,48 @@ fn the_hindsight_valve_is_not_beaten_by_a_causal_mode_on_the_same_motion() {
     );
     assert!(hindsight < manual && hindsight < semi, "{hindsight} {manual} {semi}");
 }
+
+#[test]
+fn the_gantry_search_follows_its_own_path_and_is_not_beaten_by_auto() {
+    use holospray_assist::hindsight_mode::{
+        GANTRY_CELL_M, HindsightGantryPlugin, MotionProbe, MotionProbePlugin, gantry_problem,
+    };
+    let (_, path) = recorded("strips", "manual", 5, "gantry-strips.mcap");
+    let rec = Arc::new(Recording::open(&path).unwrap());
+    let mut probe = TrialSetup::replay(rec.clone(), Some("manual".into()))
+        .and_then(|t| t.build_app_with(|g| g.add(MotionProbePlugin)))
+        .unwrap();
+    run_to_end(&mut probe);
+    let search = gantry_problem(probe.world(), GANTRY_CELL_M).unwrap();
+    assert_eq!((search.grid.cells, search.grid.centre, search.grid.block_steps), (13, 6, 3));
+    let (schedule, found) = holospray_app::hindsight::gantry_search(&search, &[], true);
+    assert!(found.bound <= found.objective, "{found:?}");
+    assert!(schedule.gantry.iter().any(|g| g.1 != 0.0), "the search never moved the gantry");
+    // Replayed, the gantry goes exactly where the search's model of the core's limits says.
+    let mut app = TrialSetup::replay(rec.clone(), Some(HindsightGantryPlugin::NAME.into()))
+        .and_then(|t| t.build_app_with(|g| g.add(HindsightGantryPlugin).add(MotionProbePlugin)))
+        .unwrap();
+    app.insert_resource(schedule.clone());
+    run_to_end(&mut app);
+    let ran: Vec<(u64, f32)> =
+        app.world().resource::<MotionProbe>().0.iter().map(|p| (p.step, p.offset)).collect();
+    // (The two replays end as their last particles land: the common steps are compared.)
+    let predicted = search.path_of(&schedule);
+    let common = ran.len().min(predicted.len());
+    assert!(common >= search.steps.len() && ran.last().unwrap().0 >= *search.steps.last().unwrap());
+    assert_eq!(ran[..common], predicted[..common]);
+    let searched = output::metrics_file(app.world(), 1).metrics.mse_bbox;
+    let ceiling = holospray_app::hindsight::gantry_schedule(&rec).unwrap();
+    let (_, auto) = replayed(Recording::open(&path).unwrap(), Some("auto"));
+    eprintln!(
+        "strips, seed 5: auto {:.4}, hindsight-gantry {:.4} ({}; {:?}); the search predicted \
+         {:.4}, bound {:.4}, replayed {searched:.4}",
+        auto.metrics.mse_bbox,
+        ceiling.mse,
+        ceiling.from,
+        ceiling.candidates,
+        found.exact,
+        found.bound
+    );
+    assert!(ceiling.mse <= searched && ceiling.mse < auto.metrics.mse_bbox);
+}

@@ -18,8 +18,8 @@ pub struct ReplayArgs {
     /// Replay under this assistance mode instead of the recorded one(s). `hindsight-valve` is
     /// not a causal mode: the valve schedule with the least final MSE in the target box on
     /// this very motion, found from a first replay (the ceiling of a valve-only mode);
-    /// `hindsight-gantry` the same for the valve and the gantry (the better of the gantry at
-    /// centre and on auto's path).
+    /// `hindsight-gantry` the same for the valve and the gantry (the best of the gantry at
+    /// centre, auto's own schedule and the gantry search).
     #[arg(long)]
     pub mode: Option<String>,
     /// Log the run to Rerun: `save FILE.rrd`, `spawn` (a viewer from `rerun` on the PATH)
@@ -57,14 +57,26 @@ pub fn run(args: ReplayArgs) -> CommandResult {
     let hindsight = mode.as_deref() == Some(HindsightValvePlugin::NAME);
     let gantry = mode.as_deref() == Some(HindsightGantryPlugin::NAME);
     let schedule = if gantry {
-        let (schedule, from, mse) = crate::hindsight::gantry_schedule(&rec)?;
+        let c = crate::hindsight::gantry_schedule(&rec)?;
+        let tried: Vec<String> = c.candidates.iter().map(|(w, m)| format!("{w} {m:.4}")).collect();
         holospray::outln!(
-            "hindsight-gantry: the valve scheduled open on {} steps, the gantry {} (MSE {mse:.4}, \
-             the better of the gantry at centre and on auto's path)",
-            schedule.open.len(),
-            from
+            "hindsight-gantry: the gantry search's plan predicts MSE {:.4} in its own problem (a \
+             5 mm grid, the valve per block, the planner's model), where no plan is below {:.4} \
+             ({:.1} % above that bound); {:.4} with the valve searched again per step",
+            c.found.objective,
+            c.found.bound,
+            100.0 * (c.found.objective - c.found.bound).max(0.0) / c.found.objective.max(1e-300),
+            c.found.exact
         );
-        Some(schedule)
+        holospray::outln!(
+            "hindsight-gantry: the valve scheduled open on {} steps; the schedule is {} (replayed \
+             MSE {:.4}; of {})",
+            c.schedule.open.len(),
+            c.from,
+            c.mse,
+            tried.join(", ")
+        );
+        Some(c.schedule)
     } else if hindsight {
         let (schedule, s) = crate::hindsight::valve_schedule(&rec)?;
         holospray::outln!(

@@ -16,6 +16,27 @@
 //! none does), and the same from the caller's starting schedule; the better one is kept. The
 //! gap between its `f` and the bound says how close to optimal it is.
 
+pub mod gantry;
+
+pub use gantry::{GantryPlan, GantryProblem, SearchEffort};
+
+/// A step's deposit as a sorted sparse column over `n` texels: entries on the same texel added
+/// up, zeros and texels outside `0..n` left out.
+fn sparse_column(deposit: impl IntoIterator<Item = (u32, f64)>, n: u32) -> Vec<(u32, f64)> {
+    let mut col: Vec<(u32, f64)> =
+        deposit.into_iter().filter(|&(k, d)| k < n && d != 0.0).collect();
+    col.sort_by_key(|e| e.0);
+    col.dedup_by(|b, a| {
+        if a.0 == b.0 {
+            a.1 += b.1;
+            true
+        } else {
+            false
+        }
+    });
+    col
+}
+
 /// A valve schedule's problem: the doses there are, the targets, and each step's column.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ValveProblem {
@@ -62,18 +83,7 @@ impl ValveProblem {
     /// counted set; entries on the same texel add up, entries outside it are left out).
     /// Returns its index.
     pub fn push_step(&mut self, deposit: impl IntoIterator<Item = (u32, f64)>) -> usize {
-        let n = self.start.len() as u32;
-        let mut col: Vec<(u32, f64)> =
-            deposit.into_iter().filter(|&(k, d)| k < n && d != 0.0).collect();
-        col.sort_by_key(|e| e.0);
-        col.dedup_by(|b, a| {
-            if a.0 == b.0 {
-                a.1 += b.1;
-                true
-            } else {
-                false
-            }
-        });
+        let col = sparse_column(deposit, self.start.len() as u32);
         self.columns.push(col);
         self.columns.len() - 1
     }
@@ -82,6 +92,12 @@ impl ValveProblem {
     #[must_use]
     pub fn steps(&self) -> usize {
         self.columns.len()
+    }
+
+    /// Step `k`'s column (`(texel, dose)`, sorted by texel).
+    #[must_use]
+    pub fn column(&self, k: usize) -> &[(u32, f64)] {
+        &self.columns[k]
     }
 
     /// Texels counted.
@@ -190,10 +206,17 @@ impl ValveProblem {
     /// `init` is a schedule to start the search from as well (the recorded one, say).
     #[must_use]
     pub fn solve(&self, init: &[bool]) -> Schedule {
+        self.solve_with(init, 500)
+    }
+
+    /// [`Self::solve`] with the relaxation's coordinate descent cut at `passes` (its bound
+    /// holds all the same, looser).
+    #[must_use]
+    pub fn solve_with(&self, init: &[bool], passes: usize) -> Schedule {
         let mut from_init: Vec<bool> =
             (0..self.steps()).map(|k| init.get(k).copied().unwrap_or(false)).collect();
         let mut u: Vec<f64> = from_init.iter().map(|&o| if o { 1.0 } else { 0.0 }).collect();
-        let bound = self.relaxed(&mut u, 500);
+        let bound = self.relaxed(&mut u, passes);
         let mut rounded: Vec<bool> = u.iter().map(|&x| x >= 0.5).collect();
         let f_rounded = self.flips(&mut rounded);
         let f_init = self.flips(&mut from_init);

@@ -3,19 +3,20 @@
 //! first replay of it ([`crate::hindsight`]); the nozzle stays at gantry centre, as semi_auto's
 //! does. It is the ceiling a valve-only mode is measured against: no mode that sees only the
 //! present can do better on the same motion, except by the spray model's error.
-//! **hindsight-gantry** ([`HindsightGantryPlugin`]): the valve and a gantry path, the path one a
-//! mode ran (auto's, or the centre) and the valve found for it the same way: the best known for
-//! auto's freedom, not a search over paths.
+//! **hindsight-gantry** ([`HindsightGantryPlugin`]): the valve and a gantry path, found by the
+//! gantry search ([`crate::hindsight::gantry`], [`gantry_problem`]) on a 5 mm grid of the
+//! travel, the valve then searched again per step on the path its set-points make
+//! ([`GantrySearch::exact`]).
 //!
-//! Two replays of one recording: the first with [`MotionProbePlugin`] notes each step's gantry
-//! offset, the nozzle's frame there and whether the valve may open then (trigger held, robot
-//! tracked, trial running); [`valve_problem`] turns that into a [`ValveProblem`] with the spray
-//! model's predicted deposits; its solution, as a [`HindsightSchedule`] (with the probed gantry
-//! path), drives the second. [`ValveLogPlugin`] notes what a mode ran, as a schedule the
-//! ceilings can replay.
+//! A replay of the recording with [`MotionProbePlugin`] notes each step's gantry offset, the
+//! nozzle's frame there and whether the valve may open then (trigger held, robot tracked,
+//! trial running); [`valve_problem`] turns that into a [`ValveProblem`] with the spray model's
+//! predicted deposits, [`gantry_problem`] into a [`GantryProblem`] (the frame moved along the
+//! gantry's axis to each cell); a solution, as a [`HindsightSchedule`], drives the next
+//! replay. [`ValveLogPlugin`] notes what a mode ran, as a schedule the ceilings can replay.
 
 use crate::common::local_frame;
-use crate::hindsight::ValveProblem;
+use crate::hindsight::{GantryPlan, GantryProblem, ValveProblem};
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::domain::metrics::{in_bbox, target_bbox};
@@ -75,6 +76,36 @@ fn probe_motion(
     });
 }
 
+/// The texels the MSE counts (the target box's): each atlas texel's index among them
+/// (`u32::MAX` outside) and whether each counted texel is a target.
+fn counted(
+    surface: &holospray::domain::surface::Surface,
+    pattern: &TargetPattern,
+) -> Option<(Vec<u32>, Vec<bool>)> {
+    let atlas = &surface.atlas;
+    let bbox = target_bbox(atlas, &pattern.is_target)?;
+    let mut index = vec![u32::MAX; atlas.texels.len()];
+    let mut is_target = Vec::new();
+    for (k, t) in atlas.texels.iter().enumerate() {
+        if in_bbox(&bbox, t.ix, t.iy) {
+            index[k] = is_target.len() as u32;
+            is_target.push(pattern.is_target[k]);
+        }
+    }
+    Some((index, is_target))
+}
+
+/// The spray model's deposit from `frame`, as entries over the counted texels.
+fn counted_deposit<'a>(
+    index: &'a [u32],
+    deposit: &'a [(u32, f32)],
+) -> impl Iterator<Item = (u32, f64)> + 'a {
+    deposit
+        .iter()
+        .filter(|&&(k, _)| index[k as usize] != u32::MAX)
+        .map(|&(k, d)| (index[k as usize], d as f64))
+}
+
 /// The valve problem of a probed trial (the world after its first replay): over the target
 /// box's texels, from dry, one column per step the valve may open. Returns it with those steps'
 /// numbers, or `None` when the pattern has no target texel or nothing was probed.
@@ -85,17 +116,7 @@ pub fn valve_problem(world: &World) -> Option<(ValveProblem, Vec<u64>)> {
     let model = &world.resource::<SprayModel>().0;
     let pattern = world.resource::<TargetPattern>();
     let range = world.resource::<RunConfig>().0.nozzle.range_m;
-    let atlas = &surface.atlas;
-    let bbox = target_bbox(atlas, &pattern.is_target)?;
-    // Atlas texel → index among the counted ones.
-    let mut index = vec![u32::MAX; atlas.texels.len()];
-    let mut is_target = Vec::new();
-    for (k, t) in atlas.texels.iter().enumerate() {
-        if in_bbox(&bbox, t.ix, t.iy) {
-            index[k] = is_target.len() as u32;
-            is_target.push(pattern.is_target[k]);
-        }
-    }
+    let (index, is_target) = counted(surface, pattern)?;
     let mut problem =
         ValveProblem::new(vec![0.0; is_target.len()], &is_target, pattern.dose as f64);
     let mut steps = Vec::new();
@@ -103,15 +124,270 @@ pub fn valve_problem(world: &World) -> Option<(ValveProblem, Vec<u64>)> {
     for p in probe.0.iter().filter(|p| p.allowed) {
         deposit.clear();
         model.predict(surface, &p.frame, p.volume, range, &mut deposit);
-        problem.push_step(
-            deposit
-                .iter()
-                .filter(|&&(k, _)| index[k as usize] != u32::MAX)
-                .map(|&(k, d)| (index[k as usize], d as f64)),
-        );
+        problem.push_step(counted_deposit(&index, &deposit));
         steps.push(p.step);
     }
     (!steps.is_empty()).then_some((problem, steps))
+}
+
+/// The gantry search's grid: offsets `cell` apart over the travel, centre included, each held
+/// for a block of `block_steps` steps (the steps the gantry needs to cross a cell at its top
+/// speed), blocks counted from `first_step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GantryGrid {
+    pub cell: f32,
+    pub cells: usize,
+    pub centre: usize,
+    pub block_steps: u64,
+    pub first_step: u64,
+    /// Half the travel, metres, and the most the gantry moves in a step.
+    pub half: f32,
+    pub per_step: f32,
+}
+
+impl GantryGrid {
+    /// The grid of a gantry with `travel` (full stroke) and `max_speed`, stepped every `dt`,
+    /// from `first_step`.
+    #[must_use]
+    pub fn new(cell: f32, travel: f32, max_speed: f32, dt: f32, first_step: u64) -> Self {
+        let half = (0.5 * travel / cell + 1e-4).floor().max(0.0) as usize;
+        let per_step = max_speed * dt;
+        let block_steps = ((cell / per_step.max(f32::MIN_POSITIVE)) - 1e-4).ceil().max(1.0) as u64;
+        Self {
+            cell,
+            cells: 2 * half + 1,
+            centre: half,
+            block_steps,
+            first_step,
+            half: 0.5 * travel,
+            per_step,
+        }
+    }
+
+    /// Cell `c`'s offset from centre, metres.
+    #[must_use]
+    pub fn offset(&self, c: usize) -> f32 {
+        (c as f32 - self.centre as f32) * self.cell
+    }
+
+    /// The block of `step`.
+    #[must_use]
+    pub fn block(&self, step: u64) -> usize {
+        (step.saturating_sub(self.first_step) / self.block_steps) as usize
+    }
+
+    /// The cell nearest to `offset`.
+    #[must_use]
+    pub fn cell_of(&self, offset: f32) -> usize {
+        let c = (offset / self.cell).round() + self.centre as f32;
+        c.clamp(0.0, (self.cells - 1) as f32) as usize
+    }
+}
+
+/// The gantry and valve problem of a probed trial, on the motion the probe saw, with what it
+/// takes to turn a plan back into a [`HindsightSchedule`].
+#[derive(Clone)]
+pub struct GantrySearch {
+    pub problem: GantryProblem,
+    /// The valve problem of the probed path itself ([`valve_problem`]; its columns are the
+    /// deposits wherever a path stays where the probe saw the gantry).
+    pub valve: ValveProblem,
+    pub grid: GantryGrid,
+    /// The steps the valve may open (their numbers), and the range of them each of the
+    /// problem's steps (a block's) stands for.
+    pub steps: Vec<u64>,
+    pub in_block: Vec<std::ops::Range<usize>>,
+    /// Every step the probe saw.
+    pub probed: Vec<u64>,
+    /// What the exact deposits of a path need: per problem step, the probed frame, the offset
+    /// it was probed at and `Q·dt`; the surface, the spray model, its range, the counted
+    /// texels and targets, the target dose.
+    frames: Vec<(NozzleFrame, f32, f32)>,
+    surface: std::sync::Arc<holospray::domain::surface::Surface>,
+    model: holospray::domain::spray::SprayModel,
+    range: f32,
+    index: Vec<u32>,
+    is_target: Vec<bool>,
+    dose: f64,
+}
+
+/// Passes of the valve relaxation on a searched path ([`GantrySearch::exact`]), which starts
+/// from the search's own valve.
+const EXACT_PASSES: usize = 60;
+
+/// The gantry search's cell, metres: 13 offsets over the 60 mm travel.
+pub const GANTRY_CELL_M: f32 = 0.005;
+
+/// The gantry and valve problem of a probed trial ([`crate::hindsight::gantry`]) on a grid of
+/// `cell` metres (blocks as long as the gantry takes to cross a cell): one column per block
+/// and cell, the planner's coarser spray model (`assist.plan_rings` × `assist.plan_per_ring`)
+/// from the middle one of the block's steps that may open, moved along the gantry's axis to the
+/// cell, with all those steps' volume. It holds the probed path's own [`valve_problem`] too.
+/// `None` as [`valve_problem`].
+#[must_use]
+pub fn gantry_problem(world: &World, cell: f32) -> Option<GantrySearch> {
+    let (valve, _) = valve_problem(world)?;
+    let probe = world.get_resource::<MotionProbe>()?;
+    let surface = &world.resource::<MannequinSurface>().0;
+    let model = &world.resource::<SprayModel>().0;
+    let pattern = world.resource::<TargetPattern>();
+    let config = &world.resource::<RunConfig>().0;
+    let dt = world.resource::<TrialClock>().dt as f32;
+    let (index, is_target) = counted(surface, pattern)?;
+    let first = probe.0.first()?.step;
+    let n = &config.nozzle;
+    let grid = GantryGrid::new(cell, n.gantry_travel_m, n.gantry_max_speed_m_per_s, dt, first);
+    let blocks = grid.block(probe.0.last()?.step) + 1;
+    let mut problem = GantryProblem::new(
+        vec![0.0; is_target.len()],
+        &is_target,
+        pattern.dose as f64,
+        grid.cells,
+        grid.centre,
+        blocks,
+    );
+    // The search's columns: per block, from the middle one of its steps the valve may open,
+    // with all their volume, by the planner's coarser model.
+    let coarse = holospray::domain::spray::SprayModel::new(
+        n.cone_half_angle_deg.to_radians(),
+        config.assist.plan_rings,
+        config.assist.plan_per_ring,
+    );
+    let allowed: Vec<&ProbedStep> = probe.0.iter().filter(|p| p.allowed).collect();
+    let steps: Vec<u64> = allowed.iter().map(|p| p.step).collect();
+    let frames = allowed.iter().map(|p| (p.frame, p.offset, p.volume)).collect();
+    let mut in_block = Vec::new();
+    let mut deposit = Vec::new();
+    let mut i = 0;
+    while i < allowed.len() {
+        let b = grid.block(allowed[i].step);
+        let j = i + allowed[i..].iter().take_while(|p| grid.block(p.step) == b).count();
+        let p = allowed[(i + j - 1) / 2];
+        let volume: f32 = allowed[i..j].iter().map(|p| p.volume).sum();
+        let columns: Vec<Vec<(u32, f64)>> = (0..grid.cells)
+            .map(|c| {
+                let mut frame = p.frame;
+                frame.origin += frame.across2 * (grid.offset(c) - p.offset);
+                deposit.clear();
+                coarse.predict(surface, &frame, volume, n.range_m, &mut deposit);
+                counted_deposit(&index, &deposit).collect()
+            })
+            .collect();
+        problem.push_step(b, columns);
+        in_block.push(i..j);
+        i = j;
+    }
+    let probed = probe.0.iter().map(|p| p.step).collect();
+    (!steps.is_empty()).then(|| GantrySearch {
+        problem,
+        valve,
+        grid,
+        steps,
+        in_block,
+        probed,
+        frames,
+        surface: world.resource::<MannequinSurface>().0.clone(),
+        model: model.clone(),
+        range: n.range_m,
+        index,
+        is_target,
+        dose: pattern.dose as f64,
+    })
+}
+
+impl GantrySearch {
+    /// A schedule's gantry path (a mode's, as it ran) on the grid: the nearest cell per block,
+    /// followed at one cell a block; and its valve on the problem's steps.
+    #[must_use]
+    pub fn start_of(&self, schedule: &HindsightSchedule) -> (Vec<usize>, Vec<bool>) {
+        let mut wanted = vec![self.grid.centre; self.problem.blocks()];
+        for &(step, offset) in &schedule.gantry {
+            if let Some(w) = wanted.get_mut(self.grid.block(step)) {
+                *w = self.grid.cell_of(offset);
+            }
+        }
+        // A block open when most of its steps are.
+        let open = self
+            .in_block
+            .iter()
+            .map(|r| {
+                2 * self.steps[r.clone()].iter().filter(|&&s| schedule.is_open(s)).count() > r.len()
+            })
+            .collect();
+        (self.problem.follow(&wanted), open)
+    }
+
+    /// The path the core's limits make of `schedule`'s set-points (as
+    /// `holospray::systems::apply_limits` moves the gantry, from centre), at every probed step.
+    #[must_use]
+    pub fn path_of(&self, schedule: &HindsightSchedule) -> Vec<(u64, f32)> {
+        let (half, step) = (self.grid.half, self.grid.per_step);
+        let mut at = 0.0f32;
+        self.probed
+            .iter()
+            .map(|&s| {
+                let goal = schedule.setpoint(s).clamp(-half, half);
+                at = (at + (goal - at).clamp(-step, step)).clamp(-half, half);
+                (s, at)
+            })
+            .collect()
+    }
+
+    /// `schedule`'s set-points with the valve searched again on the path they make
+    /// ([`Self::path_of`]), from the spray model's deposits there ([`ValveProblem::solve`], from
+    /// the schedule's own valve too): the valve for the exact path rather than for the grid's
+    /// cells. Returns it with the search's predicted MSE.
+    #[must_use]
+    pub fn exact(&self, schedule: &HindsightSchedule) -> (HindsightSchedule, f64) {
+        let path = self.path_of(schedule);
+        let mut problem =
+            ValveProblem::new(vec![0.0; self.is_target.len()], &self.is_target, self.dose);
+        let mut deposit = Vec::new();
+        let mut at = path.iter().peekable();
+        for (k, (&s, &(frame, probed_at, volume))) in
+            self.steps.iter().zip(&self.frames).enumerate()
+        {
+            let offset = loop {
+                match at.next() {
+                    Some(&(k, o)) if k == s => break o,
+                    Some(_) => continue,
+                    None => break probed_at,
+                }
+            };
+            if offset == probed_at {
+                problem.push_step(self.valve.column(k).iter().copied());
+                continue;
+            }
+            let mut frame = frame;
+            frame.origin += frame.across2 * (offset - probed_at);
+            deposit.clear();
+            self.model.predict(&self.surface, &frame, volume, self.range, &mut deposit);
+            problem.push_step(counted_deposit(&self.index, &deposit));
+        }
+        let init: Vec<bool> = self.steps.iter().map(|&s| schedule.is_open(s)).collect();
+        let found = problem.solve_with(&init, EXACT_PASSES);
+        let open =
+            self.steps.iter().zip(&found.open).filter(|(_, o)| **o).map(|(s, _)| *s).collect();
+        (HindsightSchedule { open, gantry: schedule.gantry.clone() }, found.objective)
+    }
+
+    /// A plan as a schedule: every probed step's set-point the offset of its block's cell (the
+    /// core's limits take the gantry there at its top speed), the valve open on the plan's
+    /// open steps.
+    #[must_use]
+    pub fn schedule(&self, plan: &GantryPlan) -> HindsightSchedule {
+        let open =
+            self.steps.iter().zip(&plan.open).filter(|(_, o)| **o).map(|(s, _)| *s).collect();
+        let gantry = self
+            .probed
+            .iter()
+            .map(|&s| {
+                let b = self.grid.block(s).min(plan.cells.len().saturating_sub(1));
+                (s, plan.cells.get(b).map_or(0.0, |&c| self.grid.offset(c)))
+            })
+            .collect();
+        HindsightSchedule { open, gantry }
+    }
 }
 
 /// A mode's valve and gantry as they ran, after the core's limits ([`ValveLogPlugin`]), as a
@@ -202,7 +478,8 @@ fn hindsight_valve(
 }
 
 /// The **hindsight-gantry** mode (not causal): the valve and the gantry follow a
-/// [`HindsightSchedule`] (the best known for auto's freedom on this motion).
+/// [`HindsightSchedule`] (the gantry search's, or any schedule known to score better on this
+/// motion).
 pub struct HindsightGantryPlugin;
 
 impl HindsightGantryPlugin {
