@@ -16,6 +16,7 @@ pub mod modes;
 pub mod out_dir;
 pub mod output;
 pub mod placement;
+mod pool;
 pub mod report;
 pub mod session;
 pub mod shard;

@@ -32,8 +32,7 @@ use holospray_assist::hindsight_mode::{
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 /// Changes the plugin group of every trial and replay (a third-party mode's plugin added).
 pub type Edit = dyn Fn(PluginGroupBuilder) -> PluginGroupBuilder + Sync;
@@ -92,8 +91,10 @@ pub struct BenchRow {
     /// Liquid the valve let out, mL.
     pub liquid_ml: f64,
     pub duration_s: f64,
-    /// A ceiling's row: whose valve schedule it is, `search` (the hindsight optimiser's) or the
-    /// causal mode whose own schedule scored better in the particles; empty for other modes.
+    /// A ceiling's row: whose schedule it is — `search` (hindsight-valve's search),
+    /// `hindsight-valve (…)` (that row's schedule, in hindsight-gantry's row), `gantry search`,
+    /// or the causal mode whose own schedule scored better in the particles; empty for other
+    /// modes.
     pub schedule_from: String,
 }
 
@@ -114,7 +115,7 @@ impl BenchRow {
 }
 
 /// The modes a benchmark runs: every mode registered in the trial's app with `edit` applied,
-/// and the ceilings (`hindsight-valve`), in registration order.
+/// and the ceilings (`hindsight-valve`, `hindsight-gantry`), in registration order.
 pub fn bench_modes(config: &Config, edit: &Edit) -> Result<Vec<AssistModeInfo>, String> {
     let scene = load_scene(config).map_err(|e| e.to_string())?;
     let app = TrialSetup::new(config, &scene, crate::Source::participant(0))
@@ -286,57 +287,20 @@ pub fn run_bench(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<(Vec<AssistModeInfo>, Vec<BenchRow>, bool), String> {
     let modes = bench_modes(base, edit)?;
-    let mut scenes = Vec::new();
-    for pattern in BUILTIN_PATTERNS {
-        let mut c = base.clone();
-        c.target.pattern = pattern.into();
-        scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
-    }
+    let scenes = crate::pool::pattern_scenes(base)?;
     let items = plan.items();
-    let next = AtomicUsize::new(0);
-    let finished = AtomicUsize::new(0);
-    let running = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<Vec<BenchRow>, String>>>> =
-        Mutex::new(vec![None; items.len()]);
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|| {
-                while !crate::INTERRUPTED.load(Ordering::SeqCst) {
-                    running.fetch_add(1, Ordering::SeqCst);
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(item) = items.get(i) else {
-                        running.fetch_sub(1, Ordering::SeqCst);
-                        break;
-                    };
-                    let r = run_item(
-                        base,
-                        &scenes[item.pattern],
-                        item,
-                        plan.participants,
-                        &modes,
-                        edit,
-                        work,
-                    );
-                    results.lock().expect("results lock")[i] = Some(r);
-                    finished.fetch_add(1, Ordering::SeqCst);
-                    running.fetch_sub(1, Ordering::SeqCst);
-                }
-            });
-        }
-        loop {
-            let d = finished.load(Ordering::SeqCst);
-            progress(d, items.len());
-            let stopped =
-                crate::INTERRUPTED.load(Ordering::SeqCst) && running.load(Ordering::SeqCst) == 0;
-            if d >= items.len() || stopped {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(200));
-        }
-    });
+    let results = crate::pool::run_jobs(
+        items.len(),
+        threads,
+        |i| {
+            let item = &items[i];
+            run_item(base, &scenes[item.pattern], item, plan.participants, &modes, edit, work)
+        },
+        |d| progress(d, items.len()),
+    );
     let mut rows = Vec::new();
     let mut complete = true;
-    for r in results.into_inner().expect("results") {
+    for r in results {
         match r {
             Some(Ok(r)) => rows.extend(r),
             Some(Err(e)) => return Err(e),

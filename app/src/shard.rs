@@ -56,6 +56,62 @@ impl std::fmt::Display for Shard {
     }
 }
 
+/// Which of the N shards a merge has been given: each K once (1 ≤ K ≤ N), and all of them by
+/// [`Cover::finish`].
+#[derive(Debug)]
+pub struct Cover<'a> {
+    n: u32,
+    seen: Vec<Option<&'a Path>>,
+    /// The state file a shard's folder holds and the command that writes it, for the messages.
+    state_file: &'static str,
+    command: &'static str,
+}
+
+impl<'a> Cover<'a> {
+    /// None of `n` shards yet.
+    #[must_use]
+    pub fn new(n: u32, state_file: &'static str, command: &'static str) -> Self {
+        Self { n, seen: vec![None; n as usize], state_file, command }
+    }
+
+    /// `dir` holds `shard` (as its state file says), of these N.
+    pub fn add(&mut self, dir: &'a Path, shard: Shard) -> Result<(), String> {
+        if shard.k == 0 || shard.k > shard.n || shard.n != self.n {
+            return Err(format!(
+                "{}: its {} says shard {shard}, which is no shard of {} (K/N with 1 ≤ K ≤ N): \
+                 run the shard again with `{} --shard K/{}`",
+                dir.display(),
+                self.state_file,
+                self.n,
+                self.command,
+                self.n
+            ));
+        }
+        if let Some(other) = self.seen[shard.k as usize - 1].replace(dir) {
+            return Err(format!(
+                "{} and {} are both shard {shard}: give each shard once",
+                other.display(),
+                dir.display()
+            ));
+        }
+        Ok(())
+    }
+
+    /// Every shard was given.
+    pub fn finish(self) -> Result<(), String> {
+        let n = self.n;
+        let missing: Vec<String> = (1..=n)
+            .filter(|k| self.seen[*k as usize - 1].is_none())
+            .map(|k| format!("{k}/{n}"))
+            .collect();
+        if missing.is_empty() {
+            Ok(())
+        } else {
+            Err(format!("shard {} missing: give all {n} shards' folders", missing.join(", ")))
+        }
+    }
+}
+
 /// One shard's folder, read.
 #[derive(Debug)]
 pub struct ShardDir {
@@ -89,17 +145,10 @@ pub fn merge(shards: &[ShardDir]) -> Result<StudyState, String> {
     let first = shards.first().ok_or("give the shards' folders to merge")?;
     let n = first.state.shard.map_or(0, |s| s.n);
     let config = |s: &StudyState| serde_json::to_string(&s.config).unwrap_or_default();
-    let mut seen = vec![None::<&Path>; n as usize];
+    let mut cover = Cover::new(n, "study.json", "holospray study");
     for s in shards {
         let st = &s.state;
         let shard = st.shard.ok_or("a shard without its K/N")?;
-        if shard.k == 0 || shard.k > shard.n {
-            return Err(format!(
-                "{}: its study.json says shard {shard}, which is no shard (K/N with 1 ≤ K ≤ N): \
-                 run the shard again with `holospray study --shard K/N`",
-                s.dir.display()
-            ));
-        }
         let same = st.participants == first.state.participants
             && st.seed == first.state.seed
             && st.record == first.state.record
@@ -113,19 +162,9 @@ pub fn merge(shards: &[ShardDir]) -> Result<StudyState, String> {
                 s.dir.display()
             ));
         }
-        if let Some(other) = seen[shard.k as usize - 1].replace(&s.dir) {
-            return Err(format!(
-                "{} and {} are both shard {shard}: give each shard once",
-                other.display(),
-                s.dir.display()
-            ));
-        }
+        cover.add(&s.dir, shard)?;
     }
-    let missing: Vec<String> =
-        (1..=n).filter(|k| seen[*k as usize - 1].is_none()).map(|k| format!("{k}/{n}")).collect();
-    if !missing.is_empty() {
-        return Err(format!("shard {} missing: give all {n} shards' folders", missing.join(", ")));
-    }
+    cover.finish()?;
     let specs =
         crate::study::plan(first.state.participants, first.state.seed, &crate::study::MODES);
     let mut trials = vec![None; specs.len()];

@@ -6,7 +6,7 @@
 //! seed gives the same files.
 
 pub use crate::shard::Shard;
-use crate::{Actuator, Mover, Scene, SimHeadset, Source, TrialSetup, load_scene, run_to_end};
+use crate::{Actuator, Mover, Scene, SimHeadset, Source, TrialSetup, run_to_end};
 use holospray::components::{Metric, StopReason};
 use holospray::config::Config;
 use holospray::domain::figure::{BoxChart, Boxes, PALETTE};
@@ -14,8 +14,7 @@ use holospray::domain::mask::BUILTIN_PATTERNS;
 use holospray::domain::tlx::{self, Subscale, TlxScore};
 use holospray_rerun::RerunSink;
 use holospray_sim::participant::Traits;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
 /// The modes compared, in the order of the square's first row.
 pub const MODES: [&str; 3] = ["manual", "semi_auto", "auto"];
@@ -253,55 +252,28 @@ pub fn resume_study(
             specs.len()
         ));
     }
-    let mut scenes = Vec::new();
-    for pattern in BUILTIN_PATTERNS {
-        let mut c = base.clone();
-        c.target.pattern = pattern.into();
-        scenes.push(load_scene(&c).map_err(|e| e.to_string())?);
-    }
+    let scenes = crate::pool::pattern_scenes(base)?;
     let mine = |i: usize| share.is_none_or(|s| s.owns(specs[i].participant));
     let todo: Vec<usize> = (0..specs.len()).filter(|&i| done[i].is_none() && mine(i)).collect();
-    let next = AtomicUsize::new(0);
-    let finished = AtomicUsize::new(0);
-    let running = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<TrialRow, String>>>> =
-        Mutex::new(done.into_iter().map(|d| d.map(Ok)).collect());
     let total = (0..specs.len()).filter(|&i| mine(i)).count();
     let already = total - todo.len();
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|| {
-                loop {
-                    if crate::INTERRUPTED.load(Ordering::SeqCst) {
-                        break;
-                    }
-                    running.fetch_add(1, Ordering::SeqCst);
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(&i) = todo.get(k) else {
-                        running.fetch_sub(1, Ordering::SeqCst);
-                        break;
-                    };
-                    let spec = &specs[i];
-                    let scene = &scenes[spec.round as usize - 1];
-                    let row = run_trial(base, scene, spec, seed, record_dir, rerun);
-                    results.lock().expect("results lock")[i] = Some(row);
-                    finished.fetch_add(1, Ordering::SeqCst);
-                    running.fetch_sub(1, Ordering::SeqCst);
-                }
-            });
+    let ran = crate::pool::run_jobs(
+        todo.len(),
+        threads,
+        |k| {
+            let spec = &specs[todo[k]];
+            run_trial(base, &scenes[spec.round as usize - 1], spec, seed, record_dir, rerun)
+        },
+        |d| progress(already + d, total),
+    );
+    let mut results: Vec<Option<Result<TrialRow, String>>> =
+        done.into_iter().map(|d| d.map(Ok)).collect();
+    for (&i, r) in todo.iter().zip(ran) {
+        if r.is_some() {
+            results[i] = r;
         }
-        loop {
-            let d = already + finished.load(Ordering::SeqCst);
-            progress(d, total);
-            let stopped =
-                crate::INTERRUPTED.load(Ordering::SeqCst) && running.load(Ordering::SeqCst) == 0;
-            if d >= total || stopped {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(200));
-        }
-    });
-    results.into_inner().expect("results").into_iter().map(|r| r.transpose()).collect()
+    }
+    results.into_iter().map(|r| r.transpose()).collect()
 }
 
 /// What `study` keeps in `DIR/study.json`: the study's parameters and configuration, and every

@@ -164,3 +164,17 @@ fn a_small_study_runs_and_the_same_seed_gives_the_same_trials_csv() {
     assert!(trials_csv(&cut, &none).lines().nth(1).unwrap().contains(",interrupted,"));
     assert_ne!(summary_csv(&cut), summary_csv(&a));
 }
+
+#[test]
+fn a_merge_takes_each_shard_once_and_wants_them_all() {
+    // What `study merge` and `modes merge` check of the shards given, K/N as a state file says.
+    use holospray_app::shard::Cover;
+    use std::path::Path;
+    let (a, b) = (Path::new("a"), Path::new("b"));
+    let mut cover = Cover::new(2, "bench.json", "holospray modes");
+    assert!(cover.add(a, Shard { k: 0, n: 2 }).unwrap_err().contains("which is no shard"));
+    assert!(cover.add(a, Shard { k: 3, n: 2 }).unwrap_err().contains("which is no shard"));
+    cover.add(a, Shard { k: 1, n: 2 }).unwrap();
+    assert!(cover.add(b, Shard { k: 1, n: 2 }).unwrap_err().contains("both shard 1/2"));
+    assert!(cover.finish().unwrap_err().contains("shard 2/2 missing"));
+}

@@ -1,6 +1,6 @@
 //! The commands, one file each: its options (`…Args`, a clap `Args`) and its `run`. What two
-//! commands share — the links' set-up, the trial's summary, the output folder's claim — is
-//! written once, here.
+//! commands share — the links' set-up, the trial's summary, the output folder's claim, the
+//! options of a merge of shards — is written once, here.
 
 pub mod analyse;
 pub mod calibrate;
@@ -22,6 +22,20 @@ pub(crate) use crate::{
 };
 pub(crate) use holospray::config::Config;
 pub(crate) use std::path::PathBuf;
+
+/// The options of `holospray study merge` and `holospray modes merge`.
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// The shards' folders (each shard once, in any order).
+    #[arg(required = true, value_name = "DIR")]
+    pub shards: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Replace the results an earlier run left in the output folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
 
 /// Why a command did not do all it was asked; `main` prints it after `holospray: error:` and
 /// exits with [`CommandError::exit_code`]. Every message says what is wrong and what to do.

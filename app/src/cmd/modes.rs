@@ -47,20 +47,6 @@ pub enum ModesCommand {
     Merge(MergeArgs),
 }
 
-/// The options of `holospray modes merge`.
-#[derive(clap::Args, Debug)]
-pub struct MergeArgs {
-    /// The shards' folders (each shard once, in any order).
-    #[arg(required = true, value_name = "DIR")]
-    pub shards: Vec<PathBuf>,
-    /// Output directory.
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
-    /// Replace the results an earlier run left in the output folder.
-    #[arg(long)]
-    pub overwrite: bool,
-}
-
 /// Study seeds, in order.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Seeds(pub Vec<u64>);
@@ -253,7 +239,7 @@ fn run_merge(args: MergeArgs) -> CommandResult {
         )
         .into());
     };
-    let mut seen = vec![false; n as usize];
+    let mut cover = crate::shard::Cover::new(n, "bench.json", "holospray modes");
     for (dir, s) in &read {
         let same = s.plan.seeds == first.plan.seeds
             && s.plan.participants == first.plan.participants
@@ -269,9 +255,7 @@ fn run_merge(args: MergeArgs) -> CommandResult {
             )
             .into());
         };
-        if std::mem::replace(&mut seen[sh.k as usize - 1], true) {
-            return Err(format!("shard {sh} is given twice ({})", dir.display()).into());
-        }
+        cover.add(dir, sh)?;
         if !s.complete {
             return Err(format!(
                 "{} is an interrupted shard (bench.json: complete false): run it again first",
@@ -280,9 +264,7 @@ fn run_merge(args: MergeArgs) -> CommandResult {
             .into());
         }
     }
-    if let Some(k) = seen.iter().position(|s| !s) {
-        return Err(format!("shard {}/{n} is missing", k + 1).into());
-    }
+    cover.finish()?;
     let plan = BenchPlan { shard: None, ..first.plan.clone() };
     // Rows in the unsharded run's order: by item (seed, participant, pattern), then by mode.
     let items = plan.items();

@@ -57,20 +57,6 @@ pub enum StudyCommand {
     Merge(MergeArgs),
 }
 
-/// The options of `holospray study merge`.
-#[derive(clap::Args, Debug)]
-pub struct MergeArgs {
-    /// The shards' folders (each shard once, in any order).
-    #[arg(required = true, value_name = "DIR")]
-    pub shards: Vec<PathBuf>,
-    /// Output directory.
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
-    /// Replace the results an earlier run left in the output folder.
-    #[arg(long)]
-    pub overwrite: bool,
-}
-
 /// Runs the command.
 pub fn run(args: StudyArgs) -> CommandResult {
     let StudyArgs {

@@ -343,7 +343,7 @@ impl GantrySearch {
         let mut problem =
             ValveProblem::new(vec![0.0; self.is_target.len()], &self.is_target, self.dose);
         let mut deposit = Vec::new();
-        let mut at = path.iter().peekable();
+        let mut at = path.iter();
         for (k, (&s, &(frame, probed_at, volume))) in
             self.steps.iter().zip(&self.frames).enumerate()
         {
