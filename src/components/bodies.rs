@@ -76,6 +76,10 @@ pub fn seconds_from_ns(ns: i64) -> f64 {
 pub struct Tracking {
     /// Simulation time of the newest sample used, if any.
     pub last_sample_t: Option<f64>,
+    /// Simulation time the body's [`Pose`] is from: the step's when it was interpolated
+    /// between samples around it, the newest sample's when that is held (a live source's usual
+    /// case); none before the first sample.
+    pub pose_t: Option<f64>,
     /// No sample for longer than the configured gap: the pose is held, and the valve of a stale
     /// robot stays shut.
     pub stale: bool,

@@ -198,6 +198,15 @@ impl WallAnchor {
     }
 }
 
+impl WallAnchor {
+    /// A time on the simulation clock on the process's wall clock ([`wall_seconds`]): the
+    /// inverse of [`Self::sim_time_of_wall`] (before any step, none).
+    #[must_use]
+    pub fn wall_of_sim(&self, t_sim: f64) -> Option<f64> {
+        Some(wall_seconds(self.current?) + t_sim)
+    }
+}
+
 /// The instant of simulation time 0, if simulation time `t` is at `now`.
 fn zero_of(now: Instant, t: f64) -> Option<Instant> {
     Duration::try_from_secs_f64(t).ok().and_then(|d| now.checked_sub(d))

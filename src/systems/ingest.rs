@@ -101,13 +101,15 @@ pub fn apply_pose_samples(
         }
         if let Some(first) = inbox.samples.front().copied() {
             let t0 = first.t_source - offset;
-            let new_pose = match inbox.samples.get(1) {
+            let (new_pose, pose_t) = match inbox.samples.get(1) {
                 Some(next) if t0 <= t => {
                     let t1 = next.t_source - offset;
-                    interpolate_pose(&first.pose, &next.pose, ((t - t0) / (t1 - t0)) as f32)
+                    let s = ((t - t0) / (t1 - t0)) as f32;
+                    (interpolate_pose(&first.pose, &next.pose, s), t)
                 }
-                _ => first.pose,
+                _ => (first.pose, t0),
             };
+            tracking.pose_t = Some(pose_t);
             let newest = inbox.samples.iter().map(|s| s.t_source - offset).filter(|&s| s <= t);
             let newest = newest.fold(f64::NEG_INFINITY, f64::max);
             if newest.is_finite() {

@@ -30,7 +30,7 @@ pub mod transport;
 use bevy::prelude::*;
 use holospray::components::*;
 use holospray::domain::dose_texture::{CellRect, DoseTexture};
-use protocol::{ServerMessage, WirePose};
+use protocol::{ServerMessage, WireBody, WirePose};
 use server::{Server, ServerConfig};
 use std::sync::Arc;
 use transport::{Event, Outgoing, Transport};
@@ -89,6 +89,8 @@ pub struct HeadsetLink {
     pub observer_poses: u64,
     /// The primary's last pose: its time (client clock) and value.
     pub last_pose: Option<(f64, WirePose)>,
+    /// What the primary's page last said it entered (or why it cannot).
+    pub session: Option<protocol::SessionReport>,
     texture: Option<DoseTexture>,
     mesh: Option<Arc<[u8]>>,
     last_pose_t: f64,
@@ -113,6 +115,7 @@ impl HeadsetLink {
             "poses_from_observers": self.observer_poses,
             "last_pose": self.last_pose.map(|(t, p)| serde_json::json!({"t": t, "p": p.p, "q": p.q})),
             "bytes_sent": self.transport.bytes_sent(),
+            "session": self.session,
             "log": self.log.iter().map(|(t, s)| serde_json::json!({"t": t, "event": s})).collect::<Vec<_>>(),
         })
     }
@@ -173,6 +176,7 @@ impl Plugin for HeadsetLinkPlugin {
             poses_in: 0,
             observer_poses: 0,
             last_pose: None,
+            session: None,
             texture: None,
             mesh: None,
             last_pose_t: f64::NEG_INFINITY,
@@ -281,6 +285,13 @@ pub fn receive(
                 link.transport.send(&Outgoing::Text(welcome.to_json().into()), Some(client));
                 send_all(&link, client);
             }
+            Event::Session { client, report } => {
+                let role = if link.primary == Some(client) { "" } else { " (an observer)" };
+                link.log.push((t, format!("headset client {client}{role}: {report}")));
+                if link.primary == Some(client) {
+                    link.session = Some(report);
+                }
+            }
             Event::Refresh { client } => {
                 link.prepare(&surface, &pattern, &doses);
                 send_texture(&link, Some(client));
@@ -346,10 +357,62 @@ pub struct Outbound<'w, 's> {
     mannequin: Query<'w, 's, &'static Pose, With<Mannequin>>,
     robot: Query<'w, 's, &'static Pose, With<Robot>>,
     nozzle: Query<'w, 's, &'static NozzlePose>,
+    motions: Query<
+        'w,
+        's,
+        (&'static PoseHistory, &'static Tracking, Has<Mannequin>),
+        Or<(With<Mannequin>, With<Robot>)>,
+    >,
+}
+
+/// A tracked body's motion: when its pose is from and its velocities.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    /// Simulation time the pose is from.
+    pub t: f64,
+    /// Linear velocity, m/s, and angular velocity (axis × rate), rad/s, in the mocap frame.
+    pub v: Vec3,
+    pub w: Vec3,
+}
+
+/// The window over which a body's velocities are taken from its step poses, seconds.
+pub const VELOCITY_WINDOW_S: f64 = 0.05;
+
+/// A body's velocities from its step history: the newest pose against the newest one at least
+/// [`VELOCITY_WINDOW_S`] older (or the oldest kept),
+/// `v = (p₁ − p₀)/Δt`, `w = axis·angle(q₁ q₀⁻¹)/Δt`. Zero for a stale body or one with too
+/// little history (a client then draws it where it was).
+#[must_use]
+pub fn motion(history: &PoseHistory, tracking: &Tracking) -> Option<Motion> {
+    let t = tracking.pose_t?;
+    let still = Motion { t, v: Vec3::ZERO, w: Vec3::ZERO };
+    let Some(&(t1, p1)) = history.poses.back() else { return Some(still) };
+    if tracking.stale {
+        return Some(still);
+    }
+    let (t0, p0) = history
+        .poses
+        .iter()
+        .rev()
+        .find(|(t0, _)| t1 - t0 >= VELOCITY_WINDOW_S - 1e-9)
+        .or(history.poses.front())
+        .copied()
+        .unwrap_or((t1, p1));
+    let dt = (t1 - t0) as f32;
+    if dt <= 0.0 {
+        return Some(still);
+    }
+    let v = Vec3::from(p1.translation - p0.translation) / dt;
+    let (axis, angle) = (p1.rotation * p0.rotation.inverse()).to_axis_angle();
+    // The shorter way round: a rotation by more than π is one by less, the other way.
+    let angle = if angle > std::f32::consts::PI { angle - std::f32::consts::TAU } else { angle };
+    Some(Motion { t, v, w: axis * (angle / dt) })
 }
 
 /// The mannequin's, the robot's and the nozzle's poses, and the placement check's target.
+/// `motions`: the mannequin's, the robot's and the nozzle's motions, in the same frame.
 pub struct ScenePoses {
+    pub motions: [Option<Motion>; 3],
     pub mannequin: Option<Isometry3d>,
     pub robot: Option<Isometry3d>,
     pub nozzle: Option<Isometry3d>,
@@ -367,10 +430,30 @@ impl Outbound<'_, '_> {
     /// registration, in the mocap frame.
     pub fn poses(&self) -> ScenePoses {
         let to_headset = self.t_ho().map(|x| x.inverse()).unwrap_or(Isometry3d::IDENTITY);
+        let (mut of_mannequin, mut of_robot) = (None, None);
+        for (history, tracking, is_mannequin) in &self.motions {
+            let m = motion(history, tracking).map(|m| Motion {
+                v: to_headset.rotation * m.v,
+                w: to_headset.rotation * m.w,
+                ..m
+            });
+            *(if is_mannequin { &mut of_mannequin } else { &mut of_robot }) = m;
+        }
+        let robot = self.robot.iter().next().map(|p| to_headset * p.0);
+        let nozzle = self.nozzle.iter().next().map(|p| to_headset * p.current);
+        // The nozzle moves with the robot (its gantry's own motion is not carried):
+        // v_n = v_r + w_r × (p_n − p_r).
+        let of_nozzle = match (of_robot, robot, nozzle) {
+            (Some(m), Some(r), Some(n)) => {
+                Some(Motion { v: m.v + m.w.cross(Vec3::from(n.translation - r.translation)), ..m })
+            }
+            _ => None,
+        };
         ScenePoses {
+            motions: [of_mannequin, of_robot, of_nozzle],
             mannequin: self.mannequin.iter().next().map(|p| to_headset * p.0),
-            robot: self.robot.iter().next().map(|p| to_headset * p.0),
-            nozzle: self.nozzle.iter().next().map(|p| to_headset * p.current),
+            robot,
+            nozzle,
             target: self.hologram.as_ref().and_then(|h| {
                 h.shown.map(|s| (ShownTarget { pose: to_headset * s.pose, ..s }, h.size))
             }),
@@ -378,9 +461,22 @@ impl Outbound<'_, '_> {
     }
 }
 
+/// A body as sent: its pose, and its motion with the time on the wall clock the server's
+/// `clock` answers with.
+fn body(pose: &Isometry3d, motion: Option<Motion>, wall: &WallClock) -> WireBody {
+    let WirePose { p, q } = wire(pose);
+    let t = motion.and_then(|m| wall.0.wall_of_sim(m.t));
+    let (v, w) = match motion {
+        Some(m) if t.is_some() => (Some(m.v.to_array()), Some(m.w.to_array())),
+        _ => (None, None),
+    };
+    WireBody { p, q, t, v, w }
+}
+
 /// The changed texels, the poses in the headset's frame, the status.
 pub fn transmit(
     clock: Res<TrialClock>,
+    wall: Res<WallClock>,
     mut link: ResMut<HeadsetLink>,
     scene: Outbound,
     state: Res<TrialState>,
@@ -421,9 +517,9 @@ pub fn transmit(
         let msg = ServerMessage::Poses {
             t,
             registered: t_ho.is_some(),
-            mannequin: poses.mannequin.as_ref().map(wire),
-            robot: poses.robot.as_ref().map(wire),
-            nozzle: poses.nozzle.as_ref().map(wire),
+            mannequin: poses.mannequin.as_ref().map(|p| body(p, poses.motions[0], &wall)),
+            robot: poses.robot.as_ref().map(|p| body(p, poses.motions[1], &wall)),
+            nozzle: poses.nozzle.as_ref().map(|p| body(p, poses.motions[2], &wall)),
             target: poses.target.map(|(s, size)| {
                 let WirePose { p, q } = wire(&s.pose);
                 protocol::WireTarget { p, q, size: size.to_array(), number: s.number, of: s.of }
@@ -449,6 +545,41 @@ pub fn transmit(
 
 #[cfg(test)]
 mod tests {
+    use bevy::prelude::*;
+    use holospray::components::{PoseHistory, Tracking};
+
+    #[test]
+    fn a_bodys_velocities_come_from_its_step_poses_over_the_window() {
+        // 0.4 m/s along x and 2 rad/s about y, stepped at 120 Hz for 0.2 s.
+        let mut history = PoseHistory::default();
+        for k in 0..=24 {
+            let t = k as f64 / 120.0;
+            let pose = Isometry3d {
+                translation: Vec3::new(0.4 * t as f32, 1.0, 0.0).into(),
+                rotation: Quat::from_rotation_y(2.0 * t as f32),
+            };
+            history.poses.push_back((t, pose));
+        }
+        let tracking = Tracking { pose_t: Some(0.19), ..Default::default() };
+        let m = super::motion(&history, &tracking).unwrap();
+        assert_eq!(m.t, 0.19, "the time the pose is from, not the step's");
+        assert!((m.v - Vec3::new(0.4, 0.0, 0.0)).length() < 1e-4, "{:?}", m.v);
+        assert!((m.w - Vec3::new(0.0, 2.0, 0.0)).length() < 1e-3, "{:?}", m.w);
+        // A turn the other way is a negative rate, not one near 2π/Δt.
+        let mut back = PoseHistory::default();
+        for k in 0..=12 {
+            let t = k as f64 / 120.0;
+            let pose = Isometry3d { rotation: Quat::from_rotation_z(-3.0 * t as f32), ..default() };
+            back.poses.push_back((t, pose));
+        }
+        let m = super::motion(&back, &tracking).unwrap();
+        assert!((m.w - Vec3::new(0.0, 0.0, -3.0)).length() < 1e-3, "{:?}", m.w);
+        // A stale body is sent still; one never sampled has no motion at all.
+        let stale = Tracking { stale: true, ..tracking };
+        assert_eq!(super::motion(&history, &stale).unwrap().v, Vec3::ZERO);
+        assert_eq!(super::motion(&history, &Tracking::default()), None);
+    }
+
     #[test]
     fn the_pairing_url_makes_a_qr_code_and_tokens_differ() {
         let url = "http://192.168.1.20:8090/#token=0123456789ab";

@@ -10,10 +10,13 @@
 //! | client | `hello {version, token}` | text, first; a wrong token closes the connection |
 //! | client | `pose {t, p: [x,y,z], q: [x,y,z,w]}` | text: the viewer's pose in the headset's own frame, `t` on the client's clock (s) |
 //! | client | `refresh {}` | text: send the whole texture again (after a gap in `seq`) |
+//! | client | `clock {id, t}` | text: a clock probe, `t` on the client's clock (s); answered at once by the connection's thread |
+//! | client | `session {mode, blend, space, features, note}` | text: what the page entered (`mode` `null` when it cannot enter; `note` says why not the others) |
 //! | server | `welcome {version, atlas: [w, h], session}` | text, after a good hello |
 //! | server | mesh | binary: `0x01`, u32 vertex count n, u32 index count m, n×3 f32 positions, n×2 f32 uvs, m u32 indices (mannequin frame, metres) |
 //! | server | texels | binary: `0x02`, u32 seq, u16 x, u16 y, u16 w, u16 h, w·h·3 bytes RGB (sRGB), row-major: the rectangle of the atlas that changed |
-//! | server | `poses {t, registered, mannequin, robot, nozzle, target}` | text: each `{p, q}` in the headset's frame (through `T_ho⁻¹`) once `registered`, in the mocap frame before; `target` (the placement check's hologram: `{p, q, size: [x,y,z], number, of}`, the box's edges in metres) only while a target is shown |
+//! | server | `clock {id, t, server}` | text: the probe's `id` and `t` back, with the server's clock (s) when it answered |
+//! | server | `poses {t, registered, mannequin, robot, nozzle, target}` | text: each body `{p, q, t, v, w}` in the headset's frame (through `T_ho⁻¹`) once `registered`, in the mocap frame before: `t` the time the pose is from on the server's clock (the one `clock` answers with), `v` its velocity (m/s) and `w` its angular velocity (rad/s), both in the same frame, for the client to carry the pose to its display time; `target` (the placement check's hologram: `{p, q, size: [x,y,z], number, of}`, the box's edges in metres) only while a target is shown |
 //! | server | `status {t, mode, phase, score, coverage, registered, prompt}` | text; `prompt`: what the wearer is asked to do now, when anything |
 //!
 //! All binary numbers little-endian. `seq` counts texel messages from 1 per connection; a
@@ -38,6 +41,76 @@ pub struct WirePose {
     pub q: [f32; 4],
 }
 
+/// A tracked body's pose as the server sends it: the pose, the time it is from on the
+/// server's clock, and its velocities (all in the frame of the pose), so that a client can
+/// carry it to its display time: `p(t') = p + v·(t' − t)`, `q(t') = exp(w·(t' − t)/2)·q`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WireBody {
+    pub p: [f32; 3],
+    pub q: [f32; 4],
+    /// When the pose is from, server clock (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// Linear velocity, m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub v: Option<[f32; 3]>,
+    /// Angular velocity, rad/s (the axis times the rate, in the pose's frame of reference).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub w: Option<[f32; 3]>,
+}
+
+impl WireBody {
+    /// The pose alone.
+    #[must_use]
+    pub fn pose(&self) -> WirePose {
+        WirePose { p: self.p, q: self.q }
+    }
+}
+
+/// What a page entered (or why it could not): the `session` message.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionReport {
+    /// `immersive-ar`, `immersive-vr`, or none (it cannot enter).
+    pub mode: Option<String>,
+    /// The session's `environmentBlendMode` (`alpha-blend`, `additive`, `opaque`).
+    #[serde(default)]
+    pub blend: Option<String>,
+    /// The reference space granted (`local-floor`, `local`).
+    #[serde(default)]
+    pub space: Option<String>,
+    /// The optional features the session has (of those the page asked for).
+    #[serde(default)]
+    pub features: Vec<String>,
+    /// Why not the others, in plain words.
+    #[serde(default)]
+    pub note: String,
+}
+
+impl std::fmt::Display for SessionReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.mode {
+            None => write!(f, "cannot enter: {}", self.note),
+            Some(mode) => {
+                write!(f, "entered {mode}")?;
+                if let Some(b) = &self.blend {
+                    write!(f, " ({b})")?;
+                }
+                if let Some(s) = &self.space {
+                    write!(f, " in {s}")?;
+                }
+                if !self.features.is_empty() {
+                    write!(f, ", with {}", self.features.join(", "))?;
+                }
+                if !self.note.is_empty() {
+                    write!(f, "; {}", self.note)?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
 /// The placement check's target hologram: the object's box at a pose.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WireTarget {
@@ -57,6 +130,8 @@ pub enum ClientMessage {
     Hello { version: u32, token: String },
     Pose { t: f64, p: [f32; 3], q: [f32; 4] },
     Refresh {},
+    Clock { id: u32, t: f64 },
+    Session(SessionReport),
 }
 
 /// Why a client's message was refused (the connection is closed with this as the reason).
@@ -66,6 +141,7 @@ pub enum Refusal {
     Binary,
     Malformed(String),
     NotFinite,
+    TooLong,
 }
 
 impl std::fmt::Display for Refusal {
@@ -77,6 +153,7 @@ impl std::fmt::Display for Refusal {
             Refusal::Binary => f.write_str("clients send text messages only"),
             Refusal::Malformed(e) => write!(f, "malformed or unknown message: {e}"),
             Refusal::NotFinite => f.write_str("a pose with a non-finite number"),
+            Refusal::TooLong => f.write_str("a session report with over-long texts"),
         }
     }
 }
@@ -93,17 +170,33 @@ pub fn parse_client(text: &str) -> Result<ClientMessage, Refusal> {
         s.truncate(80);
         Refusal::Malformed(s)
     })?;
-    if let ClientMessage::Pose { t, p, q } = &m {
-        let finite = t.is_finite() && p.iter().chain(q).all(|x| x.is_finite());
-        let norm = q.iter().map(|x| x * x).sum::<f32>().sqrt();
-        if !finite || !(0.5..2.0).contains(&norm) {
-            return Err(Refusal::NotFinite);
+    match &m {
+        ClientMessage::Pose { t, p, q } => {
+            let finite = t.is_finite() && p.iter().chain(q).all(|x| x.is_finite());
+            let norm = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+            if !finite || !(0.5..2.0).contains(&norm) {
+                return Err(Refusal::NotFinite);
+            }
         }
+        ClientMessage::Clock { t, .. } if !t.is_finite() => return Err(Refusal::NotFinite),
+        ClientMessage::Session(s) => {
+            let short = |x: &Option<String>| x.as_ref().is_none_or(|x| x.len() <= 32);
+            if !(short(&s.mode) && short(&s.blend) && short(&s.space))
+                || s.features.len() > 16
+                || s.features.iter().any(|f| f.len() > 32)
+                || s.note.len() > 512
+            {
+                return Err(Refusal::TooLong);
+            }
+        }
+        _ => {}
     }
     Ok(m)
 }
 
 /// What the server sends as text.
+// Made, serialised and dropped one at a time (a client keeps two): the size is no matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerMessage {
@@ -116,11 +209,11 @@ pub enum ServerMessage {
         t: f64,
         registered: bool,
         #[serde(skip_serializing_if = "Option::is_none")]
-        mannequin: Option<WirePose>,
+        mannequin: Option<WireBody>,
         #[serde(skip_serializing_if = "Option::is_none")]
-        robot: Option<WirePose>,
+        robot: Option<WireBody>,
         #[serde(skip_serializing_if = "Option::is_none")]
-        nozzle: Option<WirePose>,
+        nozzle: Option<WireBody>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         target: Option<WireTarget>,
     },
@@ -134,6 +227,12 @@ pub enum ServerMessage {
         /// What the wearer is asked to do now (`HeadsetPrompt`), when anything.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         prompt: Option<String>,
+    },
+    /// The answer to a client's `clock` probe: its `id` and `t`, and the server's clock.
+    Clock {
+        id: u32,
+        t: f64,
+        server: f64,
     },
 }
 
@@ -269,6 +368,7 @@ impl ClientView {
             }
             ServerMessage::Poses { .. } => self.poses = Some(m),
             ServerMessage::Status { .. } => self.status = Some(m),
+            ServerMessage::Clock { .. } => {}
         }
         Ok(())
     }
@@ -321,7 +421,7 @@ impl ClientView {
             "nozzle" => nozzle,
             _ => &None,
         };
-        p.map(|p| (p, *registered))
+        p.map(|p| (p.pose(), *registered))
     }
 }
 
@@ -359,6 +459,27 @@ mod tests {
         ] {
             assert!(matches!(parse_client(bad), Err(Refusal::Malformed(_))), "{bad}");
         }
+        let clock = parse_client(r#"{"type":"clock","id":7,"t":12.5}"#).unwrap();
+        assert_eq!(clock, ClientMessage::Clock { id: 7, t: 12.5 });
+        let session = parse_client(
+            r#"{"type":"session","mode":"immersive-vr","blend":"additive","space":"local",
+                "features":["anchors"],"note":"immersive-ar not offered"}"#,
+        )
+        .unwrap();
+        let ClientMessage::Session(s) = &session else { panic!("{session:?}") };
+        assert_eq!(
+            s.to_string(),
+            "entered immersive-vr (additive) in local, with anchors; immersive-ar not offered"
+        );
+        let cannot = parse_client(r#"{"type":"session","mode":null,"note":"no WebXR"}"#).unwrap();
+        let ClientMessage::Session(s) = &cannot else { panic!("{cannot:?}") };
+        assert_eq!(s.to_string(), "cannot enter: no WebXR");
+        let long = format!(r#"{{"type":"session","mode":null,"note":"{}"}}"#, "x".repeat(600));
+        assert_eq!(parse_client(&long), Err(Refusal::TooLong));
+        assert!(matches!(
+            parse_client(r#"{"type":"session","mode":null,"colour":1}"#),
+            Err(Refusal::Malformed(_))
+        ));
         let zero_q = r#"{"type":"pose","t":1,"p":[0,0,0],"q":[0,0,0,0]}"#;
         assert_eq!(parse_client(zero_q), Err(Refusal::NotFinite));
         let big = format!(r#"{{"type":"hello","version":1,"token":"{}"}}"#, "x".repeat(5000));
@@ -437,5 +558,16 @@ mod tests {
         .unwrap();
         assert_eq!(v.pose("nozzle").map(|(p, r)| (p.p, r)), Some(([1.0, 2.0, 3.0], true)));
         assert_eq!(v.pose("robot"), None);
+        // A body with its time and velocities; the clock answer is read and kept out of view.
+        v.text(
+            r#"{"type":"poses","t":2.0,"registered":false,
+                "robot":{"p":[0,0,0],"q":[0,0,0,1],"t":10.25,"v":[0.5,0,0],"w":[0,0,1]}}"#,
+        )
+        .unwrap();
+        let Some(ServerMessage::Poses { robot: Some(r), .. }) = &v.poses else { panic!() };
+        assert_eq!((r.t, r.v, r.w), (Some(10.25), Some([0.5, 0.0, 0.0]), Some([0.0, 0.0, 1.0])));
+        v.text(r#"{"type":"clock","id":3,"t":1.0,"server":5.0}"#).unwrap();
+        let answer = ServerMessage::Clock { id: 3, t: 1.0, server: 5.0 }.to_json();
+        assert_eq!(answer, r#"{"type":"clock","id":3,"t":1.0,"server":5.0}"#);
     }
 }

@@ -492,6 +492,17 @@ fn serve<S: Conn>(
                     arrived: std::time::Instant::now(),
                 }),
                 Ok(ClientMessage::Refresh {}) => shared.event(Event::Refresh { client: id }),
+                Ok(ClientMessage::Clock { id: probe, t }) => {
+                    // Answered here, not by the frame loop: the round trip is the network's.
+                    let server = holospray::domain::clock_sync::wall_seconds(Instant::now());
+                    let answer = protocol::ServerMessage::Clock { id: probe, t, server };
+                    if let Err(e) = ws.send(Message::text(answer.to_json())) {
+                        return format!("write failed: {e}");
+                    }
+                }
+                Ok(ClientMessage::Session(report)) => {
+                    shared.event(Event::Session { client: id, report })
+                }
                 Ok(ClientMessage::Hello { .. }) => {
                     close(ws, CloseCode::Policy, "hello twice");
                     return "hello twice".into();

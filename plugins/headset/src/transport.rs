@@ -32,6 +32,8 @@ pub enum Event {
     },
     /// The client asks for the whole texture (it saw a gap).
     Refresh { client: u32 },
+    /// The client says what session it entered, or why it cannot.
+    Session { client: u32, report: protocol::SessionReport },
     /// A connection ended (`reason`: why, for the log).
     Left { client: u32, reason: String },
 }

@@ -634,6 +634,16 @@ fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
                 ui.label(format!("{:.1} MB sent", link.transport.bytes_sent() as f64 / 1e6));
             });
         });
+        // What the page entered (mode, blend, reference space), or why it cannot.
+        if let Some(session) = &link.session {
+            let text = session.to_string();
+            let text = if session.mode.is_none() {
+                egui::RichText::new(text).color(egui::Color32::from_rgb(230, 120, 60))
+            } else {
+                egui::RichText::new(text)
+            };
+            ui.label(text);
+        }
         ui.separator();
     }
     if let Some(h) = world.get_resource::<holospray_headset::Hl2ssState>() {
