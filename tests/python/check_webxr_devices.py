@@ -84,7 +84,8 @@ def run_device(name, url, work, devtools):
         print(f"{name} ({device}): offered {offered}")
         if mode is None and blend is None:
             xr = chrome.wait("holospray.xr", 10, f"{name}: the page's report")
-            hud = chrome.eval("document.getElementById('status').textContent")
+            hud = chrome.wait("document.getElementById('status').textContent.includes('cannot')"
+                              " && document.getElementById('status').textContent", 5, "the HUD")
             shown = chrome.eval("getComputedStyle(document.getElementById('enter')).display")
             print(f"{name}: HUD '{hud}', button {shown}")
             assert xr["mode"] is None and "neither immersive-ar nor immersive-vr" in xr["note"], xr
