@@ -292,6 +292,8 @@ impl LabSession {
     fn show_prompt(&self, app: &mut App, step: &Step) {
         let text = holospray::domain::session::prompt(step, &self.session.plan);
         app.insert_resource(holospray::components::HeadsetPrompt(Some(text)));
+        let place = holospray::domain::session::trial_position(step, &self.session.plan);
+        app.insert_resource(holospray::components::SessionTrial(place));
     }
 
     /// The instruction screen of the current step's mode (`None` off an instruction step).

@@ -57,6 +57,11 @@ impl WallClock {
     }
 }
 
+/// A session's trial: its place among its participant's scored trials, `(number from 1, of)`
+/// (set by the session that runs it; none for a trial run on its own).
+#[derive(Resource, Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SessionTrial(pub Option<(usize, usize)>);
+
 /// Tracking lost: since when the robot or the mannequin has been stale, and whether the trial
 /// was paused for it (until the researcher resumes it).
 #[derive(Resource, Debug, Clone, Default, PartialEq)]

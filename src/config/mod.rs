@@ -33,6 +33,33 @@ pub struct Config {
     pub lab: LabConfig,
     /// The placement check of a calibration (seed §III-B, `holospray placement`).
     pub placement: PlacementConfig,
+    /// What the headset shows beside the dose colours.
+    pub view: ViewConfig,
+}
+
+/// What the headset shows the person beside the dose colours (the WebXR page and hl2ss). Each
+/// can be switched off, for a study that wants the seed's own view; the trial's files (its
+/// metrics and recording hold the configuration) say which were on. Nothing here changes what
+/// a trial computes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ViewConfig {
+    /// A short status line in view: calibrating, the trial and its mode, paused, tracking lost.
+    pub status: bool,
+    /// The aim point and the spray's predicted footprint on the surface (a ring), where the
+    /// nozzle will be in the middle of the next `aim_ahead_s`.
+    pub aim_ring: bool,
+    /// How far ahead the footprint looks, seconds (it is drawn for the nozzle's pose half of
+    /// this ahead, carried by its velocity).
+    pub aim_ahead_s: f64,
+    /// In auto mode: the gantry's planned offset beside its present one.
+    pub gantry_plan: bool,
+}
+
+impl Default for ViewConfig {
+    fn default() -> Self {
+        Self { status: true, aim_ring: true, aim_ahead_s: 0.2, gantry_plan: true }
+    }
 }
 
 /// The placement check: a tracked box put where its hologram is shown, at targets drawn in a

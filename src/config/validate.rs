@@ -36,6 +36,7 @@ impl Config {
         positive("mocap.max_gap_s", self.mocap.max_gap_s);
         positive("assist.horizon_s", self.assist.horizon_s as f64);
         positive("assist.plan_step_s", self.assist.plan_step_s as f64);
+        positive("view.aim_ahead_s", self.view.aim_ahead_s);
         let pl = &self.placement;
         positive("placement.hold_s", pl.hold_s);
         positive("placement.hold_mm", pl.hold_mm);

@@ -238,12 +238,7 @@ pub fn instruction(mode: &str, done_coverage: f64) -> String {
 /// What the person wearing the headset is asked to do at `step`, in a line.
 #[must_use]
 pub fn prompt(step: &Step, plan: &[PlannedTrial]) -> String {
-    let mode = |m: &str| match m {
-        "manual" => "manual".to_string(),
-        "semi_auto" => "semi-automatic".to_string(),
-        "auto" => "automatic".to_string(),
-        other => other.to_string(),
-    };
+    let mode = mode_name;
     match step {
         Step::Participant { .. } => "Welcome: the researcher is setting up.".into(),
         Step::Calibration { .. } => {
@@ -256,15 +251,102 @@ pub fn prompt(step: &Step, plan: &[PlannedTrial]) -> String {
             format!("Next: {}. Listen to the researcher.", mode(m))
         }
         Step::Practice { mode: m, .. } => format!("Practice, {}: not scored.", mode(m)),
-        Step::Trial { participant, plan: k } => {
-            let mine: Vec<usize> =
-                (0..plan.len()).filter(|&i| plan[i].participant == *participant).collect();
-            let n = mine.iter().position(|&i| i == *k).map_or(0, |p| p + 1);
+        Step::Trial { plan: k, .. } => {
+            let (n, of) = trial_position(step, plan).unwrap_or((0, 0));
             let m = plan.get(*k).map_or(String::new(), |t| mode(&t.mode));
-            format!("Trial {n} of {}, {m}.", mine.len())
+            format!("Trial {n} of {of}, {m}.")
         }
         Step::Tlx { .. } => "Answer the questions about the mode you just used.".into(),
         Step::Break { .. } => "Break: rest for a moment.".into(),
+    }
+}
+
+/// A mode's name for the person: `semi_auto` is "semi-automatic", `auto` "automatic"; a mode
+/// of a third party's by its own name.
+#[must_use]
+pub fn mode_name(mode: &str) -> String {
+    match mode {
+        "manual" => "manual".into(),
+        "semi_auto" => "semi-automatic".into(),
+        "auto" => "automatic".into(),
+        other => other.into(),
+    }
+}
+
+/// A scored trial's place among its participant's: `(number from 1, of)`; `None` off a trial.
+#[must_use]
+pub fn trial_position(step: &Step, plan: &[PlannedTrial]) -> Option<(usize, usize)> {
+    let Step::Trial { participant, plan: k } = step else { return None };
+    let mine: Vec<usize> =
+        (0..plan.len()).filter(|&i| plan[i].participant == *participant).collect();
+    let n = mine.iter().position(|&i| i == *k)? + 1;
+    Some((n, mine.len()))
+}
+
+/// Where the headset's calibration stands, for the status line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Calibrating {
+    /// Not calibrating: no walk under way (registered, or no headset to register).
+    No,
+    /// Collecting pairs for the solve.
+    Collecting { pairs: usize, target: usize },
+    /// The last walk was refused; collecting again.
+    Refused,
+}
+
+/// What the status line is made of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusFacts<'a> {
+    /// The assistance mode's name (`manual`, `semi_auto`, `auto`, a third party's).
+    pub mode: &'a str,
+    /// The trial's place in its session ([`trial_position`]), when it is a session's.
+    pub trial: Option<(usize, usize)>,
+    pub calibrating: Calibrating,
+    pub paused: bool,
+    /// The robot or the mannequin is not tracked now.
+    pub tracking_lost: bool,
+    /// Spraying has stopped.
+    pub over: bool,
+}
+
+/// The short status line the headset shows in view, the most pressing first: tracking lost,
+/// paused, over, calibrating, else the trial and its mode.
+///
+/// ```
+/// use holospray::domain::session::{status_line, Calibrating, StatusFacts};
+/// let mut f = StatusFacts { mode: "semi_auto", trial: Some((3, 9)), calibrating: Calibrating::No,
+///                           paused: false, tracking_lost: false, over: false };
+/// assert_eq!(status_line(&f), "trial 3 of 9, semi-automatic");
+/// f.calibrating = Calibrating::Collecting { pairs: 120, target: 500 };
+/// assert_eq!(status_line(&f), "calibrating: walk and turn your head (120 of 500)");
+/// f.paused = true;
+/// assert_eq!(status_line(&f), "paused");
+/// f.tracking_lost = true;
+/// assert_eq!(status_line(&f), "tracking lost: hold still");
+/// ```
+#[must_use]
+pub fn status_line(f: &StatusFacts) -> String {
+    if f.tracking_lost {
+        return "tracking lost: hold still".into();
+    }
+    if f.paused {
+        return "paused".into();
+    }
+    if f.over {
+        return "trial over".into();
+    }
+    match f.calibrating {
+        Calibrating::Collecting { pairs, target } => {
+            return format!("calibrating: walk and turn your head ({pairs} of {target})");
+        }
+        Calibrating::Refused => {
+            return "calibrating: walk and turn your head more".into();
+        }
+        Calibrating::No => {}
+    }
+    match f.trial {
+        Some((n, of)) => format!("trial {n} of {of}, {}", mode_name(f.mode)),
+        None => mode_name(f.mode),
     }
 }
 

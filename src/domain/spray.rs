@@ -195,6 +195,80 @@ impl SprayModel {
     }
 }
 
+/// Where a spray lands: the axis's hit on the surface (the aim point) and, around it, a ring of
+/// the hits at the model's outermost ring angle (`None` where that direction misses).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Footprint {
+    pub aim: Vector,
+    pub ring: Vec<Option<Vector>>,
+}
+
+impl SprayModel {
+    /// The largest angle θ of the model's directions, radians: its outermost ring, inside
+    /// which about (rings − ½)/rings of the volume lands.
+    #[must_use]
+    pub fn outer_angle(&self) -> f32 {
+        self.directions.iter().map(|r| r.theta).fold(0.0, f32::max)
+    }
+
+    /// The footprint of the spray from `frame` on `surface` (range `range` metres): the aim
+    /// point, where the axis hits, and `points` hits around it at [`Self::outer_angle`]:
+    /// `frame.direction(θ_max, 2πk/points)`. `None` if the axis misses.
+    ///
+    /// ```
+    /// use holospray::domain::{mesh::SurfaceMesh, spray::{NozzleFrame, SprayModel}};
+    /// use holospray::domain::surface::Surface;
+    /// use parry3d::math::Vector;
+    /// // A 1 m square in the XY plane, centred on the origin.
+    /// let square = SurfaceMesh {
+    ///     positions: vec![[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]],
+    ///     uvs: vec![[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
+    ///     normals: None,
+    ///     triangles: vec![[0, 1, 2], [0, 2, 3]],
+    /// };
+    /// let surface = Surface::new(square, 32).unwrap();
+    /// let model = SprayModel::new(0.2, 4, 8);
+    /// // 0.2 m above the middle, spraying straight down.
+    /// let frame = NozzleFrame {
+    ///     origin: Vector::new(0.0, 0.0, 0.2),
+    ///     axis: Vector::new(0.0, 0.0, -1.0),
+    ///     across1: Vector::new(1.0, 0.0, 0.0),
+    ///     across2: Vector::new(0.0, 1.0, 0.0),
+    /// };
+    /// let f = model.footprint(&surface, &frame, 1.0, 12).unwrap();
+    /// assert!(f.aim.length() < 1e-6);
+    /// let r = 0.2 * model.outer_angle().tan();
+    /// assert_eq!(f.ring.iter().flatten().count(), 12);
+    /// for p in f.ring.iter().flatten() {
+    ///     assert!((p.x.hypot(p.y) - r).abs() < 1e-4 && p.z.abs() < 1e-6);
+    /// }
+    /// // Near the edge the ring has gaps; off the surface there is no footprint.
+    /// let near_edge = NozzleFrame { origin: Vector::new(0.49, 0.0, 0.2), ..frame };
+    /// let f = model.footprint(&surface, &near_edge, 1.0, 12).unwrap();
+    /// assert!(f.ring.iter().any(|p| p.is_none()));
+    /// let off = NozzleFrame { origin: Vector::new(2.0, 0.0, 0.2), ..frame };
+    /// assert!(model.footprint(&surface, &off, 1.0, 12).is_none());
+    /// ```
+    #[must_use]
+    pub fn footprint(
+        &self,
+        surface: &Surface,
+        frame: &NozzleFrame,
+        range: f32,
+        points: usize,
+    ) -> Option<Footprint> {
+        let aim = surface.cast(frame.origin, frame.axis, range)?;
+        let theta = self.outer_angle();
+        let ring = (0..points)
+            .map(|k| {
+                let dir = frame.direction(theta, TAU * k as f32 / points as f32);
+                surface.cast(frame.origin, dir, range).map(|h| frame.origin + dir * h.distance)
+            })
+            .collect();
+        Some(Footprint { aim: frame.origin + frame.axis * aim.distance, ring })
+    }
+}
+
 /// Metres per atlas cell along u and v at texel `(ix, iy)`, from the distances to its
 /// neighbours' centroids (its own size where a neighbour is missing).
 fn cell_size(atlas: &super::atlas::Atlas, ix: u32, iy: u32) -> (f32, f32) {

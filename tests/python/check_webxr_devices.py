@@ -13,7 +13,8 @@ them only through the WebXR API. Four devices, one Chromium each, one holospray 
   hidden;
 - a browser with WebXR but no immersive mode: the page says plainly that it cannot enter.
 Checked from the page's own pixels (its framebuffer read back, RGBA, saved as PNGs): where it
-enters, the background is transparent black and the mannequin is drawn in its colours; from
+enters, the background is transparent black and the mannequin is drawn in its colours (and,
+the trial being in auto mode, the gantry's plan in its cyan); from
 its HUD and state; and from holospray's side (headset_link.json: each page's report, logged).
 
 Usage: check_webxr_devices.py HOLOSPRAY_BIN WORKDIR
@@ -117,6 +118,12 @@ def run_device(name, url, work, devtools):
         clear = sum(p == (0, 0, 0, 0) for p in px)
         white = sum(p[3] == 255 and min(p[:3]) >= 250 for p in px)
         target = sum(p[3] == 255 and max(p[:3]) - min(p[:3]) > 60 and p[0] < 100 for p in px)
+        plan = sum(p[3] == 255 and p[0] <= 60 and p[1] >= 180 and p[2] >= 220 for p in px)
+        shown = chrome.json("[holospray.planShown, holospray.aimShown, holospray.statusDrawn]")
+        print(f"{name}: auto's gantry plan drawn {shown[0]} ({plan} cyan px), aim {shown[1]}, "
+              f"status '{shown[2]}'")
+        assert shown[0] and plan > 0, "auto's gantry plan is not drawn"
+        assert shown[1] and shown[2] == "automatic", shown
         corners = [im.getpixel(c) for c in [(0, 0), (w - 1, 0), (0, h - 1), (w - 1, h - 1)]]
         print(f"{name}: {w}x{h} px: {clear} transparent black, {white} white (mannequin), "
               f"{target} target-coloured; corners {corners}")
@@ -137,8 +144,8 @@ def main():
     out = os.path.join(work, "live")
     env = dict(os.environ, XDG_CONFIG_HOME=os.path.join(work, "config"))
     holo = subprocess.Popen(
-        [binary, "live", "--headset", "webxr", "--listen", f"127.0.0.1:{port}", "--token", TOKEN,
-         "--duration", "300", "--no-record", "--out", out],
+        [binary, "live", "--mode", "auto", "--headset", "webxr", "--listen", f"127.0.0.1:{port}",
+         "--token", TOKEN, "--duration", "300", "--no-record", "--out", out],
         stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True,
         env=env)
     said = []

@@ -26,6 +26,7 @@ pub mod server;
 pub mod sim_client;
 pub mod tls;
 pub mod transport;
+pub mod view;
 
 use bevy::prelude::*;
 use holospray::components::*;
@@ -91,6 +92,8 @@ pub struct HeadsetLink {
     pub last_pose: Option<(f64, WirePose)>,
     /// What the primary's page last said it entered (or why it cannot).
     pub session: Option<protocol::SessionReport>,
+    /// The trial's mode has moved the gantry (its plan is shown from then on).
+    gantry_used: bool,
     texture: Option<DoseTexture>,
     mesh: Option<Arc<[u8]>>,
     last_pose_t: f64,
@@ -177,6 +180,7 @@ impl Plugin for HeadsetLinkPlugin {
             observer_poses: 0,
             last_pose: None,
             session: None,
+            gantry_used: false,
             texture: None,
             mesh: None,
             last_pose_t: f64::NEG_INFINITY,
@@ -483,6 +487,7 @@ pub fn transmit(
     active: Res<ActiveAssist>,
     score: Res<TaskScore>,
     prompt: Option<Res<HeadsetPrompt>>,
+    view: view::ViewInputs,
 ) {
     let (surface, pattern, doses) = (&scene.surface, &scene.pattern, &scene.doses);
     let t = clock.t();
@@ -524,6 +529,8 @@ pub fn transmit(
                 let WirePose { p, q } = wire(&s.pose);
                 protocol::WireTarget { p, q, size: size.to_array(), number: s.number, of: s.of }
             }),
+            aim: view.aim(),
+            gantry: view.gantry(&mut link.gantry_used),
         };
         link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }
@@ -538,6 +545,7 @@ pub fn transmit(
             coverage: last.map_or(0.0, |s| s.coverage),
             registered: t_ho.is_some(),
             prompt: prompt.and_then(|p| p.0.clone()),
+            line: view.line(&active.0, &state),
         };
         link.transport.send(&Outgoing::Text(msg.to_json().into()), None);
     }

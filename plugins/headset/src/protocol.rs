@@ -17,7 +17,8 @@
 //! | server | texels | binary: `0x02`, u32 seq, u16 x, u16 y, u16 w, u16 h, w·h·3 bytes RGB (sRGB), row-major: the rectangle of the atlas that changed |
 //! | server | `clock {id, t, server}` | text: the probe's `id` and `t` back, with the server's clock (s) when it answered |
 //! | server | `poses {t, registered, mannequin, robot, nozzle, target}` | text: each body `{p, q, t, v, w}` in the headset's frame (through `T_ho⁻¹`) once `registered`, in the mocap frame before: `t` the time the pose is from on the server's clock (the one `clock` answers with), `v` its velocity (m/s) and `w` its angular velocity (rad/s), both in the same frame, for the client to carry the pose to its display time; `target` (the placement check's hologram: `{p, q, size: [x,y,z], number, of}`, the box's edges in metres) only while a target is shown |
-//! | server | `status {t, mode, phase, score, coverage, registered, prompt}` | text; `prompt`: what the wearer is asked to do now, when anything |
+//! | server | `poses … aim, gantry` | `aim` (`{aim, ring}`: the aim point and the footprint ring in the mannequin's frame) and `gantry` (`{offset, planned, travel}`) when the view shows them |
+//! | server | `status {t, mode, phase, score, coverage, registered, prompt, line}` | text; `prompt`: what the wearer is asked to do now, when anything; `line`: the status line to show in view |
 //!
 //! All binary numbers little-endian. `seq` counts texel messages from 1 per connection; a
 //! full refresh is a texel message covering the whole atlas.
@@ -65,6 +66,25 @@ impl WireBody {
     pub fn pose(&self) -> WirePose {
         WirePose { p: self.p, q: self.q }
     }
+}
+
+/// Where the spray is aimed: the axis's hit on the mannequin and a ring of the spray's
+/// footprint around it ([`holospray::domain::spray::SprayModel::footprint`]), in the
+/// mannequin's frame (metres; drawn with the mannequin's pose), each point a few millimetres
+/// off the surface toward the nozzle; `null` where a direction misses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WireAim {
+    pub aim: [f32; 3],
+    pub ring: Vec<Option<[f32; 3]>>,
+}
+
+/// The gantry: its present offset and the one the mode plans, along the robot's +Y from the
+/// gantry's centre, and its full travel (metres).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WireGantry {
+    pub offset: f32,
+    pub planned: f32,
+    pub travel: f32,
 }
 
 /// What a page entered (or why it could not): the `session` message.
@@ -216,6 +236,13 @@ pub enum ServerMessage {
         nozzle: Option<WireBody>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         target: Option<WireTarget>,
+        /// The aim point and footprint ring (`view.aim_ring`), while the nozzle is tracked
+        /// and aimed at the mannequin.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        aim: Option<WireAim>,
+        /// The gantry's planned offset (`view.gantry_plan`), for a mode that moves it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gantry: Option<WireGantry>,
     },
     Status {
         t: f64,
@@ -227,6 +254,9 @@ pub enum ServerMessage {
         /// What the wearer is asked to do now (`HeadsetPrompt`), when anything.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         prompt: Option<String>,
+        /// The status line to show in view (`view.status`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        line: Option<String>,
     },
     /// The answer to a client's `clock` probe: its `id` and `t`, and the server's clock.
     Clock {
