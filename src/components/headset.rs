@@ -51,6 +51,9 @@ pub enum CalibrationStatus {
     Refused { message: String, pairs: usize, target: usize },
     /// Solved, and following the drift with the filter.
     Tracking { samples: u64 },
+    /// A registration restored from the headset's spatial anchor, checked against fresh pairs
+    /// before it is trusted (collection for a walk goes on meanwhile).
+    Checking { pairs: usize, target: usize },
 }
 
 /// The registration of the headset's world frame to the mocap (DESIGN §2 `WorldAlignment`).
@@ -87,6 +90,26 @@ pub struct AlignmentQuality {
     /// Trial time the registration in force was taken, seconds (`None` until solved).
     pub solved_at_s: Option<f64>,
 }
+
+/// A spatial anchor the headset keeps (WebXR `anchors`), as its page reports it about once a
+/// second: its persistent id, its pose in the headset's frame now (`T_ha`), and whether it was
+/// restored from an earlier session (or made in this one).
+#[derive(Message, Debug, Clone, PartialEq)]
+pub struct HeadsetAnchor {
+    pub uuid: String,
+    pub t_ha: Isometry3d,
+    pub restored: bool,
+}
+
+/// The headset began a new immersive session: its frame is a new one, and a registration of
+/// the last session's frame no longer holds.
+#[derive(Message, Debug, Clone, Copy, Default)]
+pub struct HeadsetSessionStarted;
+
+/// What the calibration did that the operator should read (an anchor's registration kept,
+/// restored or refused): `(trial time, line)`, oldest first.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct CalibrationLog(pub Vec<(f64, String)>);
 
 /// Ask the calibration to collect and solve again.
 #[derive(Message, Debug, Clone, Copy, Default)]

@@ -318,6 +318,15 @@ pub struct CalibrationConfig {
     pub stop_at_mm: f64,
     /// The same for the rotation, mrad (0: no condition on it).
     pub stop_at_mrad: f64,
+    /// A registration kept with the headset's spatial anchor (the WebXR `anchors` feature) is
+    /// restored in a later session within this, seconds (0: never).
+    pub anchor_valid_s: f64,
+    /// Fresh pairs a restored registration is checked against before it is trusted.
+    pub anchor_check_pairs: usize,
+    /// It is trusted when their RMS position residual is within this many times the batch
+    /// solve's own, and at least `anchor_check_min_mm`.
+    pub anchor_check_factor: f64,
+    pub anchor_check_min_mm: f64,
 }
 
 /// The online drift filter ([`CalibrationConfig::tracking`]).
@@ -542,6 +551,10 @@ impl Default for CalibrationConfig {
             drift_rad_per_sqrt_s: 0.0002,
             stop_at_mm: 0.0,
             stop_at_mrad: 0.0,
+            anchor_valid_s: 3600.0,
+            anchor_check_pairs: 30,
+            anchor_check_factor: 3.0,
+            anchor_check_min_mm: 2.0,
         }
     }
 }

@@ -37,6 +37,7 @@ impl Config {
         positive("assist.horizon_s", self.assist.horizon_s as f64);
         positive("assist.plan_step_s", self.assist.plan_step_s as f64);
         positive("view.aim_ahead_s", self.view.aim_ahead_s);
+        positive("calibration.anchor_check_factor", self.calibration.anchor_check_factor);
         let pl = &self.placement;
         positive("placement.hold_s", pl.hold_s);
         positive("placement.hold_mm", pl.hold_mm);
@@ -45,6 +46,25 @@ impl Config {
         positive("placement.threshold_mrad", pl.threshold_mrad);
         for k in 0..3 {
             positive("placement.object_size_m", pl.object_size_m[k]);
+        }
+        let c = &self.calibration;
+        if !(c.anchor_valid_s.is_finite() && c.anchor_valid_s >= 0.0) {
+            problems.push(format!(
+                "calibration.anchor_valid_s must be 0 (never restore) or a time in seconds (it is {})",
+                c.anchor_valid_s
+            ));
+        }
+        if !(c.anchor_check_min_mm.is_finite() && c.anchor_check_min_mm >= 0.0) {
+            problems.push(format!(
+                "calibration.anchor_check_min_mm must be 0 or more (it is {})",
+                c.anchor_check_min_mm
+            ));
+        }
+        if c.anchor_check_pairs < 3 {
+            problems.push(format!(
+                "calibration.anchor_check_pairs must be at least 3 (it is {})",
+                c.anchor_check_pairs
+            ));
         }
         if !(self.mocap.stale_pause_s.is_finite() && self.mocap.stale_pause_s >= 0.0) {
             problems.push(format!(

@@ -292,6 +292,8 @@ pub enum Calibrating {
     Collecting { pairs: usize, target: usize },
     /// The last walk was refused; collecting again.
     Refused,
+    /// A registration restored from the headset's anchor is being checked.
+    Checking,
 }
 
 /// What the status line is made of.
@@ -341,6 +343,9 @@ pub fn status_line(f: &StatusFacts) -> String {
         }
         Calibrating::Refused => {
             return "calibrating: walk and turn your head more".into();
+        }
+        Calibrating::Checking => {
+            return "calibrating: checking the last registration, look about".into();
         }
         Calibrating::No => {}
     }

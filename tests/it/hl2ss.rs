@@ -18,6 +18,13 @@ const CAPSULE: u32 = 1;
 const CYLINDER: u32 = 2;
 const CUBE: u32 = 3;
 const QUAD: u32 = 5;
+const TEXT: u32 = 6;
+/// The objects before the patches: body 0, robot 1, nozzle 2, atlas quad 3, the placement
+/// check's box 4, the status text 5, the aim's disc 6.
+const FIXED: u32 = 7;
+const NOZZLE: u32 = 2;
+const STATUS: u32 = 5;
+const AIM: u32 = 6;
 
 fn app_with(config: &Config, link: Hl2ssLink) -> bevy::app::App {
     let scene = load_scene(config).unwrap();
@@ -147,27 +154,48 @@ fn hl2ss_the_scene_appears_within_two_frames_and_each_update_lands_on_one_frame(
         seen.apply(f);
     }
     let n = layout.patches.len();
-    let patches = seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 5);
+    let patches = seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= FIXED);
+    let nozzle = seen.objects.values().filter(|o| o.active && o.serial == NOZZLE);
     assert_eq!(
-        (seen.visible(CAPSULE), seen.visible(CUBE), seen.visible(CYLINDER), patches.count()),
+        (seen.visible(CAPSULE), seen.visible(CUBE), nozzle.count(), patches.count()),
         (1, 1, 1, n),
-        "capsule, cube, cylinder and the {n} patches visible by frame {}",
+        "capsule, cube, the nozzle's cylinder and the {n} patches visible by frame {}",
         first + 1
     );
+    // The status line as text fixed in view (placed relative to the camera), white.
+    let text = seen.objects.values().find(|o| o.serial == STATUS).expect("the status text");
+    let (line, size) = text.text.clone().expect("its text set");
+    assert!(text.active && text.kind == TEXT && text.local, "{text:?}");
+    assert!(line.starts_with("calibrating") || line == "manual", "{line}");
+    assert!(size > 0.0 && text.colour == [1.0; 4], "{text:?}");
+    // The spray's footprint: a yellow disc, centimetres across, once the nozzle aims at
+    // the mannequin.
+    let mut all = Seen::default();
+    let mut aimed = 0;
+    for f in &frames {
+        all.apply(f);
+        if let Some(o) = all.objects.values().find(|o| o.serial == AIM && o.active) {
+            assert_eq!(o.kind, CYLINDER);
+            assert!(o.colour[0] == 1.0 && o.colour[2] == 0.0, "{o:?}");
+            assert!((0.005..0.3).contains(&o.scale[0]) && o.scale[0] == o.scale[2], "{o:?}");
+            aimed += 1;
+        }
+    }
+    assert!(aimed > 10, "the aim's disc was shown in {aimed} frames");
     // Keys are instance ids of objects made at run time: negative, so large as u32.
     assert!(seen.objects.keys().all(|k| *k > 0x8000_0000));
     // The patches face out of the mannequin: a Unity quad's front faces −z of its own frame.
     let m = mannequin.unwrap();
     let mut checked = 0;
-    for o in seen.objects.values().filter(|o| o.kind == QUAD && o.serial >= 5) {
-        let p = &layout.patches[(o.serial - 5) as usize];
+    for o in seen.objects.values().filter(|o| o.kind == QUAD && o.serial >= FIXED) {
+        let p = &layout.patches[(o.serial - FIXED) as usize];
         let front = rotate(o.rotation, [0.0, 0.0, -1.0]);
         let front = bevy::math::Vec3::new(front[0], front[1], -front[2]);
         let want = m.rotation * bevy::math::Vec3::from_array(p.normal);
         assert!(
             front.dot(want) > 0.999,
             "patch {}: front {front:?}, normal {want:?}",
-            o.serial - 5
+            o.serial - FIXED
         );
         checked += 1;
     }
@@ -236,8 +264,9 @@ fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
     let mut app = app_with(&c, Hl2ssLink::start(emu.config(DEFAULT_TEXTURE_BUDGET)));
     paced(&mut app, 1.0, 1.5, |_, _| {});
     let n = app.world().resource::<Hl2ssState>().layout.as_ref().unwrap().patches.len();
-    // Body, robot, nozzle, atlas quad, the placement check's box, and the patches.
-    let one_set = 5 + n;
+    // Body, robot, nozzle, atlas quad, the placement check's box, the status text, the aim's
+    // disc, and the patches.
+    let one_set = FIXED as usize + n;
     assert_eq!(emu.objects(), one_set);
     emu.drop_client();
     paced(&mut app, 1.0, 4.0, |_, _| {});
@@ -253,11 +282,12 @@ fn hl2ss_a_reconnect_leaves_exactly_one_set_of_objects() {
         .collect();
     assert_eq!(second, [18, 17], "begin display list, remove all");
     assert_eq!(emu.objects(), one_set, "one set of objects after the reconnect");
-    let visible = emu.visible();
+    let visible: Vec<_> = emu.visible().into_values().filter(|o| o.serial != AIM).collect();
     assert_eq!(
         visible.len(),
-        one_set - 2,
-        "all but the atlas quad (no picture yet) and the box (no check) visible"
+        one_set - 3,
+        "all but the atlas quad (no picture yet), the box (no check) and the aim (shown only \
+         while aimed at the mannequin) visible"
     );
     let stats = app.world().resource::<Hl2ssState>().link.stats();
     assert_eq!((stats.scenes_built, stats.umq_connections), (2, 2), "{stats:?}");
@@ -366,7 +396,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
             let now = if i == 0 { 0.0 } else { steps[i - 1].1 };
             for (k, o) in &f.changed {
                 if let (Some(o), Some(old)) = (o, seen.objects.get(k))
-                    && o.serial >= 5
+                    && o.serial >= FIXED
                     && o.colour != old.colour
                 {
                     recoloured[((now / 60.0) as usize).min(9)] += 1;
@@ -385,9 +415,11 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
             // The age of the picture: the largest, over the patches, of how far back in the
             // trial one must go to find the colour shown.
             let mut frame_age: f64 = 0.0;
-            for o in seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= 5) {
+            for o in
+                seen.objects.values().filter(|o| o.active && o.kind == QUAD && o.serial >= FIXED)
+            {
                 let shown = [0, 1, 2].map(|j| (o.colour[j] * 255.0).round() as i32);
-                let history = &truth[(o.serial - 5) as usize];
+                let history = &truth[(o.serial - FIXED) as usize];
                 let within = |age: f64| {
                     let from = history.partition_point(|h| h.0 <= now - age).saturating_sub(1);
                     let to = history.partition_point(|h| h.0 <= now);
@@ -404,7 +436,7 @@ fn hl2ss_a_ten_minute_trial_keeps_the_picture_fresh_within_the_texture_budget() 
                     None => panic!(
                         "at {now:.2} s patch {} shows {shown:?}, a colour it had at no time in the \
                          last {MAX_AGE} s",
-                        o.serial - 5
+                        o.serial - FIXED
                     ),
                 }
             }
@@ -521,7 +553,7 @@ fn hl2ss_past_the_texture_budget_the_atlas_quad_is_hidden_and_the_patches_go_on(
         for f in emu.frames() {
             for (k, o) in &f.changed {
                 if let (Some(o), Some(old)) = (o, seen.objects.get(k))
-                    && o.serial >= 5
+                    && o.serial >= FIXED
                     && o.colour != old.colour
                     && hidden_at.is_some()
                 {

@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+pub mod anchors;
 pub mod calibrate;
 pub mod drift;
 pub mod filter;

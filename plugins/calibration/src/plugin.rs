@@ -19,6 +19,17 @@
 //!    headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
 //!    ([`CalibrationStatus::Tracking`]).
 //!
+//! **Anchors.** While tracking, each [`HeadsetAnchor`] the page reports (its spatial anchor's
+//! pose in the headset's frame) keeps the registration with the anchor
+//! ([`crate::anchors`]: the anchor's pose in the mocap frame, on disk). A new immersive session
+//! ([`HeadsetSessionStarted`]: a new headset frame) starts again from 1; if the page then
+//! restores an anchor kept within `calibration.anchor_valid_s`, its registration is the
+//! candidate ([`CalibrationStatus::Checking`]): checked against
+//! `calibration.anchor_check_pairs` fresh pairs, it is taken (tracking, no walk) when their RMS
+//! position residual is within `anchor_check_factor` times the batch's own (at least
+//! `anchor_check_min_mm`), and refused otherwise (the walk goes on). Each is said in
+//! [`CalibrationLog`].
+//!
 //! A [`Recalibrate`] message starts again from 1. A trial given a [`Registration`] (the last
 //! trial's on the same headset) starts at 3: its clocks, mapped afresh by this trial's links,
 //! are found again on its first [`REALIGN_S`] of reports against the carried transforms
@@ -90,6 +101,9 @@ impl Plugin for CalibrationPlugin {
             next_check_t: 0.0,
             solving: None,
             realign: false,
+            anchors: None,
+            check: None,
+            refused: None,
         };
         if let Some(r) = &self.from {
             let gap = r.taken.elapsed().as_secs_f64();
@@ -133,6 +147,25 @@ pub struct CalibrationState {
     /// Tracking from a carried registration waits for [`REALIGN_S`] of reports to find the
     /// clocks again.
     realign: bool,
+    /// The anchors file, opened at the first anchor report (`Err`: why it cannot be used).
+    anchors: Option<Result<crate::anchors::AnchorStore, String>>,
+    /// A registration restored from an anchor, under check.
+    check: Option<AnchorCheck>,
+    /// The anchor whose registration this session refused (not checked again until the next).
+    refused: Option<String>,
+}
+
+/// A registration restored from an anchor, checked against fresh pairs.
+struct AnchorCheck {
+    uuid: String,
+    t_ho: nalgebra::Isometry3<f64>,
+    t_ro: nalgebra::Isometry3<f64>,
+    clock_offset_s: f64,
+    residual_mm: f64,
+    /// Position residuals of the fresh pairs so far, mm.
+    residuals: Vec<f64>,
+    /// Reports waiting for the mocap to cover their instant.
+    pending: VecDeque<Stamped>,
 }
 
 /// Reports a carried registration takes to find the clocks again, seconds.
@@ -171,13 +204,29 @@ pub fn calibrate_headset(
     mut state: ResMut<CalibrationState>,
     mut alignment: ResMut<WorldAlignment>,
     mut recalibrate: MessageReader<Recalibrate>,
+    mut sessions: MessageReader<HeadsetSessionStarted>,
+    mut anchor_reports: MessageReader<HeadsetAnchor>,
+    mut log: ResMut<CalibrationLog>,
     mut headsets: Query<(&RecentSamples, &mut HeadsetPose), With<Headset>>,
 ) {
     let Ok((recent, mut inbox)) = headsets.single_mut() else {
         return;
     };
     let state = &mut *state;
-    if recalibrate.read().count() > 0 {
+    let new_session = sessions.read().count() > 0;
+    if new_session {
+        state.check = None;
+        state.refused = None;
+        // The last session's registration is of another frame: shown no more.
+        alignment.t_ho = None;
+        if state.filter.is_some() {
+            log.0.push((
+                clock.t(),
+                "a new headset session: its frame is new, so is its registration".into(),
+            ));
+        }
+    }
+    if recalibrate.read().count() > 0 || new_session {
         state.filter = None;
         state.realign = false;
         state.solving = None;
@@ -200,6 +249,12 @@ pub fn calibrate_headset(
         .collect();
     if let Some(last) = reports.last() {
         inbox.latest = Some(HeadsetSample { t_source: last.t, pose: iso_from_na(&last.pose) });
+    }
+    for a in anchor_reports.read() {
+        anchor(state, &mut alignment, &mut log, a, clock.t());
+    }
+    if state.check.is_some() {
+        check_anchor(state, &mut alignment, &mut log, &reports, clock.t());
     }
     // A carried registration: the clocks found again on the first second of reports (this
     // trial mapped them afresh), then tracking goes on from them.
@@ -281,6 +336,9 @@ pub fn calibrate_headset(
                 && clock.t() >= state.next_check_t;
             if count < target && !check {
                 let pairs = count;
+                if state.check.is_some() {
+                    return; // the status is the check's
+                }
                 alignment.status = match &alignment.status {
                     CalibrationStatus::Refused { message, .. } => {
                         CalibrationStatus::Refused { message: message.clone(), pairs, target }
@@ -291,7 +349,7 @@ pub fn calibrate_headset(
             }
             if check {
                 state.next_check_t = clock.t() + STOP_CHECK_S;
-            } else {
+            } else if state.check.is_none() {
                 alignment.status = CalibrationStatus::Collecting { pairs: count, target };
             }
             let headset = state.headset.clone();
@@ -337,6 +395,170 @@ pub fn calibrate_headset(
     }
 }
 
+/// Seconds since the Unix epoch, now.
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// An anchor reported: kept with the registration while tracking; a restored one, while not,
+/// starts the check of the registration kept with it.
+fn anchor(
+    state: &mut CalibrationState,
+    alignment: &mut WorldAlignment,
+    log: &mut CalibrationLog,
+    a: &HeadsetAnchor,
+    t: f64,
+) {
+    let valid_s = state.config.anchor_valid_s;
+    if valid_s <= 0.0 {
+        return;
+    }
+    let store = state.anchors.get_or_insert_with(|| {
+        crate::anchors::AnchorStore::default_path()
+            .ok_or_else(|| "no $XDG_CONFIG_HOME or $HOME to keep anchors in".to_string())
+            .and_then(|p| crate::anchors::AnchorStore::open(&p))
+    });
+    let store = match store {
+        Ok(s) => s,
+        Err(e) => {
+            if !log.0.iter().any(|(_, l)| l.contains(e.as_str())) {
+                log.0.push((t, format!("anchors not kept: {e}")));
+            }
+            return;
+        }
+    };
+    let short = &a.uuid[..a.uuid.len().min(8)];
+    let t_ha = iso_to_na(&a.t_ha);
+    match (&state.filter, alignment.t_ho, alignment.t_ro) {
+        (Some(_), Some(t_ho), Some(t_ro)) if state.check.is_none() => {
+            let first = store.get(&a.uuid, unix_now(), f64::INFINITY).is_none();
+            let kept = crate::anchors::KeptRegistration {
+                uuid: a.uuid.clone(),
+                t_oa: crate::anchors::FilePose::of(&(iso_to_na(&t_ho) * t_ha)),
+                t_ro: crate::anchors::FilePose::of(&iso_to_na(&t_ro)),
+                clock_offset_s: state.clock_offset_s,
+                residual_mm: alignment.quality.residual_mm,
+                saved_unix_s: unix_now(),
+            };
+            match store.keep(kept) {
+                Ok(()) if first => {
+                    log.0.push((t, format!("registration kept with the headset's anchor {short}")))
+                }
+                Ok(()) => {}
+                Err(e) => log.0.push((t, format!("anchor {short} not kept: {e}"))),
+            }
+        }
+        (None, ..)
+            if a.restored && state.check.is_none() && state.refused.as_ref() != Some(&a.uuid) =>
+        {
+            let Some(kept) = store.get(&a.uuid, unix_now(), valid_s) else {
+                log.0.push((
+                    t,
+                    format!("anchor {short} restored, but no registration kept with it within {valid_s} s: walk"),
+                ));
+                return;
+            };
+            let (Some(t_oa), Some(t_ro)) = (kept.t_oa.iso(), kept.t_ro.iso()) else { return };
+            state.check = Some(AnchorCheck {
+                uuid: a.uuid.clone(),
+                t_ho: crate::anchors::restored(&t_oa, &t_ha),
+                t_ro,
+                clock_offset_s: kept.clock_offset_s,
+                residual_mm: kept.residual_mm,
+                residuals: Vec::new(),
+                pending: VecDeque::new(),
+            });
+            let target = state.config.anchor_check_pairs;
+            alignment.status = CalibrationStatus::Checking { pairs: 0, target };
+            log.0.push((
+                t,
+                format!(
+                    "anchor {short} restored: checking its registration on {target} fresh pairs"
+                ),
+            ));
+        }
+        _ => {}
+    }
+}
+
+/// The check of a restored registration: each fresh pair's position residual; once there are
+/// enough, the registration taken (tracking) or refused (the walk goes on).
+fn check_anchor(
+    state: &mut CalibrationState,
+    alignment: &mut WorldAlignment,
+    log: &mut CalibrationLog,
+    reports: &[Stamped],
+    t: f64,
+) {
+    let Some(check) = state.check.as_mut() else { return };
+    check.pending.extend(reports.iter().copied());
+    let covered = state.mocap.back().map_or(f64::NEG_INFINITY, |s| s.t);
+    let mocap = state.mocap.make_contiguous();
+    while let Some(h) = check.pending.front().copied() {
+        let t_mocap = h.t + check.clock_offset_s;
+        if t_mocap > covered {
+            break;
+        }
+        check.pending.pop_front();
+        if let Some(p_r) = sample_at(mocap, t_mocap, state.options.max_gap_s) {
+            // Where the registration puts the optical centre, and where the marker does.
+            let via_anchor = (check.t_ho * h.pose).translation.vector;
+            let via_marker = (p_r * check.t_ro).translation.vector;
+            check.residuals.push((via_anchor - via_marker).norm() * 1e3);
+        }
+    }
+    let target = state.config.anchor_check_pairs;
+    if check.residuals.len() < target {
+        alignment.status = CalibrationStatus::Checking { pairs: check.residuals.len(), target };
+        return;
+    }
+    let n = check.residuals.len();
+    let rms = (check.residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    let c = &state.config;
+    let limit = (c.anchor_check_factor * check.residual_mm).max(c.anchor_check_min_mm);
+    let short = check.uuid[..check.uuid.len().min(8)].to_string();
+    let check = state.check.take().expect("a check");
+    if rms <= limit {
+        let gain = crate::filter::Gain::from_config(c);
+        state.filter = Some(DriftFilter::new(check.t_ro, Some(check.t_ho), gain));
+        state.clock_offset_s = check.clock_offset_s;
+        state.headset.clear();
+        state.pending.clear();
+        state.solving = None;
+        alignment.t_ho = Some(iso_from_na(&check.t_ho));
+        alignment.t_ro = Some(iso_from_na(&check.t_ro));
+        alignment.quality = AlignmentQuality {
+            residual_mm: check.residual_mm,
+            clock_offset_s: check.clock_offset_s,
+            solved_at_s: Some(t),
+            ..AlignmentQuality::default()
+        };
+        alignment.status = CalibrationStatus::Tracking { samples: 0 };
+        log.0.push((
+            t,
+            format!(
+                "registration restored from the headset's anchor {short}: {rms:.1} mm RMS off \
+                 {n} fresh pairs (at most {limit:.1}), no walk"
+            ),
+        ));
+    } else {
+        let message = format!(
+            "the registration kept with the headset's anchor is {rms:.0} mm off (at most              {limit:.1}): walk about and turn your head"
+        );
+        log.0.push((
+            t,
+            format!(
+                "registration of the headset's anchor {short} refused: {rms:.1} mm RMS off {n} \
+                 fresh pairs (at most {limit:.1}); a walk instead"
+            ),
+        ));
+        alignment.status = CalibrationStatus::Refused { message, pairs: 0, target: state.target };
+        state.refused = Some(check.uuid);
+    }
+}
+
 /// Takes a solve's answer; an `interim` one (a try of the pairs so far) only when it is good
 /// enough: otherwise its bound is shown, a refusal is let pass, and collection goes on.
 fn take(
@@ -373,6 +595,7 @@ fn apply(
     match result {
         Ok(report) => {
             let s = &report.solution;
+            state.check = None; // a walk's own answer stands over an anchor's
             state.clock_offset_s = report.clock_offset_s;
             state.filter = Some(DriftFilter::after(&report, &state.config));
             alignment.t_ho = Some(iso_from_na(&s.t_ho));
@@ -397,11 +620,13 @@ fn apply(
             state.headset.clear();
         }
         Err(e) => {
-            alignment.status = CalibrationStatus::Refused {
-                message: e.to_string(),
-                pairs: 0,
-                target: state.target,
-            };
+            if state.check.is_none() {
+                alignment.status = CalibrationStatus::Refused {
+                    message: e.to_string(),
+                    pairs: 0,
+                    target: state.target,
+                };
+            }
             state.headset.clear();
         }
     }

@@ -12,6 +12,8 @@
 //!   nozzle in the headset's frame (mocap poses through `T_ho⁻¹`), and a status.
 //!
 //! - [`protocol`] — the messages, version 1 (pure).
+//! - [`view`] — what the headset shows beside the dose colours (`[view]`): the status line, the
+//!   aim point and footprint, the gantry's plan; one computation for every transport.
 //! - [`server`] — the WebXR transport: the page and a WebSocket on one port (pure threads).
 //! - [`HeadsetLinkPlugin`] — the Bevy adapter.
 //! - [`hl2ss`] — a HoloLens 2 running hl2ss and Remote Unity Scene, which speaks another
@@ -94,6 +96,8 @@ pub struct HeadsetLink {
     pub session: Option<protocol::SessionReport>,
     /// The trial's mode has moved the gantry (its plan is shown from then on).
     gantry_used: bool,
+    /// Lines of the calibration's log already in `log`.
+    calibration_lines: usize,
     texture: Option<DoseTexture>,
     mesh: Option<Arc<[u8]>>,
     last_pose_t: f64,
@@ -181,6 +185,7 @@ impl Plugin for HeadsetLinkPlugin {
             last_pose: None,
             session: None,
             gantry_used: false,
+            calibration_lines: 0,
             texture: None,
             mesh: None,
             last_pose_t: f64::NEG_INFINITY,
@@ -236,11 +241,19 @@ pub fn receive(
     doses: Res<DoseMirror>,
     mut link: ResMut<HeadsetLink>,
     mut headsets: Query<&mut HeadsetPose, With<Headset>>,
+    mut anchors: MessageWriter<HeadsetAnchor>,
+    mut sessions: MessageWriter<HeadsetSessionStarted>,
+    calibration_log: Res<CalibrationLog>,
 ) {
     if trial.phase != TrialPhase::Running || trial.stop_request.is_some() {
         return;
     }
     let t = clock.t();
+    // What the calibration said, into the link's log.
+    for (at, line) in calibration_log.0.iter().skip(link.calibration_lines) {
+        link.log.push((*at, format!("calibration: {line}")));
+    }
+    link.calibration_lines = calibration_log.0.len();
     let greet = std::mem::take(&mut link.greet);
     // Clients already there when the trial began: the transport says what they are.
     let already = link.transport.describe();
@@ -293,7 +306,19 @@ pub fn receive(
                 let role = if link.primary == Some(client) { "" } else { " (an observer)" };
                 link.log.push((t, format!("headset client {client}{role}: {report}")));
                 if link.primary == Some(client) {
+                    if report.mode.is_some() {
+                        sessions.write(HeadsetSessionStarted);
+                    }
                     link.session = Some(report);
+                }
+            }
+            Event::Anchor { client, uuid, pose, restored } => {
+                if link.primary == Some(client) {
+                    let t_ha = Isometry3d {
+                        translation: Vec3::from_array(pose.p).into(),
+                        rotation: Quat::from_array(pose.q).normalize(),
+                    };
+                    anchors.write(HeadsetAnchor { uuid, t_ha, restored });
                 }
             }
             Event::Refresh { client } => {
@@ -721,6 +746,9 @@ fn hl2ss_transmit(
     mut state: ResMut<Hl2ssState>,
     scene: Outbound,
     mut changed: MessageReader<DosesChanged>,
+    trial: Res<TrialState>,
+    active: Res<ActiveAssist>,
+    view: view::ViewInputs,
 ) {
     let t = clock.t();
     if !changed.is_empty() {
@@ -761,6 +789,23 @@ fn hl2ss_transmit(
         }
         (_, m) => m,
     };
+    // The footprint as a disc at the aim point, facing the nozzle, as wide as the ring.
+    let aim = match (view.aim(), poses.mannequin, poses.nozzle) {
+        (Some(a), Some(m), Some(n)) => {
+            let centre = Vec3::from_array(a.aim);
+            let ring: Vec<f32> =
+                a.ring.iter().flatten().map(|p| Vec3::from_array(*p).distance(centre)).collect();
+            let diameter = 2.0 * ring.iter().sum::<f32>() / ring.len().max(1) as f32;
+            let at = m * centre;
+            let normal = (Vec3::from(n.translation) - at).normalize_or(Vec3::Y);
+            let pose = Isometry3d {
+                translation: at.into(),
+                rotation: Quat::from_rotation_arc(Vec3::Y, normal),
+            };
+            (!ring.is_empty()).then_some((parts(pose), diameter))
+        }
+        _ => None,
+    };
     state.link.update(hl2ss::link::SceneUpdate {
         mannequin: state.mannequin.map(parts),
         robot: poses.robot.map(parts),
@@ -769,5 +814,7 @@ fn hl2ss_transmit(
         layout: Some(layout),
         colours,
         atlas_png,
+        status: view.line(&active.0, &trial),
+        aim,
     });
 }

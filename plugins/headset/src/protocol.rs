@@ -11,6 +11,7 @@
 //! | client | `pose {t, p: [x,y,z], q: [x,y,z,w]}` | text: the viewer's pose in the headset's own frame, `t` on the client's clock (s) |
 //! | client | `refresh {}` | text: send the whole texture again (after a gap in `seq`) |
 //! | client | `clock {id, t}` | text: a clock probe, `t` on the client's clock (s); answered at once by the connection's thread |
+//! | client | `anchor {uuid, p, q, restored}` | text, about once a second: the page's spatial anchor, its pose in the headset's frame; `restored` from an earlier session |
 //! | client | `session {mode, blend, space, features, note}` | text: what the page entered (`mode` `null` when it cannot enter; `note` says why not the others) |
 //! | server | `welcome {version, atlas: [w, h], session}` | text, after a good hello |
 //! | server | mesh | binary: `0x01`, u32 vertex count n, u32 index count m, n×3 f32 positions, n×2 f32 uvs, m u32 indices (mannequin frame, metres) |
@@ -147,11 +148,29 @@ pub struct WireTarget {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMessage {
-    Hello { version: u32, token: String },
-    Pose { t: f64, p: [f32; 3], q: [f32; 4] },
+    Hello {
+        version: u32,
+        token: String,
+    },
+    Pose {
+        t: f64,
+        p: [f32; 3],
+        q: [f32; 4],
+    },
     Refresh {},
-    Clock { id: u32, t: f64 },
+    Clock {
+        id: u32,
+        t: f64,
+    },
     Session(SessionReport),
+    /// The page's spatial anchor: its persistent id and its pose in the headset's frame now;
+    /// `restored`: from an earlier session (else made in this one).
+    Anchor {
+        uuid: String,
+        p: [f32; 3],
+        q: [f32; 4],
+        restored: bool,
+    },
 }
 
 /// Why a client's message was refused (the connection is closed with this as the reason).
@@ -173,7 +192,7 @@ impl std::fmt::Display for Refusal {
             Refusal::Binary => f.write_str("clients send text messages only"),
             Refusal::Malformed(e) => write!(f, "malformed or unknown message: {e}"),
             Refusal::NotFinite => f.write_str("a pose with a non-finite number"),
-            Refusal::TooLong => f.write_str("a session report with over-long texts"),
+            Refusal::TooLong => f.write_str("a session report or anchor id of the wrong length"),
         }
     }
 }
@@ -199,6 +218,15 @@ pub fn parse_client(text: &str) -> Result<ClientMessage, Refusal> {
             }
         }
         ClientMessage::Clock { t, .. } if !t.is_finite() => return Err(Refusal::NotFinite),
+        ClientMessage::Anchor { uuid, p, q, .. } => {
+            let norm = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+            if !p.iter().chain(q).all(|x| x.is_finite()) || !(0.5..2.0).contains(&norm) {
+                return Err(Refusal::NotFinite);
+            }
+            if uuid.is_empty() || uuid.len() > 64 {
+                return Err(Refusal::TooLong);
+            }
+        }
         ClientMessage::Session(s) => {
             let short = |x: &Option<String>| x.as_ref().is_none_or(|x| x.len() <= 32);
             if !(short(&s.mode) && short(&s.blend) && short(&s.space))
@@ -510,6 +538,11 @@ mod tests {
             parse_client(r#"{"type":"session","mode":null,"colour":1}"#),
             Err(Refusal::Malformed(_))
         ));
+        let anchor =
+            r#"{"type":"anchor","uuid":"ab-12","p":[0,1,0],"q":[0,0,0,1],"restored":true}"#;
+        assert!(matches!(parse_client(anchor), Ok(ClientMessage::Anchor { restored: true, .. })));
+        let no_id = r#"{"type":"anchor","uuid":"","p":[0,1,0],"q":[0,0,0,1],"restored":true}"#;
+        assert_eq!(parse_client(no_id), Err(Refusal::TooLong));
         let zero_q = r#"{"type":"pose","t":1,"p":[0,0,0],"q":[0,0,0,0]}"#;
         assert_eq!(parse_client(zero_q), Err(Refusal::NotFinite));
         let big = format!(r#"{{"type":"hello","version":1,"token":"{}"}}"#, "x".repeat(5000));

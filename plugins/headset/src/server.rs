@@ -500,6 +500,12 @@ fn serve<S: Conn>(
                         return format!("write failed: {e}");
                     }
                 }
+                Ok(ClientMessage::Anchor { uuid, p, q, restored }) => shared.event(Event::Anchor {
+                    client: id,
+                    uuid,
+                    pose: protocol::WirePose { p, q },
+                    restored,
+                }),
                 Ok(ClientMessage::Session(report)) => {
                     shared.event(Event::Session { client: id, report })
                 }

@@ -32,6 +32,8 @@ pub enum Event {
     },
     /// The client asks for the whole texture (it saw a gap).
     Refresh { client: u32 },
+    /// The client's spatial anchor (its pose in the headset's frame).
+    Anchor { client: u32, uuid: String, pose: protocol::WirePose, restored: bool },
     /// The client says what session it entered, or why it cannot.
     Session { client: u32, report: protocol::SessionReport },
     /// A connection ended (`reason`: why, for the log).

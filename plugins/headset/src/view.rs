@@ -44,6 +44,7 @@ impl ViewInputs<'_, '_> {
                 Calibrating::Collecting { pairs: *pairs, target: *target }
             }
             Some(CalibrationStatus::Refused { .. }) => Calibrating::Refused,
+            Some(CalibrationStatus::Checking { .. }) => Calibrating::Checking,
             _ => Calibrating::No,
         };
         Some(status_line(&StatusFacts {

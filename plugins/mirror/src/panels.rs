@@ -456,6 +456,10 @@ fn calibration(
         CalibrationStatus::Tracking { samples } => {
             ui.label(format!("tracking the drift ({samples} samples through the filter)"));
         }
+        CalibrationStatus::Checking { pairs, target } => {
+            ui.label("checking the registration kept with the headset's anchor");
+            progress(ui, *pairs, *target);
+        }
     }
     if a.t_ho.is_some() {
         ui.label(format!(

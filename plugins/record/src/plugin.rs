@@ -332,6 +332,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
             (CalibrationStatus::Idle, Some("idle")) => true,
             (CalibrationStatus::Collecting { .. }, Some("collecting")) => true,
             (CalibrationStatus::Tracking { .. }, Some("tracking")) => true,
+            (CalibrationStatus::Checking { .. }, Some("checking")) => true,
             (CalibrationStatus::Refused { message, .. }, Some(last)) => {
                 last.strip_prefix("refused: ") == Some(message.as_str())
             }
@@ -343,6 +344,7 @@ fn write_step(world: &mut World, state: &mut RecordState) -> Result<(), RecordEr
                 CalibrationStatus::Collecting { .. } => "collecting".to_string(),
                 CalibrationStatus::Refused { message, .. } => format!("refused: {message}"),
                 CalibrationStatus::Tracking { .. } => "tracking".to_string(),
+                CalibrationStatus::Checking { .. } => "checking".to_string(),
             };
             if status == "tracking" {
                 rec.proto(

@@ -634,6 +634,7 @@ fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, ste
             CalibrationStatus::Collecting { .. } => (1, ""),
             CalibrationStatus::Refused { message, .. } => (2, message.as_str()),
             CalibrationStatus::Tracking { .. } => (3, ""),
+            CalibrationStatus::Checking { .. } => (4, ""),
         };
         if state.last.calibration.as_ref().is_none_or(|(k, m)| (*k, m.as_str()) != key) {
             let q = a.quality;
@@ -645,6 +646,10 @@ fn log_events(world: &mut World, state: &mut RerunState, trial: &TrialState, ste
                 CalibrationStatus::Refused { message, .. } => {
                     Some((format!("calibration refused: {message}"), true))
                 }
+                CalibrationStatus::Checking { target, .. } => Some((
+                    format!("calibration: checking the anchor's registration on {target} pairs"),
+                    false,
+                )),
                 CalibrationStatus::Tracking { .. } => Some((
                     format!(
                         "calibration solved: {:.2} mm, {:.2} mrad RMS over {} pairs, clock offset {:.1} ms",

@@ -28,7 +28,9 @@
 //! can be emulated in less time; the trial is paced to the same factor by the test.
 //!
 //! What a person would see is reported frame by frame ([`FrameReport`]: what ran, which objects
-//! changed and how), and as the visible objects now ([`Hl2ssEmu::visible`]).
+//! changed and how: each object's text as set text gives it, and whether set local transform
+//! placed it, which parents it to the script's object, or set world transform, which unparents
+//! it), and as the visible objects now ([`Hl2ssEmu::visible`]).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::io::{Read, Write};
@@ -69,6 +71,11 @@ pub struct Obj {
     pub colour: [f32; 4],
     /// The texture's number (textures are numbered as made).
     pub texture: Option<u64>,
+    /// Placed relative to the object Remote Unity Scene runs on (set local transform), not in
+    /// the world (set world transform).
+    pub local: bool,
+    /// A text object's text and font size (set text).
+    pub text: Option<(String, f32)>,
 }
 
 /// A command Unity ran.
@@ -158,6 +165,8 @@ impl Unity {
                 scale: [1.0; 3],
                 colour: [1.0; 4],
                 texture: None,
+                local: false,
+                text: None,
             },
         );
         self.serial += 1;
@@ -195,6 +204,9 @@ impl Unity {
             }
             1 => with(self, 8, &mut |o| o.active = i32_at(d, 4) != 0),
             2 | 3 => with(self, 44, &mut |o| {
+                // MSG_SetWorldTransform unparents the object; MSG_SetLocalTransform parents it
+                // to the script's object.
+                o.local = id == 3;
                 o.position = [f32_at(d, 4), f32_at(d, 8), f32_at(d, 12)];
                 o.rotation = [f32_at(d, 16), f32_at(d, 20), f32_at(d, 24), f32_at(d, 28)];
                 o.scale = [f32_at(d, 32), f32_at(d, 36), f32_at(d, 40)];
@@ -223,10 +235,15 @@ impl Unity {
                 if d.len() < 24 {
                     return 0;
                 }
-                match self.objects.get(&self.key(d)) {
-                    Some(o) if o.kind == 6 => 1,
-                    _ => 0,
-                }
+                let key = self.key(d);
+                let Some(o) = self.objects.get_mut(&key).filter(|o| o.kind == 6) else { return 0 };
+                // Encoding.UTF8 replaces bytes that are not UTF-8 (its default fallback), so
+                // the try in MSG_SetText never catches.
+                let text = String::from_utf8_lossy(&d[24..]).into_owned();
+                o.text = Some((text, f32_at(d, 4)));
+                o.colour = [f32_at(d, 8), f32_at(d, 12), f32_at(d, 16), f32_at(d, 20)];
+                changed.push(key);
+                1
             }
             8 => 1,
             16 => {

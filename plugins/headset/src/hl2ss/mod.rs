@@ -276,6 +276,14 @@ pub enum RusCommand {
         rotation: [f32; 4],
         scale: [f32; 3],
     },
+    /// Unity's frame, relative to the object Remote Unity Scene runs on (the sample scene's
+    /// camera: the object follows the head).
+    SetLocalTransform {
+        key: u32,
+        position: [f32; 3],
+        rotation: [f32; 4],
+        scale: [f32; 3],
+    },
     SetColor {
         key: u32,
         rgba: [f32; 4],
@@ -308,6 +316,7 @@ impl RusCommand {
             RusCommand::CreatePrimitive(_) => "create_primitive",
             RusCommand::SetActive { .. } => "set_active",
             RusCommand::SetWorldTransform { .. } => "set_world_transform",
+            RusCommand::SetLocalTransform { .. } => "set_local_transform",
             RusCommand::SetColor { .. } => "set_color",
             RusCommand::SetTexture { .. } => "set_texture",
             RusCommand::CreateText => "create_text",
@@ -325,6 +334,7 @@ impl RusCommand {
             RusCommand::CreatePrimitive(_) => 0,
             RusCommand::SetActive { .. } => 1,
             RusCommand::SetWorldTransform { .. } => 2,
+            RusCommand::SetLocalTransform { .. } => 3,
             RusCommand::SetColor { .. } => 4,
             RusCommand::SetTexture { .. } => 5,
             RusCommand::CreateText => 6,
@@ -350,7 +360,8 @@ impl RusCommand {
                 u(&mut p, *key);
                 u(&mut p, *active as u32);
             }
-            RusCommand::SetWorldTransform { key, position, rotation, scale } => {
+            RusCommand::SetWorldTransform { key, position, rotation, scale }
+            | RusCommand::SetLocalTransform { key, position, rotation, scale } => {
                 u(&mut p, *key);
                 f(&mut p, position);
                 f(&mut p, rotation);

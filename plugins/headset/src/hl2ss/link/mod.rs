@@ -99,6 +99,11 @@ pub struct SceneUpdate {
     pub colours: Option<(f64, Arc<Vec<Srgb8>>)>,
     /// The atlas as a PNG, for the atlas quad.
     pub atlas_png: Option<Vec<u8>>,
+    /// The status line (`view.status`), shown as text fixed in view.
+    pub status: Option<String>,
+    /// The spray's footprint (`view.aim_ring`): a disc at the aim point facing the nozzle (its
+    /// pose, the disc's axis its local +y) and its diameter, metres.
+    pub aim: Option<(Pose, f32)>,
 }
 
 /// A head pose from SI: the device's seconds, the pose (right-handed, y up), and when it was

@@ -13,11 +13,16 @@ pub(super) struct Scene {
     atlas: u32,
     /// The placement check's target box.
     target: u32,
+    /// The status line's text and the aim's disc.
+    text: u32,
+    aim: u32,
     patches: Vec<u32>,
     mannequin_at: Option<Pose>,
     robot_at: Option<Pose>,
     nozzle_at: Option<Pose>,
     target_at: Option<(Pose, [f32; 3])>,
+    status_shown: Option<String>,
+    aim_at: Option<(Pose, f32)>,
     colours: Vec<Srgb8>,
     atlas_visible: bool,
     /// A transform failed: the objects are gone, build again.
@@ -134,8 +139,44 @@ const ROBOT_RGBA: [f32; 4] = [0.55, 0.6, 0.68, 1.0];
 const NOZZLE_RGBA: [f32; 4] = [0.95, 0.75, 0.2, 1.0];
 /// The placement check's target: magenta, half see-through (where the material blends).
 const TARGET_RGBA: [f32; 4] = [1.0, 0.15, 0.85, 0.5];
-/// The scene's objects before the patches: body, robot, nozzle, atlas quad, target box.
-const FIXED_OBJECTS: usize = 5;
+/// The aim's disc: yellow (neither dose scale has it), half see-through.
+const AIM_RGBA: [f32; 4] = [1.0, 0.9, 0.0, 0.6];
+/// The disc's thickness, metres (Unity's cylinder is 2 tall at scale 1).
+const AIM_THICKNESS_M: f32 = 0.002;
+/// The status text: its place in front of the eyes (Unity's camera frame: z ahead, y up),
+/// font size (TextMeshPro's, at scale 1: hl2ss's text sample uses 0.4 at 1 m) and colour.
+const STATUS_AT: [f32; 3] = [0.0, -0.2, 1.2];
+const STATUS_FONT: f32 = 0.3;
+const STATUS_RGBA: [f32; 4] = [1.0, 1.0, 1.0, 1.0];
+/// The scene's objects before the patches: body, robot, nozzle, atlas quad, target box, status
+/// text, aim disc.
+const FIXED_OBJECTS: usize = 7;
+
+fn aim_scale(diameter: f32) -> [f32; 3] {
+    [diameter, 0.5 * AIM_THICKNESS_M, diameter]
+}
+
+/// The status text's commands: its text and place (shown), or hidden.
+fn status_commands(key: u32, status: &Option<String>) -> Vec<RusCommand> {
+    match status {
+        Some(text) => vec![
+            RusCommand::SetText {
+                key,
+                font_size: STATUS_FONT,
+                rgba: STATUS_RGBA,
+                text: text.clone(),
+            },
+            RusCommand::SetLocalTransform {
+                key,
+                position: STATUS_AT,
+                rotation: [0.0, 0.0, 0.0, 1.0],
+                scale: [1.0; 3],
+            },
+            RusCommand::SetActive { key, active: true },
+        ],
+        None => vec![RusCommand::SetActive { key, active: false }],
+    }
+}
 
 /// Builds the scene in one display list (remove all first).
 fn build(
@@ -162,30 +203,38 @@ fn build(
     };
     let mut cmds = vec![RusCommand::RemoveAll, RusCommand::SetTargetMode(1)];
     let mut creates = Vec::new();
-    let mut add = |cmds: &mut Vec<RusCommand>, prim: Primitive, then: Vec<RusCommand>| {
+    let mut add = |cmds: &mut Vec<RusCommand>, create: RusCommand, then: Vec<RusCommand>| {
         creates.push(cmds.len());
-        cmds.push(RusCommand::CreatePrimitive(prim));
+        cmds.push(create);
         cmds.extend(then);
     };
+    let prim = RusCommand::CreatePrimitive;
     let (body, atlas) = (objects[0], objects[1]);
-    add(&mut cmds, Primitive::Capsule, last(true, Some((body.pose, body.scale)), BODY_RGBA));
+    add(&mut cmds, prim(Primitive::Capsule), last(true, Some((body.pose, body.scale)), BODY_RGBA));
     add(
         &mut cmds,
-        Primitive::Cube,
+        prim(Primitive::Cube),
         last(update.robot.is_some(), update.robot.map(|p| (p, ROBOT_SCALE)), ROBOT_RGBA),
     );
     add(
         &mut cmds,
-        Primitive::Cylinder,
+        prim(Primitive::Cylinder),
         last(update.nozzle.is_some(), update.nozzle.map(|p| (p, NOZZLE_SCALE)), NOZZLE_RGBA),
     );
     // The atlas quad shows once it has a picture.
-    add(&mut cmds, Primitive::Quad, last(false, Some((atlas.pose, atlas.scale)), [1.0; 4]));
-    add(&mut cmds, Primitive::Cube, last(update.target.is_some(), update.target, TARGET_RGBA));
+    add(&mut cmds, prim(Primitive::Quad), last(false, Some((atlas.pose, atlas.scale)), [1.0; 4]));
+    add(
+        &mut cmds,
+        prim(Primitive::Cube),
+        last(update.target.is_some(), update.target, TARGET_RGBA),
+    );
+    add(&mut cmds, RusCommand::CreateText, status_commands(0, &update.status));
+    let aim = update.aim.map(|(pose, d)| (pose, aim_scale(d)));
+    add(&mut cmds, prim(Primitive::Cylinder), last(aim.is_some(), aim, AIM_RGBA));
     for (k, patch) in objects[2..].iter().enumerate() {
         add(
             &mut cmds,
-            Primitive::Quad,
+            prim(Primitive::Quad),
             last(true, Some((patch.pose, patch.scale)), rgba(colours[k])),
         );
     }
@@ -210,11 +259,15 @@ fn build(
         nozzle: keys[2],
         atlas: keys[3],
         target: keys[4],
+        text: keys[5],
+        aim: keys[6],
         patches: keys[FIXED_OBJECTS..].to_vec(),
         mannequin_at: Some(m),
         robot_at: update.robot,
         nozzle_at: update.nozzle,
         target_at: update.target,
+        status_shown: update.status.clone(),
+        aim_at: update.aim,
         colours,
         atlas_visible: false,
         rebuild: false,
@@ -267,6 +320,26 @@ fn refresh(
         _ => {}
     }
     scene.target_at = update.target;
+    if update.status != scene.status_shown {
+        cmds.extend(status_commands(scene.text, &update.status));
+        scene.status_shown = update.status.clone();
+    }
+    // The aim's disc: placed where it moved, hidden when there is none.
+    match (update.aim, scene.aim_at) {
+        (Some((pose, d)), was) if moved(was.map(|w| w.0), Some(pose), d) || was.is_none() => {
+            if was.is_none() {
+                cmds.push(RusCommand::SetActive { key: scene.aim, active: true });
+            }
+            cmds.push(place(scene.aim, pose, aim_scale(d)));
+            placed.push(cmds.len() - 1);
+            scene.aim_at = Some((pose, d));
+        }
+        (None, Some(_)) => {
+            cmds.push(RusCommand::SetActive { key: scene.aim, active: false });
+            scene.aim_at = None;
+        }
+        _ => {}
+    }
     let (lo, hi) = layout.bounds;
     let reach = (0..3).map(|i| lo[i].abs().max(hi[i].abs()).powi(2)).sum::<f32>().sqrt();
     if let Some(m) = update.mannequin
