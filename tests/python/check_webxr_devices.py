@@ -109,19 +109,25 @@ def run_device(name, url, work, devtools):
         frames = chrome.json("holospray.frames")
         chrome.wait(f"holospray.frames > {frames + 10} && holospray.mesh > 0 && holospray.seq > 2",
                     30, f"{name}: frames drawn in the session")
-        chrome.eval("window.holosprayGrab = null; holospray.grab = true")
-        png, im = pixels(chrome.wait("window.holosprayGrab", 20, f"{name}: the pixels"))
+        # The simulated person moves the robot about: the gantry's plan (a small block) and the
+        # aim are looked for in up to 8 frames, 0.4 s apart.
+        for attempt in range(8):
+            chrome.eval("window.holosprayGrab = null; holospray.grab = true")
+            png, im = pixels(chrome.wait("window.holosprayGrab", 20, f"{name}: the pixels"))
+            px = list(im.getdata())
+            plan = sum(p[3] == 255 and p[0] <= 60 and p[1] >= 180 and p[2] >= 220 for p in px)
+            shown = chrome.json("[holospray.planShown, holospray.aimShown, holospray.statusDrawn]")
+            if shown[0] and plan > 0 and shown[1]:
+                break
+            time.sleep(0.4)
         with open(os.path.join(work, f"{name}.png"), "wb") as f:
             f.write(png)
-        px = list(im.getdata())
         w, h = im.size
         clear = sum(p == (0, 0, 0, 0) for p in px)
         white = sum(p[3] == 255 and min(p[:3]) >= 250 for p in px)
         target = sum(p[3] == 255 and max(p[:3]) - min(p[:3]) > 60 and p[0] < 100 for p in px)
-        plan = sum(p[3] == 255 and p[0] <= 60 and p[1] >= 180 and p[2] >= 220 for p in px)
-        shown = chrome.json("[holospray.planShown, holospray.aimShown, holospray.statusDrawn]")
-        print(f"{name}: auto's gantry plan drawn {shown[0]} ({plan} cyan px), aim {shown[1]}, "
-              f"status '{shown[2]}'")
+        print(f"{name}: frame {attempt + 1}: auto's gantry plan drawn {shown[0]} ({plan} cyan px), "
+              f"aim {shown[1]}, status '{shown[2]}'")
         assert shown[0] and plan > 0, "auto's gantry plan is not drawn"
         assert shown[1] and shown[2] == "automatic", shown
         corners = [im.getpixel(c) for c in [(0, 0), (w - 1, 0), (0, h - 1), (w - 1, h - 1)]]
