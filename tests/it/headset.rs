@@ -228,6 +228,89 @@ fn bad_input_on_the_socket_closes_that_connection_and_the_run_goes_on() {
     );
 }
 
+/// The page's own messages over the socket: a clock probe answered at once with the server's
+/// clock (the process's wall clock, between the send and the answer); the session the page
+/// entered, logged and kept for the mirror and `headset_link.json`, and a new immersive session
+/// sent on to the calibration; its anchor sent on as a [`HeadsetAnchor`]; and each body's pose
+/// carrying the time it is from and its velocities.
+#[test]
+fn the_pages_clock_session_and_anchor_reach_the_trial() {
+    let mut app = app();
+    let mut ws = connect(&app);
+    let hello = format!(r#"{{"type":"hello","version":1,"token":"{TOKEN}"}}"#);
+    ws.send(Message::Text(hello.into())).unwrap();
+    read_until(&mut app, &mut ws, |m| matches!(m, Message::Binary(b) if b[0] == KIND_MESH));
+    let before = holospray::domain::clock_sync::wall_seconds(std::time::Instant::now());
+    ws.send(Message::Text(r#"{"type":"clock","id":42,"t":7.5}"#.into())).unwrap();
+    let got = read_until(
+        &mut app,
+        &mut ws,
+        |m| matches!(m, Message::Text(t) if t.as_str().contains(r#""type":"clock""#)),
+    );
+    let after = holospray::domain::clock_sync::wall_seconds(std::time::Instant::now());
+    let answer: serde_json::Value = got
+        .iter()
+        .find_map(|m| match m {
+            Message::Text(t) if t.as_str().contains(r#""type":"clock""#) => {
+                serde_json::from_str(t.as_str()).ok()
+            }
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!((answer["id"].as_u64(), answer["t"].as_f64()), (Some(42), Some(7.5)));
+    let server = answer["server"].as_f64().unwrap();
+    assert!((before..=after).contains(&server), "{before} <= {server} <= {after}");
+    // A pose message's bodies: their time on that clock, and velocities.
+    let poses = read_until(
+        &mut app,
+        &mut ws,
+        |m| matches!(m, Message::Text(t) if t.as_str().contains(r#""type":"poses""#)),
+    );
+    let Some(Message::Text(t)) = poses.last() else { panic!() };
+    let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+    let robot = &v["robot"];
+    let t_robot = robot["t"].as_f64().expect("the robot's pose has its time");
+    let now = holospray::domain::clock_sync::wall_seconds(std::time::Instant::now());
+    assert!(t_robot <= now && now - t_robot < 5.0, "{t_robot} against {now}");
+    assert!(robot["v"].as_array().is_some_and(|a| a.len() == 3), "{robot}");
+    assert!(robot["w"].as_array().is_some_and(|a| a.len() == 3), "{robot}");
+
+    let session = r#"{"type":"session","mode":"immersive-vr","blend":"additive","space":"local","features":[],"note":"immersive-ar is not offered"}"#;
+    ws.send(Message::Text(session.into())).unwrap();
+    let anchor = r#"{"type":"anchor","uuid":"a1b2c3d4-e5f6","p":[0.5,1.0,-0.2],"q":[0,0,0,1],"restored":true}"#;
+    ws.send(Message::Text(anchor.into())).unwrap();
+    let mut started = 0;
+    let mut anchors = Vec::new();
+    for _ in 0..500 {
+        app.update();
+        let w = app.world_mut();
+        started +=
+            w.resource_mut::<bevy::ecs::message::Messages<HeadsetSessionStarted>>().drain().count();
+        anchors.extend(w.resource_mut::<bevy::ecs::message::Messages<HeadsetAnchor>>().drain());
+        if started > 0 && !anchors.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let link = app.world().resource::<HeadsetLink>();
+    let kept = link.session.as_ref().expect("the page's session kept");
+    assert_eq!(
+        (kept.mode.as_deref(), kept.blend.as_deref()),
+        (Some("immersive-vr"), Some("additive"))
+    );
+    assert!(
+        link.log.iter().any(|(_, l)| l.contains("entered immersive-vr (additive) in local")),
+        "{:?}",
+        link.log
+    );
+    assert_eq!(started, 1, "the new session sent on to the calibration");
+    assert_eq!(anchors.len(), 1);
+    assert_eq!((anchors[0].uuid.as_str(), anchors[0].restored), ("a1b2c3d4-e5f6", true));
+    assert!((anchors[0].t_ha.translation.x - 0.5).abs() < 1e-6);
+    let summary = link.summary();
+    assert_eq!(summary["session"]["space"], "local", "{summary}");
+}
+
 /// The mirror's trials share one server: a headset connected during one trial is greeted with
 /// the next trial's scene (welcome, mesh, whole texture) without reconnecting.
 #[test]
