@@ -659,5 +659,17 @@ mod tests {
         let e = Config::from_toml_str("[sim]\nseed = 9007199254740992\n").unwrap_err();
         assert!(e.0.contains("sim.seed") && e.0.contains("2^53"), "{e}");
         assert!(Config::from_toml_str("[sim]\nseed = 9007199254740991\n").is_ok());
+        // An atlas of 10^6 a side would be 10^12 texels: refused with the field and its range.
+        let e = Config::from_toml_str("[mannequin]\natlas_size = 1000000\n").unwrap_err();
+        assert!(e.0.contains("mannequin.atlas_size must be between 8 and 4096"), "{e}");
+        for (field, value) in [
+            ("calibration.anchor_valid_s", "-1.0"),
+            ("calibration.anchor_check_pairs", "2"),
+            ("view.aim_ahead_s", "0.0"),
+        ] {
+            let (section, key) = field.split_once('.').unwrap();
+            let e = Config::from_toml_str(&format!("[{section}]\n{key} = {value}\n")).unwrap_err();
+            assert!(e.0.contains(field), "{field}: {e}");
+        }
     }
 }

@@ -36,7 +36,15 @@ pub struct TargetMask {
 #[derive(Debug, Clone, PartialEq)]
 pub enum MaskError {
     NotPng(String),
-    AspectMismatch { mask: (u32, u32), atlas: (u32, u32) },
+    /// Its header asks for more than [`MAX_MASK_SIDE`] a side: refused before decoding.
+    TooLarge {
+        width: u32,
+        height: u32,
+    },
+    AspectMismatch {
+        mask: (u32, u32),
+        atlas: (u32, u32),
+    },
     Empty,
     NoTargetOnSurface,
     UnknownPattern(String),
@@ -46,6 +54,11 @@ impl std::fmt::Display for MaskError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             MaskError::NotPng(e) => write!(f, "cannot read the target mask as a PNG image: {e}"),
+            MaskError::TooLarge { width, height } => write!(
+                f,
+                "the target mask's PNG says it is {width}×{height} pixels, over the limit of \
+                 {MAX_MASK_SIDE} a side (an atlas is at most 4096): draw it at the atlas's size"
+            ),
             MaskError::AspectMismatch { mask, atlas } => write!(
                 f,
                 "the target mask is {}×{} but the atlas is {}×{}: their aspect ratios differ, so \
@@ -84,12 +97,24 @@ pub fn builtin_png(name: &str) -> Option<&'static [u8]> {
     }
 }
 
+/// The largest side of a target mask, pixels. An atlas is at most 4096 a side
+/// (`mannequin.atlas_size`); a mask is resampled onto it, so four times that is plenty. The
+/// limit is checked on the PNG's header, before anything is decoded: a header that says
+/// 60 000 × 60 000 would otherwise ask for gigabytes.
+pub const MAX_MASK_SIDE: u32 = 16_384;
+
 impl TargetMask {
-    /// Decodes a PNG mask and fits it to a `width × height` atlas.
+    /// Decodes a PNG mask and fits it to a `width × height` atlas. A header of more than
+    /// [`MAX_MASK_SIDE`] a side is refused before decoding.
     pub fn from_png(bytes: &[u8], width: u32, height: u32) -> Result<Self, MaskError> {
-        let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
-            .map_err(|e| MaskError::NotPng(e.to_string()))?
-            .to_luma_alpha8();
+        let reader = || {
+            image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png)
+        };
+        let (mw, mh) = reader().into_dimensions().map_err(|e| MaskError::NotPng(e.to_string()))?;
+        if mw > MAX_MASK_SIDE || mh > MAX_MASK_SIDE {
+            return Err(MaskError::TooLarge { width: mw, height: mh });
+        }
+        let img = reader().decode().map_err(|e| MaskError::NotPng(e.to_string()))?.to_luma_alpha8();
         let (mw, mh) = img.dimensions();
         if mw == 0 || mh == 0 {
             return Err(MaskError::Empty);
@@ -237,6 +262,31 @@ mod tests {
     use crate::domain::atlas::build_atlas;
     use crate::domain::mesh::builtin_mannequin;
 
+    /// A PNG of `w × h` (8-bit grey) in header only: its signature, IHDR, an empty IDAT and
+    /// IEND, each chunk with its CRC.
+    fn png_header(w: u32, h: u32) -> Vec<u8> {
+        let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut ihdr = w.to_be_bytes().to_vec();
+        ihdr.extend_from_slice(&h.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+        for (kind, data) in [(b"IHDR", ihdr), (b"IDAT", vec![]), (b"IEND", vec![])] {
+            let mut chunk = kind.to_vec();
+            chunk.extend_from_slice(&data);
+            // CRC-32 (ISO-HDLC) of the chunk's type and data, bit by bit.
+            let mut crc = !0u32;
+            for &b in &chunk {
+                crc ^= b as u32;
+                for _ in 0..8 {
+                    crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+                }
+            }
+            out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            out.extend_from_slice(&chunk);
+            out.extend_from_slice(&(!crc).to_be_bytes());
+        }
+        out
+    }
+
     fn atlas() -> Atlas {
         build_atlas(&builtin_mannequin(), 256, 256).unwrap()
     }
@@ -310,6 +360,15 @@ mod tests {
             TargetMask::from_png(b"not a png at all", 256, 256),
             Err(MaskError::NotPng(_))
         ));
+        // A PNG whose header says 60 000 × 60 000 (3.6 G pixels): refused from the header, with
+        // the limit, before any of it is decoded.
+        let bomb = png_header(60_000, 60_000);
+        let e = TargetMask::from_png(&bomb, 256, 256).unwrap_err();
+        assert_eq!(e, MaskError::TooLarge { width: 60_000, height: 60_000 });
+        assert!(e.to_string().contains("over the limit of 16384 a side"), "{e}");
+        // At the limit the header passes (and the missing pixel data is what is wrong).
+        let e = TargetMask::from_png(&png_header(MAX_MASK_SIDE, 4), 256, 256).unwrap_err();
+        assert!(matches!(e, MaskError::NotPng(_)), "{e}");
         // A mesh covering only the left half of the atlas, and a mask on the right half.
         let half_square = crate::domain::mesh::SurfaceMesh {
             positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
