@@ -174,6 +174,48 @@ fn random_bytes_a_foreign_mcap_and_a_damaged_chunk_are_refused_or_read_partly_wi
     assert!(Recording::read(b"\x89MCAP0\r\n").is_err());
 }
 
+/// Lengths that ask for gigabytes are refused, with the record and its length, before the MCAP
+/// reader is asked to make room for them (`holospray_record::MAX_RECORD_BYTES`): a record that
+/// says it is 4 GiB long, and a chunk that says it holds 4 GiB uncompressed.
+#[test]
+fn records_and_chunks_claiming_gigabytes_are_refused_from_the_bytes_there_are() {
+    let record = |op: u8, body: &[u8], len: Option<u64>| {
+        let mut r = vec![op];
+        r.extend_from_slice(&len.unwrap_or(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    };
+    let string = |s: &str| {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    };
+    let mut head = b"\x89MCAP0\r\n".to_vec();
+    head.extend(record(0x01, &[string(""), string("holospray")].concat(), None));
+    // A message record of 4 GiB, 16 bytes of it there.
+    let mut bomb = head.clone();
+    bomb.extend(record(0x05, &[0u8; 16], Some(4 << 30)));
+    let started = std::time::Instant::now();
+    let e = Recording::read(&bomb).map(|r| r.cut_short).unwrap_err();
+    assert!(matches!(e, ReadError::NotMcap(_)), "{e}");
+    let said = e.to_string();
+    assert!(said.contains("(opcode 0x05) says it is 4096 MiB long, over the 256 MiB"), "{said}");
+    // A chunk that says 4 GiB uncompressed, its records 32 bytes.
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&0u64.to_le_bytes()); // message start time
+    chunk.extend_from_slice(&0u64.to_le_bytes()); // message end time
+    chunk.extend_from_slice(&(4u64 << 30).to_le_bytes()); // uncompressed size
+    chunk.extend_from_slice(&0u32.to_le_bytes()); // uncompressed CRC (0: not checked)
+    chunk.extend(string("")); // no compression
+    chunk.extend_from_slice(&32u64.to_le_bytes());
+    chunk.extend_from_slice(&[0u8; 32]);
+    let mut bomb = head.clone();
+    bomb.extend(record(0x06, &chunk, None));
+    let e = Recording::read(&bomb).map(|r| r.cut_short).unwrap_err();
+    assert!(e.to_string().contains("holds 4096 MiB uncompressed, over the 256 MiB"), "{e}");
+    assert!(started.elapsed() < std::time::Duration::from_secs(5), "no gigabytes were made");
+}
+
 /// A copy of the recording at `path` with its run message's `format` and `participant` set.
 fn with_run(path: &std::path::Path, format: u64, participant: u64, name: &str) -> Vec<u8> {
     let bytes = std::fs::read(path).unwrap();

@@ -19,5 +19,5 @@ pub mod replay;
 pub mod writer;
 
 pub use plugin::{RecordPlugin, RecordState};
-pub use reader::{ReadError, Recording};
+pub use reader::{MAX_RECORD_BYTES, ReadError, Recording};
 pub use replay::ReplayPlugin;

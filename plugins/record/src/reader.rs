@@ -87,12 +87,58 @@ fn stamp_ns(p: &PoseInFrame) -> Option<i64> {
     Some(t.sec() as i64 * 1_000_000_000 + t.nsec() as i64)
 }
 
+/// The longest record, and the largest chunk uncompressed, that a holospray recording holds,
+/// bytes. Its largest message is a dose snapshot, a PNG in base64 of at most the largest atlas
+/// (4096² RGB: 48 MiB stored uncompressed, 64 MiB in base64); four times that. A length over it is damage (or a file made to ask for gigabytes), refused
+/// before the MCAP reader is asked to make room for it.
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
+/// Walks the file's top-level records and refuses one whose length, or a chunk whose
+/// uncompressed size, is over [`MAX_RECORD_BYTES`]. A last record that runs past the end of
+/// the file is a recording cut short, left to the reader.
+fn check_lengths(bytes: &[u8]) -> Result<(), ReadError> {
+    let u64_at = |i: usize| bytes.get(i..i + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
+    let mib = |n: u64| n as f64 / (1u64 << 20) as f64;
+    let mut at = 8usize;
+    while let (Some(&op), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
+        if len > MAX_RECORD_BYTES {
+            return Err(ReadError::NotMcap(format!(
+                "its record at byte {at} (opcode 0x{op:02x}) says it is {:.0} MiB long, over the \
+                 {} MiB a holospray recording's longest is: the file is damaged",
+                mib(len),
+                MAX_RECORD_BYTES >> 20
+            )));
+        }
+        // A chunk: message start and end times, then its uncompressed size.
+        if op == 0x06
+            && let Some(size) = u64_at(at + 9 + 16)
+            && size > MAX_RECORD_BYTES
+        {
+            return Err(ReadError::NotMcap(format!(
+                "its chunk at byte {at} says it holds {:.0} MiB uncompressed, over the {} MiB a \
+                 holospray recording's largest is: the file is damaged",
+                mib(size),
+                MAX_RECORD_BYTES >> 20
+            )));
+        }
+        if op == 0x02 {
+            break; // the footer: the summary's end
+        }
+        match at.checked_add(9).and_then(|a| a.checked_add(len as usize)) {
+            Some(next) => at = next,
+            None => break,
+        }
+    }
+    Ok(())
+}
+
 impl Recording {
     /// Reads a recording from its bytes.
     pub fn read(bytes: &[u8]) -> Result<Self, ReadError> {
         if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
             return Err(ReadError::NotMcap("it does not start with the MCAP magic".into()));
         }
+        check_lengths(bytes)?;
         let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
         let stream = mcap::MessageStream::new_with_options(bytes, options)
             .map_err(|e| ReadError::NotMcap(e.to_string()))?;
