@@ -202,6 +202,20 @@ fn bad_input_on_the_socket_closes_that_connection_and_the_run_goes_on() {
         let reason = close_reason(&mut app, &mut ws);
         assert!(reason.contains(why), "{why}: closed with `{reason}`");
     }
+    // A frame whose header says 100 MB (the limit is protocol::MAX_CLIENT_MESSAGE, 4096 bytes):
+    // refused from its header, with the reason, before any of it is read.
+    {
+        let mut ws = connect(&app);
+        ws.send(Message::Text(hello.clone().into())).unwrap();
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+            let mut frame = vec![0x82, 0xFF];
+            frame.extend_from_slice(&100_000_000u64.to_be_bytes());
+            frame.extend_from_slice(&[1, 2, 3, 4, 0, 0, 0, 0]);
+            s.write_all(&frame).unwrap();
+        }
+        let reason = close_reason(&mut app, &mut ws);
+        assert!(reason.contains("too large"), "a 100 MB frame: closed with `{reason}`");
+    }
     // A truncated WebSocket frame after a good hello: that connection ends, nothing else.
     {
         let mut ws = connect(&app);
