@@ -123,6 +123,11 @@ impl Default for PlacementConfig {
 /// and JavaScript read it back exact.
 pub const MAX_SEED: u64 = (1 << 53) - 1;
 
+/// The most particles a second the nozzle may emit (`nozzle.particle_rate_hz`): 50 times the
+/// default. A particle lives about 0.1 s in flight, so this keeps some 10⁵ in flight (a few MB);
+/// a rate of 10⁹ would ask for millions a step and the memory to hold them.
+pub const MAX_PARTICLE_RATE_HZ: f32 = 1_000_000.0;
+
 /// A seed from the command line: a whole number from 0 to [`MAX_SEED`].
 ///
 /// ```
@@ -659,6 +664,8 @@ mod tests {
         let e = Config::from_toml_str("[sim]\nseed = 9007199254740992\n").unwrap_err();
         assert!(e.0.contains("sim.seed") && e.0.contains("2^53"), "{e}");
         assert!(Config::from_toml_str("[sim]\nseed = 9007199254740991\n").is_ok());
+        let e = Config::from_toml_str("[nozzle]\nparticle_rate_hz = 1e9\n").unwrap_err();
+        assert!(e.0.contains("nozzle.particle_rate_hz must be at most 1000000"), "{e}");
         // An atlas of 10^6 a side would be 10^12 texels: refused with the field and its range.
         let e = Config::from_toml_str("[mannequin]\natlas_size = 1000000\n").unwrap_err();
         assert!(e.0.contains("mannequin.atlas_size must be between 8 and 4096"), "{e}");

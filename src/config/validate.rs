@@ -153,6 +153,13 @@ impl Config {
         if self.nozzle.gantry_travel_m.is_nan() || self.nozzle.gantry_travel_m < 0.0 {
             problems.push("nozzle.gantry_travel_m must be zero or more".into());
         }
+        if self.nozzle.particle_rate_hz > MAX_PARTICLE_RATE_HZ {
+            problems.push(format!(
+                "nozzle.particle_rate_hz must be at most {MAX_PARTICLE_RATE_HZ} (it is {}): more \
+                 particles than that fill the memory, not the dose",
+                self.nozzle.particle_rate_hz
+            ));
+        }
         if !(8..=4096).contains(&self.mannequin.atlas_size) {
             problems.push(format!(
                 "mannequin.atlas_size must be between 8 and 4096 (it is {})",
