@@ -213,6 +213,15 @@ fn records_and_chunks_claiming_gigabytes_are_refused_from_the_bytes_there_are() 
     bomb.extend(record(0x06, &chunk, None));
     let e = Recording::read(&bomb).map(|r| r.cut_short).unwrap_err();
     assert!(e.to_string().contains("holds 4096 MiB uncompressed, over the 256 MiB"), "{e}");
+    // A chunk the writer had not finished (its placeholder lengths, as a process killed
+    // mid-chunk leaves it) is the tail of a recording cut short, not a bomb: left to the reader.
+    let mut unfinished = chunk.clone();
+    unfinished[16..24].copy_from_slice(&u64::MAX.to_le_bytes());
+    let mut tail = head.clone();
+    tail.extend(record(0x06, &unfinished, Some(u64::MAX)));
+    if let Err(e) = Recording::read(&tail) {
+        assert!(!e.to_string().contains("MiB"), "an unfinished chunk refused as too large: {e}");
+    }
     assert!(started.elapsed() < std::time::Duration::from_secs(5), "no gigabytes were made");
 }
 

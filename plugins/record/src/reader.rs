@@ -93,14 +93,22 @@ fn stamp_ns(p: &PoseInFrame) -> Option<i64> {
 /// before the MCAP reader is asked to make room for it.
 pub const MAX_RECORD_BYTES: u64 = 256 << 20;
 
+/// The length the `mcap` writer puts in a chunk's header until the chunk is finished (and in
+/// its uncompressed size): a process killed mid-chunk leaves it in the file's last chunk.
+const UNFINISHED: u64 = !0;
+
 /// Walks the file's top-level records and refuses one whose length, or a chunk whose
-/// uncompressed size, is over [`MAX_RECORD_BYTES`]. A last record that runs past the end of
-/// the file is a recording cut short, left to the reader.
+/// uncompressed size, is over [`MAX_RECORD_BYTES`]. A chunk still marked unfinished
+/// ([`UNFINISHED`]) ends the walk: it is the tail of a recording cut short, left to the reader
+/// (which reads up to it).
 fn check_lengths(bytes: &[u8]) -> Result<(), ReadError> {
     let u64_at = |i: usize| bytes.get(i..i + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
     let mib = |n: u64| n as f64 / (1u64 << 20) as f64;
     let mut at = 8usize;
     while let (Some(&op), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
+        if op == 0x06 && (len == UNFINISHED || u64_at(at + 9 + 16) == Some(UNFINISHED)) {
+            break;
+        }
         if len > MAX_RECORD_BYTES {
             return Err(ReadError::NotMcap(format!(
                 "its record at byte {at} (opcode 0x{op:02x}) says it is {:.0} MiB long, over the \
