@@ -27,6 +27,22 @@ pub fn iso_to_parry(iso: &Isometry3d) -> PPose {
     )
 }
 
+/// The spray frame of a nozzle at world pose `nozzle` (−Z the spray axis, +X and +Y across),
+/// in the frame whose inverse pose is `world_to_local` (a mannequin's, for its surface).
+#[must_use]
+pub fn local_frame(
+    world_to_local: &Isometry3d,
+    nozzle: &Isometry3d,
+) -> crate::domain::spray::NozzleFrame {
+    let p = *world_to_local * *nozzle;
+    crate::domain::spray::NozzleFrame {
+        origin: to_parry(Vec3::from(p.translation)),
+        axis: to_parry(p.rotation * Vec3::NEG_Z),
+        across1: to_parry(p.rotation * Vec3::X),
+        across2: to_parry(p.rotation * Vec3::Y),
+    }
+}
+
 /// `[f32; 3]` → Bevy vector.
 #[inline]
 pub fn vec3(a: [f32; 3]) -> Vec3 {

@@ -371,16 +371,15 @@ pub fn calibrate_headset(
             state.pending.extend(reports);
             let covered = state.mocap.back().map_or(f64::NEG_INFINITY, |s| s.t);
             let mocap = state.mocap.make_contiguous();
-            while let Some(h) = state.pending.front().copied() {
-                let t_mocap = h.t + state.clock_offset_s;
-                if t_mocap > covered {
-                    break; // its mocap has not arrived yet
-                }
-                state.pending.pop_front();
-                if let Some(p_r) = sample_at(mocap, t_mocap, state.options.max_gap_s) {
-                    filter.update(&Pair { t: h.t, p_h: h.pose, p_r });
-                }
-            }
+            pair_covered(
+                &mut state.pending,
+                mocap,
+                state.clock_offset_s,
+                state.options.max_gap_s,
+                |p| {
+                    filter.update(&p);
+                },
+            );
             // Reports the mocap will never cover (a drop-out) are let go after a second.
             while state.pending.front().is_some_and(|h| h.t + state.clock_offset_s < covered - 1.0)
             {
@@ -393,6 +392,34 @@ pub fn calibrate_headset(
             alignment.status = CalibrationStatus::Tracking { samples: filter.samples };
         }
     }
+}
+
+/// Pairs the reports of `pending` whose instant the mocap covers (`offset`: mocap clock less
+/// the headset's) with the marker's pose then, oldest first, and hands each to `each`; a report
+/// the mocap does not cover yet stays, one in a drop-out is let go.
+fn pair_covered(
+    pending: &mut VecDeque<Stamped>,
+    mocap: &[Stamped],
+    offset: f64,
+    max_gap_s: f64,
+    mut each: impl FnMut(Pair),
+) {
+    let covered = mocap.last().map_or(f64::NEG_INFINITY, |s| s.t);
+    while let Some(h) = pending.front().copied() {
+        let t_mocap = h.t + offset;
+        if t_mocap > covered {
+            break; // its mocap has not arrived yet
+        }
+        pending.pop_front();
+        if let Some(p_r) = sample_at(mocap, t_mocap, max_gap_s) {
+            each(Pair { t: h.t, p_h: h.pose, p_r });
+        }
+    }
+}
+
+/// An anchor's id as the log shows it: its first 8 characters.
+fn short(uuid: &str) -> &str {
+    uuid.get(..8).unwrap_or(uuid)
 }
 
 /// Seconds since the Unix epoch, now.
@@ -429,7 +456,7 @@ fn anchor(
             return;
         }
     };
-    let short = &a.uuid[..a.uuid.len().min(8)];
+    let short = short(&a.uuid);
     let t_ha = iso_to_na(&a.t_ha);
     match (&state.filter, alignment.t_ho, alignment.t_ro) {
         (Some(_), Some(t_ho), Some(t_ro)) if state.check.is_none() => {
@@ -494,21 +521,14 @@ fn check_anchor(
 ) {
     let Some(check) = state.check.as_mut() else { return };
     check.pending.extend(reports.iter().copied());
-    let covered = state.mocap.back().map_or(f64::NEG_INFINITY, |s| s.t);
     let mocap = state.mocap.make_contiguous();
-    while let Some(h) = check.pending.front().copied() {
-        let t_mocap = h.t + check.clock_offset_s;
-        if t_mocap > covered {
-            break;
-        }
-        check.pending.pop_front();
-        if let Some(p_r) = sample_at(mocap, t_mocap, state.options.max_gap_s) {
-            // Where the registration puts the optical centre, and where the marker does.
-            let via_anchor = (check.t_ho * h.pose).translation.vector;
-            let via_marker = (p_r * check.t_ro).translation.vector;
-            check.residuals.push((via_anchor - via_marker).norm() * 1e3);
-        }
-    }
+    let (t_ho, t_ro) = (check.t_ho, check.t_ro);
+    pair_covered(&mut check.pending, mocap, check.clock_offset_s, state.options.max_gap_s, |p| {
+        // Where the registration puts the optical centre, and where the marker does.
+        let via_anchor = (t_ho * p.p_h).translation.vector;
+        let via_marker = (p.p_r * t_ro).translation.vector;
+        check.residuals.push((via_anchor - via_marker).norm() * 1e3);
+    });
     let target = state.config.anchor_check_pairs;
     if check.residuals.len() < target {
         alignment.status = CalibrationStatus::Checking { pairs: check.residuals.len(), target };
@@ -518,8 +538,8 @@ fn check_anchor(
     let rms = (check.residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
     let c = &state.config;
     let limit = (c.anchor_check_factor * check.residual_mm).max(c.anchor_check_min_mm);
-    let short = check.uuid[..check.uuid.len().min(8)].to_string();
     let check = state.check.take().expect("a check");
+    let short = short(&check.uuid).to_string();
     if rms <= limit {
         let gain = crate::filter::Gain::from_config(c);
         state.filter = Some(DriftFilter::new(check.t_ro, Some(check.t_ho), gain));
@@ -545,7 +565,8 @@ fn check_anchor(
         ));
     } else {
         let message = format!(
-            "the registration kept with the headset's anchor is {rms:.0} mm off (at most              {limit:.1}): walk about and turn your head"
+            "the registration kept with the headset's anchor is {rms:.0} mm off (at most \
+             {limit:.1}): walk about and turn your head"
         );
         log.0.push((
             t,

@@ -404,6 +404,24 @@ pub struct Motion {
     pub w: Vec3,
 }
 
+impl Motion {
+    /// The motion of a point `arm` away from the body (world offset), moving with it:
+    /// `v + w × arm`.
+    #[must_use]
+    pub fn at(self, arm: Vec3) -> Self {
+        Self { v: self.v + self.w.cross(arm), ..self }
+    }
+
+    /// `pose` carried `dt` seconds on: `p + v·dt`, `exp(w·dt)·q`.
+    #[must_use]
+    pub fn carry(&self, pose: &Isometry3d, dt: f32) -> Isometry3d {
+        Isometry3d {
+            translation: (Vec3::from(pose.translation) + self.v * dt).into(),
+            rotation: (Quat::from_scaled_axis(self.w * dt) * pose.rotation).normalize(),
+        }
+    }
+}
+
 /// The window over which a body's velocities are taken from its step poses, seconds.
 pub const VELOCITY_WINDOW_S: f64 = 0.05;
 
@@ -473,9 +491,7 @@ impl Outbound<'_, '_> {
         // The nozzle moves with the robot (its gantry's own motion is not carried):
         // v_n = v_r + w_r × (p_n − p_r).
         let of_nozzle = match (of_robot, robot, nozzle) {
-            (Some(m), Some(r), Some(n)) => {
-                Some(Motion { v: m.v + m.w.cross(Vec3::from(n.translation - r.translation)), ..m })
-            }
+            (Some(m), Some(r), Some(n)) => Some(m.at(Vec3::from(n.translation - r.translation))),
             _ => None,
         };
         ScenePoses {

@@ -4,9 +4,8 @@
 use crate::protocol::{WireAim, WireGantry};
 use bevy::prelude::*;
 use holospray::components::*;
-use holospray::convert::{from_parry, to_parry};
+use holospray::convert::{from_parry, local_frame};
 use holospray::domain::session::{Calibrating, StatusFacts, status_line};
-use holospray::domain::spray::NozzleFrame;
 
 /// Points on the footprint's ring.
 pub const RING_POINTS: usize = 24;
@@ -73,25 +72,10 @@ impl ViewInputs<'_, '_> {
         }
         let mannequin = self.mannequin.iter().next()?;
         let dt = (0.5 * view.aim_ahead_s) as f32;
-        let ahead = match crate::motion(history, tracking) {
-            Some(m) => {
-                let arm = Vec3::from(nozzle.current.translation - robot.0.translation);
-                let v = m.v + m.w.cross(arm);
-                Isometry3d {
-                    translation: (Vec3::from(nozzle.current.translation) + v * dt).into(),
-                    rotation: (Quat::from_scaled_axis(m.w * dt) * nozzle.current.rotation)
-                        .normalize(),
-                }
-            }
-            None => nozzle.current,
-        };
-        let local = mannequin.0.inverse() * ahead;
-        let frame = NozzleFrame {
-            origin: to_parry(Vec3::from(local.translation)),
-            axis: to_parry(local.rotation * Vec3::NEG_Z),
-            across1: to_parry(local.rotation * Vec3::X),
-            across2: to_parry(local.rotation * Vec3::Y),
-        };
+        let arm = Vec3::from(nozzle.current.translation - robot.0.translation);
+        let ahead = crate::motion(history, tracking)
+            .map_or(nozzle.current, |m| m.at(arm).carry(&nozzle.current, dt));
+        let frame = local_frame(&mannequin.0.inverse(), &ahead);
         let range = self.config.0.nozzle.range_m;
         let f = model.0.footprint(&self.surface.0, &frame, range, RING_POINTS)?;
         let origin = from_parry(frame.origin);
