@@ -80,3 +80,17 @@ class Chromium:
             self.proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+
+
+def start_live(binary, work, args, env):
+    """`holospray live ARGS` in `env`, its stderr in WORK/live.log, once it says its headset
+    link is up: the process and what it said."""
+    holo = subprocess.Popen(
+        [binary, "live", *args], stdout=subprocess.PIPE,
+        stderr=open(os.path.join(work, "live.log"), "w"), text=True, env=env)
+    said = []
+    while not said or "headset link" not in said[-1]:
+        line = holo.stdout.readline()
+        assert line, f"holospray did not start its link: {said!r}"
+        said.append(line.strip())
+    return holo, said

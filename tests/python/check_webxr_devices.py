@@ -23,7 +23,7 @@ import base64, io, json, os, signal, subprocess, sys, time
 from PIL import Image
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from browser import Chromium  # noqa: E402
+from browser import Chromium, start_live  # noqa: E402
 from check_webxr import free_port  # noqa: E402
 
 TOKEN = "ci-devices-token"
@@ -149,16 +149,8 @@ def main():
     port = free_port()
     out = os.path.join(work, "live")
     env = dict(os.environ, XDG_CONFIG_HOME=os.path.join(work, "config"))
-    holo = subprocess.Popen(
-        [binary, "live", "--mode", "auto", "--headset", "webxr", "--listen", f"127.0.0.1:{port}",
-         "--token", TOKEN, "--duration", "300", "--no-record", "--out", out],
-        stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True,
-        env=env)
-    said = []
-    while not said or "headset link" not in said[-1]:
-        line = holo.stdout.readline()
-        assert line, f"holospray did not start its link: {said!r}"
-        said.append(line.strip())
+    holo, said = start_live(binary, work, ["--mode", "auto", "--headset", "webxr", "--listen", f"127.0.0.1:{port}",
+         "--token", TOKEN, "--duration", "300", "--no-record", "--out", out], env)
     url = f"http://127.0.0.1:{port}/#token={TOKEN}"
     reports = {}
     try:

@@ -27,7 +27,7 @@ import json, math, os, signal, subprocess, sys, time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from browser import Chromium  # noqa: E402
+from browser import Chromium, start_live  # noqa: E402
 from check_placement_live import VrpnServer, to_z_up  # noqa: E402
 from check_webxr import free_port  # noqa: E402
 from check_webxr_devices import inject  # noqa: E402
@@ -164,16 +164,8 @@ tracker = "Bust"
     port = free_port()
     out = os.path.join(work, "live")
     env = dict(os.environ, XDG_CONFIG_HOME=os.path.join(work, "config"))
-    holo = subprocess.Popen(
-        [binary, "live", "--config", config, "--headset", "webxr", "--listen",
-         f"127.0.0.1:{port}", "--token", TOKEN, "--duration", "300", "--no-record", "--out", out],
-        stdout=subprocess.PIPE, stderr=open(os.path.join(work, "live.log"), "w"), text=True,
-        env=env)
-    said = []
-    while not said or "headset link" not in said[-1]:
-        line = holo.stdout.readline()
-        assert line, f"holospray did not start its link: {said!r}"
-        said.append(line.strip())
+    holo, said = start_live(binary, work, ["--config", config, "--headset", "webxr", "--listen",
+         f"127.0.0.1:{port}", "--token", TOKEN, "--duration", "300", "--no-record", "--out", out], env)
     chrome = Chromium(os.path.join(work, "chromium"), free_port(), size=(800, 600))
     results = {}
     try:
