@@ -273,11 +273,13 @@ pub static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::Atomi
 /// Steps `app` in real time (one step per `dt` of wall time; a slow step makes the trial run
 /// behind, not skip) until the trial has finished (the participant stopped, or
 /// `sim.max_duration_s` of trial time) or Ctrl-C, which stops it as the operator would; it is
-/// then run to its end (particles land).
-pub fn run_in_real_time(app: &mut App) -> u64 {
+/// then run to its end (particles land). Returns the number of steps and how long the
+/// real-time frames took.
+pub fn run_in_real_time(app: &mut App) -> (u64, holospray::domain::frame_times::FrameTimes) {
     let dt = app.world().resource::<TrialClock>().dt;
     let start = std::time::Instant::now();
     let mut steps = 0u64;
+    let mut times = holospray::domain::frame_times::FrameTimes::new(dt);
     while app.world().resource::<TrialState>().phase == TrialPhase::Running {
         let elapsed = start.elapsed().as_secs_f64();
         if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
@@ -290,13 +292,15 @@ pub fn run_in_real_time(app: &mut App) -> u64 {
             continue;
         }
         if (steps as f64) * dt <= elapsed {
+            let frame = std::time::Instant::now();
             app.update();
+            times.add(frame.elapsed().as_secs_f64(), elapsed - steps as f64 * dt);
             steps += 1;
         } else {
             std::thread::sleep(std::time::Duration::from_micros(500));
         }
     }
-    steps + run_to_end(app)
+    (steps + run_to_end(app), times)
 }
 
 /// Steps `app` until the trial has finished (the participant stopped or the longest trial was

@@ -8,14 +8,58 @@
 
 use super::mesh::{MeshError, SurfaceMesh};
 use base64::Engine as _;
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::Path;
 
+/// The most vertices, and the most triangles, a mesh may have: 2²² (4.2 million). The largest
+/// atlas (`mannequin.atlas_size` 4096) has 16.8 million texels; a mesh with more triangles than
+/// a quarter of that has triangles smaller than a texel, and at 32 bytes a vertex it would
+/// already hold 134 MB before its atlas and collision mesh are built. Checked as the mesh is
+/// read, so that a small file that instances one big mesh many times (glTF nodes) is refused
+/// before it is unpacked.
+pub const MAX_MESH_VERTICES: usize = 1 << 22;
+/// See [`MAX_MESH_VERTICES`].
+pub const MAX_MESH_TRIANGLES: usize = 1 << 22;
+/// The largest mesh file, or glTF buffer file, read: 1 GiB (a mesh at the limits above is
+/// about 200 MB as GLB and 400 MB as OBJ text). Checked on the file's size before reading,
+/// so that a buffer URI naming `/dev/zero` or a huge file is refused.
+pub const MAX_MESH_FILE_BYTES: u64 = 1 << 30;
+/// The deepest glTF node hierarchy walked, and the most mesh instances it may place: a
+/// hierarchy that loops back on itself, or nests deeper than any scanned mannequin, is
+/// refused.
+pub const MAX_GLTF_DEPTH: usize = 64;
+/// See [`MAX_GLTF_DEPTH`].
+pub const MAX_GLTF_INSTANCES: usize = 65_536;
+
+/// Reads a whole file of at most [`MAX_MESH_FILE_BYTES`].
+fn read_limited(p: &Path, what: &str) -> Result<Vec<u8>, MeshError> {
+    let meta = std::fs::metadata(p)
+        .map_err(|e| MeshError::Read(format!("cannot read {what} {}: {e}", p.display())))?;
+    if !meta.is_file() {
+        return Err(MeshError::Read(format!("{what} {} is not a file", p.display())));
+    }
+    if meta.len() > MAX_MESH_FILE_BYTES {
+        return Err(MeshError::Read(format!(
+            "{what} {} is {} MiB, over the {} MiB a mesh file may be",
+            p.display(),
+            meta.len() >> 20,
+            MAX_MESH_FILE_BYTES >> 20
+        )));
+    }
+    std::fs::read(p)
+        .map_err(|e| MeshError::Read(format!("cannot read {what} {}: {e}", p.display())))
+}
+
+fn too_many(what: &str, limit: usize) -> MeshError {
+    MeshError::Read(format!(
+        "the mesh has more than {limit} {what} (holospray's limit: decimate it, e.g. in Blender)"
+    ))
+}
+
 /// Reads a mesh by its file extension.
 pub fn load_mesh(path: &Path) -> Result<SurfaceMesh, MeshError> {
-    let read = |p: &Path| {
-        std::fs::read(p).map_err(|e| MeshError::Read(format!("cannot read {}: {e}", p.display())))
-    };
+    let read = |p: &Path| read_limited(p, "mesh");
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     match ext.as_str() {
         "obj" => {
@@ -66,6 +110,9 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
                 let p = nums(it, 3)?;
                 if p.len() < 3 {
                     return Err(bad(line_no, "a vertex needs x y z"));
+                }
+                if v.len() == MAX_MESH_VERTICES {
+                    return Err(too_many("vertices", MAX_MESH_VERTICES));
                 }
                 v.push([p[0], p[1], p[2]]);
             }
@@ -127,7 +174,13 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
                     });
                     corners.push(index);
                 }
+                if mesh.positions.len() > MAX_MESH_VERTICES {
+                    return Err(too_many("vertices", MAX_MESH_VERTICES));
+                }
                 for k in 1..corners.len().saturating_sub(1) {
+                    if mesh.triangles.len() == MAX_MESH_TRIANGLES {
+                        return Err(too_many("triangles", MAX_MESH_TRIANGLES));
+                    }
                     mesh.triangles.push([corners[0], corners[k], corners[k + 1]]);
                 }
             }
@@ -146,29 +199,118 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
     Ok(mesh)
 }
 
-/// Parses glTF 2.0 (JSON or binary). External buffers are read relative to `dir`.
+/// Checks what the `gltf` crate takes for granted, before it is asked to validate or read the
+/// file (on such input it panics: found by the `mesh_gltf` fuzz target): a GLB header's length
+/// covers the header; every accessor a primitive names exists; positions and normals are
+/// `VEC3` floats, texture coordinates `VEC2` floats or normalised `u8`/`u16`, indices `SCALAR`
+/// unsigned integers; a sparse accessor has at least one value.
+fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
+    use gltf::json::accessor::{ComponentType as C, GenericComponentType, Type};
+    use gltf::json::mesh::Semantic;
+    use gltf::json::validation::Checked::Valid;
+    for (k, a) in root.accessors.iter().enumerate() {
+        if a.sparse.as_ref().is_some_and(|s| s.count.0 == 0) {
+            return Err(MeshError::Read(format!("glTF accessor {k} is sparse with no values")));
+        }
+    }
+    for (mi, mesh) in root.meshes.iter().enumerate() {
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            let bad =
+                |what: String| MeshError::Read(format!("glTF mesh {mi} primitive {pi}: {what}"));
+            let accessor = |i: gltf::json::Index<gltf::json::Accessor>| {
+                root.accessors.get(i.value()).ok_or_else(|| {
+                    bad(format!(
+                        "accessor {} does not exist (the file has {})",
+                        i.value(),
+                        root.accessors.len()
+                    ))
+                })
+            };
+            let is = |a: &gltf::json::Accessor, ty: Type, cs: &[C]| {
+                a.type_ == Valid(ty)
+                    && matches!(a.component_type, Valid(GenericComponentType(c)) if cs.contains(&c))
+            };
+            for (semantic, &i) in &prim.attributes {
+                let a = accessor(i)?;
+                let ok = match semantic {
+                    Valid(Semantic::Positions | Semantic::Normals) => is(a, Type::Vec3, &[C::F32]),
+                    Valid(Semantic::TexCoords(_)) => is(a, Type::Vec2, &[C::F32, C::U8, C::U16]),
+                    _ => true,
+                };
+                if !ok {
+                    return Err(bad(format!(
+                        "attribute {semantic:?} is {:?} of {:?}, not what glTF allows for it",
+                        a.type_, a.component_type
+                    )));
+                }
+            }
+            if let Some(i) = prim.indices {
+                let a = accessor(i)?;
+                if !is(a, Type::Scalar, &[C::U8, C::U16, C::U32]) {
+                    return Err(bad(format!(
+                        "indices are {:?} of {:?}, not unsigned integer scalars",
+                        a.type_, a.component_type
+                    )));
+                }
+            }
+            for target in prim.targets.iter().flatten() {
+                for i in [target.positions, target.normals, target.tangents].into_iter().flatten() {
+                    accessor(i)?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Parses glTF 2.0 (JSON or binary). External buffers are read relative to `dir` (at most
+/// [`MAX_MESH_FILE_BYTES`] each); with no `dir`, a buffer outside the file is refused.
 pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshError> {
-    let gltf = gltf::Gltf::from_slice(bytes)
-        .map_err(|e| MeshError::Read(format!("not a valid glTF 2.0 file: {e}")))?;
-    let mut buffers: Vec<Vec<u8>> = Vec::new();
+    let invalid =
+        |e: &dyn std::fmt::Display| MeshError::Read(format!("not a valid glTF 2.0 file: {e}"));
+    if bytes.starts_with(b"glTF")
+        && bytes.get(8..12).is_some_and(|l| u32::from_le_bytes(l.try_into().unwrap()) < 12)
+    {
+        return Err(invalid(&"its GLB header says it is shorter than the header"));
+    }
+    let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| invalid(&e))?;
+    check_gltf(gltf.as_json())?;
+    {
+        use gltf::json::validation::Validate;
+        let root = gltf.as_json();
+        let mut errors = Vec::new();
+        root.validate(root, gltf::json::Path::new, &mut |path, error| {
+            errors.push(format!("{}: {error}", path()))
+        });
+        if !errors.is_empty() {
+            return Err(invalid(&errors.join("; ")));
+        }
+    }
+    let mut buffers: Vec<Cow<[u8]>> = Vec::new();
     for buffer in gltf.buffers() {
         let data = match buffer.source() {
-            gltf::buffer::Source::Bin => gltf.blob.clone().ok_or_else(|| {
+            gltf::buffer::Source::Bin => Cow::Borrowed(gltf.blob.as_deref().ok_or_else(|| {
                 MeshError::Read("glTF buffer refers to a missing GLB BIN chunk".into())
-            })?,
+            })?),
             gltf::buffer::Source::Uri(uri) => {
                 if let Some(rest) = uri.strip_prefix("data:") {
                     let b64 = rest.split_once(";base64,").map(|(_, d)| d).ok_or_else(|| {
                         MeshError::Read("glTF data URI is not base64-encoded".into())
                     })?;
-                    base64::engine::general_purpose::STANDARD
-                        .decode(b64)
-                        .map_err(|e| MeshError::Read(format!("glTF data URI: {e}")))?
+                    Cow::Owned(
+                        base64::engine::general_purpose::STANDARD
+                            .decode(b64)
+                            .map_err(|e| MeshError::Read(format!("glTF data URI: {e}")))?,
+                    )
                 } else {
-                    let path = dir.unwrap_or(Path::new(".")).join(uri);
-                    std::fs::read(&path).map_err(|e| {
-                        MeshError::Read(format!("glTF buffer {}: {e}", path.display()))
-                    })?
+                    let dir = dir.ok_or_else(|| {
+                        MeshError::Read(format!(
+                            "glTF buffer {} is a file ({uri}), and this glTF was not read from \
+                             a folder to find it in",
+                            buffer.index()
+                        ))
+                    })?;
+                    Cow::Owned(read_limited(&dir.join(uri), "glTF buffer")?)
                 }
             }
         };
@@ -194,22 +336,27 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
     if scenes.is_empty() {
         instances.extend(gltf.meshes().map(|m| (m, identity)));
     }
-    fn visit<'a>(
-        node: gltf::Node<'a>,
-        parent: [[f32; 4]; 4],
-        out: &mut Vec<(gltf::Mesh<'a>, [[f32; 4]; 4])>,
-    ) {
-        let m = mat_mul(parent, node.transform().matrix());
-        if let Some(mesh) = node.mesh() {
-            out.push((mesh, m));
-        }
-        for child in node.children() {
-            visit(child, m, out);
-        }
-    }
+    // The hierarchy, depth first, without recursion (a file's depth is the file's to choose).
+    let mut stack: Vec<(gltf::Node, [[f32; 4]; 4], usize)> = Vec::new();
     for scene in scenes {
-        for node in scene.nodes() {
-            visit(node, identity, &mut instances);
+        stack.extend(scene.nodes().map(|n| (n, identity, 1)));
+        while let Some((node, parent, depth)) = stack.pop() {
+            if depth > MAX_GLTF_DEPTH {
+                return Err(MeshError::Read(format!(
+                    "the glTF node hierarchy is deeper than {MAX_GLTF_DEPTH} (does a node list \
+                     its own ancestor as a child?)"
+                )));
+            }
+            let m = mat_mul(parent, node.transform().matrix());
+            if let Some(mesh) = node.mesh() {
+                if instances.len() == MAX_GLTF_INSTANCES {
+                    return Err(MeshError::Read(format!(
+                        "the glTF scene places more than {MAX_GLTF_INSTANCES} meshes"
+                    )));
+                }
+                instances.push((mesh, m));
+            }
+            stack.extend(node.children().map(|c| (c, m, depth + 1)));
         }
     }
     for (gmesh, m) in instances {
@@ -217,10 +364,13 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
             if prim.mode() != gltf::mesh::Mode::Triangles {
                 continue;
             }
-            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| d.as_slice()));
+            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d[..]));
             let Some(pos) = reader.read_positions() else {
                 continue;
             };
+            if mesh.positions.len() + pos.len() > MAX_MESH_VERTICES {
+                return Err(too_many("vertices", MAX_MESH_VERTICES));
+            }
             let pos: Vec<[f32; 3]> = pos.collect();
             let Some(uv) = reader.read_tex_coords(0) else {
                 any_primitive_without_uv = true;
@@ -247,12 +397,14 @@ pub fn parse_gltf(bytes: &[u8], dir: Option<&Path>) -> Result<SurfaceMesh, MeshE
                 Some(i) => i.into_u32().collect(),
                 None => (0..pos.len() as u32).collect(),
             };
+            if mesh.triangles.len() + indices.len() / 3 > MAX_MESH_TRIANGLES {
+                return Err(too_many("triangles", MAX_MESH_TRIANGLES));
+            }
             for tri in indices.chunks_exact(3) {
-                let t = [tri[0] + base, tri[1] + base, tri[2] + base];
-                if t.iter().any(|&i| i >= mesh.positions.len() as u32) {
+                if tri.iter().any(|&i| i as usize >= pos.len()) {
                     return Err(MeshError::Read("glTF index out of range of its vertices".into()));
                 }
-                mesh.triangles.push(t);
+                mesh.triangles.push([tri[0] + base, tri[1] + base, tri[2] + base]);
             }
         }
     }
@@ -429,5 +581,81 @@ mod tests {
         });
         let e = parse_gltf(json.to_string().as_bytes(), None).unwrap_err();
         assert_eq!(e, MeshError::NoUvs);
+    }
+
+    /// A triangle with UVs, its buffer in a data URI; `edit` changes the JSON first.
+    fn triangle_gltf(edit: impl FnOnce(&mut serde_json::Value)) -> Result<SurfaceMesh, MeshError> {
+        let mut bin = Vec::new();
+        for v in [0f32, 0., 0., 1., 0., 0., 0., 1., 0., 0., 0., 1., 0., 0., 1.] {
+            bin.extend_from_slice(&v.to_le_bytes());
+        }
+        let b64 = base64::engine::general_purpose::STANDARD.encode(&bin);
+        let mut json = serde_json::json!({
+            "asset": {"version": "2.0"},
+            "scene": 0,
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}}]}],
+            "buffers": [{"byteLength": 60, "uri": format!("data:application/octet-stream;base64,{b64}")}],
+            "bufferViews": [{"buffer": 0, "byteLength": 36}, {"buffer": 0, "byteOffset": 36, "byteLength": 24}],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]},
+                {"bufferView": 1, "componentType": 5126, "count": 3, "type": "VEC2"}
+            ]
+        });
+        edit(&mut json);
+        parse_gltf(json.to_string().as_bytes(), None)
+    }
+
+    /// What the `gltf` crate panics on, and what would ask for unbounded memory or time, is
+    /// refused with a message (found by the `mesh_gltf` fuzz target, inputs in
+    /// tests/fuzz/regressions).
+    #[test]
+    fn gltf_bombs_and_what_the_gltf_crate_takes_for_granted_are_refused() {
+        assert_eq!(triangle_gltf(|_| {}).unwrap().triangles.len(), 1);
+        let said = |e: MeshError| e.to_string();
+        // A node that is its own child: a loop, not a stack overflow.
+        let e = said(
+            triangle_gltf(|j| j["nodes"][0]["children"] = serde_json::json!([0])).unwrap_err(),
+        );
+        assert!(e.contains("deeper than 64"), "{e}");
+        // A buffer that names a device, with no folder given: nothing is read.
+        let e = said(triangle_gltf(|j| j["buffers"][0]["uri"] = "/dev/zero".into()).unwrap_err());
+        assert!(e.contains("not read from a folder"), "{e}");
+        // With a folder, a device is not a file.
+        let mut json = serde_json::json!({});
+        let _ = triangle_gltf(|j| {
+            j["buffers"][0]["uri"] = "/dev/zero".into();
+            json = j.clone();
+        });
+        let e = said(parse_gltf(json.to_string().as_bytes(), Some(Path::new("/tmp"))).unwrap_err());
+        assert!(e.contains("is not a file"), "{e}");
+        // An attribute naming an accessor that is not there (the crate's validation indexes it).
+        let e = said(
+            triangle_gltf(|j| j["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = 9.into())
+                .unwrap_err(),
+        );
+        assert!(e.contains("accessor 9 does not exist"), "{e}");
+        // Texture coordinates as VEC3, indices as floats (the crate's reader asserts on them).
+        let e = said(triangle_gltf(|j| j["accessors"][1]["type"] = "VEC3".into()).unwrap_err());
+        assert!(e.contains("TexCoords(0)") && e.contains("Vec3"), "{e}");
+        let e = said(
+            triangle_gltf(|j| j["meshes"][0]["primitives"][0]["indices"] = 1.into()).unwrap_err(),
+        );
+        assert!(e.contains("indices are"), "{e}");
+        // A GLB header shorter than itself.
+        let mut glb = write_glb(&crate::domain::mesh::builtin_mannequin());
+        glb[8..12].copy_from_slice(&4u32.to_le_bytes());
+        assert!(said(parse_gltf(&glb, None).unwrap_err()).contains("GLB header"));
+    }
+
+    #[test]
+    fn obj_over_the_vertex_limit_is_refused_as_it_is_read() {
+        let mut text = String::with_capacity(MAX_MESH_VERTICES * 8 + 64);
+        for _ in 0..=MAX_MESH_VERTICES {
+            text.push_str("v 0 0 0\n");
+        }
+        let e = parse_obj(&text).unwrap_err().to_string();
+        assert!(e.contains("more than 4194304 vertices"), "{e}");
     }
 }

@@ -6,6 +6,7 @@ pub mod colour;
 pub mod dose_image;
 pub mod dose_texture;
 pub mod figure;
+pub mod frame_times;
 pub mod mask;
 pub mod mesh;
 pub mod mesh_io;

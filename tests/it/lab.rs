@@ -119,7 +119,7 @@ fn vrpn_poses_arrive_in_the_world_frame_and_a_server_restart_is_survived() {
     assert!(back, "tracked again after the server's restart");
     let stats = app.world().resource::<holospray_lab::VrpnState>().link.stats();
     assert_eq!(stats.connections, 2, "{:?}", stats.log);
-    assert_eq!(stats.dropped_not_finite + stats.dropped_jumps, 0);
+    assert_eq!(stats.dropped_invalid + stats.dropped_jumps, 0);
     stop.store(true, Ordering::Relaxed);
     drop(app);
     server.join().unwrap();
@@ -190,7 +190,7 @@ fn garbage_and_truncated_vrpn_streams_do_not_stop_the_run_and_jumps_are_dropped(
     println!("{log:#?}");
     assert_eq!(stats.connections, 4, "{log:?}");
     assert!(log.iter().any(|l| l.contains("not a VRPN 07 server")), "{log:?}");
-    assert!(stats.dropped_not_finite >= 5, "{}", stats.dropped_not_finite);
+    assert!(stats.dropped_invalid >= 5, "{}", stats.dropped_invalid);
     assert!(stats.dropped_jumps >= 3, "{}", stats.dropped_jumps);
     assert_eq!(app.world().resource::<TrialState>().phase, TrialPhase::Running);
     stop.store(true, Ordering::Relaxed);
@@ -461,7 +461,7 @@ fn vrpns_own_server() {
     check(&mut app);
     let stats = app.world().resource::<holospray_lab::VrpnState>().link.stats();
     assert_eq!(stats.connections, 2, "{:?}", stats.log);
-    assert_eq!(stats.dropped_jumps + stats.dropped_not_finite, 0);
+    assert_eq!(stats.dropped_jumps + stats.dropped_invalid, 0);
     vrpn.kill().unwrap();
     let _ = vrpn.wait();
 }

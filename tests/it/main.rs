@@ -5,6 +5,7 @@ mod calibration;
 mod cli;
 mod common;
 mod composition;
+mod fuzz;
 mod headset;
 mod hl2ss;
 mod lab;

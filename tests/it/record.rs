@@ -222,6 +222,15 @@ fn records_and_chunks_claiming_gigabytes_are_refused_from_the_bytes_there_are() 
     if let Err(e) = Recording::read(&tail) {
         assert!(!e.to_string().contains("MiB"), "an unfinished chunk refused as too large: {e}");
     }
+    // A channel whose topic says 4 GiB, in a 30-byte record: refused from its bytes, not
+    // made room for (the mcap crate's reader would reserve the 4 GiB first).
+    let mut channel = vec![1, 0, 0, 0];
+    channel.extend_from_slice(&u32::MAX.to_le_bytes());
+    channel.extend_from_slice(b"/holospray/run");
+    let mut bomb = head.clone();
+    bomb.extend(record(0x04, &channel, None));
+    let e = Recording::read(&bomb).map(|r| r.cut_short).unwrap_err().to_string();
+    assert!(e.contains("as far as its run: a channel record whose strings run past"), "{e}");
     assert!(started.elapsed() < std::time::Duration::from_secs(5), "no gigabytes were made");
 }
 

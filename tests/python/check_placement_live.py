@@ -57,18 +57,25 @@ def pos_quat(p, q):  # vrpn_Tracker::encode_to: sensor, sensor again, position, 
 
 
 class VrpnServer:
-    """One client at a time; reports every device's pose at 240 Hz (Z up, as Vicon's)."""
+    """One client at a time; reports every device's pose at `rate` Hz (Z up, as Vicon's), on
+    `port` (0: one the system picks)."""
 
-    def __init__(self, devices):
+    def __init__(self, devices, rate=240.0, port=0):
         self.poses = dict(devices)
+        self.rate = rate
         self.lock = threading.Lock()
         self.sock = socket.socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(("127.0.0.1", 0))
+        self.sock.bind(("127.0.0.1", port))
         self.sock.listen(1)
         self.port = self.sock.getsockname()[1]
         self.stop = False
         threading.Thread(target=self.serve, daemon=True).start()
+
+    def close(self):
+        """Stops serving: the listening socket and the client's connection close."""
+        self.stop = True
+        self.sock.close()
 
     def set(self, name, pose):
         with self.lock:
@@ -107,13 +114,13 @@ class VrpnServer:
         c.setblocking(False)
         start, k = time.monotonic(), 0
         while not self.stop:
-            t = clock + k / 240.0
+            t = clock + k / self.rate
             with self.lock:
                 batch = b"".join(vrpn_message(t, 10 + i, 7, pos_quat(*self.poses[n]))
                                  for i, n in enumerate(names) if self.poses[n] is not None)
             c.sendall(batch)
             k += 1
-            wait = start + k / 240.0 - time.monotonic()
+            wait = start + k / self.rate - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
             try:

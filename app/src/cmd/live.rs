@@ -133,8 +133,25 @@ pub fn run(args: LiveArgs) -> CommandResult {
     let started = std::time::Instant::now();
     use std::io::Write as _;
     let _ = std::io::stdout().flush();
-    crate::run_in_real_time(&mut app);
+    let (_, frame_times) = crate::run_in_real_time(&mut app);
     let metrics = run_and_write(&mut app, &out, 0)?;
+    {
+        let f = frame_times.summary();
+        let path = out.join("frame_times.json");
+        let text = serde_json::to_string_pretty(&f).unwrap_or_default();
+        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        holospray::outln!(
+            "holospray: {} frames of {:.1} ms: median {:.2} ms, p99 {:.2} ms, longest {:.1} ms, \
+             {} over three steps; {}",
+            f.frames,
+            f.step_s * 1e3,
+            f.p50_ms,
+            f.p99_ms,
+            f.max_ms,
+            f.over_3x_step,
+            path.display()
+        );
+    }
     if let Some(link) = app.world().get_resource::<holospray_headset::HeadsetLink>() {
         let path = out.join("headset_link.json");
         let text = serde_json::to_string_pretty(&link.summary()).unwrap_or_default();

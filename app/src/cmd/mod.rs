@@ -98,13 +98,13 @@ pub(crate) fn write_lab_summary(app: &bevy::app::App, out: &std::path::Path) -> 
         // Kept by the link until now, which is after the trial's last step.
         let after = s.reports_kept.saturating_sub(v.reports_taken);
         holospray::outln!(
-            "holospray: VRPN: {} connection(s), {} reports kept ({} dropped as jumps, {} not \
-             finite); the trial took {}: {} samples to the bodies, {} out of order, {} for no \
+            "holospray: VRPN: {} connection(s), {} reports kept ({} dropped as jumps, {} \
+             invalid); the trial took {}: {} samples to the bodies, {} out of order, {} for no \
              body; {} came after its last step",
             s.connections,
             s.reports_kept,
             s.dropped_jumps,
-            s.dropped_not_finite,
+            s.dropped_invalid,
             v.reports_taken,
             v.samples_in,
             v.out_of_order,

@@ -397,11 +397,18 @@ fn close<S: Conn>(ws: &mut WebSocket<S>, code: CloseCode, reason: &str) {
     }
 }
 
-fn websocket<S: Conn>(stream: S, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
-    let ws_config = WebSocketConfig::default()
+/// The link's WebSocket limits: a client's frame and message at most
+/// [`protocol::MAX_CLIENT_MESSAGE`] bytes (a longer one ends the connection with code 1009
+/// before it is buffered).
+#[must_use]
+pub fn ws_config() -> WebSocketConfig {
+    WebSocketConfig::default()
         .max_message_size(Some(protocol::MAX_CLIENT_MESSAGE))
-        .max_frame_size(Some(protocol::MAX_CLIENT_MESSAGE));
-    let Ok(mut ws) = tungstenite::accept_with_config(stream, Some(ws_config)) else { return };
+        .max_frame_size(Some(protocol::MAX_CLIENT_MESSAGE))
+}
+
+fn websocket<S: Conn>(stream: S, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+    let Ok(mut ws) = tungstenite::accept_with_config(stream, Some(ws_config())) else { return };
     let _ = ws.get_ref().tcp().set_read_timeout(Some(POLL));
     // The hello first.
     let deadline = Instant::now() + HELLO_TIMEOUT;

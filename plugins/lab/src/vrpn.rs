@@ -206,7 +206,15 @@ impl Names {
 
 pub use holospray::config::Up;
 
-/// A report in the world frame: `world_T_body = C · mocap_T_body · C⁻¹ · offset`.
+/// The farthest a report may put a body from the motion capture's origin, metres, on any axis.
+/// A capture volume is a room; a coordinate of 10⁶ m or 10³⁰⁰ m is a broken stream, and
+/// rotating it into the world frame could overflow to infinity (found by the `vrpn` fuzz
+/// target).
+pub const MAX_POSITION_M: f64 = 1000.0;
+
+/// A report in the world frame: `world_T_body = C · mocap_T_body · C⁻¹ · offset`; `None` for a
+/// report with a number that is not finite, a position beyond [`MAX_POSITION_M`] or a
+/// quaternion far from unit length.
 pub fn to_world(
     up: Up,
     p: [f64; 3],
@@ -214,7 +222,7 @@ pub fn to_world(
     offset: &nalgebra::Isometry3<f64>,
 ) -> Option<nalgebra::Isometry3<f64>> {
     use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
-    if !p.iter().chain(&q).all(|x| x.is_finite()) {
+    if !p.iter().chain(&q).all(|x| x.is_finite()) || p.iter().any(|x| x.abs() > MAX_POSITION_M) {
         return None;
     }
     let raw = Quaternion::new(q[3], q[0], q[1], q[2]);
@@ -252,6 +260,13 @@ pub struct JumpFilter {
 impl JumpFilter {
     pub fn new(max_speed: f64, max_turn: f64, relock_s: f64) -> Self {
         Self { max_speed, max_turn, relock_s, last: None, dropped: 0 }
+    }
+
+    /// Forgets the last report kept: the next one is kept whatever it is. For a new connection,
+    /// whose clock may have started again (a restarted server), so that its reports are not
+    /// all dropped as coming before the old connection's last one.
+    pub fn reset(&mut self) {
+        self.last = None;
     }
 
     /// Whether to keep the report at `t` (source clock).
@@ -382,6 +397,9 @@ mod tests {
         );
         assert!(to_world(Up::Y, [f64::NAN, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], &id).is_none());
         assert!(to_world(Up::Y, [0.0; 3], [0.0; 4], &id).is_none(), "no rotation in a zero q");
+        // Far beyond any room: refused, where turning it into the world frame gave infinity.
+        assert!(to_world(Up::Z, [1e308, 0.0, -1e308], [0.0, 0.0, 0.0, 1.0], &id).is_none());
+        assert!(to_world(Up::Z, [0.0, 0.0, MAX_POSITION_M], [0.0, 0.0, 0.0, 1.0], &id).is_some());
     }
 
     #[test]
@@ -396,6 +414,10 @@ mod tests {
         assert!(!f.keep(0.05, &at(2.0)));
         assert!(f.keep(0.2, &at(2.0)), "after the relock gap the new place is taken");
         assert_eq!(f.dropped, 3);
+        // A restarted server's clock starts again: after a reset its first report is kept.
+        assert!(!f.keep(0.001, &at(2.0)), "before the last kept");
+        f.reset();
+        assert!(f.keep(0.001, &at(2.0)) && f.keep(0.002, &at(2.001)));
     }
 
     #[test]

@@ -54,8 +54,9 @@ pub struct VrpnStats {
     /// Connections made (a reconnection counts).
     pub connections: u32,
     pub reports_kept: u64,
-    /// Reports with a non-finite number or a zero quaternion.
-    pub dropped_not_finite: u64,
+    /// Reports with a number that is not finite, a position beyond [`vrpn::MAX_POSITION_M`] or
+    /// a zero quaternion.
+    pub dropped_invalid: u64,
     /// Reports that moved faster than a body can.
     pub dropped_jumps: u64,
     /// Tracker reports for devices or sensors not configured.
@@ -172,6 +173,7 @@ fn run(shared: &Shared, config: &VrpnLinkConfig) {
             s.connected = true;
             s.connections += 1;
         }
+        filters.iter_mut().for_each(JumpFilter::reset);
         let (why, reported) = session(shared, config, stream, &mut filters);
         if let Ok(mut s) = shared.stats.lock() {
             s.connected = false;
@@ -255,7 +257,7 @@ fn session(
                 vrpn::to_world(config.up, report.p, report.q, &config.trackers[index].offset)
             else {
                 if let Ok(mut s) = shared.stats.lock() {
-                    s.dropped_not_finite += 1;
+                    s.dropped_invalid += 1;
                 }
                 continue;
             };

@@ -572,8 +572,8 @@ fn lab_links(ui: &mut egui::Ui, runner: &TrialRunner) {
             ui.colored_label(red, format!("not connected: {line}"));
         }
         ui.label(format!(
-            "{} reports kept; dropped: {} jumps, {} not finite",
-            s.reports_kept, s.dropped_jumps, s.dropped_not_finite
+            "{} reports kept; dropped: {} jumps, {} invalid",
+            s.reports_kept, s.dropped_jumps, s.dropped_invalid
         ));
         if let Some((t, l)) = s.log.last() {
             ui.label(format!("{t:.1} s: {l}"));

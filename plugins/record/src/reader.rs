@@ -98,16 +98,17 @@ pub const MAX_RECORD_BYTES: u64 = 256 << 20;
 const UNFINISHED: u64 = !0;
 
 /// Walks the file's top-level records and refuses one whose length, or a chunk whose
-/// uncompressed size, is over [`MAX_RECORD_BYTES`]. A chunk still marked unfinished
-/// ([`UNFINISHED`]) ends the walk: it is the tail of a recording cut short, left to the reader
-/// (which reads up to it).
-fn check_lengths(bytes: &[u8]) -> Result<(), ReadError> {
+/// uncompressed size, is over [`MAX_RECORD_BYTES`]. Returns how many bytes the reader is given:
+/// all of them, or up to a chunk still marked unfinished ([`UNFINISHED`] as its length or its
+/// uncompressed size), the tail of a recording cut short (the reader is not handed its
+/// placeholder sizes to make room for).
+fn check_lengths(bytes: &[u8]) -> Result<usize, ReadError> {
     let u64_at = |i: usize| bytes.get(i..i + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
     let mib = |n: u64| n as f64 / (1u64 << 20) as f64;
     let mut at = 8usize;
     while let (Some(&op), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
         if op == 0x06 && (len == UNFINISHED || u64_at(at + 9 + 16) == Some(UNFINISHED)) {
-            break;
+            return Ok(at);
         }
         if len > MAX_RECORD_BYTES {
             return Err(ReadError::NotMcap(format!(
@@ -137,7 +138,116 @@ fn check_lengths(bytes: &[u8]) -> Result<(), ReadError> {
             None => break,
         }
     }
-    Ok(())
+    Ok(bytes.len())
+}
+
+/// A message off the file.
+struct Msg {
+    topic: std::rc::Rc<str>,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+/// The file's messages in file order, chunks unpacked: `mcap`'s sans-I/O reader with a record
+/// length limit of [`MAX_RECORD_BYTES`], chunk CRCs checked, the end magic not required. (Its
+/// `MessageStream` sets no limit: a record inside a chunk that says it is exabytes long would
+/// be made room for. Found by the `mcap` fuzz target.)
+struct Messages<'a> {
+    buf: &'a [u8],
+    reader: mcap::sans_io::LinearReader,
+    topics: std::collections::HashMap<u16, std::rc::Rc<str>>,
+}
+
+impl<'a> Messages<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        let options = mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES as usize)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true);
+        let reader = mcap::sans_io::LinearReader::new_with_options(options);
+        Self { buf, reader, topics: Default::default() }
+    }
+}
+
+impl Iterator for Messages<'_> {
+    type Item = Result<Msg, String>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::records::Record;
+        use mcap::sans_io::LinearReadEvent;
+        let Self { buf, reader, topics } = self;
+        while let Some(event) = reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let len = need.min(buf.len());
+                    reader.insert(len).copy_from_slice(&buf[..len]);
+                    reader.notify_read(len);
+                    *buf = &buf[len..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    // Only channels and messages are read: every other record is passed over
+                    // unparsed.
+                    const CHANNEL: u8 = 0x04;
+                    const MESSAGE: u8 = 0x05;
+                    if opcode == CHANNEL && !channel_fits(data) {
+                        return Some(Err(
+                            "a channel record whose strings run past its end".to_string()
+                        ));
+                    }
+                    if opcode != CHANNEL && opcode != MESSAGE {
+                        continue;
+                    }
+                    match mcap::parse_record(opcode, data) {
+                        Ok(Record::Channel(c)) => {
+                            topics.insert(c.id, c.topic.as_str().into());
+                        }
+                        Ok(Record::Message { header, data }) => {
+                            let Some(topic) = topics.get(&header.channel_id) else {
+                                return Some(Err(format!(
+                                    "a message on channel {} before the channel's record",
+                                    header.channel_id
+                                )));
+                            };
+                            let (topic, log_time) = (topic.clone(), header.log_time);
+                            return Some(Ok(Msg { topic, log_time, data: data.into_owned() }));
+                        }
+                        Ok(_) => {}
+                        Err(e) => return Some(Err(e.to_string())),
+                    }
+                }
+                Err(e) => return Some(Err(e.to_string())),
+            }
+        }
+        None
+    }
+}
+
+/// Whether every length-prefixed field of a channel record (`u16` id, `u16` schema id, topic,
+/// message encoding, then a metadata map of `u32` byte length and string pairs) lies inside
+/// the record. The `mcap` crate makes room for a string's stated length before reading it: a
+/// record of 30 bytes whose topic says 4 GiB would ask for 4 GiB (found by the `mcap` fuzz
+/// target).
+fn channel_fits(body: &[u8]) -> bool {
+    let u32_at = |at: usize| {
+        body.get(at..at.checked_add(4)?).map(|b| u32::from_le_bytes(b.try_into().unwrap()))
+    };
+    let skip = |at: usize| -> Option<usize> {
+        let next = at.checked_add(4)?.checked_add(u32_at(at)? as usize)?;
+        (next <= body.len()).then_some(next)
+    };
+    let fits = || -> Option<()> {
+        let at = skip(skip(4)?)?;
+        let end = at.checked_add(4)?.checked_add(u32_at(at)? as usize)?;
+        if end > body.len() {
+            return None;
+        }
+        let mut at = at + 4;
+        while at < end {
+            at = skip(skip(at)?)?;
+        }
+        (at == end).then_some(())
+    };
+    fits().is_some()
 }
 
 impl Recording {
@@ -146,10 +256,8 @@ impl Recording {
         if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
             return Err(ReadError::NotMcap("it does not start with the MCAP magic".into()));
         }
-        check_lengths(bytes)?;
-        let options = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
-        let stream = mcap::MessageStream::new_with_options(bytes, options)
-            .map_err(|e| ReadError::NotMcap(e.to_string()))?;
+        let readable = check_lengths(bytes)?;
+        let stream = Messages::new(&bytes[..readable]);
         let mut run: Option<Run> = None;
         let mut topics: Vec<String> = Vec::new();
         let mut by_topic: BTreeMap<String, Vec<Arrival>> = BTreeMap::new();
@@ -162,12 +270,12 @@ impl Recording {
             let m = match item {
                 Ok(m) => m,
                 Err(e) => {
-                    cut_short = Some(e.to_string());
+                    cut_short = Some(e);
                     break;
                 }
             };
             messages += 1;
-            let topic = m.channel.topic.as_str();
+            let topic = &*m.topic;
             if !topics.iter().any(|t| t == topic) {
                 topics.push(topic.to_string());
             }
@@ -244,7 +352,16 @@ impl Recording {
                 _ => {}
             }
         }
-        let run = run.ok_or(ReadError::NotHolospray { topics: topics.clone() })?;
+        if readable < bytes.len() && cut_short.is_none() {
+            cut_short = Some(format!(
+                "it ends in a chunk its writer never finished (at byte {readable}): the recording \
+                 stopped while writing it"
+            ));
+        }
+        let run = run.ok_or_else(|| match &cut_short {
+            Some(why) => ReadError::NotMcap(format!("it cannot be read as far as its run: {why}")),
+            None => ReadError::NotHolospray { topics: topics.clone() },
+        })?;
         let mut mocap = BTreeMap::new();
         for body in &run.bodies {
             mocap.insert(body.id, by_topic.remove(&body.topic).unwrap_or_default());
