@@ -155,6 +155,12 @@ pub fn pos_quat(payload: &[u8]) -> Option<PosQuat> {
     Some(PosQuat { sensor, p: [f(8), f(16), f(24)], q: [f(32), f(40), f(48), f(56)] })
 }
 
+/// The most senders, and the most types, a connection's server may name: a capture system
+/// with a thousand rigid bodies is far beyond a lab's; a stream that describes ever new ids
+/// would otherwise grow the maps for as long as it runs. Names past it are not kept (their
+/// reports are passed over, as a sender never described).
+pub const MAX_NAMES: usize = 1024;
+
 /// Names the server's senders and types as it describes them, and reads its tracker reports.
 #[derive(Debug, Default, Clone)]
 pub struct Names {
@@ -181,13 +187,13 @@ impl Names {
         match m.kind {
             SENDER_DESCRIPTION => {
                 if let Some(n) = description_name(&m.payload) {
-                    self.senders.insert(m.sender, n);
+                    named(&mut self.senders, m.sender, n);
                 }
                 Event::Other
             }
             TYPE_DESCRIPTION => {
                 if let Some(n) = description_name(&m.payload) {
-                    self.types.insert(m.sender, n);
+                    named(&mut self.types, m.sender, n);
                 }
                 Event::Other
             }
@@ -201,6 +207,13 @@ impl Names {
             }
             _ => Event::Other,
         }
+    }
+}
+
+/// Keeps `id`'s name, up to [`MAX_NAMES`] ids (an id already named may be named again).
+fn named(map: &mut std::collections::HashMap<i32, String>, id: i32, name: String) {
+    if map.len() < MAX_NAMES || map.contains_key(&id) {
+        map.insert(id, name);
     }
 }
 
@@ -378,6 +391,24 @@ mod tests {
         d.push(&[0, 0, 0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
         assert_eq!(d.next_message(), Err(StreamError::BadLength(3)));
         assert_eq!(description_name(&[0, 0, 0, 200, b'x']), None, "a length past the end");
+    }
+
+    #[test]
+    fn a_server_naming_ever_new_senders_is_kept_to_max_names() {
+        let mut names = Names::new();
+        let describe = |id: i32, name: &str| {
+            let mut p = ((name.len() + 1) as u32).to_be_bytes().to_vec();
+            p.extend_from_slice(name.as_bytes());
+            p.push(0);
+            Message { t: 0.0, sender: id, kind: SENDER_DESCRIPTION, payload: p }
+        };
+        for id in 0..(3 * MAX_NAMES as i32) {
+            names.handle(&describe(id, &format!("body{id}")));
+        }
+        assert_eq!(names.senders.len(), MAX_NAMES);
+        // One already named may be renamed.
+        names.handle(&describe(5, "Robot"));
+        assert_eq!(names.senders[&5], "Robot");
     }
 
     #[test]
