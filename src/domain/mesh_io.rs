@@ -203,7 +203,8 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
 /// file (on such input it panics: found by the `mesh_gltf` fuzz target): a GLB header's length
 /// covers the header; every accessor a primitive names exists; positions and normals are
 /// `VEC3` floats, texture coordinates `VEC2` floats or normalised `u8`/`u16`, indices `SCALAR`
-/// unsigned integers; a sparse accessor has at least one value.
+/// unsigned integers; such an accessor holds at least one element, and its view's stride (if
+/// given) is at least an element; a sparse accessor has at least one value.
 fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
     use gltf::json::accessor::{ComponentType as C, GenericComponentType, Type};
     use gltf::json::mesh::Semantic;
@@ -227,8 +228,14 @@ fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
                 })
             };
             let is = |a: &gltf::json::Accessor, ty: Type, cs: &[C]| {
-                a.type_ == Valid(ty)
-                    && matches!(a.component_type, Valid(GenericComponentType(c)) if cs.contains(&c))
+                let Valid(GenericComponentType(c)) = a.component_type else { return false };
+                let element = c.size() * ty.multiplicity();
+                let stride = a
+                    .buffer_view
+                    .and_then(|v| root.buffer_views.get(v.value()))
+                    .and_then(|v| v.byte_stride)
+                    .map_or(element, |s| s.0);
+                a.type_ == Valid(ty) && cs.contains(&c) && a.count.0 >= 1 && stride >= element
             };
             for (semantic, &i) in &prim.attributes {
                 let a = accessor(i)?;
@@ -643,6 +650,11 @@ mod tests {
             triangle_gltf(|j| j["meshes"][0]["primitives"][0]["indices"] = 1.into()).unwrap_err(),
         );
         assert!(e.contains("indices are"), "{e}");
+        // No elements (the crate's reader computes `count - 1`), or a stride under an element.
+        let e = said(triangle_gltf(|j| j["accessors"][1]["count"] = 0.into()).unwrap_err());
+        assert!(e.contains("TexCoords(0)"), "{e}");
+        let e = said(triangle_gltf(|j| j["bufferViews"][1]["byteStride"] = 4.into()).unwrap_err());
+        assert!(e.contains("TexCoords(0)"), "{e}");
         // A GLB header shorter than itself.
         let mut glb = write_glb(&crate::domain::mesh::builtin_mannequin());
         glb[8..12].copy_from_slice(&4u32.to_le_bytes());
