@@ -590,8 +590,12 @@ mod tests {
         assert_eq!(e, MeshError::NoUvs);
     }
 
-    /// A triangle with UVs, its buffer in a data URI; `edit` changes the JSON first.
-    fn triangle_gltf(edit: impl FnOnce(&mut serde_json::Value)) -> Result<SurfaceMesh, MeshError> {
+    /// A triangle with UVs, its buffer in a data URI; `edit` changes the JSON first; read as
+    /// from the folder `dir`.
+    fn triangle_gltf_in(
+        dir: Option<&Path>,
+        edit: impl FnOnce(&mut serde_json::Value),
+    ) -> Result<SurfaceMesh, MeshError> {
         let mut bin = Vec::new();
         for v in [0f32, 0., 0., 1., 0., 0., 0., 1., 0., 0., 0., 1., 0., 0., 1.] {
             bin.extend_from_slice(&v.to_le_bytes());
@@ -611,7 +615,11 @@ mod tests {
             ]
         });
         edit(&mut json);
-        parse_gltf(json.to_string().as_bytes(), None)
+        parse_gltf(json.to_string().as_bytes(), dir)
+    }
+
+    fn triangle_gltf(edit: impl FnOnce(&mut serde_json::Value)) -> Result<SurfaceMesh, MeshError> {
+        triangle_gltf_in(None, edit)
     }
 
     /// What the `gltf` crate panics on, and what would ask for unbounded memory or time, is
@@ -630,12 +638,10 @@ mod tests {
         let e = said(triangle_gltf(|j| j["buffers"][0]["uri"] = "/dev/zero".into()).unwrap_err());
         assert!(e.contains("not read from a folder"), "{e}");
         // With a folder, a device is not a file.
-        let mut json = serde_json::json!({});
-        let _ = triangle_gltf(|j| {
-            j["buffers"][0]["uri"] = "/dev/zero".into();
-            json = j.clone();
-        });
-        let e = said(parse_gltf(json.to_string().as_bytes(), Some(Path::new("/tmp"))).unwrap_err());
+        let in_tmp = Some(Path::new("/tmp"));
+        let e = said(
+            triangle_gltf_in(in_tmp, |j| j["buffers"][0]["uri"] = "/dev/zero".into()).unwrap_err(),
+        );
         assert!(e.contains("is not a file"), "{e}");
         // An attribute naming an accessor that is not there (the crate's validation indexes it).
         let e = said(

@@ -65,15 +65,22 @@ class Moving(dict):
 
 
 class Lab:
-    def __init__(self, emulator_bin):
+    """The peers; the VRPN server reports at `rate` Hz, and a third body, the mannequin, at
+    `mannequin` (a Z-up pose) when one is given."""
+
+    def __init__(self, emulator_bin, rate=240.0, mannequin=None):
         self.t0 = time.monotonic()
-        self.vrpn = VrpnServer({})
-        self.vrpn.poses = Moving(self.t0, {
+        bodies = {
             # Z up, as the server reports: 30 cm in front of the chest, sweeping across it.
             "Robot": lambda t: ((0.08 * math.sin(2.0 * t), -0.3, 1.2 + 0.06 * math.sin(1.3 * t)),
                                 (0.0, 0.0, 0.0, 1.0)),
             "Head": lambda t: to_z_up(*compose(head(t), inverse(T_RO))),
-        })
+        }
+        if mannequin is not None:
+            bodies["Mannequin"] = mannequin
+        self.mannequin = mannequin is not None
+        self.vrpn = VrpnServer({}, rate=rate)
+        self.vrpn.poses = Moving(self.t0, bodies)
         self.emu = subprocess.Popen([emulator_bin], stdin=subprocess.PIPE,
                                     stdout=subprocess.PIPE, text=True)
         ready = json.loads(self.emu.stdout.readline())
@@ -86,8 +93,22 @@ class Lab:
         self.client = None
         self.stop = False
 
+    def restart_vrpn(self, gap_s=1.0):
+        """The VRPN server goes down and, `gap_s` later, a new one listens on the same port
+        (its clock starting again, as a restarted server's may)."""
+        poses, rate, port = self.vrpn.poses, self.vrpn.rate, self.vrpn.port
+        self.vrpn.close()
+        time.sleep(gap_s)
+        self.vrpn = VrpnServer({}, rate=rate, port=port)
+        self.vrpn.poses = poses
+
     def config(self):
         """The `[lab]` of holospray's configuration for these peers."""
+        mannequin = """
+[[lab.vrpn.bodies]]
+body = "mannequin"
+tracker = "Mannequin"
+""" if self.mannequin else ""
         return f"""
 [lab.vrpn]
 server = "127.0.0.1:{self.vrpn.port}"
@@ -100,7 +121,7 @@ tracker = "Robot"
 [[lab.vrpn.bodies]]
 body = "headset"
 tracker = "Head"
-
+{mannequin}
 [lab.robot]
 port = "{self.robot_port}"
 baud = 115200

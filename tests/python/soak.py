@@ -39,31 +39,13 @@ import time
 import websocket
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from check_placement_live import VrpnServer, free_port, to_z_up  # noqa: E402
-from lab_peers import T_HO, T_RO, compose, head, inverse  # noqa: E402
+from lab_peers import T_HO, Lab, compose, head, inverse  # noqa: E402
 
 TOKEN = "soak-token"
 VRPN_HZ = 360.0
 CLIENTS = 4
 DROP_EVERY_S = 20.0
 VRPN_RESTART_S = 300.0
-
-
-def bodies(t0):
-    """The three bodies, Z up as the server reports them, as functions of the lab's time."""
-    def at(f):
-        return lambda: f(time.monotonic() - t0)
-    return {
-        "Robot": at(lambda t: ((0.08 * math.sin(2.0 * t), -0.3, 1.2 + 0.06 * math.sin(1.3 * t)),
-                               (0.0, 0.0, 0.0, 1.0))),
-        "Head": at(lambda t: to_z_up(*compose(head(t), inverse(T_RO)))),
-        "Mannequin": at(lambda t: ((0.0, 0.0, 0.9), (0.0, 0.0, 0.0, 1.0))),
-    }
-
-
-class Poses(dict):
-    def __getitem__(self, name):
-        return dict.__getitem__(self, name)()
 
 
 class Client(threading.Thread):
@@ -193,41 +175,12 @@ def main():
     out = a.out or tempfile.mkdtemp(prefix="holospray-soak-")
     os.makedirs(out, exist_ok=True)
 
-    t0 = time.monotonic()
-    poses = Poses(bodies(t0))
-    vrpn = VrpnServer({}, rate=VRPN_HZ)
-    vrpn.poses = poses
-    vrpn_port = vrpn.port
-    emu = subprocess.Popen([a.robot_emu], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    ready = json.loads(emu.stdout.readline())
-    assert ready["event"] == "ready", ready
-    threading.Thread(target=lambda: [None for _ in emu.stdout], daemon=True).start()
-    emu.stdin.write("trigger 1\n")
-    emu.stdin.flush()
-    link = free_port()
+    # The mannequin stands where the configuration puts it: (0, 0.9, 0), Y up.
+    lab = Lab(a.robot_emu, rate=VRPN_HZ, mannequin=((0.0, 0.0, 0.9), (0.0, 0.0, 0.0, 1.0)))
+    t0, link = lab.t0, lab.link_port
     config = os.path.join(out, "soak.toml")
     with open(config, "w") as f:
-        f.write(f"""
-[lab.vrpn]
-server = "127.0.0.1:{vrpn_port}"
-up = "z"
-
-[[lab.vrpn.bodies]]
-body = "robot"
-tracker = "Robot"
-
-[[lab.vrpn.bodies]]
-body = "headset"
-tracker = "Head"
-
-[[lab.vrpn.bodies]]
-body = "mannequin"
-tracker = "Mannequin"
-
-[lab.robot]
-port = "{ready['port']}"
-baud = 115200
-""")
+        f.write(lab.config())
     run_dir = os.path.join(out, "live")
     holo = subprocess.Popen(
         [a.holospray, "live", "--config", config, "--headset", "webxr", "--listen",
@@ -254,10 +207,7 @@ baud = 115200
             drops += 1
             next_drop += DROP_EVERY_S
         if now >= next_restart and now < total - 10:
-            vrpn.close()
-            time.sleep(1.0)
-            vrpn = VrpnServer({}, rate=VRPN_HZ, port=vrpn_port)
-            vrpn.poses = poses
+            lab.restart_vrpn()
             restarts += 1
             next_restart += restart_every
         if now > total + 60:
@@ -272,12 +222,7 @@ baud = 115200
         time.sleep(max(0.0, 1.0 - (time.monotonic() - started - now)))
     for c in clients:
         c.stop = True
-    vrpn.close()
-    try:
-        emu.stdin.write("quit\n")
-        emu.stdin.flush()
-    except OSError:
-        pass
+    lab.close()
 
     with open(os.path.join(out, "samples.csv"), "w") as f:
         f.write("t_s,rss_mb,threads\n")

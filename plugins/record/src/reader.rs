@@ -103,11 +103,12 @@ const UNFINISHED: u64 = !0;
 /// uncompressed size), the tail of a recording cut short (the reader is not handed its
 /// placeholder sizes to make room for).
 fn check_lengths(bytes: &[u8]) -> Result<usize, ReadError> {
+    use mcap::records::op::{CHUNK, FOOTER};
     let u64_at = |i: usize| bytes.get(i..i + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
     let mib = |n: u64| n as f64 / (1u64 << 20) as f64;
     let mut at = 8usize;
     while let (Some(&op), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
-        if op == 0x06 && (len == UNFINISHED || u64_at(at + 9 + 16) == Some(UNFINISHED)) {
+        if op == CHUNK && (len == UNFINISHED || u64_at(at + 9 + 16) == Some(UNFINISHED)) {
             return Ok(at);
         }
         if len > MAX_RECORD_BYTES {
@@ -119,7 +120,7 @@ fn check_lengths(bytes: &[u8]) -> Result<usize, ReadError> {
             )));
         }
         // A chunk: message start and end times, then its uncompressed size.
-        if op == 0x06
+        if op == CHUNK
             && let Some(size) = u64_at(at + 9 + 16)
             && size > MAX_RECORD_BYTES
         {
@@ -130,7 +131,7 @@ fn check_lengths(bytes: &[u8]) -> Result<usize, ReadError> {
                 MAX_RECORD_BYTES >> 20
             )));
         }
-        if op == 0x02 {
+        if op == FOOTER {
             break; // the footer: the summary's end
         }
         match at.checked_add(9).and_then(|a| a.checked_add(len as usize)) {
@@ -187,8 +188,7 @@ impl Iterator for Messages<'_> {
                 Ok(LinearReadEvent::Record { data, opcode }) => {
                     // Only channels and messages are read: every other record is passed over
                     // unparsed.
-                    const CHANNEL: u8 = 0x04;
-                    const MESSAGE: u8 = 0x05;
+                    use mcap::records::op::{CHANNEL, MESSAGE};
                     if opcode == CHANNEL && !channel_fits(data) {
                         return Some(Err(
                             "a channel record whose strings run past its end".to_string()

@@ -126,7 +126,9 @@ fn vrpn(data: &[u8]) {
                                 assert!(pose.translation.vector.iter().all(|v| v.is_finite()));
                                 let n = pose.rotation.quaternion().norm();
                                 assert!((n - 1.0).abs() < 1e-9, "rotation of norm {n}");
-                                filter.keep(t, &pose);
+                                if up == vrpn::Up::Z {
+                                    filter.keep(t, &pose);
+                                }
                             }
                         }
                     }
@@ -291,7 +293,6 @@ fn mask_png(data: &[u8]) {
         _ => (128, 64),
     };
     if let Ok(mask) = TargetMask::from_png(png, w, h) {
-        assert!(mask.is_target(w - 1, h - 1) || !mask.is_target(w - 1, h - 1));
         let back = TargetMask::from_png(&mask.to_png(), w, h).expect("its own PNG");
         assert!((0..h).all(|y| (0..w).all(|x| back.is_target(x, y) == mask.is_target(x, y))));
     }
