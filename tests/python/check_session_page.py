@@ -133,7 +133,10 @@ tracker = "Head"
                  expression="(document.getElementById('prompt') || {}).textContent || ''")
         return r["result"].get("value") or ""
 
-    def wait_for(what, test, seconds):
+    class Retry(Exception):
+        pass
+
+    def wait_for(what, test, seconds, quiet=False):
         seen = []
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -145,6 +148,8 @@ tracker = "Head"
             if test(p):
                 return p
             time.sleep(0.2)
+        if quiet:
+            raise Retry
         fail(f"the page never showed {what}; it showed {seen}")
 
     call("Page.enable")
@@ -173,7 +178,21 @@ tracker = "Head"
     key("key", "--window", window, "Return")
     key("key", "--window", window, "y")
     key("key", "--window", window, "Return")
-    p = wait_for("the calibration's line", lambda p: p == CALIBRATING, 60)
+    # A frame of the mirror that takes longer than the keys' spacing (a loaded machine's
+    # software renderer) sees the id field's Return, Y and Return together: the field keeps
+    # the keyboard for that frame and the form gets neither. A person then sees no consent
+    # and presses Y and Enter again; so does this (at the calibration, Enter before the walk
+    # is solved does nothing).
+    for attempt in range(4):
+        try:
+            p = wait_for("the calibration's line", lambda p: p == CALIBRATING,
+                         60 if attempt == 3 else 15, quiet=attempt < 3)
+            break
+        except Retry:
+            print("check_session_page: the form has not gone on in 15 s; Y and Enter again")
+            key("key", "--window", window, "y")
+            time.sleep(1)
+            key("key", "--window", window, "Return")
     print(f"check_session_page: at the calibration the page shows \u201c{p}\u201d")
 
     # The head slides 20 cm left and right without turning (a pair each 5 mm of it).
