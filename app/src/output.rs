@@ -42,9 +42,8 @@ pub fn metrics_file(world: &World, participant: u32) -> MetricsFile {
     let config = world.resource::<RunConfig>().0.clone();
     let pattern = world.resource::<TargetPattern>();
     let score = world.resource::<TaskScore>();
-    let every = (config.sim.timestep_hz / 10.0).round().max(1.0) as usize;
     let mut series = Series::default();
-    for s in score.series.iter().skip(every - 1).step_by(every) {
+    for s in score.series.sampled() {
         series.t_s.push(s.t);
         series.score.push(s.score);
         series.coverage.push(s.coverage);

@@ -191,18 +191,12 @@ pub struct TaskScore {
     pub n_covered: usize,
     /// Atlas-space box around the target texels.
     pub bbox: Option<Bbox>,
-    /// One sample per step: `(t, score, coverage, mse_bbox)`.
-    pub series: Vec<ScoreSample>,
+    /// The steps' samples, kept as their readers need them: metrics.json's 10 a second, the
+    /// 10 → 90 % times' records, the newest.
+    pub series: ScoreSeries,
 }
 
-/// One point of the score-over-time series.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct ScoreSample {
-    pub t: f64,
-    pub score: f64,
-    pub coverage: f64,
-    pub mse_bbox: f64,
-}
+pub use crate::domain::metrics::{ScoreSample, ScoreSeries};
 
 /// The mannequin's surface (mesh, BVH, atlas), shared read-only by deposition and prediction.
 #[derive(Resource, Clone)]

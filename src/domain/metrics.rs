@@ -10,6 +10,7 @@
 
 use super::atlas::Atlas;
 use super::reward::{is_covered, reward, squared_error, task_score};
+use serde::Serialize;
 
 /// Inclusive atlas-space box `[x0, y0, x1, y1]`.
 pub type Bbox = [u32; 4];
@@ -175,6 +176,146 @@ pub fn time_10_90_of(series: &[(f64, f64)], reference: f64) -> Option<f64> {
     Some(crossing(0.9 * last)? - crossing(0.1 * last)?)
 }
 
+/// One point of the score-over-time series: the trial's scored time, score, coverage and MSE in
+/// the target's box after a step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScoreSample {
+    pub t: f64,
+    pub score: f64,
+    pub coverage: f64,
+    pub mse_bbox: f64,
+}
+
+/// A trial's score series, one [`ScoreSample`] a step, kept in what its readers need rather than
+/// whole, so that a trial's memory grows with its progress and its samples a second, not with
+/// its steps:
+///
+/// - [`sampled`](Self::sampled): every `every`-th step's sample (steps `every − 1`,
+///   `2·every − 1`, …: the series metrics.json writes, 10 a second of scored time);
+/// - [`for_times`](Self::for_times): what the 10 → 90 % times need, exactly: the first sample,
+///   every sample that is a strict new maximum of the score or of the coverage together with the
+///   sample before it, and the last sample. The first sample to reach a level `L` that the first
+///   sample does not is a strict new maximum (every sample before it is below `L`), and
+///   [`time_10_90_of`] interpolates between it and the sample before it; the final value, the
+///   maximum and every earlier window are kept or below `L`. So [`TimeBasis::time`] of this
+///   list equals, bit for bit, its value on the whole series;
+/// - [`last`](Self::last): the newest sample.
+///
+/// ```
+/// use holospray::domain::metrics::{ScoreSample, ScoreSeries, TimeBasis};
+/// let mut s = ScoreSeries::new(2);
+/// let mut whole = Vec::new();
+/// for (k, score) in [0.0, 0.3, 0.2, 0.2, 0.6, 0.5, 0.9, 0.4].into_iter().enumerate() {
+///     let p = ScoreSample { t: k as f64, score, coverage: score / 2.0, mse_bbox: 0.0 };
+///     s.push(p);
+///     whole.push((p.t, p.score, p.coverage));
+/// }
+/// assert_eq!(s.sampled().iter().map(|p| p.t).collect::<Vec<_>>(), [1.0, 3.0, 5.0, 7.0]);
+/// let kept: Vec<_> = s.for_times().map(|p| (p.t, p.score, p.coverage)).collect();
+/// assert_eq!(kept.len(), 7); // sample 2 (0.2, after 0.3) is neither a maximum nor before one
+/// for basis in TimeBasis::ALL {
+///     assert_eq!(basis.time(&kept), basis.time(&whole));
+/// }
+/// assert_eq!(s.last().unwrap().score, 0.4);
+/// ```
+#[derive(Debug, Clone)]
+pub struct ScoreSeries {
+    every: usize,
+    steps: u64,
+    sampled: Vec<ScoreSample>,
+    records: Vec<ScoreSample>,
+    last: Option<ScoreSample>,
+    /// Whether `last` is the newest entry of `records`.
+    last_kept: bool,
+    max_score: f64,
+    max_coverage: f64,
+}
+
+impl Default for ScoreSeries {
+    fn default() -> Self {
+        Self::new(1)
+    }
+}
+
+impl ScoreSeries {
+    /// An empty series that keeps every `every`-th step's sample in [`sampled`](Self::sampled)
+    /// (at least every one).
+    #[must_use]
+    pub fn new(every: usize) -> Self {
+        Self {
+            every: every.max(1),
+            steps: 0,
+            sampled: Vec::new(),
+            records: Vec::new(),
+            last: None,
+            last_kept: false,
+            max_score: f64::NEG_INFINITY,
+            max_coverage: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Steps a kept sample for a series of `per_second` samples a second at `timestep_hz`:
+    /// `round(timestep_hz / per_second)`, at least 1.
+    #[must_use]
+    pub fn every_for(timestep_hz: f64, per_second: f64) -> usize {
+        (timestep_hz / per_second).round().max(1.0) as usize
+    }
+
+    /// Appends one step's sample.
+    pub fn push(&mut self, p: ScoreSample) {
+        self.steps += 1;
+        if self.steps.is_multiple_of(self.every as u64) {
+            self.sampled.push(p);
+        }
+        let record = p.score > self.max_score || p.coverage > self.max_coverage;
+        if self.records.is_empty() {
+            self.records.push(p);
+            self.last_kept = true;
+        } else if record {
+            if let (false, Some(before)) = (self.last_kept, self.last) {
+                self.records.push(before);
+            }
+            self.records.push(p);
+            self.last_kept = true;
+        } else {
+            self.last_kept = false;
+        }
+        self.max_score = self.max_score.max(p.score);
+        self.max_coverage = self.max_coverage.max(p.coverage);
+        self.last = Some(p);
+    }
+
+    /// The newest sample.
+    #[must_use]
+    pub fn last(&self) -> Option<&ScoreSample> {
+        self.last.as_ref()
+    }
+
+    /// Every `every`-th step's sample, in time order.
+    #[must_use]
+    pub fn sampled(&self) -> &[ScoreSample] {
+        &self.sampled
+    }
+
+    /// The samples the 10 → 90 % times need, in time order (see the type's docs).
+    pub fn for_times(&self) -> impl Iterator<Item = &ScoreSample> {
+        let tail = (!self.last_kept).then_some(self.last.as_ref()).flatten();
+        self.records.iter().chain(tail)
+    }
+
+    /// Steps pushed.
+    #[must_use]
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Samples held, in all.
+    #[must_use]
+    pub fn held(&self) -> usize {
+        self.sampled.len() + self.records.len() + self.last.is_some() as usize
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,6 +355,63 @@ mod tests {
         assert!(TimeBasis::MaxScore.time(&neg).is_some());
         assert_eq!(TimeBasis::parse("max-score"), Ok(TimeBasis::MaxScore));
         assert!(TimeBasis::parse("coverage").unwrap_err().contains("final-coverage"));
+    }
+
+    #[test]
+    fn the_kept_series_gives_the_whole_series_times_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(25);
+        let mut kept_fewer = 0;
+        for case in 0..2000 {
+            let n = rng.random_range(1..400);
+            // Quantised walks (ties with the 10 % and 90 % levels, plateaus, dips) and smooth
+            // ones; some that fall below zero.
+            let q = [0.0, 0.05, 0.1][case % 3];
+            let (mut score, mut coverage) = (0.0f64, 0.0f64);
+            let mut series = ScoreSeries::new(rng.random_range(1..20));
+            let mut whole = Vec::new();
+            for k in 0..n {
+                score += rng.random_range(-0.04..0.06);
+                coverage = (coverage + rng.random_range(-0.02..0.04)).clamp(0.0, 1.0);
+                let quant = |v: f64| if q > 0.0 { (v / q).round() * q } else { v };
+                let p = ScoreSample {
+                    t: k as f64 / 120.0,
+                    score: quant(score),
+                    coverage: quant(coverage),
+                    mse_bbox: 0.0,
+                };
+                series.push(p);
+                whole.push((p.t, p.score, p.coverage));
+            }
+            let kept: Vec<_> = series.for_times().map(|p| (p.t, p.score, p.coverage)).collect();
+            assert!(kept.len() <= whole.len());
+            kept_fewer += (kept.len() < whole.len()) as usize;
+            assert!(kept.windows(2).all(|w| w[0].0 < w[1].0), "case {case}: out of order");
+            assert_eq!(kept.last(), whole.last());
+            for basis in TimeBasis::ALL {
+                let (a, b) = (basis.time(&kept), basis.time(&whole));
+                assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "case {case}, {basis:?}");
+            }
+            assert_eq!(series.steps(), n as u64);
+        }
+        assert!(kept_fewer > 1000, "{kept_fewer} of 2000 kept fewer samples");
+    }
+
+    #[test]
+    fn the_kept_series_samples_as_metrics_json_did() {
+        // metrics.json's series: steps every − 1, 2·every − 1, … of the whole.
+        let mut s = ScoreSeries::new(ScoreSeries::every_for(120.0, 10.0));
+        let whole: Vec<ScoreSample> = (0..1000)
+            .map(|k| ScoreSample { t: k as f64, score: 0.0, coverage: 0.0, mse_bbox: k as f64 })
+            .collect();
+        for &p in &whole {
+            s.push(p);
+        }
+        let old: Vec<_> = whole.iter().skip(11).step_by(12).copied().collect();
+        assert_eq!(s.sampled(), &old[..]);
+        // A flat series keeps its first sample and its last for the times.
+        assert_eq!(s.for_times().count(), 2);
+        assert_eq!(s.held(), 83 + 1 + 1);
     }
 
     #[test]

@@ -66,7 +66,9 @@ pub fn spawn_scene(world: &mut World) {
 
     let atlas = &surface.atlas;
     let bbox = target_bbox(atlas, &pattern.is_target);
-    let mut score = TaskScore { bbox, ..default() };
+    // metrics.json's series: 10 samples a second.
+    let series = ScoreSeries::new(ScoreSeries::every_for(config.sim.timestep_hz, 10.0));
+    let mut score = TaskScore { bbox, series, ..default() };
     let texels: Vec<_> = atlas
         .texels
         .iter()

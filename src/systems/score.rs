@@ -125,7 +125,7 @@ pub fn trial_metrics(world: &World) -> TrialMetrics {
         index.entities.iter().map(|&e| world.get::<Dose>(e).map_or(0.0, |d| d.0)).collect();
     let summary = summarise(&surface.atlas, &pattern.is_target, &doses, t_dose, score.bbox);
     let series: Vec<(f64, f64, f64)> =
-        score.series.iter().map(|s| (s.t, s.score, s.coverage)).collect();
+        score.series.for_times().map(|s| (s.t, s.score, s.coverage)).collect();
     let mut on_target = 0.0f64;
     let (mut over_non, mut over_target) = (0usize, 0usize);
     for ((t, &is_target), &d) in surface.atlas.texels.iter().zip(&pattern.is_target).zip(&doses) {

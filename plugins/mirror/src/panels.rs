@@ -687,10 +687,12 @@ fn headset_link(ui: &mut egui::Ui, runner: &TrialRunner) {
 
 fn plots(ui: &mut egui::Ui, runner: &TrialRunner) {
     let series = &runner.world().resource::<TaskScore>().series;
-    // Every step is a sample; a plot needs a few hundred points at most.
-    let every = (series.len() / 600).max(1);
+    // metrics.json's 10 samples a second and the newest; a plot needs a few hundred at most.
+    let (sampled, last) = (series.sampled(), series.last());
+    let every = (sampled.len() / 600).max(1);
+    let tail = last.filter(|l| sampled.last().is_none_or(|s| s.t < l.t));
     let pick = |f: fn(&ScoreSample) -> f64| -> PlotPoints {
-        series.iter().step_by(every).map(|s| [s.t, f(s)]).collect()
+        sampled.iter().step_by(every).chain(tail).map(|s| [s.t, f(s)]).collect()
     };
     Plot::new("score")
         .legend(Legend::default())
