@@ -13,8 +13,8 @@ dropped and servers restarted under it, watched from outside.
 
 Checks, with the run cut into a warm-up (a quarter of it, at most 5 minutes) and windows of a
 sixth of it (5 minutes of 30; 20 s of 2):
-- resident memory (VmRSS, sampled each second) in the last window at most 5 MB above the
-  window after the warm-up;
+- resident memory (VmRSS, sampled each second; MB of 10^6 bytes) in the last window at most
+  5 MB above the window after the warm-up;
 - at most 0.1 % of the frames took longer than three steps (holospray's frame_times.json);
 - the headset latency's p99 in the last window within 20 % of the first window's (latency: a
   `poses` message's arrival at a client less the pose's time, through the client's clock
@@ -152,7 +152,8 @@ def proc_status(pid):
         for line in f:
             k, _, v = line.partition(":")
             fields[k] = v.strip()
-    return int(fields["VmRSS"].split()[0]) / 1024.0, int(fields["Threads"])
+    # /proc's "kB" are KiB; the figures are in MB (10^6 bytes).
+    return int(fields["VmRSS"].split()[0]) * 1024 / 1e6, int(fields["Threads"])
 
 
 def p99(xs):
