@@ -271,6 +271,15 @@ fn poses_csv(data: &[u8]) {
         for stream in [&headset, &mocap] {
             assert!(stream.windows(2).all(|w| w[0].t <= w[1].t), "not sorted by time");
         }
+        // What it read, written and read again, is what it read.
+        let again = holospray_calibration::poses_csv::write(&headset, &mocap);
+        let (h2, m2) = holospray_calibration::poses_csv::read(&again).expect("its own file");
+        for (a, b) in headset.iter().chain(&mocap).zip(h2.iter().chain(&m2)) {
+            assert_eq!(a.t.to_bits(), b.t.to_bits());
+            assert_eq!(a.pose.translation, b.pose.translation);
+            assert!(a.pose.rotation.angle_to(&b.pose.rotation) < 1e-7);
+        }
+        assert_eq!((h2.len(), m2.len()), (headset.len(), mocap.len()));
     }
 }
 

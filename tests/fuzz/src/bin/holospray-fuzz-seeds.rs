@@ -181,7 +181,15 @@ fn poses_csv_seeds() -> Vec<(String, Vec<u8>)> {
             -0.01 * k as f64
         ));
     }
-    vec![("walk".into(), text.into_bytes())]
+    // The same as a spreadsheet might export it: a comment, an index column, the columns in
+    // another order, quotes, CRLF, a blank line.
+    let mut sheet = String::from("# exported\r\n,\"source\",qw,qx,qy,qz,px,py,pz,t\r\n");
+    for k in 0..6 {
+        let t = 0.01 * k as f64;
+        sheet.push_str(&format!("{k},\"headset\",0.995,0,0.1,0,0.1,1.6,{t},{t}\r\n"));
+        sheet.push_str(&format!("{k}, mocap ,0.995,0,0,0.0998,0.3,1.2,-{t},{}\r\n\r\n", t + 0.004));
+    }
+    vec![("walk".into(), text.into_bytes()), ("sheet".into(), sheet.into_bytes())]
 }
 
 fn config_seeds() -> Vec<(String, Vec<u8>)> {
