@@ -96,10 +96,10 @@ pub enum Command {
     /// clock offset and the residuals, from a simulated walk or a recorded CSV.
     ///
     /// The walk: walk round the arena for a few seconds while turning your head left-right and
-    /// nodding up-down. POSES.csv has the header `t,source,px,py,pz,qx,qy,qz,qw`, one pose per
-    /// row, `source` `mocap` (the headset marker) or `headset` (the headset's own pose of its
-    /// optical centre), each stamped by its own clock in seconds; pairing, clock offset and
-    /// hold-off are done here.
+    /// nodding up-down. POSES.csv has the columns `t,source,px,py,pz,qx,qy,qz,qw` (named in its
+    /// header, in any order; other columns are ignored), one pose per row, `source` `mocap` (the
+    /// headset marker) or `headset` (the headset's own pose of its optical centre), each stamped
+    /// by its own clock in seconds; pairing, clock offset and hold-off are done here.
     Calibrate(crate::cmd::calibrate::CalibrateArgs),
     /// Run the seed's user study headless: every simulated participant does each assistance
     /// mode once on each pattern (9 trials), modes in a counterbalanced (Latin square) order.
