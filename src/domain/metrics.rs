@@ -267,11 +267,8 @@ impl ScoreSeries {
         if self.steps.is_multiple_of(self.every as u64) {
             self.sampled.push(p);
         }
-        let record = p.score > self.max_score || p.coverage > self.max_coverage;
-        if self.records.is_empty() {
-            self.records.push(p);
-            self.last_kept = true;
-        } else if record {
+        // The first sample, and each strict new maximum with the sample before it.
+        if self.records.is_empty() || p.score > self.max_score || p.coverage > self.max_coverage {
             if let (false, Some(before)) = (self.last_kept, self.last) {
                 self.records.push(before);
             }

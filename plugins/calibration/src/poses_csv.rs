@@ -61,13 +61,12 @@ pub fn read(text: &str) -> Result<(Vec<Stamped>, Vec<Stamped>), CsvError> {
         column[k] = match (at.next(), at.next()) {
             (Some(i), None) => i,
             (None, _) => {
-                let found = header.join(",");
                 return Err(err(
                     hline,
                     format!(
                         "the header has no column `{name}`: it needs `{HEADER}` (in any order, \
                          other columns beside them), not `{}`",
-                        found
+                        header.join(",")
                     ),
                 ));
             }
@@ -80,21 +79,23 @@ pub fn read(text: &str) -> Result<(Vec<Stamped>, Vec<Stamped>), CsvError> {
     for (n, line) in lines {
         let n = Some(n);
         let record = splitter.split(line);
-        let field = |k: usize| record.get(column[k]).copied();
-        if let Some(k) = (0..9).find(|&k| field(k).is_none()) {
-            return Err(err(
-                n,
-                format!(
-                    "{} fields, none in the column `{}` ({} columns in the header)",
-                    record.len(),
-                    names[k],
-                    header.len()
-                ),
-            ));
+        // The row's value of each column, in HEADER's order.
+        let mut field = [""; 9];
+        for (k, f) in field.iter_mut().enumerate() {
+            *f = record.get(column[k]).ok_or_else(|| {
+                let (got, of) = (record.len(), header.len());
+                err(
+                    n,
+                    format!(
+                        "{got} fields, none in the column `{}` ({of} columns in the header)",
+                        names[k]
+                    ),
+                )
+            })?;
         }
         let mut v = [0.0f64; 8];
         for (slot, k) in [0usize, 2, 3, 4, 5, 6, 7, 8].into_iter().enumerate() {
-            let f = field(k).unwrap_or_default();
+            let f = field[k];
             v[slot] = f.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
                 err(n, format!("`{f}` in the column `{}` is not a finite number", names[k]))
             })?;
@@ -110,7 +111,7 @@ pub fn read(text: &str) -> Result<(Vec<Stamped>, Vec<Stamped>), CsvError> {
         let pose =
             Pose::from_parts(Translation3::new(v[1], v[2], v[3]), UnitQuaternion::new_normalize(q));
         let s = Stamped { t: v[0], pose };
-        match field(1).unwrap_or_default() {
+        match field[1] {
             "headset" => headset.push(s),
             "mocap" => mocap.push(s),
             other => return Err(err(n, format!("source `{other}`: use `mocap` or `headset`"))),
@@ -161,11 +162,10 @@ impl Splitter {
             match result {
                 // All of the line read: the next call, with nothing, ends the record.
                 csv_core::ReadRecordResult::InputEmpty => {}
+                csv_core::ReadRecordResult::Record | csv_core::ReadRecordResult::End => break,
                 // Cannot happen with the sizes above; what was read stands.
                 csv_core::ReadRecordResult::OutputFull
-                | csv_core::ReadRecordResult::OutputEndsFull
-                | csv_core::ReadRecordResult::Record
-                | csv_core::ReadRecordResult::End => break,
+                | csv_core::ReadRecordResult::OutputEndsFull => break,
             }
         }
         let mut start = 0;
