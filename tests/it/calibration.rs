@@ -361,7 +361,9 @@ fn a_stopped_sweep_resumed_from_its_state_equals_an_uninterrupted_one() {
 
 /// Ten simulated minutes of tracking after the batch, with the simulated headset's jumps (0.5 a
 /// minute) and drift: every jump detected within 0.5 s, no false detection, each recovery
-/// measured; with the jumps off, no detection in ten minutes.
+/// measured, the error while tracking within 10 % of the same filter's handed the true `T_ro`
+/// (the filter refines `T_ro` with every pair; held at the batch's, it was 13–47 % above on these
+/// seeds); with the jumps off, no detection in ten minutes.
 #[test]
 fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     use holospray_app::calibration::track_simulated;
@@ -373,6 +375,7 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
         let (_, _, t) = track_simulated(&c, seed, 500, 600.0).unwrap();
         eprintln!("seed {seed}: {t:?}");
         assert_eq!((t.detected, t.false_detections), (t.jumps, 0), "seed {seed}: {t:?}");
+        assert!(t.error_mm_p50 < 1.1 * t.known_t_ro_error_mm_p50, "seed {seed}: {t:?}");
         jumps += t.jumps;
         half.extend(t.error_mm_at_0_5_s.iter().map(|e| e.expect("tracked 0.5 s after")));
         oracle.extend(t.oracle_error_mm_at_0_5_s.iter().map(|e| e.expect("reports after")));
@@ -384,7 +387,7 @@ fn ten_minutes_of_tracking_detect_every_jump_and_nothing_else() {
     assert!(jumps >= 10, "{jumps} jumps in 30 minutes");
     recoveries.sort_by(f64::total_cmp);
     eprintln!("{jumps} jumps, back within 2 mm after {recoveries:.2?} s");
-    assert!(*recoveries.last().unwrap() < 1.0, "{recoveries:?}");
+    assert!(*recoveries.last().unwrap() < 0.6, "{recoveries:?}");
     // Half a second after a jump the filter is about as good as the reports after the jump can
     // make any estimate: their plain mean with the true T_ro and clock offset.
     let (m, om) =
@@ -521,7 +524,7 @@ fn at_30_hz_the_bound_after_6_s_is_the_data_s_own_limit() {
         for pair in &pairs {
             tracked.update(pair);
         }
-        let (t, p) = (tracked.t_ho.unwrap(), tracked.covariance.unwrap());
+        let (t, p) = (tracked.t_ho.unwrap(), tracked.frame_covariance().unwrap());
         known.push(predict(&Volume::ROOM, &t, &p, 400).bound_mm);
     }
     let median = |v: &mut Vec<f64>| {

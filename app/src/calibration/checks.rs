@@ -112,6 +112,11 @@ pub struct TrackingReport {
     /// The registered hologram's error over the tracked samples, mm.
     pub error_mm_p50: f64,
     pub error_mm_p95: f64,
+    /// For comparison, `error_mm_p50` of the same filter handed the true `T_ro` (held as it
+    /// is) and clock offset: what a perfect calibration of the marker would give.
+    pub known_t_ro_error_mm_p50: f64,
+    /// The same filter's `recovery_s`.
+    pub known_t_ro_recovery_s: Vec<Option<f64>>,
 }
 
 /// `--track S`: the batch of `pairs` pairs, then `seconds` of tracking with jump detection.
@@ -131,6 +136,15 @@ pub fn track_simulated(
     let r = calibrate(&s.headset, &s.mocap, &o).map_err(|e| e.to_string())?;
     let c = &config.calibration;
     let mut filter = DriftFilter::after(&r, c);
+    // The same filter handed the true T_ro (held) and clock offset: what it would do with a
+    // perfect marker calibration.
+    let mut known = DriftFilter::after(&r, c);
+    known.t_ro = s.truth.t_ro;
+    if let Some(p) = known.covariance.as_mut() {
+        p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
+        p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
+    }
+    let mut known_errors = Vec::new();
     let after = r.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
     let end = after + seconds;
     let mut errors: Vec<(f64, f64)> = Vec::new();
@@ -143,6 +157,11 @@ pub fn track_simulated(
         if d_t > 0.01 || d_r > 0.005 {
             jumps.push(h.t);
         }
+        if let Some(p_r) = sample_at(&s.mocap, h.t + s.clock_offset_s, c.max_gap_s)
+            && let Some(est) = known.update(&Pair { t: h.t, p_h: h.pose, p_r })
+        {
+            known_errors.push((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0));
+        }
         let Some(p_r) = sample_at(&s.mocap, h.t + r.clock_offset_s, c.max_gap_s) else { continue };
         if let Some(est) = filter.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
             errors.push((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0));
@@ -152,10 +171,13 @@ pub fn track_simulated(
         jumps.iter().filter(|&&j| filter.jumps.iter().any(|&d| d >= j && d <= j + 0.5)).count();
     let false_detections =
         filter.jumps.iter().filter(|&&d| !jumps.iter().any(|&j| d >= j && d <= j + 0.5)).count();
-    let recovery_s = jumps
-        .iter()
-        .map(|&j| errors.iter().find(|(t, e)| *t > j && *e < 2.0).map(|(t, _)| t - j))
-        .collect();
+    let recovery = |errors: &[(f64, f64)]| -> Vec<Option<f64>> {
+        jumps
+            .iter()
+            .map(|&j| errors.iter().find(|(t, e)| *t > j && *e < 2.0).map(|(t, _)| t - j))
+            .collect()
+    };
+    let (recovery_s, known_t_ro_recovery_s) = (recovery(&errors), recovery(&known_errors));
     let half_a_second = |e: &[(f64, f64)], j: f64| {
         e.iter().find(|(t, _)| *t >= j + 0.5 - 1e-9).filter(|(t, _)| *t < j + 0.6).map(|x| x.1)
     };
@@ -186,8 +208,12 @@ pub fn track_simulated(
         .collect();
     let mut e: Vec<f64> = errors.iter().map(|x| x.1).collect();
     e.sort_by(f64::total_cmp);
-    let pct =
-        |q: f64| e.get(((e.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN);
+    let mut known_e: Vec<f64> = known_errors.iter().map(|x| x.1).collect();
+    known_e.sort_by(f64::total_cmp);
+    let pct_of = |e: &[f64], q: f64| {
+        e.get(((e.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN)
+    };
+    let pct = |q: f64| pct_of(&e, q);
     let tracking = TrackingReport {
         seconds,
         jumps: jumps.len(),
@@ -198,6 +224,8 @@ pub fn track_simulated(
         oracle_error_mm_at_0_5_s,
         error_mm_p50: pct(0.5),
         error_mm_p95: pct(0.95),
+        known_t_ro_error_mm_p50: pct_of(&known_e, 0.5),
+        known_t_ro_recovery_s,
     };
     Ok((r, s, tracking))
 }

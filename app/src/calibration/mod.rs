@@ -243,14 +243,16 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
         let _ = writeln!(
             s,
             "  tracking {:.0} s: {} jumps, {} detected, {} false detections; back within 2 mm after \
-             [{}]; hologram error median {:.2} mm, 95th percentile {:.2} mm",
+             [{}]; hologram error median {:.2} mm, 95th percentile {:.2} mm (median {:.2} mm \
+             with the true T_ro and clock offset)",
             t.seconds,
             t.jumps,
             t.detected,
             t.false_detections,
             rec.join(", "),
             t.error_mm_p50,
-            t.error_mm_p95
+            t.error_mm_p95,
+            t.known_t_ro_error_mm_p50
         );
         let half = |v: &[Option<f64>]| {
             let x: Vec<f64> = v.iter().flatten().copied().collect();

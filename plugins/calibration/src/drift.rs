@@ -23,7 +23,8 @@ use crate::pairing::Pair;
 use crate::se3::{Pose, local, residual, retract, skew};
 use nalgebra::{Matrix6, SMatrix, SVector, Vector6};
 
-type M12 = SMatrix<f64, 12, 12>;
+/// The covariance of the state `[δ; γ]`: `T_ho`'s increment, then `T_ro`'s (m, rad).
+pub type M12 = SMatrix<f64, 12, 12>;
 type V12 = SVector<f64, 12>;
 type M6x12 = SMatrix<f64, 6, 12>;
 
@@ -79,6 +80,9 @@ pub struct Followed {
     /// Covariance of `T_ro`'s error the same way (what a later walk takes as its
     /// [`MarkerPrior`]).
     pub t_ro_covariance: Matrix6<f64>,
+    /// The covariance of both at the last pair, `[δ; γ]` with the two above its diagonal
+    /// blocks (what the tracking filter goes on from: their errors are correlated).
+    pub joint_covariance: M12,
     /// The noise covariance of a pair's residual that was used.
     pub noise: Matrix6<f64>,
     /// Pairs left out by the gate.
@@ -143,30 +147,38 @@ pub fn follow_fitted(
     })
 }
 
-/// One error-state Kalman update of a frame `t_ho` with covariance `p` (of its right-multiplied
-/// increment) by one pair, `T_ro` known: the innovation is the pair's loop residual, `H =
-/// Ad(P_h⁻¹)`. Returns the innovation's squared Mahalanobis distance, or `None` (and no change)
-/// when it is beyond [`GATE`] or not finite.
-pub fn update_frame(
+/// One error-state Kalman update of the frame `t_ho` and the offset `t_ro` by one pair, `p` the
+/// covariance of their right-multiplied increments `[δ; γ]`: the innovation is the pair's loop
+/// residual `r`, `H = [Ad(P_h⁻¹), −I]`, and
+///
+/// `S = H·P·Hᵀ + R`, `K = P·Hᵀ·S⁻¹`, `[δ; γ] = −K·r`, `P ← P − K·H·P`.
+///
+/// With `p`'s `γ` rows and columns zero, `T_ro` is held as it is. Returns the innovation's
+/// squared Mahalanobis distance, or `None` (and no change) when it is beyond [`GATE`] or not
+/// finite.
+pub fn update_joint(
     t_ho: &mut Pose,
-    p: &mut Matrix6<f64>,
-    t_ro: &Pose,
+    t_ro: &mut Pose,
+    p: &mut M12,
     pair: &Pair,
     noise: &Matrix6<f64>,
 ) -> Option<f64> {
     let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
-    let h = adjoint_inverse(&pair.p_h);
-    let s = h * *p * h.transpose() + noise;
+    let a = adjoint_inverse(&pair.p_h);
+    let hp: M6x12 = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
+    let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + noise;
     let chol = s.cholesky()?;
     let innovation = -r;
     let d2 = innovation.dot(&chol.solve(&innovation));
     if !d2.is_finite() || d2 > GATE {
         return None;
     }
-    let k = chol.solve(&(h * *p)).transpose();
-    *t_ho = retract(t_ho, &(k * innovation));
-    let ikh = Matrix6::identity() - k * h;
-    *p = ikh * *p * ikh.transpose() + k * noise * k.transpose();
+    let w = chol.solve(&hp);
+    let x: V12 = w.transpose() * innovation;
+    *t_ho = retract(t_ho, &x.fixed_rows::<6>(0).into_owned());
+    *t_ro = retract(t_ro, &x.fixed_rows::<6>(6).into_owned());
+    *p -= hp.transpose() * w;
+    *p = (*p + p.transpose()) * 0.5;
     Some(d2)
 }
 
@@ -352,6 +364,7 @@ fn filter_pass(
         t_ro: retract(t_ro, &gamma),
         covariance: p.fixed_view::<6, 6>(0, 0).into_owned(),
         t_ro_covariance: p.fixed_view::<6, 6>(6, 6).into_owned(),
+        joint_covariance: p,
         noise,
         gated,
         rate,

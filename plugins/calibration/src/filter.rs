@@ -9,10 +9,14 @@
 //! `J·e^{−t/τ}` after t seconds.
 //!
 //! [`Gain::Kalman`] (the plugin's default, `calibration.tracking = "kalman"`) replaces the fixed
-//! `f` by the drift's own model: an error-state Kalman filter of `T_ho` as a random walk
-//! ([`crate::drift::update_frame`]), from the batch's covariance, rate and pair noise; its gain
-//! is what the drift and the noise call for, in all six directions apart, and it is `1/n`-like
-//! after a re-seed by itself.
+//! `f` by the drift's own model: an error-state Kalman filter of `T_ho` as a random walk and of
+//! `T_ro` as a constant ([`crate::drift::update_joint`]), going on from the batch's joint
+//! covariance of the two, its rate and pair noise. Its gain is what the drift and the noise call
+//! for, in all twelve directions apart, and it is `1/n`-like after a re-seed by itself. `T_ro` is
+//! refined by every pair of the session, so after a jump of the frame only the frame is new.
+//! Over eight simulated runs of ten minutes each (`calibrate --simulate --track 600`, seeds
+//! 1–8) the median error while tracking was 0.75–1.10 mm with `T_ro` held at the batch's,
+//! 0.73–0.82 mm with it refined, and 0.72–0.77 mm with the true `T_ro` given to the filter.
 //!
 //! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over at `f`: each
 //! one-pair estimate's deviation from the filtered one is measured where the person is (the
@@ -23,6 +27,7 @@
 //! their mean and then averages the pairs after it (gain `1/n` until that falls to `f`). A
 //! single deviating pair (a glitch) is left out and changes nothing.
 
+use crate::drift::{M12, update_joint};
 pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -88,12 +93,25 @@ pub struct DriftFilter {
     detector: Option<Detector>,
     /// Jumps detected, and the pair times they were detected at.
     pub jumps: Vec<f64>,
-    /// With [`Gain::Kalman`]: the covariance of `t_ho`'s error (right-multiplied increment).
-    pub covariance: Option<nalgebra::Matrix6<f64>>,
+    /// With [`Gain::Kalman`]: the covariance of the errors of `t_ho` and `t_ro`, their
+    /// right-multiplied increments `[δ; γ]` ([`crate::drift::M12`]); `γ`'s rows and columns are
+    /// zero while `t_ro` is held as it is.
+    pub covariance: Option<M12>,
 }
 
-/// The covariance a [`Gain::Kalman`] filter starts from when it has no better: 10 cm, 0.1 rad.
+/// The covariance a [`Gain::Kalman`] filter's frame starts from when it has no better: 10 cm,
+/// 0.1 rad.
 const WIDE: f64 = 0.01;
+
+/// `p` with the frame's block wide and uncorrelated with the offset's (a frame that is new: at
+/// the start, after a jump), the offset's block as it was.
+fn frame_widened(p: &M12) -> M12 {
+    let mut q = *p;
+    q.fixed_view_mut::<6, 12>(0, 0).fill(0.0);
+    q.fixed_view_mut::<12, 6>(0, 0).fill(0.0);
+    q.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(WIDE);
+    q
+}
 
 impl DriftFilter {
     /// A filter with a known `T_ro`, starting from `t_ho` (the batch solve's) if given.
@@ -107,8 +125,7 @@ impl DriftFilter {
             refused: 0,
             detector: None,
             jumps: Vec::new(),
-            covariance: matches!(gain, Gain::Kalman { .. })
-                .then(|| nalgebra::Matrix6::identity() * WIDE),
+            covariance: matches!(gain, Gain::Kalman { .. }).then(|| frame_widened(&M12::zeros())),
         }
     }
 
@@ -128,7 +145,7 @@ impl DriftFilter {
                 Some(s.t_ho),
                 Gain::Kalman { rate: f.rate, noise: f.noise },
             )
-            .with_covariance(f.covariance),
+            .with_covariance(f.joint_covariance),
             _ => DriftFilter::new(s.t_ro, Some(s.t_ho), Gain::from_config(c)),
         };
         let mut f = f.with_jump_detection(JumpDetection::default());
@@ -147,12 +164,21 @@ impl DriftFilter {
         f
     }
 
-    /// The same, with the covariance of the starting `t_ho` (a [`Gain::Kalman`] filter's).
-    pub fn with_covariance(mut self, covariance: nalgebra::Matrix6<f64>) -> Self {
+    /// The same, with the covariance of the starting `t_ho` and `t_ro` (a [`Gain::Kalman`]
+    /// filter's, as [`DriftFilter::covariance`]).
+    #[must_use]
+    pub fn with_covariance(mut self, covariance: M12) -> Self {
         if self.covariance.is_some() {
             self.covariance = Some(covariance);
         }
         self
+    }
+
+    /// With [`Gain::Kalman`]: the covariance of `t_ho`'s error alone, the frame's block of
+    /// [`DriftFilter::covariance`] (what [`crate::predict::predict`] takes).
+    #[must_use]
+    pub fn frame_covariance(&self) -> Option<nalgebra::Matrix6<f64>> {
+        self.covariance.map(|p| p.fixed_view::<6, 6>(0, 0).into_owned())
     }
 
     /// The same, re-seeded at detected jumps.
@@ -227,10 +253,10 @@ impl DriftFilter {
                 match (self.gain, self.covariance.as_mut()) {
                     // Re-seeded wide at the mean, then the run's pairs folded in.
                     (Gain::Kalman { noise, .. }, Some(p)) => {
-                        *p = nalgebra::Matrix6::identity() * WIDE;
+                        *p = frame_widened(p);
                         let mut t = mean;
                         for (_, q) in &run {
-                            crate::drift::update_frame(&mut t, p, &self.t_ro, q, &noise);
+                            update_joint(&mut t, &mut self.t_ro, p, q, &noise);
                         }
                         self.t_ho = Some(t);
                     }
@@ -254,7 +280,7 @@ impl DriftFilter {
         if let (Gain::Kalman { noise, .. }, Some(p), Some(t)) =
             (self.gain, self.covariance.as_mut(), self.t_ho.as_mut())
         {
-            crate::drift::update_frame(t, p, &self.t_ro, pair, &noise);
+            update_joint(t, &mut self.t_ro, p, pair, &noise);
             return self.t_ho;
         }
         let next = match self.t_ho {
@@ -380,6 +406,50 @@ mod tests {
         }
         assert_eq!(f.jumps.len(), 1);
         assert!((f.jumps[0] - 36_005.0 / 60.0).abs() < 1e-9, "{:?}", f.jumps);
+    }
+
+    #[test]
+    fn the_kalman_filter_refines_a_wrong_t_ro_and_holds_one_it_is_told_is_exact() {
+        let t_ro =
+            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
+        let t_ho = Pose::from_parts(
+            Translation3::new(0.5, 0.0, 0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
+        );
+        // The batch's T_ro 3 mm and 3 mrad off, and the covariance saying about that much.
+        let off = crate::se3::retract(
+            &t_ro,
+            &nalgebra::Vector6::new(0.003, -0.002, 0.001, 0.002, -0.003, 0.001),
+        );
+        let noise = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(
+            4e-6, 4e-6, 4e-6, 9e-6, 9e-6, 9e-6,
+        ));
+        let rate = crate::drift::DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
+        let mut p = M12::zeros();
+        p.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(1e-5);
+        p.fixed_view_mut::<6, 6>(6, 6).fill_diagonal(1e-5);
+        let run = |p: M12| {
+            let mut rng = 0x2545_f491_4f6c_dd1du64;
+            let mut f =
+                DriftFilter::new(off, Some(t_ho), Gain::Kalman { rate, noise }).with_covariance(p);
+            for i in 0..3600 {
+                f.update(&noisy_pair(i, &t_ho, &t_ro, &mut rng));
+            }
+            f
+        };
+        let refined = run(p);
+        let (before, after) = (distance(&off, &t_ro), distance(&refined.t_ro, &t_ro));
+        assert!(
+            after.0 < before.0 / 3.0 && after.1 < before.1 / 3.0,
+            "T_ro {:.2} mm {:.2} mrad off after a minute, from {:.2} mm {:.2} mrad",
+            after.0 * 1e3,
+            after.1 * 1e3,
+            before.0 * 1e3,
+            before.1 * 1e3
+        );
+        // With T_ro's rows and columns zero it is held as given.
+        p.fixed_view_mut::<6, 6>(6, 6).fill(0.0);
+        assert_eq!(run(p).t_ro, off);
     }
 
     #[test]

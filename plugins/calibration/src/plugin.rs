@@ -15,9 +15,9 @@
 //!    ([`CalibrationStatus::Refused`]) and collection starts again;
 //! 3. **tracks**: every later headset report is paired with the mocap at the same instant and
 //!    folded into the drift filter ([`crate::filter::DriftFilter::after`]: by default a Kalman
-//!    filter of the frame from the batch's covariance, re-seeded at a detected jump of the
-//!    headset's frame); [`WorldAlignment::t_ho`] is the filtered estimate
-//!    ([`CalibrationStatus::Tracking`]).
+//!    filter of the frame and the marker's offset from the batch's covariance, re-seeded at a
+//!    detected jump of the headset's frame); [`WorldAlignment::t_ho`] and
+//!    [`WorldAlignment::t_ro`] are the filtered estimates ([`CalibrationStatus::Tracking`]).
 //!
 //! **Anchors.** While tracking, each [`HeadsetAnchor`] the page reports (its spatial anchor's
 //! pose in the headset's frame) keeps the registration with the anchor
@@ -389,6 +389,7 @@ pub fn calibrate_headset(
                 state.mocap.pop_front();
             }
             alignment.t_ho = filter.t_ho.map(|t| iso_from_na(&t));
+            alignment.t_ro = Some(iso_from_na(&filter.t_ro));
             alignment.status = CalibrationStatus::Tracking { samples: filter.samples };
         }
     }
