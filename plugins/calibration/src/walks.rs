@@ -334,4 +334,78 @@ mod tests {
         assert_eq!(r.clock_offset_s, 0.0);
         assert!(r.clock_se_s.unwrap() > crate::calibrate::MAX_CLOCK_SE_S);
     }
+
+    /// Tracking after a 10 s walk of this generator, for 60 s more of the same motion (every
+    /// kind, 30 and 60 Hz, a 37 ms clock offset; this generator's frame does not drift): no jump
+    /// is detected, and the filter's refining `T_ro` with every pair brings the hologram closer
+    /// than holding the batch's `T_ro` (what the filter did before it refined it).
+    #[test]
+    fn tracking_on_walks_of_another_generator_refines_t_ro_and_detects_nothing() {
+        use crate::filter::DriftFilter;
+        use crate::pairing::{Pair, sample_at};
+        let cfg = holospray::config::CalibrationConfig::default();
+        let (mut held_p50, mut refined_p50, mut closer) = (Vec::new(), Vec::new(), 0);
+        for (k, &motion) in Motion::ALL.iter().enumerate() {
+            for headset_hz in [30.0, 60.0] {
+                let spec = WalkSpec {
+                    seed: 77 + k as u64,
+                    motion,
+                    headset_hz,
+                    offset_s: 0.037,
+                    duration_s: 70.0,
+                };
+                let w = generate(&spec);
+                let t0 = w.headset[0].t;
+                let batch: Vec<Stamped> =
+                    w.headset.iter().filter(|h| h.t < t0 + 10.0).copied().collect();
+                let r = calibrate(&batch, &w.mocap, &options())
+                    .unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+                let track = |hold: bool| {
+                    let mut f = DriftFilter::after(&r, &cfg);
+                    if hold && let Some(p) = f.covariance.as_mut() {
+                        p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
+                        p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
+                    }
+                    let mut e = Vec::new();
+                    for h in w.headset.iter().filter(|h| h.t >= t0 + 10.0) {
+                        let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else {
+                            continue;
+                        };
+                        if let Some(est) = f.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
+                            e.push(hologram_error(&est, &w.t_ho).0);
+                        }
+                    }
+                    assert!(f.jumps.is_empty(), "{spec:?}: jumps detected at {:?}", f.jumps);
+                    let last = *e.last().expect("tracked");
+                    e.sort_by(f64::total_cmp);
+                    (e[e.len() / 2], last, crate::se3::distance(&f.t_ro, &w.t_ro).0)
+                };
+                let (held, refined) = (track(true), track(false));
+                eprintln!(
+                    "{motion:?} {headset_hz} Hz: hologram median {:.2} mm with T_ro held, {:.2} \
+                     refined; at the end {:.2} and {:.2} mm; T_ro {:.2} and {:.2} mm off",
+                    held.0,
+                    refined.0,
+                    held.1,
+                    refined.1,
+                    held.2 * 1e3,
+                    refined.2 * 1e3
+                );
+                assert!(refined.1 < 1.0, "{spec:?}: {:.2} mm off at the end", refined.1);
+                held_p50.push(held.0);
+                refined_p50.push(refined.0);
+                closer += (refined.2 < held.2) as usize;
+            }
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (h, r) = (median(&mut held_p50), median(&mut refined_p50));
+        eprintln!(
+            "median of the walks' medians: {h:.2} mm held, {r:.2} mm refined; T_ro closer on {closer} of 12"
+        );
+        assert!(r < 0.5 * h, "{r:.2} mm refined against {h:.2} mm held");
+        assert!(closer >= 10, "T_ro closer to the truth on {closer} of 12 walks");
+    }
 }
