@@ -278,12 +278,48 @@ mod tests {
     }
 }
 
-/// The clock offset (mocap time − headset time) that best fits known transforms: the offset
-/// within `around ± span` seconds minimising the mean of `|T̂ − P_r(t + δ)·T_ro·P_h(t)⁻¹|` (the
-/// translation plus the rotation's angle at a half-metre reach) over the headset's reports. For
-/// a registration carried into a trial whose clocks were mapped afresh: the transforms hold,
-/// the few milliseconds between the two mappings do not. A 1 ms grid, then golden-section
-/// search to 0.01 ms. `None` when no report pairs.
+/// A clock offset found again against known transforms ([`realign_clock`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Realigned {
+    /// Mocap time − headset time, seconds.
+    pub offset_s: f64,
+    /// Its standard error, seconds: how well the motion of the reports fixed it.
+    pub se_s: f64,
+}
+
+/// The clock offset (mocap time − headset time) that best fits known transforms, for a
+/// registration carried into a trial whose clocks were mapped afresh: the transforms hold, the
+/// few milliseconds between the two mappings do not. Each report's error against the
+/// registration, `eᵢ(δ) = [t; ½ m·φ]` of `T̂⁻¹·P_r(tᵢ + δ)·T_ro·P_h(tᵢ)⁻¹` (translation, and the
+/// rotation vector at a half-metre reach), is least-squared over `δ` within `around ± span` by
+/// Gauss–Newton from `around`, each `eᵢ` linear in `δ` with the slope `Jᵢ = ∂eᵢ/∂δ` of the
+/// motion (central differences over ±20 ms: over less, the mocap's own noise between two
+/// samples looks like motion):
+///
+/// `δ ← δ − Σ Jᵢ·eᵢ / Σ|Jᵢ|²`, and its standard error `σ_δ = σ / √(Σ|Jᵢ|²)`, `σ² = Σ|eᵢ|² / (6n − 1)`.
+///
+/// A head that hardly moves fixes the offset poorly, and says so. `None` when no report
+/// pairs.
+///
+/// ```
+/// use holospray_calibration::pairing::{Stamped, realign_clock};
+/// use holospray_calibration::se3::Pose;
+/// use nalgebra::{Translation3, UnitQuaternion, Vector3};
+/// let head = |t: f64| {
+///     Pose::from_parts(
+///         Translation3::new(0.3 * (1.3 * t).sin(), 1.6, 0.2 * (0.7 * t).cos()),
+///         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.5 * (1.7 * t).sin()),
+///     )
+/// };
+/// // The mocap's clock 12 ms ahead: its sample at τ is the head at τ − 0.012.
+/// let mocap: Vec<Stamped> =
+///     (0..600).map(|k| k as f64 / 240.0).map(|t| Stamped { t, pose: head(t - 0.012) }).collect();
+/// let headset: Vec<Stamped> =
+///     (10..140).map(|k| k as f64 / 60.0).map(|t| Stamped { t, pose: head(t) }).collect();
+/// let r = realign_clock(&headset, &mocap, &Pose::identity(), &Pose::identity(), 0.0, 0.05, 0.1)
+///     .unwrap();
+/// assert!((r.offset_s - 0.012).abs() < 1e-4 && r.se_s < 1e-4);
+/// ```
 #[must_use]
 pub fn realign_clock(
     headset: &[Stamped],
@@ -293,38 +329,58 @@ pub fn realign_clock(
     around: f64,
     span: f64,
     max_gap: f64,
-) -> Option<f64> {
-    let cost = |d: f64| {
-        let (mut sum, mut n) = (0.0, 0usize);
-        for h in headset {
-            if let Some(p_r) = sample_at(mocap, h.t + d, max_gap) {
-                let e = t_ho.inverse() * (p_r * t_ro * h.pose.inverse());
-                sum += e.translation.vector.norm() + 0.5 * e.rotation.angle();
+) -> Option<Realigned> {
+    let t_oh = t_ho.inverse();
+    let error = |h: &Stamped, d: f64| {
+        sample_at(mocap, h.t + d, max_gap).map(|p_r| {
+            let e = t_oh * (p_r * *t_ro * h.pose.inverse());
+            let r = e.rotation.scaled_axis() * 0.5;
+            nalgebra::Vector6::new(
+                e.translation.vector.x,
+                e.translation.vector.y,
+                e.translation.vector.z,
+                r.x,
+                r.y,
+                r.z,
+            )
+        })
+    };
+    // Gauss–Newton from `around`: each report's error is linear in the offset over a few ms,
+    // with the slope of the motion over ±20 ms (over less, the interpolated marker moves with
+    // the mocap's own noise between two samples, (0.5 mm · √2) / 4 ms ≈ 0.2 m/s at 240 Hz, and
+    // the least squares would chase it).
+    let h = 0.02;
+    let mut offset_s = around;
+    let mut se_s = f64::INFINITY;
+    for _ in 0..10 {
+        let (mut sse, mut slope, mut pull, mut n) = (0.0, 0.0, 0.0, 0usize);
+        for r in headset {
+            if let (Some(e), Some(lo), Some(hi)) =
+                (error(r, offset_s), error(r, offset_s - h), error(r, offset_s + h))
+            {
+                let j = (hi - lo) / (2.0 * h);
+                sse += e.norm_squared();
+                slope += j.norm_squared();
+                pull += j.dot(&e);
                 n += 1;
             }
         }
-        (n > 0).then(|| sum / n as f64)
-    };
-    let steps = (span / 1e-3).round() as i64;
-    let (mut best, mut best_cost) = (None, f64::INFINITY);
-    for k in -steps..=steps {
-        let d = around + k as f64 * 1e-3;
-        if let Some(c) = cost(d).filter(|c| *c < best_cost) {
-            (best, best_cost) = (Some(d), c);
+        if n == 0 {
+            return None;
+        }
+        let sigma2 = sse / (6.0 * n as f64 - 1.0).max(1.0);
+        se_s = if slope > 0.0 { (sigma2 / slope).sqrt() } else { f64::INFINITY };
+        if slope <= 0.0 {
+            break;
+        }
+        let next = (offset_s - pull / slope).clamp(around - span, around + span);
+        let step = (next - offset_s).abs();
+        offset_s = next;
+        if step < 1e-5 {
+            break;
         }
     }
-    let mid = best?;
-    let (mut a, mut b) = (mid - 1e-3, mid + 1e-3);
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    while b - a > 1e-5 {
-        let (x1, x2) = (b - g * (b - a), a + g * (b - a));
-        if cost(x1).unwrap_or(f64::INFINITY) < cost(x2).unwrap_or(f64::INFINITY) {
-            b = x2;
-        } else {
-            a = x1;
-        }
-    }
-    Some(0.5 * (a + b))
+    Some(Realigned { offset_s, se_s })
 }
 
 #[cfg(test)]
@@ -365,8 +421,66 @@ mod realign_tests {
             })
             .collect();
         let found = realign_clock(&headset, &mocap, &t_ho, &t_ro, 0.0, 0.05, 0.1).unwrap();
-        assert!((found - offset).abs() < 2e-4, "{found}");
+        assert!((found.offset_s - offset).abs() < 2e-4, "{found:?}");
         // Nothing to pair: no answer.
         assert_eq!(realign_clock(&[], &mocap, &t_ho, &t_ro, 0.0, 0.05, 0.1), None);
+    }
+
+    /// With the noise of the lab's streams (mocap 0.5 mm / 1 mrad at 240 Hz, headset 2 mm /
+    /// 3 mrad at 60 Hz), a second of walking with the head turning fixes the offset and says
+    /// so; a head standing still, or barely swaying, does not, and says that (its offset is
+    /// then wherever the noise put the minimum, tens of milliseconds off).
+    #[test]
+    fn the_offset_s_standard_error_says_whether_the_motion_fixed_it() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut g = move || -> f64 { StandardNormal.sample(&mut rng) };
+        let t_ho = Pose::from_parts(
+            Translation3::new(0.3, 0.0, -0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.6, 0.0),
+        );
+        let t_ro = Pose::from_parts(
+            Translation3::new(0.0, -0.05, 0.08),
+            UnitQuaternion::from_euler_angles(0.1, 0.0, 0.0),
+        );
+        let offset = 0.0073;
+        for (sway_m, turn_rad, fixed) in [(0.0, 0.0, false), (0.05, 0.05, false), (0.3, 0.6, true)]
+        {
+            let head = |t: f64| {
+                Pose::from_parts(
+                    Translation3::new(0.5 + sway_m * (1.1 * t).sin(), 1.6, 0.8 + sway_m * t),
+                    UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn_rad * (1.5 * t).sin())
+                        * UnitQuaternion::from_axis_angle(
+                            &Vector3::x_axis(),
+                            0.5 * turn_rad * (2.1 * t).sin(),
+                        ),
+                )
+            };
+            let mut noisy = |p: Pose, sigma_t: f64, sigma_r: f64| {
+                Pose::from_parts(
+                    Translation3::from(
+                        p.translation.vector + Vector3::new(g(), g(), g()) * sigma_t,
+                    ),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(g(), g(), g()) * sigma_r)
+                        * p.rotation,
+                )
+            };
+            let mocap: Vec<Stamped> = (0..480)
+                .map(|k| k as f64 / 240.0)
+                .map(|t| Stamped { t, pose: noisy(head(t - offset) * t_ro.inverse(), 5e-4, 1e-3) })
+                .collect();
+            let headset: Vec<Stamped> = (6..66)
+                .map(|k| k as f64 / 60.0)
+                .map(|t| Stamped { t, pose: noisy(t_ho.inverse() * head(t), 2e-3, 3e-3) })
+                .collect();
+            let r = realign_clock(&headset, &mocap, &t_ho, &t_ro, 0.0, 0.05, 0.1).unwrap();
+            let error = (r.offset_s - offset).abs();
+            if fixed {
+                assert!(r.se_s < 1e-3 && error < 3.0 * r.se_s, "{sway_m} m, {turn_rad} rad: {r:?}");
+            } else {
+                assert!(r.se_s > 1e-3, "{sway_m} m, {turn_rad} rad: {r:?}");
+            }
+        }
     }
 }

@@ -32,10 +32,11 @@
 //!
 //! A [`Recalibrate`] message starts again from 1. A trial given a [`Registration`] (the last
 //! trial's on the same headset) starts at 3: its clocks, mapped afresh by this trial's links,
-//! are found again on its first [`REALIGN_S`] of reports against the carried transforms
-//! ([`crate::pairing::realign_clock`]), then those reports and the rest are tracked.
+//! are found again against the carried transforms ([`crate::pairing::realign_clock`]) on the
+//! first [`REALIGN_S`] of reports whose motion fixes the offset to [`MAX_CLOCK_SE_S`] (those
+//! before it are tracked on the carried offset); so are a restored anchor's.
 
-use crate::calibrate::{CalibrateOptions, Report, STOP_CHECK_S, calibrate};
+use crate::calibrate::{CalibrateOptions, MAX_CLOCK_SE_S, Report, STOP_CHECK_S, calibrate};
 use crate::filter::DriftFilter;
 use crate::pairing::{Pair, Stamped, pair_streams, sample_at};
 use crate::solve::CalibrationError;
@@ -144,8 +145,8 @@ pub struct CalibrationState {
     next_check_t: f64,
     /// The batch being solved.
     solving: Option<Solving>,
-    /// Tracking from a carried registration waits for [`REALIGN_S`] of reports to find the
-    /// clocks again.
+    /// Tracking from a carried or restored registration finds the clocks again on
+    /// [`REALIGN_S`] of reports, and on the next as long as their motion does not fix them.
     realign: bool,
     /// The anchors file, opened at the first anchor report (`Err`: why it cannot be used).
     anchors: Option<Result<crate::anchors::AnchorStore, String>>,
@@ -168,7 +169,8 @@ struct AnchorCheck {
     pending: VecDeque<Stamped>,
 }
 
-/// Reports a carried registration takes to find the clocks again, seconds.
+/// Reports a carried registration takes to find the clocks again, seconds (then as many again,
+/// until their motion fixes the offset to [`MAX_CLOCK_SE_S`]).
 pub const REALIGN_S: f64 = 1.0;
 /// How far from the carried clock offset it looks, seconds.
 pub const REALIGN_SPAN_S: f64 = 0.05;
@@ -256,8 +258,10 @@ pub fn calibrate_headset(
     if state.check.is_some() {
         check_anchor(state, &mut alignment, &mut log, &reports, clock.t());
     }
-    // A carried registration: the clocks found again on the first second of reports (this
-    // trial mapped them afresh), then tracking goes on from them.
+    // A carried or restored registration: the clocks found again on a second of reports (this
+    // trial mapped them afresh), then tracking goes on from them. A second whose motion does
+    // not fix the offset to MAX_CLOCK_SE_S is tracked with the offset as it is, and the next
+    // second tried.
     if state.realign
         && let Some(f) = &state.filter
     {
@@ -291,11 +295,12 @@ pub fn calibrate_headset(
                     REALIGN_SPAN_S,
                     state.options.max_gap_s,
                 )
+                && d.se_s <= MAX_CLOCK_SE_S
             {
-                state.clock_offset_s = d;
-                alignment.quality.clock_offset_s = d;
+                state.clock_offset_s = d.offset_s;
+                alignment.quality.clock_offset_s = d.offset_s;
+                state.realign = false;
             }
-            state.realign = false;
             reports = std::mem::take(&mut state.headset);
         }
     }
@@ -543,8 +548,13 @@ fn check_anchor(
     let short = short(&check.uuid).to_string();
     if rms <= limit {
         let gain = crate::filter::Gain::from_config(c);
-        state.filter = Some(DriftFilter::new(check.t_ro, Some(check.t_ho), gain));
+        state.filter = Some(
+            DriftFilter::new(check.t_ro, Some(check.t_ho), gain)
+                .with_jump_detection(crate::filter::JumpDetection::default()),
+        );
         state.clock_offset_s = check.clock_offset_s;
+        // The offset kept with the anchor is another process's mapping of the clocks.
+        state.realign = true;
         state.headset.clear();
         state.pending.clear();
         state.solving = None;
