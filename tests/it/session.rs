@@ -444,14 +444,15 @@ fn live_a_whole_session_on_the_lab_sources_calibrates_sprays_and_keeps_every_ste
     }
     // How far each trial's registration was from the truth when it began: printed, not held to
     // a bound here. A walk's clock offset trades with T_ro, and a registration carried over
-    // trials can drift from there (measured up to 2.7 mm; the app crate's docs).
+    // trials can drift from there (measured up to 2.0 mm; the app crate's docs).
     let worst = offsets.iter().copied().fold(0f64, f64::max);
     eprintln!(
         "registration at each trial's start: first {:.3} mm, last {:.3} mm, worst {worst:.3} mm; \
-         walks' residuals {:?} mm",
+         walks' residuals {:?} mm; every trial's {:.2?} mm",
         offsets[0],
         offsets[offsets.len() - 1],
-        qualities.iter().map(|q| (q.residual_mm * 1e3).round() / 1e3).collect::<Vec<_>>()
+        qualities.iter().map(|q| (q.residual_mm * 1e3).round() / 1e3).collect::<Vec<_>>(),
+        offsets
     );
     let paused: Vec<_> = session.attempts.iter().filter(|a| a.pauses == 1).collect();
     assert_eq!(paused.len(), 2, "the researcher's pause and tracking lost");
