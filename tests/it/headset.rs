@@ -595,3 +595,74 @@ fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
     assert_eq!(app.world().resource::<HeadsetLink>().transport.clients().len(), 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A client that trickles its request head (plain HTTP), or its TLS handshake, a byte every
+/// half second, each read inside the socket's timeout, is closed `HEAD_DEADLINE` after it
+/// connected, not when it likes; the server answers a whole request after it.
+#[test]
+fn a_trickled_request_head_or_tls_handshake_is_closed_at_the_deadline() {
+    use holospray_headset::server::HEAD_DEADLINE;
+    use std::time::Instant;
+    let dir = std::env::temp_dir().join(format!("holospray-it-trickle-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let names = holospray_headset::tls::local_names("127.0.0.1:0".parse().unwrap());
+    let (id, _) = holospray_headset::tls::self_signed(&dir, &names).unwrap();
+    let plain =
+        holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
+    let tls = holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, Some(&id))
+        .unwrap();
+    let address = |url: String| -> std::net::SocketAddr {
+        url.split("://").nth(1).unwrap().split('/').next().unwrap().parse().unwrap()
+    };
+    let (plain_addr, tls_addr) =
+        (address(plain.url(TOKEN).unwrap()), address(tls.url(TOKEN).unwrap()));
+    // Writes `first`, then a byte every 0.5 s until the server closes: how long that took,
+    // and how many bytes it took.
+    let trickle = |addr: std::net::SocketAddr, first: &'static [u8]| {
+        std::thread::spawn(move || {
+            let mut tcp = TcpStream::connect(addr).unwrap();
+            let t0 = Instant::now();
+            tcp.write_all(first).unwrap();
+            tcp.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+            let mut sent = first.len();
+            loop {
+                let mut b = [0u8; 256];
+                match tcp.read(&mut b) {
+                    Ok(0) => break,
+                    Ok(n) => panic!("answered a head that never ended: {:?}", &b[..n]),
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                        ) => {}
+                    Err(_) => break, // reset
+                }
+                assert!(t0.elapsed() < Duration::from_secs(30), "still open after 30 s");
+                if tcp.write_all(b"x").is_err() {
+                    break;
+                }
+                sent += 1;
+            }
+            (t0.elapsed(), sent)
+        })
+    };
+    let head = trickle(plain_addr, b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ");
+    // A handshake record's header announcing 512 bytes, then its bytes one by one.
+    let hello = trickle(tls_addr, &[0x16, 0x03, 0x01, 0x02, 0x00]);
+    for (what, t) in [("request head", head), ("TLS handshake", hello)] {
+        let (took, sent) = t.join().unwrap();
+        eprintln!("a trickled {what}: closed after {took:.2?}, {sent} bytes");
+        assert!(
+            took >= HEAD_DEADLINE - Duration::from_millis(100)
+                && took < HEAD_DEADLINE + Duration::from_secs(3),
+            "a trickled {what} closed after {took:?} (the deadline {HEAD_DEADLINE:?})"
+        );
+    }
+    // The server goes on answering.
+    let mut tcp = TcpStream::connect(plain_addr).unwrap();
+    tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    tcp.write_all(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+    let mut reply = [0u8; 15];
+    tcp.read_exact(&mut reply).unwrap();
+    assert_eq!(&reply, b"HTTP/1.1 200 OK");
+}

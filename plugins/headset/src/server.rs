@@ -292,15 +292,73 @@ impl<S: Conn> Conn for Replay<S> {
 /// The longest request head read.
 const MAX_HEAD: usize = 8192;
 
+/// How long a connection has, from its accept, for its TLS handshake and its request head. A
+/// browser sends both in milliseconds; a client that trickles them (a byte every few seconds
+/// keeps each read inside its timeout) would otherwise hold its connection's thread for as long
+/// as it liked.
+pub const HEAD_DEADLINE: Duration = Duration::from_secs(10);
+
+/// The socket's read timeout for the rest of `deadline`, at most 5 s; `false` once it is past.
+fn time_left(tcp: &TcpStream, deadline: Instant) -> bool {
+    let left = deadline.saturating_duration_since(Instant::now());
+    if left.is_zero() {
+        return false;
+    }
+    let _ = tcp.set_read_timeout(Some(left.min(Duration::from_secs(5))));
+    true
+}
+
+/// A read that found nothing within the socket's timeout, or was interrupted: try again.
+fn retry(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind::{Interrupted, TimedOut, WouldBlock};
+    matches!(e.kind(), WouldBlock | TimedOut | Interrupted)
+}
+
+/// The TLS handshake, one record read at a time so that `deadline` holds between them
+/// (rustls's `complete_io` reads until the handshake is done, however slowly it comes).
+fn handshake(conn: &mut rustls::ServerConnection, tcp: &mut TcpStream, deadline: Instant) -> bool {
+    while conn.is_handshaking() {
+        while conn.wants_write() {
+            if conn.write_tls(tcp).is_err() {
+                return false;
+            }
+        }
+        if !conn.is_handshaking() {
+            break;
+        }
+        if !time_left(tcp, deadline) {
+            return false;
+        }
+        match conn.read_tls(tcp) {
+            Ok(0) => return false,
+            Ok(_) => {}
+            Err(e) if retry(&e) => continue,
+            Err(_) => return false,
+        }
+        if conn.process_new_packets().is_err() {
+            // The alert saying why, then the close.
+            while conn.wants_write() && conn.write_tls(tcp).is_ok() {}
+            return false;
+        }
+    }
+    while conn.wants_write() {
+        if conn.write_tls(tcp).is_err() {
+            return false;
+        }
+    }
+    true
+}
+
 /// One connection: the page over HTTP(S), or the link over a WebSocket.
-fn connection(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+fn connection(mut stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+    let deadline = Instant::now() + HEAD_DEADLINE;
     let _ = stream.set_nonblocking(false);
     // Small messages (poses, texel batches) go out at once, not held for Nagle's algorithm.
     let _ = stream.set_nodelay(true);
     let _ = stream.set_read_timeout(Some(Duration::from_secs(5)));
     let _ = stream.set_write_timeout(Some(Duration::from_secs(5)));
     match &config.tls {
-        None => routed(stream, peer, shared, config),
+        None => routed(stream, peer, shared, config, deadline),
         Some(tls) => {
             // A TLS connection opens with a handshake record (0x16); a browser sent to
             // http:// on this port gets a plain reply saying where to go.
@@ -310,17 +368,29 @@ fn connection(stream: TcpStream, peer: SocketAddr, shared: &Shared, config: &Ser
                 Ok(1) => return plain_to_https(stream),
                 _ => return,
             }
-            let Ok(conn) = rustls::ServerConnection::new(tls.clone()) else { return };
-            routed(rustls::StreamOwned::new(conn, stream), peer, shared, config);
+            let Ok(mut conn) = rustls::ServerConnection::new(tls.clone()) else { return };
+            if !handshake(&mut conn, &mut stream, deadline) {
+                return;
+            }
+            routed(rustls::StreamOwned::new(conn, stream), peer, shared, config, deadline);
         }
     }
 }
 
-/// Reads the request head and hands the connection to the page or the link.
-fn routed<S: Conn>(mut stream: S, peer: SocketAddr, shared: &Shared, config: &ServerConfig) {
+/// Reads the request head (by `deadline`) and hands the connection to the page or the link.
+fn routed<S: Conn>(
+    mut stream: S,
+    peer: SocketAddr,
+    shared: &Shared,
+    config: &ServerConfig,
+    deadline: Instant,
+) {
     let mut head = Vec::with_capacity(1024);
     let mut buf = [0u8; 1024];
     while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+        if !time_left(stream.tcp(), deadline) {
+            return;
+        }
         match stream.read(&mut buf) {
             Ok(0) | Err(_) => return,
             Ok(n) => head.extend_from_slice(&buf[..n]),
@@ -329,6 +399,7 @@ fn routed<S: Conn>(mut stream: S, peer: SocketAddr, shared: &Shared, config: &Se
             return http(stream, None, config);
         }
     }
+    let _ = stream.tcp().set_read_timeout(Some(Duration::from_secs(5)));
     let text = String::from_utf8_lossy(&head).to_ascii_lowercase();
     if text.contains("upgrade: websocket") {
         websocket(Replay { head, at: 0, inner: stream }, peer, shared, config);
