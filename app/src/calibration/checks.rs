@@ -138,12 +138,8 @@ pub fn track_simulated(
     let mut filter = DriftFilter::after(&r, c);
     // The same filter handed the true T_ro (held) and clock offset: what it would do with a
     // perfect marker calibration.
-    let mut known = DriftFilter::after(&r, c);
+    let mut known = DriftFilter::after(&r, c).with_t_ro_held();
     known.t_ro = s.truth.t_ro;
-    if let Some(p) = known.covariance.as_mut() {
-        p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
-        p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
-    }
     let mut known_errors = Vec::new();
     let after = r.pairs.last().map_or(f64::NEG_INFINITY, |p| p.t);
     let end = after + seconds;

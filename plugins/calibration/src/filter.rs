@@ -174,6 +174,17 @@ impl DriftFilter {
         self
     }
 
+    /// The same with `t_ro` held as it is (a [`Gain::Kalman`] filter's `γ` rows and columns
+    /// zeroed): the filter of the frame alone, as for a `T_ro` known exactly.
+    #[must_use]
+    pub fn with_t_ro_held(mut self) -> Self {
+        if let Some(p) = self.covariance.as_mut() {
+            p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
+            p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
+        }
+        self
+    }
+
     /// With [`Gain::Kalman`]: the covariance of `t_ho`'s error alone, the frame's block of
     /// [`DriftFilter::covariance`] (what [`crate::predict::predict`] takes).
     #[must_use]
@@ -251,7 +262,8 @@ impl DriftFilter {
                 self.jumps.push(pair.t);
                 self.t_ho = Some(mean);
                 match (self.gain, self.covariance.as_mut()) {
-                    // Re-seeded wide at the mean, then the run's pairs folded in.
+                    // The frame re-seeded wide at the mean (T_ro as it was), then the run's
+                    // pairs folded in.
                     (Gain::Kalman { noise, .. }, Some(p)) => {
                         *p = frame_widened(p);
                         let mut t = mean;
@@ -447,9 +459,15 @@ mod tests {
             before.0 * 1e3,
             before.1 * 1e3
         );
-        // With T_ro's rows and columns zero it is held as given.
-        p.fixed_view_mut::<6, 6>(6, 6).fill(0.0);
-        assert_eq!(run(p).t_ro, off);
+        // Held, it stays as given.
+        let mut f = DriftFilter::new(off, Some(t_ho), Gain::Kalman { rate, noise })
+            .with_covariance(p)
+            .with_t_ro_held();
+        let mut rng = 1u64;
+        for i in 0..600 {
+            f.update(&noisy_pair(i, &t_ho, &t_ro, &mut rng));
+        }
+        assert_eq!(f.t_ro, off);
     }
 
     #[test]

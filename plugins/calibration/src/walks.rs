@@ -361,11 +361,8 @@ mod tests {
                 let r = calibrate(&batch, &w.mocap, &options())
                     .unwrap_or_else(|e| panic!("{spec:?}: {e}"));
                 let track = |hold: bool| {
-                    let mut f = DriftFilter::after(&r, &cfg);
-                    if hold && let Some(p) = f.covariance.as_mut() {
-                        p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
-                        p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
-                    }
+                    let f = DriftFilter::after(&r, &cfg);
+                    let mut f = if hold { f.with_t_ro_held() } else { f };
                     let mut e = Vec::new();
                     for h in w.headset.iter().filter(|h| h.t >= t0 + 10.0) {
                         let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else {
