@@ -296,9 +296,11 @@ pub struct Realigned {
 /// motion (central differences over ±20 ms: over less, the mocap's own noise between two
 /// samples looks like motion):
 ///
-/// `δ ← δ − Σ Jᵢ·eᵢ / Σ|Jᵢ|²`, and its standard error `σ_δ = σ / √(Σ|Jᵢ|²)`, `σ² = Σ|eᵢ|² / (6n − 1)`.
+/// `δ ← δ − Σ Jᵢ·eᵢ / Σ|Jᵢ|²`, and its standard error `σ_δ = √(Σ (Jᵢ·eᵢ)²) / Σ|Jᵢ|²`
 ///
-/// A head that hardly moves fixes the offset poorly, and says so. `None` when no report
+/// (the sandwich form, from the reports' own residuals: it takes no noise model, and the
+/// translation's and rotation's noise differ). A head that hardly moves fixes the offset
+/// poorly, and says so. `None` when no report
 /// pairs.
 ///
 /// ```
@@ -353,23 +355,22 @@ pub fn realign_clock(
     let mut offset_s = around;
     let mut se_s = f64::INFINITY;
     for _ in 0..10 {
-        let (mut sse, mut slope, mut pull, mut n) = (0.0, 0.0, 0.0, 0usize);
+        let (mut slope, mut pull, mut spread, mut n) = (0.0, 0.0, 0.0, 0usize);
         for r in headset {
             if let (Some(e), Some(lo), Some(hi)) =
                 (error(r, offset_s), error(r, offset_s - h), error(r, offset_s + h))
             {
                 let j = (hi - lo) / (2.0 * h);
-                sse += e.norm_squared();
                 slope += j.norm_squared();
                 pull += j.dot(&e);
+                spread += j.dot(&e).powi(2);
                 n += 1;
             }
         }
         if n == 0 {
             return None;
         }
-        let sigma2 = sse / (6.0 * n as f64 - 1.0).max(1.0);
-        se_s = if slope > 0.0 { (sigma2 / slope).sqrt() } else { f64::INFINITY };
+        se_s = if slope > 0.0 { spread.sqrt() / slope } else { f64::INFINITY };
         if slope <= 0.0 {
             break;
         }
