@@ -31,9 +31,23 @@ fn app_on(server: std::sync::Arc<holospray_headset::server::Server>) -> bevy::ap
 }
 
 fn addr(app: &bevy::app::App) -> std::net::SocketAddr {
-    let url = app.world().resource::<HeadsetLink>().url().expect("a network link has a URL");
-    let rest = url.split_once("://").map_or(url.as_str(), |(_, r)| r);
+    url_addr(&app.world().resource::<HeadsetLink>().url().expect("a network link has a URL"))
+}
+
+/// The host and port of a link's URL.
+fn url_addr(url: &str) -> std::net::SocketAddr {
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
     rest.split('/').next().unwrap().parse().unwrap()
+}
+
+/// A self-signed identity for loopback made afresh in a folder of its own (`tag`): the folder,
+/// the identity, and whether it was made.
+fn loopback_identity(tag: &str) -> (std::path::PathBuf, holospray_headset::tls::TlsIdentity, bool) {
+    let dir = std::env::temp_dir().join(format!("holospray-it-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let names = holospray_headset::tls::local_names("127.0.0.1:0".parse().unwrap());
+    let (id, made) = holospray_headset::tls::self_signed(&dir, &names).unwrap();
+    (dir, id, made)
 }
 
 type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
@@ -491,10 +505,7 @@ fn the_simulated_headset_goes_through_the_link_and_sees_the_scene() {
 #[test]
 fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
     use rustls_pki_types::ServerName;
-    let dir = std::env::temp_dir().join(format!("holospray-it-tls-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let names = holospray_headset::tls::local_names("127.0.0.1:0".parse().unwrap());
-    let (id, made) = holospray_headset::tls::self_signed(&dir, &names).unwrap();
+    let (dir, id, made) = loopback_identity("tls");
     assert!(made);
     let server =
         holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, Some(&id))
@@ -603,19 +614,13 @@ fn over_tls_the_page_and_the_link_work_and_plain_http_is_redirected() {
 fn a_trickled_request_head_or_tls_handshake_is_closed_at_the_deadline() {
     use holospray_headset::server::HEAD_DEADLINE;
     use std::time::Instant;
-    let dir = std::env::temp_dir().join(format!("holospray-it-trickle-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let names = holospray_headset::tls::local_names("127.0.0.1:0".parse().unwrap());
-    let (id, _) = holospray_headset::tls::self_signed(&dir, &names).unwrap();
+    let (dir, id, _) = loopback_identity("trickle");
     let plain =
         holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, None).unwrap();
     let tls = holospray_headset::start_server("127.0.0.1:0".parse().unwrap(), TOKEN, 8, Some(&id))
         .unwrap();
-    let address = |url: String| -> std::net::SocketAddr {
-        url.split("://").nth(1).unwrap().split('/').next().unwrap().parse().unwrap()
-    };
     let (plain_addr, tls_addr) =
-        (address(plain.url(TOKEN).unwrap()), address(tls.url(TOKEN).unwrap()));
+        (url_addr(&plain.url(TOKEN).unwrap()), url_addr(&tls.url(TOKEN).unwrap()));
     // Writes `first`, then a byte every 0.5 s until the server closes: how long that took,
     // and how many bytes it took.
     let trickle = |addr: std::net::SocketAddr, first: &'static [u8]| {
@@ -665,4 +670,5 @@ fn a_trickled_request_head_or_tls_handshake_is_closed_at_the_deadline() {
     let mut reply = [0u8; 15];
     tcp.read_exact(&mut reply).unwrap();
     assert_eq!(&reply, b"HTTP/1.1 200 OK");
+    let _ = std::fs::remove_dir_all(&dir);
 }

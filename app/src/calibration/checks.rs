@@ -153,15 +153,14 @@ pub fn track_simulated(
         if d_t > 0.01 || d_r > 0.005 {
             jumps.push(h.t);
         }
-        if let Some(p_r) = sample_at(&s.mocap, h.t + s.clock_offset_s, c.max_gap_s)
-            && let Some(est) = known.update(&Pair { t: h.t, p_h: h.pose, p_r })
-        {
-            known_errors.push((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0));
-        }
-        let Some(p_r) = sample_at(&s.mocap, h.t + r.clock_offset_s, c.max_gap_s) else { continue };
-        if let Some(est) = filter.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
-            errors.push((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0));
-        }
+        // The report paired at `offset`, folded into `f`: the hologram's error then.
+        let step = |f: &mut DriftFilter, offset: f64| {
+            let p_r = sample_at(&s.mocap, h.t + offset, c.max_gap_s)?;
+            let est = f.update(&Pair { t: h.t, p_h: h.pose, p_r })?;
+            Some((h.t, hologram_error(&est, &s.truth.t_ho[i].1).0))
+        };
+        known_errors.extend(step(&mut known, s.clock_offset_s));
+        errors.extend(step(&mut filter, r.clock_offset_s));
     }
     let detected =
         jumps.iter().filter(|&&j| filter.jumps.iter().any(|&d| d >= j && d <= j + 0.5)).count();

@@ -312,12 +312,7 @@ mod tests {
 
     #[test]
     fn a_5_cm_jump_is_recovered_in_the_predicted_time() {
-        let t_ro =
-            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
-        let t_ho = Pose::from_parts(
-            Translation3::new(0.5, 0.0, 0.2),
-            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
-        );
+        let (t_ro, t_ho) = frames();
         let jumped = Pose::from_parts(Translation3::new(0.55, 0.0, 0.2), t_ho.rotation);
         for gain in [Gain::PerSample(0.01), Gain::TimeConstant(1.0)] {
             let mut f = DriftFilter::new(t_ro, Some(t_ho), gain);
@@ -350,6 +345,17 @@ mod tests {
         }
     }
 
+    /// The tests' `T_ro` and starting `T_ho`.
+    fn frames() -> (Pose, Pose) {
+        let t_ro =
+            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
+        let t_ho = Pose::from_parts(
+            Translation3::new(0.5, 0.0, 0.2),
+            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
+        );
+        (t_ro, t_ho)
+    }
+
     /// A walk's pairs in a frame `t_ho`, with 2 mm / 3 mrad of headset noise.
     fn noisy_pair(i: usize, t_ho: &Pose, t_ro: &Pose, rng: &mut u64) -> Pair {
         let mut g = || {
@@ -377,12 +383,7 @@ mod tests {
 
     #[test]
     fn a_jump_is_detected_re_seeded_and_noise_and_a_glitch_are_not() {
-        let t_ro =
-            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
-        let t_ho = Pose::from_parts(
-            Translation3::new(0.5, 0.0, 0.2),
-            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
-        );
+        let (t_ro, t_ho) = frames();
         let jumped = Pose::from_parts(
             Translation3::new(0.55, 0.0, 0.2),
             UnitQuaternion::from_euler_angles(0.0, 0.417, 0.0),
@@ -422,12 +423,7 @@ mod tests {
 
     #[test]
     fn the_kalman_filter_refines_a_wrong_t_ro_and_holds_one_it_is_told_is_exact() {
-        let t_ro =
-            Pose::from_parts(Translation3::new(0.0, -0.08, 0.03), UnitQuaternion::identity());
-        let t_ho = Pose::from_parts(
-            Translation3::new(0.5, 0.0, 0.2),
-            UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0),
-        );
+        let (t_ro, t_ho) = frames();
         // The batch's T_ro 3 mm and 3 mrad off, and the covariance saying about that much.
         let off = crate::se3::retract(
             &t_ro,

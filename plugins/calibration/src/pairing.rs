@@ -300,8 +300,7 @@ pub struct Realigned {
 ///
 /// (the sandwich form, from the reports' own residuals: it takes no noise model, and the
 /// translation's and rotation's noise differ). A head that hardly moves fixes the offset
-/// poorly, and says so. `None` when no report
-/// pairs.
+/// poorly, and says so. `None` when no report pairs.
 ///
 /// ```
 /// use holospray_calibration::pairing::{Stamped, realign_clock};
@@ -332,19 +331,11 @@ pub fn realign_clock(
     span: f64,
     max_gap: f64,
 ) -> Option<Realigned> {
-    let t_oh = t_ho.inverse();
     let error = |h: &Stamped, d: f64| {
         sample_at(mocap, h.t + d, max_gap).map(|p_r| {
-            let e = t_oh * (p_r * *t_ro * h.pose.inverse());
-            let r = e.rotation.scaled_axis() * 0.5;
-            nalgebra::Vector6::new(
-                e.translation.vector.x,
-                e.translation.vector.y,
-                e.translation.vector.z,
-                r.x,
-                r.y,
-                r.z,
-            )
+            let mut e = crate::se3::local(t_ho, &(p_r * *t_ro * h.pose.inverse()));
+            e.fixed_rows_mut::<3>(3).scale_mut(0.5);
+            e
         })
     };
     // Gauss–Newton from `around`: each report's error is linear in the offset over a few ms,
@@ -389,8 +380,8 @@ mod realign_tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
-    #[test]
-    fn a_carried_registration_finds_the_clocks_again() {
+    /// The carried registration, `T_ho` and `T_ro`.
+    fn frames() -> (Pose, Pose) {
         let t_ho = Pose::from_parts(
             Translation3::new(0.3, 0.0, -0.2),
             UnitQuaternion::from_euler_angles(0.0, 0.6, 0.0),
@@ -399,6 +390,12 @@ mod realign_tests {
             Translation3::new(0.0, -0.05, 0.08),
             UnitQuaternion::from_euler_angles(0.1, 0.0, 0.0),
         );
+        (t_ho, t_ro)
+    }
+
+    #[test]
+    fn a_carried_registration_finds_the_clocks_again() {
+        let (t_ho, t_ro) = frames();
         let head = |t: f64| {
             Pose::from_parts(
                 Translation3::new(0.5 + 0.3 * (1.1 * t).sin(), 1.6, 0.8 + 0.2 * (0.9 * t).sin()),
@@ -437,14 +434,7 @@ mod realign_tests {
         use rand_distr::{Distribution, StandardNormal};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut g = move || -> f64 { StandardNormal.sample(&mut rng) };
-        let t_ho = Pose::from_parts(
-            Translation3::new(0.3, 0.0, -0.2),
-            UnitQuaternion::from_euler_angles(0.0, 0.6, 0.0),
-        );
-        let t_ro = Pose::from_parts(
-            Translation3::new(0.0, -0.05, 0.08),
-            UnitQuaternion::from_euler_angles(0.1, 0.0, 0.0),
-        );
+        let (t_ho, t_ro) = frames();
         let offset = 0.0073;
         for (sway_m, turn_rad, fixed) in [(0.0, 0.0, false), (0.05, 0.05, false), (0.3, 0.6, true)]
         {

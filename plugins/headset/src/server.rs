@@ -317,14 +317,14 @@ fn retry(e: &std::io::Error) -> bool {
 /// The TLS handshake, one record read at a time so that `deadline` holds between them
 /// (rustls's `complete_io` reads until the handshake is done, however slowly it comes).
 fn handshake(conn: &mut rustls::ServerConnection, tcp: &mut TcpStream, deadline: Instant) -> bool {
-    while conn.is_handshaking() {
+    loop {
         while conn.wants_write() {
             if conn.write_tls(tcp).is_err() {
                 return false;
             }
         }
         if !conn.is_handshaking() {
-            break;
+            return true;
         }
         if !time_left(tcp, deadline) {
             return false;
@@ -341,12 +341,6 @@ fn handshake(conn: &mut rustls::ServerConnection, tcp: &mut TcpStream, deadline:
             return false;
         }
     }
-    while conn.wants_write() {
-        if conn.write_tls(tcp).is_err() {
-            return false;
-        }
-    }
-    true
 }
 
 /// One connection: the page over HTTP(S), or the link over a WebSocket.
