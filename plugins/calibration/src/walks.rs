@@ -394,11 +394,8 @@ mod tests {
                 closer += (refined.2 < held.2) as usize;
             }
         }
-        let median = |v: &mut Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
-        let (h, r) = (median(&mut held_p50), median(&mut refined_p50));
+        use holospray::domain::stats::median;
+        let (h, r) = (median(&held_p50), median(&refined_p50));
         eprintln!(
             "median of the walks' medians: {h:.2} mm held, {r:.2} mm refined; T_ro closer on {closer} of 12"
         );
