@@ -5,7 +5,10 @@ use crate::pairing::{
     ClockOffset, Pair, Stamped, estimate_clock_offset, median_time_difference, pair_streams,
     twist_at,
 };
-use crate::solve::{CalibrationError, Solution, SolveOptions, solve, solve_with_clock};
+use crate::solve::{
+    CalibrationError, MAX_RESIDUAL_MM, MAX_RESIDUAL_MRAD, Solution, SolveOptions, solve,
+    solve_with_clock,
+};
 use holospray::config::CalibrationConfig;
 
 /// How to calibrate a pair of streams.
@@ -174,8 +177,27 @@ const TWIST_H_S: f64 = 0.02;
 /// [`CalibrationError::FrameJumped`] when too few pairs came after it. When the reports after
 /// it show a jump again, or more than [`MAX_GATED_PERCENT`] of the pairs are beyond the gate,
 /// the drift model does not fit the pairs: the batch's one frame is the answer, and
-/// [`Report::drift_note`] says so.
+/// [`Report::drift_note`] says so. An answer whose residuals no headset's noise explains is
+/// refused ([`CalibrationError::PoorFit`]).
 pub fn calibrate(
+    headset: &[Stamped],
+    mocap: &[Stamped],
+    o: &CalibrateOptions,
+) -> Result<Report, CalibrationError> {
+    let r = split_at_a_jump(headset, mocap, o)?;
+    let s = &r.solution;
+    if s.residual_mm <= MAX_RESIDUAL_MM && s.residual_mrad <= MAX_RESIDUAL_MRAD {
+        Ok(r)
+    } else {
+        Err(CalibrationError::PoorFit {
+            residual_mm: s.residual_mm,
+            residual_mrad: s.residual_mrad,
+        })
+    }
+}
+
+/// [`calibrate`] before its check of the residuals.
+fn split_at_a_jump(
     headset: &[Stamped],
     mocap: &[Stamped],
     o: &CalibrateOptions,

@@ -182,6 +182,59 @@ pub fn update_joint(
     Some(d2)
 }
 
+/// A step of the frame fitted to a window of pairs ([`fit_step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepFit {
+    /// The step, a right-multiplied increment of `T_ho` `[ρ; φ]` (m, rad).
+    pub step: Vector6<f64>,
+    /// `bᵀ·F⁻¹·b`: χ² with 6 degrees of freedom while the frame has not moved (the
+    /// generalised likelihood ratio of a step against none).
+    pub step_chi2: f64,
+    /// What one step leaves unexplained, `Σ rᵢᵀ·Sᵢ⁻¹·rᵢ − step_chi2`: χ² with `6·(k − 1)`
+    /// degrees of freedom when one step explains all `k` pairs.
+    pub misfit_chi2: f64,
+}
+
+/// The one step `Δ` of the frame that best explains `window`'s pairs from the state
+/// `(t_ho, t_ro)` with covariance `p` and pair noise `noise`. Each pair's residual `rᵢ` is seen
+/// as `−rᵢ = Aᵢ·Δ + vᵢ`, `Aᵢ = Ad(P_hᵢ⁻¹)`, `vᵢ ~ N(0, Sᵢ)`, `Sᵢ = Hᵢ·P·Hᵢᵀ + R`,
+/// `Hᵢ = [Aᵢ, −I]`; then
+///
+/// `F = Σ Aᵢᵀ·Sᵢ⁻¹·Aᵢ`, `b = −Σ Aᵢᵀ·Sᵢ⁻¹·rᵢ`, `Δ = F⁻¹·b`.
+///
+/// The pairs' shared state error makes their noises slightly correlated; that is left out.
+/// `None` for an empty window or a singular `Sᵢ` or `F`.
+#[must_use]
+pub fn fit_step(
+    window: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    p: &M12,
+    noise: &Matrix6<f64>,
+) -> Option<StepFit> {
+    if window.is_empty() {
+        return None;
+    }
+    let (mut f, mut b, mut total) = (Matrix6::zeros(), Vector6::zeros(), 0.0);
+    for pair in window {
+        let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
+        let a = adjoint_inverse(&pair.p_h);
+        let hp: M6x12 = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
+        let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + noise;
+        let chol = s.cholesky()?;
+        let w_a = chol.solve(&a);
+        let w_r = chol.solve(&r);
+        f += a.transpose() * w_a;
+        b -= a.transpose() * w_r;
+        total += r.dot(&w_r);
+    }
+    let chol = f.cholesky()?;
+    let step = chol.solve(&b);
+    let step_chi2 = b.dot(&step);
+    let fit = StepFit { step, step_chi2, misfit_chi2: (total - step_chi2).max(0.0) };
+    (fit.step_chi2.is_finite() && fit.misfit_chi2.is_finite()).then_some(fit)
+}
+
 /// The drift's covariance per second of a rate: `diag(σ_t², σ_t², σ_t², σ_r², σ_r², σ_r²)`.
 #[must_use]
 pub fn process_noise(rate: DriftRate) -> Vector6<f64> {

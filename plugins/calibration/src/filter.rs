@@ -18,16 +18,36 @@
 //! 1–8) the median error while tracking was 0.75–1.10 mm with `T_ro` held at the batch's,
 //! 0.73–0.82 mm with it refined, and 0.72–0.77 mm with the true `T_ro` given to the filter.
 //!
-//! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over at `f`: each
-//! one-pair estimate's deviation from the filtered one is measured where the person is (the
-//! displacement of the marker's position under `T_new · T_filtered⁻¹`, plus its rotation angle
-//! times 1 m); the deviations' running mean is the noise scale. [`JumpDetection::samples`]
-//! pairs in a row that deviate by more than [`JumpDetection::sigmas`] scales (and at least
-//! [`JumpDetection::min_m`]), and agree with each other, are a jump: the filter is re-seeded at
-//! their mean and then averages the pairs after it (gain `1/n` until that falls to `f`). A
-//! single deviating pair (a glitch) is left out and changes nothing.
+//! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over. With the
+//! Kalman gain the test is the filter's own: over the last [`JumpDetection::samples`] pairs, one
+//! step `Δ` of the frame is fitted to their residuals from the state before them, each weighted
+//! by its innovation covariance ([`crate::drift::fit_step`]). The step is a jump when its χ²
+//! (6 degrees of freedom) is beyond what a window with no step passes with probability
+//! [`JumpDetection::step_probability`] (10⁻⁹: χ² > 53.3), one step explains the window (the
+//! misfit's χ² within its 10⁻⁴ tail) and it moves the world by at least
+//! [`JumpDetection::min_step_m`] where the person is. The state then goes back to before the
+//! window, the frame is re-seeded wide at the step with `T_ro` as it was, and the window's
+//! pairs are folded in again: none of the jump leaks into `T_ro`. A smaller step is followed by
+//! the filter itself; if its gate refuses [`crate::drift::JUMP_CONFIRM`] pairs in a row, the
+//! frame is lost and re-seeded from the last window whatever its fit, so the filter can never
+//! stay refusing every pair. A single glitch fails the misfit, is refused by the gate and
+//! changes nothing. On this crate's second generator ([`crate::walks`]), 96 relocalisations of
+//! 11–75 mm at the wearer (up to 2° about the vertical, a third of them spread over three
+//! frames; every motion at 30 and 60 Hz) were all detected within 0.5 s, none falsely, and
+//! back within 2 mm after 0.20 s (median), at most 0.97 s.
+//!
+//! With the per-sample or time-constant gain, each one-pair estimate's deviation from the
+//! filtered one is measured where the person is (the displacement of the marker's position under
+//! `T_new · T_filtered⁻¹`, plus its rotation angle times 1 m); the deviations' running mean is
+//! the noise scale. [`JumpDetection::samples`] pairs in a row that deviate by more than
+//! [`JumpDetection::sigmas`] scales (and at least [`JumpDetection::min_m`]), and agree with each
+//! other, are a jump: the filter is re-seeded at their mean and then averages the pairs after it
+//! (gain `1/n` until that falls to `f`). A single deviating pair (a glitch) is left out and
+//! changes nothing. Its noise scale is about 8 mm, so it misses small steps: over 10 simulated
+//! minutes of translation-only jumps (`--track 300`, seeds 3 and 5) it caught none of 36 of
+//! 2 cm, 2 of 36 of 3 cm and all 36 of 4 cm, where the Kalman filter's test caught every one.
 
-use crate::drift::{M12, update_joint};
+use crate::drift::{M12, fit_step, update_joint};
 pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -76,6 +96,44 @@ struct Detector {
     run: Vec<(Pose, Pair)>,
     /// Pairs since the last re-seed (the averaging gain `1/n`).
     since_seed: Option<u64>,
+    /// With [`Gain::Kalman`]: the last [`JumpDetection::samples`] pairs, each with the state
+    /// before it was folded in (the step test's window).
+    window: std::collections::VecDeque<(Pair, State)>,
+    /// With [`Gain::Kalman`]: pairs in a row its gate left out.
+    gated: usize,
+    /// The step test's χ² thresholds: the step's (6 degrees of freedom) and the misfit's
+    /// (`6·(samples − 1)`).
+    step_chi2: f64,
+    misfit_chi2: f64,
+}
+
+/// A [`Gain::Kalman`] filter's state: the frame, the offset, their covariance.
+#[derive(Debug, Clone, PartialEq)]
+struct State {
+    t_ho: Pose,
+    t_ro: Pose,
+    p: M12,
+}
+
+/// The chance that a window of pairs that one step explains fails the step test's misfit.
+const MISFIT_PROBABILITY: f64 = 1e-4;
+
+/// The χ² with `df` degrees of freedom that is passed with probability `p`.
+fn chi2_above(df: usize, p: f64) -> f64 {
+    use statrs::distribution::{ChiSquared, ContinuousCDF};
+    ChiSquared::new(df as f64).map_or(f64::INFINITY, |c| c.inverse_cdf(1.0 - p))
+}
+
+/// The mean of `run`'s one-pair estimates when they agree with each other (each within half of
+/// `threshold` of it, where the person is): one step of the frame, not scattered glitches.
+fn agreeing_mean(run: &[(Pose, Pair)], threshold: f64, at: &nalgebra::Point3<f64>) -> Option<Pose> {
+    let (first, rest) = run.split_first()?;
+    let mean = rest
+        .iter()
+        .enumerate()
+        .fold(first.0, |m, (i, p)| interpolate(&m, &p.0, 1.0 / (i as f64 + 2.0)));
+    let spread = run.iter().map(|p| deviation(&p.0, &mean, at)).fold(0.0, f64::max);
+    (spread <= 0.5 * threshold).then_some(mean)
 }
 
 /// The filtered `T_ho`.
@@ -194,7 +252,13 @@ impl DriftFilter {
 
     /// The same, re-seeded at detected jumps.
     pub fn with_jump_detection(mut self, config: JumpDetection) -> Self {
-        self.detector = Some(Detector { config, ..Default::default() });
+        let k = config.samples.max(2);
+        self.detector = Some(Detector {
+            config,
+            step_chi2: chi2_above(6, config.step_probability),
+            misfit_chi2: chi2_above(6 * (k - 1), MISFIT_PROBABILITY),
+            ..Default::default()
+        });
         self
     }
 
@@ -203,6 +267,10 @@ impl DriftFilter {
     /// gain the frame's uncertainty grows by the drift over the gap.
     pub fn resume_after(&mut self, gap_s: f64) {
         self.last_t = None;
+        // The step test starts again on the pairs after the gap.
+        if let Some(d) = self.detector.as_mut() {
+            d.window.clear();
+        }
         if let (Gain::Kalman { rate, .. }, Some(p)) = (self.gain, self.covariance.as_mut()) {
             let q = crate::drift::process_noise(rate);
             for k in 0..6 {
@@ -214,6 +282,59 @@ impl DriftFilter {
     /// The one-pair estimate, `P_r · T_ro · P_h⁻¹`.
     pub fn instantaneous(&self, pair: &Pair) -> Pose {
         pair.p_r * self.t_ro * pair.p_h.inverse()
+    }
+
+    /// One pair into a [`Gain::Kalman`] filter with jump detection. The pair joins the step
+    /// test's window; when one step of the frame from the state before the window explains the
+    /// window ([`fit_step`]: its χ² beyond [`JumpDetection::step_probability`]'s, its misfit
+    /// within [`MISFIT_PROBABILITY`]'s, at least [`JumpDetection::min_step_m`] where the person
+    /// is), the frame jumped at the window's first pair: the state goes back to before it, the
+    /// frame is re-seeded wide at the step (`T_ro` as it was) and the window's pairs are folded
+    /// in again, so none of the jump leaks into `T_ro`. Otherwise the pair is folded in; when
+    /// the gate has refused [`crate::drift::JUMP_CONFIRM`] pairs in a row the frame is lost and
+    /// re-seeded from the window's pairs whatever their fit.
+    fn kalman_detecting(&mut self, pair: &Pair, noise: &nalgebra::Matrix6<f64>) -> Option<Pose> {
+        let (Some(d), Some(p), Some(t)) =
+            (self.detector.as_mut(), self.covariance.as_mut(), self.t_ho.as_mut())
+        else {
+            return self.t_ho;
+        };
+        let k = d.config.samples.max(2);
+        d.window.push_back((*pair, State { t_ho: *t, t_ro: self.t_ro, p: *p }));
+        if d.window.len() > k {
+            d.window.pop_front();
+        }
+        let taken = update_joint(t, &mut self.t_ro, p, pair, noise).is_some();
+        d.gated = if taken { 0 } else { d.gated + 1 };
+        if d.window.len() < k {
+            return self.t_ho;
+        }
+        let before = &d.window[0].1;
+        let pairs: Vec<Pair> = d.window.iter().map(|w| w.0).collect();
+        let Some(fit) = fit_step(&pairs, &before.t_ho, &before.t_ro, &before.p, noise) else {
+            return self.t_ho;
+        };
+        let stepped = crate::se3::retract(&before.t_ho, &fit.step);
+        let at = nalgebra::Point3::from(pair.p_r.translation.vector);
+        let jumped = fit.step_chi2 > d.step_chi2
+            && fit.misfit_chi2 < d.misfit_chi2
+            && deviation(&stepped, &before.t_ho, &at) >= d.config.min_step_m;
+        if !jumped && d.gated < crate::drift::JUMP_CONFIRM {
+            return self.t_ho;
+        }
+        let before = d.window[0].1.clone();
+        d.window.clear();
+        d.gated = 0;
+        self.jumps.push(pair.t);
+        self.t_ro = before.t_ro;
+        let mut p = frame_widened(&before.p);
+        let mut f = stepped;
+        for q in &pairs {
+            update_joint(&mut f, &mut self.t_ro, &mut p, q, noise);
+        }
+        self.t_ho = Some(f);
+        self.covariance = Some(p);
+        self.t_ho
     }
 
     /// Folds one pair in; returns the filtered `T_ho`.
@@ -237,6 +358,11 @@ impl DriftFilter {
             }
         }
         self.samples += 1;
+        if let (Gain::Kalman { noise, .. }, true, true) =
+            (self.gain, self.detector.is_some(), self.t_ho.is_some())
+        {
+            return self.kalman_detecting(pair, &noise);
+        }
         if let (Some(d), Some(old)) = (self.detector.as_mut(), self.t_ho) {
             let at = nalgebra::Point3::from(pair.p_r.translation.vector);
             let dev = deviation(&new, &old, &at);
@@ -249,31 +375,15 @@ impl DriftFilter {
                     return self.t_ho;
                 }
                 // Do they agree with each other (one step, not scattered glitches)?
-                let mean =
-                    d.run.iter().skip(1).enumerate().fold(d.run[0].0, |m, (i, p)| {
-                        interpolate(&m, &p.0, 1.0 / (i as f64 + 2.0))
-                    });
-                let spread = d.run.iter().map(|p| deviation(&p.0, &mean, &at)).fold(0.0, f64::max);
-                if spread > 0.5 * threshold {
+                let Some(mean) = agreeing_mean(&d.run, threshold, &at) else {
                     d.run.remove(0);
                     return self.t_ho;
-                }
-                let run = std::mem::take(&mut d.run);
+                };
+                // Re-seeded at their mean, then averaged from here on.
+                d.run.clear();
+                d.since_seed = Some(n as u64);
                 self.jumps.push(pair.t);
                 self.t_ho = Some(mean);
-                match (self.gain, self.covariance.as_mut()) {
-                    // The frame re-seeded wide at the mean (T_ro as it was), then the run's
-                    // pairs folded in.
-                    (Gain::Kalman { noise, .. }, Some(p)) => {
-                        *p = frame_widened(p);
-                        let mut t = mean;
-                        for (_, q) in &run {
-                            update_joint(&mut t, &mut self.t_ro, p, q, &noise);
-                        }
-                        self.t_ho = Some(t);
-                    }
-                    _ => d.since_seed = Some(n as u64),
-                }
                 return self.t_ho;
             }
             d.run.clear();
@@ -419,6 +529,45 @@ mod tests {
         }
         assert_eq!(f.jumps.len(), 1);
         assert!((f.jumps[0] - 36_005.0 / 60.0).abs() < 1e-9, "{:?}", f.jumps);
+    }
+
+    /// The Kalman filter's step test: ten minutes of noise and a glitch pass it, and a 2 cm
+    /// step (under what the deviation test sees) is caught after the 5 pairs that show it, the
+    /// frame re-seeded from them with nothing of it in `T_ro`.
+    #[test]
+    fn the_kalman_step_test_catches_a_2_cm_step_and_keeps_it_out_of_t_ro() {
+        let (t_ro, t_ho) = frames();
+        let noise = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(
+            4e-6, 4e-6, 4e-6, 9e-6, 9e-6, 9e-6,
+        ));
+        let rate = crate::drift::DriftRate { translation_m: 5e-4, rotation_rad: 2e-4 };
+        let mut p = M12::zeros();
+        p.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(1e-8);
+        p.fixed_view_mut::<6, 6>(6, 6).fill_diagonal(1e-8);
+        let mut f = DriftFilter::new(t_ro, Some(t_ho), Gain::Kalman { rate, noise })
+            .with_covariance(p)
+            .with_jump_detection(JumpDetection::default());
+        let mut rng = 0x1234_5678_9abc_def1u64;
+        for i in 0..36_000 {
+            f.update(&noisy_pair(i, &t_ho, &t_ro, &mut rng));
+        }
+        assert!(f.jumps.is_empty(), "false detections at {:?}", f.jumps);
+        let mut glitch = noisy_pair(36_000, &t_ho, &t_ro, &mut rng);
+        glitch.p_r.translation.vector.x += 0.1;
+        let before = (f.t_ho.unwrap(), f.t_ro);
+        f.update(&glitch);
+        assert_eq!((f.t_ho.unwrap(), f.t_ro), before, "the glitch moved the filter");
+        let mut jumped = t_ho;
+        jumped.translation.vector += nalgebra::Vector3::new(0.012, -0.008, 0.014);
+        for i in 36_001..36_061 {
+            f.update(&noisy_pair(i, &jumped, &t_ro, &mut rng));
+        }
+        assert_eq!(f.jumps.len(), 1, "{:?}", f.jumps);
+        assert!((f.jumps[0] - 36_005.0 / 60.0).abs() < 1e-9, "{:?}", f.jumps);
+        let (frame, _) = distance(&f.t_ho.unwrap(), &jumped);
+        let (offset, _) = distance(&f.t_ro, &before.1);
+        assert!(frame < 0.002, "{:.2} mm off a second after the step", frame * 1e3);
+        assert!(offset < 0.0005, "T_ro moved {:.2} mm", offset * 1e3);
     }
 
     #[test]

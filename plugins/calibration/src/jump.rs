@@ -13,11 +13,17 @@ pub struct JumpDetection {
     pub sigmas: f64,
     /// The smallest deviation that counts, metres.
     pub min_m: f64,
+    /// With the Kalman filter's step test ([`crate::drift::fit_step`] over `samples` pairs):
+    /// the chance that a window of pairs with no step passes it.
+    pub step_probability: f64,
+    /// The step test's smallest step, where the person is ([`deviation`]), metres: a smaller
+    /// one is left to the filter, which follows it sooner than a re-seed would settle.
+    pub min_step_m: f64,
 }
 
 impl Default for JumpDetection {
     fn default() -> Self {
-        Self { samples: 5, sigmas: 4.0, min_m: 0.015 }
+        Self { samples: 5, sigmas: 4.0, min_m: 0.015, step_probability: 1e-9, min_step_m: 0.005 }
     }
 }
 

@@ -97,7 +97,19 @@ pub enum CalibrationError {
     FrameJumped {
         after_s: f64,
     },
+    /// The best fit leaves residuals no headset's noise explains (RMS over the pairs kept,
+    /// beyond [`MAX_RESIDUAL_MM`] or [`MAX_RESIDUAL_MRAD`]).
+    PoorFit {
+        residual_mm: f64,
+        residual_mrad: f64,
+    },
 }
+
+/// The largest RMS translation residual of a solve that is taken, mm: a headset's noise and
+/// drift over a walk give a few.
+pub const MAX_RESIDUAL_MM: f64 = 50.0;
+/// The same for the rotation, mrad (5.7°): a headset's noise gives a few.
+pub const MAX_RESIDUAL_MRAD: f64 = 100.0;
 
 impl std::fmt::Display for CalibrationError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -132,6 +144,13 @@ impl std::fmt::Display for CalibrationError {
                 f,
                 "the headset's world frame jumped (it relocalised) {after_s:.1} s into the walk, \
                  and too few pairs came after it: keep walking, turning your head"
+            ),
+            CalibrationError::PoorFit { residual_mm, residual_mrad } => write!(
+                f,
+                "the pairs do not fit one registration (RMS residual {residual_mm:.1} mm, \
+                 {residual_mrad:.0} mrad, where a headset's noise leaves a few): check that the \
+                 mocap's rigid body is the headset's marker and that it is fixed to the headset, \
+                 then walk again"
             ),
             CalibrationError::NoConvergence => write!(
                 f,
@@ -285,11 +304,12 @@ fn solve_inner(
     };
     let clock_se_s = twists.and_then(|_| covariance.as_ref().map(|c| c[(12, 12)].max(0.0).sqrt()));
     let t_ho_covariance = covariance.map(|c| c.fixed_view::<6, 6>(0, 0).into_owned());
+    let (residual_mm, residual_mrad) = (rms(0..3), rms(3..6));
     Ok(Solution {
         t_ho,
         t_ro,
-        residual_mm: rms(0..3),
-        residual_mrad: rms(3..6),
+        residual_mm,
+        residual_mrad,
         pairs: pairs.len(),
         inliers: kept.len(),
         iterations,
@@ -305,7 +325,19 @@ fn scaled(r: &Vector6<f64>) -> Vector6<f64> {
     r * 1000.0
 }
 
-/// Arun/Kabsch on the positions for `T_ho`, then the mean `T_ro`.
+/// The closed-form start of the solve: `T_ho`'s rotation by Arun/Kabsch on what both streams
+/// see of the walk, its translation from the centroids, then the mean `T_ro`.
+///
+/// Eq. 1 (`T_ho·P_hᵢ = P_rᵢ·T_ro`) makes the relative motions `Aᵢⱼ = P_rᵢ·P_rⱼ⁻¹` (mocap frame)
+/// and `Bᵢⱼ = P_hᵢ·P_hⱼ⁻¹` (headset frame) conjugate, `Aᵢⱼ = T_ho·Bᵢⱼ·T_ho⁻¹`, so their rotation
+/// vectors are turned by `R_ho` alone: `log R_Aᵢⱼ = R_ho · log R_Bᵢⱼ`. With the centred positions
+/// (turned by `R_ho` too, up to the marker's offset of a few centimetres), `R_ho` minimises
+///
+/// `Σ |R·(hᵢ − C_h) − (rᵢ − C_r)|² + Σ |R·log R_Bᵢⱼ − log R_Aᵢⱼ|²` (metres and radians),
+///
+/// `R = V·diag(1, 1, d)·Uᵀ` from `H = U·S·Vᵀ` of the summed outer products. The rotations are what
+/// fix `R_ho` when the walk's positions are nearly on a line (a person pacing back and forth),
+/// about which the positions alone leave it free.
 pub fn initial_guess(pairs: &[Pair]) -> (Pose, Pose) {
     let n = pairs.len() as f64;
     let ch = pairs.iter().fold(Vector3::zeros(), |a, p| a + p.p_h.translation.vector) / n;
@@ -314,8 +346,13 @@ pub fn initial_guess(pairs: &[Pair]) -> (Pose, Pose) {
     for p in pairs {
         h += (p.p_h.translation.vector - ch) * (p.p_r.translation.vector - cr).transpose();
     }
-    // R minimises Σ |R·(h_i − C_h) − (r_i − C_r)|²: with H = U S Vᵀ, R = V·diag(1, 1, d)·Uᵀ,
-    // d = sign(det(V·Uᵀ)) (the reflection fix).
+    // Relative motions between pairs a tenth of the walk apart.
+    let step = (pairs.len() / 10).max(1);
+    for (i, j) in pairs.iter().zip(pairs.iter().skip(step)) {
+        let b = (i.p_h.rotation * j.p_h.rotation.inverse()).scaled_axis();
+        let a = (i.p_r.rotation * j.p_r.rotation.inverse()).scaled_axis();
+        h += b * a.transpose();
+    }
     let svd = h.svd(true, true);
     let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
     let v = vt.transpose();
@@ -528,6 +565,30 @@ mod tests {
             numeric.norm_squared()
         );
         assert!((analytic - numeric).norm() < 1e-6 * numeric.norm(), "{analytic:?} {numeric:?}");
+    }
+
+    /// A person pacing back and forth on a line, turning the head: the positions alone leave
+    /// `R_ho` free about the line, and the walk's rotations fix it.
+    #[test]
+    fn the_initial_guess_holds_on_a_walk_along_a_line() {
+        let (t_ho, t_ro) = truth();
+        let pairs: Vec<Pair> = (0..300)
+            .map(|i| {
+                let s = i as f64 / 30.0;
+                let o = Pose::from_parts(
+                    Translation3::new((0.2 * s).sin(), 1.65, -0.2),
+                    UnitQuaternion::from_euler_angles(
+                        0.25 * (2.0 * s).sin(),
+                        0.4 * (0.7 * s).sin(),
+                        0.05 * (1.3 * s).sin(),
+                    ),
+                );
+                Pair { t: s, p_h: t_ho.inverse() * o, p_r: o * t_ro.inverse() }
+            })
+            .collect();
+        let (guess, _) = initial_guess(&pairs);
+        let (_, angle) = crate::se3::distance(&guess, &t_ho);
+        assert!(angle < 0.05, "R_ho {angle:.3} rad off");
     }
 
     #[test]

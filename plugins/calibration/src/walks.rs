@@ -8,8 +8,10 @@
 //! sum of sinusoids of random frequency and phase in the motion's band, about the walking
 //! direction. The marker is `P_r = O · T_ro⁻¹` in the mocap frame, sampled at 240 Hz and stamped
 //! `τ + offset` (0.5 mm and 1 mrad of noise per axis); the headset reports
-//! `P_h = T_ho⁻¹ · O` at its rate, stamped `τ` (2 mm and 3 mrad). `T_ho` and `T_ro` are drawn
+//! `P_h = T_ho(τ)⁻¹ · O` at its rate, stamped `τ` (2 mm and 3 mrad). `T_ho` and `T_ro` are drawn
 //! per walk: the marker 5–12 cm from the optical centre and turned 15–45° about a random axis.
+//! The headset's frame stays where it started unless [`WalkSpec::frame`] asks for this
+//! generator's own creep and relocalisations ([`FrameEvents`]).
 
 use crate::pairing::Stamped;
 use crate::se3::Pose;
@@ -60,6 +62,37 @@ pub struct WalkSpec {
     /// Mocap clock minus headset clock, seconds.
     pub offset_s: f64,
     pub duration_s: f64,
+    /// What the headset's world frame does (nothing: it stays where it started).
+    pub frame: FrameEvents,
+}
+
+/// What the headset's world frame does during a walk: this generator's own model, apart from
+/// `holospray_sim::headset`'s random walk and 5 cm, 1° jumps about random axes. The frame creeps
+/// at a constant velocity, and relocalisations move the world, as the wearer sees it, about
+/// where the wearer stands: 1–8 cm at the wearer (log-uniform), turned by up to 2° about the
+/// vertical through the wearer (a tracker that keeps gravity), one in three spread over three
+/// headset frames as a device that smooths its corrections would. Drawn from a generator of
+/// their own, so a walk with none is the same walk as without this.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameEvents {
+    /// The creep's speed along a random direction, m/s, and about a random axis, rad/s.
+    pub creep_m_per_s: f64,
+    pub creep_rad_per_s: f64,
+    /// Relocalisations, at least 4 s apart, none before `quiet_s` nor in the walk's last 5 s.
+    pub relocalisations: usize,
+    pub quiet_s: f64,
+}
+
+/// One relocalisation of a walk's headset frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Relocalisation {
+    /// Headset time of its first frame, s.
+    pub t: f64,
+    /// How far it moves the world at the wearer, m, and turns it about the vertical, rad.
+    pub shift_m: f64,
+    pub turn_rad: f64,
+    /// Headset frames it is spread over.
+    pub frames: usize,
 }
 
 /// The clock offsets of [`suite`]: in sync, +10, +37 and −60 ms.
@@ -81,6 +114,7 @@ pub fn suite(n: u64) -> Vec<(u64, WalkSpec)> {
                     headset_hz: [30.0, 60.0, 90.0, 45.0][(k as usize / 2) % 4],
                     offset_s,
                     duration_s: 10.0,
+                    frame: FrameEvents::default(),
                 };
                 (k, spec)
             })
@@ -93,8 +127,13 @@ pub fn suite(n: u64) -> Vec<(u64, WalkSpec)> {
 pub struct Walk {
     pub headset: Vec<Stamped>,
     pub mocap: Vec<Stamped>,
+    /// The headset's world frame at the walk's start.
     pub t_ho: Pose,
     pub t_ro: Pose,
+    /// The headset's world frame at each headset report (all `t_ho` with no
+    /// [`WalkSpec::frame`] events).
+    pub frames: Vec<Pose>,
+    pub relocalisations: Vec<Relocalisation>,
 }
 
 /// A sum of sinusoids.
@@ -239,11 +278,13 @@ pub fn generate(spec: &WalkSpec) -> Walk {
             p.rotation * UnitQuaternion::from_scaled_axis(dr),
         )
     };
-    let mut headset = Vec::new();
     let hn = (spec.duration_s * spec.headset_hz) as usize;
-    for k in 0..hn {
+    let (frames, relocalisations) =
+        frame_events(spec, &t_ho, hn, |tau| optical_centre(tau).translation.vector);
+    let mut headset = Vec::new();
+    for (k, frame) in frames.iter().enumerate() {
         let tau = k as f64 / spec.headset_hz;
-        let p = t_ho.inverse() * optical_centre(tau);
+        let p = frame.inverse() * optical_centre(tau);
         headset.push(Stamped { t: tau, pose: noisy(&mut rng, p, 2.0, 3.0) });
     }
     let mut mocap = Vec::new();
@@ -257,7 +298,72 @@ pub fn generate(spec: &WalkSpec) -> Walk {
         mocap.push(Stamped { t: tau + spec.offset_s, pose: noisy(&mut rng, p, 0.5, 1.0) });
         j += 1;
     }
-    Walk { headset, mocap, t_ho, t_ro }
+    Walk { headset, mocap, t_ho, t_ro, frames, relocalisations }
+}
+
+/// The headset's frame at each of `n` reports under `spec.frame`, from `t_ho`, for a wearer at
+/// `wearer(τ)`: `C_m(τ)·…·C_1(τ) · exp(τ·ξ) · T_ho`, the creep `ξ` a constant twist in the mocap
+/// frame and each relocalisation `C_j` a turn about the vertical through the wearer then a
+/// shift, taken a fraction at a time over its frames.
+fn frame_events(
+    spec: &WalkSpec,
+    t_ho: &Pose,
+    n: usize,
+    wearer: impl Fn(f64) -> Vector3<f64>,
+) -> (Vec<Pose>, Vec<Relocalisation>) {
+    let e = &spec.frame;
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x0f1a_3e5e_7e4e_4a11);
+    let direction = |rng: &mut ChaCha8Rng| random_rotation(rng, 1.0) * Vector3::x();
+    let creep = (direction(&mut rng) * e.creep_m_per_s, direction(&mut rng) * e.creep_rad_per_s);
+    let dt = 1.0 / spec.headset_hz;
+    // The relocalisations' times: evenly spread over the span allowed, jittered by ±1 s.
+    let (start, end) = (e.quiet_s.max(1.0), spec.duration_s - 5.0);
+    let mut jumps: Vec<(Relocalisation, Vector3<f64>)> = Vec::new();
+    if e.relocalisations > 0 && end > start {
+        let gap = (end - start) / e.relocalisations as f64;
+        for j in 0..e.relocalisations {
+            let t = start
+                + gap * (j as f64 + 0.5)
+                + rng.random_range(-1.0..1.0) * (gap - 4.0).clamp(0.0, 2.0) / 2.0;
+            let t = (t / dt).round() * dt;
+            let shift_m = 0.01 * 8f64.powf(rng.random_range(0.0..1.0));
+            let turn_rad = rng.random_range(-2f64..2.0).to_radians();
+            let frames = if j % 3 == 2 { 3 } else { 1 };
+            let mut d = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-1.0..1.0),
+            );
+            if d.norm() < 1e-3 {
+                d = Vector3::x();
+            }
+            jumps.push((Relocalisation { t, shift_m, turn_rad, frames }, d.normalize() * shift_m));
+        }
+    }
+    let frames = (0..n)
+        .map(|k| {
+            let tau = k as f64 * dt;
+            let drift = Pose::from_parts(
+                Translation3::from(creep.0 * tau),
+                UnitQuaternion::from_scaled_axis(creep.1 * tau),
+            );
+            let mut frame = drift * t_ho;
+            for (r, d) in &jumps {
+                // The fraction of it done by this frame.
+                let f = (((tau - r.t) / dt + 1.0) / r.frames as f64).clamp(0.0, 1.0);
+                if f == 0.0 {
+                    continue;
+                }
+                let p = wearer(r.t);
+                let turn = UnitQuaternion::from_scaled_axis(Vector3::y() * r.turn_rad * f);
+                // x ↦ R·(x − p) + p + f·d
+                let c = Pose::from_parts(Translation3::from(p + d * f - turn * p), turn);
+                frame = c * frame;
+            }
+            frame
+        })
+        .collect();
+    (frames, jumps.into_iter().map(|(r, _)| r).collect())
 }
 
 /// The error of a registered hologram with the estimate `est` when the headset's world frame
@@ -323,6 +429,7 @@ mod tests {
             headset_hz: 60.0,
             offset_s: 0.0,
             duration_s: 60.0,
+            frame: FrameEvents::default(),
         };
         let w = generate(&spec);
         let r = calibrate(&w.headset, &w.mocap, &options()).unwrap();
@@ -333,6 +440,24 @@ mod tests {
         );
         assert_eq!(r.clock_offset_s, 0.0);
         assert!(r.clock_se_s.unwrap() > crate::calibrate::MAX_CLOCK_SE_S);
+    }
+
+    /// Pairs that no registration fits (the mocap's rigid body is another walker's) are
+    /// refused with what to check, not answered with a frame.
+    #[test]
+    fn a_marker_on_another_body_is_refused() {
+        let spec = |seed| WalkSpec {
+            seed,
+            motion: Motion::Mixed,
+            headset_hz: 60.0,
+            offset_s: 0.0,
+            duration_s: 10.0,
+            frame: FrameEvents::default(),
+        };
+        let (a, b) = (generate(&spec(5)), generate(&spec(6)));
+        let e = calibrate(&a.headset, &b.mocap, &options()).expect_err("refused");
+        assert!(matches!(e, crate::solve::CalibrationError::PoorFit { .. }), "{e}");
+        assert!(e.to_string().contains("rigid body"), "{e}");
     }
 
     /// Tracking after a 10 s walk of this generator, for 60 s more of the same motion (every
@@ -353,6 +478,7 @@ mod tests {
                     headset_hz,
                     offset_s: 0.037,
                     duration_s: 70.0,
+                    frame: FrameEvents::default(),
                 };
                 let w = generate(&spec);
                 let t0 = w.headset[0].t;
@@ -401,5 +527,94 @@ mod tests {
         );
         assert!(r < 0.5 * h, "{r:.2} mm refined against {h:.2} mm held");
         assert!(closer >= 10, "T_ro closer to the truth on {closer} of 12 walks");
+    }
+
+    /// Tracking through this generator's relocalisations after a 10 s walk: 8 in 60 s, 11–75 mm
+    /// at the wearer, up to 2° about the vertical, one in three spread over three frames; every
+    /// motion kind at 30 and 60 Hz, a 37 ms clock offset; with the frame still, and creeping at
+    /// 1 mm/s and 0.3 mrad/s (a drift that is not the random walk the filter models). Every
+    /// relocalisation is detected within 0.5 s and none is detected that did not happen.
+    #[test]
+    fn tracking_through_relocalisations_of_another_generator() {
+        for (creep_m_per_s, creep_rad_per_s) in [(0.0, 0.0), (0.001, 0.0003)] {
+            let (mut back, mut medians) = (Vec::new(), Vec::new());
+            for (k, &motion) in Motion::ALL.iter().enumerate() {
+                for headset_hz in [30.0, 60.0] {
+                    let frame = FrameEvents {
+                        creep_m_per_s,
+                        creep_rad_per_s,
+                        relocalisations: 8,
+                        quiet_s: 12.0,
+                    };
+                    let spec = WalkSpec {
+                        seed: 177 + k as u64,
+                        motion,
+                        headset_hz,
+                        offset_s: 0.037,
+                        duration_s: 70.0,
+                        frame,
+                    };
+                    let (median, walk_back) = track_through(&spec);
+                    medians.push(median);
+                    back.extend(walk_back);
+                }
+            }
+            back.sort_by(f64::total_cmp);
+            medians.sort_by(f64::total_cmp);
+            let (b50, worst) = (back[back.len() / 2], back[back.len() - 1]);
+            eprintln!(
+                "creep {:.1} mm/s: {} relocalisations back within 2 mm after {b50:.2} s \
+                 (median), at most {worst:.2} s; tracking medians {:.2}–{:.2} mm",
+                creep_m_per_s * 1e3,
+                back.len(),
+                medians[0],
+                medians[medians.len() - 1]
+            );
+            if creep_m_per_s == 0.0 {
+                assert!(b50 <= 0.3 && worst <= 1.5, "back after {b50:.2} s, at most {worst:.2}");
+                assert!(medians[medians.len() - 1] < 1.2, "{medians:.2?}");
+            } else {
+                assert!(medians[medians.len() - 1] < 2.0, "{medians:.2?}");
+            }
+        }
+    }
+
+    /// [`tracking_through_relocalisations_of_another_generator`]'s one walk: the batch on its
+    /// first 10 s, then the filter. Asserts the detections; returns the hologram's median error
+    /// while tracking (mm) and the seconds after each relocalisation until it was within 2 mm.
+    fn track_through(spec: &WalkSpec) -> (f64, Vec<f64>) {
+        use crate::filter::DriftFilter;
+        use crate::pairing::{Pair, sample_at};
+        let cfg = holospray::config::CalibrationConfig::default();
+        let w = generate(spec);
+        let batch: Vec<Stamped> = w.headset.iter().filter(|h| h.t < 10.0).copied().collect();
+        let r = calibrate(&batch, &w.mocap, &options()).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+        let mut f = DriftFilter::after(&r, &cfg);
+        let mut e = Vec::new();
+        for (i, h) in w.headset.iter().enumerate().filter(|(_, h)| h.t >= 10.0) {
+            let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else { continue };
+            if let Some(est) = f.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
+                e.push((h.t, hologram_error(&est, &w.frames[i]).0));
+            }
+        }
+        let within = |d: f64, j: &Relocalisation| d >= j.t && d <= j.t + 0.5;
+        let back = w
+            .relocalisations
+            .iter()
+            .map(|j| {
+                assert!(
+                    f.jumps.iter().any(|&d| within(d, j)),
+                    "{spec:?}: {j:?} not detected (detections at {:?})",
+                    f.jumps
+                );
+                let back = e.iter().find(|(t, x)| *t > j.t && *x < 2.0);
+                back.map_or(f64::INFINITY, |(t, _)| t - j.t)
+            })
+            .collect();
+        let false_detections: Vec<&f64> =
+            f.jumps.iter().filter(|&&d| !w.relocalisations.iter().any(|j| within(d, j))).collect();
+        assert!(false_detections.is_empty(), "{spec:?}: false detections at {false_detections:?}");
+        let errors: Vec<f64> = e.iter().map(|x| x.1).collect();
+        (holospray::domain::stats::median(&errors), back)
     }
 }
