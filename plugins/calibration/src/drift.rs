@@ -187,23 +187,29 @@ pub fn update_joint(
 pub struct StepFit {
     /// The step, a right-multiplied increment of `T_ho` `[ρ; φ]` (m, rad).
     pub step: Vector6<f64>,
-    /// `bᵀ·F⁻¹·b`: χ² with 6 degrees of freedom while the frame has not moved (the
-    /// generalised likelihood ratio of a step against none).
+    /// The generalised likelihood ratio of a step against none, `2·ln Λ`: χ² with 6 degrees of
+    /// freedom while the frame has not moved.
     pub step_chi2: f64,
-    /// What one step leaves unexplained, `Σ rᵢᵀ·Sᵢ⁻¹·rᵢ − step_chi2`: χ² with `6·(k − 1)`
-    /// degrees of freedom when one step explains all `k` pairs.
+    /// What one step leaves unexplained: χ² with `6·(k − 1)` degrees of freedom when one step
+    /// explains all `k` pairs.
     pub misfit_chi2: f64,
 }
 
-/// The one step `Δ` of the frame that best explains `window`'s pairs from the state
-/// `(t_ho, t_ro)` with covariance `p` and pair noise `noise`. Each pair's residual `rᵢ` is seen
-/// as `−rᵢ = Aᵢ·Δ + vᵢ`, `Aᵢ = Ad(P_hᵢ⁻¹)`, `vᵢ ~ N(0, Sᵢ)`, `Sᵢ = Hᵢ·P·Hᵢᵀ + R`,
-/// `Hᵢ = [Aᵢ, −I]`; then
+/// The state `[δ; γ; Δ]` of [`fit_step`]'s filter with the step in it.
+type M18 = SMatrix<f64, 18, 18>;
+type V18 = SVector<f64, 18>;
+
+/// The one step `Δ` of the frame at `window`'s first pair that best explains its pairs, from the
+/// state `(t_ho, t_ro)` with covariance `p` (of `[δ; γ]`), pair noise `noise` and the drift's
+/// `q` per second ([`process_noise`]).
 ///
-/// `F = Σ Aᵢᵀ·Sᵢ⁻¹·Aᵢ`, `b = −Σ Aᵢᵀ·Sᵢ⁻¹·rᵢ`, `Δ = F⁻¹·b`.
-///
-/// The pairs' shared state error makes their noises slightly correlated; that is left out.
-/// `None` for an empty window or a singular `Sᵢ` or `F`.
+/// Two Kalman filters run over the window from that state: the model's own (`H = [A, −I]`,
+/// `A = Ad(P_h⁻¹)`), and one with the step as six more unknowns of a wide prior
+/// (`H = [A, −I, A]`). Their summed normalised innovations `Σ νᵢᵀ·Sᵢ⁻¹·νᵢ` are `N₀` and `N_Δ`;
+/// then `step_chi2 = N₀ − N_Δ`, the step's generalised likelihood ratio, and
+/// `misfit_chi2 = N_Δ`. Both filters carry the state's uncertainty and its correlation between
+/// the pairs, so a frame that is still poorly known (early in a walk) does not pass for a step.
+/// `None` for an empty window or a singular `Sᵢ`.
 #[must_use]
 pub fn fit_step(
     window: &[Pair],
@@ -211,27 +217,54 @@ pub fn fit_step(
     t_ro: &Pose,
     p: &M12,
     noise: &Matrix6<f64>,
+    q: &Vector6<f64>,
 ) -> Option<StepFit> {
-    if window.is_empty() {
-        return None;
-    }
-    let (mut f, mut b, mut total) = (Matrix6::zeros(), Vector6::zeros(), 0.0);
+    // A wide prior of the step: 1 m and 1 rad.
+    const WIDE_STEP: f64 = 1.0;
+    let first = window.first()?;
+    let (mut x0, mut p0) = (V12::zeros(), *p);
+    let (mut x1, mut p1) = (V18::zeros(), M18::zeros());
+    p1.fixed_view_mut::<12, 12>(0, 0).copy_from(p);
+    p1.fixed_view_mut::<6, 6>(12, 12).fill_diagonal(WIDE_STEP);
+    let (mut n0, mut n1) = (0.0, 0.0);
+    let mut last_t = first.t;
     for pair in window {
+        let dt = (pair.t - last_t).max(0.0);
+        last_t = pair.t;
+        for k in 0..6 {
+            p0[(k, k)] += q[k] * dt;
+            p1[(k, k)] += q[k] * dt;
+        }
         let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
         let a = adjoint_inverse(&pair.p_h);
-        let hp: M6x12 = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
-        let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + noise;
-        let chol = s.cholesky()?;
-        let w_a = chol.solve(&a);
-        let w_r = chol.solve(&r);
-        f += a.transpose() * w_a;
-        b -= a.transpose() * w_r;
-        total += r.dot(&w_r);
+        // Without the step.
+        let mut h0 = M6x12::zeros();
+        h0.fixed_view_mut::<6, 6>(0, 0).copy_from(&a);
+        h0.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        let nu0 = -(r + h0 * x0);
+        let hp0 = h0 * p0;
+        let c0 = (hp0 * h0.transpose() + noise).cholesky()?;
+        n0 += nu0.dot(&c0.solve(&nu0));
+        let w0 = c0.solve(&hp0);
+        x0 += w0.transpose() * nu0;
+        p0 -= hp0.transpose() * w0;
+        // With it.
+        let mut h1 = SMatrix::<f64, 6, 18>::zeros();
+        h1.fixed_view_mut::<6, 12>(0, 0).copy_from(&h0);
+        h1.fixed_view_mut::<6, 6>(0, 12).copy_from(&a);
+        let nu1 = -(r + h1 * x1);
+        let hp1 = h1 * p1;
+        let c1 = (hp1 * h1.transpose() + noise).cholesky()?;
+        n1 += nu1.dot(&c1.solve(&nu1));
+        let w1 = c1.solve(&hp1);
+        x1 += w1.transpose() * nu1;
+        p1 -= hp1.transpose() * w1;
     }
-    let chol = f.cholesky()?;
-    let step = chol.solve(&b);
-    let step_chi2 = b.dot(&step);
-    let fit = StepFit { step, step_chi2, misfit_chi2: (total - step_chi2).max(0.0) };
+    let fit = StepFit {
+        step: x1.fixed_rows::<6>(12).into_owned(),
+        step_chi2: (n0 - n1).max(0.0),
+        misfit_chi2: n1,
+    };
     (fit.step_chi2.is_finite() && fit.misfit_chi2.is_finite()).then_some(fit)
 }
 
@@ -362,6 +395,12 @@ fn filter_pass(
         Some((hp, innovation, chol, d2))
     };
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
+    // The tracking filter's step test ([`fit_step`]) over the last `k` pairs, from the state
+    // before them; only where their innovations' χ² could hold a step (it bounds the step's).
+    let detection = crate::jump::JumpDetection::default();
+    let k = detection.samples.max(2);
+    let (step_chi2, misfit_chi2) = crate::jump::step_thresholds(&detection);
+    let mut window: std::collections::VecDeque<(V12, M12, f64, usize)> = Default::default();
     for (i, (pair, r0)) in pairs.iter().zip(residuals).enumerate() {
         let dt = (pair.t - last_t).max(0.0);
         last_t = pair.t;
@@ -369,6 +408,29 @@ fn filter_pass(
             p[(k, k)] += q[k] * dt;
         }
         let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
+        window.push_back((x, p, d2, i));
+        if window.len() > k {
+            window.pop_front();
+        }
+        if window.len() == k && window.iter().map(|w| w.2).sum::<f64>() > step_chi2 {
+            let (xb, pb, _, from) = &window[0];
+            let frame = retract(t_ho, &xb.fixed_rows::<6>(0).into_owned());
+            let offset = retract(t_ro, &xb.fixed_rows::<6>(6).into_owned());
+            let at = nalgebra::Point3::from(pair.p_r.translation.vector);
+            let w = &pairs[*from..=i];
+            let stepped = fit_step(w, &frame, &offset, pb, &r, &q).filter(|f| {
+                f.step_chi2 > step_chi2
+                    && f.misfit_chi2 < misfit_chi2
+                    && crate::jump::deviation(&retract(&frame, &f.step), &frame, &at)
+                        >= detection.min_step_m
+            });
+            if stepped.is_some() {
+                // The frame before the window is the answer: the state as it was then.
+                (x, p) = (*xb, *pb);
+                jump_at = Some(w[0].t);
+                break;
+            }
+        }
         if beyond(d2) {
             gated += 1;
             in_a_row += 1;

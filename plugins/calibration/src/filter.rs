@@ -19,10 +19,10 @@
 //! 0.73–0.82 mm with it refined, and 0.72–0.77 mm with the true `T_ro` given to the filter.
 //!
 //! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over. With the
-//! Kalman gain the test is the filter's own: over the last [`JumpDetection::samples`] pairs, one
-//! step `Δ` of the frame is fitted to their residuals from the state before them, each weighted
-//! by its innovation covariance ([`crate::drift::fit_step`]). The step is a jump when its χ²
-//! (6 degrees of freedom) is beyond what a window with no step passes with probability
+//! Kalman gain the test is the filter's own: over the last [`JumpDetection::samples`] pairs, the
+//! filter from the state before them is set against the same filter with one step `Δ` of the
+//! frame as six more unknowns ([`crate::drift::fit_step`], a generalised likelihood ratio).
+//! The step is a jump when its χ² (6 degrees of freedom) is beyond what a window with no step passes with probability
 //! [`JumpDetection::step_probability`] (10⁻⁹: χ² > 53.3), one step explains the window (the
 //! misfit's χ² within its 10⁻⁴ tail) and it moves the world by at least
 //! [`JumpDetection::min_step_m`] where the person is. The state then goes back to before the
@@ -97,8 +97,8 @@ struct Detector {
     /// Pairs since the last re-seed (the averaging gain `1/n`).
     since_seed: Option<u64>,
     /// With [`Gain::Kalman`]: the last [`JumpDetection::samples`] pairs, each with the state
-    /// before it was folded in (the step test's window).
-    window: std::collections::VecDeque<(Pair, State)>,
+    /// before it was folded in and its innovation's χ² (the step test's window).
+    window: std::collections::VecDeque<(Pair, State, f64)>,
     /// With [`Gain::Kalman`]: pairs in a row its gate left out.
     gated: usize,
     /// The step test's χ² thresholds: the step's (6 degrees of freedom) and the misfit's
@@ -113,15 +113,6 @@ struct State {
     t_ho: Pose,
     t_ro: Pose,
     p: M12,
-}
-
-/// The chance that a window of pairs that one step explains fails the step test's misfit.
-const MISFIT_PROBABILITY: f64 = 1e-4;
-
-/// The χ² with `df` degrees of freedom that is passed with probability `p`.
-fn chi2_above(df: usize, p: f64) -> f64 {
-    use statrs::distribution::{ChiSquared, ContinuousCDF};
-    ChiSquared::new(df as f64).map_or(f64::INFINITY, |c| c.inverse_cdf(1.0 - p))
 }
 
 /// The mean of `run`'s one-pair estimates when they agree with each other (each within half of
@@ -252,13 +243,8 @@ impl DriftFilter {
 
     /// The same, re-seeded at detected jumps.
     pub fn with_jump_detection(mut self, config: JumpDetection) -> Self {
-        let k = config.samples.max(2);
-        self.detector = Some(Detector {
-            config,
-            step_chi2: chi2_above(6, config.step_probability),
-            misfit_chi2: chi2_above(6 * (k - 1), MISFIT_PROBABILITY),
-            ..Default::default()
-        });
+        let (step_chi2, misfit_chi2) = crate::jump::step_thresholds(&config);
+        self.detector = Some(Detector { config, step_chi2, misfit_chi2, ..Default::default() });
         self
     }
 
@@ -287,7 +273,7 @@ impl DriftFilter {
     /// One pair into a [`Gain::Kalman`] filter with jump detection. The pair joins the step
     /// test's window; when one step of the frame from the state before the window explains the
     /// window ([`fit_step`]: its χ² beyond [`JumpDetection::step_probability`]'s, its misfit
-    /// within [`MISFIT_PROBABILITY`]'s, at least [`JumpDetection::min_step_m`] where the person
+    /// within its 10⁻⁴ tail, at least [`JumpDetection::min_step_m`] where the person
     /// is), the frame jumped at the window's first pair: the state goes back to before it, the
     /// frame is re-seeded wide at the step (`T_ro` as it was) and the window's pairs are folded
     /// in again, so none of the jump leaks into `T_ro`. Otherwise the pair is folded in; when
@@ -300,18 +286,26 @@ impl DriftFilter {
             return self.t_ho;
         };
         let k = d.config.samples.max(2);
-        d.window.push_back((*pair, State { t_ho: *t, t_ro: self.t_ro, p: *p }));
+        let state = State { t_ho: *t, t_ro: self.t_ro, p: *p };
+        let d2 = update_joint(t, &mut self.t_ro, p, pair, noise);
+        // A pair beyond the gate: its χ² is over the gate's.
+        d.window.push_back((*pair, state, d2.unwrap_or(f64::INFINITY)));
         if d.window.len() > k {
             d.window.pop_front();
         }
-        let taken = update_joint(t, &mut self.t_ro, p, pair, noise).is_some();
-        d.gated = if taken { 0 } else { d.gated + 1 };
-        if d.window.len() < k {
+        d.gated = if d2.is_some() { 0 } else { d.gated + 1 };
+        // The window's innovations bound the step's χ²: most windows need no more.
+        if d.window.len() < k
+            || (d.window.iter().map(|w| w.2).sum::<f64>() <= d.step_chi2
+                && d.gated < crate::drift::JUMP_CONFIRM)
+        {
             return self.t_ho;
         }
+        let Gain::Kalman { rate, .. } = self.gain else { return self.t_ho };
+        let q = crate::drift::process_noise(rate);
         let before = &d.window[0].1;
         let pairs: Vec<Pair> = d.window.iter().map(|w| w.0).collect();
-        let Some(fit) = fit_step(&pairs, &before.t_ho, &before.t_ro, &before.p, noise) else {
+        let Some(fit) = fit_step(&pairs, &before.t_ho, &before.t_ro, &before.p, noise, &q) else {
             return self.t_ho;
         };
         let stepped = crate::se3::retract(&before.t_ho, &fit.step);

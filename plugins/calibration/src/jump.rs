@@ -34,3 +34,15 @@ pub fn deviation(new: &Pose, old: &Pose, at: &nalgebra::Point3<f64>) -> f64 {
     let d = new * old.inverse();
     (d * at - at).norm() + d.rotation.angle()
 }
+
+/// The step test's χ² thresholds for `config`: the step's (6 degrees of freedom, passed with
+/// probability [`JumpDetection::step_probability`] when the frame has not moved) and the
+/// misfit's (`6·(samples − 1)`, failed with probability 10⁻⁴ by a window one step explains).
+#[must_use]
+pub fn step_thresholds(config: &JumpDetection) -> (f64, f64) {
+    use statrs::distribution::{ChiSquared, ContinuousCDF};
+    let above = |df: usize, p: f64| {
+        ChiSquared::new(df as f64).map_or(f64::INFINITY, |c| c.inverse_cdf(1.0 - p))
+    };
+    (above(6, config.step_probability), above(6 * (config.samples.max(2) - 1), 1e-4))
+}

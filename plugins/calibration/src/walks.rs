@@ -617,4 +617,46 @@ mod tests {
         let errors: Vec<f64> = e.iter().map(|x| x.1).collect();
         (holospray::domain::stats::median(&errors), back)
     }
+
+    /// A relocalisation of this generator halfway through a 20 s walk (24 walks, every motion,
+    /// 10–69 mm at the wearer): the batch splits the walk there and solves the part after it,
+    /// or refuses it with the motion that part lacks.
+    #[test]
+    fn a_relocalisation_during_a_walk_of_another_generator_splits_it() {
+        let (mut split, mut errors, mut refused) = (0, Vec::new(), 0);
+        for k in 0..24u64 {
+            let motion = Motion::ALL[k as usize % Motion::ALL.len()];
+            let frame = FrameEvents { relocalisations: 1, quiet_s: 5.0, ..Default::default() };
+            let spec = WalkSpec {
+                seed: 500 + k,
+                motion,
+                headset_hz: 60.0,
+                offset_s: 0.037,
+                duration_s: 20.0,
+                frame,
+            };
+            let w = generate(&spec);
+            let j = w.relocalisations[0];
+            match calibrate(&w.headset, &w.mocap, &options()) {
+                Ok(r) => {
+                    assert!(r.drift_note.is_none(), "{spec:?}: {:?}", r.drift_note);
+                    let at = r.frame_jump_s.map(|s| s + w.headset[0].t);
+                    split += usize::from(at.is_some_and(|s| (s - j.t).abs() < 0.2));
+                    let end = w.frames[w.frames.len() - 1];
+                    errors.push(hologram_error(&r.solution.t_ho, &end).0);
+                }
+                Err(crate::solve::CalibrationError::TooLittleRotation { .. }) => refused += 1,
+                Err(e) => panic!("{spec:?}: {e}"),
+            }
+        }
+        let m = holospray::domain::stats::median(&errors);
+        eprintln!(
+            "{split} of {} split at the relocalisation ({refused} refused for the motion after \
+             it); the frame at the end {m:.2} mm off (median), {:.2?}",
+            errors.len(),
+            errors
+        );
+        assert!(split >= 20 && refused <= 1, "{split} split, {refused} refused");
+        assert!(m < 1.5, "{errors:.2?}");
+    }
 }
