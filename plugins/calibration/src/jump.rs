@@ -1,6 +1,6 @@
 //! What a jump of the headset's frame is: how far a new estimate of the frame deviates from the
-//! old where the person is, and how many noise scales and pairs in a row make a deviation a
-//! jump, and the thresholds of the Kalman filter's step test. Shared by the filter that follows the
+//! old where the person is, how many noise scales and pairs in a row make a deviation a jump,
+//! and the thresholds of the Kalman filter's step test. Shared by the filter that follows the
 //! frame and by the drift model of the walk.
 
 use crate::se3::Pose;
