@@ -333,7 +333,8 @@ fn scaled(r: &Vector6<f64>) -> Vector6<f64> {
 /// vectors are turned by `R_ho` alone: `log R_Aᵢⱼ = R_ho · log R_Bᵢⱼ`. With the centred positions
 /// (turned by `R_ho` too, up to the marker's offset of a few centimetres), `R_ho` minimises
 ///
-/// `Σ |R·(hᵢ − C_h) − (rᵢ − C_r)|² + Σ |R·log R_Bᵢⱼ − log R_Aᵢⱼ|²` (metres and radians),
+/// `Σ |R·(hᵢ − C_h) − (rᵢ − C_r)|² + Σ |R·log R_Bᵢⱼ − log R_Aᵢⱼ|²` (metres and radians; about
+/// 50 relative motions, between pairs a tenth of the walk apart),
 ///
 /// `R = V·diag(1, 1, d)·Uᵀ` from `H = U·S·Vᵀ` of the summed outer products. The rotations are what
 /// fix `R_ho` when the walk's positions are nearly on a line (a person pacing back and forth),
@@ -346,9 +347,11 @@ pub fn initial_guess(pairs: &[Pair]) -> (Pose, Pose) {
     for p in pairs {
         h += (p.p_h.translation.vector - ch) * (p.p_r.translation.vector - cr).transpose();
     }
-    // Relative motions between pairs a tenth of the walk apart.
+    // About 50 relative motions between pairs a tenth of the walk apart: they fix what the
+    // positions leave free, and where the positions fix it all they hardly move it.
     let step = (pairs.len() / 10).max(1);
-    for (i, j) in pairs.iter().zip(pairs.iter().skip(step)) {
+    let stride = (pairs.len() / 50).max(1);
+    for (i, j) in pairs.iter().zip(pairs.iter().skip(step)).step_by(stride) {
         let b = (i.p_h.rotation * j.p_h.rotation.inverse()).scaled_axis();
         let a = (i.p_r.rotation * j.p_r.rotation.inverse()).scaled_axis();
         h += b * a.transpose();
