@@ -496,6 +496,28 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
 
+    /// `fit_step` on 5 pairs of a walk (2 mm, 3 mrad of noise): a step of the frame of 15 mm and
+    /// 7 mrad is found to within the noise of 5 pairs, its χ² far beyond the threshold and one
+    /// step explaining the window; with no step its χ² stays in the 10⁻³ tail's bounds.
+    #[test]
+    fn fit_step_finds_the_step_the_window_took() {
+        let still = DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
+        let (pairs, truth, t_ro) = drifting_walk(5, still, 1);
+        let step = Vector6::new(0.012, -0.008, 0.005, 0.004, -0.006, 0.002);
+        let stepped: Vec<Pair> = pairs
+            .iter()
+            .map(|p| Pair { p_h: retract(&truth[0], &step).inverse() * truth[0] * p.p_h, ..*p })
+            .collect();
+        let p = M12::identity() * 1e-10;
+        let noise = Matrix6::from_diagonal(&Vector6::new(4e-6, 4e-6, 4e-6, 9e-6, 9e-6, 9e-6));
+        let q = process_noise(still);
+        let fit = fit_step(&stepped, &truth[0], &t_ro, &p, &noise, &q).unwrap();
+        let none = fit_step(&pairs, &truth[0], &t_ro, &p, &noise, &q).unwrap();
+        assert!((fit.step - step).norm() < 0.004, "{:?} against {step:?}", fit.step);
+        assert!(fit.step_chi2 > 100.0 && fit.misfit_chi2 < 58.6, "{fit:?}");
+        assert!(none.step_chi2 < 22.5 && none.step.norm() < 0.004, "{none:?}");
+    }
+
     /// A walk whose frame drifts at `rate`, with 2 mm / 3 mrad of headset noise at 60 Hz.
     fn drifting_walk(n: usize, rate: DriftRate, seed: u64) -> (Vec<Pair>, Vec<Pose>, Pose) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
