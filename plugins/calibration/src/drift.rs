@@ -237,28 +237,15 @@ pub fn fit_step(
         }
         let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
         let a = adjoint_inverse(&pair.p_h);
-        // Without the step.
+        // Without the step, and with it.
         let mut h0 = M6x12::zeros();
         h0.fixed_view_mut::<6, 6>(0, 0).copy_from(&a);
         h0.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
-        let nu0 = -(r + h0 * x0);
-        let hp0 = h0 * p0;
-        let c0 = (hp0 * h0.transpose() + noise).cholesky()?;
-        n0 += nu0.dot(&c0.solve(&nu0));
-        let w0 = c0.solve(&hp0);
-        x0 += w0.transpose() * nu0;
-        p0 -= hp0.transpose() * w0;
-        // With it.
+        n0 += linear_update(&mut x0, &mut p0, &h0, &r, noise)?;
         let mut h1 = SMatrix::<f64, 6, 18>::zeros();
         h1.fixed_view_mut::<6, 12>(0, 0).copy_from(&h0);
         h1.fixed_view_mut::<6, 6>(0, 12).copy_from(&a);
-        let nu1 = -(r + h1 * x1);
-        let hp1 = h1 * p1;
-        let c1 = (hp1 * h1.transpose() + noise).cholesky()?;
-        n1 += nu1.dot(&c1.solve(&nu1));
-        let w1 = c1.solve(&hp1);
-        x1 += w1.transpose() * nu1;
-        p1 -= hp1.transpose() * w1;
+        n1 += linear_update(&mut x1, &mut p1, &h1, &r, noise)?;
     }
     let fit = StepFit {
         step: x1.fixed_rows::<6>(12).into_owned(),
@@ -266,6 +253,27 @@ pub fn fit_step(
         misfit_chi2: n1,
     };
     (fit.step_chi2.is_finite() && fit.misfit_chi2.is_finite()).then_some(fit)
+}
+
+/// One linear Kalman update of the state `x` with covariance `p` by a pair whose residual at
+/// the linearisation point is `r`, seen through `h`: `ν = −(r + h·x)`, `S = h·p·hᵀ + R`,
+/// `x ← x + K·ν`, `p ← p − K·h·p` with `K = p·hᵀ·S⁻¹`. Returns `νᵀ·S⁻¹·ν`; `None` (and no
+/// change) for a singular `S`.
+fn linear_update<const N: usize>(
+    x: &mut SVector<f64, N>,
+    p: &mut SMatrix<f64, N, N>,
+    h: &SMatrix<f64, 6, N>,
+    r: &Vector6<f64>,
+    noise: &Matrix6<f64>,
+) -> Option<f64> {
+    let nu = -(r + h * *x);
+    let hp = h * *p;
+    let c = (hp * h.transpose() + noise).cholesky()?;
+    let nis = nu.dot(&c.solve(&nu));
+    let w = c.solve(&hp);
+    *x += w.transpose() * nu;
+    *p -= hp.transpose() * w;
+    Some(nis)
 }
 
 /// The drift's covariance per second of a rate: `diag(σ_t², σ_t², σ_t², σ_r², σ_r², σ_r²)`.
@@ -395,11 +403,8 @@ fn filter_pass(
         Some((hp, innovation, chol, d2))
     };
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
-    // The tracking filter's step test ([`fit_step`]) over the last `k` pairs, from the state
-    // before them; only where their innovations' χ² could hold a step (it bounds the step's).
-    let detection = crate::jump::JumpDetection::default();
-    let k = detection.samples.max(2);
-    let (step_chi2, misfit_chi2) = crate::jump::step_thresholds(&detection);
+    // The tracking filter's step test over the last pairs, from the state before them.
+    let test = crate::jump::StepTest::default();
     let mut window: std::collections::VecDeque<(V12, M12, f64, usize)> = Default::default();
     for (i, (pair, r0)) in pairs.iter().zip(residuals).enumerate() {
         let dt = (pair.t - last_t).max(0.0);
@@ -409,25 +414,17 @@ fn filter_pass(
         }
         let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
         window.push_back((x, p, d2, i));
-        if window.len() > k {
+        if window.len() > test.samples() {
             window.pop_front();
         }
-        if window.len() == k && window.iter().map(|w| w.2).sum::<f64>() > step_chi2 {
+        if window.len() == test.samples() && test.could_hold(window.iter().map(|w| w.2).sum()) {
             let (xb, pb, _, from) = &window[0];
             let frame = retract(t_ho, &xb.fixed_rows::<6>(0).into_owned());
             let offset = retract(t_ro, &xb.fixed_rows::<6>(6).into_owned());
-            let at = nalgebra::Point3::from(pair.p_r.translation.vector);
-            let w = &pairs[*from..=i];
-            let stepped = fit_step(w, &frame, &offset, pb, &r, &q).filter(|f| {
-                f.step_chi2 > step_chi2
-                    && f.misfit_chi2 < misfit_chi2
-                    && crate::jump::deviation(&retract(&frame, &f.step), &frame, &at)
-                        >= detection.min_step_m
-            });
-            if stepped.is_some() {
+            if let Some((_, true)) = test.run(&pairs[*from..=i], &frame, &offset, pb, &r, &q) {
                 // The frame before the window is the answer: the state as it was then.
+                jump_at = Some(pairs[*from].t);
                 (x, p) = (*xb, *pb);
-                jump_at = Some(w[0].t);
                 break;
             }
         }

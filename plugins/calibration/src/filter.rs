@@ -21,11 +21,11 @@
 //! With [`JumpDetection`] (the plugin's default), a relocalisation is not slid over. With the
 //! Kalman gain the test is the filter's own: over the last [`JumpDetection::samples`] pairs, the
 //! filter from the state before them is set against the same filter with one step `Δ` of the
-//! frame as six more unknowns ([`crate::drift::fit_step`], a generalised likelihood ratio).
-//! The step is a jump when its χ² (6 degrees of freedom) is beyond what a window with no step passes with probability
-//! [`JumpDetection::step_probability`] (10⁻⁹: χ² > 53.3), one step explains the window (the
-//! misfit's χ² within its 10⁻⁴ tail) and it moves the world by at least
-//! [`JumpDetection::min_step_m`] where the person is. The state then goes back to before the
+//! frame as six more unknowns ([`crate::drift::fit_step`], a generalised likelihood ratio;
+//! [`crate::jump::StepTest`]). The step is a jump when its χ² (6 degrees of freedom) is beyond
+//! what a window with no step passes with probability [`JumpDetection::step_probability`]
+//! (10⁻⁹: χ² > 53.3), one step explains the window (the misfit's χ² within its 10⁻⁴ tail) and
+//! it moves the world by at least [`JumpDetection::min_step_m`] where the person is. The state then goes back to before the
 //! window, the frame is re-seeded wide at the step with `T_ro` as it was, and the window's
 //! pairs are folded in again: none of the jump leaks into `T_ro`. A smaller step is followed by
 //! the filter itself; if its gate refuses [`crate::drift::JUMP_CONFIRM`] pairs in a row, the
@@ -47,7 +47,7 @@
 //! minutes of translation-only jumps (`--track 300`, seeds 3 and 5) it caught none of 36 of
 //! 2 cm, 2 of 36 of 3 cm and all 36 of 4 cm, where the Kalman filter's test caught every one.
 
-use crate::drift::{M12, fit_step, update_joint};
+use crate::drift::{M12, update_joint};
 pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -101,10 +101,8 @@ struct Detector {
     window: std::collections::VecDeque<(Pair, State, f64)>,
     /// With [`Gain::Kalman`]: pairs in a row its gate left out.
     gated: usize,
-    /// The step test's χ² thresholds: the step's (6 degrees of freedom) and the misfit's
-    /// (`6·(samples − 1)`).
-    step_chi2: f64,
-    misfit_chi2: f64,
+    /// The step test for `config`.
+    step: crate::jump::StepTest,
 }
 
 /// A [`Gain::Kalman`] filter's state: the frame, the offset, their covariance.
@@ -243,8 +241,8 @@ impl DriftFilter {
 
     /// The same, re-seeded at detected jumps.
     pub fn with_jump_detection(mut self, config: JumpDetection) -> Self {
-        let (step_chi2, misfit_chi2) = crate::jump::step_thresholds(&config);
-        self.detector = Some(Detector { config, step_chi2, misfit_chi2, ..Default::default() });
+        let step = crate::jump::StepTest::new(config);
+        self.detector = Some(Detector { config, step, ..Default::default() });
         self
     }
 
@@ -270,53 +268,50 @@ impl DriftFilter {
         pair.p_r * self.t_ro * pair.p_h.inverse()
     }
 
-    /// One pair into a [`Gain::Kalman`] filter with jump detection. The pair joins the step
-    /// test's window; when one step of the frame from the state before the window explains the
-    /// window ([`fit_step`]: its χ² beyond [`JumpDetection::step_probability`]'s, its misfit
-    /// within its 10⁻⁴ tail, at least [`JumpDetection::min_step_m`] where the person
-    /// is), the frame jumped at the window's first pair: the state goes back to before it, the
-    /// frame is re-seeded wide at the step (`T_ro` as it was) and the window's pairs are folded
-    /// in again, so none of the jump leaks into `T_ro`. Otherwise the pair is folded in; when
-    /// the gate has refused [`crate::drift::JUMP_CONFIRM`] pairs in a row the frame is lost and
-    /// re-seeded from the window's pairs whatever their fit.
-    fn kalman_detecting(&mut self, pair: &Pair, noise: &nalgebra::Matrix6<f64>) -> Option<Pose> {
+    /// One pair into a [`Gain::Kalman`] filter of drift `rate` and pair noise `noise` with jump
+    /// detection. The pair joins the step test's window; when one step of the frame from the
+    /// state before the window explains the window ([`crate::jump::StepTest::run`]), the frame
+    /// jumped at the window's first pair: the state goes back to before it, the frame is
+    /// re-seeded wide at the step (`T_ro` as it was) and the window's pairs are folded in again,
+    /// so none of the jump leaks into `T_ro`. Otherwise the pair is folded in; when the gate has
+    /// refused [`crate::drift::JUMP_CONFIRM`] pairs in a row the frame is lost and re-seeded
+    /// from the window's pairs whatever their fit.
+    fn kalman_detecting(
+        &mut self,
+        pair: &Pair,
+        rate: crate::drift::DriftRate,
+        noise: &nalgebra::Matrix6<f64>,
+    ) -> Option<Pose> {
         let (Some(d), Some(p), Some(t)) =
             (self.detector.as_mut(), self.covariance.as_mut(), self.t_ho.as_mut())
         else {
             return self.t_ho;
         };
-        let k = d.config.samples.max(2);
         let state = State { t_ho: *t, t_ro: self.t_ro, p: *p };
         let d2 = update_joint(t, &mut self.t_ro, p, pair, noise);
         // A pair beyond the gate: its χ² is over the gate's.
         d.window.push_back((*pair, state, d2.unwrap_or(f64::INFINITY)));
-        if d.window.len() > k {
+        if d.window.len() > d.step.samples() {
             d.window.pop_front();
         }
         d.gated = if d2.is_some() { 0 } else { d.gated + 1 };
-        // The window's innovations bound the step's χ²: most windows need no more.
-        if d.window.len() < k
-            || (d.window.iter().map(|w| w.2).sum::<f64>() <= d.step_chi2
-                && d.gated < crate::drift::JUMP_CONFIRM)
+        let lost = d.gated >= crate::drift::JUMP_CONFIRM;
+        if d.window.len() < d.step.samples()
+            || !(lost || d.step.could_hold(d.window.iter().map(|w| w.2).sum()))
         {
             return self.t_ho;
         }
-        let Gain::Kalman { rate, .. } = self.gain else { return self.t_ho };
         let q = crate::drift::process_noise(rate);
-        let before = &d.window[0].1;
+        let before = d.window[0].1.clone();
         let pairs: Vec<Pair> = d.window.iter().map(|w| w.0).collect();
-        let Some(fit) = fit_step(&pairs, &before.t_ho, &before.t_ro, &before.p, noise, &q) else {
+        let Some((stepped, jumped)) =
+            d.step.run(&pairs, &before.t_ho, &before.t_ro, &before.p, noise, &q)
+        else {
             return self.t_ho;
         };
-        let stepped = crate::se3::retract(&before.t_ho, &fit.step);
-        let at = nalgebra::Point3::from(pair.p_r.translation.vector);
-        let jumped = fit.step_chi2 > d.step_chi2
-            && fit.misfit_chi2 < d.misfit_chi2
-            && deviation(&stepped, &before.t_ho, &at) >= d.config.min_step_m;
-        if !jumped && d.gated < crate::drift::JUMP_CONFIRM {
+        if !(jumped || lost) {
             return self.t_ho;
         }
-        let before = d.window[0].1.clone();
         d.window.clear();
         d.gated = 0;
         self.jumps.push(pair.t);
@@ -352,10 +347,10 @@ impl DriftFilter {
             }
         }
         self.samples += 1;
-        if let (Gain::Kalman { noise, .. }, true, true) =
+        if let (Gain::Kalman { rate, noise }, true, true) =
             (self.gain, self.detector.is_some(), self.t_ho.is_some())
         {
-            return self.kalman_detecting(pair, &noise);
+            return self.kalman_detecting(pair, rate, &noise);
         }
         if let (Some(d), Some(old)) = (self.detector.as_mut(), self.t_ho) {
             let at = nalgebra::Point3::from(pair.p_r.translation.vector);

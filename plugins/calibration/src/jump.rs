@@ -36,21 +36,78 @@ pub fn deviation(new: &Pose, old: &Pose, at: &nalgebra::Point3<f64>) -> f64 {
     (d * at - at).norm() + d.rotation.angle()
 }
 
-/// The step test's χ² thresholds for `config`: the step's (6 degrees of freedom, passed with
-/// probability [`JumpDetection::step_probability`] when the frame has not moved) and the
-/// misfit's (`6·(samples − 1)`, failed with probability 10⁻⁴ by a window one step explains).
+/// The Kalman filter's step test ([`crate::drift::fit_step`]) with its χ² thresholds for a
+/// [`JumpDetection`]: the step's (6 degrees of freedom, passed with probability
+/// [`JumpDetection::step_probability`] when the frame has not moved) and the misfit's
+/// (`6·(samples − 1)`, failed with probability 10⁻⁴ by a window one step explains). Shared by
+/// the tracking filter and the walk's drift model.
 ///
 /// ```
-/// use holospray_calibration::jump::{JumpDetection, step_thresholds};
+/// use holospray_calibration::jump::{JumpDetection, StepTest};
 /// // scipy.stats.chi2.isf(1e-9, 6) and chi2.isf(1e-4, 24).
-/// let (step, misfit) = step_thresholds(&JumpDetection::default());
-/// assert!((step - 53.345).abs() < 1e-3 && (misfit - 58.613).abs() < 1e-3);
+/// let t = StepTest::new(JumpDetection::default());
+/// assert!((t.step_chi2 - 53.345).abs() < 1e-3 && (t.misfit_chi2 - 58.613).abs() < 1e-3);
 /// ```
-#[must_use]
-pub fn step_thresholds(config: &JumpDetection) -> (f64, f64) {
-    use statrs::distribution::{ChiSquared, ContinuousCDF};
-    let above = |df: usize, p: f64| {
-        ChiSquared::new(df as f64).map_or(f64::INFINITY, |c| c.inverse_cdf(1.0 - p))
-    };
-    (above(6, config.step_probability), above(6 * (config.samples.max(2) - 1), 1e-4))
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepTest {
+    pub config: JumpDetection,
+    pub step_chi2: f64,
+    pub misfit_chi2: f64,
+}
+
+impl Default for StepTest {
+    fn default() -> Self {
+        Self::new(JumpDetection::default())
+    }
+}
+
+impl StepTest {
+    #[must_use]
+    pub fn new(config: JumpDetection) -> Self {
+        use statrs::distribution::{ChiSquared, ContinuousCDF};
+        let above = |df: usize, p: f64| {
+            ChiSquared::new(df as f64).map_or(f64::INFINITY, |c| c.inverse_cdf(1.0 - p))
+        };
+        Self {
+            config,
+            step_chi2: above(6, config.step_probability),
+            misfit_chi2: above(6 * (config.samples.max(2) - 1), 1e-4),
+        }
+    }
+
+    /// The window's length.
+    #[must_use]
+    pub fn samples(&self) -> usize {
+        self.config.samples.max(2)
+    }
+
+    /// Whether a window whose pairs' innovations sum to the χ² `nis` can hold a step at all
+    /// (the step's χ² is at most theirs): most windows need no [`StepTest::run`].
+    #[must_use]
+    pub fn could_hold(&self, nis: f64) -> bool {
+        nis > self.step_chi2
+    }
+
+    /// The step fitted to `window` from the state `(t_ho, t_ro)` with covariance `p`, pair
+    /// noise `noise` and the drift's `q` ([`crate::drift::fit_step`]): the frame after it, and
+    /// whether it is a jump (its χ² over the step's threshold, its misfit within the misfit's,
+    /// and at least [`JumpDetection::min_step_m`] at the window's last marker position).
+    #[must_use]
+    pub fn run(
+        &self,
+        window: &[crate::pairing::Pair],
+        t_ho: &Pose,
+        t_ro: &Pose,
+        p: &crate::drift::M12,
+        noise: &nalgebra::Matrix6<f64>,
+        q: &nalgebra::Vector6<f64>,
+    ) -> Option<(Pose, bool)> {
+        let fit = crate::drift::fit_step(window, t_ho, t_ro, p, noise, q)?;
+        let stepped = crate::se3::retract(t_ho, &fit.step);
+        let at = nalgebra::Point3::from(window.last()?.p_r.translation.vector);
+        let jumped = fit.step_chi2 > self.step_chi2
+            && fit.misfit_chi2 < self.misfit_chi2
+            && deviation(&stepped, t_ho, &at) >= self.config.min_step_m;
+        Some((stepped, jumped))
+    }
 }

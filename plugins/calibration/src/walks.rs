@@ -460,6 +460,45 @@ mod tests {
         assert!(e.to_string().contains("rigid body"), "{e}");
     }
 
+    /// The tracking tests' walks: every motion kind at 30 and 60 Hz, 70 s, a 37 ms clock
+    /// offset, seeds from `seed` on, the frame doing `frame`.
+    fn tracking_walks(seed: u64, frame: FrameEvents) -> impl Iterator<Item = WalkSpec> {
+        Motion::ALL.iter().enumerate().flat_map(move |(k, &motion)| {
+            [30.0, 60.0].map(|headset_hz| WalkSpec {
+                seed: seed + k as u64,
+                motion,
+                headset_hz,
+                offset_s: 0.037,
+                duration_s: 70.0,
+                frame,
+            })
+        })
+    }
+
+    /// The batch on the first 10 s of `w`.
+    fn first_10_s(w: &Walk, spec: &WalkSpec) -> crate::calibrate::Report {
+        let batch: Vec<Stamped> = w.headset.iter().filter(|h| h.t < 10.0).copied().collect();
+        calibrate(&batch, &w.mocap, &options()).unwrap_or_else(|e| panic!("{spec:?}: {e}"))
+    }
+
+    /// `f` over the rest of `w`, each report paired at the batch's clock offset: the times and
+    /// the registered hologram's errors (mm).
+    fn tracked(
+        f: &mut crate::filter::DriftFilter,
+        w: &Walk,
+        r: &crate::calibrate::Report,
+    ) -> Vec<(f64, f64)> {
+        use crate::pairing::{Pair, sample_at};
+        let mut e = Vec::new();
+        for (i, h) in w.headset.iter().enumerate().filter(|(_, h)| h.t >= 10.0) {
+            let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else { continue };
+            if let Some(est) = f.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
+                e.push((h.t, hologram_error(&est, &w.frames[i]).0));
+            }
+        }
+        e
+    }
+
     /// Tracking after a 10 s walk of this generator, for 60 s more of the same motion (every
     /// kind, 30 and 60 Hz, a 37 ms clock offset; this generator's frame does not drift): no jump
     /// is detected, and the filter's refining `T_ro` with every pair brings the hologram closer
@@ -467,58 +506,37 @@ mod tests {
     #[test]
     fn tracking_on_walks_of_another_generator_refines_t_ro_and_detects_nothing() {
         use crate::filter::DriftFilter;
-        use crate::pairing::{Pair, sample_at};
         let cfg = holospray::config::CalibrationConfig::default();
         let (mut held_p50, mut refined_p50, mut closer) = (Vec::new(), Vec::new(), 0);
-        for (k, &motion) in Motion::ALL.iter().enumerate() {
-            for headset_hz in [30.0, 60.0] {
-                let spec = WalkSpec {
-                    seed: 77 + k as u64,
-                    motion,
-                    headset_hz,
-                    offset_s: 0.037,
-                    duration_s: 70.0,
-                    frame: FrameEvents::default(),
-                };
-                let w = generate(&spec);
-                let t0 = w.headset[0].t;
-                let batch: Vec<Stamped> =
-                    w.headset.iter().filter(|h| h.t < t0 + 10.0).copied().collect();
-                let r = calibrate(&batch, &w.mocap, &options())
-                    .unwrap_or_else(|e| panic!("{spec:?}: {e}"));
-                let track = |hold: bool| {
-                    let f = DriftFilter::after(&r, &cfg);
-                    let mut f = if hold { f.with_t_ro_held() } else { f };
-                    let mut e = Vec::new();
-                    for h in w.headset.iter().filter(|h| h.t >= t0 + 10.0) {
-                        let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else {
-                            continue;
-                        };
-                        if let Some(est) = f.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
-                            e.push(hologram_error(&est, &w.t_ho).0);
-                        }
-                    }
-                    assert!(f.jumps.is_empty(), "{spec:?}: jumps detected at {:?}", f.jumps);
-                    let last = *e.last().expect("tracked");
-                    e.sort_by(f64::total_cmp);
-                    (e[e.len() / 2], last, crate::se3::distance(&f.t_ro, &w.t_ro).0)
-                };
-                let (held, refined) = (track(true), track(false));
-                eprintln!(
-                    "{motion:?} {headset_hz} Hz: hologram median {:.2} mm with T_ro held, {:.2} \
-                     refined; at the end {:.2} and {:.2} mm; T_ro {:.2} and {:.2} mm off",
-                    held.0,
-                    refined.0,
-                    held.1,
-                    refined.1,
-                    held.2 * 1e3,
-                    refined.2 * 1e3
-                );
-                assert!(refined.1 < 1.0, "{spec:?}: {:.2} mm off at the end", refined.1);
-                held_p50.push(held.0);
-                refined_p50.push(refined.0);
-                closer += (refined.2 < held.2) as usize;
-            }
+        for spec in tracking_walks(77, FrameEvents::default()) {
+            let w = generate(&spec);
+            let r = first_10_s(&w, &spec);
+            let track = |hold: bool| {
+                let f = DriftFilter::after(&r, &cfg);
+                let mut f = if hold { f.with_t_ro_held() } else { f };
+                let mut e: Vec<f64> = tracked(&mut f, &w, &r).into_iter().map(|x| x.1).collect();
+                assert!(f.jumps.is_empty(), "{spec:?}: jumps detected at {:?}", f.jumps);
+                let last = *e.last().expect("tracked");
+                e.sort_by(f64::total_cmp);
+                (e[e.len() / 2], last, crate::se3::distance(&f.t_ro, &w.t_ro).0)
+            };
+            let (held, refined) = (track(true), track(false));
+            eprintln!(
+                "{:?} {} Hz: hologram median {:.2} mm with T_ro held, {:.2} \
+                 refined; at the end {:.2} and {:.2} mm; T_ro {:.2} and {:.2} mm off",
+                spec.motion,
+                spec.headset_hz,
+                held.0,
+                refined.0,
+                held.1,
+                refined.1,
+                held.2 * 1e3,
+                refined.2 * 1e3
+            );
+            assert!(refined.1 < 1.0, "{spec:?}: {:.2} mm off at the end", refined.1);
+            held_p50.push(held.0);
+            refined_p50.push(refined.0);
+            closer += (refined.2 < held.2) as usize;
         }
         use holospray::domain::stats::median;
         let (h, r) = (median(&held_p50), median(&refined_p50));
@@ -538,26 +556,12 @@ mod tests {
     fn tracking_through_relocalisations_of_another_generator() {
         for (creep_m_per_s, creep_rad_per_s) in [(0.0, 0.0), (0.001, 0.0003)] {
             let (mut back, mut medians) = (Vec::new(), Vec::new());
-            for (k, &motion) in Motion::ALL.iter().enumerate() {
-                for headset_hz in [30.0, 60.0] {
-                    let frame = FrameEvents {
-                        creep_m_per_s,
-                        creep_rad_per_s,
-                        relocalisations: 8,
-                        quiet_s: 12.0,
-                    };
-                    let spec = WalkSpec {
-                        seed: 177 + k as u64,
-                        motion,
-                        headset_hz,
-                        offset_s: 0.037,
-                        duration_s: 70.0,
-                        frame,
-                    };
-                    let (median, walk_back) = track_through(&spec);
-                    medians.push(median);
-                    back.extend(walk_back);
-                }
+            let frame =
+                FrameEvents { creep_m_per_s, creep_rad_per_s, relocalisations: 8, quiet_s: 12.0 };
+            for spec in tracking_walks(177, frame) {
+                let (median, walk_back) = track_through(&spec);
+                medians.push(median);
+                back.extend(walk_back);
             }
             back.sort_by(f64::total_cmp);
             medians.sort_by(f64::total_cmp);
@@ -583,20 +587,11 @@ mod tests {
     /// first 10 s, then the filter. Asserts the detections; returns the hologram's median error
     /// while tracking (mm) and the seconds after each relocalisation until it was within 2 mm.
     fn track_through(spec: &WalkSpec) -> (f64, Vec<f64>) {
-        use crate::filter::DriftFilter;
-        use crate::pairing::{Pair, sample_at};
-        let cfg = holospray::config::CalibrationConfig::default();
         let w = generate(spec);
-        let batch: Vec<Stamped> = w.headset.iter().filter(|h| h.t < 10.0).copied().collect();
-        let r = calibrate(&batch, &w.mocap, &options()).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
-        let mut f = DriftFilter::after(&r, &cfg);
-        let mut e = Vec::new();
-        for (i, h) in w.headset.iter().enumerate().filter(|(_, h)| h.t >= 10.0) {
-            let Some(p_r) = sample_at(&w.mocap, h.t + r.clock_offset_s, 0.02) else { continue };
-            if let Some(est) = f.update(&Pair { t: h.t, p_h: h.pose, p_r }) {
-                e.push((h.t, hologram_error(&est, &w.frames[i]).0));
-            }
-        }
+        let r = first_10_s(&w, spec);
+        let mut f =
+            crate::filter::DriftFilter::after(&r, &holospray::config::CalibrationConfig::default());
+        let e = tracked(&mut f, &w, &r);
         let within = |d: f64, j: &Relocalisation| d >= j.t && d <= j.t + 0.5;
         let back = w
             .relocalisations
