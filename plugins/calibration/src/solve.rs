@@ -258,19 +258,27 @@ fn solve_inner(
     let mut eps = 0.0;
     let mut weights = vec![1.0f64; pairs.len()];
     let mut iterations = 0;
+    let mut res = Vec::with_capacity(pairs.len());
+    residuals_into(pairs, twists, &t_ho, &t_ro, eps, &mut res);
     let rounds = if opts.robust { 4 } else { 1 };
     for round in 0..rounds {
-        let (x, y, e, it) =
-            levenberg_marquardt(pairs, twists, &weights, t_ho, t_ro, eps, opts.max_iterations)?;
+        let (x, y, e, it) = levenberg_marquardt(
+            pairs,
+            twists,
+            &weights,
+            t_ho,
+            t_ro,
+            eps,
+            opts.max_iterations,
+            &mut res,
+        )?;
         (t_ho, t_ro, eps) = (x, y, e);
         iterations += it;
         if !opts.robust {
             break;
         }
         // Robust scale from the median residual norm (mm/mrad units).
-        let norms: Vec<f64> = (0..pairs.len())
-            .map(|i| scaled(&pair_residual(pairs, twists, i, &t_ho, &t_ro, eps)).norm())
-            .collect();
+        let norms: Vec<f64> = res.iter().map(|r| r.norm()).collect();
         let mut sorted = norms.clone();
         sorted.sort_by(f64::total_cmp);
         let scale = (sorted[sorted.len() / 2] / 0.6745).max(1e-9);
@@ -287,16 +295,14 @@ fn solve_inner(
             }
         }
     }
-    let kept: Vec<Vector6<f64>> = (0..pairs.len())
-        .filter(|&i| weights[i] > 0.0)
-        .map(|i| scaled(&pair_residual(pairs, twists, i, &t_ho, &t_ro, eps)))
-        .collect();
+    let kept: Vec<Vector6<f64>> =
+        res.iter().zip(&weights).filter(|(_, w)| **w > 0.0).map(|(r, _)| *r).collect();
     let n = kept.len().max(1) as f64;
     let rms = |r: std::ops::Range<usize>| {
         (kept.iter().map(|v| r.clone().map(|i| v[i] * v[i]).sum::<f64>()).sum::<f64>() / n).sqrt()
     };
     let covariance = {
-        let (jtj, _) = normal_equations(pairs, twists, &weights, &t_ho, &t_ro, eps);
+        let (jtj, _) = normal_equations(pairs, twists, &weights, &t_ro, &res);
         let unknowns = if twists.is_some() { 13 } else { 12 };
         let dof = (6 * kept.len()).saturating_sub(unknowns).max(1) as f64;
         let sigma2 = kept.iter().map(|v| v.norm_squared()).sum::<f64>() / dof;
@@ -398,55 +404,103 @@ fn pair_residual(
     residual(x, y, &p.p_h, &moved_marker(p, twists.map(|t| &t[i]), eps))
 }
 
-fn cost(
+/// The scaled residuals (mm, mrad) of every pair at `(x, y, eps)`, into `out`.
+fn residuals_into(
     pairs: &[Pair],
     twists: Option<&[Vector6<f64>]>,
-    w: &[f64],
     x: &Pose,
     y: &Pose,
     eps: f64,
-) -> f64 {
-    (0..pairs.len())
-        .map(|i| w[i] * scaled(&pair_residual(pairs, twists, i, x, y, eps)).norm_squared())
-        .sum()
+    out: &mut Vec<Vector6<f64>>,
+) {
+    out.clear();
+    out.extend((0..pairs.len()).map(|i| scaled(&pair_residual(pairs, twists, i, x, y, eps))));
+}
+
+/// The weighted cost `Σ wᵢ |rᵢ|²` of scaled residuals.
+fn cost(w: &[f64], r: &[Vector6<f64>]) -> f64 {
+    w.iter().zip(r).map(|(w, r)| w * r.norm_squared()).sum()
 }
 
 /// `JᵀWJ` and `JᵀWr` over the 13 unknowns (`T_ho`, `T_ro`, the clock correction; without
-/// velocities the last is held by a unit diagonal and a zero gradient).
+/// velocities the last is held by a unit diagonal and a zero gradient), from the scaled
+/// residuals `r` at `(x, y)`.
+///
+/// A pair's Jacobian is `J = [A | −I | c]` (×1000), with `A = [[R_hᵀ, −R_hᵀ[t_h]×], [0, R_hᵀ]]`
+/// and `c` the clock column, so its blocks are summed in closed form instead of multiplying
+/// the 6×13 matrices: `AᵀA = [[I, −T], [T, I − T²]]` with `T = [t_h]×` (the rotation drops
+/// out), `Aᵀ = [[R_h, 0], [T·R_h, R_h]]`, and the `T_ro` block is `Σ wᵢ I`.
 fn normal_equations(
     pairs: &[Pair],
     twists: Option<&[Vector6<f64>]>,
     w: &[f64],
-    x: &Pose,
     y: &Pose,
-    eps: f64,
+    r: &[Vector6<f64>],
 ) -> (M13, V13) {
-    let mut jtj = M13::zeros();
-    let mut jtr = V13::zeros();
     let ry = y.rotation.to_rotation_matrix().matrix().transpose();
     let ty = y.translation.vector;
+    // Sums over the pairs: Σw, Σw·t, Σw·(I − T²), Σw·Aᵀ, Σw·Aᵀc, Σw·c, Σw·c·c, Σw·Aᵀr, Σw·r,
+    // Σw·c·r.
+    let (mut sw, mut swt) = (0.0, Vector3::zeros());
+    let mut s_itt = Matrix3::zeros();
+    let mut s_at = Matrix6::zeros();
+    let (mut s_atc, mut s_c, mut s_cc) = (Vector6::zeros(), Vector6::zeros(), 0.0);
+    let (mut s_atr, mut s_r, mut s_cr) = (Vector6::zeros(), Vector6::zeros(), 0.0);
     for (i, (p, &wi)) in pairs.iter().zip(w).enumerate() {
         if wi == 0.0 {
             continue;
         }
-        let r = scaled(&pair_residual(pairs, twists, i, x, y, eps));
-        let rt = p.p_h.rotation.to_rotation_matrix().matrix().transpose();
-        let tt = skew(&p.p_h.translation.vector);
-        let mut j = SMatrix::<f64, 6, 13>::zeros();
-        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-        j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * tt));
-        j.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
-        j.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        let rh = *p.p_h.rotation.to_rotation_matrix().matrix();
+        let th = p.p_h.translation.vector;
+        let tt = skew(&th);
+        let trh = tt * rh;
+        let mut at = Matrix6::zeros();
+        at.fixed_view_mut::<3, 3>(0, 0).copy_from(&rh);
+        at.fixed_view_mut::<3, 3>(3, 0).copy_from(&trh);
+        at.fixed_view_mut::<3, 3>(3, 3).copy_from(&rh);
+        sw += wi;
+        swt += th * wi;
+        // I − T² = (1 + |t|²) I − t tᵀ.
+        s_itt += (Matrix3::identity() * (1.0 + th.norm_squared()) - th * th.transpose()) * wi;
+        s_at += at * wi;
+        let ri = &r[i];
+        s_atr += at * ri * wi;
+        s_r += ri * wi;
         if let Some(t) = twists {
             let xi = &t[i];
             let (v, om) = (Vector3::new(xi[0], xi[1], xi[2]), Vector3::new(xi[3], xi[4], xi[5]));
-            j.fixed_view_mut::<3, 1>(0, 12).copy_from(&(-ry * (v - ty.cross(&om))));
-            j.fixed_view_mut::<3, 1>(3, 12).copy_from(&(-ry * om));
+            let ct = -ry * (v - ty.cross(&om));
+            let cr = -ry * om;
+            let c = Vector6::new(ct.x, ct.y, ct.z, cr.x, cr.y, cr.z);
+            s_atc += at * c * wi;
+            s_c += c * wi;
+            s_cc += c.norm_squared() * wi;
+            s_cr += c.dot(ri) * wi;
         }
-        let j = j * 1000.0;
-        jtj += j.transpose() * j * wi;
-        jtr += j.transpose() * r * wi;
     }
+    let mut jtj = M13::zeros();
+    let mut ata = Matrix6::zeros();
+    let ts = skew(&swt);
+    ata.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * sw));
+    ata.fixed_view_mut::<3, 3>(0, 3).copy_from(&-ts);
+    ata.fixed_view_mut::<3, 3>(3, 0).copy_from(&ts);
+    ata.fixed_view_mut::<3, 3>(3, 3).copy_from(&s_itt);
+    jtj.fixed_view_mut::<6, 6>(0, 0).copy_from(&ata);
+    jtj.fixed_view_mut::<6, 6>(0, 6).copy_from(&-s_at);
+    jtj.fixed_view_mut::<6, 6>(6, 0).copy_from(&-s_at.transpose());
+    jtj.fixed_view_mut::<6, 6>(6, 6).copy_from(&(Matrix6::identity() * sw));
+    jtj.fixed_view_mut::<6, 1>(0, 12).copy_from(&s_atc);
+    jtj.fixed_view_mut::<1, 6>(12, 0).copy_from(&s_atc.transpose());
+    jtj.fixed_view_mut::<6, 1>(6, 12).copy_from(&-s_c);
+    jtj.fixed_view_mut::<1, 6>(12, 6).copy_from(&-s_c.transpose());
+    jtj[(12, 12)] = s_cc;
+    let mut jtr = V13::zeros();
+    jtr.fixed_rows_mut::<6>(0).copy_from(&s_atr);
+    jtr.fixed_rows_mut::<6>(6).copy_from(&-s_r);
+    jtr[12] = s_cr;
+    // The Jacobian's ×1000 (residuals are already scaled).
+    jtj *= 1e6;
+    jtr *= 1e3;
     if twists.is_none() {
         jtj[(12, 12)] = 1.0;
         jtr[12] = 0.0;
@@ -454,8 +508,15 @@ fn normal_equations(
     (jtj, jtr)
 }
 
-/// Weighted Levenberg–Marquardt from `(x, y, eps)`; returns the unknowns and the iterations
-/// used.
+/// The relative decrease of the cost, as the Gauss–Newton model predicts it, below which the
+/// solve has converged. At the minimum the first-order Jacobian's steps (about 0.1 µm) change
+/// the cost by about 10⁻¹⁰ of itself either way, so a step predicted to gain less is not taken
+/// (and not tried at twelve growing dampings).
+const CONVERGED: f64 = 1e-10;
+
+/// Weighted Levenberg–Marquardt from `(x, y, eps)`, whose scaled residuals are `res` on entry
+/// and the answer's on return; returns the unknowns and the iterations used.
+#[allow(clippy::too_many_arguments)]
 fn levenberg_marquardt(
     pairs: &[Pair],
     twists: Option<&[Vector6<f64>]>,
@@ -464,13 +525,15 @@ fn levenberg_marquardt(
     mut y: Pose,
     mut eps: f64,
     max_iterations: usize,
+    res: &mut Vec<Vector6<f64>>,
 ) -> Result<(Pose, Pose, f64, usize), CalibrationError> {
     let mut lambda = 1e-3;
-    let mut current = cost(pairs, twists, w, &x, &y, eps);
+    let mut current = cost(w, res);
+    let mut trial = Vec::with_capacity(pairs.len());
     let mut it = 0;
     while it < max_iterations {
         it += 1;
-        let (jtj, jtr) = normal_equations(pairs, twists, w, &x, &y, eps);
+        let (jtj, jtr) = normal_equations(pairs, twists, w, &y, res);
         let mut accepted = false;
         for _ in 0..12 {
             let mut a = jtj;
@@ -482,13 +545,21 @@ fn levenberg_marquardt(
                 continue;
             };
             let delta = chol.solve(&(-jtr));
+            // The Gauss–Newton model's decrease, `−2δᵀJᵀWr − δᵀJᵀWJδ`: where even that is
+            // beyond the cost's resolution, no step lowers it measurably.
+            let predicted = -2.0 * delta.dot(&jtr) - (delta.transpose() * jtj * delta)[0];
+            if predicted <= CONVERGED * current {
+                return Ok((x, y, eps, it));
+            }
             let nx = retract(&x, &delta.fixed_rows::<6>(0).into_owned());
             let ny = retract(&y, &delta.fixed_rows::<6>(6).into_owned());
             let ne = if twists.is_some() { eps + delta[12] } else { eps };
-            let c = cost(pairs, twists, w, &nx, &ny, ne);
+            residuals_into(pairs, twists, &nx, &ny, ne, &mut trial);
+            let c = cost(w, &trial);
             if c.is_finite() && c <= current {
                 let gain = current - c;
                 (x, y, eps, current) = (nx, ny, ne, c);
+                std::mem::swap(res, &mut trial);
                 lambda = (lambda * 0.3).max(1e-12);
                 accepted = true;
                 if delta.norm() < 1e-12 || gain <= 1e-15 * current.max(1e-30) {
@@ -557,7 +628,8 @@ mod tests {
         let r = |e: f64| pair_residual(&[p], Some(&[xi]), 0, &x, &y, e);
         let h = 1e-6;
         let numeric = (r(h) - r(-h)) / (2.0 * h);
-        let (jtj, _) = normal_equations(&[p], Some(&[xi]), &[1.0], &x, &y, 0.0);
+        let r0 = scaled(&pair_residual(&[p], Some(&[xi]), 0, &x, &y, 0.0));
+        let (jtj, _) = normal_equations(&[p], Some(&[xi]), &[1.0], &y, &[r0]);
         // jtj[(12, 12)] = |J_δ|² (×1000²): compare the norm and, through jtj's cross terms with
         // T_ro's block (−I), the vector itself.
         let analytic = -Vector6::from_iterator((6..12).map(|i| jtj[(i, 12)])) / 1e6;
@@ -568,6 +640,55 @@ mod tests {
             numeric.norm_squared()
         );
         assert!((analytic - numeric).norm() < 1e-6 * numeric.norm(), "{analytic:?} {numeric:?}");
+    }
+
+    /// The normal equations summed in closed form equal `Σ wᵢ JᵢᵀJᵢ` and `Σ wᵢ Jᵢᵀrᵢ` of the
+    /// 6×13 Jacobians written out, on a noisy walk with velocities and uneven weights.
+    #[test]
+    fn the_closed_form_normal_equations_equal_the_written_out_jacobians() {
+        let (x, y) = truth();
+        // Away from the answer, so the residuals are not small.
+        let y = retract(&y, &Vector6::new(0.01, -0.02, 0.005, 0.03, -0.01, 0.02));
+        let pairs = walk(40, [0.6, 0.35, 0.08], true);
+        let twists: Vec<Vector6<f64>> = (0..pairs.len())
+            .map(|i| {
+                let s = i as f64;
+                Vector6::new(s.sin(), 0.3 * s.cos(), -0.2, 0.7 * (0.5 * s).sin(), 0.1, -s.cos())
+            })
+            .collect();
+        let w: Vec<f64> = (0..pairs.len()).map(|i| [1.0, 0.4, 0.0, 0.9][i % 4]).collect();
+        for tw in [Some(twists.as_slice()), None] {
+            let mut r = Vec::new();
+            residuals_into(&pairs, tw, &x, &y, 0.002, &mut r);
+            let (jtj, jtr) = normal_equations(&pairs, tw, &w, &y, &r);
+            let ry = y.rotation.to_rotation_matrix().matrix().transpose();
+            let mut dense = M13::zeros();
+            let mut dense_r = V13::zeros();
+            for (i, p) in pairs.iter().enumerate() {
+                let rt = p.p_h.rotation.to_rotation_matrix().matrix().transpose();
+                let mut j = SMatrix::<f64, 6, 13>::zeros();
+                j.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+                j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * skew(&p.p_h.translation.vector)));
+                j.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+                j.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+                if let Some(t) = tw {
+                    let xi = &t[i];
+                    let (v, om) =
+                        (Vector3::new(xi[0], xi[1], xi[2]), Vector3::new(xi[3], xi[4], xi[5]));
+                    let ct = -ry * (v - y.translation.vector.cross(&om));
+                    j.fixed_view_mut::<3, 1>(0, 12).copy_from(&ct);
+                    j.fixed_view_mut::<3, 1>(3, 12).copy_from(&(-ry * om));
+                }
+                let j = j * 1000.0;
+                dense += j.transpose() * j * w[i];
+                dense_r += j.transpose() * r[i] * w[i];
+            }
+            if tw.is_none() {
+                dense[(12, 12)] = 1.0;
+            }
+            assert!((jtj - dense).norm() < 1e-12 * dense.norm(), "{jtj} {dense}");
+            assert!((jtr - dense_r).norm() < 1e-12 * dense_r.norm(), "{jtr} {dense_r}");
+        }
     }
 
     /// A person pacing back and forth on a line, turning the head: the positions alone leave
