@@ -211,6 +211,48 @@ impl DriftFilter {
         f
     }
 
+    /// The filter for a registration restored from a spatial anchor (`t_ho`, `t_ro`) and
+    /// checked on the `fresh` pairs after it, with jump detection. With `calibration.tracking =
+    /// "kalman"` it is the Kalman filter: the drift rate from the configuration
+    /// (`drift_m_per_sqrt_s`, `drift_rad_per_sqrt_s`), the pair noise from the fresh pairs'
+    /// residuals ([`crate::drift::residual_noise`]), the frame wide (how well the device put the
+    /// anchor back is not known) and `T_ro` held as kept (the anchors file keeps no covariance
+    /// of it); the fresh pairs are folded in, so the frame is theirs. So a restored registration
+    /// is tracked with the step test, as a walked one is. With fewer than 10 fresh pairs, or
+    /// another tracking filter, it is [`Gain::from_config`] from `t_ho` with the deviation test.
+    #[must_use]
+    pub fn restored(
+        t_ho: Pose,
+        t_ro: Pose,
+        fresh: &[Pair],
+        c: &holospray::config::CalibrationConfig,
+    ) -> Self {
+        let noise = (c.tracking == holospray::config::TrackingFilter::Kalman)
+            .then(|| {
+                let r: Vec<_> = fresh
+                    .iter()
+                    .filter(|p| is_finite(&p.p_h) && is_finite(&p.p_r))
+                    .map(|p| crate::se3::residual(&t_ho, &t_ro, &p.p_h, &p.p_r))
+                    .collect();
+                crate::drift::residual_noise(&r)
+            })
+            .flatten();
+        let Some(noise) = noise else {
+            return DriftFilter::new(t_ro, Some(t_ho), Gain::from_config(c))
+                .with_jump_detection(JumpDetection::default());
+        };
+        let rate = crate::drift::DriftRate {
+            translation_m: c.drift_m_per_sqrt_s,
+            rotation_rad: c.drift_rad_per_sqrt_s,
+        };
+        let mut f = DriftFilter::new(t_ro, Some(t_ho), Gain::Kalman { rate, noise })
+            .with_jump_detection(JumpDetection::default());
+        for p in fresh {
+            f.update(p);
+        }
+        f
+    }
+
     /// The same, with the covariance of the starting `t_ho` and `t_ro` (a [`Gain::Kalman`]
     /// filter's, as [`DriftFilter::covariance`]).
     #[must_use]
@@ -557,6 +599,59 @@ mod tests {
         let (offset, _) = distance(&f.t_ro, &before.1);
         assert!(frame < 0.002, "{:.2} mm off a second after the step", frame * 1e3);
         assert!(offset < 0.0005, "T_ro moved {:.2} mm", offset * 1e3);
+    }
+
+    /// A registration restored from an anchor the device put back 4 mm off: the Kalman filter
+    /// made from its 30 check pairs starts from their frame, passes a minute of noise, and
+    /// catches a 2 cm step that the exponential filter's deviation test does not see.
+    #[test]
+    fn a_restored_registration_is_tracked_with_the_step_test() {
+        let (t_ro, t_ho) = frames();
+        let mut anchor = t_ho;
+        anchor.translation.vector += nalgebra::Vector3::new(0.004, 0.0, 0.0);
+        let mut rng = 0x5eed_0fa4_c40e_0001u64;
+        let fresh: Vec<Pair> = (0..30).map(|i| noisy_pair(i, &t_ho, &t_ro, &mut rng)).collect();
+        let walked: Vec<Pair> = (30..3630).map(|i| noisy_pair(i, &t_ho, &t_ro, &mut rng)).collect();
+        let mut jumped = t_ho;
+        jumped.translation.vector += nalgebra::Vector3::new(0.012, -0.008, 0.014);
+        let after: Vec<Pair> =
+            (3630..3690).map(|i| noisy_pair(i, &jumped, &t_ro, &mut rng)).collect();
+        let mut c = holospray::config::CalibrationConfig::default();
+        let mut kalman = DriftFilter::restored(anchor, t_ro, &fresh, &c);
+        assert!(matches!(kalman.gain, Gain::Kalman { .. }), "{:?}", kalman.gain);
+        let (start, _) = distance(&kalman.t_ho.unwrap(), &t_ho);
+        assert!(start < 0.002, "started {:.2} mm off the frame", start * 1e3);
+        c.tracking = holospray::config::TrackingFilter::Exponential;
+        let mut exponential = DriftFilter::restored(anchor, t_ro, &fresh, &c);
+        assert!(matches!(exponential.gain, Gain::PerSample(_)), "{:?}", exponential.gain);
+        for p in &walked {
+            kalman.update(p);
+            exponential.update(p);
+        }
+        assert!(kalman.jumps.is_empty(), "false detections at {:?}", kalman.jumps);
+        assert!(exponential.jumps.is_empty(), "false detections at {:?}", exponential.jumps);
+        for p in &after {
+            kalman.update(p);
+            exponential.update(p);
+        }
+        assert_eq!(kalman.jumps.len(), 1, "{:?}", kalman.jumps);
+        assert!((kalman.jumps[0] - after[4].t).abs() < 1e-9, "{:?}", kalman.jumps);
+        let (k, _) = distance(&kalman.t_ho.unwrap(), &jumped);
+        assert!(k < 0.002, "{:.2} mm off a second after the step", k * 1e3);
+        assert!(
+            exponential.jumps.is_empty(),
+            "the deviation test caught it: {:?}",
+            exponential.jumps
+        );
+        let (e, _) = distance(&exponential.t_ho.unwrap(), &jumped);
+        println!(
+            "restored from an anchor 4.00 mm off: started {:.2} mm off; a second after a 20 mm \
+             step the Kalman filter {:.2} mm off, the exponential one {:.2} mm",
+            start * 1e3,
+            k * 1e3,
+            e * 1e3
+        );
+        assert!(e > 0.01, "the exponential filter {:.2} mm off a second after the step", e * 1e3);
     }
 
     #[test]

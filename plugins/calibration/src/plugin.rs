@@ -27,7 +27,8 @@
 //! candidate ([`CalibrationStatus::Checking`]): checked against
 //! `calibration.anchor_check_pairs` fresh pairs, it is taken (tracking, no walk) when their RMS
 //! position residual is within `anchor_check_factor` times the batch's own (at least
-//! `anchor_check_min_mm`), and refused otherwise (the walk goes on). Each is said in
+//! `anchor_check_min_mm`) and tracked from those pairs ([`DriftFilter::restored`]), and refused
+//! otherwise (the walk goes on). Each is said in
 //! [`CalibrationLog`].
 //!
 //! A [`Recalibrate`] message starts again from 1. A trial given a [`Registration`] (the last
@@ -165,6 +166,8 @@ struct AnchorCheck {
     residual_mm: f64,
     /// Position residuals of the fresh pairs so far, mm.
     residuals: Vec<f64>,
+    /// The fresh pairs (the tracking filter's first, when the registration is taken).
+    fresh: Vec<Pair>,
     /// Reports waiting for the mocap to cover their instant.
     pending: VecDeque<Stamped>,
 }
@@ -501,6 +504,7 @@ fn anchor(
                 clock_offset_s: kept.clock_offset_s,
                 residual_mm: kept.residual_mm,
                 residuals: Vec::new(),
+                fresh: Vec::new(),
                 pending: VecDeque::new(),
             });
             let target = state.config.anchor_check_pairs;
@@ -534,6 +538,7 @@ fn check_anchor(
         let via_anchor = (t_ho * p.p_h).translation.vector;
         let via_marker = (p.p_r * t_ro).translation.vector;
         check.residuals.push((via_anchor - via_marker).norm() * 1e3);
+        check.fresh.push(p);
     });
     let target = state.config.anchor_check_pairs;
     if check.residuals.len() < target {
@@ -547,18 +552,16 @@ fn check_anchor(
     let check = state.check.take().expect("a check");
     let short = short(&check.uuid).to_string();
     if rms <= limit {
-        let gain = crate::filter::Gain::from_config(c);
-        state.filter = Some(
-            DriftFilter::new(check.t_ro, Some(check.t_ho), gain)
-                .with_jump_detection(crate::filter::JumpDetection::default()),
-        );
+        let filter = DriftFilter::restored(check.t_ho, check.t_ro, &check.fresh, c);
+        let t_ho = filter.t_ho.unwrap_or(check.t_ho);
+        state.filter = Some(filter);
         state.clock_offset_s = check.clock_offset_s;
         // The offset kept with the anchor is another process's mapping of the clocks.
         state.realign = true;
         state.headset.clear();
         state.pending.clear();
         state.solving = None;
-        alignment.t_ho = Some(iso_from_na(&check.t_ho));
+        alignment.t_ho = Some(iso_from_na(&t_ho));
         alignment.t_ro = Some(iso_from_na(&check.t_ro));
         alignment.quality = AlignmentQuality {
             residual_mm: check.residual_mm,
