@@ -22,6 +22,13 @@ pub struct WalkRow {
     /// Mean over the working box of [`holospray_calibration::walks::hologram_error`], mm, mrad.
     pub error_mm: f64,
     pub error_mrad: f64,
+    /// The solve's own predicted error over the same box and its 95 % bound, mm, mrad.
+    pub predicted_error_mm: Option<f64>,
+    pub bound_error_mm: Option<f64>,
+    pub predicted_error_mrad: Option<f64>,
+    pub bound_error_mrad: Option<f64>,
+    /// The creep the drift model found, m/s of its translation, when it took the frame to creep.
+    pub creep_m_per_s: Option<f64>,
     /// The walk's pairs at the true clock offset (what a method with no offset estimate gets
     /// with the clocks in sync), relative to DIR.
     pub true_pairs_csv: String,
@@ -38,6 +45,8 @@ pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let mut o = CalibrateOptions::from_config(&cfg.calibration);
     o.pairs = None;
+    // The prediction over the box the walks' error is measured over.
+    o.volume = holospray_calibration::walks::WALKS;
     let mut rows = Vec::new();
     let write = |file: String, text: String| {
         let path = dir.join(&file);
@@ -80,6 +89,15 @@ pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow
             true_t_ro: matrix(&w.t_ro),
             error_mm: mm,
             error_mrad: mrad,
+            predicted_error_mm: r.prediction.map(|p| p.error_mm),
+            bound_error_mm: r.prediction.map(|p| p.bound_mm),
+            predicted_error_mrad: r.prediction.map(|p| p.error_mrad),
+            bound_error_mrad: r.prediction.map(|p| p.bound_mrad),
+            creep_m_per_s: r
+                .followed
+                .as_ref()
+                .and_then(|f| f.creep)
+                .map(|c| c.fixed_rows::<3>(0).norm()),
             true_pairs_csv: format!("walks/{pairs_file}"),
         });
     }
@@ -240,6 +258,8 @@ pub struct CoverageRow {
     pub error_mrad: f64,
     pub predicted_mrad: f64,
     pub bound_mrad: f64,
+    /// Whether the drift model took the frame to creep ([`CalibrationJson::drift_creep_m_per_s`]).
+    pub creep: bool,
 }
 
 /// `--coverage N`: N simulated walks (seeds 1…N) of `calibration.pairs` pairs, each calibrated,
@@ -262,6 +282,7 @@ pub fn coverage(
             error_mrad: j.error_mrad?,
             predicted_mrad: j.predicted_error_mrad?,
             bound_mrad: j.bound_error_mrad?,
+            creep: j.drift_creep_m_per_s.is_some(),
         })
     };
     // Both cores: odd and even seeds.
@@ -289,11 +310,12 @@ pub fn covered(rows: &[CoverageRow]) -> (usize, usize) {
 /// The coverage as CSV.
 pub fn coverage_csv(rows: &[CoverageRow]) -> String {
     let mut s = String::from(
-        "seed,pairs,collection_s,error_mm,predicted_mm,bound_mm,error_mrad,predicted_mrad,bound_mrad\n",
+        "seed,pairs,collection_s,error_mm,predicted_mm,bound_mm,error_mrad,predicted_mrad,bound_mrad,\
+         creep\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+            "{},{},{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}\n",
             r.seed,
             r.pairs,
             r.collection_s,
@@ -302,7 +324,8 @@ pub fn coverage_csv(rows: &[CoverageRow]) -> String {
             r.bound_mm,
             r.error_mrad,
             r.predicted_mrad,
-            r.bound_mrad
+            r.bound_mrad,
+            u8::from(r.creep)
         ));
     }
     s

@@ -41,6 +41,11 @@ pub struct CalibrationJson {
     /// Whether `T_ho` is the frame at the walk's end (the drift followed), not the batch's one
     /// frame for the whole walk.
     pub drift_followed: bool,
+    /// When the drift model took the frame to creep at a constant velocity on top of its random
+    /// walk: that velocity, a right-multiplied increment of `T_ho` per second (translation m/s,
+    /// rotation rad/s).
+    pub drift_creep_m_per_s: Option<[f64; 3]>,
+    pub drift_creep_rad_per_s: Option<[f64; 3]>,
     /// Set when the headset's frame jumped during the walk: seconds from the walk's start to
     /// the first report after it (only the reports after it were solved).
     pub frame_jump_s: Option<f64>,
@@ -113,6 +118,12 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
         clock_offset_se_s: r.clock_se_s,
         clock_note: r.clock_note.clone(),
         drift_followed: r.followed.is_some(),
+        drift_creep_m_per_s: r.followed.as_ref().and_then(|f| f.creep).map(|c| [c[0], c[1], c[2]]),
+        drift_creep_rad_per_s: r
+            .followed
+            .as_ref()
+            .and_then(|f| f.creep)
+            .map(|c| [c[3], c[4], c[5]]),
         frame_jump_s: r.frame_jump_s,
         drift_note: r.drift_note.clone(),
         t_ro_covariance: r
@@ -167,6 +178,15 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
     }
     if j.drift_followed {
         let _ = writeln!(s, "  T_ho is the headset's frame at the walk's end (its drift followed)");
+    }
+    if let (Some(v), Some(w)) = (j.drift_creep_m_per_s, j.drift_creep_rad_per_s) {
+        let norm = |a: [f64; 3]| a.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let _ = writeln!(
+            s,
+            "  the frame crept at {:.2} mm/s and {:.2} mrad/s during the walk (followed)",
+            norm(v) * 1e3,
+            norm(w) * 1e3
+        );
     }
     if j.marker_used {
         let _ = writeln!(

@@ -108,11 +108,13 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
     if let Some(n) = walks {
         let rows = cal::independent_walks(&cfg, n, &out)?;
         holospray::outln!(
-            "walk         motion        Hz   offset ms  found ms  ± se    hologram mm  mrad"
+            "walk         motion        Hz   offset ms  found ms  ± se    hologram mm  mrad   \
+             bound mm  mrad"
         );
         for r in &rows {
             holospray::outln!(
-                "{:<12} {:<12} {:>4.0}  {:>+8.1}  {:>+8.2}  {:>5.2}  {:>9.2}  {:>6.2}{}",
+                "{:<12} {:<12} {:>4.0}  {:>+8.1}  {:>+8.2}  {:>5.2}  {:>9.2}  {:>6.2}  {:>7.2}  \
+                 {:>5.2}{}",
                 r.name,
                 r.motion,
                 r.headset_hz,
@@ -121,9 +123,20 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
                 r.clock_offset_se_s.unwrap_or(f64::NAN) * 1e3,
                 r.error_mm,
                 r.error_mrad,
+                r.bound_error_mm.unwrap_or(f64::NAN),
+                r.bound_error_mrad.unwrap_or(f64::NAN),
                 r.clock_note.as_ref().map_or(String::new(), |n| format!("  ({n})"))
             );
         }
+        let under = |e: fn(&cal::WalkRow) -> (f64, Option<f64>)| {
+            rows.iter().filter(|r| matches!(e(r), (x, Some(b)) if x <= b)).count()
+        };
+        holospray::outln!(
+            "{} walks: the true error under the solve's 95 % bound in {} (mm) and {} (mrad)",
+            rows.len(),
+            under(|r| (r.error_mm, r.bound_error_mm)),
+            under(|r| (r.error_mrad, r.bound_error_mrad))
+        );
         holospray::outln!("wrote {}", out.join("walks.json").display());
         return Ok(());
     }

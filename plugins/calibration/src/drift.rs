@@ -18,6 +18,10 @@
 //! `R` is estimated from the pairs: half the covariance of consecutive residuals' differences
 //! (the drift is slow and cancels in a difference; the noise of two pairs adds). A pair whose
 //! innovation is beyond [`GATE`] (its Mahalanobis distance squared) is left out as an outlier.
+//!
+//! [`follow_fitted`] also tries a frame that creeps: `δᵢ₊₁ = δᵢ + v·Δtᵢ + wᵢ` with `v` a constant
+//! velocity of the frame, the state `[δ; γ; v]` (18 numbers), and takes it when the pairs are
+//! more likely so ([`Followed::creep`]).
 
 use crate::pairing::Pair;
 use crate::se3::{Pose, local, residual, retract, skew};
@@ -89,6 +93,12 @@ pub struct Followed {
     pub gated: usize,
     /// The drift rate followed with.
     pub rate: DriftRate,
+    /// With the frame's creep modelled ([`follow_fitted`]): its estimated constant velocity, a
+    /// right-multiplied increment of `T_ho` per second `[ρ; φ]` (m/s, rad/s).
+    pub creep: Option<Vector6<f64>>,
+    /// The random walk's rate that follows this walk's frame best without a creep: what the
+    /// tracking filter, which has no creep in its state, goes on with ([`follow_fitted`]).
+    pub tracking_rate: DriftRate,
     /// The log-likelihood of the pairs' innovations under that rate (up to a constant).
     pub log_likelihood: f64,
     /// The time of the first of [`JUMP_RUN`] pairs in a row beyond the gate: the frame jumped
@@ -114,11 +124,22 @@ pub const RATE_SCALES: [f64; 6] = [0.0, 0.1, 0.3, 1.0, 3.0, 10.0];
 /// 1.05 mm, where 4 nats gave 1.11 and left one walk behind OpenCV's Shah by more than 0.5 mm.
 pub const PRIOR_MARGIN: f64 = 2.0;
 
+/// The priors of the frame's creep [`follow_fitted`] chooses from, as multiples of the drift's
+/// prior rate read per second instead of per √s (one standard deviation per axis: with the
+/// default 0.5 mm/√s and 0.2 mrad/√s, 0.5 mm/s and 0.2 mrad/s, and ten times that).
+pub const CREEP_SCALES: [f64; 2] = [1.0, 10.0];
+
 /// [`follow`] at the multiple of `prior` ([`RATE_SCALES`]; none, for a frame that does not
-/// drift) under which the pairs are most likely, the prior's own rate unless another beats it
-/// by [`PRIOR_MARGIN`]: the rate is measured on the walk itself, so a
-/// headset that drifts less than its prior is not followed with more noise than it has, and one
-/// that drifts more is not under-followed.
+/// drift), with or without a creep of the frame, under which the pairs are most likely: the
+/// prior's own rate without creep unless another beats it by [`PRIOR_MARGIN`]. The rate is
+/// measured on the walk itself, so a headset that drifts less than its prior is not followed
+/// with more noise than it has, and one that drifts more is not under-followed.
+///
+/// The creep is a constant velocity `v` of the frame on top of its random walk, `δᵢ₊₁ = δᵢ +
+/// v·Δtᵢ + wᵢ`, six more numbers of the state with a prior of [`CREEP_SCALES`]. The
+/// likelihoods are of the innovations, so each model's is the pairs' probability with its
+/// unknowns integrated over their prior, and the six more numbers are paid for: a walk whose
+/// frame only wanders is not given a creep it does not have.
 #[must_use]
 pub fn follow_fitted(
     pairs: &[Pair],
@@ -128,23 +149,35 @@ pub fn follow_fitted(
     marker: Option<&MarkerPrior>,
 ) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
-    let at = |k: f64| {
-        let rate = DriftRate {
-            translation_m: k * prior.translation_m,
-            rotation_rad: k * prior.rotation_rad,
-        };
-        filter_pass(pairs, t_ho, t_ro, rate, marker, &residuals, noise)
+    let scaled = |k: f64| DriftRate {
+        translation_m: k * prior.translation_m,
+        rotation_rad: k * prior.rotation_rad,
     };
-    let prior_fit = at(1.0)?;
-    let best = RATE_SCALES
+    let at = |k: f64, creep: Option<f64>| match creep {
+        None => filter_pass::<12>(pairs, t_ho, t_ro, scaled(k), None, marker, &residuals, noise),
+        Some(c) => {
+            let creep = Some(scaled(c));
+            filter_pass::<18>(pairs, t_ho, t_ro, scaled(k), creep, marker, &residuals, noise)
+        }
+    };
+    let prior_fit = at(1.0, None)?;
+    let (walks, creeps): (Vec<Followed>, Vec<Followed>) = RATE_SCALES
         .iter()
-        .filter(|&&k| k != 1.0)
-        .filter_map(|&k| at(k))
-        .max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood));
-    Some(match best {
-        Some(b) if b.log_likelihood > prior_fit.log_likelihood + PRIOR_MARGIN => b,
-        _ => prior_fit,
-    })
+        .flat_map(|&k| std::iter::once(None).chain(CREEP_SCALES.map(Some)).map(move |c| (k, c)))
+        .filter(|&(k, c)| (k, c) != (1.0, None))
+        .filter_map(|(k, c)| at(k, c))
+        .partition(|f| f.creep.is_none());
+    let likelier = |best: Option<Followed>, than: &Followed| {
+        best.filter(|b| b.log_likelihood > than.log_likelihood + PRIOR_MARGIN)
+    };
+    let most_likely = |v: Vec<Followed>| {
+        v.into_iter().max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood))
+    };
+    let walk = likelier(most_likely(walks), &prior_fit).unwrap_or(prior_fit);
+    let tracking_rate = walk.rate;
+    let mut best = likelier(most_likely(creeps), &walk).unwrap_or(walk);
+    best.tracking_rate = tracking_rate;
+    Some(best)
 }
 
 /// One error-state Kalman update of the frame `t_ho` and the offset `t_ro` by one pair, `p` the
@@ -349,7 +382,7 @@ pub fn follow(
     marker: Option<&MarkerPrior>,
 ) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
-    filter_pass(pairs, t_ho, t_ro, rate, marker, &residuals, noise)
+    filter_pass::<12>(pairs, t_ho, t_ro, rate, None, marker, &residuals, noise)
 }
 
 /// The pairs' residuals at the batch's answer and their noise ([`residual_noise`]): what every
@@ -365,22 +398,33 @@ fn linearised(
     Some((residuals, noise))
 }
 
-/// One pass of the filter at `rate` (see [`follow`]).
-fn filter_pass(
+/// One pass of the filter at `rate`, over the state `[δ; γ]` (`N = 12`) or, with the frame's
+/// creep of prior `creep` (per axis per second), `[δ; γ; v]` (`N = 18`, see [`follow_fitted`]).
+#[allow(clippy::too_many_arguments)]
+fn filter_pass<const N: usize>(
     pairs: &[Pair],
     t_ho: &Pose,
     t_ro: &Pose,
     rate: DriftRate,
+    creep: Option<DriftRate>,
     marker: Option<&MarkerPrior>,
     residuals: &[Vector6<f64>],
     noise: Matrix6<f64>,
 ) -> Option<Followed> {
+    let creep_prior = creep.filter(|_| N == 18);
+    let creep = creep_prior.is_some();
     // A small floor keeps R invertible on noise-free data.
     let r = noise + Matrix6::identity() * 1e-14;
     let q = process_noise(rate);
-    // A wide prior: 10 cm, 0.1 rad on every increment.
-    let mut x = V12::zeros();
-    let mut p = M12::identity() * 0.01;
+    // A wide prior: 10 cm, 0.1 rad on every increment; the creep's, its own.
+    let mut x = SVector::<f64, N>::zeros();
+    let mut p = SMatrix::<f64, N, N>::identity() * 0.01;
+    if let Some(c) = creep_prior {
+        let (t, w) = (c.translation_m.powi(2), c.rotation_rad.powi(2));
+        for (k, v) in [t, t, t, w, w, w].into_iter().enumerate() {
+            p[(12 + k, 12 + k)] = v;
+        }
+    }
     if let Some(m) = marker {
         x.fixed_rows_mut::<6>(6).copy_from(&local(t_ro, &m.t_ro));
         p.fixed_view_mut::<6, 6>(6, 6).copy_from(&m.covariance);
@@ -389,11 +433,25 @@ fn filter_pass(
     let mut gated = 0;
     let mut log_likelihood = 0.0;
     let (mut in_a_row, mut jump_at) = (0usize, None);
-    // H of a pair, and its innovation and S against the state (x, p).
-    // H = [A, −I] of a pair, A = Ad(P_h⁻¹): H·P, the innovation and S against (x, p).
-    let measure = |pair: &Pair, r0: &Vector6<f64>, x: &V12, p: &M12| {
+    // The time update over `dt`: `δ += v·dt` (with the creep: `P ← F·P·Fᵀ`, `F` the identity
+    // with `dt·I` from `v` to `δ`), then the drift's `Q·dt`.
+    let advance = |x: &mut SVector<f64, N>, p: &mut SMatrix<f64, N, N>, dt: f64| {
+        if creep && dt > 0.0 {
+            let v = x.fixed_rows::<6>(12).into_owned();
+            x.fixed_rows_mut::<6>(0).axpy(dt, &v, 1.0);
+            let rows = p.fixed_rows::<6>(12) * dt;
+            p.fixed_rows_mut::<6>(0).zip_apply(&rows, |a, b| *a += b);
+            let cols = p.fixed_columns::<6>(12) * dt;
+            p.fixed_columns_mut::<6>(0).zip_apply(&cols, |a, b| *a += b);
+        }
+        for k in 0..6 {
+            p[(k, k)] += q[k] * dt;
+        }
+    };
+    // H = [A, −I, 0] of a pair, A = Ad(P_h⁻¹): H·P, the innovation and S against (x, p).
+    let measure = |pair: &Pair, r0: &Vector6<f64>, x: &SVector<f64, N>, p: &SMatrix<f64, N, N>| {
         let a = adjoint_inverse(&pair.p_h);
-        let hp: M6x12 = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
+        let hp: SMatrix<f64, 6, N> = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
         // Predicted residual r⁰ + H·x should be the noise.
         let hx = a * x.fixed_rows::<6>(0) - x.fixed_rows::<6>(6);
         let innovation = -(r0 + hx);
@@ -405,13 +463,12 @@ fn filter_pass(
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
     // The tracking filter's step test over the last pairs, from the state before them.
     let test = crate::jump::StepTest::default();
-    let mut window: std::collections::VecDeque<(V12, M12, f64, usize)> = Default::default();
+    type Kept<const N: usize> = (SVector<f64, N>, SMatrix<f64, N, N>, f64, usize);
+    let mut window: std::collections::VecDeque<Kept<N>> = Default::default();
     for (i, (pair, r0)) in pairs.iter().zip(residuals).enumerate() {
         let dt = (pair.t - last_t).max(0.0);
         last_t = pair.t;
-        for k in 0..6 {
-            p[(k, k)] += q[k] * dt;
-        }
+        advance(&mut x, &mut p, dt);
         let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
         window.push_back((x, p, d2, i));
         if window.len() > test.samples() {
@@ -421,7 +478,10 @@ fn filter_pass(
             let (xb, pb, _, from) = &window[0];
             let frame = retract(t_ho, &xb.fixed_rows::<6>(0).into_owned());
             let offset = retract(t_ro, &xb.fixed_rows::<6>(6).into_owned());
-            if let Some((_, true)) = test.run(&pairs[*from..=i], &frame, &offset, pb, &r, &q) {
+            // Over the window's fraction of a second the creep moves the frame by microns: the
+            // test is the frame's and the offset's.
+            let pb12: M12 = pb.fixed_view::<12, 12>(0, 0).into_owned();
+            if let Some((_, true)) = test.run(&pairs[*from..=i], &frame, &offset, &pb12, &r, &q) {
                 // The frame before the window is the answer: the state as it was then.
                 jump_at = Some(pairs[*from].t);
                 (x, p) = (*xb, *pb);
@@ -441,11 +501,9 @@ fn filter_pass(
                     .iter()
                     .zip(&residuals[start..])
                     .filter(|&(later, r0)| {
-                        let mut pq = p;
-                        for k in 0..6 {
-                            pq[(k, k)] += q[k] * (later.t - pair.t).max(0.0);
-                        }
-                        measure(later, r0, &x, &pq).is_none_or(|m| beyond(m.3))
+                        let (mut xq, mut pq) = (x, p);
+                        advance(&mut xq, &mut pq, (later.t - pair.t).max(0.0));
+                        measure(later, r0, &xq, &pq).is_none_or(|m| beyond(m.3))
                     })
                     .count();
                 let frame = retract(t_ho, &x.fixed_rows::<6>(0).into_owned());
@@ -476,10 +534,12 @@ fn filter_pass(
         t_ro: retract(t_ro, &gamma),
         covariance: p.fixed_view::<6, 6>(0, 0).into_owned(),
         t_ro_covariance: p.fixed_view::<6, 6>(6, 6).into_owned(),
-        joint_covariance: p,
+        joint_covariance: p.fixed_view::<12, 12>(0, 0).into_owned(),
         noise,
         gated,
         rate,
+        creep: creep.then(|| x.fixed_rows::<6>(12).into_owned()),
+        tracking_rate: rate,
         log_likelihood,
         jump_at,
     })
@@ -517,6 +577,17 @@ mod tests {
 
     /// A walk whose frame drifts at `rate`, with 2 mm / 3 mrad of headset noise at 60 Hz.
     fn drifting_walk(n: usize, rate: DriftRate, seed: u64) -> (Vec<Pair>, Vec<Pose>, Pose) {
+        creeping_walk(n, rate, Vector6::zeros(), seed)
+    }
+
+    /// [`drifting_walk`] with the frame creeping at the constant right-multiplied velocity
+    /// `creep` (m/s, rad/s) as well.
+    fn creeping_walk(
+        n: usize,
+        rate: DriftRate,
+        creep: Vector6<f64>,
+        seed: u64,
+    ) -> (Vec<Pair>, Vec<Pose>, Pose) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut g = move || -> f64 { StandardNormal.sample(&mut rng) };
         let t_ro = Pose::from_parts(
@@ -532,6 +603,7 @@ mod tests {
         for i in 0..n {
             let t = i as f64 * dt;
             if i > 0 {
+                t_ho = retract(&t_ho, &(creep * dt));
                 let s = dt.sqrt();
                 t_ho *= Pose::from_parts(
                     Translation3::from(Vector3::new(g(), g(), g()) * rate.translation_m * s),
@@ -585,6 +657,44 @@ mod tests {
         assert!(followed_err < 0.7 * batch_err, "followed {followed_err} batch {batch_err}");
         // 95 % expected: 34–40 of 40 is within the binomial spread.
         assert!((34..=40).contains(&inside), "{inside} of {trials} inside the 95 % ellipsoid");
+    }
+
+    /// A frame that creeps at 1 mm/s and 0.3 mrad/s (and does not wander) over 10 s walks: the
+    /// fitted model finds the creep, the frame at the end lies inside its 95 % ellipsoid as
+    /// often as it should, and it is much closer than the random walk at the prior rate gets.
+    #[test]
+    fn a_creeping_frame_is_followed_with_its_creep() {
+        let still = DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
+        let prior = DriftRate { translation_m: 0.0005, rotation_rad: 0.0002 };
+        let creep = Vector6::new(0.0006, -0.0005, 0.0006, 0.0002, 0.0001, -0.0002);
+        let trials = 40;
+        let (mut found, mut inside) = (0, 0);
+        let (mut creep_err, mut walk_err) = (Vec::new(), Vec::new());
+        for seed in 0..trials {
+            let (pairs, truth, _) = creeping_walk(600, still, creep, 100 + seed);
+            let s = crate::solve::solve(&pairs, &Default::default()).expect("solves");
+            let f = follow_fitted(&pairs, &s.t_ho, &s.t_ro, prior, None).expect("follows");
+            let w = follow(&pairs, &s.t_ho, &s.t_ro, prior, None).expect("follows");
+            let end = truth.last().unwrap();
+            found += usize::from(f.creep.is_some());
+            let ev = local(&f.t_ho, end);
+            inside += usize::from(ev.dot(&(f.covariance.try_inverse().unwrap() * ev)) < 12.59);
+            let at = nalgebra::Point3::new(0.0, 1.2, 0.0);
+            creep_err.push((end * at - f.t_ho * at).norm() * 1e3);
+            walk_err.push((end * at - w.t_ho * at).norm() * 1e3);
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (c, w) = (median(&mut creep_err), median(&mut walk_err));
+        println!(
+            "creep found on {found} of {trials}; inside the 95 % ellipsoid {inside}; error at the \
+             end median {c:.2} mm (the random walk at the prior rate: {w:.2} mm)"
+        );
+        assert!(found >= 36, "creep found on {found} of {trials}");
+        assert!((34..=40).contains(&inside), "{inside} of {trials} inside the 95 % ellipsoid");
+        assert!(c < 0.5 * w, "{c:.2} mm with the creep, {w:.2} without");
     }
 
     #[test]

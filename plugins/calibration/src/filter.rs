@@ -177,9 +177,10 @@ impl DriftFilter {
     }
 
     /// The filter that tracks after a batch, with jump detection: [`Gain::Kalman`] from the
-    /// frame at the walk's end, its covariance, drift rate and pair noise when the configuration
-    /// asks for it and the batch followed the drift, else [`Gain::from_config`] from the batch's
-    /// `T_ho`.
+    /// frame at the walk's end, its covariance, drift rate
+    /// ([`crate::drift::Followed::tracking_rate`]: this filter has no creep in its state) and
+    /// pair noise when the configuration asks for it and the batch followed the drift, else
+    /// [`Gain::from_config`] from the batch's `T_ho`.
     #[must_use]
     pub fn after(
         report: &crate::calibrate::Report,
@@ -190,7 +191,7 @@ impl DriftFilter {
             (Some(f), holospray::config::TrackingFilter::Kalman) => DriftFilter::new(
                 s.t_ro,
                 Some(s.t_ho),
-                Gain::Kalman { rate: f.rate, noise: f.noise },
+                Gain::Kalman { rate: f.tracking_rate, noise: f.noise },
             )
             .with_covariance(f.joint_covariance),
             _ => DriftFilter::new(s.t_ro, Some(s.t_ho), Gain::from_config(c)),

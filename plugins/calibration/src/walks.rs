@@ -392,12 +392,16 @@ mod tests {
 
     /// 20 walks of the independent generator for each of four clock offsets (in sync, 10 ms,
     /// 37 ms, −60 ms), every motion kind and headset rates of 30, 60 and 90 Hz: the offset is
-    /// found within 2 ms on every walk.
+    /// found within 2 ms on every walk, and the solve's 95 % bound over the walks' box holds
+    /// the true error on 90–99 % of them (a bound tuned to holospray's own simulator only
+    /// would not).
     #[test]
     fn the_offset_is_found_on_walks_of_another_generator() {
-        let o = options();
+        let mut o = options();
+        o.volume = WALKS;
         let mut worst = (0.0f64, String::new());
         let mut errors = Vec::new();
+        let (mut under_mm, mut under_mrad) = (0, 0);
         for (_, spec) in suite(20) {
             let w = generate(&spec);
             let r = calibrate(&w.headset, &w.mocap, &o).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
@@ -407,16 +411,28 @@ mod tests {
                 worst = (err, format!("{spec:?}"));
             }
             assert!(err < 0.002, "{spec:?}: offset {:+.2} ms", r.clock_offset_s * 1e3);
-            errors.push(hologram_error(&r.solution.t_ho, &w.t_ho).0);
+            let (mm, mrad) = hologram_error(&r.solution.t_ho, &w.t_ho);
+            let p = r.prediction.unwrap_or_else(|| panic!("{spec:?}: no prediction"));
+            under_mm += usize::from(mm <= p.bound_mm);
+            under_mrad += usize::from(mrad <= p.bound_mrad);
+            errors.push(mm);
         }
         errors.sort_by(f64::total_cmp);
         println!(
-            "80 walks: worst offset error {:.2} ms ({}); hologram median {:.2} mm, worst {:.2} mm",
+            "80 walks: worst offset error {:.2} ms ({}); hologram median {:.2} mm, worst {:.2} mm; \
+             under the 95 % bound {under_mm} (mm) and {under_mrad} (mrad)",
             worst.0 * 1e3,
             worst.1,
             errors[errors.len() / 2],
             errors.last().unwrap()
         );
+        let n = errors.len();
+        for (what, under) in [("mm", under_mm), ("mrad", under_mrad)] {
+            assert!(
+                under * 100 >= 90 * n && under * 100 <= 99 * n,
+                "the {what} bound holds on {under} of {n} walks, not 90-99 %"
+            );
+        }
     }
 
     /// A walk whose motion is too slow to fix the clock offset is solved with the clocks in
@@ -555,21 +571,26 @@ mod tests {
     #[test]
     fn tracking_through_relocalisations_of_another_generator() {
         for (creep_m_per_s, creep_rad_per_s) in [(0.0, 0.0), (0.001, 0.0003)] {
-            let (mut back, mut medians) = (Vec::new(), Vec::new());
+            let (mut back, mut medians, mut ends) = (Vec::new(), Vec::new(), Vec::new());
             let frame =
                 FrameEvents { creep_m_per_s, creep_rad_per_s, relocalisations: 8, quiet_s: 12.0 };
             for spec in tracking_walks(177, frame) {
-                let (median, walk_back) = track_through(&spec);
+                let (median, walk_back, end) = track_through(&spec);
                 medians.push(median);
+                ends.push(end);
                 back.extend(walk_back);
             }
             back.sort_by(f64::total_cmp);
             medians.sort_by(f64::total_cmp);
+            ends.sort_by(f64::total_cmp);
             let (b50, worst) = (back[back.len() / 2], back[back.len() - 1]);
             eprintln!(
-                "creep {:.1} mm/s: {} relocalisations back within 2 mm after {b50:.2} s \
-                 (median), at most {worst:.2} s; tracking medians {:.2}–{:.2} mm",
+                "creep {:.1} mm/s: the batch's end frame {:.2}–{:.2} mm off; {} relocalisations \
+                 back within 2 mm after {b50:.2} s (median), at most {worst:.2} s; tracking \
+                 medians {:.2}–{:.2} mm",
                 creep_m_per_s * 1e3,
+                ends[0],
+                ends[ends.len() - 1],
                 back.len(),
                 medians[0],
                 medians[medians.len() - 1]
@@ -585,10 +606,13 @@ mod tests {
 
     /// [`tracking_through_relocalisations_of_another_generator`]'s one walk: the batch on its
     /// first 10 s, then the filter. Asserts the detections; returns the hologram's median error
-    /// while tracking (mm) and the seconds after each relocalisation until it was within 2 mm.
-    fn track_through(spec: &WalkSpec) -> (f64, Vec<f64>) {
+    /// while tracking (mm), the seconds after each relocalisation until it was within 2 mm, and
+    /// the batch's error against the frame at its last report (mm).
+    fn track_through(spec: &WalkSpec) -> (f64, Vec<f64>, f64) {
         let w = generate(spec);
         let r = first_10_s(&w, spec);
+        let last = w.headset.iter().rposition(|h| h.t < 10.0).expect("reports");
+        let end = hologram_error(&r.solution.t_ho, &w.frames[last]).0;
         let mut f =
             crate::filter::DriftFilter::after(&r, &holospray::config::CalibrationConfig::default());
         let e = tracked(&mut f, &w, &r);
@@ -610,7 +634,7 @@ mod tests {
             f.jumps.iter().filter(|&&d| !w.relocalisations.iter().any(|j| within(d, j))).collect();
         assert!(false_detections.is_empty(), "{spec:?}: false detections at {false_detections:?}");
         let errors: Vec<f64> = e.iter().map(|x| x.1).collect();
-        (holospray::domain::stats::median(&errors), back)
+        (holospray::domain::stats::median(&errors), back, end)
     }
 
     /// A relocalisation of this generator halfway through a 20 s walk (24 walks, every motion,
@@ -653,5 +677,59 @@ mod tests {
         );
         assert!(split >= 20 && refused <= 1, "{split} split, {refused} refused");
         assert!(m < 1.5, "{errors:.2?}");
+    }
+
+    /// The 95 % bound of 10 s walks (every motion at 30 and 60 Hz, 37 ms offset, 8 seeds) whose
+    /// frame creeps at a constant 0.5 or 1 mm/s and 0.15 or 0.3 mrad/s, a drift that is not
+    /// the random walk of holospray's simulator: with the creep in the drift model, the end
+    /// frame's true error is under it on at least 85 % of the walks (the random walk alone
+    /// covered 52 of 96 at 1 mm/s).
+    #[test]
+    fn the_bound_holds_when_the_frame_creeps() {
+        let mut o = options();
+        o.volume = WALKS;
+        for (creep_m_per_s, creep_rad_per_s) in [(0.0005, 0.00015), (0.001, 0.0003)] {
+            let frame =
+                FrameEvents { creep_m_per_s, creep_rad_per_s, relocalisations: 0, quiet_s: 0.0 };
+            let (mut under_mm, mut under_mrad, mut creeps) = (0, 0, 0);
+            let mut errors = Vec::new();
+            for seed in 0..8u64 {
+                for (k, &motion) in Motion::ALL.iter().enumerate() {
+                    for headset_hz in [30.0, 60.0] {
+                        let spec = WalkSpec {
+                            seed: 5000 + seed * 10 + k as u64,
+                            motion,
+                            headset_hz,
+                            offset_s: 0.037,
+                            duration_s: 10.0,
+                            frame,
+                        };
+                        let w = generate(&spec);
+                        let r = calibrate(&w.headset, &w.mocap, &o)
+                            .unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+                        let end = w.frames.last().expect("frames");
+                        let (mm, mrad) = hologram_error(&r.solution.t_ho, end);
+                        let p = r.prediction.unwrap_or_else(|| panic!("{spec:?}: no prediction"));
+                        under_mm += usize::from(mm <= p.bound_mm);
+                        under_mrad += usize::from(mrad <= p.bound_mrad);
+                        creeps += usize::from(r.followed.is_some_and(|f| f.creep.is_some()));
+                        errors.push(mm);
+                    }
+                }
+            }
+            errors.sort_by(f64::total_cmp);
+            let n = errors.len();
+            println!(
+                "creep {:.1} mm/s: {n} walks, the creep modelled on {creeps}; the end frame \
+                 {:.2} mm off (median), at most {:.2}; under the bound {under_mm} (mm) and \
+                 {under_mrad} (mrad)",
+                creep_m_per_s * 1e3,
+                errors[n / 2],
+                errors[n - 1]
+            );
+            for (what, under) in [("mm", under_mm), ("mrad", under_mrad)] {
+                assert!(under * 100 >= 85 * n, "the {what} bound holds on {under} of {n}");
+            }
+        }
     }
 }
