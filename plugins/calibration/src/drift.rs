@@ -163,7 +163,13 @@ pub fn follow_fitted(
     let prior_fit = at(1.0, None)?;
     let (walks, creeps): (Vec<Followed>, Vec<Followed>) = RATE_SCALES
         .iter()
-        .flat_map(|&k| std::iter::once(None).chain(CREEP_SCALES.map(Some)).map(move |c| (k, c)))
+        .flat_map(|&k| {
+            // A creep with a random walk faster than the prior's is not tried: where the creep
+            // won, its walk was never faster (141 walks of the second generator's creeping
+            // frames), and each 18-number pass costs more than two of 12.
+            let creeps = if k <= 1.0 { &CREEP_SCALES[..] } else { &[] };
+            std::iter::once(None).chain(creeps.iter().map(|&c| Some(c))).map(move |c| (k, c))
+        })
         .filter(|&(k, c)| (k, c) != (1.0, None))
         .filter_map(|(k, c)| at(k, c))
         .partition(|f| f.creep.is_none());
