@@ -46,13 +46,14 @@ pub struct CalibrateArgs {
     /// Calibrate N walks of the second, independent walk generator for each of four clock
     /// offsets (in sync, +10, +37, −60 ms), written to DIR/walks.json with each walk's streams
     /// and its pairs at the true offset (for another tool, such as OpenCV's hand-eye
-    /// calibration, to solve the same walks).
+    /// calibration, to solve the same walks); prints each walk's error and 95 % bound, and
+    /// how many walks lie under their bound.
     #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep"])]
     pub walks: Option<u64>,
     /// Calibrate N simulated walks of calibration.pairs pairs and set each one's predicted
-    /// hologram error and 95 % bound against its true error: DIR/coverage.csv and
-    /// DIR/coverage.png (the bound against the true error), and how many walks lie under
-    /// their bound.
+    /// hologram error and 95 % bound against its true error: DIR/coverage.csv (a row a walk;
+    /// `creep` is 1 where the drift model took the frame to creep) and DIR/coverage.png (the
+    /// bound against the true error), and how many walks lie under their bound.
     #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep", "walks"])]
     pub coverage: Option<u64>,
     /// Output directory of --sweep, --walks and --coverage.
