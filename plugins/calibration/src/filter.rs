@@ -14,6 +14,8 @@
 //! covariance of the two, its rate and pair noise. Its gain is what the drift and the noise call
 //! for, in all twelve directions apart, and it is `1/n`-like after a re-seed by itself. `T_ro` is
 //! refined by every pair of the session, so after a jump of the frame only the frame is new.
+//! Where the batch found the frame creeping ([`crate::drift::Followed::creep`]) the frame is
+//! carried forward at that velocity between pairs.
 //! Over eight simulated runs of ten minutes each (`calibrate --simulate --track 600`, seeds
 //! 1–8) the median error while tracking was 0.75–1.10 mm with `T_ro` held at the batch's,
 //! 0.73–0.82 mm with it refined, and 0.72–0.77 mm with the true `T_ro` given to the filter.
@@ -144,6 +146,10 @@ pub struct DriftFilter {
     /// right-multiplied increments `[δ; γ]` ([`crate::drift::M12`]); `γ`'s rows and columns are
     /// zero while `t_ro` is held as it is.
     pub covariance: Option<M12>,
+    /// With [`Gain::Kalman`]: the frame's creep the batch found
+    /// ([`crate::drift::Followed::creep`], a right-multiplied increment per second), carried
+    /// forward between pairs: `T_ho ← T_ho·Exp(v·Δt)` before each update.
+    pub creep: Option<nalgebra::Vector6<f64>>,
 }
 
 /// The covariance a [`Gain::Kalman`] filter's frame starts from when it has no better: 10 cm,
@@ -168,6 +174,7 @@ impl DriftFilter {
             gain,
             t_ho,
             last_t: None,
+            creep: None,
             samples: 0,
             refused: 0,
             detector: None,
@@ -193,7 +200,8 @@ impl DriftFilter {
                 Some(s.t_ho),
                 Gain::Kalman { rate: f.tracking_rate, noise: f.noise },
             )
-            .with_covariance(f.joint_covariance),
+            .with_covariance(f.joint_covariance)
+            .with_creep(f.creep),
             _ => DriftFilter::new(s.t_ro, Some(s.t_ho), Gain::from_config(c)),
         };
         let mut f = f.with_jump_detection(JumpDetection::default());
@@ -260,6 +268,16 @@ impl DriftFilter {
     pub fn with_covariance(mut self, covariance: M12) -> Self {
         if self.covariance.is_some() {
             self.covariance = Some(covariance);
+        }
+        self
+    }
+
+    /// The same, carrying the frame forward at `creep` between pairs (a [`Gain::Kalman`]
+    /// filter's; see [`DriftFilter::creep`]).
+    #[must_use]
+    pub fn with_creep(mut self, creep: Option<nalgebra::Vector6<f64>>) -> Self {
+        if self.covariance.is_some() {
+            self.creep = creep;
         }
         self
     }
@@ -387,6 +405,9 @@ impl DriftFilter {
             let q = crate::drift::process_noise(rate);
             for k in 0..6 {
                 p[(k, k)] += q[k] * dt;
+            }
+            if let (Some(v), Some(t)) = (self.creep, self.t_ho.as_mut()) {
+                *t = crate::se3::retract(t, &(v * dt));
             }
         }
         self.samples += 1;

@@ -566,7 +566,8 @@ mod tests {
     /// Tracking through this generator's relocalisations after a 10 s walk: 8 in 60 s, 11–75 mm
     /// at the wearer, up to 2° about the vertical, one in three spread over three frames; every
     /// motion kind at 30 and 60 Hz, a 37 ms clock offset; with the frame still, and creeping at
-    /// 1 mm/s and 0.3 mrad/s (a drift that is not the random walk the filter models). Every
+    /// 1 mm/s and 0.3 mrad/s (a drift that is not the random walk of holospray's simulator: the
+    /// batch finds the creep, and the tracking filter carries the frame forward at it). Every
     /// relocalisation is detected within 0.5 s and none is detected that did not happen.
     #[test]
     fn tracking_through_relocalisations_of_another_generator() {
@@ -595,12 +596,10 @@ mod tests {
                 medians[0],
                 medians[medians.len() - 1]
             );
-            if creep_m_per_s == 0.0 {
-                assert!(b50 <= 0.3 && worst <= 1.5, "back after {b50:.2} s, at most {worst:.2}");
-                assert!(medians[medians.len() - 1] < 1.2, "{medians:.2?}");
-            } else {
-                assert!(medians[medians.len() - 1] < 2.0, "{medians:.2?}");
-            }
+            assert!(b50 <= 0.3 && worst <= 1.5, "back after {b50:.2} s, at most {worst:.2}");
+            // The creep is carried forward at the batch's estimate of it.
+            let most = if creep_m_per_s == 0.0 { 1.2 } else { 1.5 };
+            assert!(medians[medians.len() - 1] < most, "{medians:.2?}");
         }
     }
 
