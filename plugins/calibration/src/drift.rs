@@ -99,7 +99,8 @@ pub struct Followed {
     /// The random walk's rate that follows this walk's frame best without a creep: what the
     /// tracking filter, which has no creep in its state, goes on with ([`follow_fitted`]).
     pub tracking_rate: DriftRate,
-    /// The log-likelihood of the pairs' innovations under that rate (up to a constant).
+    /// The log-likelihood of all the pairs' innovations under that rate (up to a constant;
+    /// after a jump, with the frame re-seeded wide at it).
     pub log_likelihood: f64,
     /// The time of the first of [`JUMP_RUN`] pairs in a row beyond the gate: the frame jumped
     /// there (a relocalisation), and the answer is the frame before it.
@@ -160,8 +161,7 @@ pub fn follow_fitted(
             filter_pass::<18>(pairs, t_ho, t_ro, scaled(k), creep, marker, &residuals, noise)
         }
     };
-    let prior_fit = at(1.0, None)?;
-    let (walks, creeps): (Vec<Followed>, Vec<Followed>) = RATE_SCALES
+    let passes: Vec<(bool, Followed)> = RATE_SCALES
         .iter()
         .flat_map(|&k| {
             // A creep with a random walk faster than the prior's is not tried: where the creep
@@ -170,19 +170,21 @@ pub fn follow_fitted(
             let creeps = if k <= 1.0 { &CREEP_SCALES[..] } else { &[] };
             std::iter::once(None).chain(creeps.iter().map(|&c| Some(c))).map(move |c| (k, c))
         })
-        .filter(|&(k, c)| (k, c) != (1.0, None))
-        .filter_map(|(k, c)| at(k, c))
-        .partition(|f| f.creep.is_none());
-    let likelier = |best: Option<Followed>, than: &Followed| {
-        best.filter(|b| b.log_likelihood > than.log_likelihood + PRIOR_MARGIN)
+        .filter_map(|(k, c)| at(k, c).map(|f| ((k, c) == (1.0, None), f)))
+        .collect();
+    let prior_fit = passes.iter().find(|(prior, _)| *prior).map(|(_, f)| f)?;
+    let likelier =
+        |a: &Followed, than: &Followed| a.log_likelihood > than.log_likelihood + PRIOR_MARGIN;
+    let most_likely = |creep: bool| {
+        passes
+            .iter()
+            .filter(|(prior, f)| !prior && f.creep.is_some() == creep)
+            .map(|(_, f)| f)
+            .max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood))
     };
-    let most_likely = |v: Vec<Followed>| {
-        v.into_iter().max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood))
-    };
-    let walk = likelier(most_likely(walks), &prior_fit).unwrap_or(prior_fit);
-    let tracking_rate = walk.rate;
-    let mut best = likelier(most_likely(creeps), &walk).unwrap_or(walk);
-    best.tracking_rate = tracking_rate;
+    let walk = most_likely(false).filter(|b| likelier(b, prior_fit)).unwrap_or(prior_fit);
+    let mut best = most_likely(true).filter(|b| likelier(b, walk)).unwrap_or(walk).clone();
+    best.tracking_rate = walk.rate;
     Some(best)
 }
 
@@ -469,35 +471,48 @@ fn filter_pass<const N: usize>(
     let beyond = |d2: f64| !d2.is_finite() || d2 > GATE;
     // The tracking filter's step test over the last pairs, from the state before them.
     let test = crate::jump::StepTest::default();
-    type Kept<const N: usize> = (SVector<f64, N>, SMatrix<f64, N, N>, f64, usize);
+    // The state before each of the last pairs, their χ², their index, the log-likelihood before.
+    type Kept<const N: usize> = (SVector<f64, N>, SMatrix<f64, N, N>, f64, usize, f64);
     let mut window: std::collections::VecDeque<Kept<N>> = Default::default();
-    for (i, (pair, r0)) in pairs.iter().zip(residuals).enumerate() {
+    // At the first jump: the state before it (the answer) and the pairs left out until then.
+    let mut answer: Option<(SVector<f64, N>, SMatrix<f64, N, N>, usize)> = None;
+    // After a jump the pass goes on from its first pair with the frame re-seeded wide, so that
+    // every pass's likelihood is of all the pairs (a new frame paying for its six numbers), and
+    // passes are compared on the same pairs; no jump is looked for again up to `quiet_to`.
+    let (mut i, mut quiet_to) = (0, 0);
+    while i < pairs.len() {
+        let (pair, r0) = (&pairs[i], &residuals[i]);
         let dt = (pair.t - last_t).max(0.0);
         last_t = pair.t;
         advance(&mut x, &mut p, dt);
-        let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else { continue };
-        window.push_back((x, p, d2, i));
+        let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) else {
+            i += 1;
+            continue;
+        };
+        window.push_back((x, p, d2, i, log_likelihood));
         if window.len() > test.samples() {
             window.pop_front();
         }
-        if window.len() == test.samples() && test.could_hold(window.iter().map(|w| w.2).sum()) {
-            let (xb, pb, _, from) = &window[0];
+        // The jump's first pair, the state and log-likelihood before it, when one is found here.
+        let mut jumped: Option<(usize, SVector<f64, N>, SMatrix<f64, N, N>, f64)> = None;
+        if i >= quiet_to
+            && window.len() == test.samples()
+            && test.could_hold(window.iter().map(|w| w.2).sum())
+        {
+            let (xb, pb, _, from, ll) = &window[0];
             let frame = retract(t_ho, &xb.fixed_rows::<6>(0).into_owned());
             let offset = retract(t_ro, &xb.fixed_rows::<6>(6).into_owned());
             // Over the window's fraction of a second the creep moves the frame by microns: the
             // test is the frame's and the offset's.
             let pb12: M12 = pb.fixed_view::<12, 12>(0, 0).into_owned();
             if let Some((_, true)) = test.run(&pairs[*from..=i], &frame, &offset, &pb12, &r, &q) {
-                // The frame before the window is the answer: the state as it was then.
-                jump_at = Some(pairs[*from].t);
-                (x, p) = (*xb, *pb);
-                break;
+                jumped = Some((*from, *xb, *pb, *ll));
             }
         }
-        if beyond(d2) {
+        if jumped.is_none() && beyond(d2) {
             gated += 1;
             in_a_row += 1;
-            if in_a_row == JUMP_RUN {
+            if in_a_row == JUMP_RUN && i >= quiet_to {
                 // A jump stays: nearly all of the next JUMP_CONFIRM pairs are beyond the gate of
                 // the frame before it too (a wrong clock or a glitch comes and goes with the
                 // motion).
@@ -518,20 +533,51 @@ fn filter_pass<const N: usize>(
                     && far * 10 >= JUMP_CONFIRM * 9
                     && is_a_step(next, &frame, &offset)
                 {
-                    jump_at = Some(pairs[start].t);
-                    break;
+                    // The state before `start`: the window's first, or (a pair left out by a
+                    // singular S in between) the state now.
+                    // (The five pairs were left out: the log-likelihood is as before them.)
+                    let (xb, pb) = match window.front() {
+                        Some(w) if w.3 == start => (w.0, w.1),
+                        _ => (x, p),
+                    };
+                    jumped = Some((start, xb, pb, log_likelihood));
                 }
             }
+            if jumped.is_none() {
+                i += 1;
+                continue;
+            }
+        }
+        if let Some((from, xb, mut pb, ll)) = jumped {
+            if answer.is_none() {
+                // The frame before the jump is the answer: the state as it was then.
+                jump_at = Some(pairs[from].t);
+                answer = Some((xb, pb, gated));
+            }
+            // Re-seeded: the frame wide and apart from the rest, from the jump's first pair on.
+            pb.fixed_view_mut::<6, N>(0, 0).fill(0.0);
+            pb.fixed_view_mut::<N, 6>(0, 0).fill(0.0);
+            pb.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(0.01);
+            (x, p, log_likelihood) = (xb, pb, ll);
+            window.clear();
+            in_a_row = 0;
+            quiet_to = i + 1;
+            i = from;
+            last_t = pairs[from].t;
+            // The state is already at pair `from`'s time: fold it in without a time update.
+            let (pair, r0) = (&pairs[i], &residuals[i]);
+            if let Some((hp, innovation, chol, d2)) = measure(pair, r0, &x, &p) {
+                log_likelihood += fold(&mut x, &mut p, &hp, &innovation, &chol, d2);
+            }
+            i += 1;
             continue;
         }
         in_a_row = 0;
-        let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
-        log_likelihood -= 0.5 * (log_det + d2);
-        // K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ; P ← P − K H P, kept symmetric.
-        let w = chol.solve(&hp);
-        x += w.transpose() * innovation;
-        p -= hp.transpose() * w;
-        p = (p + p.transpose()) * 0.5;
+        log_likelihood += fold(&mut x, &mut p, &hp, &innovation, &chol, d2);
+        i += 1;
+    }
+    if let Some((xa, pa, g)) = answer {
+        (x, p, gated) = (xa, pa, g);
     }
     let delta = x.fixed_rows::<6>(0).into_owned();
     let gamma = x.fixed_rows::<6>(6).into_owned();
@@ -549,6 +595,25 @@ fn filter_pass<const N: usize>(
         log_likelihood,
         jump_at,
     })
+}
+
+/// One Kalman update of the state `(x, p)` by a pair's innovation with `H·P = hp`, `S = LLᵀ`
+/// (`chol`) and `νᵀS⁻¹ν = d2`: `K = P Hᵀ S⁻¹ = (S⁻¹ H P)ᵀ`, `x ← x + K·ν`, `P ← P − K H P`
+/// (kept symmetric). Returns the pair's log-likelihood, `−½(ln det S + d2)`.
+fn fold<const N: usize>(
+    x: &mut SVector<f64, N>,
+    p: &mut SMatrix<f64, N, N>,
+    hp: &SMatrix<f64, 6, N>,
+    innovation: &Vector6<f64>,
+    chol: &nalgebra::Cholesky<f64, nalgebra::Const<6>>,
+    d2: f64,
+) -> f64 {
+    let log_det: f64 = chol.l().diagonal().iter().map(|d| 2.0 * d.ln()).sum();
+    let w = chol.solve(hp);
+    *x += w.transpose() * innovation;
+    *p -= hp.transpose() * w;
+    *p = (*p + p.transpose()) * 0.5;
+    -0.5 * (log_det + d2)
 }
 
 #[cfg(test)]

@@ -674,8 +674,11 @@ mod tests {
             errors.len(),
             errors
         );
-        assert!(split >= 20 && refused <= 1, "{split} split, {refused} refused");
+        assert!(split >= 22 && refused <= 1, "{split} split, {refused} refused");
         assert!(m < 1.5, "{errors:.2?}");
+        // A pass whose fast random walk slid over the jump no longer wins on the pairs after it
+        // alone: that left a 13.7 mm step on slow turns unsplit and the frame 7.5 mm off.
+        assert!(errors.iter().all(|&e| e < 3.0), "{errors:.2?}");
     }
 
     /// The 95 % bound of 10 s walks (every motion at 30 and 60 Hz, 37 ms offset, 8 seeds) whose
