@@ -223,6 +223,21 @@ pub fn update_joint(
     Some(d2)
 }
 
+/// The covariance of a frame that has no better prior: 10 cm, 0.1 rad.
+pub const WIDE: f64 = 0.01;
+
+/// `p` (of `[δ; γ]`, or `[δ; γ; v]` with the creep) with the frame's block wide and
+/// uncorrelated with the rest (a frame that is new: at the start, after a jump), the rest as it
+/// was.
+#[must_use]
+pub fn frame_widened<const N: usize>(p: &SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    let mut q = *p;
+    q.fixed_view_mut::<6, N>(0, 0).fill(0.0);
+    q.fixed_view_mut::<N, 6>(0, 0).fill(0.0);
+    q.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(WIDE);
+    q
+}
+
 /// A step of the frame fitted to a window of pairs ([`fit_step`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepFit {
@@ -424,9 +439,9 @@ fn filter_pass<const N: usize>(
     // A small floor keeps R invertible on noise-free data.
     let r = noise + Matrix6::identity() * 1e-14;
     let q = process_noise(rate);
-    // A wide prior: 10 cm, 0.1 rad on every increment; the creep's, its own.
+    // A wide prior on every increment; the creep's, its own.
     let mut x = SVector::<f64, N>::zeros();
-    let mut p = SMatrix::<f64, N, N>::identity() * 0.01;
+    let mut p = SMatrix::<f64, N, N>::identity() * WIDE;
     if let Some(c) = creep_prior {
         let (t, w) = (c.translation_m.powi(2), c.rotation_rad.powi(2));
         for (k, v) in [t, t, t, w, w, w].into_iter().enumerate() {
@@ -548,17 +563,14 @@ fn filter_pass<const N: usize>(
                 continue;
             }
         }
-        if let Some((from, xb, mut pb, ll)) = jumped {
+        if let Some((from, xb, pb, ll)) = jumped {
             if answer.is_none() {
                 // The frame before the jump is the answer: the state as it was then.
                 jump_at = Some(pairs[from].t);
                 answer = Some((xb, pb, gated));
             }
             // Re-seeded: the frame wide and apart from the rest, from the jump's first pair on.
-            pb.fixed_view_mut::<6, N>(0, 0).fill(0.0);
-            pb.fixed_view_mut::<N, 6>(0, 0).fill(0.0);
-            pb.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(0.01);
-            (x, p, log_likelihood) = (xb, pb, ll);
+            (x, p, log_likelihood) = (xb, frame_widened(&pb), ll);
             window.clear();
             in_a_row = 0;
             quiet_to = i + 1;

@@ -49,7 +49,7 @@
 //! minutes of translation-only jumps (`--track 300`, seeds 3 and 5) it caught none of 36 of
 //! 2 cm, 2 of 36 of 3 cm and all 36 of 4 cm, where the Kalman filter's test caught every one.
 
-use crate::drift::{M12, update_joint};
+use crate::drift::{M12, frame_widened, update_joint};
 pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -150,20 +150,6 @@ pub struct DriftFilter {
     /// ([`crate::drift::Followed::creep`], a right-multiplied increment per second), carried
     /// forward between pairs: `T_ho ← T_ho·Exp(v·Δt)` before each update.
     pub creep: Option<nalgebra::Vector6<f64>>,
-}
-
-/// The covariance a [`Gain::Kalman`] filter's frame starts from when it has no better: 10 cm,
-/// 0.1 rad.
-const WIDE: f64 = 0.01;
-
-/// `p` with the frame's block wide and uncorrelated with the offset's (a frame that is new: at
-/// the start, after a jump), the offset's block as it was.
-fn frame_widened(p: &M12) -> M12 {
-    let mut q = *p;
-    q.fixed_view_mut::<6, 12>(0, 0).fill(0.0);
-    q.fixed_view_mut::<12, 6>(0, 0).fill(0.0);
-    q.fixed_view_mut::<6, 6>(0, 0).fill_diagonal(WIDE);
-    q
 }
 
 impl DriftFilter {

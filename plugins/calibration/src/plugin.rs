@@ -164,9 +164,7 @@ struct AnchorCheck {
     t_ro: nalgebra::Isometry3<f64>,
     clock_offset_s: f64,
     residual_mm: f64,
-    /// Position residuals of the fresh pairs so far, mm.
-    residuals: Vec<f64>,
-    /// The fresh pairs (the tracking filter's first, when the registration is taken).
+    /// The fresh pairs so far (checked, then the tracking filter's first).
     fresh: Vec<Pair>,
     /// Reports waiting for the mocap to cover their instant.
     pending: VecDeque<Stamped>,
@@ -503,7 +501,6 @@ fn anchor(
                 t_ro,
                 clock_offset_s: kept.clock_offset_s,
                 residual_mm: kept.residual_mm,
-                residuals: Vec::new(),
                 fresh: Vec::new(),
                 pending: VecDeque::new(),
             });
@@ -532,21 +529,20 @@ fn check_anchor(
     let Some(check) = state.check.as_mut() else { return };
     check.pending.extend(reports.iter().copied());
     let mocap = state.mocap.make_contiguous();
-    let (t_ho, t_ro) = (check.t_ho, check.t_ro);
     pair_covered(&mut check.pending, mocap, check.clock_offset_s, state.options.max_gap_s, |p| {
-        // Where the registration puts the optical centre, and where the marker does.
-        let via_anchor = (t_ho * p.p_h).translation.vector;
-        let via_marker = (p.p_r * t_ro).translation.vector;
-        check.residuals.push((via_anchor - via_marker).norm() * 1e3);
         check.fresh.push(p);
     });
     let target = state.config.anchor_check_pairs;
-    if check.residuals.len() < target {
-        alignment.status = CalibrationStatus::Checking { pairs: check.residuals.len(), target };
+    let n = check.fresh.len();
+    if n < target {
+        alignment.status = CalibrationStatus::Checking { pairs: n, target };
         return;
     }
-    let n = check.residuals.len();
-    let rms = (check.residuals.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+    // Where the registration puts the optical centre, and where the marker does, mm.
+    let (t_ho, t_ro) = (check.t_ho, check.t_ro);
+    let off =
+        |p: &Pair| ((t_ho * p.p_h).translation.vector - (p.p_r * t_ro).translation.vector).norm();
+    let rms = (check.fresh.iter().map(|p| off(p).powi(2)).sum::<f64>() / n as f64).sqrt() * 1e3;
     let c = &state.config;
     let limit = (c.anchor_check_factor * check.residual_mm).max(c.anchor_check_min_mm);
     let check = state.check.take().expect("a check");
