@@ -78,15 +78,17 @@ def main():
         theirs = hologram_error_mm(t_ho_cv, truth)
         ours_all.append(ours)
         theirs_all.append(theirs)
-        off_err = abs(w["clock_offset_s"] - w["true_offset_s"])
+        # With `--walks N --lab` the mocap's stamps are late by this on average: the offset to find.
+        truth = w["true_offset_s"] + w.get("mocap_stamp_late_mean_s", 0.0)
+        off_err = abs(w["clock_offset_s"] - truth)
         print(
-            f"{w['name']:<12} {w['motion']:<12} {w['headset_hz']:>3.0f} {w['true_offset_s']*1e3:>+7.1f} "
+            f"{w['name']:<12} {w['motion']:<12} {w['headset_hz']:>3.0f} {truth*1e3:>+7.1f} "
             f"{w['clock_offset_s']*1e3:>+7.2f}  {ours:>12.2f}  {theirs:>8.2f} ({n} pairs)"
         )
         if abs(ours - w["error_mm"]) > 1e-6:
             failures.append(f"{w['name']}: this script's error {ours} differs from holospray's {w['error_mm']}")
         if w["clock_note"] is not None or off_err > 0.002:
-            failures.append(f"{w['name']}: offset {w['clock_offset_s']*1e3:+.2f} ms, truth {w['true_offset_s']*1e3:+.1f} ({w['clock_note']})")
+            failures.append(f"{w['name']}: offset {w['clock_offset_s']*1e3:+.2f} ms, truth {truth*1e3:+.1f} ({w['clock_note']})")
         if ours > theirs + 0.5:
             behind.append(f"{w['name']} ({w['motion']}): holospray {ours:.2f} mm, OpenCV Shah {theirs:.2f} mm")
     print(

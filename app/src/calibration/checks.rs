@@ -29,6 +29,12 @@ pub struct WalkRow {
     pub bound_error_mrad: Option<f64>,
     /// The creep the drift model found, m/s of its translation, when it took the frame to creep.
     pub creep_m_per_s: Option<f64>,
+    /// The wander's time constant the drift model found, s, when it took the headset's pose to
+    /// wander.
+    pub wander_tau_s: Option<f64>,
+    /// With `--lab`: the mean lateness of the mocap's stamps, s (the offset a method should find
+    /// is `true_offset_s` plus it).
+    pub mocap_stamp_late_mean_s: f64,
     /// The walk's pairs at the true clock offset (what a method with no offset estimate gets
     /// with the clocks in sync), relative to DIR.
     pub true_pairs_csv: String,
@@ -38,8 +44,17 @@ pub struct WalkRow {
 /// +10, +37 and −60 ms), each calibrated; writes DIR/walks.json and, per walk, its two streams
 /// (`DIR/walks/NAME.csv`, the poses CSV) and its pairs at the true offset
 /// (`DIR/walks/NAME-pairs.csv`: `t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,…,rqw`, `P_h` then `P_r`).
-pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow>, String> {
+/// With `lab`, the streams as a lab records them
+/// ([`holospray_calibration::walks::LabStreams::TYPICAL`]), and the pairs at the true offset
+/// plus the mocap stamps' mean lateness.
+pub fn independent_walks(
+    cfg: &Config,
+    n: u64,
+    lab: bool,
+    out: &Path,
+) -> Result<Vec<WalkRow>, String> {
     use holospray_calibration::pairing::pair_streams;
+    use holospray_calibration::walks::LabStreams;
     use holospray_calibration::walks::{generate, hologram_error, suite};
     let dir = out.join("walks");
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
@@ -52,13 +67,18 @@ pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow
         let path = dir.join(&file);
         std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
     };
-    for (k, spec) in suite(n) {
+    for (k, mut spec) in suite(n) {
+        if lab {
+            spec.lab = LabStreams::TYPICAL;
+        }
         let offset = spec.offset_s;
         let w = generate(&spec);
         let name = format!("{:+04.0}ms-{k:02}", offset * 1e3);
         let poses = holospray_calibration::poses_csv::write(&w.headset, &w.mocap);
         write(format!("{name}.csv"), poses)?;
-        let truth_pairs = pair_streams(&w.headset, &w.mocap, offset, o.hold_off_m, o.max_gap_s);
+        // With `lab`, at the offset the late stamps make (the clocks as well known as can be).
+        let known = offset + spec.lab.mocap_stamp_late_s / 2.0;
+        let truth_pairs = pair_streams(&w.headset, &w.mocap, known, o.hold_off_m, o.max_gap_s);
         let mut csv = String::from("t,hpx,hpy,hpz,hqx,hqy,hqz,hqw,rpx,rpy,rpz,rqx,rqy,rqz,rqw\n");
         for p in &truth_pairs {
             use std::fmt::Write as _;
@@ -98,6 +118,8 @@ pub fn independent_walks(cfg: &Config, n: u64, out: &Path) -> Result<Vec<WalkRow
                 .as_ref()
                 .and_then(|f| f.creep)
                 .map(|c| c.fixed_rows::<3>(0).norm()),
+            wander_tau_s: r.followed.as_ref().and_then(|f| f.wander).map(|w| w.tau_s),
+            mocap_stamp_late_mean_s: spec.lab.mocap_stamp_late_s / 2.0,
             true_pairs_csv: format!("walks/{pairs_file}"),
         });
     }

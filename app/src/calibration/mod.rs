@@ -46,6 +46,11 @@ pub struct CalibrationJson {
     /// rotation rad/s).
     pub drift_creep_m_per_s: Option<[f64; 3]>,
     pub drift_creep_rad_per_s: Option<[f64; 3]>,
+    /// Set when the drift model took the headset's own pose to wander and come back
+    /// ([`holospray_calibration::drift::Wander`]): its time constant, s, and its covariance as
+    /// a multiple of the white noise's.
+    pub drift_wander_tau_s: Option<f64>,
+    pub drift_wander_scale: Option<f64>,
     /// Set when the headset's frame jumped during the walk: seconds from the walk's start to
     /// the first report after it (only the reports after it were solved).
     pub frame_jump_s: Option<f64>,
@@ -124,6 +129,8 @@ pub fn to_json(r: &Report, sim: Option<&Streams>) -> CalibrationJson {
             .as_ref()
             .and_then(|f| f.creep)
             .map(|c| [c[3], c[4], c[5]]),
+        drift_wander_tau_s: r.followed.as_ref().and_then(|f| f.wander).map(|w| w.tau_s),
+        drift_wander_scale: r.followed.as_ref().and_then(|f| f.wander).map(|w| w.scale),
         frame_jump_s: r.frame_jump_s,
         drift_note: r.drift_note.clone(),
         t_ro_covariance: r
@@ -186,6 +193,14 @@ pub fn to_text(source: &str, j: &CalibrationJson) -> String {
             "  the frame crept at {:.2} mm/s and {:.2} mrad/s during the walk (followed)",
             norm(v) * 1e3,
             norm(w) * 1e3
+        );
+    }
+    if let (Some(tau), Some(scale)) = (j.drift_wander_tau_s, j.drift_wander_scale) {
+        let _ = writeln!(
+            s,
+            "  the headset's pose wandered and came back (time constant {tau:.2} s, {:.0} % of \
+             its noise's variance): not followed as drift",
+            scale * 100.0
         );
     }
     if j.marker_used {

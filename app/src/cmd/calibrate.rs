@@ -50,6 +50,11 @@ pub struct CalibrateArgs {
     /// how many walks lie under their bound.
     #[arg(long, value_name = "N", conflicts_with_all = ["simulate", "sweep"])]
     pub walks: Option<u64>,
+    /// With --walks: the streams as a lab records them (the headset's pose wandering 1 mm and
+    /// 1.5 mrad over 0.5 s on top of its noise, the marker occluded 6 times a minute for
+    /// 0.1–0.6 s, mocap stamps up to 3 ms late, 3 % of the headset's reports lost).
+    #[arg(long, requires = "walks")]
+    pub lab: bool,
     /// Calibrate N simulated walks of calibration.pairs pairs and set each one's predicted
     /// hologram error and 95 % bound against its true error: DIR/coverage.csv (a row a walk;
     /// `creep` is 1 where the drift model took the frame to creep) and DIR/coverage.png (the
@@ -88,6 +93,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         sweep,
         resume,
         walks,
+        lab,
         coverage,
         out,
         overwrite,
@@ -107,7 +113,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
             .transpose()?,
     };
     if let Some(n) = walks {
-        let rows = cal::independent_walks(&cfg, n, &out)?;
+        let rows = cal::independent_walks(&cfg, n, lab, &out)?;
         holospray::outln!(
             "walk         motion        Hz   offset ms  found ms  ± se    hologram mm  mrad   \
              bound mm  mrad"
@@ -119,7 +125,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
                 r.name,
                 r.motion,
                 r.headset_hz,
-                r.true_offset_s * 1e3,
+                (r.true_offset_s + r.mocap_stamp_late_mean_s) * 1e3,
                 r.clock_offset_s * 1e3,
                 r.clock_offset_se_s.unwrap_or(f64::NAN) * 1e3,
                 r.error_mm,

@@ -21,7 +21,10 @@
 //!
 //! [`follow_fitted`] also tries a frame that creeps: `δᵢ₊₁ = δᵢ + v·Δtᵢ + wᵢ` with `v` a constant
 //! velocity of the frame, the state `[δ; γ; v]` (18 numbers), and takes it when the pairs are
-//! more likely so ([`Followed::creep`]).
+//! more likely so ([`Followed::creep`]); and a headset whose own pose wanders and comes back
+//! ([`Wander`]): a correlated part `u` of each residual, `rᵢ ≈ rᵢ⁰ + Ad(P_hᵢ⁻¹)·δᵢ − γ + uᵢ`,
+//! the state `[δ; γ; u]` ([`Followed::wander`]), which the tracking filter then carries
+//! ([`WanderState`]).
 
 use crate::pairing::Pair;
 use crate::se3::{Pose, local, residual, retract, skew};
@@ -96,8 +99,13 @@ pub struct Followed {
     /// With the frame's creep modelled ([`follow_fitted`]): its estimated constant velocity, a
     /// right-multiplied increment of `T_ho` per second `[ρ; φ]` (m/s, rad/s).
     pub creep: Option<Vector6<f64>>,
+    /// With the headset's wander modelled ([`follow_fitted`]): its time constant and size.
+    pub wander: Option<Wander>,
+    /// With the wander: its state at the last pair, what the tracking filter goes on from.
+    pub wander_state: Option<WanderState>,
     /// The random walk's rate that follows this walk's frame best without a creep: what the
-    /// tracking filter, which has no creep in its state, goes on with ([`follow_fitted`]).
+    /// tracking filter, which has no creep in its state, goes on with ([`follow_fitted`]); with
+    /// the wander, the wander's own (the tracking filter carries the wander).
     pub tracking_rate: DriftRate,
     /// The log-likelihood of all the pairs' innovations under that rate (up to a constant;
     /// after a jump, with the frame re-seeded wide at it).
@@ -141,6 +149,10 @@ pub const CREEP_SCALES: [f64; 2] = [1.0, 10.0];
 /// likelihoods are of the innovations, so each model's is the pairs' probability with its
 /// unknowns integrated over their prior, and the six more numbers are paid for: a walk whose
 /// frame only wanders is not given a creep it does not have.
+///
+/// The headset's wander ([`Wander`]) is tried too, at each of [`WANDER_TAUS_S`] whose size
+/// [`wander_scale`] finds at least [`MIN_WANDER_SCALE`], and taken when the pairs are
+/// [`WANDER_MARGIN`] more likely so than with the random walk chosen alone.
 #[must_use]
 pub fn follow_fitted(
     pairs: &[Pair],
@@ -149,42 +161,82 @@ pub fn follow_fitted(
     prior: DriftRate,
     marker: Option<&MarkerPrior>,
 ) -> Option<Followed> {
+    fit_models(pairs, t_ho, t_ro, prior, marker, true)
+}
+
+/// [`follow_fitted`], trying the wander only when `wander` is set.
+pub(crate) fn fit_models(
+    pairs: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    prior: DriftRate,
+    marker: Option<&MarkerPrior>,
+    wander: bool,
+) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
     let scaled = |k: f64| DriftRate {
         translation_m: k * prior.translation_m,
         rotation_rad: k * prior.rotation_rad,
     };
-    let at = |k: f64, creep: Option<f64>| match creep {
-        None => filter_pass::<12>(pairs, t_ho, t_ro, scaled(k), None, marker, &residuals, noise),
-        Some(c) => {
-            let creep = Some(scaled(c));
-            filter_pass::<18>(pairs, t_ho, t_ro, scaled(k), creep, marker, &residuals, noise)
+    let at = |k: f64, extra: Extra| match extra {
+        Extra::None => {
+            filter_pass::<12>(pairs, t_ho, t_ro, scaled(k), extra, marker, &residuals, noise)
         }
+        _ => filter_pass::<18>(pairs, t_ho, t_ro, scaled(k), extra, marker, &residuals, noise),
     };
+    let wanders: Vec<Extra> = WANDER_TAUS_S
+        .iter()
+        .filter(|_| wander)
+        .filter_map(|&tau_s| {
+            let scale = wander_scale(pairs, &residuals, &noise, tau_s)?;
+            (scale >= MIN_WANDER_SCALE).then_some(Extra::Wander(Wander { tau_s, scale }))
+        })
+        .collect();
     let passes: Vec<(bool, Followed)> = RATE_SCALES
         .iter()
         .flat_map(|&k| {
-            // A creep with a random walk faster than the prior's is not tried: where the creep
-            // won, its walk was never faster (141 walks of the second generator's creeping
-            // frames), and each 18-number pass costs more than two of 12.
-            let creeps = if k <= 1.0 { &CREEP_SCALES[..] } else { &[] };
-            std::iter::once(None).chain(creeps.iter().map(|&c| Some(c))).map(move |c| (k, c))
+            // A creep or a wander with a random walk faster than the prior's is not tried:
+            // where the creep won, its walk was never faster (141 walks of the second
+            // generator's creeping frames), and each 18-number pass costs more than two of 12.
+            let extras: Vec<Extra> = if k <= 1.0 {
+                CREEP_SCALES
+                    .iter()
+                    .map(|&c| Extra::Creep(scaled(c)))
+                    .chain(wanders.clone())
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            std::iter::once(Extra::None).chain(extras).map(move |e| (k, e))
         })
-        .filter_map(|(k, c)| at(k, c).map(|f| ((k, c) == (1.0, None), f)))
+        .filter_map(|(k, e)| at(k, e).map(|f| ((k, e) == (1.0, Extra::None), f)))
         .collect();
     let prior_fit = passes.iter().find(|(prior, _)| *prior).map(|(_, f)| f)?;
     let likelier =
         |a: &Followed, than: &Followed| a.log_likelihood > than.log_likelihood + PRIOR_MARGIN;
-    let most_likely = |creep: bool| {
+    let most_likely = |kind: fn(&Followed) -> bool| {
         passes
             .iter()
-            .filter(|(prior, f)| !prior && f.creep.is_some() == creep)
+            .filter(|(prior, f)| !prior && kind(f))
             .map(|(_, f)| f)
             .max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood))
     };
-    let walk = most_likely(false).filter(|b| likelier(b, prior_fit)).unwrap_or(prior_fit);
-    let mut best = most_likely(true).filter(|b| likelier(b, walk)).unwrap_or(walk).clone();
-    best.tracking_rate = walk.rate;
+    let walk = most_likely(|f| f.creep.is_none() && f.wander.is_none())
+        .filter(|b| likelier(b, prior_fit))
+        .unwrap_or(prior_fit);
+    let creep = most_likely(|f| f.creep.is_some()).filter(|b| likelier(b, walk));
+    let wander = most_likely(|f| f.wander.is_some())
+        .filter(|b| b.log_likelihood > walk.log_likelihood + WANDER_MARGIN);
+    let mut best = [creep, wander]
+        .into_iter()
+        .flatten()
+        .max_by(|a, b| a.log_likelihood.total_cmp(&b.log_likelihood))
+        .unwrap_or(walk)
+        .clone();
+    // The tracking filter has the wander in its state, not the creep.
+    if best.wander.is_none() {
+        best.tracking_rate = walk.rate;
+    }
     Some(best)
 }
 
@@ -251,9 +303,77 @@ pub struct StepFit {
     pub misfit_chi2: f64,
 }
 
-/// The state `[δ; γ; Δ]` of [`fit_step`]'s filter with the step in it.
-type M18 = SMatrix<f64, 18, 18>;
+/// The covariance of `[δ; γ; u]` (the frame's, the offset's and the wander's part of the
+/// residual, [`Wander`]), or of `[δ; γ; Δ]` in [`fit_step`]'s filter with the step in it.
+pub type M18 = SMatrix<f64, 18, 18>;
 type V18 = SVector<f64, 18>;
+
+/// A Kalman filter's wander ([`Wander`]) while it tracks: the wander's part `u` of the next
+/// pair's residual, the covariance `p` of `[δ; γ; u]`, and the wander's stationary covariance
+/// `cov` (`c·R`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WanderState {
+    pub wander: Wander,
+    pub cov: Matrix6<f64>,
+    pub u: Vector6<f64>,
+    pub p: M18,
+}
+
+impl WanderState {
+    /// The time update over `dt`: `u ← a·u`, `u`'s rows and columns of `p` times `a`,
+    /// `(1 − a²)·cov` added to its block (`a = e^{−Δt/τ}`), and the drift's `q·dt` to the
+    /// frame's diagonal.
+    pub fn advance(&mut self, q: &Vector6<f64>, dt: f64) {
+        let a = (-dt.max(0.0) / self.wander.tau_s).exp();
+        self.u *= a;
+        self.p.fixed_rows_mut::<6>(12).scale_mut(a);
+        self.p.fixed_columns_mut::<6>(12).scale_mut(a);
+        let mut block = self.p.fixed_view_mut::<6, 6>(12, 12);
+        block += self.cov * (1.0 - a * a);
+        for k in 0..6 {
+            self.p[(k, k)] += q[k] * dt.max(0.0);
+        }
+    }
+
+    /// [`update_joint`] with the wander: `H = [Ad(P_h⁻¹), −I, I]` and the innovation
+    /// `−(r + u)`; `u` is updated with the frame and the offset.
+    pub fn update(
+        &mut self,
+        t_ho: &mut Pose,
+        t_ro: &mut Pose,
+        pair: &Pair,
+        noise: &Matrix6<f64>,
+    ) -> Option<f64> {
+        let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
+        let a = adjoint_inverse(&pair.p_h);
+        let p = &self.p;
+        let hp: SMatrix<f64, 6, 18> =
+            a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6) + p.fixed_rows::<6>(12);
+        let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6)
+            + hp.fixed_columns::<6>(12)
+            + noise;
+        let chol = s.cholesky()?;
+        let innovation = -(r + self.u);
+        let d2 = innovation.dot(&chol.solve(&innovation));
+        if !d2.is_finite() || d2 > GATE {
+            return None;
+        }
+        let w = chol.solve(&hp);
+        let x: V18 = w.transpose() * innovation;
+        *t_ho = retract(t_ho, &x.fixed_rows::<6>(0).into_owned());
+        *t_ro = retract(t_ro, &x.fixed_rows::<6>(6).into_owned());
+        self.u += x.fixed_rows::<6>(12);
+        self.p -= hp.transpose() * w;
+        self.p = (self.p + self.p.transpose()) * 0.5;
+        Some(d2)
+    }
+
+    /// The covariance of `[δ; γ]` alone.
+    #[must_use]
+    pub fn joint(&self) -> M12 {
+        self.p.fixed_view::<12, 12>(0, 0).into_owned()
+    }
+}
 
 /// The one step `Δ` of the frame at `window`'s first pair that best explains its pairs, from the
 /// state `(t_ho, t_ro)` with covariance `p` (of `[δ; γ]`), pair noise `noise` and the drift's
@@ -275,13 +395,45 @@ pub fn fit_step(
     noise: &Matrix6<f64>,
     q: &Vector6<f64>,
 ) -> Option<StepFit> {
+    fit_step_of::<12, 18>(window, t_ho, t_ro, p, None, noise, q)
+}
+
+/// [`fit_step`] from a wandering state ([`WanderState`]): both filters carry the wander,
+/// `H = [A, −I, I]` and `[A, −I, I, A]`, from its `u` and covariance.
+#[must_use]
+pub fn fit_step_wandering(
+    window: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    w: &WanderState,
+    noise: &Matrix6<f64>,
+    q: &Vector6<f64>,
+) -> Option<StepFit> {
+    fit_step_of::<18, 24>(window, t_ho, t_ro, &w.p, Some(w), noise, q)
+}
+
+/// [`fit_step`] over a state of `N` numbers (`[δ; γ]`, or `[δ; γ; u]` with `wander`), the step
+/// filter's `M = N + 6`.
+fn fit_step_of<const N: usize, const M: usize>(
+    window: &[Pair],
+    t_ho: &Pose,
+    t_ro: &Pose,
+    p: &SMatrix<f64, N, N>,
+    wander: Option<&WanderState>,
+    noise: &Matrix6<f64>,
+    q: &Vector6<f64>,
+) -> Option<StepFit> {
     // A wide prior of the step: 1 m and 1 rad.
     const WIDE_STEP: f64 = 1.0;
     let first = window.first()?;
-    let (mut x0, mut p0) = (V12::zeros(), *p);
-    let (mut x1, mut p1) = (V18::zeros(), M18::zeros());
-    p1.fixed_view_mut::<12, 12>(0, 0).copy_from(p);
-    p1.fixed_view_mut::<6, 6>(12, 12).fill_diagonal(WIDE_STEP);
+    let (mut x0, mut p0) = (SVector::<f64, N>::zeros(), *p);
+    let (mut x1, mut p1) = (SVector::<f64, M>::zeros(), SMatrix::<f64, M, M>::zeros());
+    p1.fixed_view_mut::<N, N>(0, 0).copy_from(p);
+    p1.fixed_view_mut::<6, 6>(N, N).fill_diagonal(WIDE_STEP);
+    if let Some(w) = wander {
+        x0.fixed_rows_mut::<6>(12).copy_from(&w.u);
+        x1.fixed_rows_mut::<6>(12).copy_from(&w.u);
+    }
     let (mut n0, mut n1) = (0.0, 0.0);
     let mut last_t = first.t;
     for pair in window {
@@ -291,20 +443,37 @@ pub fn fit_step(
             p0[(k, k)] += q[k] * dt;
             p1[(k, k)] += q[k] * dt;
         }
+        if let Some(w) = wander {
+            let a = (-dt / w.wander.tau_s).exp();
+            let add = w.cov * (1.0 - a * a);
+            x0.fixed_rows_mut::<6>(12).scale_mut(a);
+            p0.fixed_rows_mut::<6>(12).scale_mut(a);
+            p0.fixed_columns_mut::<6>(12).scale_mut(a);
+            let mut b0 = p0.fixed_view_mut::<6, 6>(12, 12);
+            b0 += add;
+            x1.fixed_rows_mut::<6>(12).scale_mut(a);
+            p1.fixed_rows_mut::<6>(12).scale_mut(a);
+            p1.fixed_columns_mut::<6>(12).scale_mut(a);
+            let mut b1 = p1.fixed_view_mut::<6, 6>(12, 12);
+            b1 += add;
+        }
         let r = residual(t_ho, t_ro, &pair.p_h, &pair.p_r);
         let a = adjoint_inverse(&pair.p_h);
         // Without the step, and with it.
-        let mut h0 = M6x12::zeros();
+        let mut h0 = SMatrix::<f64, 6, N>::zeros();
         h0.fixed_view_mut::<6, 6>(0, 0).copy_from(&a);
         h0.fixed_view_mut::<6, 6>(0, 6).copy_from(&-Matrix6::<f64>::identity());
+        if wander.is_some() {
+            h0.fixed_view_mut::<6, 6>(0, 12).fill_diagonal(1.0);
+        }
         n0 += linear_update(&mut x0, &mut p0, &h0, &r, noise)?;
-        let mut h1 = SMatrix::<f64, 6, 18>::zeros();
-        h1.fixed_view_mut::<6, 12>(0, 0).copy_from(&h0);
-        h1.fixed_view_mut::<6, 6>(0, 12).copy_from(&a);
+        let mut h1 = SMatrix::<f64, 6, M>::zeros();
+        h1.fixed_view_mut::<6, N>(0, 0).copy_from(&h0);
+        h1.fixed_view_mut::<6, 6>(0, N).copy_from(&a);
         n1 += linear_update(&mut x1, &mut p1, &h1, &r, noise)?;
     }
     let fit = StepFit {
-        step: x1.fixed_rows::<6>(12).into_owned(),
+        step: x1.fixed_rows::<6>(N).into_owned(),
         step_chi2: (n0 - n1).max(0.0),
         misfit_chi2: n1,
     };
@@ -405,7 +574,7 @@ pub fn follow(
     marker: Option<&MarkerPrior>,
 ) -> Option<Followed> {
     let (residuals, noise) = linearised(pairs, t_ho, t_ro)?;
-    filter_pass::<12>(pairs, t_ho, t_ro, rate, None, marker, &residuals, noise)
+    filter_pass::<12>(pairs, t_ho, t_ro, rate, Extra::None, marker, &residuals, noise)
 }
 
 /// The pairs' residuals at the batch's answer and their noise ([`residual_noise`]): what every
@@ -421,32 +590,118 @@ fn linearised(
     Some((residuals, noise))
 }
 
-/// One pass of the filter at `rate`, over the state `[δ; γ]` (`N = 12`) or, with the frame's
-/// creep of prior `creep` (per axis per second), `[δ; γ; v]` (`N = 18`, see [`follow_fitted`]).
+/// What a pass models beside the frame's random walk: six more numbers of its state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Extra {
+    /// Nothing: the state is `[δ; γ]`.
+    None,
+    /// The frame's creep, of this prior per axis per second: `[δ; γ; v]`.
+    Creep(DriftRate),
+    /// The headset's wander ([`Wander`]): `[δ; γ; u]`.
+    Wander(Wander),
+}
+
+/// A wander of the headset's own pose on top of its white noise: a part `u` of each pair's
+/// residual that is correlated from pair to pair and comes back, a first-order Gauss–Markov
+/// (Ornstein–Uhlenbeck) process `uᵢ₊₁ = aᵢ·uᵢ + eᵢ`, `aᵢ = exp(−Δtᵢ/τ)`,
+/// `eᵢ ~ N(0, (1 − aᵢ²)·c·R)`: stationary covariance `c·R`, `R` the white noise's. A tracker
+/// whose error drifts off and is pulled back by its map looks so over seconds; a random walk of
+/// the frame would follow it, and end the walk wherever the wander happened to be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wander {
+    /// Time constant, s.
+    pub tau_s: f64,
+    /// Its covariance as a multiple of the white noise's.
+    pub scale: f64,
+}
+
+/// The wanders' time constants [`follow_fitted`] tries, s.
+pub const WANDER_TAUS_S: [f64; 3] = [0.25, 0.75, 2.0];
+
+/// How much more likely (nats) a wander must make the pairs than the random walk chosen without
+/// one: its time constant and size are fitted to the pairs, not integrated over a prior as the
+/// creep's velocity is, so it pays for them (about ½·ln n nats each, n the pairs). Over 100
+/// walks of holospray's simulator, the sweep's and the 80 of [`crate::walks`] (no wander) the
+/// wander gained at most 3.3; on those 80 with a wander of 1 mm and 1.5 mrad at 0.5 s, at least
+/// 6.3.
+pub const WANDER_MARGIN: f64 = 5.0;
+
+/// A wander whose estimated covariance is under this multiple of the white noise's is not
+/// tried ([`wander_scale`]).
+pub const MIN_WANDER_SCALE: f64 = 0.05;
+
+/// The covariance of a wander of time constant `tau_s` as a multiple of the white noise `noise`
+/// ([`residual_noise`]), from the residuals' variogram: with
+/// `Γ(L) = ½·Cov(rᵢ₊L − rᵢ) = R + c·R·(1 − e^{−L·Δt/τ})` (the drift's share, slow, left in), at
+/// the lag `L` nearest `2τ` and `Δt` the pairs' median spacing,
+/// `c = (tr(R⁻¹·Γ(L))/6 − 1) / (1 − e^{−L·Δt/τ})`. Differences more than 5 times the median's
+/// size are left out, as in [`residual_noise`]. `None` without enough pairs at that lag.
+#[must_use]
+pub fn wander_scale(
+    pairs: &[Pair],
+    residuals: &[Vector6<f64>],
+    noise: &Matrix6<f64>,
+    tau_s: f64,
+) -> Option<f64> {
+    let mut dts: Vec<f64> = pairs.windows(2).map(|w| w[1].t - w[0].t).collect();
+    if dts.len() < 10 {
+        return None;
+    }
+    dts.sort_by(f64::total_cmp);
+    let dt = dts[dts.len() / 2];
+    let lag = ((2.0 * tau_s / dt).round() as usize).max(1);
+    if residuals.len() < lag + 20 {
+        return None;
+    }
+    let d: Vec<Vector6<f64>> =
+        residuals.iter().zip(&residuals[lag..]).map(|(a, b)| b - a).collect();
+    let mut norms: Vec<f64> = d.iter().map(|v| v.norm()).collect();
+    norms.sort_by(f64::total_cmp);
+    let limit = 5.0 * norms[norms.len() / 2];
+    let (mut g, mut n) = (Matrix6::zeros(), 0.0);
+    for v in d.iter().filter(|v| v.norm() <= limit) {
+        g += v * v.transpose();
+        n += 1.0;
+    }
+    let ratio = noise.cholesky()?.solve(&(g / (2.0 * n))).trace() / 6.0;
+    let c = (ratio - 1.0) / (1.0 - (-(lag as f64) * dt / tau_s).exp());
+    c.is_finite().then_some(c)
+}
+
+/// One pass of the filter at `rate`, over the state `[δ; γ]` (`N = 12`) or, with an
+/// [`Extra`], `[δ; γ; v]` or `[δ; γ; u]` (`N = 18`, see [`follow_fitted`]).
 #[allow(clippy::too_many_arguments)]
 fn filter_pass<const N: usize>(
     pairs: &[Pair],
     t_ho: &Pose,
     t_ro: &Pose,
     rate: DriftRate,
-    creep: Option<DriftRate>,
+    extra: Extra,
     marker: Option<&MarkerPrior>,
     residuals: &[Vector6<f64>],
     noise: Matrix6<f64>,
 ) -> Option<Followed> {
-    let creep_prior = creep.filter(|_| N == 18);
-    let creep = creep_prior.is_some();
+    let extra = if N == 18 { extra } else { Extra::None };
+    let creep = matches!(extra, Extra::Creep(_));
+    let wander = match extra {
+        Extra::Wander(w) => Some(w),
+        _ => None,
+    };
     // A small floor keeps R invertible on noise-free data.
     let r = noise + Matrix6::identity() * 1e-14;
     let q = process_noise(rate);
-    // A wide prior on every increment; the creep's, its own.
+    // A wide prior on every increment; the creep's, its own; the wander's, its stationary one.
     let mut x = SVector::<f64, N>::zeros();
     let mut p = SMatrix::<f64, N, N>::identity() * WIDE;
-    if let Some(c) = creep_prior {
+    if let Extra::Creep(c) = extra {
         let (t, w) = (c.translation_m.powi(2), c.rotation_rad.powi(2));
         for (k, v) in [t, t, t, w, w, w].into_iter().enumerate() {
             p[(12 + k, 12 + k)] = v;
         }
+    }
+    let wander_cov = wander.map(|w| noise * w.scale);
+    if let Some(w) = wander_cov {
+        p.fixed_view_mut::<6, 6>(12, 12).copy_from(&w);
     }
     if let Some(m) = marker {
         x.fixed_rows_mut::<6>(6).copy_from(&local(t_ro, &m.t_ro));
@@ -457,8 +712,17 @@ fn filter_pass<const N: usize>(
     let mut log_likelihood = 0.0;
     let (mut in_a_row, mut jump_at) = (0usize, None);
     // The time update over `dt`: `δ += v·dt` (with the creep: `P ← F·P·Fᵀ`, `F` the identity
-    // with `dt·I` from `v` to `δ`), then the drift's `Q·dt`.
+    // with `dt·I` from `v` to `δ`), or `u ← a·u` (with the wander: `u`'s rows and columns of `P`
+    // times `a`, and `(1 − a²)·c·R` added to its block), then the drift's `Q·dt`.
     let advance = |x: &mut SVector<f64, N>, p: &mut SMatrix<f64, N, N>, dt: f64| {
+        if let (Some(w), Some(cov)) = (wander, wander_cov) {
+            let a = (-dt / w.tau_s).exp();
+            x.fixed_rows_mut::<6>(12).scale_mut(a);
+            p.fixed_rows_mut::<6>(12).scale_mut(a);
+            p.fixed_columns_mut::<6>(12).scale_mut(a);
+            let mut block = p.fixed_view_mut::<6, 6>(12, 12);
+            block += cov * (1.0 - a * a);
+        }
         if creep && dt > 0.0 {
             let v = x.fixed_rows::<6>(12).into_owned();
             x.fixed_rows_mut::<6>(0).axpy(dt, &v, 1.0);
@@ -471,14 +735,23 @@ fn filter_pass<const N: usize>(
             p[(k, k)] += q[k] * dt;
         }
     };
-    // H = [A, −I, 0] of a pair, A = Ad(P_h⁻¹): H·P, the innovation and S against (x, p).
+    // H = [A, −I, 0] of a pair, A = Ad(P_h⁻¹) (with the wander, [A, −I, I]): H·P, the
+    // innovation and S against (x, p).
+    let wandering = wander.is_some();
     let measure = |pair: &Pair, r0: &Vector6<f64>, x: &SVector<f64, N>, p: &SMatrix<f64, N, N>| {
         let a = adjoint_inverse(&pair.p_h);
-        let hp: SMatrix<f64, 6, N> = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
+        let mut hp: SMatrix<f64, 6, N> = a * p.fixed_rows::<6>(0) - p.fixed_rows::<6>(6);
         // Predicted residual r⁰ + H·x should be the noise.
-        let hx = a * x.fixed_rows::<6>(0) - x.fixed_rows::<6>(6);
+        let mut hx = a * x.fixed_rows::<6>(0) - x.fixed_rows::<6>(6);
+        if wandering {
+            hp += p.fixed_rows::<6>(12);
+            hx += x.fixed_rows::<6>(12);
+        }
         let innovation = -(r0 + hx);
-        let s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + r;
+        let mut s = hp.fixed_columns::<6>(0) * a.transpose() - hp.fixed_columns::<6>(6) + r;
+        if wandering {
+            s += hp.fixed_columns::<6>(12);
+        }
         let chol = s.cholesky()?;
         let d2 = innovation.dot(&chol.solve(&innovation));
         Some((hp, innovation, chol, d2))
@@ -603,6 +876,13 @@ fn filter_pass<const N: usize>(
         gated,
         rate,
         creep: creep.then(|| x.fixed_rows::<6>(12).into_owned()),
+        wander,
+        wander_state: wander.zip(wander_cov).map(|(wander, cov)| WanderState {
+            wander,
+            cov,
+            u: x.fixed_rows::<6>(12).into_owned(),
+            p: p.fixed_view::<18, 18>(0, 0).into_owned(),
+        }),
         tracking_rate: rate,
         log_likelihood,
         jump_at,
@@ -713,6 +993,75 @@ mod tests {
             truth.push(t_ho);
         }
         (pairs, truth, t_ro)
+    }
+
+    /// [`drifting_walk`] of a still frame whose headset pose wanders as well: per axis a
+    /// first-order Gauss–Markov process of `mm` and `mrad` with time constant `tau_s`, added as
+    /// the white noise is.
+    fn wandering_walk(n: usize, mm: f64, mrad: f64, tau_s: f64, seed: u64) -> (Vec<Pair>, Pose) {
+        let still = DriftRate { translation_m: 0.0, rotation_rad: 0.0 };
+        let (mut pairs, truth, _) = drifting_walk(n, still, seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3a4d_e500);
+        let mut g =
+            move || Vector3::new(0.0, 0.0, 0.0).map(|_: f64| StandardNormal.sample(&mut rng));
+        let a = (-1.0 / (60.0 * tau_s)).exp();
+        let b = (1.0 - a * a).sqrt();
+        let (mut u, mut w) = (g(), g());
+        for p in &mut pairs {
+            p.p_h = Pose::from_parts(
+                Translation3::from(p.p_h.translation.vector + u * mm * 1e-3),
+                UnitQuaternion::from_scaled_axis(w * mrad * 1e-3) * p.p_h.rotation,
+            );
+            u = u * a + g() * b;
+            w = w * a + g() * b;
+        }
+        (pairs, truth[0])
+    }
+
+    /// A still frame seen by a headset whose pose wanders (1 mm and 1.5 mrad per axis, time
+    /// constant 0.5 s) on top of its white noise, 10 s walks: the fitted model takes it for a
+    /// wander, not for the frame's drift, and registers the frame closer than the model without
+    /// the wander, which ends the walk where the wander happened to be (1.46 against 3.46 mm,
+    /// median); the frame lies inside its 95 % ellipsoid on 33 of 40 walks (18 without).
+    #[test]
+    fn a_wandering_headset_is_not_taken_for_drift() {
+        let prior = DriftRate { translation_m: 0.0005, rotation_rad: 0.0002 };
+        let trials = 40;
+        let (mut found, mut inside, mut inside_without) = (0, 0, 0);
+        let (mut with, mut without) = (Vec::new(), Vec::new());
+        let at = nalgebra::Point3::new(0.0, 1.2, 0.0);
+        for seed in 0..trials {
+            let (pairs, truth) = wandering_walk(600, 1.0, 1.5, 0.5, 300 + seed);
+            let s = crate::solve::solve(&pairs, &Default::default()).expect("solves");
+            let f = fit_models(&pairs, &s.t_ho, &s.t_ro, prior, None, true).expect("follows");
+            let g = fit_models(&pairs, &s.t_ho, &s.t_ro, prior, None, false).expect("follows");
+            found += usize::from(f.wander.is_some());
+            let ev = local(&f.t_ho, &truth);
+            inside += usize::from(ev.dot(&(f.covariance.try_inverse().unwrap() * ev)) < 12.59);
+            let eg = local(&g.t_ho, &truth);
+            inside_without +=
+                usize::from(eg.dot(&(g.covariance.try_inverse().unwrap() * eg)) < 12.59);
+            with.push((truth * at - f.t_ho * at).norm() * 1e3);
+            without.push((truth * at - g.t_ho * at).norm() * 1e3);
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (a, b) = (median(&mut with), median(&mut without));
+        eprintln!(
+            "wander found on {found} of {trials}; inside the 95 % ellipsoid {inside} \
+             ({inside_without} without); error at the end {a:.2} mm with the wander, {b:.2} \
+             without (median)"
+        );
+        assert!(found >= 36, "wander found on {found} of {trials}");
+        // Not 95 %: the time constants tried are not the wander's, and the wander is of the
+        // headset's pose, not of the residual's; but far more often than without.
+        assert!(
+            inside >= 30 && inside >= inside_without + 10,
+            "inside the 95 % ellipsoid on {inside} of {trials} ({inside_without} without)"
+        );
+        assert!(a < 0.7 * b, "{a:.2} mm with the wander, {b:.2} without");
     }
 
     #[test]

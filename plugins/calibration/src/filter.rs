@@ -49,7 +49,7 @@
 //! minutes of translation-only jumps (`--track 300`, seeds 3 and 5) it caught none of 36 of
 //! 2 cm, 2 of 36 of 3 cm and all 36 of 4 cm, where the Kalman filter's test caught every one.
 
-use crate::drift::{M12, frame_widened, update_joint};
+use crate::drift::{M12, WanderState, frame_widened, update_joint};
 pub use crate::jump::{JumpDetection, deviation};
 use crate::pairing::Pair;
 use crate::se3::{Pose, interpolate, is_finite};
@@ -107,12 +107,33 @@ struct Detector {
     step: crate::jump::StepTest,
 }
 
-/// A [`Gain::Kalman`] filter's state: the frame, the offset, their covariance.
+/// A [`Gain::Kalman`] filter's state: the frame, the offset, their covariance, the wander.
 #[derive(Debug, Clone, PartialEq)]
 struct State {
     t_ho: Pose,
     t_ro: Pose,
     p: M12,
+    wander: Option<WanderState>,
+}
+
+/// One pair into a [`Gain::Kalman`] filter's state: with the wander
+/// ([`WanderState::update`], `p` kept as its `[δ; γ]` block), else [`update_joint`].
+fn fold_kalman(
+    t_ho: &mut Pose,
+    t_ro: &mut Pose,
+    p: &mut M12,
+    wander: &mut Option<WanderState>,
+    pair: &Pair,
+    noise: &nalgebra::Matrix6<f64>,
+) -> Option<f64> {
+    match wander {
+        Some(w) => {
+            let d2 = w.update(t_ho, t_ro, pair, noise);
+            *p = w.joint();
+            d2
+        }
+        None => update_joint(t_ho, t_ro, p, pair, noise),
+    }
 }
 
 /// The mean of `run`'s one-pair estimates when they agree with each other (each within half of
@@ -150,6 +171,10 @@ pub struct DriftFilter {
     /// ([`crate::drift::Followed::creep`], a right-multiplied increment per second), carried
     /// forward between pairs: `T_ho ← T_ho·Exp(v·Δt)` before each update.
     pub creep: Option<nalgebra::Vector6<f64>>,
+    /// With [`Gain::Kalman`]: the headset's wander the batch found
+    /// ([`crate::drift::Followed::wander_state`]), in the state: `[δ; γ; u]`, so that a wander
+    /// of the headset's own pose is not followed as the frame's drift nor taken for a step.
+    pub wander: Option<WanderState>,
 }
 
 impl DriftFilter {
@@ -161,6 +186,7 @@ impl DriftFilter {
             t_ho,
             last_t: None,
             creep: None,
+            wander: None,
             samples: 0,
             refused: 0,
             detector: None,
@@ -187,7 +213,8 @@ impl DriftFilter {
                 Gain::Kalman { rate: f.tracking_rate, noise: f.noise },
             )
             .with_covariance(f.joint_covariance)
-            .with_creep(f.creep),
+            .with_creep(f.creep)
+            .with_wander(f.wander_state),
             _ => DriftFilter::new(s.t_ro, Some(s.t_ho), Gain::from_config(c)),
         };
         let mut f = f.with_jump_detection(JumpDetection::default());
@@ -268,6 +295,18 @@ impl DriftFilter {
         self
     }
 
+    /// The same with the headset's wander in the state (a [`Gain::Kalman`] filter's; see
+    /// [`DriftFilter::wander`]), from its state at the batch's end, whose covariance then is the
+    /// filter's.
+    #[must_use]
+    pub fn with_wander(mut self, wander: Option<WanderState>) -> Self {
+        if let (Some(p), Some(w)) = (self.covariance.as_mut(), wander) {
+            *p = w.joint();
+            self.wander = Some(w);
+        }
+        self
+    }
+
     /// The same with `t_ro` held as it is (a [`Gain::Kalman`] filter's `γ` rows and columns
     /// zeroed): the filter of the frame alone, as for a `T_ro` known exactly.
     #[must_use]
@@ -275,6 +314,10 @@ impl DriftFilter {
         if let Some(p) = self.covariance.as_mut() {
             p.fixed_view_mut::<6, 12>(6, 0).fill(0.0);
             p.fixed_view_mut::<12, 6>(0, 6).fill(0.0);
+        }
+        if let Some(w) = self.wander.as_mut() {
+            w.p.fixed_view_mut::<6, 18>(6, 0).fill(0.0);
+            w.p.fixed_view_mut::<18, 6>(0, 6).fill(0.0);
         }
         self
     }
@@ -304,6 +347,11 @@ impl DriftFilter {
         }
         if let (Gain::Kalman { rate, .. }, Some(p)) = (self.gain, self.covariance.as_mut()) {
             let q = crate::drift::process_noise(rate);
+            if let Some(w) = self.wander.as_mut() {
+                w.advance(&q, gap_s);
+                *p = w.joint();
+                return;
+            }
             for k in 0..6 {
                 p[(k, k)] += q[k] * gap_s.max(0.0);
             }
@@ -334,8 +382,8 @@ impl DriftFilter {
         else {
             return self.t_ho;
         };
-        let state = State { t_ho: *t, t_ro: self.t_ro, p: *p };
-        let d2 = update_joint(t, &mut self.t_ro, p, pair, noise);
+        let state = State { t_ho: *t, t_ro: self.t_ro, p: *p, wander: self.wander };
+        let d2 = fold_kalman(t, &mut self.t_ro, p, &mut self.wander, pair, noise);
         // A pair beyond the gate: its χ² is over the gate's.
         d.window.push_back((*pair, state, d2.unwrap_or(f64::INFINITY)));
         if d.window.len() > d.step.samples() {
@@ -351,9 +399,11 @@ impl DriftFilter {
         let q = crate::drift::process_noise(rate);
         let before = d.window[0].1.clone();
         let pairs: Vec<Pair> = d.window.iter().map(|w| w.0).collect();
-        let Some((stepped, jumped)) =
-            d.step.run(&pairs, &before.t_ho, &before.t_ro, &before.p, noise, &q)
-        else {
+        let run = match &before.wander {
+            Some(w) => d.step.run_wandering(&pairs, &before.t_ho, &before.t_ro, w, noise, &q),
+            None => d.step.run(&pairs, &before.t_ho, &before.t_ro, &before.p, noise, &q),
+        };
+        let Some((stepped, jumped)) = run else {
             return self.t_ho;
         };
         if !(jumped || lost) {
@@ -364,9 +414,10 @@ impl DriftFilter {
         self.jumps.push(pair.t);
         self.t_ro = before.t_ro;
         let mut p = frame_widened(&before.p);
+        self.wander = before.wander.map(|w| WanderState { p: frame_widened(&w.p), ..w });
         let mut f = stepped;
         for q in &pairs {
-            update_joint(&mut f, &mut self.t_ro, &mut p, q, noise);
+            fold_kalman(&mut f, &mut self.t_ro, &mut p, &mut self.wander, q, noise);
         }
         self.t_ho = Some(f);
         self.covariance = Some(p);
@@ -389,8 +440,13 @@ impl DriftFilter {
         self.last_t = Some(pair.t);
         if let (Gain::Kalman { rate, .. }, Some(p)) = (self.gain, self.covariance.as_mut()) {
             let q = crate::drift::process_noise(rate);
-            for k in 0..6 {
-                p[(k, k)] += q[k] * dt;
+            if let Some(w) = self.wander.as_mut() {
+                w.advance(&q, dt);
+                *p = w.joint();
+            } else {
+                for k in 0..6 {
+                    p[(k, k)] += q[k] * dt;
+                }
             }
             if let (Some(v), Some(t)) = (self.creep, self.t_ho.as_mut()) {
                 *t = crate::se3::retract(t, &(v * dt));
@@ -441,7 +497,7 @@ impl DriftFilter {
         if let (Gain::Kalman { noise, .. }, Some(p), Some(t)) =
             (self.gain, self.covariance.as_mut(), self.t_ho.as_mut())
         {
-            update_joint(t, &mut self.t_ro, p, pair, &noise);
+            fold_kalman(t, &mut self.t_ro, p, &mut self.wander, pair, &noise);
             return self.t_ho;
         }
         let next = match self.t_ho {

@@ -103,6 +103,31 @@ impl StepTest {
         q: &nalgebra::Vector6<f64>,
     ) -> Option<(Pose, bool)> {
         let fit = crate::drift::fit_step(window, t_ho, t_ro, p, noise, q)?;
+        self.judge(window, t_ho, &fit)
+    }
+
+    /// [`StepTest::run`] from a wandering state ([`crate::drift::fit_step_wandering`]).
+    #[must_use]
+    pub fn run_wandering(
+        &self,
+        window: &[crate::pairing::Pair],
+        t_ho: &Pose,
+        t_ro: &Pose,
+        wander: &crate::drift::WanderState,
+        noise: &nalgebra::Matrix6<f64>,
+        q: &nalgebra::Vector6<f64>,
+    ) -> Option<(Pose, bool)> {
+        let fit = crate::drift::fit_step_wandering(window, t_ho, t_ro, wander, noise, q)?;
+        self.judge(window, t_ho, &fit)
+    }
+
+    /// The frame after `fit`'s step from `t_ho`, and whether the step is a jump.
+    fn judge(
+        &self,
+        window: &[crate::pairing::Pair],
+        t_ho: &Pose,
+        fit: &crate::drift::StepFit,
+    ) -> Option<(Pose, bool)> {
         let stepped = crate::se3::retract(t_ho, &fit.step);
         let at = nalgebra::Point3::from(window.last()?.p_r.translation.vector);
         let jumped = fit.step_chi2 > self.step_chi2

@@ -11,7 +11,9 @@
 //! `P_h = T_ho(τ)⁻¹ · O` at its rate, stamped `τ` (2 mm and 3 mrad). `T_ho` and `T_ro` are drawn
 //! per walk: the marker 5–12 cm from the optical centre and turned 15–45° about a random axis.
 //! The headset's frame stays where it started unless [`WalkSpec::frame`] asks for this
-//! generator's own creep and relocalisations ([`FrameEvents`]).
+//! generator's own creep and relocalisations ([`FrameEvents`]), and the streams are clean unless
+//! [`WalkSpec::lab`] asks for what a lab's recordings have ([`LabStreams`]: a headset pose that
+//! wanders, occlusions, late mocap stamps, lost headset reports).
 
 use crate::pairing::Stamped;
 use crate::se3::Pose;
@@ -64,6 +66,44 @@ pub struct WalkSpec {
     pub duration_s: f64,
     /// What the headset's world frame does (nothing: it stays where it started).
     pub frame: FrameEvents,
+    /// What a lab's recordings have that clean streams do not (nothing: clean streams).
+    pub lab: LabStreams,
+}
+
+/// What a lab's recordings have that clean, evenly sampled streams with white noise do not:
+/// a headset tracking error that wanders slowly rather than jumping from report to report,
+/// the marker lost to the cameras for a moment, mocap samples stamped when they arrived over
+/// the network rather than when the cameras took them, and headset reports lost on the way.
+/// Drawn from a generator of their own, so a walk with none is the same walk as without this.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LabStreams {
+    /// The headset's pose wanders on top of its white noise: per axis an Ornstein–Uhlenbeck
+    /// process of this standard deviation, mm and mrad, ...
+    pub wander_mm: f64,
+    pub wander_mrad: f64,
+    /// ... and this time constant, s.
+    pub wander_tau_s: f64,
+    /// The marker occluded for 0.1–0.6 s (uniform) at this many random moments a minute: its
+    /// mocap samples are missing.
+    pub occlusions_per_minute: f64,
+    /// Each mocap sample stamped this much late, uniform in 0…`mocap_stamp_late_s` seconds.
+    pub mocap_stamp_late_s: f64,
+    /// The fraction of headset reports lost, at random.
+    pub headset_lost: f64,
+}
+
+impl LabStreams {
+    /// The lab streams of the tests and of `calibrate --walks N --lab`: a 1 mm / 1.5 mrad
+    /// wander of 0.5 s, 6 occlusions a minute, mocap stamps up to 3 ms late, 3 % of the headset
+    /// reports lost. (Chosen here, not measured on a headset or a lab's mocap.)
+    pub const TYPICAL: LabStreams = LabStreams {
+        wander_mm: 1.0,
+        wander_mrad: 1.5,
+        wander_tau_s: 0.5,
+        occlusions_per_minute: 6.0,
+        mocap_stamp_late_s: 0.003,
+        headset_lost: 0.03,
+    };
 }
 
 /// What the headset's world frame does during a walk: this generator's own model, apart from
@@ -115,6 +155,7 @@ pub fn suite(n: u64) -> Vec<(u64, WalkSpec)> {
                     offset_s,
                     duration_s: 10.0,
                     frame: FrameEvents::default(),
+                    lab: LabStreams::default(),
                 };
                 (k, spec)
             })
@@ -298,7 +339,59 @@ pub fn generate(spec: &WalkSpec) -> Walk {
         mocap.push(Stamped { t: tau + spec.offset_s, pose: noisy(&mut rng, p, 0.5, 1.0) });
         j += 1;
     }
-    Walk { headset, mocap, t_ho, t_ro, frames, relocalisations }
+    let mut walk = Walk { headset, mocap, t_ho, t_ro, frames, relocalisations };
+    lab_streams(spec, &mut walk);
+    walk
+}
+
+/// `spec.lab`'s imperfections on `walk`'s clean streams.
+fn lab_streams(spec: &WalkSpec, walk: &mut Walk) {
+    let lab = &spec.lab;
+    if *lab == LabStreams::default() {
+        return;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x1ab5_7ea3_0c0d_e5a1);
+    let normal = Normal::new(0.0, 1.0).expect("a unit deviation");
+    // The wander: x_{k+1} = a·x_k + √(1 − a²)·σ·n_k with a = exp(−Δt/τ), stationary from the
+    // first report.
+    if lab.wander_tau_s > 0.0 && (lab.wander_mm > 0.0 || lab.wander_mrad > 0.0) {
+        let a = (-1.0 / (spec.headset_hz * lab.wander_tau_s)).exp();
+        let b = (1.0 - a * a).sqrt();
+        let draw = |rng: &mut ChaCha8Rng| {
+            Vector3::new(normal.sample(rng), normal.sample(rng), normal.sample(rng))
+        };
+        let (mut p, mut r) = (draw(&mut rng), draw(&mut rng));
+        for h in &mut walk.headset {
+            let pose = &mut h.pose;
+            pose.translation.vector += p * (lab.wander_mm * 1e-3);
+            pose.rotation *= UnitQuaternion::from_scaled_axis(r * (lab.wander_mrad * 1e-3));
+            p = p * a + draw(&mut rng) * b;
+            r = r * a + draw(&mut rng) * b;
+        }
+    }
+    // Occlusions, on the mocap's own clock.
+    let n = (lab.occlusions_per_minute * spec.duration_s / 60.0).round() as usize;
+    let gaps: Vec<(f64, f64)> = (0..n)
+        .map(|_| {
+            let start = rng.random_range(0.0..spec.duration_s) + spec.offset_s;
+            (start, start + rng.random_range(0.1..0.6))
+        })
+        .collect();
+    walk.mocap.retain(|m| !gaps.iter().any(|&(a, b)| m.t >= a && m.t < b));
+    if lab.mocap_stamp_late_s > 0.0 {
+        for m in &mut walk.mocap {
+            m.t += rng.random_range(0.0..lab.mocap_stamp_late_s);
+        }
+        walk.mocap.sort_by(|a, b| a.t.total_cmp(&b.t));
+    }
+    if lab.headset_lost > 0.0 {
+        let keep: Vec<bool> =
+            walk.headset.iter().map(|_| !rng.random_bool(lab.headset_lost.min(1.0))).collect();
+        let mut k = keep.iter();
+        walk.headset.retain(|_| *k.next().expect("one flag a report"));
+        let mut k = keep.iter();
+        walk.frames.retain(|_| *k.next().expect("one flag a report"));
+    }
 }
 
 /// The headset's frame at each of `n` reports under `spec.frame`, from `t_ho`, for a wearer at
@@ -435,6 +528,57 @@ mod tests {
         }
     }
 
+    /// The 80 walks of [`suite`] as a lab records them ([`LabStreams::TYPICAL`]: the headset's
+    /// pose wandering, the marker occluded, mocap stamps late, headset reports lost): the offset
+    /// the late stamps make (the true one plus their mean lateness) is found within 2 ms on
+    /// every walk, the drift model takes the wander for what it is, and the 95 % bound holds the
+    /// true error on 90–99 % of the walks.
+    #[test]
+    fn the_offset_is_found_on_lab_streams() {
+        let mut o = options();
+        o.volume = WALKS;
+        let (mut errors, mut wanders, mut worst) = (Vec::new(), 0, 0.0f64);
+        let (mut under_mm, mut under_mrad) = (0, 0);
+        for (_, mut spec) in suite(20) {
+            spec.lab = LabStreams::TYPICAL;
+            let w = generate(&spec);
+            let r = calibrate(&w.headset, &w.mocap, &o).unwrap_or_else(|e| panic!("{spec:?}: {e}"));
+            assert!(r.clock_note.is_none(), "{spec:?}: {:?}", r.clock_note);
+            let offset = spec.offset_s + spec.lab.mocap_stamp_late_s / 2.0;
+            let err = (r.clock_offset_s - offset).abs();
+            assert!(
+                err < 0.002,
+                "{spec:?}: offset {:+.2} ms off",
+                (r.clock_offset_s - offset) * 1e3
+            );
+            worst = worst.max(err);
+            wanders += usize::from(r.followed.as_ref().is_some_and(|f| f.wander.is_some()));
+            let (mm, mrad) = hologram_error(&r.solution.t_ho, &w.t_ho);
+            let p = r.prediction.unwrap_or_else(|| panic!("{spec:?}: no prediction"));
+            under_mm += usize::from(mm <= p.bound_mm);
+            under_mrad += usize::from(mrad <= p.bound_mrad);
+            errors.push(mm);
+        }
+        errors.sort_by(f64::total_cmp);
+        let n = errors.len();
+        println!(
+            "80 lab walks: worst offset error {:.2} ms; the wander modelled on {wanders}; hologram \
+             median {:.2} mm, worst {:.2} mm; under the 95 % bound {under_mm} (mm) and \
+             {under_mrad} (mrad)",
+            worst * 1e3,
+            errors[n / 2],
+            errors[n - 1]
+        );
+        assert!(wanders * 10 >= n * 9, "the wander modelled on {wanders} of {n}");
+        assert!(errors[n / 2] < 2.5, "hologram median {:.2} mm", errors[n / 2]);
+        for (what, under) in [("mm", under_mm), ("mrad", under_mrad)] {
+            assert!(
+                under * 100 >= 90 * n && under * 100 <= 99 * n,
+                "the {what} bound holds on {under} of {n} walks, not 90-99 %"
+            );
+        }
+    }
+
     /// A walk whose motion is too slow to fix the clock offset is solved with the clocks in
     /// sync, and says so.
     #[test]
@@ -446,6 +590,7 @@ mod tests {
             offset_s: 0.0,
             duration_s: 60.0,
             frame: FrameEvents::default(),
+            lab: LabStreams::default(),
         };
         let w = generate(&spec);
         let r = calibrate(&w.headset, &w.mocap, &options()).unwrap();
@@ -469,6 +614,7 @@ mod tests {
             offset_s: 0.0,
             duration_s: 10.0,
             frame: FrameEvents::default(),
+            lab: LabStreams::default(),
         };
         let (a, b) = (generate(&spec(5)), generate(&spec(6)));
         let e = calibrate(&a.headset, &b.mocap, &options()).expect_err("refused");
@@ -487,6 +633,7 @@ mod tests {
                 offset_s: 0.037,
                 duration_s: 70.0,
                 frame,
+                lab: LabStreams::default(),
             })
         })
     }
@@ -603,6 +750,62 @@ mod tests {
         }
     }
 
+    /// Tracking on streams as a lab records them ([`LabStreams::TYPICAL`]: the headset's pose
+    /// wandering, the marker occluded, mocap stamps late, reports lost) after a 10 s walk,
+    /// every motion at 30 and 60 Hz: the batch finds the wander and the tracking filter carries
+    /// it in its state. With no relocalisation nothing is detected; through 8 relocalisations a
+    /// walk each, every one is detected within 0.6 s, all but 1 in 20 within 0.5 s (an
+    /// occlusion of up to 0.6 s may hide one: 2 of 96 came 0.53 and 0.55 s after, both in one),
+    /// and none that did not happen.
+    #[test]
+    fn tracking_on_lab_streams() {
+        let cfg = holospray::config::CalibrationConfig::default();
+        for relocalisations in [0, 8] {
+            let frame = FrameEvents { relocalisations, quiet_s: 12.0, ..Default::default() };
+            let (mut medians, mut late, mut total, mut wanders) = (Vec::new(), 0, 0, 0);
+            for mut spec in tracking_walks(177, frame) {
+                spec.lab = LabStreams::TYPICAL;
+                let w = generate(&spec);
+                let r = first_10_s(&w, &spec);
+                wanders += usize::from(r.followed.as_ref().is_some_and(|f| f.wander.is_some()));
+                let mut f = crate::filter::DriftFilter::after(&r, &cfg);
+                let e = tracked(&mut f, &w, &r);
+                let within = |d: f64, j: &Relocalisation| d >= j.t && d <= j.t + 0.6;
+                for j in &w.relocalisations {
+                    let first = f.jumps.iter().find(|&&d| within(d, j));
+                    let Some(&d) = first else {
+                        panic!("{spec:?}: {j:?} not detected (detections at {:?})", f.jumps)
+                    };
+                    total += 1;
+                    late += usize::from(d > j.t + 0.5);
+                }
+                let false_detections: Vec<&f64> = f
+                    .jumps
+                    .iter()
+                    .filter(|&&d| !w.relocalisations.iter().any(|j| within(d, j)))
+                    .collect();
+                assert!(
+                    false_detections.is_empty(),
+                    "{spec:?}: false detections at {false_detections:?}"
+                );
+                let errors: Vec<f64> = e.iter().map(|x| x.1).collect();
+                medians.push(holospray::domain::stats::median(&errors));
+            }
+            medians.sort_by(f64::total_cmp);
+            eprintln!(
+                "lab streams, {relocalisations} relocalisations a walk: the wander modelled on \
+                 {wanders} of 12; {total} detected, {late} of them after 0.5 s; tracking \
+                 medians {:.2}-{:.2} mm",
+                medians[0],
+                medians[medians.len() - 1]
+            );
+            assert!(wanders >= 11, "the wander modelled on {wanders} of 12 walks");
+            assert!(late * 20 <= total, "{late} of {total} detected after 0.5 s");
+            let most = if relocalisations == 0 { 1.5 } else { 2.0 };
+            assert!(medians[medians.len() - 1] < most, "{medians:.2?}");
+        }
+    }
+
     /// [`tracking_through_relocalisations_of_another_generator`]'s one walk: the batch on its
     /// first 10 s, then the filter. Asserts the detections; returns the hologram's median error
     /// while tracking (mm), the seconds after each relocalisation until it was within 2 mm, and
@@ -652,6 +855,7 @@ mod tests {
                 offset_s: 0.037,
                 duration_s: 20.0,
                 frame,
+                lab: LabStreams::default(),
             };
             let w = generate(&spec);
             let j = w.relocalisations[0];
@@ -705,6 +909,7 @@ mod tests {
                             offset_s: 0.037,
                             duration_s: 10.0,
                             frame,
+                            lab: LabStreams::default(),
                         };
                         let w = generate(&spec);
                         let r = calibrate(&w.headset, &w.mocap, &o)
