@@ -34,15 +34,19 @@ pub struct CalibrateArgs {
     #[arg(long, value_name = "S", requires = "simulate")]
     pub track: Option<f64>,
     /// The seed's fig. 3: registration error against the number of pairs (50 to 2000, 10
-    /// simulated walks each), written as DIR/sweep.csv and DIR/sweep.png, with each walk's
-    /// outcomes in DIR/sweep.json. Ctrl-C starts no new walk, keeps the finished ones and
-    /// exits with code 130; --resume DIR then runs the rest.
+    /// simulated walks each unless --repetitions), written as DIR/sweep.csv and DIR/sweep.png,
+    /// with each walk's outcomes in DIR/sweep.json. Ctrl-C starts no new walk, keeps the
+    /// finished ones and exits with code 130; --resume DIR then runs the rest.
     #[arg(long)]
     pub sweep: bool,
     /// Go on with the interrupted sweep in DIR (its seed and configuration from
     /// DIR/sweep.json): the folder then equals an uninterrupted sweep's.
     #[arg(long, value_name = "DIR", requires = "sweep", conflicts_with_all = ["out", "overwrite", "seed", "config"])]
     pub resume: Option<PathBuf>,
+    /// With --sweep: simulated walks per pair count (the means' standard error falls as one
+    /// over its square root).
+    #[arg(long, value_name = "N", default_value_t = 10, requires = "sweep", conflicts_with = "resume", value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub repetitions: u64,
     /// Calibrate N walks of the second, independent walk generator for each of four clock
     /// offsets (in sync, +10, +37, −60 ms), written to DIR/walks.json with each walk's streams
     /// and its pairs at the true offset (for another tool, such as OpenCV's hand-eye
@@ -92,6 +96,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
         track,
         sweep,
         resume,
+        repetitions,
         walks,
         lab,
         coverage,
@@ -195,7 +200,7 @@ pub fn run(args: CalibrateArgs) -> CommandResult {
                 &cfg,
                 seed,
                 &[50, 100, 200, 300, 400, 500, 750, 1000, 1500, 2000],
-                10,
+                repetitions as usize,
             ),
         };
         let reps = state.walks.len();
