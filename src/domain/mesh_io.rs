@@ -267,6 +267,32 @@ fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
             }
         }
     }
+    for (k, a) in root.accessors.iter().enumerate() {
+        // Its last element inside its buffer view, checked here: the reader's own arithmetic
+        // overflows on a count no file can hold.
+        let (Valid(GenericComponentType(c)), Valid(ty), Some(view)) = (
+            a.component_type,
+            a.type_,
+            a.buffer_view.and_then(|v| root.buffer_views.get(v.value())),
+        ) else {
+            continue;
+        };
+        let element = (c.size() * ty.multiplicity()) as u64;
+        let stride = view.byte_stride.map_or(element, |s| s.0 as u64);
+        let end = a
+            .count
+            .0
+            .saturating_sub(1)
+            .checked_mul(stride)
+            .and_then(|n| n.checked_add(element))
+            .and_then(|n| n.checked_add(a.byte_offset.map_or(0, |o| o.0)));
+        if end.is_none_or(|end| end > view.byte_length.0) {
+            return Err(MeshError::Read(format!(
+                "glTF accessor {k} ({} elements) does not fit in its buffer view of {} bytes",
+                a.count.0, view.byte_length.0
+            )));
+        }
+    }
     Ok(())
 }
 
@@ -656,6 +682,14 @@ mod tests {
             triangle_gltf(|j| j["meshes"][0]["primitives"][0]["indices"] = 1.into()).unwrap_err(),
         );
         assert!(e.contains("indices are"), "{e}");
+        // A count whose bytes overflow the reader's arithmetic, and one past its view's end.
+        let e = said(
+            triangle_gltf(|j| j["accessors"][0]["count"] = 2_222_222_222_222_222_224u64.into())
+                .unwrap_err(),
+        );
+        assert!(e.contains("accessor 0") && e.contains("does not fit"), "{e}");
+        let e = said(triangle_gltf(|j| j["accessors"][0]["count"] = 4.into()).unwrap_err());
+        assert!(e.contains("does not fit"), "{e}");
         // No elements (the crate's reader computes `count - 1`), or a stride under an element.
         let e = said(triangle_gltf(|j| j["accessors"][1]["count"] = 0.into()).unwrap_err());
         assert!(e.contains("TexCoords(0)"), "{e}");
