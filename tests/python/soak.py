@@ -16,13 +16,18 @@ sixth of it (5 minutes of 30; 20 s of 2):
 - resident memory (VmRSS, sampled each second; MB of 10^6 bytes) in the last window at most
   5 MB above the window after the warm-up;
 - at most 0.1 % of the frames took longer than three steps (holospray's frame_times.json);
-- the headset latency's p99 in the last window within 20 % of the first window's (latency: a
-  `poses` message's arrival at a client less the pose's time, through the client's clock
-  offset from the fastest of its last 16 probes);
+- the headset latency's p99 in the last window within 20 % of the median of the p99s of the
+  windows between the warm-up and the last (latency: a `poses` message's arrival at a client
+  less the pose's time, through the client's clock offset from the fastest of its last 16
+  probes; the 5 s after each VRPN restart, while the robot's pose is stale, are left out of
+  every window). One window is no baseline on a shared machine: in 2-minute runs the windows'
+  p99s after the warm-up spread over 12-15 ms, and two runs had a first window of 9.8 and
+  10.2 ms against 13.3 and 13.2 ms at the end. A backlog that grows raises every later window, so the
+  last one still stands out against the middle ones;
 - the thread count in the last window the same as after the warm-up (nothing stuck);
 - every drop and restart was met by a new connection.
-Writes DIR/soak.json (the figures) and DIR/samples.csv (time, RSS, threads). Exit 1 on a
-failed check.
+Writes DIR/soak.json (the figures, with the latency's p99 in every window), DIR/samples.csv
+(time, RSS, threads) and DIR/latency.csv (arrival, latency). Exit 1 on a failed check.
 """
 import argparse
 import json
@@ -193,7 +198,7 @@ def main():
     for c in clients:
         c.start()
 
-    samples, drops, restarts = [], 0, 0
+    samples, drops, restarts, restarted_at = [], 0, 0, []
     started = time.monotonic()
     next_drop, next_restart = DROP_EVERY_S, restart_every
     while holo.poll() is None:
@@ -208,6 +213,7 @@ def main():
             drops += 1
             next_drop += DROP_EVERY_S
         if now >= next_restart and now < total - 10:
+            restarted_at.append(time.monotonic() - t0)
             lab.restart_vrpn()
             restarts += 1
             next_restart += restart_every
@@ -248,7 +254,19 @@ def main():
     lat = sorted((x for c in clients for x in c.latency), key=lambda r: r[0])
     lat_end = lat[-1][0] if lat else 0.0
     first = [r[1] for r in lat if lat[0][0] <= r[0] < lat[0][0] + window] if lat else []
-    final = [r[1] for r in lat if r[0] >= lat_end - window]
+    # The robot's pose is stale while the VRPN server is away: not the link's latency.
+    quiet = [r for r in lat if not any(s <= r[0] < s + 5.0 for s in restarted_at)]
+    final = [r[1] for r in quiet if r[0] >= lat_end - window]
+    by_window = [p99([r[1] for r in within(k * window, (k + 1) * window, quiet)])
+                 for k in range(int(lat_end // window))]
+    middle = [p99(w) for k in range(math.ceil(lat_end / window))
+              if k * window >= warm and (k + 1) * window <= lat_end - window
+              and (w := [r[1] for r in within(k * window, (k + 1) * window, quiet)])]
+    baseline = statistics.median(middle) if middle else None
+    with open(os.path.join(out, "latency.csv"), "w") as f:
+        f.write("t_s,latency_ms\n")
+        for t, x in lat:
+            f.write(f"{t:.4f},{1e3 * x:.3f}\n")
     figures = {
         "minutes": a.minutes,
         "warm_up_s": warm,
@@ -263,8 +281,11 @@ def main():
         "frames": frames,
         "latency_ms_p50_first": 1e3 * statistics.median(first) if first else None,
         "latency_ms_p99_first": 1e3 * p99(first),
+        "latency_ms_p99_middle_windows": [round(1e3 * x, 2) for x in middle],
+        "latency_ms_p99_baseline": 1e3 * baseline if baseline else None,
         "latency_ms_p50_last": 1e3 * statistics.median(final) if final else None,
         "latency_ms_p99_last": 1e3 * p99(final),
+        "latency_ms_p99_by_window": [round(1e3 * x, 2) for x in by_window],
         "latency_samples": len(lat),
         "client_drops": drops,
         "client_joins": sum(c.joins for c in clients),
@@ -278,11 +299,12 @@ def main():
         fails.append(f"resident memory grew {rss_growth:.2f} MB after the warm-up (limit 5)")
     if frames["fraction_over_3x_step"] > 0.001:
         fails.append(f"{frames['over_3x_step']} of {frames['frames']} frames over three steps")
-    if not first or not final:
-        fails.append("no latency samples at the start or the end")
-    elif p99(final) > 1.2 * p99(first):
+    if not baseline or not final:
+        fails.append("no latency samples between the warm-up and the last window, or in it")
+    elif p99(final) > 1.2 * baseline:
         fails.append(f"latency p99 {1e3 * p99(final):.1f} ms at the end against "
-                     f"{1e3 * p99(first):.1f} ms at the start (limit +20 %)")
+                     f"{1e3 * baseline:.1f} ms, the median of the windows before it after the "
+                     f"warm-up (limit +20 %)")
     if threads_last != threads_warm:
         fails.append(f"{threads_last} threads at the end against {threads_warm} after warm-up")
     if figures["client_joins"] < CLIENTS + drops:
