@@ -204,9 +204,10 @@ pub fn parse_obj(text: &str) -> Result<SurfaceMesh, MeshError> {
 /// covers the header; every accessor a primitive names exists; positions and normals are
 /// `VEC3` floats, texture coordinates `VEC2` floats or normalised `u8`/`u16`, indices `SCALAR`
 /// unsigned integers; such an accessor holds at least one element, and its view's stride (if
-/// given) is at least an element; a sparse accessor has at least one value.
+/// given) is at least an element; a sparse accessor has at least one value; every accessor's
+/// last element lies inside its buffer view.
 fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
-    use gltf::json::accessor::{ComponentType as C, GenericComponentType, Type};
+    use gltf::json::accessor::{ComponentType as C, Type};
     use gltf::json::mesh::Semantic;
     use gltf::json::validation::Checked::Valid;
     for (k, a) in root.accessors.iter().enumerate() {
@@ -228,13 +229,7 @@ fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
                 })
             };
             let is = |a: &gltf::json::Accessor, ty: Type, cs: &[C]| {
-                let Valid(GenericComponentType(c)) = a.component_type else { return false };
-                let element = c.size() * ty.multiplicity();
-                let stride = a
-                    .buffer_view
-                    .and_then(|v| root.buffer_views.get(v.value()))
-                    .and_then(|v| v.byte_stride)
-                    .map_or(element, |s| s.0);
+                let Some((c, element, stride, _)) = layout(root, a) else { return false };
                 a.type_ == Valid(ty) && cs.contains(&c) && a.count.0 >= 1 && stride >= element
             };
             for (semantic, &i) in &prim.attributes {
@@ -270,21 +265,15 @@ fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
     for (k, a) in root.accessors.iter().enumerate() {
         // Its last element inside its buffer view, checked here: the reader's own arithmetic
         // overflows on a count no file can hold.
-        let (Valid(GenericComponentType(c)), Valid(ty), Some(view)) = (
-            a.component_type,
-            a.type_,
-            a.buffer_view.and_then(|v| root.buffer_views.get(v.value())),
-        ) else {
+        let Some((_, element, stride, Some(view))) = layout(root, a) else {
             continue;
         };
-        let element = (c.size() * ty.multiplicity()) as u64;
-        let stride = view.byte_stride.map_or(element, |s| s.0 as u64);
         let end = a
             .count
             .0
             .saturating_sub(1)
-            .checked_mul(stride)
-            .and_then(|n| n.checked_add(element))
+            .checked_mul(stride as u64)
+            .and_then(|n| n.checked_add(element as u64))
             .and_then(|n| n.checked_add(a.byte_offset.map_or(0, |o| o.0)));
         if end.is_none_or(|end| end > view.byte_length.0) {
             return Err(MeshError::Read(format!(
@@ -294,6 +283,24 @@ fn check_gltf(root: &gltf::json::Root) -> Result<(), MeshError> {
         }
     }
     Ok(())
+}
+
+/// An accessor's component type, its element's bytes and its stride (its view's, or the element
+/// when the view gives none), and its view; `None` when its component type or type is invalid.
+fn layout<'a>(
+    root: &'a gltf::json::Root,
+    a: &gltf::json::Accessor,
+) -> Option<(gltf::json::accessor::ComponentType, usize, usize, Option<&'a gltf::json::buffer::View>)>
+{
+    use gltf::json::accessor::GenericComponentType;
+    use gltf::json::validation::Checked::Valid;
+    let (Valid(GenericComponentType(c)), Valid(ty)) = (a.component_type, a.type_) else {
+        return None;
+    };
+    let element = c.size() * ty.multiplicity();
+    let view = a.buffer_view.and_then(|v| root.buffer_views.get(v.value()));
+    let stride = view.and_then(|v| v.byte_stride).map_or(element, |s| s.0);
+    Some((c, element, stride, view))
 }
 
 /// Parses glTF 2.0 (JSON or binary). External buffers are read relative to `dir` (at most

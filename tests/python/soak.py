@@ -22,8 +22,8 @@ sixth of it (5 minutes of 30; 20 s of 2):
   probes; the 5 s after each VRPN restart, while the robot's pose is stale, are left out of
   every window). One window is no baseline on a shared machine: in 2-minute runs the windows'
   p99s after the warm-up spread over 12-15 ms, and two runs had a first window of 9.8 and
-  10.2 ms against 13.3 and 13.2 ms at the end. A backlog that grows raises every later window, so the
-  last one still stands out against the middle ones;
+  10.2 ms against 13.3 and 13.2 ms at the end. A backlog that grows raises every later window,
+  so the last one still stands out against the middle ones;
 - the thread count in the last window the same as after the warm-up (nothing stuck);
 - every drop and restart was met by a new connection.
 Writes DIR/soak.json (the figures, with the latency's p99 in every window), DIR/samples.csv
@@ -257,11 +257,11 @@ def main():
     # The robot's pose is stale while the VRPN server is away: not the link's latency.
     quiet = [r for r in lat if not any(s <= r[0] < s + 5.0 for s in restarted_at)]
     final = [r[1] for r in quiet if r[0] >= lat_end - window]
-    by_window = [p99([r[1] for r in within(k * window, (k + 1) * window, quiet)])
-                 for k in range(int(lat_end // window))]
-    middle = [p99(w) for k in range(math.ceil(lat_end / window))
-              if k * window >= warm and (k + 1) * window <= lat_end - window
-              and (w := [r[1] for r in within(k * window, (k + 1) * window, quiet)])]
+    windows = [[r[1] for r in within(k * window, (k + 1) * window, quiet)]
+               for k in range(int(lat_end // window))]
+    by_window = [p99(w) for w in windows]
+    middle = [p99(w) for k, w in enumerate(windows)
+              if w and k * window >= warm and (k + 1) * window <= lat_end - window]
     baseline = statistics.median(middle) if middle else None
     with open(os.path.join(out, "latency.csv"), "w") as f:
         f.write("t_s,latency_ms\n")
