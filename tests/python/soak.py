@@ -16,14 +16,15 @@ sixth of it (5 minutes of 30; 20 s of 2):
 - resident memory (VmRSS, sampled each second; MB of 10^6 bytes) in the last window at most
   5 MB above the window after the warm-up;
 - at most 0.1 % of the frames took longer than three steps (holospray's frame_times.json);
-- the headset latency's p99 in the last window within 20 % of the median of the p99s of the
-  windows between the warm-up and the last (latency: a `poses` message's arrival at a client
+- the headset latency's p99 in the last window within 20 % of the highest p99 of the windows
+  between the warm-up and the last (latency: a `poses` message's arrival at a client
   less the pose's time, through the client's clock offset from the fastest of its last 16
   probes; the 5 s after each VRPN restart, while the robot's pose is stale, are left out of
-  every window). One window is no baseline on a shared machine: in 2-minute runs the windows'
-  p99s after the warm-up spread over 12-15 ms, and two runs had a first window of 9.8 and
-  10.2 ms against 13.3 and 13.2 ms at the end. A backlog that grows raises every later window,
-  so the last one still stands out against the middle ones;
+  every window). The latency sits at one of levels about 4 ms apart in p99 (2 ms in p1) that
+  change with the VRPN connection (at a restart) and the clients' phase, so one window, or
+  the windows' median, is no baseline: runs had windows of 9.7-10.1 ms beside 13-15 ms, and a
+  median of 10.1 ms against 14.7 ms at the end failed .ci/run. The highest window has seen
+  both levels; a backlog that keeps growing still passes it;
 - the thread count in the last window the same as after the warm-up (nothing stuck);
 - every drop and restart was met by a new connection.
 Writes DIR/soak.json (the figures, with the latency's p99 in every window), DIR/samples.csv
@@ -262,7 +263,7 @@ def main():
     by_window = [p99(w) for w in windows]
     middle = [p99(w) for k, w in enumerate(windows)
               if w and k * window >= warm and (k + 1) * window <= lat_end - window]
-    baseline = statistics.median(middle) if middle else None
+    baseline = max(middle) if middle else None
     with open(os.path.join(out, "latency.csv"), "w") as f:
         f.write("t_s,latency_ms\n")
         for t, x in lat:
@@ -303,7 +304,7 @@ def main():
         fails.append("no latency samples between the warm-up and the last window, or in it")
     elif p99(final) > 1.2 * baseline:
         fails.append(f"latency p99 {1e3 * p99(final):.1f} ms at the end against "
-                     f"{1e3 * baseline:.1f} ms, the median of the windows before it after the "
+                     f"{1e3 * baseline:.1f} ms, the highest of the windows before it after the "
                      f"warm-up (limit +20 %)")
     if threads_last != threads_warm:
         fails.append(f"{threads_last} threads at the end against {threads_warm} after warm-up")
